@@ -1,0 +1,136 @@
+#!/usr/bin/env python3
+"""Make the sample bag of bags/: a short synthetic drive with low-overlap revisits, as a rosbag2.
+
+1. generates a synthetic KITTI-format sequence (launchless_scripts/make_synthetic_kitti.py),
+2. mines the revisits among the scans that go into the bag and checks that at least
+   --min-revisits of them have 10-60 % overlap, one of them driven in the opposite direction,
+3. converts the kept scans with kitti_to_bag (voxel-downsampled, subsampled with --every),
+4. writes the revisit pairs (bag message indices) next to the bag as <out>_loops.csv and prints a
+   Markdown summary for bags/README.md.
+Everything is deterministic from --seed.
+
+Example (the command that made bags/sample_drive):
+  python launchless_scripts/make_sample_bag.py --out bags/sample_drive
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+SCRIPTS = Path(__file__).resolve().parent
+sys.path.insert(0, str(SCRIPTS.parent))  # run from a checkout without install
+
+from kitti_to_bag import BagOptions, bag_size_bytes, write_bag  # noqa: E402
+
+from predator_ros.data.kitti import KittiSequence  # noqa: E402
+from predator_ros.data.pair_io import save_pairs  # noqa: E402
+from predator_ros.data.pairs import ScanPair, VoxelizedScans, label_pairs, loop_pairs  # noqa: E402
+from predator_ros.geometry.transforms import yaw_of  # noqa: E402
+
+OPPOSITE_HEADING_DEG = 120.0  # a revisit counts as driven the other way beyond this heading change
+
+
+@dataclass
+class Revisit:
+    """A run of loop pairs whose query scans follow each other: one pass through a known place."""
+
+    pairs: list[ScanPair]
+    heading_change_deg: float
+
+    @property
+    def low_overlap(self) -> list[ScanPair]:
+        return [p for p in self.pairs if 0.1 <= p.overlap < 0.6]
+
+    @property
+    def opposite(self) -> bool:
+        return self.heading_change_deg > OPPOSITE_HEADING_DEG
+
+
+def group_revisits(pairs: list[ScanPair], poses: np.ndarray, max_gap: int = 3) -> list[Revisit]:
+    """Split loop pairs (sorted by source) into passes: a new pass starts after a gap of source scans."""
+    groups: list[list[ScanPair]] = []
+    for pair in sorted(pairs, key=lambda p: p.source):
+        if groups and pair.source - groups[-1][-1].source <= max_gap:
+            groups[-1].append(pair)
+        else:
+            groups.append([pair])
+    revisits = []
+    for group in groups:
+        change = [abs(np.degrees(np.angle(np.exp(1j * (yaw_of(poses[p.source]) - yaw_of(poses[p.target]))))))
+                  for p in group]
+        revisits.append(Revisit(group, float(np.median(change))))
+    return revisits
+
+
+def generate(seed: int, scans: int, out: Path, extra: list[str]) -> None:
+    command = [sys.executable, str(SCRIPTS / "make_synthetic_kitti.py"), "--seed", str(seed), "--scans",
+               str(scans), "--out", str(out), "--sequence", "00", *extra]
+    print("running:", " ".join(command[1:]), flush=True)
+    subprocess.run(command, check=True)
+
+
+def summary(out: Path, counts: dict, revisits: list[Revisit], every: int) -> str:
+    lines = [f"bag: {out} ({bag_size_bytes(out) / 1e6:.1f} MB)", "", "| topic | messages |", "|---|---|"]
+    lines += [f"| {topic} | {n} |" for topic, n in counts.items()]
+    lines += ["", "| bag messages (query) | earlier messages (map) | KITTI scans (query) | overlap min / median / max "
+              "| heading change | low-overlap pairs |", "|---|---|---|---|---|---|"]
+    for r in revisits:
+        sources, targets = [p.source for p in r.pairs], [p.target for p in r.pairs]
+        overlap = [p.overlap for p in r.pairs]
+        lines.append(f"| {min(sources)}-{max(sources)} | {min(targets)}-{max(targets)} | "
+                     f"{min(sources) * every}-{max(sources) * every} | "
+                     f"{min(overlap):.2f} / {np.median(overlap):.2f} / {max(overlap):.2f} | "
+                     f"{r.heading_change_deg:.0f} deg{' (opposite)' if r.opposite else ''} | {len(r.low_overlap)} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=Path("bags/sample_drive"), help="bag folder to write")
+    parser.add_argument("--seed", type=int, default=3)
+    parser.add_argument("--scans", type=int, default=600, help="scans to generate")
+    parser.add_argument("--every", type=int, default=2, help="keep every k-th generated scan in the bag")
+    parser.add_argument("--voxel", type=float, default=0.3, help="voxel downsampling of the bag's clouds (m)")
+    parser.add_argument("--generator-args", default="", help="extra arguments for make_synthetic_kitti.py, "
+                        "e.g. '--style suburb --beams 32'")
+    parser.add_argument("--min-revisits", type=int, default=2)
+    parser.add_argument("--loop-radius", type=float, default=15.0)
+    parser.add_argument("--kitti-dir", type=Path, help="keep the generated KITTI sequence here (default: temporary)")
+    parser.add_argument("--overwrite", action="store_true")
+    args = parser.parse_args(argv)
+    if args.out.exists() and not args.overwrite:
+        print(f"error: {args.out} exists; pass --overwrite to replace it", file=sys.stderr)
+        return 2
+
+    with tempfile.TemporaryDirectory() as tmp:
+        root = args.kitti_dir or Path(tmp) / "kitti"
+        generate(args.seed, args.scans, root, args.generator_args.split())
+        sequence = KittiSequence(root, "00")
+        kept = np.arange(0, len(sequence), args.every)
+        poses, times = sequence.poses[kept], sequence.times[kept]
+        candidates = loop_pairs(poses, times, radius=args.loop_radius)
+        scans = VoxelizedScans(lambda k: sequence.scan(int(kept[k]))[:, :3], voxel_size=0.3)
+        revisits = group_revisits(label_pairs(candidates, scans), poses)
+        useful = [r for r in revisits if r.low_overlap]
+        if len(useful) < args.min_revisits or not any(r.opposite for r in useful):
+            print(f"error: seed {args.seed} gives {len(useful)} revisits with 10-60 % overlap "
+                  f"({sum(r.opposite for r in useful)} opposite); try another --seed or more --scans", file=sys.stderr)
+            return 1
+        options = BagOptions(every=args.every, voxel=args.voxel)
+        counts = write_bag(sequence, args.out, options)
+    loops_path = args.out.with_name(args.out.name + "_loops.csv")
+    save_pairs(loops_path, [p for r in revisits for p in r.pairs])
+    print(summary(args.out, counts, revisits, args.every))
+    print(f"loop pairs (bag message indices, source = later scan): {loops_path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,184 @@
+"""Drives through the road network: exploration with scheduled revisits (the same street driven
+again in the opposite direction, or in another lane, after a detour), lane offsets, rounded turns,
+speed that drops in curves, and vehicle poses that follow the terrain.
+
+Revisits are what loop closure is about: a scan and a much later scan near in space, seen from the
+other side of the road or a few metres to the side, with partial overlap.
+"""
+
+from __future__ import annotations
+
+import heapq
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+from scipy.spatial import cKDTree
+
+from predator_ros.data.synthetic.roads import RoadNetwork, polyline_frames, resample_polyline
+from predator_ros.data.synthetic.terrain import Terrain
+from predator_ros.geometry.transforms import from_xyz_rpy
+
+SCAN_PERIOD = 0.1  # s, a 10 Hz spinning LiDAR
+MAX_LATERAL_ACCELERATION = 2.0  # m/s^2, sets the speed in turns
+
+
+@dataclass(frozen=True)
+class Traversal:
+    road: int
+    forward: bool  # from road.a to road.b
+    lane: int  # 0 = rightmost lane of this direction
+
+
+def _ends(network: RoadNetwork, t: Traversal) -> tuple[int, int]:
+    road = network.roads[t.road]
+    return (road.a, road.b) if t.forward else (road.b, road.a)
+
+
+def _shortest_path(network: RoadNetwork, start: int, goal: int, banned: set[int]) -> list[tuple[int, int]] | None:
+    """(road, next node) steps of the shortest drive start -> goal that avoids the banned roads."""
+    best, queue, previous = {start: 0.0}, [(0.0, start)], {}
+    while queue:
+        cost, node = heapq.heappop(queue)
+        if node == goal:
+            steps = []
+            while node != start:
+                road, node_before = previous[node]
+                steps.append((road, node))
+                node = node_before
+            return steps[::-1]
+        if cost > best[node]:
+            continue
+        for road, other in network.neighbours(node):
+            new = cost + network.roads[road].length
+            if road not in banned and new < best.get(other, np.inf):
+                best[other], previous[other] = new, (road, node)
+                heapq.heappush(queue, (new, other))
+    return None
+
+
+def plan_route(rng: np.random.Generator, network: RoadNetwork, length: float, revisit_every: tuple[float, float] = (250.0, 600.0),
+               min_detour: float = 150.0) -> list[Traversal]:
+    """Road traversals covering at least `length` metres. Explores (preferring streets not yet
+    driven) and every `revisit_every` metres drives a street driven at least `min_detour` metres
+    earlier again: opposite direction (70 %) or same direction in another lane where there is one."""
+
+    def lane(road):
+        return int(rng.integers(network.roads[road].lanes // 2))
+
+    road = int(rng.integers(len(network.roads)))
+    route = [Traversal(road, bool(rng.random() < 0.5), lane(road))]
+    driven_at = [0.0]
+    total = network.roads[road].length
+    next_revisit = rng.uniform(*revisit_every) * 0.5
+    visits = np.zeros(len(network.roads))
+    visits[road] = 1
+    while total < length:
+        node = _ends(network, route[-1])[1]
+        came_from = route[-1].road
+        old = [k for k, at in enumerate(driven_at) if total - at >= min_detour]
+        steps = None
+        if total >= next_revisit and old:
+            target = route[old[int(rng.integers(len(old)))]]
+            wide = network.roads[target.road].lanes >= 4
+            opposite = not wide or rng.random() < 0.7
+            start, end = _ends(network, target)
+            goal = end if opposite else start
+            steps = _shortest_path(network, node, goal, {came_from, target.road})
+            if steps == [] and target.road == came_from:
+                steps = None  # would be a U-turn on the street just driven
+            if steps is not None:
+                next_lane = lane(target.road) if opposite else (target.lane + 1) % (network.roads[target.road].lanes // 2)
+                final = Traversal(target.road, not target.forward if opposite else target.forward, next_lane)
+                next_revisit = total + rng.uniform(*revisit_every)
+        if steps is None:
+            options = [(k, other) for k, other in network.neighbours(node) if k != came_from]
+            weights = np.array([4.0 if visits[k] == 0 else 1.0 for k, _ in options])
+            steps = [options[int(rng.choice(len(options), p=weights / weights.sum()))]]
+            final = None
+        for k, other in steps:
+            route.append(Traversal(k, network.roads[k].b == other, lane(k)))
+            driven_at.append(total)
+            total += network.roads[k].length
+            visits[k] += 1
+        if final is not None:
+            route.append(final)
+            driven_at.append(total)
+            total += network.roads[final.road].length
+    return route
+
+
+def route_path(network: RoadNetwork, route: list[Traversal], turn: float = 9.0) -> np.ndarray:
+    """Driven centre path (P, 2): each road's lane line, joined by quadratic Bezier turns."""
+    pieces = []
+    for t in route:
+        road = network.roads[t.road]
+        pts = road.points if t.forward else road.points[::-1]
+        _, _, left = polyline_frames(pts)
+        lane_line = resample_polyline(pts - road.lane_offsets()[t.lane] * left, 0.5)
+        trim = int(min(turn, road.length / 3) / 0.5)
+        pieces.append(lane_line[trim: len(lane_line) - trim])
+    path = [pieces[0]]
+    for prev, nxt in zip(pieces[:-1], pieces[1:]):
+        p0, p2 = prev[-1], nxt[0]
+        d0, d2 = prev[-1] - prev[-2], nxt[1] - nxt[0]
+        # Control point: where the incoming and outgoing lane lines meet (midpoint if parallel).
+        A = np.column_stack([d0, -d2])
+        if abs(np.linalg.det(A)) > 1e-6 * np.linalg.norm(d0) * np.linalg.norm(d2):
+            a, _ = np.linalg.solve(A, p2 - p0)
+            control = p0 + a * d0 if 0 < a * np.linalg.norm(d0) < 3 * turn else (p0 + p2) / 2
+        else:
+            control = (p0 + p2) / 2
+        u = np.linspace(0, 1, max(3, int(np.linalg.norm(p2 - p0) / 0.5)))[1:-1, None]
+        path.append((1 - u) ** 2 * p0 + 2 * u * (1 - u) * control + u ** 2 * p2)
+        path.append(nxt)
+    return resample_polyline(np.concatenate(path), 0.25)
+
+
+def sample_poses(rng: np.random.Generator, terrain: Terrain, path: np.ndarray, num_scans: int, spacing: float,
+                 sensor_height: float) -> tuple[np.ndarray, np.ndarray]:
+    """Sensor poses T_world_sensor (N, 4, 4) at 10 Hz along the path and their arc lengths (N,).
+
+    Nominal speed is spacing / 0.1 s with slow random variation, capped in turns by the lateral
+    acceleration; roll and pitch follow the ground plus a little body sway."""
+    s, tangent, left = polyline_frames(path)
+    heading = np.unwrap(np.arctan2(tangent[:, 1], tangent[:, 0]))
+    curvature = np.abs(np.gradient(gaussian_filter1d(heading, 8), s))
+    nominal = spacing / SCAN_PERIOD * np.clip(1 + gaussian_filter1d(rng.normal(0, 2.5, len(s)), 200), 0.7, 1.3)
+    speed = np.minimum(nominal, np.sqrt(MAX_LATERAL_ACCELERATION / np.maximum(curvature, 1e-6)))
+    speed = np.maximum(gaussian_filter1d(speed, 20), 0.3 * spacing / SCAN_PERIOD)
+    scan_s = [0.0]
+    while len(scan_s) < num_scans:
+        scan_s.append(scan_s[-1] + np.interp(scan_s[-1], s, speed) * SCAN_PERIOD)
+    scan_s = np.array(scan_s)
+    if scan_s[-1] > s[-1]:
+        raise ValueError(f"path of {s[-1]:.0f} m is too short for {num_scans} scans at {spacing} m spacing")
+    xy = np.column_stack([np.interp(scan_s, s, path[:, d]) for d in range(2)])
+    yaw = np.interp(scan_s, s, heading)
+    forward = np.column_stack([np.cos(yaw), np.sin(yaw)])
+    lateral = np.column_stack([-np.sin(yaw), np.cos(yaw)])
+    ground = terrain.height(xy)
+    slope_fwd = (terrain.height(xy + forward) - terrain.height(xy - forward)) / 2
+    slope_left = (terrain.height(xy + 0.8 * lateral) - terrain.height(xy - 0.8 * lateral)) / 1.6
+    sway = gaussian_filter1d(rng.normal(0, 0.01, (2, len(xy))), 5, axis=1)
+    poses = np.array([from_xyz_rpy(x, y, z + sensor_height, np.arctan(sl) + sw[0], -np.arctan(sf) + sw[1], h)
+                      for (x, y), z, sl, sf, h, sw in zip(xy, ground, slope_left, slope_fwd, yaw, sway.T)])
+    return poses, scan_s
+
+
+def find_revisits(positions: np.ndarray, arc_length: np.ndarray, max_distance: float = 30.0,
+                  min_separation: float = 100.0) -> np.ndarray:
+    """Pairs (i, j), i < j, of scans at most `max_distance` apart in space but driven at least
+    `min_separation` metres apart along the trajectory; (M, 2) int array sorted by j."""
+    tree = cKDTree(positions[:, :2])
+    pairs = np.array(sorted(tree.query_pairs(max_distance)), dtype=np.int64).reshape(-1, 2)
+    pairs = pairs[np.abs(arc_length[pairs[:, 1]] - arc_length[pairs[:, 0]]) >= min_separation]
+    return pairs[np.argsort(pairs[:, 1], kind="stable")]
+
+
+def count_revisit_events(pairs: np.ndarray, gap: int = 20) -> int:
+    """Distinct revisits: runs of later scans j that find an earlier neighbour, split where j jumps."""
+    if len(pairs) == 0:
+        return 0
+    j = np.unique(pairs[:, 1])
+    return int(1 + np.count_nonzero(np.diff(j) > gap))

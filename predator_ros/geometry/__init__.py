@@ -1,0 +1,1 @@
+"""ROS-free geometry: rigid transforms, voxel grids, input pyramids and registration metrics."""

@@ -1,0 +1,144 @@
+"""The multi-resolution input pyramid of a KPConv encoder (PREDATOR Sec. 3.2 and appendix).
+
+Level 0 is the voxel-grid downsampled cloud (voxel size V); level l >= 1 holds the barycentres of
+the level l-1 points in grid cells of 2^l V. Per level we precompute radius neighbours (sorted by
+distance, padded with a shadow index equal to the level's point count, truncated at a limit), the
+pooling neighbours of a strided convolution into the level, the nearest-upsampling index back to
+the finer level and, at the coarsest level, a k-NN graph of the superpoints.
+
+All grids are aligned to one anchor that is a multiple of the coarsest cell, so the grids of all
+levels are nested and translating a cloud by a multiple of the coarsest cell leaves every index
+unchanged. Coordinates are kept local to the anchor (float64) so that float32 features never see
+large map coordinates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from predator_ros.geometry.voxel import voxel_downsample
+
+
+@dataclass
+class Pyramid:
+    """Per-level points and indices of one cloud; see the module docstring for the conventions."""
+
+    anchor: np.ndarray  # (3,) float64: local = input-frame coordinates - anchor
+    points: list[np.ndarray] = field(default_factory=list)  # level l: (N_l, 3) float64, local frame
+    neighbors: list[np.ndarray] = field(default_factory=list)  # level l: (N_l, H_l) into level l
+    pools: list[np.ndarray] = field(default_factory=list)  # [l-1]: (N_l, H) into level l-1
+    parents: list[np.ndarray] = field(default_factory=list)  # [l-1]: (N_{l-1},) cell in level l
+    upsamples: list[np.ndarray] = field(default_factory=list)  # [l-1]: (N_{l-1},) nearest in level l
+    superpoint_knn: np.ndarray | None = None  # (N_last, k) into the coarsest level, self first
+
+    @property
+    def num_levels(self) -> int:
+        return len(self.points)
+
+    @property
+    def input_points(self) -> np.ndarray:
+        """Voxelised level-0 points in the input frame."""
+        return self.points[0] + self.anchor
+
+
+def clean_cloud(xyz, max_range: float | None = None) -> np.ndarray:
+    """(N, 3) float64 copy without non-finite rows and, if max_range is set, points beyond it.
+
+    The range is measured from the input frame's origin (the sensor, for a scan). The rows are
+    put in lexicographic order so that nothing downstream depends on the input order.
+    """
+    xyz = np.asarray(xyz, dtype=np.float64)
+    if xyz.ndim != 2 or xyz.shape[1] != 3:
+        raise ValueError(f"point cloud must have shape (N, 3), got {xyz.shape}")
+    keep = np.isfinite(xyz).all(axis=1)
+    if max_range is not None:
+        keep &= np.einsum("ij,ij->i", xyz, xyz) <= max_range ** 2
+    xyz = xyz[keep]
+    return xyz[np.lexsort((xyz[:, 2], xyz[:, 1], xyz[:, 0]))]
+
+
+def grid_subsample(points: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """(barycentres of the occupied grid cells sorted by cell key, cell index of each point).
+
+    Expects non-negative local coordinates (cells counted from the anchor).
+    """
+    keys = np.floor(points / cell).astype(np.int64)
+    keys -= keys.min(axis=0)  # round-off may put a point a hair below the anchor
+    extent = keys.max(axis=0) + 1
+    flat = (keys[:, 0] * extent[1] + keys[:, 1]) * extent[2] + keys[:, 2]
+    _, inverse, counts = np.unique(flat, return_inverse=True, return_counts=True)
+    sums = np.stack([np.bincount(inverse, weights=points[:, axis], minlength=len(counts))
+                     for axis in range(3)], axis=1)
+    return sums / counts[:, None], inverse.reshape(-1)
+
+
+def radius_neighbors(queries: np.ndarray, support: np.ndarray, radius: float, limit: int,
+                     tree: cKDTree | None = None) -> np.ndarray:
+    """(Nq, min(limit, Ns)) indices of the nearest support points within radius, nearest first,
+    padded with the shadow index Ns."""
+    tree = tree if tree is not None else cKDTree(support)
+    k = max(1, min(int(limit), len(support)))
+    _, index = tree.query(queries, k=k, distance_upper_bound=radius, workers=-1)
+    return index.reshape(len(queries), k).astype(np.int64)
+
+
+def level_radius(voxel_size: float, conv_radius: float, level: int) -> float:
+    """Convolution radius at a level: conv_radius voxels at level 0, doubling per level."""
+    return conv_radius * voxel_size * 2.0 ** level
+
+
+def subsample_levels(xyz: np.ndarray, voxel_size: float, num_levels: int):
+    """(anchor, [level points], [parent cells]) of a cleaned cloud: voxel grid at V, then
+    barycentres at 2^l V."""
+    if len(xyz) == 0:
+        raise ValueError("point cloud is empty (after removing non-finite and out-of-range points)")
+    coarsest_cell = voxel_size * 2.0 ** (num_levels - 1)
+    anchor = np.floor(xyz.min(axis=0) / coarsest_cell) * coarsest_cell
+    local = xyz - anchor
+    points, parents = [voxel_downsample(local, voxel_size)], []
+    for level in range(1, num_levels):
+        barycentres, parent = grid_subsample(points[-1], voxel_size * 2.0 ** level)
+        points.append(barycentres)
+        parents.append(parent)
+    return anchor, points, parents
+
+
+def build_pyramid(xyz, voxel_size: float, num_levels: int, conv_radius: float,
+                  neighbor_limits: Sequence[int], superpoint_knn: int,
+                  max_range: float | None = None) -> Pyramid:
+    """The full pyramid of one raw cloud (any order, may contain NaNs), in the input frame.
+
+    neighbor_limits[l] truncates the neighbours of level l and the pooling neighbours of the
+    strided convolution from level l into level l+1 (same radius, same support density).
+    """
+    if len(neighbor_limits) != num_levels:
+        raise ValueError(f"need {num_levels} neighbour limits, got {len(neighbor_limits)}")
+    anchor, points, parents = subsample_levels(clean_cloud(xyz, max_range), voxel_size, num_levels)
+    pyramid = Pyramid(anchor=anchor, points=points, parents=parents)
+    trees = [cKDTree(level_points) for level_points in points]
+    for level in range(num_levels):
+        radius = level_radius(voxel_size, conv_radius, level)
+        pyramid.neighbors.append(radius_neighbors(points[level], points[level], radius,
+                                                  neighbor_limits[level], trees[level]))
+        if level + 1 < num_levels:
+            pyramid.pools.append(radius_neighbors(points[level + 1], points[level], radius,
+                                                  neighbor_limits[level], trees[level]))
+            _, nearest = trees[level + 1].query(points[level], k=1, workers=-1)
+            pyramid.upsamples.append(nearest.astype(np.int64))
+    coarse = points[-1]
+    _, knn = trees[-1].query(coarse, k=min(superpoint_knn, len(coarse)), workers=-1)
+    pyramid.superpoint_knn = knn.reshape(len(coarse), -1).astype(np.int64)
+    return pyramid
+
+
+def neighbor_counts(xyz, voxel_size: float, num_levels: int, conv_radius: float,
+                    max_range: float | None = None) -> list[np.ndarray]:
+    """Untruncated neighbour counts per level (for calibrating the neighbour limits)."""
+    _, points, _ = subsample_levels(clean_cloud(xyz, max_range), voxel_size, num_levels)
+    return [cKDTree(p).query_ball_point(p, level_radius(voxel_size, conv_radius, level),
+                                        return_length=True, workers=-1)
+            for level, p in enumerate(points)]

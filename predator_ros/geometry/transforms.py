@@ -1,0 +1,67 @@
+"""Rigid transforms as 4x4 float64 matrices.
+
+Naming follows the frame-explicit convention `T_target_source`: it maps points expressed in the
+source frame into the target frame, so `T_a_c = T_a_b @ T_b_c`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+def make_transform(rotation: np.ndarray | None = None, translation: np.ndarray | None = None) -> np.ndarray:
+    """Build a 4x4 transform from a 3x3 rotation and a 3-vector (identity parts where omitted)."""
+    T = np.eye(4)
+    if rotation is not None:
+        T[:3, :3] = rotation
+    if translation is not None:
+        T[:3, 3] = translation
+    return T
+
+
+def transform_points(T_target_source: np.ndarray, points_source: np.ndarray) -> np.ndarray:
+    """Map an (N, 3) array of source-frame points into the target frame."""
+    return points_source @ T_target_source[:3, :3].T + T_target_source[:3, 3]
+
+
+def invert(T: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid transform, using R^T rather than a general matrix inverse."""
+    R, t = T[:3, :3], T[:3, 3]
+    return make_transform(R.T, -R.T @ t)
+
+
+def from_xyz_rpy(x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Transform from a translation and intrinsic roll-pitch-yaw angles (radians, Z-Y-X order)."""
+    rotation = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()
+    return make_transform(rotation, np.array([x, y, z], dtype=float))
+
+
+def yaw_of(T: np.ndarray) -> float:
+    """Heading angle (radians) of the x axis of a transform, projected on the ground plane."""
+    return float(np.arctan2(T[1, 0], T[0, 0]))
+
+
+def rotation_angle_deg(R: np.ndarray) -> float:
+    """Angle of a rotation matrix in degrees, robust to round-off outside [-1, 1]."""
+    cos_angle = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    return float(np.degrees(np.arccos(cos_angle)))
+
+
+def to_quaternion_xyzw(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) of a rotation matrix, as ROS messages order it."""
+    return Rotation.from_matrix(R).as_quat()
+
+
+def from_quaternion_xyzw(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a quaternion in (x, y, z, w) order; normalises the input."""
+    return Rotation.from_quat(q).as_matrix()
+
+
+def random_yaw_transform(rng: np.random.Generator, max_yaw: float = np.pi, max_tilt: float = 0.0,
+                         max_translation: float = 0.0) -> np.ndarray:
+    """A random ground-vehicle transform: any yaw up to max_yaw, small roll/pitch, planar offset."""
+    yaw = rng.uniform(-max_yaw, max_yaw)
+    roll, pitch = rng.uniform(-max_tilt, max_tilt, size=2)
+    tx, ty = rng.uniform(-max_translation, max_translation, size=2)
+    return from_xyz_rpy(tx, ty, 0.0, roll, pitch, yaw)

@@ -1,0 +1,72 @@
+"""Loop candidates: earlier keyframes near a new one, excluding the recent past.
+
+A candidate must lie within `search_radius` of the query (in the best pose estimate available,
+i.e. loop-corrected when a pose graph runs), be at least `min_travel` metres back along the path
+AND `min_time_gap` seconds older (a robot standing still or driving fast each defeats one of the
+two alone), and still hold its cloud. The closest `max_candidates` are kept. After an accepted
+loop, the next `min_interval` keyframes search nothing: the same place would be closed again.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from predator_ros.mapping.config import LoopConfig
+
+
+class Candidate(NamedTuple):
+    source_id: int  # the new keyframe
+    target_id: int  # the earlier keyframe it may close a loop with
+    distance: float  # between their estimated positions (m); nan for external requests
+    external: bool = False  # requested from outside (service): skips the search, not the checks
+    init_T_target_source: np.ndarray | None = None  # caller's prior, else the pipeline predicts one
+
+
+class CandidateSearch:
+    """Radius search over keyframe positions with a k-d tree over a prefix plus a brute-force tail.
+
+    Positions only grow at the end (new keyframes), so the tree is rebuilt only once the unindexed
+    tail exceeds a quarter of the tree, or when positions change (after a pose-graph optimisation):
+    queries stay O(log N) amortised for thousands of keyframes.
+    """
+
+    def __init__(self, config: LoopConfig):
+        self.config = config
+        self._tree: cKDTree | None = None
+        self._indexed = 0  # keyframes 0.._indexed-1 are in the tree
+
+    def positions_changed(self) -> None:
+        self._tree, self._indexed = None, 0
+
+    def suppressed(self, query_id: int, last_loop_source_id: int | None) -> bool:
+        return last_loop_source_id is not None and query_id - last_loop_source_id < self.config.min_interval
+
+    def find(self, query_id: int, positions: np.ndarray, stamps: np.ndarray, travelled: np.ndarray,
+             verifiable: np.ndarray) -> list[Candidate]:
+        """Candidates for keyframe `query_id` among ids 0..query_id-1, closest first.
+
+        positions (N, 3), stamps (N,), travelled (N,) and verifiable (N,) bool are indexed by keyframe id.
+        """
+        c = self.config
+        ids = self._within_radius(positions[:query_id], positions[query_id])
+        ids = ids[(travelled[query_id] - travelled[ids] >= c.min_travel) &
+                  (stamps[query_id] - stamps[ids] >= c.min_time_gap) & verifiable[ids]]
+        distances = np.linalg.norm(positions[ids] - positions[query_id], axis=1)
+        order = np.argsort(distances, kind="stable")[:c.max_candidates]
+        return [Candidate(query_id, int(ids[i]), float(distances[i])) for i in order]
+
+    def _within_radius(self, positions: np.ndarray, query: np.ndarray) -> np.ndarray:
+        count = len(positions)
+        if self._indexed > count:  # fewer keyframes than indexed: positions were replaced
+            self.positions_changed()
+        if count - self._indexed > max(64, self._indexed // 4):
+            self._tree, self._indexed = cKDTree(positions), count
+        in_tree = np.asarray(self._tree.query_ball_point(query, self.config.search_radius)
+                             if self._tree is not None
+                             else [], dtype=np.int64)
+        tail = positions[self._indexed:]
+        in_tail = self._indexed + np.flatnonzero(np.linalg.norm(tail - query, axis=1) <= self.config.search_radius)
+        return np.sort(np.concatenate([in_tree, in_tail]))

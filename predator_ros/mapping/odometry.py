@@ -1,0 +1,153 @@
+"""Odometry for each scan: given with it, matched from an odometry stream by stamp, or estimated
+with KISS-ICP (OdometrySource picks per odometry.source).
+
+Matching interpolates between the two odometry poses around the scan stamp (slerp on rotation,
+linear on translation) and never extrapolates. A scan newer than the newest odometry waits, up to
+`hold_time`, for odometry to catch up; time here is the newest stamp seen on either stream, so a
+replay behaves the same at any speed. Every scan that cannot be matched is dropped with a counted
+reason, never silently.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections import Counter
+from typing import Any, NamedTuple
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from predator_ros.mapping.config import OdometryConfig
+
+
+def interpolate_transform(T_a: np.ndarray, T_b: np.ndarray, alpha: float) -> np.ndarray:
+    """Pose a fraction `alpha` of the way from T_a (alpha=0) to T_b (alpha=1)."""
+    slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T_a[:3, :3], T_b[:3, :3]])))
+    T = np.eye(4)
+    T[:3, :3] = slerp(alpha).as_matrix()
+    T[:3, 3] = (1.0 - alpha) * T_a[:3, 3] + alpha * T_b[:3, 3]
+    return T
+
+
+class MatchedScan(NamedTuple):
+    stamp: float
+    payload: Any  # whatever the caller queued with the scan, e.g. its points
+    T_odom_base: np.ndarray
+
+
+class Released(NamedTuple):
+    matched: list[MatchedScan]  # in stamp order
+    dropped: list[tuple[float, str]]  # (scan stamp, reason)
+
+
+class OdometryBuffer:
+    def __init__(self, config: OdometryConfig):
+        self.config = config
+        self._stamps: list[float] = []
+        self._poses: list[np.ndarray] = []
+        self._pending: list[tuple[float, Any]] = []  # scans waiting for odometry, by stamp
+        self._now = -np.inf
+        self.dropped: Counter[str] = Counter()
+
+    @property
+    def pending(self) -> int:
+        return len(self._pending)
+
+    def add_odometry(self, stamp: float, T_odom_base: np.ndarray) -> Released:
+        """Record an odometry pose (any order); release the scans it lets us match."""
+        index = bisect.bisect_left(self._stamps, stamp)
+        if index < len(self._stamps) and self._stamps[index] == stamp:
+            self._poses[index] = np.asarray(T_odom_base, dtype=float)
+        else:
+            self._stamps.insert(index, float(stamp))
+            self._poses.insert(index, np.asarray(T_odom_base, dtype=float))
+        self._forget_before(self._stamps[-1] - self.config.history)
+        return self._release(stamp)
+
+    def add_scan(self, stamp: float, payload: Any) -> Released:
+        """Queue a scan; release it (and earlier ones) once matched, or drop those that cannot be."""
+        bisect.insort(self._pending, (float(stamp), payload), key=lambda item: item[0])
+        return self._release(stamp)
+
+    def match(self, stamp: float) -> tuple[np.ndarray | None, str]:
+        """(T_odom_base, "") when the stamp is covered; (None, "wait") or (None, drop reason) otherwise."""
+        if not self._stamps or stamp > self._stamps[-1]:
+            return None, "wait"
+        if stamp < self._stamps[0]:
+            return None, "before_odometry_history"
+        index = bisect.bisect_left(self._stamps, stamp)
+        if self._stamps[index] == stamp:
+            return self._poses[index].copy(), ""
+        t_a, t_b = self._stamps[index - 1], self._stamps[index]
+        if t_b - t_a > self.config.max_stamp_gap:
+            return None, "odometry_gap"
+        return interpolate_transform(self._poses[index - 1], self._poses[index], (stamp - t_a) / (t_b - t_a)), ""
+
+    def _release(self, stamp: float) -> Released:
+        self._now = max(self._now, stamp)
+        matched, dropped, waiting = [], [], []
+        for scan_stamp, payload in self._pending:
+            T, status = self.match(scan_stamp)
+            if T is not None:
+                matched.append(MatchedScan(scan_stamp, payload, T))
+            elif status == "wait" and self._now - scan_stamp <= self.config.hold_time:
+                waiting.append((scan_stamp, payload))
+            else:
+                dropped.append((scan_stamp, "no_odometry" if status == "wait" else status))
+        self._pending = waiting
+        self.dropped.update(reason for _, reason in dropped)
+        return Released(matched, dropped)
+
+    def _forget_before(self, stamp: float) -> None:
+        index = bisect.bisect_left(self._stamps, stamp)
+        if index > 0:
+            del self._stamps[:index], self._poses[:index]
+
+
+class KissIcpOdometry:
+    """LiDAR odometry from the kiss-icp library, for bags without an odometry topic.
+
+    Deskewing is off: it needs per-point times, and on scans taken at one instant (as simulated
+    ones are) it adds drift: 0.03 % -> 3.0 % over a 31 m curved drive of 40 constructed scans with
+    azimuth-derived times (others saw 0.15 % -> 6.6 % on simulated sequences). The odometry frame
+    is the pose of the first scan; T_odom_base is the pose of the scan's own frame.
+    """
+
+    def __init__(self, config: OdometryConfig):
+        try:
+            from kiss_icp.config import KISSConfig
+            from kiss_icp.kiss_icp import KissICP
+        except ImportError as error:
+            raise ImportError("odometry.source 'kiss_icp' needs the kiss-icp library: pip install 'kiss-icp>=1.3'"
+                              ) from error
+        kiss_config = KISSConfig()
+        kiss_config.data.deskew = False
+        kiss_config.data.max_range = config.kiss_icp_max_range
+        kiss_config.data.min_range = config.kiss_icp_min_range
+        kiss_config.mapping.voxel_size = config.kiss_icp_voxel_size
+        self._kiss = KissICP(kiss_config)
+        self._no_times = np.zeros(0)
+
+    def register(self, points: np.ndarray) -> np.ndarray:
+        """Register the next scan (N, 3) and return its T_odom_base."""
+        self._kiss.register_frame(np.asarray(points, dtype=np.float64), self._no_times)
+        return self._kiss.last_pose.copy()
+
+
+class OdometrySource:
+    """Resolves scans to posed scans: a pose given with the scan wins, else KISS-ICP (odometry.source
+    'kiss_icp') or the stamped stream fed through `odometry()` ('topic'). Not thread-safe: one caller."""
+
+    def __init__(self, config: OdometryConfig):
+        self.buffer = OdometryBuffer(config)
+        self.kiss_icp = KissIcpOdometry(config) if config.source == "kiss_icp" else None
+
+    def scan(self, stamp: float, points: np.ndarray, T_odom_base: np.ndarray | None = None) -> Released:
+        if T_odom_base is None and self.kiss_icp is not None:
+            T_odom_base = self.kiss_icp.register(points)
+        if T_odom_base is not None:
+            return Released([MatchedScan(stamp, points, np.asarray(T_odom_base, dtype=float))], [])
+        return self.buffer.add_scan(stamp, points)
+
+    def odometry(self, stamp: float, T_odom_base: np.ndarray) -> Released:
+        return self.buffer.add_odometry(stamp, T_odom_base)

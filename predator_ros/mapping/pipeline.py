@@ -1,0 +1,264 @@
+"""The loop-closure pipeline shared by the ROS node and the offline replay.
+
+Two entry points, meant for two threads:
+  process_scan()   scan thread:   odometry -> keyframe? -> pose-graph node -> candidates -> queue
+  verify_pending() worker thread: queue -> encode once -> verify -> accept? -> loop edge -> event
+Shared state (keyframes, trajectory, loops) is guarded by one lock, held only for bookkeeping;
+odometry, voxelisation, encoding, registration and graph optimisation run outside it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from predator_ros.geometry.transforms import invert
+from predator_ros.geometry.voxel import voxel_downsample
+from predator_ros.mapping.acceptance import LoopDecision, decide
+from predator_ros.mapping.candidates import Candidate, CandidateSearch
+from predator_ros.mapping.config import ConfigError, MappingConfig, validate
+from predator_ros.mapping.events import LoopEvent, PairOutcome, ScanEvents, VerificationResult, loop_event
+from predator_ros.mapping.keyframes import Keyframe, KeyframeBuffer
+from predator_ros.mapping.odometry import MatchedScan, OdometrySource, Released
+from predator_ros.mapping.pose_graph import PoseGraph
+from predator_ros.mapping.stats import MappingStats
+from predator_ros.mapping.verification_queue import VerificationQueue
+
+# verifier(source, target, init_T_target_source) -> result with the VerificationResult fields.
+Verifier = Callable[[Keyframe, Keyframe, np.ndarray], VerificationResult]
+# encoder(keyframe) -> opaque encoding cached on the keyframe (e.g. Registrar.encode of its cloud).
+Encoder = Callable[[Keyframe], Any]
+
+
+class LoopClosurePipeline:
+    def __init__(self, config: MappingConfig, verifier: Verifier, encoder: Encoder | None = None):
+        self.config = validate(config)
+        self.verifier, self.encoder = verifier, encoder
+        self.keyframes = KeyframeBuffer(config.keyframe)
+        self.search = CandidateSearch(config.loop)
+        self.queue = VerificationQueue(config.queue)
+        self.pose_graph = PoseGraph(config.pose_graph) if config.pose_graph.enabled else None
+        self.odometry = OdometrySource(config.odometry)
+        self.stats = MappingStats()
+        self.loops: list[LoopEvent] = []  # accepted loops, in acceptance order
+        self._last_loop_source: int | None = None
+        self._lock = threading.RLock()  # shared state
+        self._scan_lock = threading.Lock()  # scan-path calls in turn: odometry and keyframes are sequential
+
+    # ---- scan thread -------------------------------------------------------------------------------------
+
+    def process_scan(self, stamp: float, points: np.ndarray, T_odom_base: np.ndarray | None = None) -> ScanEvents:
+        """Feed one scan (N, 3) in the base frame; odometry given, from KISS-ICP, or matched by stamp."""
+        events = ScanEvents()
+        self.stats.add("counts", "scans")
+        points = np.asarray(points, dtype=float)
+        if points.ndim != 2 or points.shape[1] != 3:
+            return self._drop_scan(events, stamp, "bad_shape")
+        points = points[np.isfinite(points).all(axis=1)]
+        if len(points) == 0:
+            return self._drop_scan(events, stamp, "empty_scan")
+        with self._scan_lock:
+            with self.stats.time("odometry"):
+                released = self.odometry.scan(stamp, points, T_odom_base)
+            self._process_released(released, events)
+        return events
+
+    def add_odometry(self, stamp: float, T_odom_base: np.ndarray) -> ScanEvents:
+        """Feed one odometry pose (odometry.source 'topic'); processes the held scans it can now match."""
+        events = ScanEvents()
+        with self._scan_lock:
+            self._process_released(self.odometry.odometry(stamp, T_odom_base), events)
+        return events
+
+    def _process_released(self, released: Released, events: ScanEvents) -> None:
+        for stamp, reason in released.dropped:
+            self._drop_scan(events, stamp, reason)
+        for scan in released.matched:
+            self._process_posed_scan(scan, events)
+
+    def _process_posed_scan(self, scan: MatchedScan, events: ScanEvents) -> None:
+        events.scans_processed += 1
+        # 1. Keyframe? Only when the base moved or turned enough since the last one.
+        with self._lock:
+            if not self.keyframes.should_add(scan.T_odom_base):
+                return
+        with self.stats.time("voxelise"):
+            cloud = voxel_downsample(scan.payload, self.config.keyframe.voxel_size)
+        with self._lock:
+            keyframe, evictions = self.keyframes.add(scan.stamp, scan.T_odom_base, cloud, voxelise=False)
+            self._record_evictions(evictions, events)
+            events.keyframes.append(keyframe)
+            self.stats.add("counts", "keyframes")
+            # 2. Pose graph: a node with an odometry edge from the previous keyframe.
+            if self.pose_graph is not None:
+                self.pose_graph.add_keyframe(keyframe.id, scan.T_odom_base)
+            # 3. Candidates: earlier keyframes nearby, far enough back, unless a loop was just closed here.
+            if self.search.suppressed(keyframe.id, self._last_loop_source):
+                events.suppressed += 1
+                self.stats.add("counts", "suppressed")
+                return
+            with self.stats.time("candidates"):
+                candidates = self.search.find(keyframe.id, self.positions(), self.keyframes.stamps,
+                                              self.keyframes.travelled, self.keyframes.has_cloud())
+        # 4. Queue them for the verifier thread; the queue is bounded and says what it dropped.
+        self.stats.add("counts", "candidates", len(candidates))
+        for candidate in candidates:
+            dropped = self.queue.put(candidate)
+            events.candidates.append(candidate)
+            if dropped:
+                events.queue_dropped += dropped
+                self.stats.add("dropped", f"queue_full_{self.config.queue.drop_policy}", len(dropped))
+
+    def _drop_scan(self, events: ScanEvents, stamp: float, reason: str) -> ScanEvents:
+        events.dropped.append((stamp, reason))
+        self.stats.add("dropped", reason)
+        return events
+
+    def _record_evictions(self, evictions, events: ScanEvents | None = None) -> None:
+        self.stats.add_all("evictions", (e.what for e in evictions))
+        if events is not None:
+            events.evictions += evictions
+
+    # ---- worker thread -----------------------------------------------------------------------------------
+
+    def verify_pending(self, max_items: int | None = None, timeout: float | None = 0.0) -> list[LoopEvent]:
+        """Verify queued candidates (waiting up to `timeout` s for the first); return their events."""
+        events = []
+        while max_items is None or len(events) < max_items:
+            candidate = self.queue.get(timeout if not events else 0.0)
+            if candidate is None:
+                break
+            outcome = self._verify(candidate)
+            if isinstance(outcome, LoopEvent):
+                events.append(outcome)
+        return events
+
+    def verify_pair(self, source_id: int, target_id: int, init_T_target_source: np.ndarray | None = None
+                    ) -> PairOutcome:
+        """Verify two stored keyframes now (service request): skips the search, not the checks."""
+        if source_id == target_id:
+            return PairOutcome(False, f"source and target are the same keyframe {source_id}")
+        outcome = self._verify(Candidate(source_id, target_id, float("nan"), True, init_T_target_source))
+        if isinstance(outcome, str):
+            return PairOutcome(False, outcome)
+        return PairOutcome(True, outcome.reason, outcome)
+
+    def _verify(self, candidate: Candidate) -> LoopEvent | str:
+        """A LoopEvent, or the reason (str) why the pair could not be verified."""
+        with self._lock:
+            # 1. A loop accepted since this candidate was queued already closed this place.
+            if not candidate.external and self.search.suppressed(candidate.source_id, self._last_loop_source):
+                self.stats.add("dropped", "suppressed_after_loop")
+                return "suppressed after a recent loop"
+            source, target = (self.keyframes.lookup(i) for i in (candidate.source_id, candidate.target_id))
+            if not (source.ok and target.ok):
+                if not candidate.external:
+                    self.stats.add("dropped", "evicted_before_verification")
+                return source.reason or target.reason
+            # Snapshots: a concurrent eviction must not pull the cloud from under the verifier.
+            source, target = dataclasses.replace(source.keyframe), dataclasses.replace(target.keyframe)
+            poses, travelled = self.positions(full=True), self.keyframes.travelled
+            init = candidate.init_T_target_source
+            init = invert(poses[target.id]) @ poses[source.id] if init is None else np.asarray(init, dtype=float)
+            T_odometry = invert(self.keyframes.poses[target.id]) @ self.keyframes.poses[source.id]
+            path_length = abs(travelled[source.id] - travelled[target.id])
+        try:
+            # 2. Encode each keyframe once; the cache makes every later pair with it cheap.
+            for keyframe in (source, target):
+                self._ensure_encoded(keyframe)
+            # 3. Register, outside the lock: the scan thread keeps running meanwhile.
+            with self.stats.time("verify"):
+                result = self.verifier(source, target, init)
+            decision = decide(result, T_odometry, path_length, self.config.acceptance)
+        except Exception as error:  # one failing pair (e.g. too few points) must not stop the mapping
+            result, decision = None, LoopDecision(False, f"rejected: verification failed: {error!r}", {},
+                                                  ("verification_error",))
+        # 4. Accepted: a loop edge in the pose graph; the next keyframes search nothing for a while.
+        event = loop_event(candidate, source, target, result, decision, self.config.keyframe.voxel_size,
+                           self.T_map_odom())
+        self.stats.add("counts", "verified")
+        self.stats.add("counts", "accepted" if decision.accepted else "rejected")
+        self.stats.add_all("rejected", decision.failed)
+        if decision.accepted:
+            self.add_loop(event)
+        return event
+
+    def _ensure_encoded(self, keyframe: Keyframe) -> None:
+        if self.encoder is None or keyframe.encoding is not None:
+            return
+        with self.stats.time("encode"):
+            keyframe.encoding = self.encoder(keyframe)
+        with self._lock:
+            if self.keyframes.lookup(keyframe.id).ok:  # it may have been evicted while encoding
+                self._record_evictions(self.keyframes.set_encoding(keyframe.id, keyframe.encoding))
+
+    def add_loop(self, event: LoopEvent, *, optimize: bool = True) -> None:
+        """Record an accepted loop: history, pose-graph edge (optimised when due), search suppression."""
+        with self._lock:
+            self.loops.append(event)
+            if not event.external:
+                self._last_loop_source = max(event.source_id, self._last_loop_source or 0)
+        if self.pose_graph is not None:
+            with self.stats.time("pose_graph"):
+                event.graph_optimized = self.pose_graph.add_loop(event.source_id, event.target_id,
+                                                                 event.T_target_source, optimize=optimize)
+            event.T_map_odom = self.pose_graph.T_map_odom()
+            if event.graph_optimized:
+                with self._lock:
+                    self.search.positions_changed()
+
+    # ---- state -------------------------------------------------------------------------------------------
+
+    def positions(self, full: bool = False) -> np.ndarray:
+        """Best pose estimate of every keyframe: loop-corrected T_map_base with a pose graph, else odometry.
+        (N, 3) positions, or (N, 4, 4) poses when `full`."""
+        with self._lock:
+            poses = self.pose_graph.poses() if self.pose_graph is not None else self.keyframes.poses
+            return poses if full else poses[:, :3, 3]
+
+    def path(self) -> tuple[np.ndarray, np.ndarray]:
+        """(stamps (N,), T_map_base (N, 4, 4)) of every keyframe, taken together (for ~/path)."""
+        with self._lock:
+            return self.keyframes.stamps.copy(), np.array(self.positions(full=True))
+
+    def T_map_odom(self) -> np.ndarray:
+        """map -> odom correction for /tf (identity without a pose graph or before the first loop)."""
+        return self.pose_graph.T_map_odom() if self.pose_graph is not None else np.eye(4)
+
+    def optimize(self) -> None:
+        """Optimise the pose graph now (e.g. at the end of a replay when optimize_every > 1)."""
+        if self.pose_graph is not None and self.pose_graph.loop_count:
+            self.pose_graph.optimize()
+            with self._lock:
+                self.search.positions_changed()
+
+    def reconfigure(self, config: MappingConfig) -> None:
+        """Apply new keyframe/loop/acceptance/queue values at runtime; pose_graph and odometry need a restart."""
+        validate(config)
+        for fixed in ("pose_graph", "odometry"):
+            if getattr(config, fixed) != getattr(self.config, fixed):
+                raise ConfigError(f"{fixed}.* parameters cannot change at runtime; restart with the new values")
+        with self._lock:
+            self.config = config
+            self.keyframes.config, self.search.config = config.keyframe, config.loop
+            self.queue.config = config.queue
+
+    def save(self, directory: str | Path) -> Path:
+        """Write keyframes (clouds as .npy), poses and accepted loop edges (JSON) to `directory`."""
+        from predator_ros.mapping import storage
+
+        with self._lock:
+            state = storage.snapshot(self)
+        return storage.write(state, Path(directory))
+
+    @classmethod
+    def load(cls, directory: str | Path, verifier: Verifier, encoder: Encoder | None = None,
+             config: MappingConfig | None = None) -> "LoopClosurePipeline":
+        """A pipeline holding what `save` wrote, with the saved config unless one is given."""
+        from predator_ros.mapping.storage import load_pipeline
+
+        return load_pipeline(cls, Path(directory), verifier, encoder, config)

@@ -1,0 +1,97 @@
+"""Classical baselines in the PREDATOR API, for an honest comparison.
+
+All share preprocessing (voxel grid, normals), RANSAC, refinement and scoring with PREDATOR
+(see pipeline.py), so they differ only in how the pose hypothesis is found.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import open3d as o3d
+
+from predator_ros.registration.config import RegistrationConfig
+from predator_ros.registration.matching import match_features
+from predator_ros.registration.pipeline import finish, solve_correspondences
+from predator_ros.registration.preprocess import as_open3d, ensure_normals, voxelise
+from predator_ros.registration.result import RegistrationResult, empty_timings
+from predator_ros.registration.timing import timed
+from predator_ros.registration.validation import validate_init
+
+
+def _prepare(source, target, init, config: RegistrationConfig, timings: dict):
+    """(init, source cloud, target cloud): the validated guess and both clouds voxelised."""
+    init = validate_init(init)
+    with timed(timings, "preprocess"):
+        clouds = as_open3d(voxelise(source, "source", config)), as_open3d(voxelise(target, "target", config))
+    return init, *clouds
+
+
+class FpfhRansac:
+    """FPFH features + mutual nearest-neighbour matching + RANSAC (+ config.refinement).
+
+    Tuning for V = 0.3 m LiDAR voxels (RegistrationConfig defaults), chosen to be fair:
+      normal_radius = 2.5 V (0.75 m): about 20 neighbours on ground and walls at 0.3 m spacing;
+        smaller radii give noisy normals on sparse far rings, larger ones blur edges and kerbs.
+      fpfh_radius = 5 V (1.5 m), max 100 neighbours: enough context to describe poles, corners and
+        car flanks; 10 V made features of ground points near-identical and slowed it 3x.
+      Matching uses every voxel point (there is no score to focus sampling), mutual filter on by
+        default (the usual FPFH recipe; without it most correspondences are outliers).
+      RANSAC gets the same threshold, checkers and iteration/confidence budget as PREDATOR.
+    `init` is not used (a global method); it is validated and kept in the result.
+    """
+
+    def __init__(self, config: RegistrationConfig | None = None):
+        self.config = config if config is not None else RegistrationConfig(mutual=True)
+
+    def features(self, cloud: o3d.geometry.PointCloud) -> np.ndarray:
+        """(N, 33) FPFH descriptors of a voxelised cloud (normals estimated if missing)."""
+        ensure_normals(cloud, self.config)
+        search = o3d.geometry.KDTreeSearchParamHybrid(radius=self.config.fpfh_radius,
+                                                      max_nn=self.config.fpfh_max_nn)
+        return np.asarray(o3d.pipelines.registration.compute_fpfh_feature(cloud, search).data).T
+
+    def register(self, source, target, init=None) -> RegistrationResult:
+        timings = empty_timings()
+        with timed(timings, "total"):
+            init, source_cloud, target_cloud = _prepare(source, target, init, self.config, timings)
+            with timed(timings, "encode"):
+                source_features, target_features = self.features(source_cloud), self.features(target_cloud)
+            with timed(timings, "correspond"):
+                correspondences = match_features(source_features, target_features, self.config.mutual)
+            return solve_correspondences(source_cloud, target_cloud, correspondences, self.config,
+                                         timings, "fpfh_ransac", init=init)
+
+
+class _LocalMethod:
+    """Refinement alone from the initial guess (identity when None): fails without a good guess."""
+
+    refinement = ""
+    method = ""
+
+    def __init__(self, config: RegistrationConfig | None = None):
+        base = config if config is not None else RegistrationConfig()
+        self.config = dataclasses.replace(base, refinement=self.refinement)
+
+    def register(self, source, target, init=None) -> RegistrationResult:
+        timings = empty_timings()
+        with timed(timings, "total"):
+            init, source_cloud, target_cloud = _prepare(source, target, init, self.config, timings)
+            start = np.eye(4) if init is None else init
+            return finish(source_cloud, target_cloud, start, self.refinement, self.config, timings,
+                          self.method, init=init)
+
+
+class IcpPointToPlane(_LocalMethod):
+    """Point-to-plane ICP (Open3D) from init, correspondence distance config.refine_distance."""
+
+    refinement = "point_to_plane"
+    method = "icp_point_to_plane"
+
+
+class Gicp(_LocalMethod):
+    """Generalized ICP (Open3D) from init, covariances from config.normal_radius neighbourhoods."""
+
+    refinement = "gicp"
+    method = "gicp"

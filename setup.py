@@ -1,0 +1,28 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "predator_ros"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(include=[package_name, package_name + ".*"]),
+    data_files=[
+        # The ament index marker lets ament_index_python / `ros2 run` find the installed share directory.
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="predator_ros maintainers",
+    maintainer_email="predator_ros@example.com",
+    description="LiDAR loop closure with PREDATOR overlap-aware point-cloud registration",
+    license="MIT",
+    entry_points={
+        "console_scripts": [
+            "registrar = predator_ros.ros.registrar_node:main",
+        ],
+    },
+)

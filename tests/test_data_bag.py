@@ -1,0 +1,145 @@
+"""KITTI sequence -> rosbag2 (mcap and sqlite3) round trip through real rosbags files."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+from rosbags.interfaces import QosDurability
+
+from launchless_script import SCRIPTS, load_script
+from predator_ros.data.kitti import KittiSequence, write_sequence
+from predator_ros.geometry.transforms import from_xyz_rpy, invert
+from predator_ros.ros.bag_messages import (
+    kilted_typestore, matrix_from_odometry, matrix_from_transform_stamped, stamp_ns, xyzi_from_pointcloud2)
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPT = SCRIPTS / "kitti_to_bag.py"
+START_NS = 1_700_000_000_123_456_789
+# KITTI's real velodyne -> camera-0 calibration has this rotation (up to round-off).
+TR = from_xyz_rpy(-0.0119, -0.0540, -0.2921, -np.pi / 2, 0.0, -np.pi / 2)
+
+kitti_to_bag = load_script("kitti_to_bag")
+
+
+@pytest.fixture(scope="module")
+def sequence(tmp_path_factory):
+    rng = np.random.default_rng(7)
+    n = 6
+    scans = [np.column_stack([rng.uniform(-50, 50, (m, 3)), rng.uniform(0, 1, m)]).astype(np.float32)
+             for m in rng.integers(800, 1500, n)]
+    poses = np.stack([from_xyz_rpy(3.1 * i, 0.7 * i, 0.05 * i, 0.01 * i, -0.02 * i, 0.4 * i) for i in range(n)])
+    times = np.cumsum(rng.uniform(0.09, 0.11, n)) - 0.1
+    root = tmp_path_factory.mktemp("kitti")
+    write_sequence(root, "04", scans, poses, times, TR)
+    return KittiSequence(root, "04")
+
+
+def _read(bag):
+    messages = {}
+    with AnyReader([bag], default_typestore=kilted_typestore()) as reader:
+        qos = {c.topic: c.ext.offered_qos_profiles for c in reader.connections}
+        for connection, timestamp, raw in reader.messages():
+            msg = reader.deserialize(raw, connection.msgtype)
+            messages.setdefault(connection.topic, []).append((timestamp, msg))
+    return messages, qos
+
+
+def _convert(sequence, out, *args):
+    start = f"{START_NS / 1e9:.9f}"
+    return kitti_to_bag.main([str(sequence.root), sequence.sequence, str(out), "--start-time", start,
+                              "--no-progress", *args])
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_bag_reads_back_identical_points_and_poses(sequence, tmp_path, storage):
+    assert _convert(sequence, tmp_path / "bag", "--storage", storage) == 0
+    assert next((tmp_path / "bag").glob("*.mcap" if storage == "mcap" else "*.db3"))
+    messages, qos = _read(tmp_path / "bag")
+    clouds, odometry, tf = messages["/velodyne_points"], messages["/kitti/ground_truth"], messages["/tf"]
+    assert len(clouds) == len(odometry) == len(tf) == len(sequence)
+    # --start-time is given to the microsecond by the CLI: compare stamps at that resolution.
+    start_us = round(START_NS / 1000) * 1000
+    for i, ((t_cloud, cloud), (t_odom, odom), (_, tf_msg)) in enumerate(zip(clouds, odometry, tf)):
+        expected_ns = start_us + round(sequence.times[i] * 1e9)
+        assert t_cloud == t_odom == stamp_ns(cloud.header) == stamp_ns(odom.header) == expected_ns
+        assert cloud.header.frame_id == "velodyne"
+        assert [f.name for f in cloud.fields] == ["x", "y", "z", "intensity"]
+        np.testing.assert_array_equal(xyzi_from_pointcloud2(cloud), sequence.scan(i))
+        assert (odom.header.frame_id, odom.child_frame_id) == ("world", "velodyne")
+        np.testing.assert_allclose(matrix_from_odometry(odom), sequence.poses[i], atol=1e-12)
+        (world_base,) = tf_msg.transforms
+        assert (world_base.header.frame_id, world_base.child_frame_id) == ("world", "base_link")
+        np.testing.assert_allclose(matrix_from_transform_stamped(world_base), sequence.poses[i], atol=1e-12)
+    ((_, static),) = messages["/tf_static"]
+    frames = {(t.header.frame_id, t.child_frame_id): matrix_from_transform_stamped(t) for t in static.transforms}
+    np.testing.assert_allclose(frames[("base_link", "velodyne")], np.eye(4), atol=1e-15)
+    np.testing.assert_allclose(frames[("velodyne", "camera_0")], invert(sequence.Tr), atol=1e-9)
+    assert qos["/tf_static"][0].durability == QosDurability.TRANSIENT_LOCAL
+    assert not (tmp_path / "bag.partial").exists()
+
+
+def test_range_subsampling_and_voxel_options(sequence, tmp_path):
+    assert _convert(sequence, tmp_path / "sub", "--first", "1", "--last", "4", "--every", "2",
+                    "--voxel", "10", "--topic", "/points") == 0
+    messages, _ = _read(tmp_path / "sub")
+    clouds = messages["/points"]
+    assert len(clouds) == 2 and len(messages["/kitti/ground_truth"]) == 2
+    for (stamp, cloud), i in zip(clouds, (1, 3)):
+        assert stamp == round(START_NS / 1000) * 1000 + round(sequence.times[i] * 1e9)
+        points, original = xyzi_from_pointcloud2(cloud), sequence.scan(i)
+        assert 0 < len(points) < len(original)
+        keys = np.floor(points[:, :3] / 10).astype(int)
+        assert len(np.unique(keys, axis=0)) == len(points)  # one point per 10 m voxel
+        original_rows = {row.tobytes() for row in original}
+        assert all(row.tobytes() in original_rows for row in points)  # kept points are real returns
+
+
+def test_cli_errors_keep_existing_data(sequence, tmp_path, capsys):
+    out = tmp_path / "bag"
+    assert _convert(sequence, out) == 0
+    before = sorted(p.name for p in out.iterdir())
+    assert _convert(sequence, out) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert _convert(sequence, out, "--overwrite", "--last", "99") == 2
+    assert "not valid for a sequence of 6 scans" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == before
+    assert len(_read(out)[0]["/velodyne_points"]) == 6
+
+
+def test_truncated_scan_fails_cleanly_and_keeps_the_old_bag(sequence, tmp_path, capsys):
+    root = tmp_path / "copy"
+    scans = [sequence.scan(i) for i in range(len(sequence))]
+    write_sequence(root, "04", scans, sequence.poses, sequence.times, sequence.Tr)
+    copy = KittiSequence(root, "04")
+    out = tmp_path / "bag"
+    assert _convert(copy, out) == 0
+    bin_path = copy.scan_paths[3]
+    bin_path.write_bytes(bin_path.read_bytes()[:-6])
+    assert _convert(copy, out, "--overwrite") == 2
+    err = capsys.readouterr().err
+    assert "truncated" in err and "bag.partial" in err
+    assert len(_read(out)[0]["/velodyne_points"]) == 6  # the earlier bag is untouched
+    assert len(_read(tmp_path / "bag.partial" / "bag")[0]["/velodyne_points"]) == 3
+
+
+def test_sequence_without_poses_gets_clouds_only(sequence, tmp_path):
+    root = tmp_path / "noposes"
+    write_sequence(root, "11", [sequence.scan(0), sequence.scan(1)], sequence.poses[:2], sequence.times[:2],
+                   sequence.Tr)
+    (root / "poses" / "11.txt").unlink()
+    assert kitti_to_bag.main([str(root), "11", str(tmp_path / "bag"), "--no-progress"]) == 0
+    messages, _ = _read(tmp_path / "bag")
+    assert set(messages) == {"/velodyne_points", "/tf_static"}
+
+
+def test_script_runs_without_a_terminal(sequence, tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    result = subprocess.run([sys.executable, str(SCRIPT), str(sequence.root), "04", str(tmp_path / "bag")],
+                            capture_output=True, text=True, env=env, stdin=subprocess.DEVNULL, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert "wrote" in result.stdout and "/velodyne_points: 6" in result.stdout
+    assert "Traceback" not in result.stderr

@@ -1,0 +1,63 @@
+"""The installed package is where ROS tools look: ament index, share/ files, executables, config."""
+
+from __future__ import annotations
+
+import sysconfig
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import yaml
+from ament_index_python.packages import get_package_prefix, get_package_share_directory, get_packages_with_prefixes
+
+import predator_ros
+from predator_ros.ros.registrar_node import RegistrarNode
+
+REPO = Path(__file__).resolve().parents[1]
+ROS_DEFAULT_PARAMETERS = {"use_sim_time", "start_type_description_service"}
+
+
+def test_ament_index_finds_the_share_directory_with_package_xml_and_config():
+    share = Path(get_package_share_directory("predator_ros"))
+    assert (share / "package.xml").read_text() == (REPO / "package.xml").read_text()
+    installed = sorted(p.name for p in (share / "config").glob("*.yaml"))
+    assert installed == sorted(p.name for p in (REPO / "config").glob("*.yaml"))
+    assert "registrar.yaml" in installed
+    for name in installed:
+        assert (share / "config" / name).read_text() == (REPO / "config" / name).read_text(), \
+            f"installed config/{name} is stale: run make setup"
+
+
+def test_interface_packages_are_indexed_with_the_package():
+    packages = get_packages_with_prefixes()
+    for name in ("predator_ros", "predator_ros_interfaces", "tf2_msgs", "sensor_msgs"):
+        assert name in packages, f"{name} missing from the ament index"
+    assert get_package_prefix("predator_ros") == get_package_prefix("predator_ros_interfaces")
+
+
+def test_package_xml_declares_an_ament_python_package_of_this_version():
+    root = ET.parse(REPO / "package.xml").getroot()
+    assert root.get("format") == "3" and root.findtext("name") == "predator_ros"
+    assert root.findtext("version") == predator_ros.__version__
+    assert root.find("export/build_type").text == "ament_python"
+    depends = {element.text for element in root.iter() if element.tag.endswith("depend")}
+    assert {"rclpy", "sensor_msgs", "geometry_msgs", "nav_msgs", "std_msgs", "visualization_msgs", "tf2_msgs",
+            "sensor_msgs_py", "predator_ros_interfaces", "python3-numpy", "python3-scipy"} <= depends
+    interfaces = ET.parse(REPO / "predator_ros_interfaces" / "package.xml").getroot()
+    assert interfaces.findtext("version") == predator_ros.__version__
+    assert interfaces.find("export/build_type").text == "ament_cmake"
+
+
+def test_registrar_executable_is_installed():
+    executable = Path(sysconfig.get_path("scripts")) / "registrar"
+    assert executable.is_file()
+    assert "predator_ros.ros.registrar_node" in executable.read_text()
+
+
+def test_shipped_registrar_config_sets_exactly_the_node_parameters(make_node):
+    path = Path(get_package_share_directory("predator_ros")) / "config" / "registrar.yaml"
+    values = yaml.safe_load(path.read_text())["registrar"]["ros__parameters"]
+    node = make_node(RegistrarNode, cli_args=["--ros-args", "--params-file", str(path)])
+    declared = set(node.list_parameters([], 0).names) - ROS_DEFAULT_PARAMETERS
+    assert declared == set(values), "config/registrar.yaml and the node's parameters differ"
+    for name, value in values.items():
+        assert node.get_parameter(name).value == value

@@ -1,0 +1,75 @@
+"""Loop candidate search: radius, recent past excluded by travel AND time, count cap, suppression."""
+
+import numpy as np
+
+from predator_ros.mapping.candidates import CandidateSearch
+from predator_ros.mapping.config import LoopConfig
+
+
+def _out_and_back(count: int = 60, step: float = 2.0):
+    """Keyframes along x and back along a parallel lane 3 m over: positions, stamps, path lengths."""
+    half = count // 2
+    x = np.r_[np.arange(half) * step, (half - 1 - np.arange(count - half)) * step]
+    y = np.r_[np.zeros(half), np.full(count - half, 3.0)]
+    positions = np.stack([x, y, np.zeros(count)], axis=1)
+    return positions, np.arange(count, dtype=float), np.arange(count) * step
+
+
+def test_finds_closest_old_keyframes_only():
+    positions, stamps, travelled = _out_and_back()
+    search = CandidateSearch(LoopConfig(search_radius=10.0, min_travel=20.0, min_time_gap=5.0, max_candidates=3))
+    verifiable = np.ones(len(positions), dtype=bool)
+    query = 45  # on the way back, above keyframe 14
+    candidates = search.find(query, positions, stamps, travelled, verifiable)
+    assert [c.target_id for c in candidates] == [14, 13, 15]
+    assert all(c.source_id == query and not c.external for c in candidates)
+    assert candidates[0].distance == 3.0 and candidates[0].distance <= candidates[1].distance
+    # Neighbours along the way back (44, 46, ...) are within the radius but too recent.
+    assert all(travelled[query] - travelled[c.target_id] >= 20.0 for c in candidates)
+
+
+def test_recent_past_excluded_by_travel_and_by_time():
+    positions, stamps, travelled = _out_and_back()
+    verifiable = np.ones(len(positions), dtype=bool)
+    by_time = CandidateSearch(LoopConfig(search_radius=10.0, min_travel=0.0, min_time_gap=1000.0))
+    assert by_time.find(45, positions, stamps, travelled, verifiable) == []
+    by_travel = CandidateSearch(LoopConfig(search_radius=10.0, min_travel=1000.0, min_time_gap=0.0))
+    assert by_travel.find(45, positions, stamps, travelled, verifiable) == []
+    # A robot standing still: time passes, no travel; min_travel still keeps its own keyframes out.
+    still = CandidateSearch(LoopConfig(search_radius=10.0, min_travel=5.0, min_time_gap=0.0))
+    assert still.find(3, np.zeros((4, 3)), np.arange(4.0) * 100, np.zeros(4), np.ones(4, bool)) == []
+
+
+def test_keyframes_without_cloud_are_skipped():
+    positions, stamps, travelled = _out_and_back()
+    verifiable = np.ones(len(positions), dtype=bool)
+    verifiable[14] = False
+    search = CandidateSearch(LoopConfig(search_radius=10.0, min_travel=20.0, min_time_gap=5.0, max_candidates=3))
+    assert 14 not in [c.target_id for c in search.find(45, positions, stamps, travelled, verifiable)]
+
+
+def test_tree_and_tail_agree_with_brute_force_over_thousands():
+    rng = np.random.default_rng(0)
+    count = 3000
+    positions = np.cumsum(rng.normal(0, 1.0, (count, 3)) * [1, 1, 0.05], axis=0)
+    stamps, travelled = np.arange(count, dtype=float), np.r_[0, np.cumsum(np.linalg.norm(np.diff(positions, axis=0),
+                                                                                           axis=1))]
+    verifiable = rng.random(count) > 0.1
+    config = LoopConfig(search_radius=8.0, min_travel=30.0, min_time_gap=10.0, max_candidates=100)
+    search = CandidateSearch(config)
+    for query in range(1, count, 7):  # the tree is rebuilt along the way as the tail grows
+        if query == 1500:
+            positions = positions + 0.5  # e.g. after a pose-graph optimisation
+            search.positions_changed()
+        found = [c.target_id for c in search.find(query, positions, stamps, travelled, verifiable)]
+        distance = np.linalg.norm(positions[:query] - positions[query], axis=1)
+        ids = np.flatnonzero((distance <= 8.0) & (travelled[query] - travelled[:query] >= 30.0) &
+                             (stamps[query] - stamps[:query] >= 10.0) & verifiable[:query])
+        assert found == ids[np.argsort(distance[ids])][:100].tolist()  # closest first, capped
+
+
+def test_min_interval_suppression():
+    search = CandidateSearch(LoopConfig(min_interval=5))
+    assert not search.suppressed(10, None)
+    assert search.suppressed(10, 6) and search.suppressed(10, 10)
+    assert not search.suppressed(11, 6)

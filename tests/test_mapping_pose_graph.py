@@ -1,0 +1,79 @@
+"""Pose graph (real GTSAM): a loop edge removes drift; the robust kernel keeps a wrong edge from bending it."""
+
+import numpy as np
+
+from predator_ros.geometry.transforms import from_xyz_rpy, invert
+from predator_ros.mapping.config import PoseGraphConfig
+from predator_ros.mapping.pose_graph import PoseGraph
+
+
+def _square(side: float = 20.0, step: float = 2.0) -> list[np.ndarray]:
+    """Ground-truth keyframe poses around a square, ending where it started (41 poses)."""
+    corners = [(0.0, 0.0), (side, 0.0), (side, side), (0.0, side)]
+    poses = []
+    for edge, (x0, y0) in enumerate(corners):
+        yaw = edge * np.pi / 2
+        for i in range(int(side / step)):
+            poses.append(from_xyz_rpy(x0 + i * step * np.cos(yaw), y0 + i * step * np.sin(yaw), 0, 0, 0, yaw))
+    return poses + [poses[0].copy()]
+
+
+def _drifted(truth: list[np.ndarray]) -> list[np.ndarray]:
+    """Odometry with a heading bias of 0.2 deg and 1 % scale error per step (about 2 m off at the end)."""
+    bias = from_xyz_rpy(0.02, 0.0, 0.0, 0.0, 0.0, np.radians(0.2))
+    odometry = [truth[0]]
+    for a, b in zip(truth[:-1], truth[1:]):
+        odometry.append(odometry[-1] @ invert(a) @ b @ bias)
+    return odometry
+
+
+def _graph(odometry, loops, **config) -> np.ndarray:
+    graph = PoseGraph(PoseGraphConfig(**config))
+    for i, T in enumerate(odometry):
+        graph.add_keyframe(i, T)
+    for source, target, T in loops:
+        graph.add_loop(source, target, T)
+    return graph
+
+
+def _ate(poses, truth) -> float:
+    return float(np.sqrt(np.mean([np.sum((p[:3, 3] - t[:3, 3]) ** 2) for p, t in zip(poses, truth)])))
+
+
+TRUTH = _square()
+ODOMETRY = _drifted(TRUTH)
+LAST = len(TRUTH) - 1
+TRUE_LOOP = (LAST, 0, invert(TRUTH[0]) @ TRUTH[LAST])
+WRONG_LOOP = (20, 0, from_xyz_rpy(1.0, 0.0, 0.0, 0.0, 0.0, 0.0))  # claims the far corner is next to the start
+
+
+def test_loop_edge_removes_end_point_drift_and_sets_map_to_odom():
+    odometry_error = np.linalg.norm(ODOMETRY[LAST][:3, 3] - TRUTH[LAST][:3, 3])
+    assert odometry_error > 1.5
+    graph = _graph(ODOMETRY, [TRUE_LOOP])
+    poses = graph.poses()
+    assert np.linalg.norm(poses[LAST][:3, 3] - TRUTH[LAST][:3, 3]) < 0.1 * odometry_error
+    assert _ate(poses, TRUTH) < 0.5 * _ate(ODOMETRY, TRUTH)
+    # map -> odom maps the latest odometry pose onto its corrected pose.
+    assert np.allclose(graph.T_map_odom() @ ODOMETRY[LAST], poses[LAST], atol=1e-9)
+    assert np.allclose(poses[0], ODOMETRY[0], atol=1e-6)  # anchored
+
+
+def test_before_any_loop_map_equals_odom():
+    graph = _graph(ODOMETRY, [])
+    assert np.allclose(graph.T_map_odom(), np.eye(4))
+    assert np.allclose(graph.poses(), np.array(ODOMETRY))
+
+
+def test_robust_kernel_down_weights_a_wrong_loop_edge():
+    robust = _graph(ODOMETRY, [TRUE_LOOP, WRONG_LOOP], robust_kernel="cauchy").poses()
+    plain = _graph(ODOMETRY, [TRUE_LOOP, WRONG_LOOP], robust_kernel="none").poses()
+    assert _ate(robust, TRUTH) < 0.5  # about what the true loop alone gives
+    assert _ate(plain, TRUTH) > 5.0  # a Gaussian edge drags the far corner over
+
+
+def test_keyframes_added_after_optimisation_follow_the_correction():
+    graph = _graph(ODOMETRY, [TRUE_LOOP])
+    extra = ODOMETRY[LAST] @ from_xyz_rpy(2.0, 0, 0, 0, 0, 0)
+    graph.add_keyframe(LAST + 1, extra)
+    assert np.allclose(graph.poses()[LAST + 1], graph.T_map_odom() @ extra)
