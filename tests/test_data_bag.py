@@ -12,6 +12,7 @@ from rosbags.interfaces import QosDurability
 
 from launchless_script import SCRIPTS, load_script
 from predator_ros.data.kitti import KittiSequence, write_sequence
+from predator_ros.data.pair_io import load_pairs
 from predator_ros.geometry.transforms import from_xyz_rpy, invert
 from predator_ros.ros.bag_messages import (
     kilted_typestore, matrix_from_odometry, matrix_from_transform_stamped, stamp_ns, xyzi_from_pointcloud2)
@@ -143,3 +144,19 @@ def test_script_runs_without_a_terminal(sequence, tmp_path):
     assert result.returncode == 0, result.stderr
     assert "wrote" in result.stdout and "/velodyne_points: 6" in result.stdout
     assert "Traceback" not in result.stderr
+
+
+def test_sample_bag_matches_its_loop_list():
+    """bags/sample_drive: small, complete, and its _loops.csv indexes the bag's own messages."""
+    bag, loops = REPO / "bags" / "sample_drive", REPO / "bags" / "sample_drive_loops.csv"
+    assert kitti_to_bag.bag_size_bytes(bag) <= 25e6
+    messages, _ = _read(bag)
+    clouds, odometry = messages["/velodyne_points"], messages["/kitti/ground_truth"]
+    assert len(clouds) == len(odometry) == len(messages["/tf"]) >= 150
+    assert all(len(xyzi_from_pointcloud2(cloud)) > 1000 for _, cloud in clouds)
+    poses = np.stack([matrix_from_odometry(odom) for _, odom in odometry])
+    pairs = load_pairs(loops)
+    assert {p.bucket for p in pairs} & {"10-30", "30-60"}
+    for p in pairs:
+        assert p.kind == "loop" and p.source > p.target and p.overlap >= 0.1
+        np.testing.assert_allclose(p.T_target_source, invert(poses[p.target]) @ poses[p.source], atol=1e-6)

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 from registration_scene import scan_pair
 
+from predator_ros.data.synthetic import plan_drive
 from predator_ros.geometry.metrics import registration_success, relative_rotation_error_deg
-from predator_ros.geometry.transforms import from_xyz_rpy
+from predator_ros.geometry.transforms import from_xyz_rpy, invert
 from predator_ros.registration import (STAGES, FpfhRansac, Gicp, IcpPointToPlane, RegistrationConfig,
                                        register)
 from predator_ros.registration.preprocess import as_open3d, voxelise
@@ -67,6 +68,19 @@ def test_fpfh_ransac_recovers_a_large_yaw_from_identity(turned_pair):
     refined = register(source, target, method="fpfh_ransac")  # default: mutual + point-to-plane
     assert registration_success(refined.T_target_source, T_gt)
     assert pose_error(refined.T_target_source, T_gt)[0] < 0.05
+
+
+def test_fpfh_ransac_registers_a_generated_kitti_10m_pair():
+    """A ray-cast HDL-64 drive (occlusion, range noise), the paper's 10 m KITTI pair spacing."""
+    drive = plan_drive(seed=7, num_scans=12, style="grid")
+    source, target = drive.scan(0)[:, :3], drive.scan(10)[:, :3]
+    T_gt = invert(drive.poses_world[10]) @ drive.poses_world[0]
+    assert np.linalg.norm(T_gt[:3, 3]) > 8.0
+    result = FpfhRansac().register(source, target)
+    assert registration_success(result.T_target_source, T_gt)
+    rte, rre = pose_error(result.T_target_source, T_gt)
+    assert rte < 0.1 and rre < 0.3  # after point-to-plane refinement (measured: 4 mm, 0.02 deg)
+    assert result.inlier_ratio > 0.03 and result.fitness > 0.3
 
 
 @pytest.mark.parametrize("method", ["point_to_plane", "gicp"])

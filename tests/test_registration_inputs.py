@@ -1,5 +1,7 @@
 """Bad input gets a RegistrationInputError with a clear message, for every method; configs validate."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from registration_scene import scan_pair
@@ -130,6 +132,11 @@ def test_unknown_method_in_convenience_register(good):
 def test_config_rejects_out_of_range_values(field, value):
     with pytest.raises(ValueError, match=field):
         RegistrationConfig(**{field: value})
+
+
+def test_shipped_yaml_holds_the_defaults():
+    path = Path(__file__).resolve().parents[1] / "config" / "registration.yaml"
+    assert RegistrationConfig.from_yaml(path, section="registration") == RegistrationConfig()
 
 
 def test_config_yaml_round_trip_and_unknown_keys(tmp_path):

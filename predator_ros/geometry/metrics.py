@@ -134,7 +134,8 @@ def filtered_overlap_ratio(source_xyz: np.ndarray, target_xyz: np.ndarray, T_tar
                             T_target_source, tolerance)
 
 
-def relative_overlap_ecdf(values: Sequence[float], at: Sequence[float] | None = None):
+def relative_overlap_ecdf(values: Sequence[float],
+                          at: Sequence[float] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """ECDF(x) = |{o_i < x}| / |O| evaluated at `at` (default: the sorted distinct values).
 
     Returns (x, ecdf). 1 - ecdf is the fraction of pairs with overlap >= x, the curve of the

@@ -7,9 +7,10 @@ pooling neighbours of a strided convolution into the level, the nearest-upsampli
 the finer level and, at the coarsest level, a k-NN graph of the superpoints.
 
 All grids are aligned to one anchor that is a multiple of the coarsest cell, so the grids of all
-levels are nested and translating a cloud by a multiple of the coarsest cell leaves every index
-unchanged. Coordinates are kept local to the anchor (float64) so that float32 features never see
-large map coordinates.
+levels are nested. Input coordinates are snapped to whole micrometres (far below any LiDAR noise)
+and the anchor is computed in those integer units, so translating a cloud by a multiple of the
+coarsest cell gives bit-identical local coordinates and therefore identical indices and features.
+Coordinates are kept local to the anchor so that float32 features never see large map coordinates.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from predator_ros.geometry.voxel import voxel_downsample
+
+UNITS_PER_METRE = 1e6  # input coordinates are snapped to micrometres
 
 
 @dataclass
@@ -48,8 +51,9 @@ class Pyramid:
 def clean_cloud(xyz, max_range: float | None = None) -> np.ndarray:
     """(N, 3) float64 copy without non-finite rows and, if max_range is set, points beyond it.
 
-    The range is measured from the input frame's origin (the sensor, for a scan). The rows are
-    put in lexicographic order so that nothing downstream depends on the input order.
+    The range is measured from the input frame's origin (the sensor, for a scan). Coordinates are
+    snapped to micrometres and the rows put in lexicographic order, so that nothing downstream
+    depends on the input order or on round-off of a translation.
     """
     xyz = np.asarray(xyz, dtype=np.float64)
     if xyz.ndim != 2 or xyz.shape[1] != 3:
@@ -57,7 +61,7 @@ def clean_cloud(xyz, max_range: float | None = None) -> np.ndarray:
     keep = np.isfinite(xyz).all(axis=1)
     if max_range is not None:
         keep &= np.einsum("ij,ij->i", xyz, xyz) <= max_range ** 2
-    xyz = xyz[keep]
+    xyz = np.round(xyz[keep] * UNITS_PER_METRE) / UNITS_PER_METRE
     return xyz[np.lexsort((xyz[:, 2], xyz[:, 1], xyz[:, 0]))]
 
 
@@ -96,9 +100,11 @@ def subsample_levels(xyz: np.ndarray, voxel_size: float, num_levels: int):
     barycentres at 2^l V."""
     if len(xyz) == 0:
         raise ValueError("point cloud is empty (after removing non-finite and out-of-range points)")
-    coarsest_cell = voxel_size * 2.0 ** (num_levels - 1)
-    anchor = np.floor(xyz.min(axis=0) / coarsest_cell) * coarsest_cell
-    local = xyz - anchor
+    units = np.round(xyz * UNITS_PER_METRE).astype(np.int64)
+    cell = int(round(voxel_size * 2.0 ** (num_levels - 1) * UNITS_PER_METRE))
+    anchor_units = units.min(axis=0) // cell * cell
+    anchor = anchor_units / UNITS_PER_METRE
+    local = (units - anchor_units) / UNITS_PER_METRE
     points, parents = [voxel_downsample(local, voxel_size)], []
     for level in range(1, num_levels):
         barycentres, parent = grid_subsample(points[-1], voxel_size * 2.0 ** level)

@@ -14,8 +14,6 @@ from torch.nn import functional as F
 
 from predator_ros.model.kpconv import KPConv, Neighborhood
 
-warnings.filterwarnings("ignore", message="index_reduce\\(\\) is in beta")
-
 
 class InstanceNorm(nn.Module):
     """Normalise each channel over the points of one cloud (or over any leading dimensions)."""
@@ -64,7 +62,9 @@ class SimpleBlock(nn.Module):
 
 def cell_max_pool(x: torch.Tensor, parents: torch.Tensor, num_cells: int) -> torch.Tensor:
     """Channel-wise max over the finer points of each coarser grid cell (every cell has some)."""
-    return x.new_zeros(num_cells, x.shape[1]).index_reduce_(0, parents, x, "amax", include_self=False)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="index_reduce\\(\\) is in beta")
+        return x.new_zeros(num_cells, x.shape[1]).index_reduce_(0, parents, x, "amax", include_self=False)
 
 
 class ResnetBlock(nn.Module):

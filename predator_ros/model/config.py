@@ -57,7 +57,7 @@ class ModelConfig:
     first_dim: int = 32  # output of the first (simple) convolution
     level_dims: list[int] = field(default_factory=lambda: [64, 128, 256, 512])
     blocks_per_level: list[int] = field(default_factory=lambda: [1, 1, 1, 1])  # ResNet blocks
-    neighbor_limits: list[int] = field(default_factory=lambda: [32, 32, 32, 32])
+    neighbor_limits: list[int] = field(default_factory=lambda: [44, 50, 53, 55])
     neighbor_quantile: float = 0.6  # quantile used by calibrate_neighbor_limits
     leaky_slope: float = 0.1
     gnn_dim: int = 128  # b: overlap-attention width
@@ -91,7 +91,7 @@ class ModelConfig:
     def kitti_paper(cls) -> "ModelConfig":
         """The paper's odometryKITTI network: 3 strided convs, radius 4.25 V, first conv 128, final 32."""
         return cls(first_dim=128, level_dims=[256, 512, 1024, 2048], blocks_per_level=[1, 2, 2, 2],
-                   neighbor_limits=[64, 64, 64, 64], neighbor_quantile=0.85, gnn_dim=256,
+                   neighbor_limits=[62, 64, 66, 66], neighbor_quantile=0.85, gnn_dim=256,
                    decoder_dims=[1024, 512])
 
     def to_dict(self) -> dict:

@@ -8,6 +8,7 @@ the decoder's skip connections.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -17,22 +18,19 @@ from predator_ros.model.config import ModelConfig
 from predator_ros.model.kpconv import Neighborhood
 
 
-def build_neighborhoods(pyramid: Pyramid, cfg: ModelConfig, kernel: torch.Tensor):
+def build_neighborhoods(pyramid: Pyramid, cfg: ModelConfig, kernel: np.ndarray, device):
     """(convolution neighbourhoods per level, strided neighbourhoods into levels 1..L-1,
     parent cells of levels 0..L-2 as tensors).
 
     The kernel (unit shell) is scaled per level; a strided convolution into level l uses the
     radius and kernel of level l-1, whose points it reads.
     """
-    device = kernel.device
-    points = [torch.as_tensor(p, dtype=torch.float32, device=device) for p in pyramid.points]
-
     def hood(queries, level, support, neighbors):
-        scale = 2.0 ** level
         shell = cfg.kernel_shell * level_radius(cfg.voxel_size, cfg.conv_radius, level)
-        neighbors = torch.as_tensor(neighbors, device=device)
-        return Neighborhood(queries, support, neighbors, kernel * shell, cfg.kernel_extent * cfg.voxel_size * scale)
+        sigma = cfg.kernel_extent * cfg.voxel_size * 2.0 ** level
+        return Neighborhood(queries, support, neighbors, kernel * shell, sigma, device)
 
+    points = pyramid.points
     convs = [hood(points[l], l, points[l], pyramid.neighbors[l]) for l in range(pyramid.num_levels)]
     strided = [hood(points[l + 1], l, points[l], pyramid.pools[l]) for l in range(pyramid.num_levels - 1)]
     parents = [torch.as_tensor(p, device=device) for p in pyramid.parents]

@@ -19,11 +19,11 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse
 import torch
 from torch import nn
 
 KERNEL_POINTS_FILE = Path(__file__).with_name("kernel_points_k15.npy")
-warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
 
 
 def load_kernel_points(path: Path = KERNEL_POINTS_FILE) -> np.ndarray:
@@ -34,49 +34,61 @@ def load_kernel_points(path: Path = KERNEL_POINTS_FILE) -> np.ndarray:
     return points
 
 
-def flat_nonzero(mask: torch.Tensor) -> torch.Tensor:
-    """Flat indices of the true entries, ascending (numpy's is ~3x faster than torch's on CPU)."""
-    if mask.is_cuda:
-        return mask.reshape(-1).nonzero().squeeze(1)
-    return torch.from_numpy(np.flatnonzero(mask.numpy()))
-
-
-def csr(rows: torch.Tensor, columns: torch.Tensor, values: torch.Tensor, shape) -> torch.Tensor:
-    """CSR matrix from entries already sorted by row."""
-    crow = torch.zeros(shape[0] + 1, dtype=torch.int64, device=values.device)
-    crow[1:] = torch.cumsum(torch.bincount(rows, minlength=shape[0]), 0)
-    return torch.sparse_csr_tensor(crow.to(torch.int32), columns.to(torch.int32), values, size=shape)
+def csr(crow: np.ndarray, columns: np.ndarray, values: np.ndarray, shape, device) -> torch.Tensor:
+    """torch CSR tensor on `device` from numpy parts (int32 indices)."""
+    parts = [torch.from_numpy(np.ascontiguousarray(a)).to(device) for a in (crow.astype(np.int32),
+                                                                            columns.astype(np.int32), values)]
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
+        return torch.sparse_csr_tensor(*parts, size=shape, check_invariants=False)
 
 
 class Neighborhood:
-    """Kernel influences of one (query points, support points, padded neighbour list) triple."""
+    """Kernel influences of one (query points, support points, padded neighbour list) triple.
 
-    def __init__(self, queries: torch.Tensor, support: torch.Tensor, neighbors: torch.Tensor,
-                 kernel: torch.Tensor, sigma: float):
-        num_queries, width = neighbors.shape
-        num_support, num_kernel = len(support), len(kernel)
-        pair = flat_nonzero(neighbors < num_support).to(queries.device)  # real (query, slot) pairs
-        query, neighbor = pair // width, neighbors.reshape(-1)[pair]
+    Built with numpy on the CPU (faster than torch for these elementwise steps, and the pyramid
+    is numpy anyway); the matrices then live on `device`.
+    """
+
+    def __init__(self, queries: np.ndarray, support: np.ndarray, neighbors: np.ndarray,
+                 kernel: np.ndarray, sigma: float, device="cpu", dtype=np.float32):
+        num_queries, num_support, num_kernel = len(queries), len(support), len(kernel)
+        queries, support, sigma = queries.astype(dtype), support.astype(dtype), dtype(sigma)
+        # Real neighbours form a prefix of each row (shadow padding trails).
+        real = neighbors < num_support
+        neighbor = neighbors[real]
+        query = np.repeat(np.arange(num_queries), real.sum(axis=1))
         offsets = support[neighbor] - queries[query]  # [E, 3]
-        offset_sq = (offsets * offsets).sum(dim=1)
-        # ||o - x_k||^2 < sigma^2  <=>  2 o.x_k - |x_k|^2 > |o|^2 - sigma^2
-        lifted = torch.addmm(-(kernel * kernel).sum(dim=1), offsets, 2.0 * kernel.T)  # [E, K]
-        entry = flat_nonzero(lifted > (offset_sq - sigma ** 2)[:, None])
-        edge, k = entry // num_kernel, entry % num_kernel
-        distance = torch.sqrt(torch.clamp(offset_sq[edge] - lifted.reshape(-1)[entry], min=0.0))
-        self.values = 1.0 - distance / sigma
-        self.rows, self.columns = query[edge], neighbor[edge] * num_kernel + k
+        # sigma^2 - ||o - x_k||^2 = 2 o.x_k - |o|^2 + (sigma^2 - |x_k|^2): one [E, 4] @ [4, K] product.
+        lifted_offsets = np.concatenate([offsets, np.einsum("ij,ij->i", offsets, offsets)[:, None]], axis=1)
+        weights = np.concatenate([2.0 * kernel.T, -np.ones((1, num_kernel))]).astype(dtype)
+        bias = (sigma * sigma - (kernel * kernel).sum(axis=1)).astype(dtype)
+        # torch's addmm: numpy's matmul is ~20x slower for this tall, 4-wide product.
+        slack = torch.addmm(*(torch.from_numpy(a) for a in (bias, lifted_offsets, weights))).numpy()
+        entry = np.flatnonzero(slack > 0)
+        edge, k = np.divmod(entry, num_kernel)
+        values = 1.0 - np.sqrt(sigma * sigma - slack.reshape(-1)[entry]) / sigma
+        rows, columns = query[edge], neighbor[edge] * num_kernel + k
+        crow = np.zeros(num_queries + 1, dtype=np.int64)
+        np.cumsum(np.bincount(rows, minlength=num_queries), out=crow[1:])
         self.shape = (num_queries, num_support * num_kernel)
-        self.matrix = csr(self.rows, self.columns, self.values, self.shape)
+        self.device = device
+        self.matrix = csr(crow, columns, values, self.shape, device)
+        self.values = self.matrix.values()
+        self.rows = torch.from_numpy(rows).to(device)
+        self.columns = torch.from_numpy(columns).to(device)
+        self.kernel_index = torch.from_numpy(k).to(device)
         self.num_queries, self.num_support, self.num_kernel = num_queries, num_support, num_kernel
+        self._parts = (crow, columns, values)
         self._transposed = None
 
     def transposed(self) -> torch.Tensor:
         """S^T as CSR, built on first use: only backward passes need it."""
         if self._transposed is None:
-            order = torch.argsort(self.columns.to(torch.int32), stable=True)
-            self._transposed = csr(self.columns[order], self.rows[order], self.values[order],
-                                   self.shape[::-1])
+            crow, columns, values = self._parts
+            transposed = scipy.sparse.csr_matrix((values, columns, crow), shape=self.shape).tocsc()
+            self._transposed = csr(transposed.indptr, transposed.indices, transposed.data,
+                                   self.shape[::-1], self.device)
         return self._transposed
 
 
@@ -104,6 +116,13 @@ class KPConv(nn.Module):
         nn.init.uniform_(self.weight, -bound, bound)
 
     def forward(self, features: torch.Tensor, hood: "Neighborhood") -> torch.Tensor:
+        if self.in_dim == 1:
+            # One input channel (the first layer): sum the weighted inputs per (query, kernel
+            # point) first, then apply W, instead of expanding the input to K * Cout channels.
+            weighted = hood.values * features.view(-1)[hood.columns // self.num_kernel]
+            sums = weighted.new_zeros(hood.num_queries * self.num_kernel).index_add_(
+                0, hood.rows * self.num_kernel + hood.kernel_index, weighted)
+            return sums.view(hood.num_queries, self.num_kernel) @ self.weight[0]
         projected = features @ self.weight.view(self.in_dim, -1)  # [Ns, K * Cout]
         return _SparseProduct.apply(projected.view(-1, self.out_dim), hood)
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -104,7 +105,8 @@ class PredatorModel(nn.Module):
         """Per-cloud half: raw (N, 3) points -> pyramid, encoder features, first-GNN features."""
         pyramid = xyz if isinstance(xyz, Pyramid) else self.build_pyramid(xyz)
         device = self.device
-        levels = self.encoder(*build_neighborhoods(pyramid, self.cfg, self.kernel_points))
+        kernel = self.kernel_points.detach().cpu().numpy().astype(np.float64)
+        levels = self.encoder(*build_neighborhoods(pyramid, self.cfg, kernel, device))
         knn = torch.as_tensor(pyramid.superpoint_knn, device=device)
         return Encoded(
             points=[torch.as_tensor(p + pyramid.anchor, device=device) for p in pyramid.points],

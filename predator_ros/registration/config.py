@@ -20,7 +20,10 @@ class RegistrationConfig:
     Sampling and matching (PREDATOR Sec. 4, 'Interest point sampling'):
       sampling: 'prob_om' draws points with probability proportional to overlap x matchability
         (the paper's default), 'rand' uniformly, 'topk' the highest scores (clusters, see Fig. 6).
-      num_samples: points drawn from each cloud, in [3, inf); the paper sweeps 5000..250 (Tab. 1).
+      num_samples: points drawn from each cloud, in [3, inf); the paper sweeps 5000..250 (Tab. 1),
+        where prob_om peaks at 1000 on both 3DMatch and 3DLoMatch, hence the default. Matching
+        and RANSAC cost grows with it (cached tier, ~20k voxels, random weights: about 0.15 s
+        more at 5000 than at 1000); re-tune with trained weights on KITTI-like pairs.
       mutual: keep only mutual nearest neighbours in descriptor space; otherwise the union of
         both directions' nearest neighbours is used (more correspondences, more outliers).
       seed: seeds the sampler and Open3D's RANSAC so a call is reproducible; None = random.
@@ -36,7 +39,7 @@ class RegistrationConfig:
       refine_distance: correspondence distance, (0, inf) m; refine_max_iterations >= 1.
     Preprocessing (classical methods voxelise with voxel_size; PREDATOR uses its model's V):
       voxel_size: (0, inf) m. normal_radius: normals/covariances radius, 2.5 V; normal_max_nn >= 3.
-      fpfh_radius: FPFH support, 5 V; fpfh_max_nn >= 10.
+      fpfh_radius: FPFH support, 10 V (tuning in classical.FpfhRansac); fpfh_max_nn >= 10.
       min_points: fewest points a cloud may have after voxelisation, >= ransac_n.
     """
 
@@ -55,7 +58,7 @@ class RegistrationConfig:
     voxel_size: float = 0.3
     normal_radius: float = 0.75
     normal_max_nn: int = 30
-    fpfh_radius: float = 1.5
+    fpfh_radius: float = 3.0
     fpfh_max_nn: int = 100
     min_points: int = 100
 

@@ -73,21 +73,21 @@ class RegistrarNode(Node):
 
 def main(args=None) -> None:
     rclpy.init(args=args)  # also installs SIGINT/SIGTERM handlers that shut the context down
-    node = None
     try:
         node = RegistrarNode()
+    except ValueError as error:  # a bad parameter value: say which, without a traceback
+        rclpy.try_shutdown()
+        raise SystemExit(f"registrar: {error}") from None
+    try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as error:  # a bad parameter value: say which, without a traceback
-        raise SystemExit(f"registrar: {error}") from None
     finally:
-        if node is not None:
-            # A signal has already shut the context down: log the totals only once the node (and
-            # with it the /rosout publisher of its logger) is gone, to the console alone.
-            summary = node.summary()
-            node.destroy_node()
-            rclpy.logging.get_logger("registrar").info(summary)
+        # A signal has already shut the context down: log the totals only once the node (and with
+        # it the /rosout publisher of its logger) is gone, to the console alone.
+        summary = node.summary()
+        node.destroy_node()
+        rclpy.logging.get_logger("registrar").info(summary)
         rclpy.try_shutdown()
 
 

@@ -118,7 +118,7 @@ def block(builder: MeshBuilder, rng: np.random.Generator, T_world_local: np.ndar
         h, t = rng.uniform(0.4, 1.1), 0.25
         parts += [box((x0, y0, top), (x1, y0 + t, top + h)), box((x0, y1 - t, top), (x1, y1, top + h)),
                   box((x0, y0, top), (x0 + t, y1, top + h)), box((x1 - t, y0, top), (x1, y1, top + h))]
-    for _ in range(int(rng.integers(0, 4))):  # roof units, stair houses
+    for _ in range(int(rng.integers(0, 4)) if min(length, depth) >= 6 else 0):  # roof units, stair houses
         sx, sy, sz = rng.uniform(1.0, min(4.0, length / 3)), rng.uniform(1.0, min(4.0, depth / 3)), rng.uniform(0.8, 3.0)
         cx, cy = rng.uniform(x0 + sx, x1 - sx), rng.uniform(y0 + sy, y1 - sy)
         parts.append(box((cx - sx / 2, cy - sy / 2, top), (cx + sx / 2, cy + sy / 2, top + sz)))

@@ -23,16 +23,17 @@ class MeshBuilder:
 
     def __init__(self, rng: np.random.Generator):
         self.rng = rng
-        self._parts: list[tuple[np.ndarray, np.ndarray, int, np.ndarray]] = []
+        self._parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._vertex_count = 0
 
     def instance_reflectance(self, material: str) -> float:
         low, high = MATERIALS[MATERIAL_ID[material]].reflectance
         return float(self.rng.uniform(low, high))
 
-    def add(self, vertices: np.ndarray, triangles: np.ndarray, material: str, T_world_local: np.ndarray | None = None,
-            reflectance: float | np.ndarray | None = None) -> None:
-        """Add a shape; reflectance defaults to one draw from the material's range (one instance)."""
+    def add(self, vertices: np.ndarray, triangles: np.ndarray, material: str | np.ndarray,
+            T_world_local: np.ndarray | None = None, reflectance: float | np.ndarray | None = None) -> None:
+        """Add a shape of one material (a name), or of per-triangle material ids with per-triangle
+        reflectance (terrain); reflectance defaults to one draw from the material's range."""
         vertices = np.asarray(vertices, dtype=np.float64)
         if T_world_local is not None:
             vertices = transform_points(T_world_local, vertices)
@@ -40,7 +41,8 @@ class MeshBuilder:
             reflectance = self.instance_reflectance(material)
         # Small per-triangle jitter: real surfaces are not uniformly bright.
         per_triangle = np.broadcast_to(reflectance, (len(triangles),)) + self.rng.normal(0, 0.015, len(triangles))
-        self._parts.append((vertices, np.asarray(triangles) + self._vertex_count, MATERIAL_ID[material],
+        ids = np.full(len(triangles), MATERIAL_ID[material], np.uint8) if isinstance(material, str) else material
+        self._parts.append((vertices, np.asarray(triangles) + self._vertex_count, np.asarray(ids, np.uint8),
                             np.clip(per_triangle, 0.0, 1.0)))
         self._vertex_count += len(vertices)
 
@@ -51,7 +53,7 @@ class MeshBuilder:
     def build(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         vertices = np.concatenate([p[0] for p in self._parts]).astype(np.float32)
         triangles = np.concatenate([p[1] for p in self._parts]).astype(np.uint32)
-        material = np.concatenate([np.full(len(p[1]), p[2], np.uint8) for p in self._parts])
+        material = np.concatenate([p[2] for p in self._parts])
         reflectance = np.concatenate([p[3] for p in self._parts]).astype(np.float32)
         return vertices, triangles, material, reflectance
 

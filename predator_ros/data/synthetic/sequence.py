@@ -14,6 +14,7 @@ from predator_ros.data.kitti import write_sequence
 from predator_ros.data.synthetic.lidar import Lidar, LidarConfig, lidar_preset
 from predator_ros.data.synthetic.trajectory import (SCAN_PERIOD, count_revisit_events, find_revisits, plan_route,
                                                     route_path, sample_poses)
+from predator_ros.data.synthetic.styles import StyleConfig
 from predator_ros.data.synthetic.world import World, build_world
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, make_transform
 
@@ -43,7 +44,7 @@ class SyntheticDrive:
         return Lidar(self.lidar).scan(self.world, self.poses_world[i], np.random.default_rng([self.seed, 2, i]))
 
 
-def plan_drive(seed: int, num_scans: int, style: str = "grid", lidar: str | int | LidarConfig = "hdl64",
+def plan_drive(seed: int, num_scans: int, style: str | StyleConfig = "grid", lidar: str | int | LidarConfig = "hdl64",
                scan_spacing: float = 1.0, min_revisits: int = 0, world: World | None = None) -> SyntheticDrive:
     """World and trajectory for a seed. With `min_revisits` > 0, revisits are scheduled early and
     often, and routes are redrawn (up to 20 times) until at least that many revisit events occur."""
@@ -52,11 +53,11 @@ def plan_drive(seed: int, num_scans: int, style: str = "grid", lidar: str | int 
     config = lidar if isinstance(lidar, LidarConfig) else lidar_preset(lidar)
     world = world or build_world(seed, style)
     length = num_scans * scan_spacing
-    revisit_every = (100.0, max(150.0, length / (min_revisits + 1))) if min_revisits else (250.0, 600.0)
-    min_detour = 100.0 if min_revisits else 150.0
+    revisit_every = (60.0, max(100.0, length / (min_revisits + 1))) if min_revisits else (250.0, 600.0)
+    min_detour = 50.0 if min_revisits else 150.0
     for attempt in range(20 if min_revisits else 1):
         rng = np.random.default_rng([seed, 1, attempt])
-        route = plan_route(rng, world.network, 1.6 * length + 300.0, revisit_every, min_detour)
+        route = plan_route(rng, world.network, 1.6 * length + 300.0, revisit_every, min_detour, compact=min_revisits > 0)
         poses, arc = sample_poses(rng, world.terrain, route_path(world.network, route), num_scans, scan_spacing,
                                   config.sensor_height)
         revisits = find_revisits(poses[:, :3, 3], arc)
@@ -71,7 +72,7 @@ def plan_drive(seed: int, num_scans: int, style: str = "grid", lidar: str | int 
 
 
 def generate_sequence(root: str | os.PathLike, sequence: str = "00", seed: int = 0, num_scans: int = 200,
-                      style: str = "grid", lidar: str | int | LidarConfig = "hdl64", scan_spacing: float = 1.0,
+                      style: str | StyleConfig = "grid", lidar: str | int | LidarConfig = "hdl64", scan_spacing: float = 1.0,
                       min_revisits: int = 0, progress: bool = True) -> SyntheticDrive:
     """Write a synthetic KITTI odometry sequence under root; returns the drive (world, poses, revisits).
 
@@ -80,7 +81,7 @@ def generate_sequence(root: str | os.PathLike, sequence: str = "00", seed: int =
     drive = plan_drive(seed, num_scans, style, lidar, scan_spacing, min_revisits)
     directory = write_sequence(root, sequence, (drive.scan(i) for i in range(num_scans)), drive.poses, drive.times,
                                KITTI_TR, progress=progress)
-    meta = {"generator": "predator_ros.data.synthetic", "seed": int(seed), "style": style, "lidar": drive.lidar.name,
+    meta = {"generator": "predator_ros.data.synthetic", "seed": int(seed), "style": drive.world.style, "lidar": drive.lidar.name,
             "scans": int(num_scans), "scan_spacing_m": float(scan_spacing), "drive_length_m": float(drive.arc_length[-1]),
             "revisit_events": count_revisit_events(drive.revisits), "T_world_scan0": drive.poses_world[0].tolist()}
     (Path(directory) / "synthetic.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))

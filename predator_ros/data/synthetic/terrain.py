@@ -120,10 +120,8 @@ class Terrain:
         base = np.array([rng.uniform(*m.reflectance) for m in MATERIALS])
         patches = _waves(rng, xy[..., 0], xy[..., 1], 6, (6.0, 30.0), 0.03).ravel()
         vertex_reflectance = base[self.material.ravel()] + patches
-        material = self.material.ravel()[triangles[:, 0]]
-        for m in np.unique(material):
-            sel = material == m
-            builder.add(vertices, triangles[sel], MATERIALS[m].name, reflectance=vertex_reflectance[triangles[sel, 0]])
+        builder.add(vertices, triangles, self.material.ravel()[triangles[:, 0]],
+                    reflectance=vertex_reflectance[triangles[:, 0]])
 
 
 def make_terrain(rng: np.random.Generator, network: RoadNetwork, style: StyleConfig, margin: float) -> Terrain:

@@ -57,8 +57,41 @@ def _shortest_path(network: RoadNetwork, start: int, goal: int, banned: set[int]
     return None
 
 
+def _revisit(network: RoadNetwork, target: Traversal, node: int, came_from: int, rng: np.random.Generator,
+             u_turns: bool, driven: set[tuple[int, bool]]):
+    """(steps, final traversal) that drive `target`'s street again: in the opposite direction, or
+    (on a multi-lane road already driven both ways) the same direction in the other lane; None if
+    unreachable. Without `u_turns` the way there never turns back onto the street just driven."""
+    road = network.roads[target.road]
+    opposite = road.lanes < 4 or (target.road, not target.forward) not in driven
+    start, end = _ends(network, target)
+    banned = {target.road} if u_turns else {came_from, target.road}
+    steps = _shortest_path(network, node, end if opposite else start, banned)
+    if steps is None or (steps == [] and target.road == came_from and not u_turns):
+        return None
+    lanes = road.lanes // 2
+    lane = int(rng.integers(lanes)) if opposite else (target.lane + 1) % lanes
+    return steps, Traversal(target.road, target.forward != opposite, lane)
+
+
+def _explore(network: RoadNetwork, node: int, came_from: int, visits: np.ndarray, rng: np.random.Generator):
+    """Next steps when not revisiting: a street not driven yet if one starts here, else (mostly)
+    the shortest way to the start of a random undriven street, so drives cover the network."""
+    options = [(k, other) for k, other in network.neighbours(node) if k != came_from]
+    fresh = [o for o in options if visits[o[0]] == 0]
+    if fresh:
+        return [fresh[int(rng.integers(len(fresh)))]]
+    undriven = np.flatnonzero(visits == 0)
+    if len(undriven) and rng.random() < 0.7:
+        road = network.roads[int(undriven[rng.integers(len(undriven))])]
+        steps = _shortest_path(network, node, road.a if rng.random() < 0.5 else road.b, {came_from})
+        if steps:
+            return steps
+    return [options[int(rng.integers(len(options)))]]
+
+
 def plan_route(rng: np.random.Generator, network: RoadNetwork, length: float, revisit_every: tuple[float, float] = (250.0, 600.0),
-               min_detour: float = 150.0) -> list[Traversal]:
+               min_detour: float = 150.0, compact: bool = False) -> list[Traversal]:
     """Road traversals covering at least `length` metres. Explores (preferring streets not yet
     driven) and every `revisit_every` metres drives a street driven at least `min_detour` metres
     earlier again: opposite direction (70 %) or same direction in another lane where there is one."""
@@ -77,25 +110,24 @@ def plan_route(rng: np.random.Generator, network: RoadNetwork, length: float, re
         node = _ends(network, route[-1])[1]
         came_from = route[-1].road
         old = [k for k, at in enumerate(driven_at) if total - at >= min_detour]
+        driven = {(t.road, t.forward) for t in route}
+        # Prefer streets not yet driven the other way: those make the hard, opposite-view loops.
+        # Compact drives rather explore on than drive such a street a third time.
+        unseen = [k for k in old if (route[k].road, not route[k].forward) not in driven]
+        old = unseen if unseen or compact else old
         steps = None
         if total >= next_revisit and old:
-            target = route[old[int(rng.integers(len(old)))]]
-            wide = network.roads[target.road].lanes >= 4
-            opposite = not wide or rng.random() < 0.7
-            start, end = _ends(network, target)
-            goal = end if opposite else start
-            steps = _shortest_path(network, node, goal, {came_from, target.road})
-            if steps == [] and target.road == came_from:
-                steps = None  # would be a U-turn on the street just driven
-            if steps is not None:
-                next_lane = lane(target.road) if opposite else (target.lane + 1) % (network.roads[target.road].lanes // 2)
-                final = Traversal(target.road, not target.forward if opposite else target.forward, next_lane)
+            plans = []
+            for k in (old if compact else [old[int(rng.integers(len(old)))]]):
+                plan = _revisit(network, route[k], node, came_from, rng, compact, driven)
+                if plan is not None:
+                    plans.append(plan)
+            if plans:
+                # Compact drives take the revisit with the shortest detour, others a random one.
+                steps, final = min(plans, key=lambda p: sum(network.roads[k].length for k, _ in p[0]))
                 next_revisit = total + rng.uniform(*revisit_every)
         if steps is None:
-            options = [(k, other) for k, other in network.neighbours(node) if k != came_from]
-            weights = np.array([4.0 if visits[k] == 0 else 1.0 for k, _ in options])
-            steps = [options[int(rng.choice(len(options), p=weights / weights.sum()))]]
-            final = None
+            steps, final = _explore(network, node, came_from, visits, rng), None
         for k, other in steps:
             route.append(Traversal(k, network.roads[k].b == other, lane(k)))
             driven_at.append(total)
@@ -122,13 +154,16 @@ def route_path(network: RoadNetwork, route: list[Traversal], turn: float = 9.0) 
     for prev, nxt in zip(pieces[:-1], pieces[1:]):
         p0, p2 = prev[-1], nxt[0]
         d0, d2 = prev[-1] - prev[-2], nxt[1] - nxt[0]
-        # Control point: where the incoming and outgoing lane lines meet (midpoint if parallel).
+        # Control point: where the incoming and outgoing lane lines meet; straight on: the midpoint;
+        # a U-turn: ahead of the midpoint, which makes a hairpin.
         A = np.column_stack([d0, -d2])
-        if abs(np.linalg.det(A)) > 1e-6 * np.linalg.norm(d0) * np.linalg.norm(d2):
+        control = (p0 + p2) / 2
+        if np.dot(d0, d2) < -0.9 * np.linalg.norm(d0) * np.linalg.norm(d2):
+            control = control + d0 / np.linalg.norm(d0) * turn
+        elif abs(np.linalg.det(A)) > 1e-6 * np.linalg.norm(d0) * np.linalg.norm(d2):
             a, _ = np.linalg.solve(A, p2 - p0)
-            control = p0 + a * d0 if 0 < a * np.linalg.norm(d0) < 3 * turn else (p0 + p2) / 2
-        else:
-            control = (p0 + p2) / 2
+            if 0 < a * np.linalg.norm(d0) < 3 * turn:
+                control = p0 + a * d0
         u = np.linspace(0, 1, max(3, int(np.linalg.norm(p2 - p0) / 0.5)))[1:-1, None]
         path.append((1 - u) ** 2 * p0 + 2 * u * (1 - u) * control + u ** 2 * p2)
         path.append(nxt)

@@ -9,7 +9,7 @@ import numpy as np
 from predator_ros.data.synthetic.layout import populate
 from predator_ros.data.synthetic.mesh import MeshBuilder
 from predator_ros.data.synthetic.roads import RoadNetwork, make_road_network
-from predator_ros.data.synthetic.styles import STYLES
+from predator_ros.data.synthetic.styles import STYLES, StyleConfig
 from predator_ros.data.synthetic.terrain import Terrain, make_terrain
 
 WORLD_MARGIN = 90.0  # metres of terrain and objects beyond the outermost roads
@@ -38,11 +38,18 @@ class World:
         return self._scene
 
 
-def build_world(seed: int, style: str = "grid") -> World:
-    """Deterministic world for (seed, style); styles are listed in `STYLES`."""
+def style_config(style: str | StyleConfig) -> StyleConfig:
+    """A style by name (see `STYLES`) or a StyleConfig as it is (e.g. `replace(STYLES["grid"], cells=(2, 2))`)."""
+    if isinstance(style, StyleConfig):
+        return style
     if style not in STYLES:
         raise ValueError(f"unknown style {style!r}; choose one of {sorted(STYLES)}")
-    config = STYLES[style]
+    return STYLES[style]
+
+
+def build_world(seed: int, style: str | StyleConfig = "grid") -> World:
+    """Deterministic world for (seed, style)."""
+    config = style_config(style)
     rng = np.random.default_rng([seed, 0x57A1])
     cells = tuple(int(rng.integers(config.cells[0], config.cells[1] + 1)) for _ in range(2))
     network = make_road_network(rng, cells, config.block, config.jitter, config.curvature, config.drop_fraction,
@@ -51,4 +58,4 @@ def build_world(seed: int, style: str = "grid") -> World:
     builder = MeshBuilder(rng)
     populate(builder, rng, config, network, terrain)
     terrain.add_mesh(builder, rng)
-    return World(seed, style, network, terrain, *builder.build())
+    return World(seed, config.name, network, terrain, *builder.build())
