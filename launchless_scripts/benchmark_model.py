@@ -39,7 +39,7 @@ def synthetic_root(directory: Path) -> Path:
 
 
 def cloud_of_size(sequence, first: int, voxels: int, voxel_size: float) -> np.ndarray:
-    """Raw points (first scan's frame) within the range that holds `voxels` voxels of V."""
+    """Raw points (first scan's frame, shuffled) within the range that holds `voxels` voxels of V."""
     from predator_ros.geometry.pyramid import clean_cloud
     from predator_ros.geometry.transforms import invert, transform_points
     from predator_ros.geometry.voxel import voxel_downsample
@@ -52,7 +52,8 @@ def cloud_of_size(sequence, first: int, voxels: int, voxel_size: float) -> np.nd
         kept = voxel_downsample(raw, voxel_size)
         if len(kept) >= voxels:
             limit = np.sort(np.linalg.norm(kept, axis=1))[voxels - 1]
-            return raw[np.linalg.norm(raw, axis=1) <= limit]
+            cloud = raw[np.linalg.norm(raw, axis=1) <= limit]
+            return cloud[np.random.default_rng(first).permutation(len(cloud))]
     raise SystemExit(f"the sequence is too small for {voxels} voxels; pass a bigger --kitti-root")
 
 
@@ -95,7 +96,8 @@ def measure(args) -> dict:
         _, match_s = best_time(lambda: model.match(*encoded), args.repeats)
     inference_peak = peak_rss_mb()
     row = {"config": args.config, "params": model.num_parameters(), "size": args.size,
-           "voxels": [len(p.points[0]) for p in pyramids], "superpoints": [len(p.points[-1]) for p in pyramids],
+           "raw": [len(source), len(target)], "voxels": [len(p.points[0]) for p in pyramids],
+           "superpoints": [len(p.points[-1]) for p in pyramids],
            "pyramid_s": pyramid_s / 2, "encode_s": encode_s / 2, "match_s": match_s,
            "baseline_mb": baseline, "inference_peak_mb": inference_peak}
     if args.train:
@@ -113,13 +115,14 @@ def measure(args) -> dict:
 
 
 def markdown(rows: list[dict]) -> str:
-    lines = ["| config | params | voxels/cloud | superpoints | pyramid s/cloud | encoder s/cloud | "
+    lines = ["| config | params | raw points | voxels/cloud | superpoints | pyramid s/cloud | encoder s/cloud | "
              "pyramid+encoder s/cloud | attention+decoder s/pair | train step s/pair | peak RSS MB infer (train) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         train = f"{r['train_step_s']:.2f}" if "train_step_s" in r else "-"
         peak = f"{r['inference_peak_mb']:.0f}" + (f" ({r['train_peak_mb']:.0f})" if "train_peak_mb" in r else "")
-        lines.append(f"| {r['config']} | {r['params'] / 1e6:.2f} M | {r['voxels'][0]} / {r['voxels'][1]} | "
+        lines.append(f"| {r['config']} | {r['params'] / 1e6:.2f} M | {r['raw'][0] // 1000} k / {r['raw'][1] // 1000} k | "
+                     f"{r['voxels'][0]} / {r['voxels'][1]} | "
                      f"{r['superpoints'][0]} / {r['superpoints'][1]} | {r['pyramid_s']:.3f} | {r['encode_s']:.3f} | "
                      f"{r['pyramid_s'] + r['encode_s']:.3f} | {r['match_s']:.3f} | {train} | {peak} |")
     return "\n".join(lines)

@@ -71,14 +71,15 @@ def main(argv=None) -> int:
     parser.add_argument("--config", type=Path, help="PairMiningConfig YAML (the options below override it)")
     parser.add_argument("--voxel", type=float, help="voxel size of the overlap computation (default 0.3)")
     parser.add_argument("--kitti-stride", type=int, help="a KITTI pair every k scans (default: disjoint pairs)")
-    parser.add_argument("--loop-radius", type=float, help="revisit radius in m (default 15)")
+    parser.add_argument("--loop-radius", type=float, help="revisit radius in m (default 30)")
+    parser.add_argument("--loop-max-per-scan", type=int, help="loop pairs per query scan (default 3)")
     parser.add_argument("--min-overlap", type=float, help="drop pairs below this overlap (default: keep all)")
     parser.add_argument("--pairs-out", type=Path, help="also save the pairs (.csv or .json)")
     args = parser.parse_args(argv)
 
     config = PairMiningConfig.from_yaml(args.config) if args.config else PairMiningConfig(min_overlap=None)
     overrides = {"voxel_size": args.voxel, "kitti_stride": args.kitti_stride, "loop_radius": args.loop_radius,
-                 "min_overlap": args.min_overlap}
+                 "loop_max_per_scan": args.loop_max_per_scan, "min_overlap": args.min_overlap}
     config = dataclasses.replace(config, **{k: v for k, v in overrides.items() if v is not None})
     try:
         sequence = KittiSequence(args.root, args.sequence)

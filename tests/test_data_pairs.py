@@ -102,26 +102,32 @@ def test_loop_pairs_find_the_opposite_direction_return_only():
     back = _line_poses(np.arange(100.0, -1.0, -1.0), y=3.0, yaw=np.pi)  # 3 m lateral offset
     poses = np.concatenate([out, back])
     times = np.arange(len(poses), dtype=float)
-    pairs = loop_pairs(poses, times, radius=5.0, min_time_gap=30.0, min_travel=50.0)
+    pairs = loop_pairs(poses, times, radius=5.0, min_time_gap=30.0, min_travel=50.0, max_per_scan=1)
     assert pairs, "the return leg must be paired with the outbound leg"
     for p in pairs:
         assert p.kind == "loop" and p.source > p.target
         assert times[p.source] - times[p.target] >= 30.0
-        assert np.linalg.norm(poses[p.source, :3, 3] - poses[p.target, :3, 3]) < 5.0
+        assert np.linalg.norm(poses[p.source, :3, 3] - poses[p.target, :3, 3]) <= 5.0
         np.testing.assert_allclose(p.T_target_source, relative_transform(poses, p.source, p.target))
     sources = [p.source for p in pairs]
     assert len(sources) == len(set(sources))  # max_per_scan = 1
     # Brute force: every later scan with an eligible earlier scan gets its nearest one.
     travelled = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1))])
-    expected = {}
-    for j in range(len(poses)):
-        eligible = [(np.linalg.norm(poses[j, :3, 3] - poses[i, :3, 3]), i) for i in range(j)
-                    if times[j] - times[i] >= 30 and travelled[j] - travelled[i] >= 50
-                    and np.linalg.norm(poses[j, :3, 3] - poses[i, :3, 3]) < 5.0]
-        if eligible:
-            expected[j] = min(eligible)[1]
+
+    def eligible(j):
+        """(distance, index) of the earlier scans that make a loop with scan j."""
+        distance = np.linalg.norm(poses[:j, :3, 3] - poses[j, :3, 3], axis=1)
+        ok = (times[j] - times[:j] >= 30) & (travelled[j] - travelled[:j] >= 50) & (distance <= 5.0)
+        return sorted(zip(distance[ok], np.flatnonzero(ok)))
+
+    expected = {j: eligible(j)[0][1] for j in range(len(poses)) if eligible(j)}
     assert {p.source: p.target for p in pairs} == expected
-    assert len(loop_pairs(poses, times, radius=5.0, max_per_scan=3)) > len(pairs)
+    # Several partners per scan spread from the nearest to the farthest candidate.
+    spread = loop_pairs(poses, times, radius=5.0, max_per_scan=2)
+    assert len(spread) > len(pairs)
+    for j in expected:
+        partners = sorted(p.target for p in spread if p.source == j)
+        assert partners == sorted({eligible(j)[0][1], eligible(j)[-1][1]})
     assert loop_pairs(poses, times, radius=2.0) == []  # the lanes are 3 m apart
     with pytest.raises(ValueError):
         loop_pairs(poses, times[:-1])

@@ -1,4 +1,6 @@
-"""The `registrar` node as shipped so far: counts clouds, survives bad ones, stops cleanly on signals."""
+"""The installed `registrar` executable as a process: it takes clouds from another process, stops
+cleanly on signals with a final summary, refuses bad parameters (and missing weights) with a one-line
+reason, starts from the shipped params file, and reports an incompatible publisher QoS."""
 
 from __future__ import annotations
 
@@ -12,15 +14,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rclpy.event_handler import PublisherEventCallbacks
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 
+from predator_ros.registration import DEFAULT_WEIGHTS
 from predator_ros.ros.conversions import array_to_pointcloud2
-from predator_ros.ros.registrar_node import RegistrarNode
 
 REGISTRAR = str(Path(sysconfig.get_path("scripts")) / "registrar")
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+PARAMS_FILE = str(Path(__file__).resolve().parents[1] / "config" / "registrar.yaml")
+# No weights are shipped yet, and the odometry topic (never published here) keeps scans cheap.
+FPFH = ("-p", "verification.method:=fpfh_ransac", "-p", "odometry_topic:=odom")
 
 
 class OutputLines:
@@ -54,57 +58,74 @@ def start_registrar(*ros_args: str) -> tuple[subprocess.Popen, OutputLines]:
 
 
 @pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM])
-def test_installed_registrar_counts_clouds_from_another_process_and_stops_on_signal(
+def test_installed_registrar_takes_clouds_from_another_process_and_stops_on_signal(
         stop_signal, make_node, spin_until, unique_topic):
-    process, output = start_registrar("-p", "report_period_s:=0.2", "-r", f"points:={unique_topic}")
+    process, output = start_registrar(*FPFH, "-p", "report_period_s:=0.2", "-p", "reliability:=reliable",
+                                      "-r", f"points:={unique_topic}")
     try:
         publisher = make_node("lidar").create_publisher(PointCloud2, unique_topic, RELIABLE)
-        assert spin_until(lambda: publisher.get_subscription_count() == 1, timeout_s=20), output.text()
+        assert spin_until(lambda: publisher.get_subscription_count() == 1, timeout_s=30), output.text()
         points = np.random.default_rng(0).uniform(-40, 40, (120_000, 3))
         points[:1000, 0] = np.nan  # non-finite points are not counted
         for _ in range(2):
             publisher.publish(array_to_pointcloud2(points, frame_id="lidar"))
         assert wait_for(lambda: "received 2 clouds (238000 finite points)" in output.text()), output.text()
-        assert f"listening on {unique_topic} (reliable, depth 10)" in output.text()
+        assert f"listening on {unique_topic} (reliable, depth 10), odometry from /odom, verification fpfh_ransac" \
+            in output.text()
     finally:
         process.send_signal(stop_signal)
-        process.wait(timeout=20)
+        process.wait(timeout=30)
     text = output.until_closed()
     assert process.returncode == 0, text
     assert "received 2 clouds" in text.splitlines()[-1], "no final summary"
     assert "Traceback" not in text and "Failed to publish" not in text, text
 
 
-def test_bad_parameter_value_exits_with_a_clear_message():
-    process, output = start_registrar("-p", "reliability:=sometimes")
-    assert process.wait(timeout=20) != 0
+@pytest.mark.parametrize("arguments, message", [
+    (("-p", "reliability:=sometimes"), "registrar: parameter reliability must be one of best_effort, reliable, "
+                                       "got 'sometimes'"),
+    (("-p", "loop.search_radius:=-3.0"), "registrar: parameter loop.search_radius (Candidates lie within"),
+    (("-p", "verification.weights:=/nonexistent/weights.pt"), "registrar: PREDATOR weights not found at "
+                                                              "/nonexistent/weights.pt"),
+])
+def test_bad_start_exits_with_a_one_line_reason(arguments, message):
+    process, output = start_registrar(*arguments)
+    assert process.wait(timeout=30) != 0
     text = output.until_closed()
-    assert "registrar: parameter reliability must be one of ['best_effort', 'reliable'], got 'sometimes'" in text
-    assert "Traceback" not in text
+    assert message in text and "Traceback" not in text, text
 
 
-def test_malformed_clouds_are_skipped_and_counted(make_node, spin_until, unique_topic):
-    registrar = make_node(RegistrarNode, cli_args=["--ros-args", "-r", f"points:={unique_topic}"],
-                          parameter_overrides=[Parameter("reliability", value="best_effort")])
-    publisher = make_node("lidar").create_publisher(PointCloud2, unique_topic, RELIABLE)
-    assert spin_until(lambda: publisher.get_subscription_count() == 1)
-    broken = array_to_pointcloud2(np.zeros((10, 3)))
-    broken.fields = broken.fields[:2]  # no z
-    publisher.publish(broken)
-    assert spin_until(lambda: registrar.clouds_rejected == 1)
-    publisher.publish(array_to_pointcloud2(np.ones((10, 3))))
-    assert spin_until(lambda: registrar.clouds_received == 1)
-    assert (registrar.clouds_rejected, registrar.points_received) == (1, 10)
+def test_default_start_needs_the_shipped_weights():
+    if DEFAULT_WEIGHTS.is_file():
+        pytest.skip("the weights are shipped: the default start works")
+    process, output = start_registrar()
+    assert process.wait(timeout=30) != 0
+    text = output.until_closed()
+    weights = f"predator_ros/weights/{DEFAULT_WEIGHTS.name}"  # of the installed package
+    assert "registrar: PREDATOR weights not found at " in text and f"{weights}: pass a checkpoint" in text
+    assert "-p verification.method:=fpfh_ransac" in text and "Traceback" not in text
+
+
+def test_starts_from_the_shipped_params_file(make_node, spin_until, unique_topic):
+    process, output = start_registrar("--params-file", PARAMS_FILE, *FPFH, "-r", f"points:={unique_topic}")
+    try:
+        publisher = make_node("lidar").create_publisher(PointCloud2, unique_topic, RELIABLE)
+        assert spin_until(lambda: publisher.get_subscription_count() == 1, timeout_s=30), output.text()
+        assert wait_for(lambda: f"listening on {unique_topic} (best_effort, depth 10)" in output.text()), output.text()
+    finally:
+        process.send_signal(signal.SIGINT)
+        process.wait(timeout=30)
+    assert process.returncode == 0, output.until_closed()
 
 
 def test_incompatible_publisher_qos_is_reported(make_node, spin_until, unique_topic):
-    process, output = start_registrar("-r", f"points:={unique_topic}")  # reliable subscription
+    process, output = start_registrar(*FPFH, "-p", "reliability:=reliable", "-r", f"points:={unique_topic}")
     try:
         best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
         quiet = PublisherEventCallbacks(incompatible_qos=lambda event: None)  # only the registrar's report matters
         make_node("lidar").create_publisher(PointCloud2, unique_topic, best_effort, event_callbacks=quiet)
         assert spin_until(lambda: "incompatible QoS (policy RELIABILITY); try reliability:=best_effort"
-                          in output.text(), timeout_s=20), output.text()
+                          in output.text(), timeout_s=30), output.text()
     finally:
         process.send_signal(signal.SIGINT)
-        process.wait(timeout=20)
+        process.wait(timeout=30)

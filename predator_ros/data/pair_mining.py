@@ -22,10 +22,10 @@ class PairMiningConfig:
     min_distance: float = 10.0        # KITTI protocol: partner at least this far
     kitti_stride: int | None = None   # None = disjoint evaluation pairs; k = a pair every k scans
     max_lookahead: int = 100          # scans searched for the 10 m partner
-    loop_radius: float = 15.0         # revisit: positions closer than this
+    loop_radius: float = 30.0         # revisit: positions within this
     loop_min_time_gap: float = 30.0   # ... and at least this far apart in time
     loop_min_travel: float = 50.0     # ... and in distance driven
-    loop_max_per_scan: int = 1        # loop pairs per query scan
+    loop_max_per_scan: int = 3        # loop pairs per query scan, nearest to farthest
     min_overlap: float | None = 0.1   # drop pairs below; None keeps them as '<10'
     refine: bool = False              # ICP-refine ground truth (real KITTI; synthetic GT is exact)
 

@@ -137,12 +137,14 @@ def kitti_pairs(poses: np.ndarray, min_distance: float = 10.0, max_lookahead: in
     return pairs
 
 
-def loop_pairs(poses: np.ndarray, times: np.ndarray, radius: float = 15.0, min_time_gap: float = 30.0,
-               min_travel: float = 50.0, max_per_scan: int = 1) -> list[ScanPair]:
-    """Revisits: scans near in space (< radius) but far apart in time and in distance travelled.
+def loop_pairs(poses: np.ndarray, times: np.ndarray, radius: float = 30.0, min_time_gap: float = 30.0,
+               min_travel: float = 50.0, max_per_scan: int = 3) -> list[ScanPair]:
+    """Revisits: scans near in space (within radius) but far apart in time and in distance travelled.
 
-    Each later scan j becomes the source of at most `max_per_scan` pairs with its spatially closest
-    earlier candidates. Both limits must hold, so a vehicle parked for a minute does not make loops.
+    Both limits must hold, so a vehicle parked for a minute does not make loops. Each later scan j
+    becomes the source of at most `max_per_scan` pairs with earlier candidates picked evenly along
+    their distance ranking: the nearest first, then farther ones up to the farthest, so a few pairs
+    per scan span high to low overlap (max_per_scan=1 keeps only the nearest).
     """
     positions = np.asarray(poses)[:, :3, 3]
     times = np.asarray(times, dtype=float)
@@ -156,11 +158,15 @@ def loop_pairs(poses: np.ndarray, times: np.ndarray, radius: float = 15.0, min_t
     keep = (times[late] - times[early] >= min_time_gap) & (travelled[late] - travelled[early] >= min_travel)
     early, late = early[keep], late[keep]
     distance = np.linalg.norm(positions[late] - positions[early], axis=1)
-    pairs, per_scan = [], {}
-    for k in np.lexsort((distance, late)):
-        j, i = int(late[k]), int(early[k])
-        if per_scan.get(j, 0) < max_per_scan:
-            per_scan[j] = per_scan.get(j, 0) + 1
+    order = np.lexsort((early, distance, late))  # by query scan, then distance (ties: earlier scan)
+    early, late = early[order], late[order]
+    pairs = []
+    for group in np.split(np.arange(len(late)), np.flatnonzero(np.diff(late)) + 1):
+        if len(group) == 0:
+            continue
+        picks = np.unique(np.round(np.linspace(0, len(group) - 1, min(max_per_scan, len(group)))).astype(int))
+        for k in group[picks]:
+            j, i = int(late[k]), int(early[k])
             pairs.append(ScanPair(j, i, relative_transform(poses, j, i), kind="loop"))
     return pairs
 

@@ -12,6 +12,15 @@ def voxel_keys(points: np.ndarray, voxel_size: float) -> np.ndarray:
     return np.floor(points / voxel_size).astype(np.int64)
 
 
+def _pack_keys(keys: np.ndarray) -> np.ndarray:
+    """One int64 per voxel that sorts like the (x, y, z) rows: np.unique on it is much faster."""
+    keys = keys - keys.min(axis=0)
+    extent = keys.max(axis=0) + 1
+    if float(extent[0]) * float(extent[1]) * float(extent[2]) >= 2.0**62:
+        raise ValueError("cloud too large for the voxel size: its grid does not fit in int64 keys")
+    return (keys[:, 0] * extent[1] + keys[:, 1]) * extent[2] + keys[:, 2]
+
+
 def voxel_downsample(points: np.ndarray, voxel_size: float, *, return_index: bool = False):
     """Keep one point per occupied voxel: the point nearest the voxel's barycentre.
 
@@ -26,8 +35,7 @@ def voxel_downsample(points: np.ndarray, voxel_size: float, *, return_index: boo
         index = np.zeros(0, dtype=np.int64)
         return (points[:0], index) if return_index else points[:0]
     keys = voxel_keys(points, voxel_size)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
+    _, inverse, counts = np.unique(_pack_keys(keys), return_inverse=True, return_counts=True)
     sums = np.zeros((len(counts), 3))
     np.add.at(sums, inverse, points)
     barycentres = sums / counts[:, None]

@@ -67,7 +67,7 @@ class Neighborhood:
         slack = torch.addmm(*(torch.from_numpy(a) for a in (bias, lifted_offsets, weights))).numpy()
         entry = np.flatnonzero(slack > 0)
         edge, k = np.divmod(entry, num_kernel)
-        values = 1.0 - np.sqrt(sigma * sigma - slack.reshape(-1)[entry]) / sigma
+        values = 1.0 - np.sqrt(np.maximum(sigma * sigma - slack.reshape(-1)[entry], 0)) / sigma
         rows, columns = query[edge], neighbor[edge] * num_kernel + k
         crow = np.zeros(num_queries + 1, dtype=np.int64)
         np.cumsum(np.bincount(rows, minlength=num_queries), out=crow[1:])
@@ -75,12 +75,18 @@ class Neighborhood:
         self.device = device
         self.matrix = csr(crow, columns, values, self.shape, device)
         self.values = self.matrix.values()
-        self.rows = torch.from_numpy(rows).to(device)
-        self.columns = torch.from_numpy(columns).to(device)
-        self.kernel_index = torch.from_numpy(k).to(device)
         self.num_queries, self.num_support, self.num_kernel = num_queries, num_support, num_kernel
         self._parts = (crow, columns, values)
-        self._transposed = None
+        self._entries = (rows * num_kernel + k, neighbor[edge])
+        self._transposed = self._entry_index = None
+
+    def kernel_sums(self, features: torch.Tensor) -> torch.Tensor:
+        """[Nq, K] sums over the neighbours of influence x (single-channel) feature."""
+        if self._entry_index is None:
+            self._entry_index = [torch.from_numpy(a).to(self.device) for a in self._entries]
+        target, source = self._entry_index
+        sums = features.new_zeros(self.num_queries * self.num_kernel)
+        return sums.index_add_(0, target, self.values * features.view(-1)[source]).view(self.num_queries, -1)
 
     def transposed(self) -> torch.Tensor:
         """S^T as CSR, built on first use: only backward passes need it."""
@@ -119,10 +125,7 @@ class KPConv(nn.Module):
         if self.in_dim == 1:
             # One input channel (the first layer): sum the weighted inputs per (query, kernel
             # point) first, then apply W, instead of expanding the input to K * Cout channels.
-            weighted = hood.values * features.view(-1)[hood.columns // self.num_kernel]
-            sums = weighted.new_zeros(hood.num_queries * self.num_kernel).index_add_(
-                0, hood.rows * self.num_kernel + hood.kernel_index, weighted)
-            return sums.view(hood.num_queries, self.num_kernel) @ self.weight[0]
+            return hood.kernel_sums(features) @ self.weight[0]
         projected = features @ self.weight.view(self.in_dim, -1)  # [Ns, K * Cout]
         return _SparseProduct.apply(projected.view(-1, self.out_dim), hood)
 

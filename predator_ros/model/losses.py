@@ -88,11 +88,10 @@ class PredatorLoss(nn.Module):
         total = cfg.circle_weight * circle + cfg.overlap_weight * overlap
         if self.matchability_enabled:
             total = total + cfg.matchability_weight * matchability
-        predicted = lambda side: (side.overlap_logits > 0).cpu()  # noqa: E731
-        accuracy = torch.cat([predicted(src) == overlap_p.cpu(), predicted(tgt) == overlap_q.cpu()]).float().mean()
+        correct = torch.cat([(src.overlap_logits > 0) == overlap_p, (tgt.overlap_logits > 0) == overlap_q])
         return {"circle": circle, "overlap": overlap, "matchability": matchability, "total": total,
                 "matched_fraction": matched, "num_correspondences": int(len(pairs)),
-                "overlap_ratio": float(overlap_p.float().mean()), "overlap_accuracy": float(accuracy)}
+                "overlap_ratio": float(overlap_p.float().mean()), "overlap_accuracy": float(correct.float().mean())}
 
     def _circle(self, f_p, f_q, p, q, pairs):
         """Circle loss on n_p sampled correspondences, both directions; and the fraction of the

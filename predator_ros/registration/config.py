@@ -22,8 +22,8 @@ class RegistrationConfig:
         (the paper's default), 'rand' uniformly, 'topk' the highest scores (clusters, see Fig. 6).
       num_samples: points drawn from each cloud, in [3, inf); the paper sweeps 5000..250 (Tab. 1),
         where prob_om peaks at 1000 on both 3DMatch and 3DLoMatch, hence the default. Matching
-        and RANSAC cost grows with it (cached tier, ~20k voxels, random weights: about 0.15 s
-        more at 5000 than at 1000); re-tune with trained weights on KITTI-like pairs.
+        and RANSAC cost grows with it (cached tier, ~18k voxels, random weights, 2 shared cores:
+        about 0.5 s more at 5000 than at 1000); re-tune with trained weights on KITTI-like pairs.
       mutual: keep only mutual nearest neighbours in descriptor space; otherwise the union of
         both directions' nearest neighbours is used (more correspondences, more outliers).
       seed: seeds the sampler and Open3D's RANSAC so a call is reproducible; None = random.

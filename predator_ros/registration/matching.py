@@ -12,11 +12,14 @@ def nearest_neighbours_both_ways(source: np.ndarray, target: np.ndarray) -> tupl
     """(nearest target of each source row, nearest source of each target row), Euclidean.
 
     Exact blockwise brute force, one in-place pass over the squared-distance matrix serving both
-    directions: in 32-33 dimensions a k-d tree degenerates (measured on 2 shared cores, 20k x 20k
-    random 33-d: 0.9 s both ways here, 27 s one way with scipy's cKDTree).
+    directions: in 32-33 dimensions a k-d tree degenerates (20k x 20k random 33-d on 2 shared
+    cores, same moment: 0.9 s both ways here, 27 s one way with scipy's cKDTree).
     """
-    source = np.asarray(source, dtype=np.float32)
-    target = np.asarray(target, dtype=np.float32)
+    # Distances are translation invariant; centring shrinks |a|^2 + |b|^2 - 2ab and with it the
+    # float32 cancellation error (FPFH histograms are all positive, norms ~200).
+    centre = np.asarray(target, dtype=np.float64).mean(axis=0)
+    source = (np.asarray(source, dtype=np.float64) - centre).astype(np.float32)
+    target = (np.asarray(target, dtype=np.float64) - centre).astype(np.float32)
     source_sq = np.einsum("ij,ij->i", source, source)
     target_sq = np.einsum("ij,ij->i", target, target)
     source_to_target = np.empty(len(source), dtype=np.int64)

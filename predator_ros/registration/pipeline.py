@@ -31,7 +31,7 @@ def finish(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, T: 
         distance = config.ransac_distance if refinement == "none" else config.refine_distance
         fitness, rmse = evaluate(source, target, T, distance)
     return RegistrationResult(
-        T_target_source=T, source_points=np.asarray(source.points), target_points=np.asarray(target.points),
+        T_target_source=T, source_points=np.array(source.points), target_points=np.array(target.points),
         correspondences=correspondences, num_inliers=num_inliers,
         inlier_ratio=num_inliers / len(correspondences) if len(correspondences) else 0.0,
         fitness=fitness, rmse=rmse, method=method, timings=timings, init=init, **scores)

@@ -33,9 +33,11 @@ class RegistrationResult:
     fitness: fraction of source points with a target point within the final stage's distance
         (refine_distance after refinement, ransac_distance without) under T_target_source.
     rmse: RMS distance of those inlier pairs, metres.
-    timings: seconds per stage: preprocess (validation, voxelisation, normals), encode (network
-        encoder or FPFH), match (network overlap-attention and decoder), sample, correspond
-        (descriptor nearest neighbours), ransac, refine (incl. its normals), total.
+    timings: seconds per stage: preprocess (validation; voxelisation for classical methods),
+        encode (PREDATOR: crop, voxel pyramid and encoder; FPFH: normals and features), match
+        (network overlap attention and decoder), sample, correspond (descriptor nearest
+        neighbours), ransac (incl. the inlier refit), refine (incl. its normals or covariances,
+        and the final fitness/rmse), total.
     method: e.g. 'predator/prob_om', 'fpfh_ransac', 'icp_point_to_plane', 'gicp'.
     init: the initial guess given by the caller (None if none), kept for consistency checks.
     """

@@ -12,6 +12,7 @@ import time
 import numpy as np
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 
@@ -36,7 +37,9 @@ def ring_scan(rng: np.random.Generator, beams: int = 32, columns: int = 1024, ma
 def main(scans: int = 10) -> int:
     rclpy.init()
     executor = SingleThreadedExecutor()
-    registrar = RegistrarNode(cli_args=["--ros-args", "-r", f"points:={TOPIC}"])
+    # FPFH: no PREDATOR weights are shipped yet; reliable: 32k-point clouds, none may be lost.
+    registrar = RegistrarNode(cli_args=["--ros-args", "-r", f"points:={TOPIC}"], parameter_overrides=[
+        Parameter("verification.method", value="fpfh_ransac"), Parameter("reliability", value="reliable")])
     lidar = rclpy.create_node("demo_lidar")
     publisher = lidar.create_publisher(PointCloud2, TOPIC, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
     for node in (registrar, lidar):

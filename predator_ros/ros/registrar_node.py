@@ -1,61 +1,169 @@
-"""The `registrar` node. For now it subscribes to `points`, decodes each PointCloud2 and reports counts.
+"""The `registrar` node: LiDAR clouds in, verified loop closures out.
 
-Keyframing and PREDATOR loop verification are not here yet: this node publishes nothing.
+Threads: cloud and odometry callbacks share one mutually exclusive callback group (the pipeline
+takes scans in order); services have their own group, so a slow pair request never stalls the
+scans under a MultiThreadedExecutor (main() uses one); candidates are verified on a worker thread
+of the node, which works under any executor. The verification queue is bounded: when full it
+drops by `queue.drop_policy` (default: the oldest candidate) and counts every drop.
+
+Topics and services: see publishers.py and services.py; parameters: parameters.py and the README.
 """
 
 from __future__ import annotations
 
+import threading
+import time
+from collections import Counter, OrderedDict
+
 import rclpy
 import rclpy.logging
+from nav_msgs.msg import Odometry
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from sensor_msgs.msg import PointCloud2
 
-from predator_ros.ros.conversions import ConversionError, pointcloud2_to_array
+from predator_ros.mapping import LoopClosurePipeline, LoopEvent, ScanEvents
+from predator_ros.registration import DEFAULT_WEIGHTS, WeightsNotFoundError
+from predator_ros.ros.conversions import ConversionError, pointcloud2_to_array, pose_to_matrix, time_to_seconds
+from predator_ros.ros.parameters import NODE_NAMES, RegistrarParameters
+from predator_ros.ros.publishers import RegistrarPublishers
+from predator_ros.ros.services import RegistrarServices
+from predator_ros.ros.verifiers import build_verification
 
 _RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
+ODOMETRY_DEPTH = 100  # odometry comes faster than clouds, and waits while a cloud is processed
+WARN_EVERY_S = 5.0  # throttle of repeated warnings (bad clouds, drops)
 
 
 class RegistrarNode(Node):
-    """Counts received clouds and points; malformed clouds are logged and skipped, never fatal."""
-
     def __init__(self, **node_kwargs):
         super().__init__("registrar", **node_kwargs)
-        reliability = self.declare_parameter("reliability", "reliable", ParameterDescriptor(
-            description="QoS reliability of the points subscription: 'reliable' or 'best_effort' "
-                        "(a best_effort publisher, as many LiDAR drivers are, needs 'best_effort')",
-            read_only=True)).value
-        depth = self.declare_parameter("depth", 10, ParameterDescriptor(
-            description="QoS history depth of the points subscription",
-            integer_range=[IntegerRange(from_value=1, to_value=1000, step=1)], read_only=True)).value
-        report_period_s = self.declare_parameter("report_period_s", 5.0, ParameterDescriptor(
-            description="Seconds between count reports in the log",
-            floating_point_range=[FloatingPointRange(from_value=0.1, to_value=3600.0, step=0.0)],
-            read_only=True)).value
-        if reliability not in _RELIABILITY:
-            raise ValueError(f"parameter reliability must be one of {sorted(_RELIABILITY)}, got '{reliability}'")
+        try:
+            self._setup()
+        except Exception:
+            self.destroy_node()
+            raise
 
-        self.clouds_received = 0
-        self.points_received = 0
-        self.clouds_rejected = 0
-        qos = QoSProfile(depth=depth, reliability=_RELIABILITY[reliability])
-        self.create_subscription(PointCloud2, "points", self._on_points, qos,
+    def _setup(self) -> None:
+        self.parameters = RegistrarParameters(self, self._on_parameters_changed)
+        s = self.parameters.settings
+        try:
+            self.verification = build_verification(s.method, s.weights, s.device)
+        except WeightsNotFoundError:
+            raise ValueError(f"PREDATOR weights not found at {s.weights or DEFAULT_WEIGHTS}: pass a checkpoint with "
+                             "-p verification.weights:=<file.pt> (launchless_scripts/train.py makes one) or run "
+                             "another method: -p verification.method:=fpfh_ransac") from None
+        if s.load_directory:
+            self.pipeline = LoopClosurePipeline.load(s.load_directory, self.verification.verifier,
+                                                     self.verification.encoder, self.parameters.mapping_config())
+        else:
+            self.pipeline = LoopClosurePipeline(self.parameters.mapping_config(), self.verification.verifier,
+                                                self.verification.encoder)
+        self.clouds_received = self.points_received = 0
+        self.rejected: Counter[str] = Counter()  # clouds not used, by reason
+        self.base_frame = s.base_frame
+        self._warned: set[str] = set()
+        self._queued_at: OrderedDict[tuple[int, int], float] = OrderedDict()  # candidate -> enqueue time
+        self._queued_lock = threading.Lock()  # the scan callback adds, the worker and services take
+        self._trajectory_changed = False
+        self.outputs = RegistrarPublishers(self, self.pipeline)
+
+        qos = QoSProfile(depth=s.depth, reliability=_RELIABILITY[s.reliability])
+        scans = MutuallyExclusiveCallbackGroup()
+        self.create_subscription(PointCloud2, "points", self._on_points, qos, callback_group=scans,
                                  event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self._on_bad_qos))
-        self.create_timer(report_period_s, self.report)
-        self.get_logger().info(f"listening on {self.resolve_topic_name('points')} ({reliability}, depth {depth})")
+        if s.odometry_topic:
+            self.create_subscription(Odometry, s.odometry_topic, self._on_odometry,
+                                     QoSProfile(depth=ODOMETRY_DEPTH, reliability=_RELIABILITY[s.reliability]),
+                                     callback_group=scans)
+        self._service_handlers = RegistrarServices(self, MutuallyExclusiveCallbackGroup())
+        steady, timers = Clock(clock_type=ClockType.STEADY_TIME), MutuallyExclusiveCallbackGroup()
+        self.create_timer(s.report_period_s, self.report, callback_group=timers, clock=steady)
+        self.create_timer(s.publish_period_s, self._publish_trajectory, callback_group=timers, clock=steady)
+
+        self._stopping = threading.Event()
+        self._worker = threading.Thread(target=self._verify_candidates, name="registrar-verify", daemon=True)
+        self._worker.start()
+        odometry = f"odometry from {self.resolve_topic_name(s.odometry_topic)}" if s.odometry_topic else \
+            "odometry from KISS-ICP"
+        self.get_logger().info(
+            f"listening on {self.resolve_topic_name('points')} ({s.reliability}, depth {s.depth}), {odometry}, "
+            f"verification {s.method}, {self.pipeline.keyframes.next_id} keyframes loaded")
+
+    # ---- inputs (scan callback group) -------------------------------------------------------------------
 
     def _on_points(self, msg: PointCloud2) -> None:
+        start = time.perf_counter()
         try:
             xyz = pointcloud2_to_array(msg)
         except ConversionError as error:
-            self.clouds_rejected += 1
-            self.get_logger().warning(f"skipped a cloud from frame '{msg.header.frame_id}': {error}")
+            self._reject("malformed", f"skipped a malformed cloud from frame '{msg.header.frame_id}': {error}")
+            return
+        if len(xyz) == 0:
+            self._reject("no_finite_points", f"skipped a cloud from frame '{msg.header.frame_id}' without a finite "
+                                             f"point ({msg.width * msg.height} points)")
             return
         self.clouds_received += 1
         self.points_received += len(xyz)
+        if not self.base_frame:
+            self.base_frame = msg.header.frame_id
+        elif msg.header.frame_id != self.base_frame:
+            self._warn_once(f"frame:{msg.header.frame_id}", f"clouds arrive in frame '{msg.header.frame_id}' but "
+                            f"base_frame is '{self.base_frame}'; they are used as if in base_frame (no TF lookup)")
+        stamp = time_to_seconds(msg.header.stamp)
+        self._handle(self.pipeline.process_scan(stamp, xyz))
+        self.outputs.map_to_odom(stamp)
+        self.pipeline.stats.record_time("scan_callback", time.perf_counter() - start)
+
+    def _on_odometry(self, msg: Odometry) -> None:
+        try:
+            T_odom_base = pose_to_matrix(msg.pose.pose)
+        except ConversionError as error:
+            self._reject("bad_odometry", f"skipped an odometry message: {error}")
+            return
+        odom_frame = self.parameters.settings.odom_frame
+        if msg.header.frame_id != odom_frame:
+            self._warn_once("odom_frame", f"odometry is in frame '{msg.header.frame_id}' but odom_frame is "
+                                          f"'{odom_frame}'; /tf and LoopClosure use '{odom_frame}'")
+        self._handle(self.pipeline.add_odometry(time_to_seconds(msg.header.stamp), T_odom_base))
+
+    def _handle(self, events: ScanEvents) -> None:
+        """Log and count what a scan (or an odometry message releasing held scans) did."""
+        log = self.get_logger()
+        for stamp, reason in events.dropped:
+            log.warning(f"dropped the scan at {stamp:.3f} s: {reason} (see odometry.hold_time, max_stamp_gap)",
+                        throttle_duration_sec=WARN_EVERY_S)
+        self._trajectory_changed |= bool(events.keyframes)
+        now = time.perf_counter()
+        with self._queued_lock:
+            for candidate in events.candidates:
+                self._queued_at[(candidate.source_id, candidate.target_id)] = now
+            for candidate in events.queue_dropped:
+                self._queued_at.pop((candidate.source_id, candidate.target_id), None)
+            while len(self._queued_at) > 4 * self.pipeline.config.queue.size:  # skipped ones never come back
+                self._queued_at.popitem(last=False)
+        if events.queue_dropped:
+            queue = self.pipeline.config.queue
+            log.warning(f"verification is behind: the queue (queue.size={queue.size}) dropped "
+                        f"{len(events.queue_dropped)} candidates ({queue.drop_policy})",
+                        throttle_duration_sec=WARN_EVERY_S)
+        for eviction in events.evictions:
+            self._warn_once(f"evict:{eviction.what}", f"memory bound reached: from now on the {eviction.what} of the "
+                            f"oldest keyframes is dropped (first: keyframe {eviction.keyframe_id}; see keyframe.max_*)")
+
+    def _reject(self, reason: str, message: str) -> None:
+        self.rejected[reason] += 1
+        self.get_logger().warning(f"{message} [{self.rejected[reason]} {reason} so far]",
+                                  throttle_duration_sec=WARN_EVERY_S)
+
+    def _warn_once(self, key: str, message: str) -> None:
+        if key not in self._warned:
+            self._warned.add(key)
+            self.get_logger().warning(message)
 
     def _on_bad_qos(self, event) -> None:
         policy = event.last_policy_kind.name.removeprefix("RMW_QOS_POLICY_")
@@ -63,29 +171,91 @@ class RegistrarNode(Node):
         self.get_logger().warning(
             f"a publisher on {self.resolve_topic_name('points')} has incompatible QoS (policy {policy}){hint}")
 
+    # ---- verification (worker thread) and its outputs ---------------------------------------------------
+
+    def _verify_candidates(self) -> None:
+        while not self._stopping.is_set():
+            try:
+                for event in self.pipeline.verify_pending(max_items=1, timeout=0.2):
+                    if self.context.ok():
+                        self.on_loop_event(event)
+            except Exception as error:  # noqa: BLE001 - keep verifying; one bad pair must not stop loop closure
+                if self.context.ok() and not self._stopping.is_set():
+                    self.get_logger().error(f"loop verification failed: {error!r}")
+
+    def on_loop_event(self, event: LoopEvent):
+        """Publish a verified pair (from the worker or a service); returns its LoopClosure message."""
+        with self._queued_lock:
+            queued = self._queued_at.pop((event.source_id, event.target_id), None)
+        if queued is not None:
+            self.pipeline.stats.record_time("candidate_latency", time.perf_counter() - queued)
+        msg = self.outputs.event(event, self.base_frame)
+        if event.accepted:
+            self._trajectory_changed = True
+            self.get_logger().info(f"loop {event.source_id} -> {event.target_id} {event.reason}")
+        else:
+            self.get_logger().debug(f"loop {event.source_id} -> {event.target_id} {event.reason}")
+        return msg
+
+    def _publish_trajectory(self) -> None:
+        if self._trajectory_changed:
+            self._trajectory_changed = False
+            self.outputs.trajectory()
+            self.outputs.markers()
+
+    # ---- parameters, reports, shutdown ------------------------------------------------------------------
+
+    def _on_parameters_changed(self, names: set[str]) -> None:
+        if names - NODE_NAMES:
+            self.pipeline.reconfigure(self.parameters.mapping_config())
+            self.get_logger().info(f"applied {', '.join(sorted(names))}")
+
+    def counts(self) -> dict:
+        return {"clouds_received": self.clouds_received, "points_received": self.points_received,
+                "clouds_rejected": dict(self.rejected), "queue_length": len(self.pipeline.queue)}
+
+    @property
+    def clouds_rejected(self) -> int:
+        return sum(self.rejected.values())
+
     def summary(self) -> str:
-        return (f"received {self.clouds_received} clouds ({self.points_received} finite points), "
-                f"skipped {self.clouds_rejected} malformed")
+        progress = self.pipeline.stats.progress()
+        dropped = self.pipeline.stats.as_dict()["dropped"]
+        text = (f"received {self.clouds_received} clouds ({self.points_received} finite points), skipped "
+                f"{self.clouds_rejected} unusable; {progress['keyframes']} keyframes, {progress['candidates']} "
+                f"candidates, {progress['verified']} verified, {progress['accepted']} accepted")
+        return text + (f"; dropped {dict(dropped)}" if dropped else "")
 
     def report(self) -> None:
         self.get_logger().info(self.summary())
+        self.outputs.statistics(self.counts())
+
+    def destroy_node(self) -> None:
+        stopping = getattr(self, "_stopping", None)
+        if stopping is not None:
+            stopping.set()
+            self._worker.join()  # at most the pair being verified now
+        super().destroy_node()
 
 
 def main(args=None) -> None:
     rclpy.init(args=args)  # also installs SIGINT/SIGTERM handlers that shut the context down
     try:
         node = RegistrarNode()
-    except ValueError as error:  # a bad parameter value: say which, without a traceback
+    except (ValueError, OSError, ImportError) as error:  # bad parameters, missing weights or state
         rclpy.try_shutdown()
         raise SystemExit(f"registrar: {error}") from None
+    executor = MultiThreadedExecutor(num_threads=3)
+    executor.add_node(node)
     try:
-        rclpy.spin(node)
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         # A signal has already shut the context down: log the totals only once the node (and with
         # it the /rosout publisher of its logger) is gone, to the console alone.
         summary = node.summary()
+        executor.shutdown()
         node.destroy_node()
         rclpy.logging.get_logger("registrar").info(summary)
         rclpy.try_shutdown()

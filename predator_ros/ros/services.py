@@ -1,0 +1,86 @@
+"""The registrar's services. Every request gets an answer: bad input is success=false with a message,
+never an exception (one would stop the executor that serves the node).
+
+  ~/register_keyframes  predator_ros_interfaces/RegisterKeyframes  verify a loop between two stored
+                        keyframes with the full acceptance checks; the result is also published on
+                        ~/loop_closures and, when accepted, enters the pose graph
+  ~/register_clouds     predator_ros_interfaces/RegisterClouds  register any two clouds (nothing stored)
+  ~/save_keyframes      std_srvs/Trigger  write keyframes, poses and loop edges to `save_directory`;
+                        a later run loads them with `load_directory`
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
+from std_srvs.srv import Trigger
+
+from predator_ros.mapping.acceptance import mean_overlap
+from predator_ros.ros.conversions import ConversionError, matrix_to_transform, pointcloud2_to_array, transform_to_matrix
+
+
+def _initial_guess(request):
+    return transform_to_matrix(request.initial_guess) if request.use_initial_guess else None
+
+
+def _fail(response, message: str):
+    response.success, response.message = False, message
+    return response
+
+
+class RegistrarServices:
+    def __init__(self, node, callback_group):
+        self.node = node
+        node.create_service(RegisterKeyframes, "~/register_keyframes", self.register_keyframes,
+                            callback_group=callback_group)
+        node.create_service(RegisterClouds, "~/register_clouds", self.register_clouds, callback_group=callback_group)
+        node.create_service(Trigger, "~/save_keyframes", self.save_keyframes, callback_group=callback_group)
+
+    def register_keyframes(self, request, response):
+        try:
+            outcome = self.node.pipeline.verify_pair(request.source_id, request.target_id, _initial_guess(request))
+        except ConversionError as error:
+            return _fail(response, f"initial_guess: {error}")
+        except Exception as error:  # noqa: BLE001 - a service must answer whatever went wrong
+            return _fail(response, f"verification failed: {error!r}")
+        response.success, response.message = outcome.success, outcome.message
+        if outcome.event is not None:
+            response.loop_closure = self.node.on_loop_event(outcome.event)
+        return response
+
+    def register_clouds(self, request, response):
+        start = time.perf_counter()
+        try:
+            init = _initial_guess(request)
+            clouds = []
+            for name in ("source", "target"):
+                try:
+                    clouds.append(pointcloud2_to_array(getattr(request, name)))
+                except ConversionError as error:
+                    return _fail(response, f"{name}: {error}")
+            result = self.node.verification.registrar.register(*clouds, init=init)
+        except Exception as error:  # noqa: BLE001 - e.g. too few points, a bad guess, a failing network
+            return _fail(response, str(error) if isinstance(error, ValueError) else repr(error))
+        response.success = True
+        response.t_target_source = matrix_to_transform(result.T_target_source)
+        response.source_overlap = mean_overlap(result.source_overlap)
+        response.target_overlap = mean_overlap(result.target_overlap)
+        response.inlier_count, response.inlier_ratio = int(result.num_inliers), float(result.inlier_ratio)
+        response.elapsed_s = time.perf_counter() - start
+        response.message = (f"{result.method}: {len(clouds[0])} source / {len(clouds[1])} target points, "
+                            f"fitness {result.fitness:.3f}, rmse {result.rmse:.3f} m, {result.num_inliers} inliers")
+        return response
+
+    def save_keyframes(self, request, response):
+        directory = Path(self.node.parameters.settings.save_directory).expanduser()
+        try:
+            self.node.pipeline.save(directory)
+        except (OSError, ValueError) as error:
+            return _fail(response, f"could not save to {directory}: {error}")
+        keyframes = self.node.pipeline.keyframes
+        response.success = True
+        response.message = (f"saved {keyframes.next_id} keyframes ({len(keyframes.stored())} stored) and "
+                            f"{len(self.node.pipeline.loops)} loops to {directory}")
+        return response

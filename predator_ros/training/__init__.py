@@ -1,0 +1,1 @@
+"""Training of the PREDATOR network on generated KITTI-format sequences; see docs/TRAINING.md."""
