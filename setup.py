@@ -14,8 +14,10 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
     ],
+    # The kernel points and shipped weights are read by filesystem path, so install unzipped.
+    package_data={"predator_ros.model": ["kernel_points_k15.npy"], "predator_ros.weights": ["*.pt"]},
     install_requires=["setuptools"],
-    zip_safe=True,
+    zip_safe=False,
     maintainer="predator_ros maintainers",
     maintainer_email="predator_ros@example.com",
     description="LiDAR loop closure with PREDATOR overlap-aware point-cloud registration",
@@ -23,6 +25,7 @@ setup(
     entry_points={
         "console_scripts": [
             "registrar = predator_ros.ros.registrar_node:main",
+            "replay_bag = predator_ros.ros.replay:main",
         ],
     },
 )

@@ -98,3 +98,19 @@ def test_frames_and_tf_follow_the_parameters(ros_context):
         count = len(harness.received["tf"])
         harness.send_scan(np.random.default_rng(3).uniform(-20, 20, (3000, 3)), START_STAMP + 1, T_odom_base=np.eye(4))
         assert not wait_for(lambda: len(harness.received["tf"]) > count, 1.0)
+
+
+def test_use_sim_time_stamps_the_outputs_with_the_bag_clock(ros_context):
+    from rosgraph_msgs.msg import Clock
+
+    with running_registrar(ros_context, {**FPFH, "odometry_topic": "odom", "use_sim_time": True,
+                                         "publish_period_s": 0.1}) as harness:
+        clock = harness.probe.create_publisher(Clock, "/clock", 10)
+        assert wait_for(lambda: clock.get_subscription_count() >= 1)
+        clock.publish(Clock(clock=seconds_to_time(500.25)))
+        assert wait_for(lambda: harness.node.get_clock().now().nanoseconds == 500_250_000_000)
+        harness.send_scan(np.random.default_rng(4).uniform(-20, 20, (3000, 3)), START_STAMP, T_odom_base=np.eye(4))
+        assert wait_for(lambda: harness.received["path"])
+        path = harness.received["path"][-1]
+        assert (path.header.stamp.sec, path.header.stamp.nanosec) == (500, 250_000_000)
+        assert path.poses[0].header.stamp.sec == int(START_STAMP)  # keyframes keep their scan stamps

@@ -127,3 +127,20 @@ def test_a_missing_saved_state_is_a_startup_error(ros_context, tmp_path):
     with pytest.raises(FileNotFoundError, match="is not a saved mapping state: keyframes.json is missing"):
         RegistrarNode(context=ros_context, parameter_overrides=[
             Parameter(name, value=value) for name, value in {**PARAMETERS, "load_directory": str(tmp_path)}.items()])
+
+
+def test_a_pair_that_cannot_be_registered_is_a_published_rejection(ros_context):
+    """Keyframes of 60 points: FPFH refuses them (too few points); the pair is rejected with the reason,
+    published without a transform or an overlap cloud, and the node goes on."""
+    rng = np.random.default_rng(5)
+    with running_registrar(ros_context, PARAMETERS) as harness:
+        for i in range(3):
+            harness.send_scan(rng.uniform(-10, 10, (60, 3)), 10.0 + i, T_odom_base=truth(i))
+        assert wait_for(lambda: harness.node.pipeline.keyframes.next_id == 3), harness.node.summary()
+        response = harness.call(harness.register_keyframes, keyframes_request(2, 1))
+        assert response.success and not response.loop_closure.accepted
+        assert response.message.startswith("rejected: verification failed: ") and "points" in response.message
+        assert wait_for(lambda: harness.received["loop_closures"])
+        published = harness.received["loop_closures"][0]
+        assert published.reason == response.message and published.t_target_source.rotation.w == 1.0
+        assert harness.received["overlap_cloud"] == [] and harness.node.context.ok()

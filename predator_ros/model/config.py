@@ -70,6 +70,14 @@ class ModelConfig:
     optim: OptimConfig = field(default_factory=OptimConfig)
 
     def __post_init__(self) -> None:
+        positive = ("voxel_size", "conv_radius", "kernel_extent", "kernel_shell", "initial_temperature")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.max_range is not None and not self.max_range > 0:
+            raise ValueError(f"max_range must be > 0 m or None (no crop), got {self.max_range}")
+        if not 0 < self.neighbor_quantile <= 1 or self.gnn_k < 1:
+            raise ValueError("need 0 < neighbor_quantile <= 1 and gnn_k >= 1")
         for name in ("level_dims", "blocks_per_level", "neighbor_limits"):
             if len(getattr(self, name)) != self.num_levels:
                 raise ValueError(f"{name} needs {self.num_levels} entries, got {getattr(self, name)}")

@@ -1,9 +1,4 @@
-"""Mapping-core results -> the registrar's output messages.
-
-Overlap scores that a method does not predict (the classical ones) are NaN in every message; the
-markers then colour loop edges by fitness, the share of source points with a target neighbour
-after alignment, which measures the same geometric overlap after the fact.
-"""
+"""Mapping-core results -> the registrar's output messages (what they show: loop_display.py)."""
 
 from __future__ import annotations
 
@@ -16,11 +11,10 @@ from std_msgs.msg import ColorRGBA, Header
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker, MarkerArray
 
-from predator_ros.geometry.transforms import transform_points
+from predator_ros.geometry.transforms import to_quaternion_xyzw
 from predator_ros.mapping import LoopEvent
 from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_transform, seconds_to_time
-
-OVERLAP_FIELDS = ("x", "y", "z", "overlap", "matchability", "cloud")  # cloud: 0 target, 1 source
+from predator_ros.ros.loop_display import OVERLAP_FIELDS, overlap_columns, score_rgb
 
 
 def loop_closure(event: LoopEvent, stamp: Time, frame_id: str) -> LoopClosure:
@@ -38,45 +32,18 @@ def loop_closure(event: LoopEvent, stamp: Time, frame_id: str) -> LoopClosure:
     return msg
 
 
-def _scores(values, count: int) -> np.ndarray:
-    return np.full(count, np.nan) if values is None else np.asarray(values, dtype=float).reshape(count)
-
-
 def overlap_cloud(event: LoopEvent, frame_id: str, stamp: Time):
-    """PointCloud2 (OVERLAP_FIELDS) of both clouds of a verified pair in the target keyframe frame, the
-    source aligned by the estimated T_target_source; None when the verifier produced no result."""
-    result = event.result
-    if result is None or not np.all(np.isfinite(event.T_target_source)):
-        return None
-    parts = []
-    for flag, points, overlap, matchability in (
-            (0.0, result.target_points, result.target_overlap, result.target_matchability),
-            (1.0, transform_points(event.T_target_source, np.asarray(result.source_points, dtype=float)),
-             result.source_overlap, result.source_matchability)):
-        count = len(points)
-        parts.append(np.column_stack([points, _scores(overlap, count), _scores(matchability, count),
-                                      np.full(count, flag)]))
-    return array_to_pointcloud2(np.vstack(parts), frame_id=frame_id, stamp=stamp, field_names=OVERLAP_FIELDS)
-
-
-def edge_score(event: LoopEvent) -> float:
-    """Colour value of a loop edge: mean predicted overlap, or fitness where none is predicted."""
-    overlaps = [value for value in (event.source_overlap, event.target_overlap) if np.isfinite(value)]
-    return float(np.mean(overlaps)) if overlaps else float(event.fitness)
-
-
-def _colour(score: float, alpha: float = 1.0) -> ColorRGBA:
-    """Red (0) -> yellow (0.5) -> green (1); grey when unknown."""
-    if not np.isfinite(score):
-        return ColorRGBA(r=0.5, g=0.5, b=0.5, a=alpha)
-    score = float(np.clip(score, 0.0, 1.0))
-    return ColorRGBA(r=min(1.0, 2.0 * (1.0 - score)), g=min(1.0, 2.0 * score), b=0.0, a=alpha)
+    """PointCloud2 (OVERLAP_FIELDS) of both clouds of a verified pair in the target keyframe frame;
+    None when the verifier produced no result."""
+    columns = overlap_columns(event)
+    return None if columns is None else array_to_pointcloud2(columns, frame_id=frame_id, stamp=stamp,
+                                                             field_names=OVERLAP_FIELDS)
 
 
 def loop_markers(accepted: list[tuple[int, int, float]], rejected: list[tuple[int, int, float]],
                  positions: np.ndarray, header: Header) -> MarkerArray:
     """Two LINE_LIST markers between keyframe positions (map frame): namespace 'accepted' (wide, coloured
-    by edge_score) and 'rejected' (thin, translucent); edges are (source id, target id, score)."""
+    by loop_display.edge_score) and 'rejected' (thin, translucent); edges are (source id, target id, score)."""
     markers = []
     for marker_id, (namespace, edges, width, alpha) in enumerate((("accepted", accepted, 0.4, 1.0),
                                                                    ("rejected", rejected, 0.1, 0.4))):
@@ -87,7 +54,8 @@ def loop_markers(accepted: list[tuple[int, int, float]], rejected: list[tuple[in
         if not edges:
             marker.action = Marker.DELETE
         for source_id, target_id, score in edges:
-            colour = _colour(score, alpha)
+            colour = ColorRGBA(a=alpha)
+            colour.r, colour.g, colour.b = score_rgb(score)
             for keyframe_id in (source_id, target_id):
                 marker.points.append(Point(x=float(positions[keyframe_id, 0]), y=float(positions[keyframe_id, 1]),
                                            z=float(positions[keyframe_id, 2])))
@@ -98,11 +66,9 @@ def loop_markers(accepted: list[tuple[int, int, float]], rejected: list[tuple[in
 
 def _poses(T: np.ndarray) -> list[Pose]:
     """Pose messages of (N, 4, 4) rigid transforms, quaternions converted in one batch."""
-    from scipy.spatial.transform import Rotation
-
     if len(T) == 0:
         return []
-    quaternions = Rotation.from_matrix(T[:, :3, :3]).as_quat()
+    quaternions = to_quaternion_xyzw(T[:, :3, :3])
     poses = []
     for (x, y, z), (qx, qy, qz, qw) in zip(T[:, :3, 3].tolist(), quaternions.tolist()):
         pose = Pose()

@@ -1,9 +1,9 @@
 """The `registrar` node: LiDAR clouds in, verified loop closures out.
 
-Threads: cloud and odometry callbacks share one mutually exclusive callback group (the pipeline
-takes scans in order); services have their own group, so a slow pair request never stalls the
-scans under a MultiThreadedExecutor (main() uses one); candidates are verified on a worker thread
-of the node, which works under any executor. The verification queue is bounded: when full it
+Threads: clouds, odometry and services each have a mutually exclusive callback group, so under a
+MultiThreadedExecutor (main() uses one) clouds are taken in order, odometry is never starved by a
+busy cloud stream (the pipeline serialises the two itself) and a slow pair request never stalls
+the scans; candidates are verified on a worker thread of the node, which works under any executor. The verification queue is bounded: when full it
 drops by `queue.drop_policy` (default: the oldest candidate) and counts every drop.
 
 Topics and services: see publishers.py and services.py; parameters: parameters.py and the README.
@@ -63,7 +63,7 @@ class RegistrarNode(Node):
         else:
             self.pipeline = LoopClosurePipeline(self.parameters.mapping_config(), self.verification.verifier,
                                                 self.verification.encoder)
-        self.clouds_received = self.points_received = 0
+        self.clouds_received = self.points_received = self.odometry_received = 0
         self.rejected: Counter[str] = Counter()  # clouds not used, by reason
         self.base_frame = s.base_frame
         self._warned: set[str] = set()
@@ -73,13 +73,13 @@ class RegistrarNode(Node):
         self.outputs = RegistrarPublishers(self, self.pipeline)
 
         qos = QoSProfile(depth=s.depth, reliability=_RELIABILITY[s.reliability])
-        scans = MutuallyExclusiveCallbackGroup()
-        self.create_subscription(PointCloud2, "points", self._on_points, qos, callback_group=scans,
+        self.create_subscription(PointCloud2, "points", self._on_points, qos,
+                                 callback_group=MutuallyExclusiveCallbackGroup(),
                                  event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self._on_bad_qos))
         if s.odometry_topic:
             self.create_subscription(Odometry, s.odometry_topic, self._on_odometry,
                                      QoSProfile(depth=ODOMETRY_DEPTH, reliability=_RELIABILITY[s.reliability]),
-                                     callback_group=scans)
+                                     callback_group=MutuallyExclusiveCallbackGroup())
         self._service_handlers = RegistrarServices(self, MutuallyExclusiveCallbackGroup())
         steady, timers = Clock(clock_type=ClockType.STEADY_TIME), MutuallyExclusiveCallbackGroup()
         self.create_timer(s.report_period_s, self.report, callback_group=timers, clock=steady)
@@ -125,6 +125,7 @@ class RegistrarNode(Node):
         except ConversionError as error:
             self._reject("bad_odometry", f"skipped an odometry message: {error}")
             return
+        self.odometry_received += 1
         odom_frame = self.parameters.settings.odom_frame
         if msg.header.frame_id != odom_frame:
             self._warn_once("odom_frame", f"odometry is in frame '{msg.header.frame_id}' but odom_frame is "
@@ -212,6 +213,7 @@ class RegistrarNode(Node):
 
     def counts(self) -> dict:
         return {"clouds_received": self.clouds_received, "points_received": self.points_received,
+                "odometry_received": self.odometry_received,
                 "clouds_rejected": dict(self.rejected), "queue_length": len(self.pipeline.queue)}
 
     @property

@@ -6,6 +6,7 @@ styles and LiDARs each split sees, so held-out claims can be checked against it.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -23,6 +24,15 @@ class SequenceSpec:
     scans: int = 500
     revisits: int = 3  # guaranteed revisit events (loop pairs)
     scan_spacing: float = 1.0
+    cells: tuple[int, int] | None = None  # override the style's road-grid size (small worlds for tests)
+
+    def style_config(self):
+        from predator_ros.data.synthetic import STYLES
+
+        if self.style not in STYLES:
+            raise ValueError(f"unknown style {self.style!r}; choose from {sorted(STYLES)}")
+        style = STYLES[self.style]
+        return style if self.cells is None else dataclasses.replace(style, cells=tuple(self.cells))
 
 
 @dataclass(frozen=True)

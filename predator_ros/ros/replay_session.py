@@ -1,0 +1,163 @@
+"""One replay run: open the bag, choose odometry and verification, replay, write the report.
+
+Shared by --fast (run_fast, here) and --realtime (replay_realtime.run_realtime): both resolve
+inputs with `prepare` and finish with `finish`, so their summaries have the same schema.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+
+from tqdm import tqdm
+
+from predator_ros.evaluation import ComparedMethod, Comparison, DriftingOdometry, KeyframeSet, write_json
+from predator_ros.evaluation.report import write_report
+from predator_ros.mapping import LoopClosurePipeline, MappingConfig, with_updates
+from predator_ros.ros.bag_input import BagInput, ReplayError, UsageError
+from predator_ros.ros.bag_outputs import OutputBag
+
+OUTPUT_BAG = "replay"  # <out>/replay/replay.mcap
+
+
+@dataclass
+class RunResult:
+    table: str
+    scans: int
+    fault: str | None
+    interrupted: bool
+    summary: dict
+
+
+@dataclass
+class Prepared:
+    bag: BagInput
+    config: MappingConfig  # with odometry.source and the method's acceptance adjustments
+    odometry: dict  # how odometry is obtained, for the summary
+    drift: DriftingOdometry | None
+
+
+def prepare(args, config: MappingConfig) -> Prepared:
+    """Open the bag and decide where odometry comes from (see replay.py's docstring)."""
+    from predator_ros.ros.verifiers import mapping_config_for
+
+    bag = BagInput(args.bag, args.topic, args.odometry_topic, args.ground_truth_topic, args.fields,
+                   use_odometry=not args.kiss_icp)
+    topics, drift = bag.topics, None
+    if args.kiss_icp or (topics.odometry is None and topics.ground_truth is None):
+        odometry, source = {"source": "kiss_icp"}, "kiss_icp"
+    elif topics.odometry is not None:
+        odometry, source = {"source": "topic", "topic": topics.odometry}, "topic"
+    else:
+        odometry, source = {"source": "ground_truth_with_drift", "topic": topics.ground_truth,
+                            "scale": args.drift.scale, "yaw_deg_per_m": args.drift.yaw_deg_per_m}, "topic"
+        drift = DriftingOdometry(args.drift)
+    config = mapping_config_for(args.method, with_updates(config, {"odometry.source": source}))
+    return Prepared(bag, config, odometry, drift)
+
+
+def verification_for(method: str, args):
+    """build_verification with a missing PREDATOR checkpoint as a UsageError that says what to do."""
+    from predator_ros.registration import DEFAULT_WEIGHTS, WeightsNotFoundError
+    from predator_ros.ros.verifiers import build_verification
+
+    try:
+        return build_verification(method, args.weights, args.device)
+    except WeightsNotFoundError:
+        raise UsageError(f"PREDATOR weights not found at {args.weights or DEFAULT_WEIGHTS}: pass --weights "
+                         f"<checkpoint.pt> or verify with another method, e.g. --method fpfh_ransac") from None
+
+
+def comparison_for(args, config: MappingConfig) -> Comparison | None:
+    from predator_ros.ros.verifiers import mapping_config_for
+
+    if not args.compare:
+        return None
+    methods = [ComparedMethod(name, verification_for(name, args).registrar.register,
+                              mapping_config_for(name, config).acceptance) for name in args.compare]
+    return Comparison(methods, config.keyframe.voxel_size)
+
+
+def header(args, prepared: Prepared, mode: str) -> dict:
+    topics = prepared.bag.topics
+    return {"bag": str(args.bag), "mode": mode, "method": args.method,
+            "input": {"points_topic": topics.points, "fields": list(topics.fields), "odometry": prepared.odometry,
+                      "ground_truth_topic": topics.ground_truth, "messages": topics.counts, "types": topics.types},
+            "config": prepared.config,
+            "outputs": {"bag": str(args.out / OUTPUT_BAG)}}
+
+
+def output_bag(args) -> OutputBag:
+    target = args.out / OUTPUT_BAG
+    if target.exists():
+        shutil.rmtree(target)  # a previous run's output
+    return OutputBag(target, args.node_name)
+
+
+def progress_bar(args, total: int, method: str) -> tqdm:
+    return tqdm(total=total, unit="scan", desc=f"replay ({method})", dynamic_ncols=True,
+                disable=True if args.no_progress else None, file=sys.stderr)
+
+
+def finish(args, head: dict, started: float, scans: int, skipped: dict, fault: str | None, interrupted: bool,
+           stats: dict, extra_timings: dict, report_inputs: dict) -> RunResult:
+    """Write summary.json and plots for a finished (or faulted) run."""
+    import dataclasses
+
+    wall = time.perf_counter() - started
+    if fault is None and scans and sum(skipped.values()) == scans:
+        fault = f"no usable point clouds: all {scans} were skipped ({', '.join(skipped)})"
+    head = {**head, "config": dataclasses.asdict(head["config"]),
+            "status": {"ok": fault is None, "complete": fault is None, "error": fault},
+            "wall_time_s": wall, "scans_per_s": scans / wall if wall > 0 else None}
+    counts = {"scans_read": scans, "clouds_skipped": skipped, **stats["counts"],
+              **{k: stats[k] for k in ("rejected", "dropped", "evictions")}}
+    timings = {"pipeline": stats["timings"], **extra_timings}
+    summary, table = write_report(args.out, head, counts=counts, timings=timings, make_plots=not args.no_plots,
+                                  **report_inputs)
+    return RunResult(table, scans, fault, interrupted, summary)
+
+
+def write_failure(args, error: str) -> None:
+    """summary.json of a run that could not start (unusable bag or option)."""
+    write_json(args.out / "summary.json", {"bag": str(args.bag), "mode": "realtime" if args.realtime else "fast",
+                                           "method": args.method,
+                                           "status": {"ok": False, "complete": False, "error": error}})
+
+
+def run_fast(args, config: MappingConfig) -> RunResult:
+    from predator_ros.ros.replay_fast import FastReplay
+
+    started = time.perf_counter()
+    prepared = prepare(args, config)
+    outputs = None
+    try:
+        verification = verification_for(args.method, args)
+        comparison = comparison_for(args, prepared.config)
+        verifier = comparison.wrap(verification.verifier) if comparison else verification.verifier
+        pipeline = LoopClosurePipeline(prepared.config, verifier, verification.encoder)
+        outputs = output_bag(args)
+        replay = FastReplay(prepared.bag, pipeline, args.method, outputs, prepared.drift)
+        fault, interrupted = None, False
+        with progress_bar(args, prepared.bag.scan_count, args.method) as progress:
+            try:
+                replay.run(progress)
+            except ReplayError as error:
+                fault = str(error)
+            except KeyboardInterrupt:
+                fault, interrupted = "interrupted: the outputs hold what was replayed until then", True
+        replay.finish()
+    finally:
+        if outputs is not None:
+            outputs.close()
+        prepared.bag.close()
+    extra = {"registration_total_s": dict(replay.stage_totals),
+             "comparison_total_s": {m.name: sum(r.time_s for r in m.records) for m in comparison.methods}
+             if comparison else {}}
+    inputs = {"keyframes": KeyframeSet.from_pipeline(pipeline), "loops": replay.loops,
+              "comparison": {m.name: m.records for m in comparison.methods} if comparison else {},
+              "ground_truth": replay.ground_truth, "loop_config": prepared.config.loop, "pairs": replay.kept_pairs()}
+    return finish(args, header(args, prepared, "fast"), started, replay.scans_read, dict(replay.skipped), fault,
+                  interrupted, pipeline.stats.as_dict(), extra, inputs)

@@ -1,0 +1,56 @@
+"""Augmentation for ground-vehicle scan pairs, keeping T_target_source consistent.
+
+Each cloud gets its own rotation about its sensor origin (any yaw, small roll/pitch: the vehicle
+stays upright); both get the same scale (a per-cloud scale would break correspondences); jitter
+moves points independently (no change of T). If the source is rotated by R_s and the target by R_t,
+a source point p that lies at T p in the target frame lies at R_t T p = (R_t T R_s^-1)(R_s p).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from predator_ros.geometry.transforms import invert, random_yaw_transform
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    enabled: bool = True
+    max_yaw_deg: float = 180.0  # per cloud, uniform in [-max, max]
+    max_tilt_deg: float = 3.0  # roll and pitch, per cloud
+    jitter_sigma: float = 0.015  # m, Gaussian per coordinate, clipped at 3 sigma
+    scale_min: float = 0.95  # one scale for both clouds
+    scale_max: float = 1.05
+    max_points: int = 0  # random subsample of each cloud to at most this many points; 0 = keep all
+
+
+def augment_pair(source: np.ndarray, target: np.ndarray, T_target_source: np.ndarray, cfg: AugmentConfig,
+                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(source', target', T') with T' mapping source' into the frame of target'."""
+    T = np.asarray(T_target_source, dtype=np.float64)
+    if not cfg.enabled:
+        return source, target, T
+    source, target = subsample(source, cfg.max_points, rng), subsample(target, cfg.max_points, rng)
+    yaw, tilt = np.radians(cfg.max_yaw_deg), np.radians(cfg.max_tilt_deg)
+    R_s = random_yaw_transform(rng, yaw, tilt)
+    R_t = random_yaw_transform(rng, yaw, tilt)
+    scale = rng.uniform(cfg.scale_min, cfg.scale_max)
+    T_new = R_t @ T @ invert(R_s)
+    T_new[:3, 3] *= scale
+    return (jitter(scale * source @ R_s[:3, :3].T, cfg.jitter_sigma, rng),
+            jitter(scale * target @ R_t[:3, :3].T, cfg.jitter_sigma, rng), T_new)
+
+
+def subsample(points: np.ndarray, max_points: int, rng: np.random.Generator) -> np.ndarray:
+    if max_points <= 0 or len(points) <= max_points:
+        return points
+    return points[np.sort(rng.choice(len(points), max_points, replace=False))]
+
+
+def jitter(points: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
+    if sigma <= 0:
+        return points.astype(np.float32)
+    noise = np.clip(rng.normal(0.0, sigma, points.shape), -3 * sigma, 3 * sigma)
+    return (points + noise).astype(np.float32)

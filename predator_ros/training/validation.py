@@ -1,0 +1,63 @@
+"""Validation on a fixed pair subset: losses, inlier ratio, feature-match recall, registration recall.
+
+Registration runs the product path (Registrar: prob(om) sampling, feature matching, RANSAC) with the
+current weights, without ICP refinement, so recall reflects the learned features alone. The
+subset is not augmented: it is the pairs as a vehicle sees them (loops include opposite directions).
+"""
+
+from __future__ import annotations
+
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from predator_ros.geometry.metrics import (KITTI_MAX_RRE_DEG, KITTI_MAX_RTE_M, feature_match_recall, inlier_ratio,
+                                           relative_rotation_error_deg, relative_translation_error)
+from predator_ros.model import PredatorLoss, PredatorModel
+from predator_ros.registration import Registrar, RegistrationConfig
+from predator_ros.training.config import ValidationConfig
+from predator_ros.training.dataset import PairDataset
+
+
+def validate(model: PredatorModel, dataset: PairDataset, indices: list[int], cfg: ValidationConfig,
+             matchability_enabled: bool, progress: bool = True) -> dict:
+    """Mean metrics over the subset (also per overlap bucket: recall_<bucket>)."""
+    registrar = Registrar(model=model, config=RegistrationConfig(
+        num_samples=cfg.num_samples, refinement="none", ransac_max_iterations=cfg.ransac_max_iterations, seed=0))
+    loss_fn = PredatorLoss(model.cfg.loss, matchability_enabled=matchability_enabled, seed=0)
+    rows = []
+    try:
+        for index in tqdm(indices, desc="validation", unit="pair", mininterval=30, disable=None if progress else True):
+            sample = dataset.sample(index)
+            with torch.inference_mode():
+                enc_s, enc_t = model.encode(sample.source), model.encode(sample.target)
+                losses = loss_fn(model.match(enc_s, enc_t), sample.T_target_source)
+            result = registrar.register_encoded(enc_s.compact(), enc_t.compact())
+            T = sample.T_target_source
+            corr = result.correspondences
+            rte = relative_translation_error(result.T_target_source[:3, 3], T[:3, 3])
+            rre = relative_rotation_error_deg(result.T_target_source, T)
+            rows.append({"bucket": sample.ref.pair.bucket, "loss": float(losses["total"]),
+                         "circle": float(losses["circle"]), "overlap": float(losses["overlap"]),
+                         "matchability": float(losses["matchability"]), "matched": losses["matched_fraction"],
+                         "inlier_ratio": inlier_ratio(result.source_points[corr[:, 0]],
+                                                      result.target_points[corr[:, 1]], T),
+                         "success": float(rte < KITTI_MAX_RTE_M and rre < KITTI_MAX_RRE_DEG)})
+    finally:
+        model.train()  # Registrar put the shared model in eval mode
+    return summarize(rows)
+
+
+def summarize(rows: list[dict]) -> dict:
+    metrics = {key: float(np.mean([r[key] for r in rows])) for key in
+               ("loss", "circle", "overlap", "matchability", "matched", "inlier_ratio")}
+    metrics["feature_match_recall"] = feature_match_recall([r["inlier_ratio"] for r in rows])
+    metrics["registration_recall"] = float(np.mean([r["success"] for r in rows]))
+    for bucket in ("10-30", "30-60", ">60"):
+        members = [r["success"] for r in rows if r["bucket"] == bucket]
+        metrics[f"recall_{bucket}"] = float(np.mean(members)) if members else float("nan")
+    metrics["pairs"] = len(rows)
+    return metrics
+
+

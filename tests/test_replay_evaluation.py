@@ -1,0 +1,126 @@
+"""Evaluation against ground truth: the pieces on constructed cases, then the numbers of a replay of a
+generated KITTI sequence converted by kitti_to_bag.py, cross-checked with predator_ros.data.pairs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+
+from replay_fixtures import LOOP_SETTINGS, revisit_bag
+from predator_ros.data.pairs import VoxelizedScans, loop_pairs
+from predator_ros.evaluation import Drift, DriftingOdometry, LoopRecord, ate_rmse
+from predator_ros.evaluation.loops import Revisits, check_loops, group_events, method_metrics
+from predator_ros.geometry.transforms import from_xyz_rpy, invert, transform_points, yaw_of
+from predator_ros.ros.bag_messages import kilted_typestore, matrix_from_odometry
+from predator_ros.ros.conversions import pointcloud2_to_array, time_to_seconds
+from predator_ros.ros.replay import main
+
+
+def test_ate_ignores_a_rigid_offset_and_measures_scale_error():
+    rng = np.random.default_rng(0)
+    truth = np.cumsum(rng.normal(0, 1, (200, 3)), axis=0)
+    moved = transform_points(from_xyz_rpy(5, -3, 1, 0.1, -0.2, 1.3), truth)
+    assert ate_rmse(moved, truth) < 1e-9
+    centre = truth.mean(axis=0)
+    scaled = centre + 1.1 * (truth - centre)  # the best rigid alignment cannot undo a scale error
+    expected = 0.1 * np.sqrt(np.mean(np.sum((truth - centre) ** 2, axis=1)))
+    assert ate_rmse(scaled, truth) == pytest.approx(expected, rel=1e-6)
+
+
+def test_drifting_odometry_grows_with_the_distance_driven():
+    truth = [from_xyz_rpy(float(i), 0, 0, 0, 0, 0) for i in range(101)]  # 100 m straight ahead
+    exact = DriftingOdometry(Drift(0.0, 0.0))
+    assert all(np.allclose(exact.step(T), T) for T in truth)
+    scaled, turned = DriftingOdometry(Drift(0.02, 0.0)), DriftingOdometry(Drift(0.0, 0.05))
+    last_scaled = [scaled.step(T) for T in truth][-1]
+    last_turned = [turned.step(T) for T in truth][-1]
+    assert last_scaled[:3, 3] == pytest.approx([102.0, 0.0, 0.0])
+    assert np.degrees(yaw_of(last_turned)) == pytest.approx(5.0)
+
+
+def test_precision_recall_and_revisit_events_on_constructed_loops():
+    poses = np.stack([from_xyz_rpy(2.0 * i, 0, 0, 0, 0, 0) for i in range(40)])
+    pairs = [(5, 0), (6, 1), (29, 18)]  # two passes: (5, 0) and (6, 1) are one event, (29, 18) another
+    events = group_events(pairs)
+    assert events == [[(5, 0), (6, 1)], [(29, 18)]]
+    revisits = Revisits(dict(zip(pairs, (0.3, 0.25, 0.5))), events)
+
+    def record(source, target, accepted, error_m=0.0):
+        T = invert(poses[target]) @ poses[source] @ from_xyz_rpy(error_m, 0, 0, 0, 0, 0)
+        return LoopRecord("m", source, target, 0.0, 0.0, T, accepted, "", time_s=0.5)
+
+    records = [record(5, 0, True), record(6, 1, True, error_m=3.0), record(29, 18, False), record(7, 2, True)]
+    checks = check_loops(records, poses, revisits)
+    assert [c.correct for c in checks] == [True, False, True, True]
+    assert [c.revisit for c in checks] == [True, True, True, False]
+    assert checks[1].rte == pytest.approx(3.0)
+    metrics = method_metrics(checks, revisits)
+    assert metrics["accepted"] == 3 and metrics["correct"] == 2 and metrics["false_positives"] == 1
+    assert metrics["precision"] == pytest.approx(2 / 3)
+    assert metrics["verified_revisits"] == 3 and metrics["recall"] == pytest.approx(1 / 3)
+    assert (metrics["revisit_events_found"], metrics["revisit_events_verified"], metrics["revisit_events"]) == (1, 2, 2)
+    assert metrics["lowest_overlap_found"] == 0.3
+
+
+def replay(tmp_path, *args) -> dict:
+    out = tmp_path / "out"
+    assert main([str(revisit_bag()), "--out", str(out), "--method", "icp", "--no-progress", "--no-plots",
+                 *LOOP_SETTINGS, *args]) == 0
+    return json.loads((out / "summary.json").read_text())
+
+
+def bag_scans_and_truth():
+    clouds, truth = {}, {}
+    with AnyReader([revisit_bag()], default_typestore=kilted_typestore()) as reader:
+        wanted = [c for c in reader.connections if c.topic in ("/velodyne_points", "/kitti/ground_truth")]
+        for connection, _, raw in reader.messages(connections=wanted):
+            msg = reader.deserialize(raw, connection.msgtype)
+            stamp = round(time_to_seconds(msg.header.stamp), 6)
+            if connection.topic == "/velodyne_points":
+                clouds[stamp] = pointcloud2_to_array(msg)
+            else:
+                truth[stamp] = matrix_from_odometry(msg)
+    return clouds, truth
+
+
+def test_with_exact_odometry_every_accepted_loop_is_right_and_odometry_has_no_error(tmp_path):
+    summary = replay(tmp_path, "--drift", "0,0")
+    evaluation = summary["evaluation"]
+    assert evaluation["ate"]["odometry_rmse_m"] < 1e-6
+    assert summary["config"]["acceptance"]["min_inliers"] == 0  # ICP has no RANSAC: inlier checks off for it
+    accepted = [loop for loop in summary["loops"] if loop["accepted"]]
+    assert accepted and all(loop["correct"] and loop["rte_m"] < 0.5 for loop in accepted)
+    metrics = evaluation["methods"]["icp"]
+    assert metrics["precision"] == 1.0 and metrics["revisit_events_found"] == 1
+
+
+def test_revisits_precision_and_ate_of_a_drifting_replay(tmp_path):
+    summary = replay(tmp_path)  # default drift: 2 % scale, 0.02 deg/m heading
+    evaluation, loop = summary["evaluation"], summary["config"]["loop"]
+    # Ground-truth revisits, recomputed with predator_ros.data.pairs on the keyframes of the run.
+    clouds, truth = bag_scans_and_truth()
+    stamps = sorted({round(l["source_stamp"], 6) for l in summary["loops"]} |
+                    {round(l["target_stamp"], 6) for l in summary["loops"]})
+    assert stamps, "the replay verified no candidate"
+    keyframe_stamps = [round(s, 6) for s in _keyframe_stamps(tmp_path / "out")]
+    poses = np.stack([truth[s] for s in keyframe_stamps])
+    candidates = loop_pairs(poses, np.array(keyframe_stamps), loop["search_radius"], loop["min_time_gap"],
+                            loop["min_travel"], max_per_scan=len(poses))
+    scans = VoxelizedScans(lambda k: clouds[keyframe_stamps[k]], voxel_size=summary["config"]["keyframe"]["voxel_size"])
+    expected = sum(scans.overlap(p.source, p.target, p.T_target_source) >= 0.1 for p in candidates)
+    assert evaluation["revisit_pairs"] == expected > 0
+    assert len(evaluation["revisit_events"]) == 1  # the drive passes its start once, the other way round
+    metrics = evaluation["methods"]["icp"]
+    assert metrics["accepted"] >= 1 and metrics["precision"] == 1.0
+    assert evaluation["ate"]["corrected_rmse_m"] < evaluation["ate"]["odometry_rmse_m"]
+    assert evaluation["ate"]["odometry_rmse_m"] > 0.1
+
+
+def _keyframe_stamps(out):
+    with AnyReader([out / "replay"]) as reader:
+        connection = next(c for c in reader.connections if c.topic == "/registrar/path")
+        *_, (_, _, raw) = reader.messages(connections=[connection])
+        return [time_to_seconds(p.header.stamp) for p in reader.deserialize(raw, connection.msgtype).poses]

@@ -1,0 +1,74 @@
+"""--realtime against the real registrar node over loopback DDS: the generated KITTI sequence played
+in with /clock gives the same loops as --fast, and the node's outputs land in the output bag."""
+
+from __future__ import annotations
+
+import json
+import threading
+import uuid
+
+import numpy as np
+import pytest
+
+from replay_fixtures import LOOP_SETTINGS, revisit_bag
+from predator_ros.ros.replay import EXIT_USAGE, main
+
+RATE = 0.5  # bag speed; the node must verify each revisit's candidates before the next keyframe comes
+
+
+@pytest.fixture
+def registrar(ros_context):
+    """A registrar in a namespace of its own, configured as the fast replay below, spun on a thread."""
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from predator_ros.ros.registrar_node import RegistrarNode
+
+    namespace = f"/r_{uuid.uuid4().hex[:8]}"
+    parameters = {"verification.method": "icp", "odometry_topic": "odom", "reliability": "reliable",
+                  "use_sim_time": True, "loop.min_time_gap": 5.0, "report_period_s": 0.3, "publish_period_s": 0.2}
+    node = RegistrarNode(context=ros_context, namespace=namespace,
+                         parameter_overrides=[Parameter(k, value=v) for k, v in parameters.items()])
+    executor = MultiThreadedExecutor(num_threads=3, context=ros_context)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    yield namespace
+    executor.shutdown()
+    thread.join(timeout=30)
+    node.destroy_node()
+
+
+def loops(summary: dict) -> list[tuple[int, int, bool]]:
+    return [(loop["source_id"], loop["target_id"], loop["accepted"]) for loop in summary["loops"]]
+
+
+def test_fast_reproduces_the_loops_of_the_node_fed_in_realtime(registrar, tmp_path):
+    bag = revisit_bag()
+    common = ["--no-progress", "--no-plots", *LOOP_SETTINGS]
+    assert main([str(bag), "--out", str(tmp_path / "fast"), "--method", "icp", *common]) == 0
+    assert main([str(bag), "--out", str(tmp_path / "realtime"), "--realtime", "--rate", str(RATE),
+                 "--node-name", f"{registrar}/registrar", "--points-topic", f"{registrar}/points",
+                 "--odom-topic", f"{registrar}/odom", "--drain-timeout", "30", *common]) == 0
+    fast, realtime = (json.loads((tmp_path / name / "summary.json").read_text()) for name in ("fast", "realtime"))
+    assert realtime["mode"] == "realtime" and realtime["method"] == "icp"  # read from the node's parameters
+    assert realtime["node"]["parameters"]["loop.min_time_gap"] == 5.0
+    assert any(accepted for *_, accepted in loops(fast))
+    assert loops(realtime) == loops(fast)
+    for a, b in zip(fast["loops"], realtime["loops"]):
+        np.testing.assert_allclose(a["T_target_source"], b["T_target_source"], atol=1e-4)
+    assert realtime["counts"]["keyframes"] == fast["counts"]["keyframes"]
+    assert realtime["evaluation"]["methods"]["icp"]["precision"] == 1.0
+    ate_fast, ate_node = fast["evaluation"]["ate"], realtime["evaluation"]["ate"]
+    assert ate_node["odometry_rmse_m"] == pytest.approx(ate_fast["odometry_rmse_m"], abs=1e-6)
+    assert ate_node["corrected_rmse_m"] == pytest.approx(ate_fast["corrected_rmse_m"], abs=1e-3)
+
+
+def test_realtime_without_a_node_says_how_to_start_one(tmp_path, capsys, monkeypatch):
+    from predator_ros.ros import replay_realtime
+
+    monkeypatch.setattr(replay_realtime, "DISCOVERY_TIMEOUT_S", 1.0)
+    topic = f"/nobody_{uuid.uuid4().hex[:8]}/points"
+    assert main([str(revisit_bag()), "--out", str(tmp_path / "out"), "--realtime", "--points-topic", topic,
+                 "--no-progress"]) == EXIT_USAGE
+    assert f"no registrar listens on {topic}" in capsys.readouterr().err
