@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -151,3 +150,15 @@ def test_missing_predator_weights_is_a_usage_error(tmp_path, capsys, good_messag
                  str(tmp_path / "none.pt"), "--no-progress"])
     assert code == EXIT_USAGE
     assert "PREDATOR weights not found" in error_line(capsys)
+
+
+def test_configuration_errors_are_usage_errors_and_the_node_file_is_understood(tmp_path, capsys, good_messages):
+    bag = write_bag(tmp_path / "good", good_messages)
+    assert replay(bag, tmp_path / "out", "--set", "loop.nope=1") == EXIT_USAGE
+    assert "unknown key loop.nope" in error_line(capsys)
+    assert replay(bag, tmp_path / "out", "--set", "loop.search_radius=-3") == EXIT_USAGE
+    assert "loop.search_radius: -3.0 is outside" in error_line(capsys)
+    assert replay(bag, tmp_path / "out", "--config", str(REPO / "config" / "registrar.yaml"),
+                  "--set", "keyframe.distance=2.5") == 0
+    config = summary(tmp_path / "out")["config"]
+    assert config["keyframe"]["distance"] == 2.5 and config["loop"]["min_time_gap"] == 30.0

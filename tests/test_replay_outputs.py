@@ -14,7 +14,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from replay_fixtures import LOOP_SETTINGS, revisit_bag
 from predator_ros.ros.bag_messages import kilted_typestore
-from predator_ros.ros.bag_outputs import OVERLAP_FIELDS
+from predator_ros.ros.loop_display import OVERLAP_FIELDS
 from predator_ros.ros.conversions import pointcloud2_to_array, pose_to_matrix, time_to_seconds, transform_to_matrix
 from predator_ros.ros.replay import main
 

@@ -4,7 +4,6 @@ never fatal), odometry from a topic or from KISS-ICP, frames and /tf as paramete
 from __future__ import annotations
 
 import numpy as np
-import pytest
 from rclpy.parameter import Parameter
 from registration_scene import scan, street_scene
 from ros_node_harness import START_STAMP, revisit_drive, running_registrar, wait_for

@@ -16,7 +16,7 @@ def spec_path(tmp_path_factory):
 
 
 def test_steps_on_one_pair_reduce_the_loss(spec_path, tmp_path):
-    still = {"max_yaw_deg": 0, "max_tilt_deg": 0, "jitter_sigma": 0, "scale_min": 1, "scale_max": 1, "max_points": 2500}
+    still = {"max_yaw_deg": 0, "max_tilt_deg": 0, "jitter_sigma": 0, "scale_min": 1, "scale_max": 1, "max_points": 1500}
     cfg = tiny_train_config(spec_path, tmp_path, augment=still)
     trainer = Trainer(cfg, device="cpu", progress_bar=False)
     trainer.weights = np.eye(len(trainer.train_set))[0]  # always the same pair
@@ -56,9 +56,12 @@ def test_max_minutes_stop_writes_a_checkpoint_and_exports_best(spec_path, tmp_pa
 
 
 def test_matchability_switch_turns_on_and_is_saved(spec_path, tmp_path):
-    cfg = tiny_train_config(spec_path, tmp_path, model_overrides={"loss": {"matchability_switch": -1.0}})
+    cfg = tiny_train_config(spec_path, tmp_path, model_overrides={"loss": {"matchability_switch": -1.0}},
+                            switch_window=3)
     trainer = Trainer(cfg, device="cpu", progress_bar=False)
-    trainer.fit(max_steps=20 + 1)
-    assert trainer.progress.matchability_enabled
+    trainer.fit(max_steps=2)
+    assert not trainer.progress.matchability_enabled  # needs a full window of steps
+    trainer.fit(max_steps=1)
+    assert trainer.progress.matchability_enabled and trainer.progress.matchability_step == 2
     resumed = Trainer(cfg, device="cpu", resume=tmp_path / "last.pt", progress_bar=False)
     assert resumed.progress.matchability_enabled and resumed.loss_fn.matchability_enabled

@@ -27,7 +27,7 @@ def make_tiny_data(root: Path) -> Path:
 def tiny_train_config(spec_path: Path, run_dir: Path, **overrides) -> TrainConfig:
     values = {"name": "tiny", "data_spec": str(spec_path), "val_split": "train", "calibrate_scans": 3,
               "validation": {"pairs": 0}, "pairs_per_epoch": 50, "epochs": 2, "run_dir": str(run_dir),
-              "export_path": str(run_dir / "best.pt"), "log_every": 1,
-              "augment": {"max_points": 2500}, "optimizer": {"name": "adam", "learning_rate": 1e-3}}
+              "export_path": str(run_dir / "best.pt"), "log_every": 1, "threads": 1,
+              "augment": {"max_points": 1500}, "optimizer": {"name": "adam", "learning_rate": 1e-3}}
     values.update(overrides)
     return TrainConfig.from_dict(values)

@@ -99,7 +99,7 @@ def table(methods: dict[str, dict], primary: str, ate: dict | None = None) -> st
     lines = ["  ".join(cell.ljust(w) if i == 0 else cell.rjust(w) for i, (cell, w) in enumerate(zip(row, widths)))
              for row in rows]
     lines.insert(1, "-" * len(lines[0]))
-    lines.append(f"* drives the pose graph; the others verify the same candidates")
+    lines.append("* drives the pose graph; the others verify the same candidates")
     if ate is not None:
         lines.append(f"ATE RMSE over {ate['keyframes']} keyframes: odometry {_cell(ate['odometry_rmse_m'], '.2f')} m "
                      f"-> loop-corrected {_cell(ate['corrected_rmse_m'], '.2f')} m")

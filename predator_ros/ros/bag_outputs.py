@@ -5,7 +5,7 @@ Topics and types are the node's (predator_ros/ros/publishers.py), under its name
 predator_ros_interfaces/LoopClosure definition is registered from its .msg file into the Kilted
 typestore of bag_messages, so the bag carries the definition and any tool can decode it. Latched topics
 (markers, keyframes, path) are offered transient-local, as the node does, so `ros2 bag play`
-serves them to late subscribers.
+serves them to late subscribers. What the messages show comes from loop_display, as the node's.
 """
 
 from __future__ import annotations
@@ -20,12 +20,12 @@ from rosbags.interfaces import Nodetype, Qos, QosDurability, QosHistory, QosLive
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import get_types_from_msg
 
-from predator_ros.geometry.transforms import to_quaternion_xyzw, transform_points
+from predator_ros.geometry.transforms import to_quaternion_xyzw
 from predator_ros.mapping import LoopEvent
 from predator_ros.ros.bag_messages import header, kilted_typestore, tf_message, transform_stamped_from_matrix
+from predator_ros.ros.loop_display import score_rgb
 
 LOOP_CLOSURE = "predator_ros_interfaces/msg/LoopClosure"
-OVERLAP_FIELDS = ("x", "y", "z", "overlap", "matchability", "cloud")  # cloud: 0 target, 1 source
 OUTPUT_TYPES = {"loop_closures": LOOP_CLOSURE, "overlap_cloud": "sensor_msgs/msg/PointCloud2",
                 "loop_markers": "visualization_msgs/msg/MarkerArray", "keyframes": "geometry_msgs/msg/PoseArray",
                 "path": "nav_msgs/msg/Path", "stats": "std_msgs/msg/String"}
@@ -147,30 +147,9 @@ def pointcloud2(values: np.ndarray, field_names: tuple[str, ...], stamp_ns: int,
                  data=values.view(np.uint8).reshape(-1), is_dense=bool(np.isfinite(values).all()))
 
 
-def overlap_columns(event: LoopEvent) -> np.ndarray | None:
-    """(N, 6) OVERLAP_FIELDS rows of both clouds of a verified pair in the target frame (source aligned);
-    scores a method does not predict are NaN; None when the verifier produced no result."""
-    result = event.result
-    if result is None or not np.all(np.isfinite(event.T_target_source)):
-        return None
-    parts = []
-    for flag, points, overlap, matchability in (
-            (0.0, result.target_points, result.target_overlap, result.target_matchability),
-            (1.0, transform_points(event.T_target_source, np.asarray(result.source_points, dtype=float)),
-             result.source_overlap, result.source_matchability)):
-        count = len(points)
-        scores = [np.full(count, np.nan) if s is None else np.asarray(s, dtype=float).reshape(count)
-                  for s in (overlap, matchability)]
-        parts.append(np.column_stack([points, *scores, np.full(count, flag)]))
-    return np.vstack(parts)
-
-
 def _colour(score: float, alpha: float):
-    """Red (0) -> yellow (0.5) -> green (1); grey when unknown (as the node's markers)."""
-    if not np.isfinite(score):
-        return build("std_msgs/msg/ColorRGBA", r=0.5, g=0.5, b=0.5, a=alpha)
-    score = float(np.clip(score, 0.0, 1.0))
-    return build("std_msgs/msg/ColorRGBA", r=min(1.0, 2.0 * (1.0 - score)), g=min(1.0, 2.0 * score), b=0.0, a=alpha)
+    r, g, b = score_rgb(score)
+    return build("std_msgs/msg/ColorRGBA", r=r, g=g, b=b, a=alpha)
 
 
 def loop_markers(accepted: list[tuple[int, int, float]], rejected: list[tuple[int, int, float]],

@@ -3,8 +3,9 @@
 Threads: clouds, odometry and services each have a mutually exclusive callback group, so under a
 MultiThreadedExecutor (main() uses one) clouds are taken in order, odometry is never starved by a
 busy cloud stream (the pipeline serialises the two itself) and a slow pair request never stalls
-the scans; candidates are verified on a worker thread of the node, which works under any executor. The verification queue is bounded: when full it
-drops by `queue.drop_policy` (default: the oldest candidate) and counts every drop.
+the scans. Candidates are verified on a worker thread of the node, which works under any executor.
+The verification queue is bounded: when full it drops by `queue.drop_policy` (default: the oldest
+candidate) and counts every drop.
 
 Topics and services: see publishers.py and services.py; parameters: parameters.py and the README.
 """

@@ -106,7 +106,8 @@ def main(argv=None) -> int:
     try:
         config = load_mapping_config(args.config, args.set)
     except (ConfigError, OSError, yaml.YAMLError) as error:
-        print(f"replay_bag: error: {error}", file=sys.stderr)
+        lines = [line.strip() for line in str(error).splitlines() if line.strip()]  # one line, as every error
+        print(f"replay_bag: error: {lines[0]} {'; '.join(lines[1:])}".rstrip(), file=sys.stderr)
         return EXIT_USAGE
     args.out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()

@@ -16,11 +16,12 @@ from collections import Counter, deque
 
 import numpy as np
 
-from predator_ros.evaluation import DriftingOdometry, LoopRecord, Trajectory, edge_score
+from predator_ros.evaluation import DriftingOdometry, LoopRecord, Trajectory
 from predator_ros.mapping import LoopClosurePipeline, LoopEvent, ScanEvents
 from predator_ros.ros import bag_outputs as out
 from predator_ros.ros.bag_input import BagInput, Message
 from predator_ros.ros.conversions import matrix_to_pose, pose_to_matrix
+from predator_ros.ros.loop_display import OVERLAP_FIELDS, edge_score, overlap_columns
 
 PUBLISH_PERIOD_S = 1.0  # the node's publish_period_s default
 REPORT_PERIOD_S = 5.0  # the node's report_period_s default
@@ -101,26 +102,24 @@ class FastReplay:
         record = LoopRecord.from_event(event, self.method)
         self.loops.append(record)
         self.stage_totals.update(event.timings)
+        columns = overlap_columns(event)
         if event.accepted:
             self._changed = True
-            self._keep_pair(record.edge_score, event)
+            if columns is not None:
+                self._keep_pair(record.edge_score, columns)
         else:
             self._rejected.append((event.source_id, event.target_id, record.edge_score))
         if self.outputs is None:
             return
         stamp = ns(self._now)
         self.outputs.write("loop_closures", stamp, out.loop_closure(event, stamp, self.odom_frame))
-        columns = out.overlap_columns(event)
         if columns is not None:
-            self.outputs.write("overlap_cloud", stamp, out.pointcloud2(columns, out.OVERLAP_FIELDS,
-                                                                       ns(event.target_stamp), self.base_frame))
+            self.outputs.write("overlap_cloud", stamp, out.pointcloud2(columns, OVERLAP_FIELDS, ns(event.target_stamp),
+                                                                       self.base_frame))
         self._markers(stamp)
 
-    def _keep_pair(self, score: float, event: LoopEvent) -> None:
+    def _keep_pair(self, score: float, columns: np.ndarray) -> None:
         """Keep the clouds of the PAIRS_KEPT accepted pairs of lowest score (for the overlap plot)."""
-        columns = out.overlap_columns(event)
-        if columns is None:
-            return
         item = (-score if np.isfinite(score) else -np.inf, len(self.loops), columns.astype(np.float32))
         if len(self.pairs) < PAIRS_KEPT:
             heapq.heappush(self.pairs, item)
@@ -132,8 +131,7 @@ class FastReplay:
         return {self.loops[index - 1].pair: columns for _, index, columns in self.pairs}
 
     def _markers(self, stamp: int) -> None:
-        accepted = [(loop.source_id, loop.target_id, edge_score(loop.source_overlap, loop.target_overlap, loop.fitness))
-                    for loop in self.pipeline.loops]
+        accepted = [(loop.source_id, loop.target_id, edge_score(loop)) for loop in self.pipeline.loops]
         self.outputs.write("loop_markers", stamp, out.loop_markers(accepted, list(self._rejected),
                                                                    self.pipeline.positions(), stamp, self.map_frame))
 

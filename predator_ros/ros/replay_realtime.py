@@ -15,83 +15,33 @@ from __future__ import annotations
 import json
 import threading
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from predator_ros.evaluation import KeyframeSet, LoopRecord, Trajectory
+from predator_ros.evaluation import Trajectory
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.mapping import MappingConfig
 from predator_ros.ros.bag_input import ReplayError, UsageError
-from predator_ros.ros.bag_outputs import OUTPUT_TYPES, OVERLAP_FIELDS
+from predator_ros.ros.bag_outputs import OUTPUT_TYPES
 from predator_ros.ros.replay_fast import as_published, ns
+from predator_ros.ros.replay_recorder import Recorder, keyframe_set, loop_record, node_settings, overlap_pairs
 from predator_ros.ros.replay_session import RunResult, finish, header, output_bag, prepare, progress_bar
 
 DISCOVERY_TIMEOUT_S = 30.0
 SETTLE_S = 1.5  # after the node caught up: time for its last ~/path (publish_period_s) to arrive
 
 
-class Recorder:
-    """Subscribes to every output of the node (serialised, as received) and keeps the decoded few."""
+@dataclass
+class Played:
+    """What went out: odometry poses as published, ground truth, voxelised clouds by stamp, and a fault."""
 
-    def __init__(self, node, node_name: str):
-        from geometry_msgs.msg import PoseArray
-        from nav_msgs.msg import Path
-        from predator_ros_interfaces.msg import LoopClosure
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-        from rclpy.serialization import deserialize_message
-        from sensor_msgs.msg import PointCloud2
-        from std_msgs.msg import String
-        from tf2_msgs.msg import TFMessage
-        from visualization_msgs.msg import MarkerArray
-
-        classes = {"loop_closures": LoopClosure, "overlap_cloud": PointCloud2, "loop_markers": MarkerArray,
-                   "keyframes": PoseArray, "path": Path, "stats": String, "tf": TFMessage}
-        self.deserialize = deserialize_message
-        self.lock = threading.Lock()
-        self.now_ns = 0  # sim time of the latest /clock sent: the record stamp
-        self.raw: list[tuple[str, int, bytes]] = []
-        self.decoded: dict[str, list] = {name: [] for name in ("loop_closures", "overlap_cloud", "path", "stats",
-                                                               "keyframes")}
-        for name, cls in classes.items():
-            latched = name in ("loop_markers", "keyframes", "path")
-            qos = QoSProfile(depth=1 if latched else 100, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-            topic = "/tf" if name == "tf" else f"{node_name}/{name}"
-            node.create_subscription(cls, topic, lambda data, n=name, c=cls: self._on(n, c, data), qos, raw=True)
-
-    def _on(self, name: str, cls, data: bytes) -> None:
-        with self.lock:
-            self.raw.append((name, self.now_ns, bytes(data)))
-            if name in self.decoded:
-                self.decoded[name].append(self.deserialize(data, cls))
-
-    def latest(self, name: str):
-        with self.lock:
-            return self.decoded[name][-1] if self.decoded[name] else None
-
-    def count(self, name: str) -> int:
-        with self.lock:
-            return len(self.decoded[name])
-
-
-def node_settings(node, node_name: str) -> dict | None:
-    """The node's parameter values by name (None when its parameter services do not answer)."""
-    from rclpy.parameter import parameter_value_to_python
-    from rclpy.parameter_client import AsyncParameterClient
-
-    from predator_ros.ros.parameters import registrar_specs
-
-    client = AsyncParameterClient(node, node_name)
-    if not client.wait_for_services(timeout_sec=10.0):
-        return None
-    names = [spec.name for spec in registrar_specs()] + ["use_sim_time"]
-    future = client.get_parameters(names)
-    deadline = time.monotonic() + 10.0
-    while not future.done() and time.monotonic() < deadline:
-        time.sleep(0.02)
-    if not future.done() or future.result() is None:
-        return None
-    return {name: parameter_value_to_python(value) for name, value in zip(names, future.result().values)}
+    odometry: Trajectory = field(default_factory=Trajectory)
+    truth: Trajectory = field(default_factory=Trajectory)
+    clouds: dict = field(default_factory=dict)
+    scans: int = 0
+    fault: str | None = None
+    interrupted: bool = False
 
 
 class RealtimePlayer:
@@ -152,6 +102,42 @@ class RealtimePlayer:
         else:
             self.points.publish(array_to_pointcloud2(message.points, message.frame_id, seconds_to_time(message.stamp)))
 
+    def play(self, prepared, voxel_size: float, progress) -> Played:
+        """Publish the bag at --rate, /clock before each message; a faulty bag ends it early."""
+        played, start_wall, start_bag = Played(), time.monotonic(), None
+        try:
+            for message in prepared.bag.messages():
+                start_bag = message.stamp if start_bag is None else start_bag
+                delay = start_wall + (message.stamp - start_bag) / self.args.rate - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                self.send_clock(message.stamp)
+                if message.kind == "scan":
+                    played.scans += 1
+                    if message.points is not None and len(message.points):
+                        self.send_cloud(message)
+                        played.clouds[round(message.stamp, 6)] = voxel_downsample(message.points, voxel_size)
+                    progress.update(1)
+                    progress.set_postfix(keyframes=len(getattr(self.recorder.latest("keyframes"), "poses", [])),
+                                         verified=self.recorder.count("loop_closures"), refresh=False)
+                elif message.kind == "odometry":
+                    played.odometry.add(message.stamp, message.T)
+                    if message.cdr:
+                        self.odometry.publish(message.raw)
+                    else:
+                        self.send_odometry(message.stamp, message.T, "odom", message.child_frame_id)
+                else:
+                    played.truth.add(message.stamp, message.T)
+                    if prepared.drift is not None:
+                        T = as_published(prepared.drift.step(message.T))
+                        played.odometry.add(message.stamp, T)
+                        self.send_odometry(message.stamp, T, "odom", message.child_frame_id)
+        except ReplayError as error:
+            played.fault = str(error)
+        except KeyboardInterrupt:
+            played.fault, played.interrupted = "interrupted: the outputs hold what was replayed until then", True
+        return played
+
     def caught_up(self, scans_sent: int) -> bool:
         stats = self.recorder.latest("stats")
         if stats is None:
@@ -169,40 +155,6 @@ class RealtimePlayer:
         self.context.try_shutdown()
 
 
-def _loop_record(msg, method: str) -> LoopRecord:
-    from predator_ros.ros.conversions import time_to_seconds, transform_to_matrix
-
-    return LoopRecord(method, msg.source_id, msg.target_id, time_to_seconds(msg.source_stamp),
-                      time_to_seconds(msg.target_stamp), transform_to_matrix(msg.t_target_source), msg.accepted,
-                      msg.reason or "accepted", msg.source_overlap, msg.target_overlap, msg.inlier_count,
-                      msg.inlier_ratio, msg.fitness, msg.rmse)
-
-
-def _pairs(closures: list, clouds: list, records: list[LoopRecord]) -> dict:
-    """Overlap clouds of the accepted loops: the node publishes one per closure that has a result,
-    in the same order, stamped with the target keyframe's stamp."""
-    from predator_ros.ros.conversions import pointcloud2_to_array, time_to_seconds
-
-    pairs, queue = {}, list(clouds)
-    for msg, record in zip(closures, records):
-        if "verification failed" in record.reason or "not a finite" in record.reason or not queue:
-            continue
-        cloud = queue.pop(0)
-        if record.accepted and abs(time_to_seconds(cloud.header.stamp) - record.target_stamp) < 1e-6:
-            pairs[record.pair] = pointcloud2_to_array(cloud, OVERLAP_FIELDS, drop_nonfinite=False)
-    return pairs
-
-
-def _keyframes(path_msg, odometry: Trajectory, clouds: dict, voxel_size: float) -> KeyframeSet:
-    from predator_ros.ros.conversions import pose_to_matrix, time_to_seconds
-
-    poses = path_msg.poses if path_msg is not None else []
-    stamps = np.array([time_to_seconds(p.header.stamp) for p in poses])
-    T_map_base = np.array([pose_to_matrix(p.pose) for p in poses]).reshape(-1, 4, 4)
-    return KeyframeSet(stamps, odometry.poses_at(stamps).reshape(-1, 4, 4), T_map_base,
-                       [clouds.get(round(s, 6)) for s in stamps], voxel_size)
-
-
 def run_realtime(args, config: MappingConfig) -> RunResult:
     from predator_ros.ros.parameters import mapping_config
 
@@ -217,47 +169,15 @@ def run_realtime(args, config: MappingConfig) -> RunResult:
         if settings is not None:
             args.method = settings["verification.method"]
             prepared.config = mapping_config({k: v for k, v in settings.items() if k != "use_sim_time"})
-        published, truth, clouds, scans, fault, interrupted = Trajectory(), Trajectory(), {}, 0, None, False
         voxel = prepared.config.keyframe.voxel_size
         with progress_bar(args, prepared.bag.scan_count, f"{args.method}, realtime x{args.rate:g}") as progress:
-            start_wall, start_bag = time.monotonic(), None
-            try:
-                for message in prepared.bag.messages():
-                    start_bag = message.stamp if start_bag is None else start_bag
-                    delay = start_wall + (message.stamp - start_bag) / args.rate - time.monotonic()
-                    if delay > 0:
-                        time.sleep(delay)
-                    player.send_clock(message.stamp)
-                    if message.kind == "scan":
-                        scans += 1
-                        if message.points is not None and len(message.points):
-                            player.send_cloud(message)
-                            clouds[round(message.stamp, 6)] = voxel_downsample(message.points, voxel)
-                        progress.update(1)
-                        progress.set_postfix(keyframes=len(getattr(player.recorder.latest("keyframes"), "poses", [])),
-                                             verified=player.recorder.count("loop_closures"), refresh=False)
-                    elif message.kind == "odometry":
-                        published.add(message.stamp, message.T)
-                        if message.cdr:
-                            player.odometry.publish(message.raw)
-                        else:
-                            player.send_odometry(message.stamp, message.T, "odom", message.child_frame_id)
-                    else:
-                        truth.add(message.stamp, message.T)
-                        if prepared.drift is not None:
-                            T = as_published(prepared.drift.step(message.T))
-                            published.add(message.stamp, T)
-                            player.send_odometry(message.stamp, T, "odom", message.child_frame_id)
-            except ReplayError as error:
-                fault = str(error)
-            except KeyboardInterrupt:
-                fault, interrupted = "interrupted: the outputs hold what was replayed until then", True
+            played = player.play(prepared, voxel, progress)
         deadline = time.monotonic() + args.drain_timeout
-        while not player.caught_up(scans) and time.monotonic() < deadline:
+        while not player.caught_up(played.scans) and time.monotonic() < deadline:
             time.sleep(0.1)
-        if not player.caught_up(scans) and fault is None:
-            fault = (f"the node did not catch up within --drain-timeout {args.drain_timeout:g} s "
-                     "(its ~/stats say clouds or candidates are pending): the outputs are incomplete")
+        if not player.caught_up(played.scans) and played.fault is None:
+            played.fault = (f"the node did not catch up within --drain-timeout {args.drain_timeout:g} s (its "
+                            "~/stats say clouds or candidates are pending): the outputs are incomplete")
         time.sleep(SETTLE_S)
         outputs = output_bag(args)
         with player.recorder.lock:
@@ -270,14 +190,16 @@ def run_realtime(args, config: MappingConfig) -> RunResult:
         if player is not None:
             player.close()
         prepared.bag.close()
-    records = [_loop_record(msg, args.method) for msg in decoded["loop_closures"]]
+    records = [loop_record(msg, args.method) for msg in decoded["loop_closures"]]
     stats = json.loads(decoded["stats"][-1].data) if decoded["stats"] else \
         {"counts": {}, "rejected": {}, "dropped": {}, "evictions": {}, "timings": {}}
-    inputs = {"keyframes": _keyframes(decoded["path"][-1] if decoded["path"] else None, published, clouds, voxel),
-              "loops": records, "comparison": {}, "ground_truth": truth,
-              "loop_config": prepared.config.loop, "pairs": _pairs(decoded["loop_closures"], decoded["overlap_cloud"],
+    inputs = {"keyframes": keyframe_set(decoded["path"][-1] if decoded["path"] else None, played.odometry,
+                                      played.clouds, voxel),
+              "loops": records, "comparison": {}, "ground_truth": played.truth,
+              "loop_config": prepared.config.loop, "pairs": overlap_pairs(decoded["loop_closures"], decoded["overlap_cloud"],
                                                                    records)}
     head = header(args, prepared, "realtime")
     head["node"] = {"name": args.node_name, "parameters": settings, "rate": args.rate}
-    skipped = {"not published (no finite points)": scans - len(clouds)} if scans > len(clouds) else {}
-    return finish(args, head, started, scans, skipped, fault, interrupted, stats, {}, inputs)
+    missing = played.scans - len(played.clouds)
+    skipped = {"not published (no finite points)": missing} if missing else {}
+    return finish(args, head, started, played.scans, skipped, played.fault, played.interrupted, stats, {}, inputs)

@@ -52,6 +52,7 @@ class TrainConfig:
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     optimizer: OptimizerConfig = field(default_factory=OptimizerConfig)
     validation: ValidationConfig = field(default_factory=ValidationConfig)
+    switch_window: int = 20  # matchability loss on once the mean matched fraction of this many steps > switch
     epochs: int = 150
     pairs_per_epoch: int = 500  # an "epoch" is this many sampled pairs (decay + validation cadence)
     checkpoint_minutes: float = 10.0

@@ -61,7 +61,8 @@ def plot_curves(train_csv: Path, val_csv: Path, out_png: Path) -> None:
     axes[2].set_ylim(0, 1)
     for ax in axes:
         ax.set_xlabel("step (pairs)")
-        ax.legend(fontsize=8)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(out_png, dpi=90)

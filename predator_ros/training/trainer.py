@@ -2,7 +2,7 @@
 
 Batch size 1 pair (the paper). The learning rate is a pure function of the step (warm-up, then
 x decay per epoch), so optimiser + step + progress restore the schedule exactly. The matchability
-loss joins once the mean matched fraction of the last 20 steps exceeds the switch (paper: 30 %).
+loss joins once the mean matched fraction of the last `switch_window` (20) steps exceeds the switch (paper: 30 %).
 Checkpoints: runs/<name>/last.pt every `checkpoint_minutes`, at each epoch end and on stop;
 the best model by validation registration recall goes to `export_path` (model-only format).
 """
@@ -25,9 +25,6 @@ from predator_ros.training.data_spec import DataSpec
 from predator_ros.training.dataset import PairDataset, fixed_subset, step_rng
 from predator_ros.training.state import Progress, load_state, save_state
 from predator_ros.training.validation import validate
-
-SWITCH_WINDOW = 20
-
 
 def pick_device(name: str | None) -> torch.device:
     if name in (None, "auto"):
@@ -116,8 +113,9 @@ class Trainer:
 
     def _update_switch(self, matched: float) -> None:
         p = self.progress
-        p.matched_history = (p.matched_history + [float(matched)])[-SWITCH_WINDOW:]
-        if (not p.matchability_enabled and len(p.matched_history) == SWITCH_WINDOW
+        window = self.cfg.switch_window
+        p.matched_history = (p.matched_history + [float(matched)])[-window:]
+        if (not p.matchability_enabled and len(p.matched_history) == window
                 and np.mean(p.matched_history) > self.model.cfg.loss.matchability_switch):
             p.matchability_enabled, p.matchability_step = True, p.step
             print(f"\nstep {p.step}: matched fraction {np.mean(p.matched_history):.2f} > "

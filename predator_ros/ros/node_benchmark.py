@@ -1,0 +1,185 @@
+"""Real-time replay of a generated drive into a `registrar` process, measured from outside (the
+machinery of launchless_scripts/benchmark_node.py, here because it speaks ROS).
+
+The drive (synthetic town with revisits, odometry from the ground truth with drift) is generated and
+serialised before the clock starts; the node runs in its own process (python -m, from this checkout),
+so only DDS and the node's own work are measured. The latency of a scan runs from publishing it to
+receiving the map -> odom transform the node publishes at the end of its callback, stamped with the
+scan's stamp (transform_tolerance 0). The node's own timings come from its ~/stats.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from predator_ros.geometry.transforms import from_xyz_rpy, invert
+
+ROOT = Path(__file__).resolve().parents[2]
+PERIOD_S = 0.1  # 10 Hz
+ODOMETRY_HOLD_S = 3.0
+START_STAMP = 1000.0
+
+
+@dataclass
+class NodeBenchmarkConfig:
+    scans: int = 300
+    beams: int = 32
+    seed: int = 3
+    revisits: int = 2  # revisit events the drive must have
+    method: str = "fpfh_ransac"
+    kiss_icp: bool = False  # no odometry topic: the node runs KISS-ICP
+    params: list[str] = field(default_factory=list)  # more registrar parameters, "name:=value"
+    drain_timeout: float = 120.0  # s to wait for the verification queue after the drive
+
+
+@dataclass
+class NodeBenchmarkRun:
+    stats: dict  # the node's last ~/stats message
+    latencies: np.ndarray  # s, scan published -> its /tf, per scan answered
+    published: int
+    drain_s: float  # from the last scan until every candidate was settled
+    revisits: int
+    points_per_scan: int
+
+
+def generate(seed: int, scans: int, beams: int, revisits: int):
+    """(clouds (N, 3) list, odometry (N, 4, 4) with drift, stamps (N,), revisit count) of a drive."""
+    from tqdm import tqdm
+
+    from predator_ros.data.synthetic import count_revisit_events, plan_drive
+
+    drive = plan_drive(seed, scans, "grid", beams, min_revisits=revisits)
+    bias = from_xyz_rpy(0.005, 0.0, 0.0, 0.0, 0.0, np.radians(0.02))  # 0.5 % scale, 0.02 deg per ~1 m
+    odometry = [drive.poses[0]]
+    for a, b in zip(drive.poses[:-1], drive.poses[1:]):
+        odometry.append(odometry[-1] @ invert(a) @ b @ bias)
+    clouds = [drive.scan(i)[:, :3] for i in tqdm(range(scans), desc="generating scans", unit="scan")]
+    return clouds, np.array(odometry), START_STAMP + np.arange(scans) * PERIOD_S, count_revisit_events(drive.revisits)
+
+
+def start_node(namespace: str, method: str, kiss_icp: bool, extra: list[str], log) -> subprocess.Popen:
+    arguments = ["-p", f"verification.method:={method}", "-p", "reliability:=reliable", "-p", "report_period_s:=0.5",
+                 "-p", "transform_tolerance:=0.0", "-p", "loop.min_time_gap:=10.0", "-r", f"__ns:={namespace}"]
+    if not kiss_icp:
+        # A sample lost on the transport stalls a reliable stream until Fast DDS resends it (~2 s here,
+        # seen with 600 kB clouds alongside): let scans wait that long for their odometry.
+        arguments += ["-p", "odometry_topic:=odom", "-p", f"odometry.hold_time:={ODOMETRY_HOLD_S}"]
+    for parameter in extra:
+        arguments += ["-p", parameter]
+    env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    return subprocess.Popen([sys.executable, "-m", "predator_ros.ros.registrar_node", "--ros-args", *arguments],
+                            env=env, stdout=log, stderr=subprocess.STDOUT)  # a file: a full pipe would block it
+
+
+class Probe:
+    """Publishes the drive; records /tf arrival per scan stamp, loop closures and the node's ~/stats."""
+
+    def __init__(self, namespace: str):
+        import rclpy
+        from nav_msgs.msg import Odometry
+        from predator_ros_interfaces.msg import LoopClosure
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import PointCloud2
+        from std_msgs.msg import String
+        from tf2_msgs.msg import TFMessage
+
+        rclpy.init()
+        self.node = rclpy.create_node("benchmark", namespace=namespace)
+        qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        self.points = self.node.create_publisher(PointCloud2, "points", qos)
+        self.odometry = self.node.create_publisher(Odometry, "odom", qos)
+        self.tf_arrival: dict[int, float] = {}  # stamp (ns) -> arrival time
+        self.loops, self.stats = [], {}
+        self.node.create_subscription(TFMessage, "/tf", self._on_tf, qos)
+        self.node.create_subscription(LoopClosure, "registrar/loop_closures", self.loops.append, qos)
+        self.node.create_subscription(String, "registrar/stats", self._on_stats, qos)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._thread.start()
+
+    def _on_tf(self, msg) -> None:
+        now = time.perf_counter()
+        for transform in msg.transforms:
+            self.tf_arrival.setdefault(transform.header.stamp.sec * 10**9 + transform.header.stamp.nanosec, now)
+
+    def _on_stats(self, msg) -> None:
+        self.stats = json.loads(msg.data)
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def messages(clouds, odometry, stamps):
+    """Serialisable messages built up front, so the replay loop only publishes."""
+    from nav_msgs.msg import Odometry
+
+    from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_pose, seconds_to_time
+
+    built = []
+    for points, T, stamp in zip(clouds, odometry, stamps):
+        odom = Odometry(child_frame_id="velodyne")
+        odom.header.frame_id, odom.header.stamp, odom.pose.pose = "odom", seconds_to_time(stamp), matrix_to_pose(T)
+        built.append((array_to_pointcloud2(points, frame_id="velodyne", stamp=seconds_to_time(stamp)), odom))
+    return built
+
+
+def drained(stats: dict, published: int) -> bool:
+    """Every scan taken in, and every candidate either verified or dropped for a counted reason."""
+    counts, dropped = stats.get("counts", {}), stats.get("dropped", {})
+    settled = counts.get("verified", 0) + sum(v for k, v in dropped.items() if k.startswith(
+        ("queue_full", "suppressed_after_loop", "evicted_before_verification")))
+    return stats.get("node", {}).get("clouds_received", 0) >= published and settled >= counts.get("candidates", 0)
+
+
+def run_node_benchmark(config: NodeBenchmarkConfig) -> NodeBenchmarkRun:
+    clouds, odometry, stamps, revisits = generate(config.seed, config.scans, config.beams, config.revisits)
+    built = messages(clouds, odometry, stamps)
+    namespace = f"/bench_{uuid.uuid4().hex[:8]}"
+    log = tempfile.NamedTemporaryFile("w+", prefix="registrar_", suffix=".log")
+    process = start_node(namespace, config.method, config.kiss_icp, config.params, log)
+    probe = Probe(namespace)
+    try:
+        deadline = time.monotonic() + 60
+        while probe.points.get_subscription_count() == 0 or (not config.kiss_icp and
+                                                            probe.odometry.get_subscription_count() == 0):
+            if time.monotonic() > deadline or process.poll() is not None:
+                raise RuntimeError(f"the registrar did not come up:\n{Path(log.name).read_text()}")
+            time.sleep(0.1)
+        time.sleep(1.0)  # let discovery settle both ways (the /tf and stats subscriptions)
+        published, start = [], time.perf_counter()
+        for i, (cloud, odom) in enumerate(built):
+            time.sleep(max(0.0, start + i * PERIOD_S - time.perf_counter()))
+            if not config.kiss_icp:
+                probe.odometry.publish(odom)
+            sent = time.perf_counter()
+            probe.points.publish(cloud)
+            published.append((cloud.header.stamp.sec * 10**9 + cloud.header.stamp.nanosec, sent))
+        end = time.perf_counter()
+        while time.perf_counter() - end < config.drain_timeout and not drained(probe.stats, len(published)):
+            time.sleep(0.2)
+        drain_s = time.perf_counter() - end
+        time.sleep(1.0)  # one more stats message with the final counts
+        latencies = np.array([probe.tf_arrival[ns] - sent for ns, sent in published if ns in probe.tf_arrival])
+        return NodeBenchmarkRun(probe.stats, latencies, len(published), drain_s, revisits,
+                                int(np.mean([len(c) for c in clouds])))
+    finally:
+        probe.close()
+        process.terminate()
+        process.wait(timeout=60)
