@@ -46,10 +46,10 @@ def report(args, run: NodeBenchmarkRun) -> str:
     odometry = "KISS-ICP in the node" if args.kiss_icp else \
         f"odometry topic (odometry.hold_time {ODOMETRY_HOLD_S} s)"
     lines = [
-        f"Command: `python launchless_scripts/benchmark_node.py {' '.join(args.argv)}`",
-        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load average "
+        f"- Command: `python launchless_scripts/benchmark_node.py {' '.join(args.argv)}`",
+        f"- Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load average "
         f"{os.getloadavg()[0]:.1f} at the end (shared with other jobs), Python {platform.python_version()}",
-        f"Drive: {published} scans at 10 Hz, {args.beams}-beam LiDAR (~{run.points_per_scan} points/scan), "
+        f"- Drive: {published} scans at 10 Hz, {args.beams}-beam LiDAR (~{run.points_per_scan} points/scan), "
         f"{run.revisits} revisit events, seed {args.seed}; {odometry}; verification `{args.method}`",
         "",
         "| measure | median / p95 |",

@@ -56,8 +56,12 @@ def test_registrar_executable_is_installed():
 def test_shipped_registrar_config_sets_exactly_the_node_parameters(make_node):
     path = Path(get_package_share_directory("predator_ros")) / "config" / "registrar.yaml"
     values = yaml.safe_load(path.read_text())["registrar"]["ros__parameters"]
-    node = make_node(RegistrarNode, cli_args=["--ros-args", "--params-file", str(path)])
+    # A classical method lets the node start whether or not trained weights are installed; the
+    # command-line override wins over the file, so that one key is compared against the override.
+    override = {"verification.method": "fpfh_ransac"}
+    node = make_node(RegistrarNode, cli_args=["--ros-args", "--params-file", str(path),
+                                              "-p", "verification.method:=fpfh_ransac"])
     declared = set(node.list_parameters([], 0).names) - ROS_DEFAULT_PARAMETERS
     assert declared == set(values), "config/registrar.yaml and the node's parameters differ"
-    for name, value in values.items():
+    for name, value in {**values, **override}.items():
         assert node.get_parameter(name).value == value

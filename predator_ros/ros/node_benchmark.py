@@ -28,6 +28,7 @@ from predator_ros.geometry.transforms import from_xyz_rpy, invert
 ROOT = Path(__file__).resolve().parents[2]
 PERIOD_S = 0.1  # 10 Hz
 ODOMETRY_HOLD_S = 3.0
+STATS_PERIOD_S = 0.5
 START_STAMP = 1000.0
 
 
@@ -69,7 +70,7 @@ def generate(seed: int, scans: int, beams: int, revisits: int):
 
 
 def start_node(namespace: str, method: str, kiss_icp: bool, extra: list[str], log) -> subprocess.Popen:
-    arguments = ["-p", f"verification.method:={method}", "-p", "reliability:=reliable", "-p", "report_period_s:=0.5",
+    arguments = ["-p", f"verification.method:={method}", "-p", "reliability:=reliable", "-p", f"report_period_s:={STATS_PERIOD_S}",
                  "-p", "transform_tolerance:=0.0", "-p", "loop.min_time_gap:=10.0", "-r", f"__ns:={namespace}"]
     if not kiss_icp:
         # A sample lost on the transport stalls a reliable stream until Fast DDS resends it (~2 s here,
@@ -140,12 +141,12 @@ def messages(clouds, odometry, stamps):
     return built
 
 
-def drained(stats: dict, published: int) -> bool:
-    """Every scan taken in, and every candidate either verified or dropped for a counted reason."""
+def settled(stats: dict) -> bool:
+    """Every candidate so far verified or dropped for a counted reason, and none waiting."""
     counts, dropped = stats.get("counts", {}), stats.get("dropped", {})
-    settled = counts.get("verified", 0) + sum(v for k, v in dropped.items() if k.startswith(
+    done = counts.get("verified", 0) + sum(v for k, v in dropped.items() if k.startswith(
         ("queue_full", "suppressed_after_loop", "evicted_before_verification")))
-    return stats.get("node", {}).get("clouds_received", 0) >= published and settled >= counts.get("candidates", 0)
+    return done >= counts.get("candidates", 0) and stats.get("node", {}).get("queue_length", 1) == 0
 
 
 def run_node_benchmark(config: NodeBenchmarkConfig) -> NodeBenchmarkRun:
@@ -171,10 +172,16 @@ def run_node_benchmark(config: NodeBenchmarkConfig) -> NodeBenchmarkRun:
             sent = time.perf_counter()
             probe.points.publish(cloud)
             published.append((cloud.header.stamp.sec * 10**9 + cloud.header.stamp.nanosec, sent))
-        end = time.perf_counter()
-        while time.perf_counter() - end < config.drain_timeout and not drained(probe.stats, len(published)):
-            time.sleep(0.2)
-        drain_s = time.perf_counter() - end
+        # Drained: candidates settled and no scan taken in for two ~/stats periods (lost ones never come).
+        end, received, quiet_since = time.perf_counter(), -1, time.perf_counter()
+        while time.perf_counter() - end < config.drain_timeout:
+            now, node = time.perf_counter(), probe.stats.get("node", {})
+            if node.get("clouds_received") != received:
+                received, quiet_since = node.get("clouds_received"), now
+            elif settled(probe.stats) and now - quiet_since > 2 * STATS_PERIOD_S:
+                break
+            time.sleep(0.1)
+        drain_s = time.perf_counter() - end  # to within the two stats periods of the check
         time.sleep(1.0)  # one more stats message with the final counts
         latencies = np.array([probe.tf_arrival[ns] - sent for ns, sent in published if ns in probe.tf_arrival])
         return NodeBenchmarkRun(probe.stats, latencies, len(published), drain_s, revisits,

@@ -65,7 +65,7 @@ class RegistrarNode(Node):
             self.pipeline = LoopClosurePipeline(self.parameters.mapping_config(), self.verification.verifier,
                                                 self.verification.encoder)
         self.clouds_received = self.points_received = self.odometry_received = 0
-        self.rejected: Counter[str] = Counter()  # clouds not used, by reason
+        self.rejected: Counter[str] = Counter()  # inputs not used, by reason
         self.base_frame = s.base_frame
         self._warned: set[str] = set()
         self._queued_at: OrderedDict[tuple[int, int], float] = OrderedDict()  # candidate -> enqueue time
@@ -95,7 +95,7 @@ class RegistrarNode(Node):
             f"listening on {self.resolve_topic_name('points')} ({s.reliability}, depth {s.depth}), {odometry}, "
             f"verification {s.method}, {self.pipeline.keyframes.next_id} keyframes loaded")
 
-    # ---- inputs (scan callback group) -------------------------------------------------------------------
+    # ---- inputs (the cloud and the odometry callback groups) ---------------------------------------------
 
     def _on_points(self, msg: PointCloud2) -> None:
         start = time.perf_counter()
@@ -116,7 +116,7 @@ class RegistrarNode(Node):
             self._warn_once(f"frame:{msg.header.frame_id}", f"clouds arrive in frame '{msg.header.frame_id}' but "
                             f"base_frame is '{self.base_frame}'; they are used as if in base_frame (no TF lookup)")
         stamp = time_to_seconds(msg.header.stamp)
-        self._handle(self.pipeline.process_scan(stamp, xyz))
+        self._guarded(self.pipeline.process_scan, stamp, xyz)
         self.outputs.map_to_odom(stamp)
         self.pipeline.stats.record_time("scan_callback", time.perf_counter() - start)
 
@@ -131,7 +131,14 @@ class RegistrarNode(Node):
         if msg.header.frame_id != odom_frame:
             self._warn_once("odom_frame", f"odometry is in frame '{msg.header.frame_id}' but odom_frame is "
                                           f"'{odom_frame}'; /tf and LoopClosure use '{odom_frame}'")
-        self._handle(self.pipeline.add_odometry(time_to_seconds(msg.header.stamp), T_odom_base))
+        self._guarded(self.pipeline.add_odometry, time_to_seconds(msg.header.stamp), T_odom_base)
+
+    def _guarded(self, step, *args) -> None:
+        """Run a pipeline step on an input; a failure (e.g. inside KISS-ICP) skips that input, counted."""
+        try:
+            self._handle(step(*args))
+        except Exception as error:  # noqa: BLE001 - an exception here would stop the executor
+            self._reject("processing_failed", f"could not process the input at {args[0]:.3f} s: {error!r}")
 
     def _handle(self, events: ScanEvents) -> None:
         """Log and count what a scan (or an odometry message releasing held scans) did."""
@@ -215,11 +222,11 @@ class RegistrarNode(Node):
     def counts(self) -> dict:
         return {"clouds_received": self.clouds_received, "points_received": self.points_received,
                 "odometry_received": self.odometry_received,
-                "clouds_rejected": dict(self.rejected), "queue_length": len(self.pipeline.queue)}
+                "rejected_inputs": dict(self.rejected), "queue_length": len(self.pipeline.queue)}
 
     @property
     def clouds_rejected(self) -> int:
-        return sum(self.rejected.values())
+        return self.rejected["malformed"] + self.rejected["no_finite_points"]
 
     def summary(self) -> str:
         progress = self.pipeline.stats.progress()

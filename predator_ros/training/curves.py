@@ -54,6 +54,7 @@ def plot_curves(train_csv: Path, val_csv: Path, out_png: Path) -> None:
         axes[0].plot(steps, [r["loss"] for r in val], "k--o", label="val total")
         for key in ("registration_recall", "feature_match_recall", "inlier_ratio", "matched"):
             axes[2].plot(steps, [r[key] for r in val], "-o", label=f"val {key}")
+    axes[0].set_yscale("log")  # the circle loss is ~100x the BCE losses
     axes[0].set_title("losses (train: mean over log window)")
     axes[1].axhline(0.3, color="grey", linestyle=":", label="matchability switch")
     axes[1].set_title("fraction of sampled points matched")

@@ -59,7 +59,10 @@ class Trainer:
         self.run_dir = Path(cfg.run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         if resume:
-            self.model, optimizer_state, self.progress, _ = load_state(resume, self.device)
+            self.model, optimizer_state, self.progress, saved_config = load_state(resume, self.device)
+            changed = sorted(k for k, v in cfg.to_dict().items() if saved_config.get(k) != v)
+            if changed:  # e.g. pairs_per_epoch changes the lr schedule: say so, the YAML wins
+                print(f"warning: resuming with changed settings {changed} (the given config is used)", flush=True)
             self.optimizer = make_optimizer(self.model, cfg)
             self.optimizer.load_state_dict(optimizer_state)
             for name in ("train.csv", "val.csv"):
