@@ -15,8 +15,10 @@ from collections import Counter
 from typing import Any, NamedTuple
 
 import numpy as np
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation, Slerp
 
+from predator_ros.geometry.transforms import from_xyz_rpy, invert, transform_points
 from predator_ros.mapping.config import OdometryConfig
 
 
@@ -111,7 +113,18 @@ class KissIcpOdometry:
     ones are) it adds drift: 0.03 % -> 3.0 % over a 31 m curved drive of 40 constructed scans with
     azimuth-derived times (others saw 0.15 % -> 6.6 % on simulated sequences). The odometry frame
     is the pose of the first scan; T_odom_base is the pose of the scan's own frame.
+
+    KISS-ICP predicts each scan with a constant-velocity model, and its ICP only converges from a
+    guess a few degrees and metres off. Sparse bags (every 3rd scan: 3 m apart) break both: the first
+    step starts from zero motion, and a street corner turns 60-90 degrees between two scans while
+    the model predicts none; one such miss leaves a heading error that grows into hundreds of metres.
+    So the initial threshold covers a 3 m step, and when the predicted pose fits the previous scan
+    badly, turned guesses are tried and the best-fitting one is handed to KISS-ICP as its prediction.
     """
+
+    INITIAL_THRESHOLD = 6.0  # m; kiss-icp's 2.0 does not reach a 3 m first step (stuck at ~0.3 m)
+    TURN_GUESSES_DEG = (-90.0, -60.0, -30.0, 30.0, 60.0, 90.0)
+    MIN_INLIER_FRACTION = 0.5  # of the scan's points near the previous scan, for the predicted pose
 
     def __init__(self, config: OdometryConfig):
         try:
@@ -125,13 +138,47 @@ class KissIcpOdometry:
         kiss_config.data.max_range = config.kiss_icp_max_range
         kiss_config.data.min_range = config.kiss_icp_min_range
         kiss_config.mapping.voxel_size = config.kiss_icp_voxel_size
+        kiss_config.adaptive_threshold.initial_threshold = self.INITIAL_THRESHOLD
         self._kiss = KissICP(kiss_config)
         self._no_times = np.zeros(0)
+        self._previous: tuple[cKDTree, np.ndarray] | None = None  # previous scan's points and its pose
+        self.turn_recoveries = 0  # scans whose prediction was replaced by a turned guess
 
     def register(self, points: np.ndarray) -> np.ndarray:
         """Register the next scan (N, 3) and return its T_odom_base."""
-        self._kiss.register_frame(np.asarray(points, dtype=np.float64), self._no_times)
+        points = np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float64)
+        if self._previous is not None:
+            self._kiss.last_delta = self._best_delta(points)
+        frame, _ = self._kiss.register_frame(points, self._no_times)
+        _, downsampled = self._kiss.voxelize(frame)
+        self._previous = (cKDTree(downsampled), self._kiss.last_pose.copy())
         return self._kiss.last_pose.copy()
+
+    def _best_delta(self, points: np.ndarray) -> np.ndarray:
+        """The motion guess for this scan: KISS-ICP's prediction unless a turned guess fits much better."""
+        kiss = self._kiss
+        source, _ = kiss.voxelize(kiss.preprocessor.preprocess(points, self._no_times, kiss.last_delta))
+        sigma = kiss.adaptive_threshold.get_threshold()
+
+        def fit(delta: np.ndarray) -> float:
+            T = kiss.registration.align_points_to_map(source, kiss.local_map, kiss.last_pose @ delta, 3 * sigma, sigma)
+            tree, T_odom_previous = self._previous
+            distances, _ = tree.query(transform_points(invert(T_odom_previous) @ T, source),
+                                      distance_upper_bound=kiss.config.mapping.voxel_size)
+            return float(np.mean(np.isfinite(distances)))
+
+        predicted = kiss.last_delta
+        best_fit = fit(predicted)
+        if best_fit >= self.MIN_INLIER_FRACTION:
+            return predicted
+        best = predicted
+        for yaw in self.TURN_GUESSES_DEG:
+            delta = predicted @ from_xyz_rpy(0.0, 0.0, 0.0, 0.0, 0.0, np.radians(yaw))
+            delta_fit = fit(delta)
+            if delta_fit > best_fit:
+                best, best_fit = delta, delta_fit
+        self.turn_recoveries += best is not predicted
+        return best
 
 
 class OdometrySource:

@@ -1,0 +1,245 @@
+"""Pairwise registration benchmark on generated KITTI-format test sequences (issue 5, item 5).
+
+Pairs come from the pair lists of launchless_scripts/make_training_data.py: `pairs/<seq>.csv` holds
+the KITTI 10 m protocol pairs and the loop pairs, `pairs/<seq>_drive.csv` the extra low-overlap
+pairs along the drive. Groups reported: 'overlap <bucket>' (drive and loop pairs by overlap),
+'kitti10m' and 'loop' (plus 'loop <bucket>'). Every method runs without refinement (global
+methods: RANSAC alone) and then with a point-to-plane ICP from that pose, so one run gives both
+rows; ICP and GICP start from identity and have only the refined row.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from predator_ros.data.kitti import KittiSequence
+from predator_ros.data.pair_io import load_pairs
+from predator_ros.data.pairs import BUCKETS, ScanPair
+from predator_ros.geometry.metrics import (feature_match_recall, inlier_ratio, registration_success,
+                                           relative_rotation_error_deg, relative_translation_error)
+from predator_ros.registration import FpfhRansac, Gicp, IcpPointToPlane, Registrar, RegistrationConfig
+
+METHODS = ("predator_prob_om", "predator_rand", "fpfh_ransac", "icp_point_to_plane", "gicp")
+LOCAL_METHODS = ("icp_point_to_plane", "gicp")
+SWEEP_SAMPLES = (5000, 2500, 1000, 500, 250)
+REPORTED_BUCKETS = BUCKETS[1:]  # pairs below 10 % overlap are not mined
+GENERATE_HINT = ("generate it with: PYTHONPATH=. python launchless_scripts/make_training_data.py "
+                 "--spec config/training_data.yaml --splits test")
+
+
+@dataclass(frozen=True)
+class BenchmarkPair:
+    sequence: str
+    pair: ScanPair
+    groups: tuple[str, ...]
+
+
+def pair_groups(pair: ScanPair, from_drive_list: bool) -> tuple[str, ...]:
+    if pair.kind == "loop":
+        return (f"overlap {pair.bucket}", "loop", f"loop {pair.bucket}")
+    return (f"overlap {pair.bucket}",) if from_drive_list else ("kitti10m",)
+
+
+def select_pairs(root: str | Path, sequences, max_per_pool: int | None, seed: int) -> list[BenchmarkPair]:
+    """Pairs of `sequences`, at most `max_per_pool` drawn (seeded) from each pool: KITTI 10 m
+    pairs, loop pairs and each overlap bucket of the drive pairs, over all sequences together."""
+    root = Path(root)
+    if not (root / "pairs").is_dir():
+        raise FileNotFoundError(f"data root {root} has no pairs/ folder; {GENERATE_HINT}")
+    pools: dict[str, list[BenchmarkPair]] = {}
+    for sequence in sequences:
+        for path, from_drive in ((root / "pairs" / f"{sequence}.csv", False),
+                                 (root / "pairs" / f"{sequence}_drive.csv", True)):
+            if not path.is_file():
+                raise FileNotFoundError(f"pair list {path} is missing; {GENERATE_HINT}")
+            for pair in load_pairs(path):
+                if pair.bucket not in REPORTED_BUCKETS:
+                    continue
+                item = BenchmarkPair(str(sequence), pair, pair_groups(pair, from_drive))
+                pools.setdefault(item.groups[-1] if pair.kind == "loop" else item.groups[0], []).append(item)
+    rng = np.random.default_rng(seed)
+    chosen = []
+    for name in sorted(pools):
+        pool = pools[name]
+        if max_per_pool is not None and len(pool) > max_per_pool:
+            pool = [pool[i] for i in sorted(rng.choice(len(pool), max_per_pool, replace=False))]
+        chosen.extend(pool)
+    return chosen
+
+
+class Clouds:
+    """Scan i of a sequence as (N, 3) float64: the raw scan, or the cached voxelised cloud."""
+
+    def __init__(self, root: str | Path, cached: bool = False, voxel_size: float = 0.3, max_range: float = 60.0):
+        self.root, self.cached, self.voxel_size, self.max_range = Path(root), cached, voxel_size, max_range
+        self._sequences: dict[str, KittiSequence] = {}
+
+    def __call__(self, sequence: str, index: int) -> np.ndarray:
+        if self.cached:
+            from predator_ros.training.data_spec import cache_dir
+            from predator_ros.training.prepare import load_cached
+
+            return load_cached(cache_dir(self.root, sequence, self.voxel_size, self.max_range), index).astype(np.float64)
+        if sequence not in self._sequences:
+            self._sequences[sequence] = KittiSequence(self.root, sequence)
+        return self._sequences[sequence].scan(index)[:, :3].astype(np.float64)
+
+
+def build_method(name: str, weights=None, model=None, num_samples: int = 1000, seed: int = 0):
+    """A registration method of METHODS with refinement off (the benchmark refines separately)."""
+    config = RegistrationConfig(refinement="none", num_samples=num_samples, seed=seed)
+    if name.startswith("predator_"):
+        config = dataclasses.replace(config, sampling=name.removeprefix("predator_"))
+        return Registrar(model=model, config=config) if model is not None else Registrar(weights=weights, config=config)
+    if name == "fpfh_ransac":
+        return FpfhRansac(dataclasses.replace(config, mutual=True))
+    if name in LOCAL_METHODS:
+        return {"icp_point_to_plane": IcpPointToPlane, "gicp": Gicp}[name](config)
+    raise ValueError(f"unknown benchmark method {name!r}; choose from {METHODS}")
+
+
+def _errors(T: np.ndarray, T_gt: np.ndarray) -> dict:
+    return {"rte": relative_translation_error(T[:3, 3], T_gt[:3, 3]), "rre": relative_rotation_error_deg(T, T_gt),
+            "success": bool(registration_success(T, T_gt))}
+
+
+def _inlier_ratio(result, T_gt: np.ndarray) -> float:
+    c = result.correspondences
+    return inlier_ratio(result.source_points[c[:, 0]], result.target_points[c[:, 1]], T_gt)
+
+
+def evaluate_pair(name: str, method, source: np.ndarray, target: np.ndarray, T_gt: np.ndarray) -> dict:
+    """One method on one pair: errors without and with ICP refinement, inlier ratio, timings (s)."""
+    result = method.register(source, target)
+    record = {"time_oneshot": result.timings["total"]}
+    if name in LOCAL_METHODS:
+        return {**record, "refined": _errors(result.T_target_source, T_gt), "time_refined": result.timings["total"]}
+    record.update(ransac=_errors(result.T_target_source, T_gt), inlier_ratio=_inlier_ratio(result, T_gt),
+                  correspondences=len(result.correspondences))
+    refiner = IcpPointToPlane(dataclasses.replace(method.config, refinement="point_to_plane"))
+    refined = refiner.register(result.source_points, result.target_points, init=result.T_target_source)
+    record.update(refined=_errors(refined.T_target_source, T_gt),
+                  time_refined=record["time_oneshot"] + refined.timings["refine"])
+    if isinstance(method, Registrar):
+        encoded = method.encode(source, "source"), method.encode(target, "target")
+        start = time.perf_counter()
+        again = method.register_encoded(*encoded)
+        record["time_encoded"] = time.perf_counter() - start
+        record["time_encoded_refined"] = record["time_encoded"] + refined.timings["refine"]
+        record["encoded_matches_oneshot"] = bool(np.allclose(again.T_target_source, result.T_target_source, atol=1e-6))
+    return record
+
+
+def run_methods(pairs: list[BenchmarkPair], clouds: Clouds, methods: dict, progress: bool = True) -> list[dict]:
+    """Per-pair records of every method in `methods` (name -> built method)."""
+    records = []
+    for item in tqdm(pairs, desc="pairs", unit="pair", disable=None if progress else True):
+        p = item.pair
+        source, target = clouds(item.sequence, p.source), clouds(item.sequence, p.target)
+        for name, method in methods.items():
+            record = evaluate_pair(name, method, source, target, p.T_target_source)
+            records.append({"method": name, "sequence": item.sequence, "source": p.source, "target": p.target,
+                            "kind": p.kind, "overlap": p.overlap, "groups": list(item.groups), **record})
+    return records
+
+
+def run_sweep(pairs: list[BenchmarkPair], clouds: Clouds, model, samples=SWEEP_SAMPLES, seed: int = 0,
+              progress: bool = True) -> list[dict]:
+    """Table-1-style sweep: PREDATOR prob_om vs rand over the number of sampled points, RANSAC alone,
+    every pair encoded once and registered with each setting."""
+    registrars = {(mode, n): Registrar(model=model, config=RegistrationConfig(
+        sampling=mode, num_samples=n, refinement="none", seed=seed)) for mode in ("prob_om", "rand") for n in samples}
+    encoder = next(iter(registrars.values()))
+    records = []
+    for item in tqdm(pairs, desc="sweep", unit="pair", disable=None if progress else True):
+        p = item.pair
+        encoded = (encoder.encode(clouds(item.sequence, p.source), "source"),
+                   encoder.encode(clouds(item.sequence, p.target), "target"))
+        for (mode, n), registrar in registrars.items():
+            result = registrar.register_encoded(*encoded)
+            records.append({"method": f"predator_{mode}", "samples": n, "groups": list(item.groups),
+                            "ransac": _errors(result.T_target_source, p.T_target_source),
+                            "inlier_ratio": _inlier_ratio(result, p.T_target_source),
+                            "time_encoded": result.timings["total"]})
+    return records
+
+
+def _mean(values) -> float | None:
+    return float(np.mean(values)) if len(values) else None
+
+
+def _median(values) -> float | None:
+    return float(np.median(values)) if len(values) else None
+
+
+def summarize(records: list[dict], key: str = "method") -> list[dict]:
+    """One row per (record[key], group): recall, mean RTE/RRE on successes, IR, FMR, median times."""
+    rows = []
+    for label in dict.fromkeys(r[key] for r in records):
+        mine = [r for r in records if r[key] == label]
+        for group in sorted({g for r in mine for g in r["groups"]}, key=group_order):
+            chosen = [r for r in mine if group in r["groups"]]
+            row = {key: label, "group": group, "pairs": len(chosen)}
+            for stage in ("ransac", "refined"):
+                staged = [r[stage] for r in chosen if stage in r]
+                ok = [s for s in staged if s["success"]]
+                row[f"recall_{stage}"] = len(ok) / len(staged) if staged else None
+                row[f"rte_{stage}"] = _mean([s["rte"] for s in ok])
+                row[f"rre_{stage}"] = _mean([s["rre"] for s in ok])
+            ratios = [r["inlier_ratio"] for r in chosen if "inlier_ratio" in r]
+            row["inlier_ratio"] = _mean(ratios)
+            row["feature_match_recall"] = feature_match_recall(ratios) if ratios else None
+            for timing in ("time_oneshot", "time_refined", "time_encoded", "time_encoded_refined"):
+                row[timing] = _median([r[timing] for r in chosen if timing in r])
+            rows.append(row)
+    return rows
+
+
+def group_order(group: str) -> tuple:
+    kind, _, bucket = group.partition(" ")
+    return ({"overlap": 0, "kitti10m": 1, "loop": 2}.get(kind, 3), BUCKETS.index(bucket) if bucket in BUCKETS else -1)
+
+
+def _cell(value, scale: float = 1.0, digits: int = 2) -> str:
+    return "-" if value is None else f"{value * scale:.{digits}f}"
+
+
+def markdown_table(rows: list[dict]) -> str:
+    head = ("| method | group | pairs | RR | RTE cm | RRE deg | RR +ICP | RTE cm +ICP | RRE deg +ICP | IR | FMR "
+            "| median s one-shot | +ICP | median s encoded | +ICP |\n" + "|---" * 15 + "|\n")
+    return head + "".join(
+        f"| {r['method']} | {r['group']} | {r['pairs']} | {_cell(r['recall_ransac'])} | {_cell(r['rte_ransac'], 100, 1)} "
+        f"| {_cell(r['rre_ransac'])} | {_cell(r['recall_refined'])} | {_cell(r['rte_refined'], 100, 1)} "
+        f"| {_cell(r['rre_refined'])} | {_cell(r['inlier_ratio'], 1, 3)} | {_cell(r['feature_match_recall'])} "
+        f"| {_cell(r['time_oneshot'], 1, 3)} | {_cell(r['time_refined'], 1, 3)} | {_cell(r['time_encoded'], 1, 3)} "
+        f"| {_cell(r['time_encoded_refined'], 1, 3)} |\n" for r in rows)
+
+
+def sweep_table(rows: list[dict]) -> str:
+    head = "| sampling | samples | group | pairs | RR | IR | FMR | median s encoded |\n" + "|---" * 8 + "|\n"
+    return head + "".join(
+        f"| {r['setting'][0]} | {r['setting'][1]} | {r['group']} | {r['pairs']} | {_cell(r['recall_ransac'])} "
+        f"| {_cell(r['inlier_ratio'], 1, 3)} | {_cell(r['feature_match_recall'])} | {_cell(r['time_encoded'], 1, 3)} |\n"
+        for r in rows)
+
+
+def summarize_sweep(records: list[dict]) -> list[dict]:
+    keyed = [{**r, "setting": (r["method"].removeprefix("predator_"), r["samples"])} for r in records]
+    return sorted(summarize(keyed, key="setting"), key=lambda r: (group_order(r["group"]), -r["setting"][1], r["setting"][0]))
+
+
+def replace_section(document: str, heading: str, body: str) -> str:
+    """`document` with the section `heading` (up to the next '## ' heading) replaced, or appended."""
+    lines = document.splitlines(keepends=True)
+    start = next((i for i, line in enumerate(lines) if line.rstrip() == heading), None)
+    section = f"{heading}\n\n{body.strip()}\n\n"
+    if start is None:
+        return document.rstrip() + "\n\n" + section
+    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
+    return "".join(lines[:start]) + section + "".join(lines[end:])

@@ -1,0 +1,96 @@
+"""The registration benchmark (launchless_scripts/benchmark_registration.py) on a tiny generated sequence."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from launchless_script import load_script
+from predator_ros.data.pairs import ScanPair
+from predator_ros.evaluation.registration_benchmark import (BenchmarkPair, Clouds, build_method, replace_section,
+                                                            run_methods, run_sweep, select_pairs, summarize,
+                                                            summarize_sweep, sweep_table)
+from predator_ros.geometry.transforms import make_transform
+from predator_ros.model import ModelConfig, PredatorModel, save_checkpoint
+from training_helpers import make_tiny_data
+
+benchmark = load_script("benchmark_registration")
+
+
+@pytest.fixture(scope="module")
+def data_root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("bench") / "data"
+    make_tiny_data(root)
+    return root
+
+
+def test_constructed_easy_pair_succeeds_and_wrong_ground_truth_fails(data_root):
+    easy = BenchmarkPair("00", ScanPair(5, 5, np.eye(4), 1.0, "kitti10m", ">60"), ("kitti10m",))
+    far = make_transform(np.eye(3), np.array([10.0, 0.0, 0.0]))
+    wrong = BenchmarkPair("00", ScanPair(5, 5, far, 1.0, "kitti10m", ">60"), ("overlap >60",))
+    methods = {name: build_method(name) for name in ("icp_point_to_plane", "fpfh_ransac")}
+    records = run_methods([easy, wrong], Clouds(data_root, cached=True), methods, progress=False)
+    rows = {(r["method"], r["group"]): r for r in summarize(records)}
+    assert rows[("icp_point_to_plane", "kitti10m")]["recall_refined"] == 1.0
+    assert rows[("fpfh_ransac", "kitti10m")]["recall_ransac"] == 1.0
+    assert rows[("fpfh_ransac", "kitti10m")]["rte_ransac"] < 0.05
+    assert rows[("fpfh_ransac", "kitti10m")]["inlier_ratio"] > 0.5
+    assert rows[("icp_point_to_plane", "overlap >60")]["recall_refined"] == 0.0
+    assert rows[("fpfh_ransac", "overlap >60")]["rte_ransac"] is None  # no success to average
+
+
+def test_pair_selection_is_seeded_and_capped(data_root):
+    first = select_pairs(data_root, ["00"], 2, seed=1)
+    again = select_pairs(data_root, ["00"], 2, seed=1)
+    assert [(p.pair.source, p.pair.target) for p in first] == [(p.pair.source, p.pair.target) for p in again]
+    pools = [p.groups[0] for p in first]
+    assert all(pools.count(g) <= 2 for g in set(pools))
+    assert "kitti10m" in pools and any(g.startswith("overlap ") for g in pools)
+
+
+def test_cli_with_untrained_predator_writes_json_and_markdown(data_root, tmp_path):
+    torch.manual_seed(0)
+    weights = tmp_path / "untrained.pt"
+    save_checkpoint(weights, PredatorModel(ModelConfig.cpu_lean()))
+    doc = tmp_path / "BENCHMARKS.md"
+    doc.write_text("# Benchmarks\n\n## Model\n\nkeep me\n\n## Registration\n\nold numbers\n\n## Node\n\nkeep too\n")
+    out = tmp_path / "results.json"
+    assert benchmark.main(["--weights", str(weights), "--data-root", str(data_root), "--sequences", "00",
+                           "--max-pairs-per-bucket", "1", "--cached-clouds", "--threads", "1", "--no-progress",
+                           "--methods", "predator_prob_om", "fpfh_ransac", "gicp", "--out", str(out),
+                           "--write-markdown", str(doc), "--note", "plumbing test"]) == 0
+    result = json.loads(out.read_text())
+    groups = {row["group"] for row in result["rows"]}
+    assert "kitti10m" in groups and any(g.startswith("overlap ") for g in groups)
+    assert {row["method"] for row in result["rows"]} == {"predator_prob_om", "fpfh_ransac", "gicp"}
+    recalls = [row[k] for row in result["rows"] for k in ("recall_ransac", "recall_refined") if row[k] is not None]
+    assert recalls and all(0.0 <= r <= 1.0 for r in recalls)
+    predator = [r for r in result["records"] if r["method"] == "predator_prob_om"]
+    assert all(r["time_encoded"] > 0 and r["encoded_matches_oneshot"] for r in predator)
+    text = doc.read_text()
+    assert "old numbers" not in text and "keep me" in text and "keep too" in text
+    assert text.index("## Registration") < text.index("## Node") and "plumbing test" in text
+    assert "--max-pairs-per-bucket 1" in text and "| predator_prob_om | kitti10m |" in text
+
+
+def test_clear_errors_for_missing_data_or_weights(data_root, tmp_path):
+    with pytest.raises(SystemExit, match="make_training_data.py"):
+        benchmark.main(["--data-root", str(tmp_path / "nothing"), "--methods", "gicp"])
+    with pytest.raises(SystemExit, match="weights .* not found"):
+        benchmark.main(["--data-root", str(data_root), "--weights", str(tmp_path / "none.pt")])
+
+
+def test_replace_section_appends_when_missing():
+    assert replace_section("# B\n\n## Model\n\nx\n", "## Registration", "table").endswith("## Registration\n\ntable\n\n")
+
+
+def test_sweep_has_one_row_per_sampling_and_size(data_root):
+    torch.manual_seed(0)
+    easy = BenchmarkPair("00", ScanPair(5, 5, np.eye(4), 1.0, "kitti10m", ">60"), ("kitti10m",))
+    records = run_sweep([easy], Clouds(data_root, cached=True), PredatorModel(ModelConfig.cpu_lean()),
+                        samples=(300, 100), progress=False)
+    rows = summarize_sweep(records)
+    assert [r["setting"] for r in rows] == [("prob_om", 300), ("rand", 300), ("prob_om", 100), ("rand", 100)]
+    assert all(0.0 <= r["recall_ransac"] <= 1.0 and r["time_encoded"] > 0 for r in rows)
+    assert "| rand | 100 | kitti10m | 1 |" in sweep_table(rows)
