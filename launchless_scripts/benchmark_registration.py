@@ -52,7 +52,8 @@ def machine() -> str:
 
 
 def markdown(args, argv, rows, sweep_rows, started, host) -> str:
-    command = "PYTHONPATH=. python launchless_scripts/benchmark_registration.py " + shlex.join(argv)
+    shown = [("'<the note above>'" if i and argv[i - 1] == "--note" else shlex.quote(a)) for i, a in enumerate(argv)]
+    command = "PYTHONPATH=. python launchless_scripts/benchmark_registration.py " + " ".join(shown)
     parts = [args.note,
              f"Command:\n\n```\n{command}\n```",
              f"Machine: {host}. Run {started:%Y-%m-%d %H:%M} UTC. Weights: `{args.weights}`. Clouds: "
@@ -62,6 +63,8 @@ def markdown(args, argv, rows, sweep_rows, started, host) -> str:
              "the correspondences (0.6 m); FMR: share of pairs with IR > 5 %. Times are medians per pair; "
              "'encoded': `register_encoded` with both clouds already encoded.",
              markdown_table(rows)]
+    if not any(row["group"] == "loop" for row in rows):
+        parts.append("No loop pairs: the pair lists of these sequences hold none (no revisit was mined).")
     if sweep_rows:
         parts += ["Sampled points sweep (paper Table 1 style), RANSAC alone, cached tier:", sweep_table(sweep_rows)]
     return "\n\n".join(p for p in parts if p)

@@ -75,3 +75,19 @@ def test_kiss_icp_tracks_a_curved_drive():
     assert distance > 15.0
     assert np.linalg.norm(T_odom_base[:3, 3] - truth[:3, 3]) < 0.01 * distance
     assert rotation_angle_deg((invert(T_odom_base) @ truth)[:3, :3]) < 0.5
+
+
+def test_kiss_icp_keeps_track_of_sparse_scans_through_a_sharp_turn():
+    # Every 3rd scan of a drive: 3 m steps from a standing start, then a 75 degree corner between two
+    # scans. KISS-ICP's constant-velocity guess misses both; untreated it ends tens of metres off.
+    world = street_scene(seed=3)
+    odometry = KissIcpOdometry(OdometryConfig(kiss_icp_voxel_size=0.5, kiss_icp_max_range=30.0))
+    poses = [from_xyz_rpy(-20.0 + 3.0 * i, -5.0, 1.7, 0.0, 0.0, 0.0) for i in range(6)]
+    for _ in range(5):
+        poses.append(poses[-1] @ from_xyz_rpy(3.0, 0.0, 0.0, 0.0, 0.0, np.radians(75.0 if len(poses) == 6 else 0.0)))
+    for i, T_world_sensor in enumerate(poses):
+        T_odom_base = odometry.register(scan(world, T_world_sensor, 30.0, seed=i))
+    truth = invert(poses[0]) @ poses[-1]
+    assert np.linalg.norm(T_odom_base[:3, 3] - truth[:3, 3]) < 0.02 * 30.0
+    assert rotation_angle_deg((invert(T_odom_base) @ truth)[:3, :3]) < 1.0
+    assert odometry.turn_recoveries >= 1

@@ -123,7 +123,7 @@ class KissIcpOdometry:
     """
 
     INITIAL_THRESHOLD = 6.0  # m; kiss-icp's 2.0 does not reach a 3 m first step (stuck at ~0.3 m)
-    TURN_GUESSES_DEG = (-90.0, -60.0, -30.0, 30.0, 60.0, 90.0)
+    TURN_GUESSES_DEG = tuple(sign * yaw for yaw in range(15, 91, 15) for sign in (-1.0, 1.0))
     MIN_INLIER_FRACTION = 0.5  # of the scan's points near the previous scan, for the predicted pose
 
     def __init__(self, config: OdometryConfig):
