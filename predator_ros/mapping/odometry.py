@@ -155,7 +155,8 @@ class KissIcpOdometry:
         return self._kiss.last_pose.copy()
 
     def _best_delta(self, points: np.ndarray) -> np.ndarray:
-        """The motion guess for this scan: KISS-ICP's prediction unless a turned guess fits much better."""
+        """The motion guess for this scan: KISS-ICP's prediction, or a turned one when that fits the previous
+        scan badly and the turned one fits it better."""
         kiss = self._kiss
         source, _ = kiss.voxelize(kiss.preprocessor.preprocess(points, self._no_times, kiss.last_delta))
         sigma = kiss.adaptive_threshold.get_threshold()
