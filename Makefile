@@ -27,7 +27,8 @@ TEST_ENV := $(ROS_ENV) ROS_DOMAIN_ID=$(ROS_DOMAIN_ID) ROS_AUTOMATIC_DISCOVERY_RA
 INTERFACE_PACKAGES := interfaces/tf2_msgs predator_ros_interfaces
 INTERFACE_SOURCES := $(shell find $(INTERFACE_PACKAGES) -type f)
 PACKAGE_SOURCES := setup.py setup.cfg package.xml resource/predator_ros $(wildcard config/*.yaml) \
-                   $(shell find predator_ros -name '*.py')
+                   $(shell find predator_ros -name '*.py') \
+                   $(wildcard predator_ros/weights/*.pt predator_ros/model/*.npy)
 
 .PHONY: help setup apt test demo clean
 

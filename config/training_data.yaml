@@ -22,7 +22,7 @@ splits:
     - {sequence: "05", seed: 1106, style: industrial, beams: 32, scans: 500}
   val:
     - {sequence: "06", seed: 1201, style: suburb, beams: 64, scans: 300}
-  test:
-    - {sequence: "07", seed: 1301, style: rural, beams: 64, scans: 300}
-    - {sequence: "08", seed: 1302, style: grid, beams: 16, scans: 300}
-    - {sequence: "09", seed: 1303, style: industrial, beams: 64, scans: 300}
+  test:             # longer / wider-spaced drives so that each has guaranteed revisits (loop pairs)
+    - {sequence: "07", seed: 1301, style: rural, beams: 64, scans: 500, scan_spacing: 2.0, revisits: 2}
+    - {sequence: "08", seed: 1302, style: grid, beams: 16, scans: 500, revisits: 2}
+    - {sequence: "09", seed: 1303, style: industrial, beams: 64, scans: 400, scan_spacing: 2.0, revisits: 3}

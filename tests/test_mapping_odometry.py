@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from registration_scene import scan, street_scene
 
-from predator_ros.geometry.transforms import from_xyz_rpy, invert, rotation_angle_deg
+from predator_ros.geometry.transforms import from_xyz_rpy, interpolate_transform, invert, rotation_angle_deg
 from predator_ros.mapping.config import OdometryConfig
-from predator_ros.mapping.odometry import KissIcpOdometry, OdometryBuffer, interpolate_transform
+from predator_ros.mapping.odometry import KissIcpOdometry, OdometryBuffer
 
 
 def test_interpolation_is_slerp_plus_linear():

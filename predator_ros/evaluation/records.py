@@ -10,16 +10,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from predator_ros.mapping import LoopEvent
+from predator_ros.mapping import LoopEvent, edge_score
 
 LOOP_FIELDS = ("source_id", "target_id", "source_stamp", "target_stamp", "accepted", "reason", "source_overlap",
                "target_overlap", "num_inliers", "inlier_ratio", "fitness", "rmse", "time_s")
-
-
-def edge_score(source_overlap: float, target_overlap: float, fitness: float) -> float:
-    """Colour of a loop edge: mean predicted overlap, or fitness where none is predicted."""
-    overlaps = [v for v in (source_overlap, target_overlap) if np.isfinite(v)]
-    return float(np.mean(overlaps)) if overlaps else float(fitness)
 
 
 @dataclass

@@ -12,8 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from predator_ros.geometry.transforms import invert, make_transform
-from predator_ros.mapping.odometry import interpolate_transform
+from predator_ros.geometry.transforms import interpolate_transform, invert, make_transform
 from scipy.spatial.transform import Rotation
 
 

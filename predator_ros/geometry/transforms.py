@@ -7,7 +7,7 @@ source frame into the target frame, so `T_a_c = T_a_b @ T_b_c`.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 
 def make_transform(rotation: np.ndarray | None = None, translation: np.ndarray | None = None) -> np.ndarray:
@@ -56,6 +56,29 @@ def to_quaternion_xyzw(R: np.ndarray) -> np.ndarray:
 def from_quaternion_xyzw(q: np.ndarray) -> np.ndarray:
     """Rotation matrix of a quaternion in (x, y, z, w) order; normalises the input."""
     return Rotation.from_quat(q).as_matrix()
+
+
+def from_quaternion_translation(quaternion_xyzw, translation) -> np.ndarray:
+    """Transform of an (x, y, z, w) quaternion, normalised here, and a translation: the two parts of a
+    ROS Pose or Transform. Raises ValueError for a zero or non-finite quaternion or translation."""
+    quaternion = np.asarray(quaternion_xyzw, dtype=np.float64)
+    offset = np.asarray(translation, dtype=np.float64)
+    norm = np.linalg.norm(quaternion)
+    if not (np.isfinite(norm) and norm > 1e-9 and np.isfinite(offset).all()):
+        raise ValueError(f"invalid rotation {quaternion} or translation {offset}")
+    return make_transform(from_quaternion_xyzw(quaternion / norm), offset)
+
+
+def to_quaternion_translation(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit (x, y, z, w) quaternion and translation of a transform, the parts of a ROS Pose or Transform."""
+    return to_quaternion_xyzw(T[:3, :3]), np.array(T[:3, 3], dtype=np.float64)
+
+
+def interpolate_transform(T_a: np.ndarray, T_b: np.ndarray, alpha: float) -> np.ndarray:
+    """Pose a fraction `alpha` of the way from T_a (alpha=0) to T_b (alpha=1): slerp on rotation,
+    linear on translation."""
+    slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T_a[:3, :3], T_b[:3, :3]])))
+    return make_transform(slerp(alpha).as_matrix(), (1.0 - alpha) * T_a[:3, 3] + alpha * T_b[:3, 3])
 
 
 def random_yaw_transform(rng: np.random.Generator, max_yaw: float = np.pi, max_tilt: float = 0.0,

@@ -48,6 +48,12 @@ def loop_covariance(rmse: float, num_inliers: int, points_source: np.ndarray | N
     return np.diag(np.r_[np.full(3, sigma_t ** 2), np.full(3, (sigma_t / radius) ** 2)])
 
 
+def edge_score(source_overlap: float, target_overlap: float, fitness: float) -> float:
+    """Score (colour) of a loop edge: mean predicted overlap, or fitness where none is predicted."""
+    overlaps = [value for value in (source_overlap, target_overlap) if np.isfinite(value)]
+    return float(np.mean(overlaps)) if overlaps else float(fitness)
+
+
 @dataclass
 class LoopEvent:
     source_id: int
@@ -72,6 +78,10 @@ class LoopEvent:
     result: Any = field(default=None, repr=False)  # the verifier's own result (per-point scores etc.)
     source: Keyframe | None = field(default=None, repr=False)
     target: Keyframe | None = field(default=None, repr=False)
+
+    @property
+    def edge_score(self) -> float:
+        return edge_score(self.source_overlap, self.target_overlap, self.fitness)
 
 
 def loop_event(candidate: Candidate, source: Keyframe, target: Keyframe, result, decision: LoopDecision,

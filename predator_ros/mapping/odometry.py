@@ -16,19 +16,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.spatial.transform import Rotation, Slerp
 
-from predator_ros.geometry.transforms import from_xyz_rpy, invert, transform_points
+from predator_ros.geometry.transforms import from_xyz_rpy, interpolate_transform, invert, transform_points
 from predator_ros.mapping.config import OdometryConfig
-
-
-def interpolate_transform(T_a: np.ndarray, T_b: np.ndarray, alpha: float) -> np.ndarray:
-    """Pose a fraction `alpha` of the way from T_a (alpha=0) to T_b (alpha=1)."""
-    slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T_a[:3, :3], T_b[:3, :3]])))
-    T = np.eye(4)
-    T[:3, :3] = slerp(alpha).as_matrix()
-    T[:3, 3] = (1.0 - alpha) * T_a[:3, 3] + alpha * T_b[:3, 3]
-    return T
 
 
 class MatchedScan(NamedTuple):

@@ -15,7 +15,7 @@ from functools import lru_cache
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
-from predator_ros.geometry.transforms import from_quaternion_xyzw, make_transform, to_quaternion_xyzw
+from predator_ros.geometry.transforms import from_quaternion_translation, to_quaternion_translation
 
 XYZI_FIELDS = ("x", "y", "z", "intensity")
 NANOSECONDS = 1_000_000_000
@@ -76,26 +76,33 @@ def _vector(cls, values):
     return cls(x=x, y=y, z=z)
 
 
-def _quaternion(R: np.ndarray):
-    x, y, z, w = (float(v) for v in to_quaternion_xyzw(R))
-    return _types()["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w)
+def _rigid_parts(T: np.ndarray, vector_type: str):
+    """(translation as a `vector_type` message, rotation as a Quaternion) of a 4x4 transform."""
+    t = _types()
+    quaternion, offset = to_quaternion_translation(T)
+    x, y, z, w = quaternion.tolist()
+    return _vector(t[vector_type], offset), t["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w)
 
 
 def _matrix(rotation, translation) -> np.ndarray:
-    q = np.array([rotation.x, rotation.y, rotation.z, rotation.w])
-    return make_transform(from_quaternion_xyzw(q), np.array([translation.x, translation.y, translation.z]))
+    return from_quaternion_translation([rotation.x, rotation.y, rotation.z, rotation.w],
+                                       [translation.x, translation.y, translation.z])
+
+
+def pose_from_matrix(T: np.ndarray):
+    """geometry_msgs/Pose of a 4x4 transform."""
+    position, orientation = _rigid_parts(T, "geometry_msgs/msg/Point")
+    return _types()["geometry_msgs/msg/Pose"](position=position, orientation=orientation)
 
 
 def odometry_from_matrix(T_frame_child: np.ndarray, stamp: int, frame_id: str = "world",
                          child_frame_id: str = "velodyne"):
     """nav_msgs/Odometry whose pose is T_frame_child; twist and covariances are left zero."""
     t = _types()
-    pose = t["geometry_msgs/msg/Pose"](position=_vector(t["geometry_msgs/msg/Point"], T_frame_child[:3, 3]),
-                                       orientation=_quaternion(T_frame_child[:3, :3]))
     zero = _vector(t["geometry_msgs/msg/Vector3"], (0, 0, 0))
     return t["nav_msgs/msg/Odometry"](
         header=header(stamp, frame_id), child_frame_id=child_frame_id,
-        pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
+        pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=pose_from_matrix(T_frame_child), covariance=np.zeros(36)),
         twist=t["geometry_msgs/msg/TwistWithCovariance"](
             twist=t["geometry_msgs/msg/Twist"](linear=zero, angular=zero), covariance=np.zeros(36)))
 
@@ -108,11 +115,10 @@ def matrix_from_odometry(msg) -> np.ndarray:
 def transform_stamped_from_matrix(T_parent_child: np.ndarray, stamp: int, parent: str, child: str):
     """geometry_msgs/TransformStamped parent -> child (the pose of `child` in `parent`)."""
     t = _types()
-    transform = t["geometry_msgs/msg/Transform"](
-        translation=_vector(t["geometry_msgs/msg/Vector3"], T_parent_child[:3, 3]),
-        rotation=_quaternion(T_parent_child[:3, :3]))
-    return t["geometry_msgs/msg/TransformStamped"](header=header(stamp, parent), child_frame_id=child,
-                                                   transform=transform)
+    translation, rotation = _rigid_parts(T_parent_child, "geometry_msgs/msg/Vector3")
+    return t["geometry_msgs/msg/TransformStamped"](
+        header=header(stamp, parent), child_frame_id=child,
+        transform=t["geometry_msgs/msg/Transform"](translation=translation, rotation=rotation))
 
 
 def matrix_from_transform_stamped(msg) -> np.ndarray:

@@ -20,9 +20,9 @@ from rosbags.interfaces import Nodetype, Qos, QosDurability, QosHistory, QosLive
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import get_types_from_msg
 
-from predator_ros.geometry.transforms import to_quaternion_xyzw
 from predator_ros.mapping import LoopEvent
-from predator_ros.ros.bag_messages import header, kilted_typestore, tf_message, transform_stamped_from_matrix
+from predator_ros.ros.bag_messages import (header, kilted_typestore, pose_from_matrix, tf_message,
+                                          transform_stamped_from_matrix)
 from predator_ros.ros.loop_display import score_rgb
 
 LOOP_CLOSURE = "predator_ros_interfaces/msg/LoopClosure"
@@ -116,13 +116,6 @@ def _time(stamp_s: float):
     return build("builtin_interfaces/msg/Time", sec=sec, nanosec=min(int(round((stamp_s - sec) * 1e9)), 999_999_999))
 
 
-def _pose(T: np.ndarray):
-    x, y, z, w = (float(v) for v in to_quaternion_xyzw(T[:3, :3]))
-    position = build("geometry_msgs/msg/Point", x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3]))
-    return build("geometry_msgs/msg/Pose", position=position,
-                 orientation=build("geometry_msgs/msg/Quaternion", x=x, y=y, z=z, w=w))
-
-
 def loop_closure(event: LoopEvent, stamp_ns: int, frame_id: str):
     """LoopClosure of a verified pair, as the node publishes it (reason empty when accepted)."""
     finite = bool(np.all(np.isfinite(event.T_target_source)))
@@ -164,18 +157,19 @@ def loop_markers(accepted: list[tuple[int, int, float]], rejected: list[tuple[in
         colours = [colour for *_, score in edges for colour in [_colour(score, alpha)] * 2]
         markers.append(build("visualization_msgs/msg/Marker", header=header(stamp_ns, frame_id), ns=namespace,
                              id=marker_id, type=5, action=0 if edges else 2,  # LINE_LIST; ADD or DELETE
-                             pose=_pose(np.eye(4)), scale=build("geometry_msgs/msg/Vector3", x=width),
+                             pose=pose_from_matrix(np.eye(4)), scale=build("geometry_msgs/msg/Vector3", x=width),
                              points=points, colors=colours))
     return build("visualization_msgs/msg/MarkerArray", markers=markers)
 
 
 def keyframe_poses(T_map_base: np.ndarray, stamp_ns: int, frame_id: str):
-    return build("geometry_msgs/msg/PoseArray", header=header(stamp_ns, frame_id), poses=[_pose(T) for T in T_map_base])
+    return build("geometry_msgs/msg/PoseArray", header=header(stamp_ns, frame_id),
+                 poses=[pose_from_matrix(T) for T in T_map_base])
 
 
 def path(stamps: np.ndarray, T_map_base: np.ndarray, stamp_ns: int, frame_id: str):
-    poses = [build("geometry_msgs/msg/PoseStamped", header=header(int(round(s * 1e9)), frame_id), pose=_pose(T))
-             for s, T in zip(stamps.tolist(), T_map_base)]
+    poses = [build("geometry_msgs/msg/PoseStamped", header=header(int(round(s * 1e9)), frame_id),
+                   pose=pose_from_matrix(T)) for s, T in zip(stamps.tolist(), T_map_base)]
     return build("nav_msgs/msg/Path", header=header(stamp_ns, frame_id), poses=poses)
 
 

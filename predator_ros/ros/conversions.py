@@ -15,7 +15,7 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose, Transform
 from sensor_msgs.msg import PointCloud2, PointField
 
-from predator_ros.geometry.transforms import from_quaternion_xyzw, make_transform, to_quaternion_xyzw
+from predator_ros.geometry.transforms import from_quaternion_translation, to_quaternion_translation
 
 
 class ConversionError(ValueError):
@@ -126,12 +126,11 @@ def _rows_without_padding(msg) -> memoryview | np.ndarray:
 
 def _read_rigid(rotation, translation) -> np.ndarray:
     """4x4 matrix from quaternion and vector message parts (Transform and Pose share them)."""
-    quaternion = np.array([rotation.x, rotation.y, rotation.z, rotation.w], dtype=np.float64)
-    offset = np.array([translation.x, translation.y, translation.z], dtype=np.float64)
-    norm = np.linalg.norm(quaternion)
-    if not (np.isfinite(norm) and norm > 1e-9 and np.isfinite(offset).all()):
-        raise ConversionError(f"invalid rotation {quaternion} or translation {offset}")
-    return make_transform(from_quaternion_xyzw(quaternion / norm), offset)
+    try:
+        return from_quaternion_translation([rotation.x, rotation.y, rotation.z, rotation.w],
+                                           [translation.x, translation.y, translation.z])
+    except ValueError as error:
+        raise ConversionError(str(error)) from None
 
 
 def _write_rigid(T: np.ndarray, rotation, translation) -> None:
@@ -143,8 +142,9 @@ def _write_rigid(T: np.ndarray, rotation, translation) -> None:
     if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0
             and np.allclose(T[3], [0.0, 0.0, 0.0, 1.0])):
         raise ConversionError(f"matrix is not a rigid transform:\n{T}")
-    rotation.x, rotation.y, rotation.z, rotation.w = (float(v) for v in to_quaternion_xyzw(R))
-    translation.x, translation.y, translation.z = (float(v) for v in T[:3, 3])
+    quaternion, offset = to_quaternion_translation(T)
+    rotation.x, rotation.y, rotation.z, rotation.w = quaternion.tolist()
+    translation.x, translation.y, translation.z = offset.tolist()
 
 
 def transform_to_matrix(msg: Transform) -> np.ndarray:

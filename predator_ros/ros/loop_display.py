@@ -37,12 +37,6 @@ def overlap_columns(event: LoopEvent) -> np.ndarray | None:
     return np.vstack(parts)
 
 
-def edge_score(event: LoopEvent) -> float:
-    """Colour value of a loop edge: mean predicted overlap, or fitness where none is predicted."""
-    overlaps = [value for value in (event.source_overlap, event.target_overlap) if np.isfinite(value)]
-    return float(np.mean(overlaps)) if overlaps else float(event.fitness)
-
-
 def score_rgb(score: float) -> tuple[float, float, float]:
     """Red (0) -> yellow (0.5) -> green (1); grey when unknown."""
     if not np.isfinite(score):

@@ -43,7 +43,7 @@ def overlap_cloud(event: LoopEvent, frame_id: str, stamp: Time):
 def loop_markers(accepted: list[tuple[int, int, float]], rejected: list[tuple[int, int, float]],
                  positions: np.ndarray, header: Header) -> MarkerArray:
     """Two LINE_LIST markers between keyframe positions (map frame): namespace 'accepted' (wide, coloured
-    by loop_display.edge_score) and 'rejected' (thin, translucent); edges are (source id, target id, score)."""
+    by LoopEvent.edge_score) and 'rejected' (thin, translucent); edges are (source id, target id, score)."""
     markers = []
     for marker_id, (namespace, edges, width, alpha) in enumerate((("accepted", accepted, 0.4, 1.0),
                                                                    ("rejected", rejected, 0.1, 0.4))):

@@ -29,7 +29,6 @@ from visualization_msgs.msg import MarkerArray
 from predator_ros.mapping import LoopClosurePipeline, LoopEvent
 from predator_ros.ros import messages
 from predator_ros.ros.conversions import seconds_to_time
-from predator_ros.ros.loop_display import edge_score
 
 REJECTED_EDGES_SHOWN = 500  # the most recent rejected pairs drawn in ~/loop_markers
 
@@ -65,7 +64,7 @@ class RegistrarPublishers:
             self.overlap_cloud.publish(cloud)
         if not event.accepted:
             with self._lock:
-                self._rejected.append((event.source_id, event.target_id, edge_score(event)))
+                self._rejected.append((event.source_id, event.target_id, event.edge_score))
         self.markers()
         return msg
 
@@ -73,7 +72,7 @@ class RegistrarPublishers:
         """~/loop_markers: accepted and recently rejected edges at the current keyframe positions."""
         with self._lock:
             rejected = list(self._rejected)
-        accepted = [(loop.source_id, loop.target_id, edge_score(loop)) for loop in self.pipeline.loops]
+        accepted = [(loop.source_id, loop.target_id, loop.edge_score) for loop in self.pipeline.loops]
         self.loop_markers.publish(messages.loop_markers(accepted, rejected, self.pipeline.positions(),
                                                         self._header(self.node.parameters.settings.map_frame)))
 

@@ -21,7 +21,7 @@ from predator_ros.mapping import LoopClosurePipeline, LoopEvent, ScanEvents
 from predator_ros.ros import bag_outputs as out
 from predator_ros.ros.bag_input import BagInput, Message
 from predator_ros.ros.conversions import matrix_to_pose, pose_to_matrix
-from predator_ros.ros.loop_display import OVERLAP_FIELDS, edge_score, overlap_columns
+from predator_ros.ros.loop_display import OVERLAP_FIELDS, overlap_columns
 
 PUBLISH_PERIOD_S = 1.0  # the node's publish_period_s default
 REPORT_PERIOD_S = 5.0  # the node's report_period_s default
@@ -131,7 +131,7 @@ class FastReplay:
         return {self.loops[index - 1].pair: columns for _, index, columns in self.pairs}
 
     def _markers(self, stamp: int) -> None:
-        accepted = [(loop.source_id, loop.target_id, edge_score(loop)) for loop in self.pipeline.loops]
+        accepted = [(loop.source_id, loop.target_id, loop.edge_score) for loop in self.pipeline.loops]
         self.outputs.write("loop_markers", stamp, out.loop_markers(accepted, list(self._rejected),
                                                                    self.pipeline.positions(), stamp, self.map_frame))
 
