@@ -106,8 +106,8 @@ registrar:
 
     # Max time between the two odometry poses a scan is interpolated from (s) (valid: 0.001 .. 60.0; read-only)
     odometry.max_stamp_gap: 0.5
-    # How long a scan waits for odometry before it is dropped (s) (valid: 0.0 .. 60.0; read-only)
-    odometry.hold_time: 0.5
+    # How long a scan waits for odometry before it is dropped (s); 2 s rides out a Fast DDS resend of a lost reliable sample (valid: 0.0 .. 60.0; read-only)
+    odometry.hold_time: 2.0
     # Odometry history kept for matching (s) (valid: 0.1 .. 3600.0; read-only)
     odometry.history: 30.0
     # KISS-ICP: ignore points farther than this (m) (valid: 1.0 .. 1000.0; read-only)

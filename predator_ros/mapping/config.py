@@ -81,7 +81,8 @@ class OdometryConfig:
                         "internal LiDAR odometry", choices=("topic", "kiss_icp"))
     max_stamp_gap: float = param(0.5, "Max time between the two odometry poses a scan is interpolated from (s)",
                                  (0.001, 60.0))
-    hold_time: float = param(0.5, "How long a scan waits for odometry before it is dropped (s)", (0.0, 60.0))
+    hold_time: float = param(2.0, "How long a scan waits for odometry before it is dropped (s); 2 s rides out "
+                                 "a Fast DDS resend of a lost reliable sample", (0.0, 60.0))
     history: float = param(30.0, "Odometry history kept for matching (s)", (0.1, 3600.0))
     kiss_icp_max_range: float = param(100.0, "KISS-ICP: ignore points farther than this (m)", (1.0, 1000.0))
     kiss_icp_min_range: float = param(1.0, "KISS-ICP: ignore points closer than this, e.g. the vehicle (m)",
