@@ -55,7 +55,7 @@ registrar:
     loop.min_travel: 50.0
     # Candidates are at least this much older than the new keyframe (s) (valid: 0.0 .. 10000000.0)
     loop.min_time_gap: 30.0
-    # Candidates per keyframe, closest first (valid: 1 .. 100)
+    # Candidates per keyframe: the closest of each earlier pass, then the next closest (valid: 1 .. 100)
     loop.max_candidates: 3
     # No new loop search for this many keyframes after an accepted loop (valid: 0 .. 100000)
     loop.min_interval: 5

@@ -65,11 +65,29 @@ def test_tree_and_tail_agree_with_brute_force_over_thousands():
         distance = np.linalg.norm(positions[:query] - positions[query], axis=1)
         ids = np.flatnonzero((distance <= 8.0) & (travelled[query] - travelled[:query] >= 30.0) &
                              (stamps[query] - stamps[:query] >= 10.0) & verifiable[:query])
-        assert found == ids[np.argsort(distance[ids])][:100].tolist()  # closest first, capped
+        assert len(found) == min(len(ids), 100) and set(found) <= set(ids.tolist())  # capped, all eligible
+        if len(ids) <= 100:
+            assert sorted(found) == ids.tolist()
 
 
 def test_min_interval_suppression():
     search = CandidateSearch(LoopConfig(min_interval=5))
     assert not search.suppressed(10, None)
-    assert search.suppressed(10, 6) and search.suppressed(10, 10)
-    assert not search.suppressed(11, 6)
+    assert search.suppressed(10, (6, (0,))) and search.suppressed(8, (6, (0,)), target_id=40)
+    assert not search.suppressed(11, (6, (0,)))
+    # the loops' own keyframe: another candidate to a place closed is dropped, one to another pass is not
+    assert search.suppressed(6, (6, (0, 40)), target_id=3) and search.suppressed(6, (6, (0, 40)), target_id=42)
+    assert not search.suppressed(6, (6, (0,)), target_id=40)
+
+
+def test_each_earlier_pass_gets_a_candidate_before_the_closest_pass_gets_more():
+    # A place driven through twice before (ids 0-9 along x, ids 40-49 on a lane 6 m over), now a third time.
+    x = np.r_[np.arange(10.0), np.zeros(30), np.arange(10.0), np.zeros(10), [4.5]]
+    y = np.r_[np.zeros(10), np.full(30, 500.0), np.full(10, 6.0), np.full(10, 900.0), [1.0]]
+    positions = np.stack([x, y, np.zeros(len(x))], axis=1)
+    stamps, travelled = np.arange(len(x), dtype=float), np.arange(len(x)) * 10.0
+    search = CandidateSearch(LoopConfig(search_radius=10.0, min_travel=20.0, min_time_gap=5.0, max_candidates=3))
+    candidates = search.find(len(x) - 1, positions, stamps, travelled, np.ones(len(x), dtype=bool))
+    # the closest of the first pass (4 or 5), the closest of the second (44 or 45), then the next closest
+    assert [c.target_id for c in candidates] == [4, 44, 5]
+    assert candidates[0].distance < candidates[1].distance

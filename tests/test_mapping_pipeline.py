@@ -213,7 +213,7 @@ def test_stamped_odometry_stream_is_interpolated_and_drops_counted():
     assert pipeline.process_scan(0.3, np.full((5, 3), np.nan)).dropped == [(0.3, "empty_scan")]
     assert pipeline.process_scan(0.4, np.zeros((5, 2))).dropped == [(0.4, "bad_shape")]
     pipeline.process_scan(0.5, scan(points, np.eye(4), 15.0))  # odometry never comes
-    events = pipeline.process_scan(1.5, scan(points, np.eye(4), 15.0))
+    events = pipeline.process_scan(0.5 + CONFIG.odometry.hold_time + 0.5, scan(points, np.eye(4), 15.0))
     assert (0.5, "no_odometry") in events.dropped
     assert pipeline.stats.dropped == {"empty_scan": 2, "bad_shape": 1, "no_odometry": 1}
 

@@ -3,8 +3,12 @@
 A candidate must lie within `search_radius` of the query (in the best pose estimate available,
 i.e. loop-corrected when a pose graph runs), be at least `min_travel` metres back along the path
 AND `min_time_gap` seconds older (a robot standing still or driving fast each defeats one of the
-two alone), and still hold its cloud. The closest `max_candidates` are kept. After an accepted
-loop, the next `min_interval` keyframes search nothing: the same place would be closed again.
+two alone), and still hold its cloud. Of those, `max_candidates` are kept: first the closest
+keyframe of each earlier pass through the place (a run of consecutive keyframe ids), nearest pass
+first, then the next closest overall. Without that, a crossing driven twice before hands all its
+slots to the pass that happens to be closest, and the other revisit is never verified. After an
+accepted loop, the next `min_interval` keyframes search nothing: the same place would be closed again.
+(The loop's own keyframe still verifies its candidates to other passes.)
 """
 
 from __future__ import annotations
@@ -41,22 +45,36 @@ class CandidateSearch:
     def positions_changed(self) -> None:
         self._tree, self._indexed = None, 0
 
-    def suppressed(self, query_id: int, last_loop_source_id: int | None) -> bool:
-        return last_loop_source_id is not None and query_id - last_loop_source_id < self.config.min_interval
+    def suppressed(self, query_id: int, last_loops: tuple[int, tuple[int, ...]] | None,
+                   target_id: int | None = None) -> bool:
+        """Whether keyframe `query_id` (searching, or its candidate to `target_id`) is too soon after the
+        newest accepted loops: (their source keyframe, their targets). Other candidates of that source
+        keyframe are dropped only when they aim at a place already closed (a target id within
+        `min_interval`): one to another earlier pass ties a different part of the trajectory."""
+        if last_loops is None:
+            return False
+        source, targets = last_loops
+        if query_id == source and target_id is not None:
+            return any(abs(target_id - target) < self.config.min_interval for target in targets)
+        return query_id - source < self.config.min_interval
 
     def find(self, query_id: int, positions: np.ndarray, stamps: np.ndarray, travelled: np.ndarray,
              verifiable: np.ndarray) -> list[Candidate]:
-        """Candidates for keyframe `query_id` among ids 0..query_id-1, closest first.
+        """Candidates for keyframe `query_id` among ids 0..query_id-1: closest of each pass, then closest.
 
         positions (N, 3), stamps (N,), travelled (N,) and verifiable (N,) bool are indexed by keyframe id.
         """
         c = self.config
         ids = self._within_radius(positions[:query_id], positions[query_id])
-        ids = ids[(travelled[query_id] - travelled[ids] >= c.min_travel) &
-                  (stamps[query_id] - stamps[ids] >= c.min_time_gap) & verifiable[ids]]
+        ids = ids[(travelled[query_id] - travelled[ids] >= c.min_travel) & (stamps[query_id] - stamps[ids] >= c.min_time_gap)]
+        passes = np.cumsum(np.r_[0, np.diff(ids) > 1])  # a gap in the ids ends a pass through the place
+        ids, passes = ids[verifiable[ids]], passes[verifiable[ids]]
         distances = np.linalg.norm(positions[ids] - positions[query_id], axis=1)
-        order = np.argsort(distances, kind="stable")[:c.max_candidates]
-        return [Candidate(query_id, int(ids[i]), float(distances[i])) for i in order]
+        order = np.argsort(distances, kind="stable")
+        first_of_pass = np.zeros(len(ids), dtype=bool)
+        first_of_pass[order[np.unique(passes[order], return_index=True)[1]]] = True
+        chosen = np.r_[order[first_of_pass[order]], order[~first_of_pass[order]]][:c.max_candidates]
+        return [Candidate(query_id, int(ids[i]), float(distances[i])) for i in chosen]
 
     def _within_radius(self, positions: np.ndarray, query: np.ndarray) -> np.ndarray:
         count = len(positions)

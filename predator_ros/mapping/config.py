@@ -39,7 +39,8 @@ class LoopConfig:
                                  "ICP tools use since PREDATOR registers low-overlap pairs", (0.5, 1000.0))
     min_travel: float = param(50.0, "Candidates are at least this far back along the path (m)", (0.0, 1e6))
     min_time_gap: float = param(30.0, "Candidates are at least this much older than the new keyframe (s)", (0.0, 1e7))
-    max_candidates: int = param(3, "Candidates per keyframe, closest first", (1, 100))
+    max_candidates: int = param(3, "Candidates per keyframe: the closest of each earlier pass, then the "
+                                "next closest", (1, 100))
     min_interval: int = param(5, "No new loop search for this many keyframes after an accepted loop", (0, 100_000))
 
 
