@@ -22,7 +22,7 @@ def drive():
 
 
 def run_drive(ros_context, drive, method: str, timeout_s: float):
-    """Feed the whole drive with odometry; return the harness's messages once a loop was accepted and
+    """Feed the whole drive with odometry; return the harness's messages once the start was closed and
     a map -> odom correction after it was published (the node is gone by then)."""
     scans, truth, odometry, times = drive
     parameters = {"verification.method": method, "odometry_topic": "odom", "reliability": "reliable",
@@ -30,14 +30,19 @@ def run_drive(ros_context, drive, method: str, timeout_s: float):
     with running_registrar(ros_context, parameters) as harness:
         for points, T_odom_base, t in zip(scans, odometry, times):
             harness.send_scan(points, START_STAMP + t, T_odom_base=T_odom_base)
-        accepted = lambda: [m for m in harness.received["loop_closures"] if m.accepted]  # noqa: E731
-        assert wait_for(accepted, timeout_s), [m.reason for m in harness.received["loop_closures"]]
+        closed_start = lambda: any(m.accepted and closes_start(m) for m in harness.received["loop_closures"])  # noqa: E731
+        assert wait_for(closed_start, timeout_s), [m.reason for m in harness.received["loop_closures"]]
         # A scan after the loop carries the correction on /tf (the drive's last pose again, 0.1 s later).
         harness.send_scan(scans[-1], START_STAMP + times[-1] + 0.1, T_odom_base=odometry[-1])
         assert wait_for(lambda: len(harness.received["tf"]) == len(scans) + 1 and harness.received["path"], 10)
         received = {name: list(messages) for name, messages in harness.received.items()}
         summary = harness.node.summary()
     return received, summary
+
+
+def closes_start(loop) -> bool:
+    """Whether a loop is the drive's revisit of its start, 100 m (10 s) back."""
+    return time_to_seconds(loop.source_stamp) - time_to_seconds(loop.target_stamp) > 9.0
 
 
 def transform_error(drive, loop) -> tuple[float, float]:
@@ -58,8 +63,7 @@ def check_outputs(drive, received, summary):
         assert rte < KITTI_RTE_M and rre < KITTI_RRE_DEG, (loop.source_id, loop.target_id, rte, rre)
         assert loop.reason == "" and loop.inlier_count > 0 and 0 < loop.fitness <= 1 and loop.rmse > 0
         assert loop.header.frame_id == "odom" and np.all(np.diag(np.reshape(loop.covariance, (6, 6))) > 0)
-        # The revisit closes the start of the drive, 100 m back.
-        assert time_to_seconds(loop.source_stamp) - time_to_seconds(loop.target_stamp) > 9.0
+    assert any(closes_start(m) for m in accepted)  # other correct loops may close a crossing on the way
     assert all(m.reason.startswith("rejected: ") for m in loops if not m.accepted)
 
     # /tf: map -> odom, identity before the first loop, a correction towards the truth after it.
