@@ -17,13 +17,12 @@ from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 
-from predator_ros.registration import DEFAULT_WEIGHTS
 from predator_ros.ros.conversions import array_to_pointcloud2
 
 REGISTRAR = str(Path(sysconfig.get_path("scripts")) / "registrar")
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 PARAMS_FILE = str(Path(__file__).resolve().parents[1] / "config" / "registrar.yaml")
-# No weights are shipped yet, and the odometry topic (never published here) keeps scans cheap.
+# FPFH keeps these process tests light, and the odometry topic (never published here) keeps scans cheap.
 FPFH = ("-p", "verification.method:=fpfh_ransac", "-p", "odometry_topic:=odom")
 
 
@@ -95,15 +94,15 @@ def test_bad_start_exits_with_a_one_line_reason(arguments, message):
     assert message in text and "Traceback" not in text, text
 
 
-def test_default_start_needs_the_shipped_weights():
-    if DEFAULT_WEIGHTS.is_file():
-        pytest.skip("the weights are shipped: the default start works")
-    process, output = start_registrar()
-    assert process.wait(timeout=30) != 0
-    text = output.until_closed()
-    weights = f"predator_ros/weights/{DEFAULT_WEIGHTS.name}"  # of the installed package
-    assert "registrar: PREDATOR weights not found at " in text and f"{weights}: pass a checkpoint" in text
-    assert "-p verification.method:=fpfh_ransac" in text and "Traceback" not in text
+def test_default_start_verifies_with_the_shipped_weights(unique_topic):
+    process, output = start_registrar("-r", f"points:={unique_topic}")
+    try:
+        assert wait_for(lambda: f"listening on {unique_topic}" in output.text(), timeout_s=60), output.text()
+        assert "verification predator" in output.text(), output.text()
+    finally:
+        process.send_signal(signal.SIGINT)
+        process.wait(timeout=30)
+    assert process.returncode == 0 and "Traceback" not in output.until_closed(), output.text()
 
 
 def test_starts_from_the_shipped_params_file(make_node, spin_until, unique_topic):

@@ -1,8 +1,8 @@
 """`make demo`: replay the bundled sample bag (bags/sample_drive) and print what loop closure found.
 
-Verification uses PREDATOR when its trained weights are installed; until they are shipped, the demo
-says so and verifies with FPFH + RANSAC, so the whole flow (replay, loops, pose graph, evaluation,
-comparison with ICP, plots) still runs. Outputs go to runs/demo/.
+Verification uses PREDATOR with the shipped weights and compares ICP and FPFH + RANSAC on the same
+candidates. Should the weights file be missing (e.g. a checkout without it), the demo says so and
+verifies with FPFH + RANSAC, so the whole flow still runs. Outputs go to runs/demo/.
 """
 
 from __future__ import annotations
@@ -27,9 +27,8 @@ def main() -> int:
     method = "predator"
     if not DEFAULT_WEIGHTS.is_file():
         method = "fpfh_ransac"
-        print(f"demo: no trained PREDATOR weights are shipped yet ({DEFAULT_WEIGHTS.relative_to(ROOT)} is missing), "
-              "so this run verifies loops with FPFH + RANSAC to show the full flow; with the weights in place it "
-              "uses PREDATOR.", flush=True)
+        print(f"demo: the PREDATOR weights {DEFAULT_WEIGHTS.relative_to(ROOT)} are missing, so this run verifies "
+              "loops with FPFH + RANSAC to show the full flow; with the weights in place it uses PREDATOR.", flush=True)
     print(f"demo: replaying {SAMPLE_BAG.relative_to(ROOT)} (150 scans, 3 revisits at 20-70 % overlap) with "
           f"--method {method} --compare", flush=True)
     code = replay.main([str(SAMPLE_BAG), "--method", method, "--compare", "--config", str(CONFIG), "--out", str(OUT)])
