@@ -31,6 +31,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--sequences", nargs="+", default=["07", "08", "09"], help="test sequences (default 07 08 09)")
     parser.add_argument("--max-pairs-per-bucket", type=int, default=None,
                         help="at most N pairs per pool (each overlap bucket, KITTI 10 m, loops); default all")
+    parser.add_argument("--pools", nargs="+", default=None, metavar="POOL",
+                        help="only these pools, e.g. kitti10m 'loop 10-30' 'overlap 30-60' (default all)")
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS, help="methods to run")
     parser.add_argument("--sweep", action="store_true", help=f"also sweep PREDATOR sampled points {SWEEP_SAMPLES}")
     parser.add_argument("--num-samples", type=int, default=1000, help="PREDATOR sampled points (default 1000)")
@@ -86,7 +88,7 @@ def main(argv=None) -> int:
         torch.set_num_threads(args.threads)
     started, host = datetime.datetime.now(datetime.timezone.utc), machine()
     try:
-        pairs = select_pairs(args.data_root, args.sequences, args.max_pairs_per_bucket, args.seed)
+        pairs = select_pairs(args.data_root, args.sequences, args.max_pairs_per_bucket, args.seed, args.pools)
     except FileNotFoundError as error:
         sys.exit(f"error: {error}")
     model = None

@@ -47,6 +47,8 @@ def test_pair_selection_is_seeded_and_capped(data_root):
     pools = [p.groups[0] for p in first]
     assert all(pools.count(g) <= 2 for g in set(pools))
     assert "kitti10m" in pools and any(g.startswith("overlap ") for g in pools)
+    only = select_pairs(data_root, ["00"], None, seed=1, only_pools=["kitti10m"])
+    assert only and all(p.groups == ("kitti10m",) for p in only) and len(only) >= pools.count("kitti10m")
 
 
 def test_cli_with_untrained_predator_writes_json_and_markdown(data_root, tmp_path):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,9 +47,11 @@ def pair_groups(pair: ScanPair, from_drive_list: bool) -> tuple[str, ...]:
     return (f"overlap {pair.bucket}",) if from_drive_list else ("kitti10m",)
 
 
-def select_pairs(root: str | Path, sequences, max_per_pool: int | None, seed: int) -> list[BenchmarkPair]:
+def select_pairs(root: str | Path, sequences, max_per_pool: int | None, seed: int,
+                 only_pools: Iterable[str] | None = None) -> list[BenchmarkPair]:
     """Pairs of `sequences`, at most `max_per_pool` drawn (seeded) from each pool: KITTI 10 m
-    pairs, loop pairs and each overlap bucket of the drive pairs, over all sequences together."""
+    pairs ('kitti10m'), loop pairs of each bucket ('loop 10-30', ...) and each overlap bucket of the
+    drive pairs ('overlap 10-30', ...), over all sequences together; `only_pools` keeps those named."""
     root = Path(root)
     if not (root / "pairs").is_dir():
         raise FileNotFoundError(f"data root {root} has no pairs/ folder; {GENERATE_HINT}")
@@ -66,6 +69,8 @@ def select_pairs(root: str | Path, sequences, max_per_pool: int | None, seed: in
     rng = np.random.default_rng(seed)
     chosen = []
     for name in sorted(pools):
+        if only_pools is not None and name not in only_pools:
+            continue
         pool = pools[name]
         if max_per_pool is not None and len(pool) > max_per_pool:
             pool = [pool[i] for i in sorted(rng.choice(len(pool), max_per_pool, replace=False))]
