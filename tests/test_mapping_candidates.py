@@ -72,12 +72,16 @@ def test_tree_and_tail_agree_with_brute_force_over_thousands():
 
 def test_min_interval_suppression():
     search = CandidateSearch(LoopConfig(min_interval=5))
-    assert not search.suppressed(10, None)
-    assert search.suppressed(10, (6, (0,))) and search.suppressed(8, (6, (0,)), target_id=40)
-    assert not search.suppressed(11, (6, (0,)))
+    assert not search.suppressed(10)
+    search.loop_accepted(6, 0)
+    assert search.suppressed(10) and search.suppressed(8, target_id=40)
+    assert not search.suppressed(11)
     # the loops' own keyframe: another candidate to a place closed is dropped, one to another pass is not
-    assert search.suppressed(6, (6, (0, 40)), target_id=3) and search.suppressed(6, (6, (0, 40)), target_id=42)
-    assert not search.suppressed(6, (6, (0,)), target_id=40)
+    assert not search.suppressed(6, target_id=40)
+    search.loop_accepted(6, 40)
+    assert search.suppressed(6, target_id=3) and search.suppressed(6, target_id=42)
+    search.loop_accepted(4, 90)  # an older keyframe's loop, verified late, changes nothing
+    assert search.suppressed(10) and not search.suppressed(11)
 
 
 def test_each_earlier_pass_gets_a_candidate_before_the_closest_pass_gets_more():

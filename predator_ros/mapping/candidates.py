@@ -41,22 +41,29 @@ class CandidateSearch:
         self.config = config
         self._tree: cKDTree | None = None
         self._indexed = 0  # keyframes 0.._indexed-1 are in the tree
+        self._loop_source: int | None = None  # source keyframe of the newest accepted loops
+        self._loop_targets: list[int] = []  # their target keyframes
 
     def positions_changed(self) -> None:
         self._tree, self._indexed = None, 0
 
-    def suppressed(self, query_id: int, last_loops: tuple[int, tuple[int, ...]] | None,
-                   target_id: int | None = None) -> bool:
-        """Whether keyframe `query_id` (searching, or its candidate to `target_id`) is too soon after the
-        newest accepted loops: (their source keyframe, their targets). Other candidates of that source
-        keyframe are dropped only when they aim at a place already closed (a target id within
-        `min_interval`): one to another earlier pass ties a different part of the trajectory."""
-        if last_loops is None:
+    def loop_accepted(self, source_id: int, target_id: int) -> None:
+        """Remember an accepted loop: it suppresses the searches right after it (see `suppressed`)."""
+        if self._loop_source is None or source_id > self._loop_source:
+            self._loop_source, self._loop_targets = source_id, [target_id]
+        elif source_id == self._loop_source:
+            self._loop_targets.append(target_id)
+
+    def suppressed(self, query_id: int, target_id: int | None = None) -> bool:
+        """Whether keyframe `query_id` (searching, or its candidate to `target_id`) comes too soon after
+        the newest accepted loops. Other candidates of those loops' own source keyframe are dropped only
+        when they aim at a place already closed (a target id within `min_interval`): one to another
+        earlier pass ties a different part of the trajectory."""
+        if self._loop_source is None:
             return False
-        source, targets = last_loops
-        if query_id == source and target_id is not None:
-            return any(abs(target_id - target) < self.config.min_interval for target in targets)
-        return query_id - source < self.config.min_interval
+        if query_id == self._loop_source and target_id is not None:
+            return any(abs(target_id - target) < self.config.min_interval for target in self._loop_targets)
+        return query_id - self._loop_source < self.config.min_interval
 
     def find(self, query_id: int, positions: np.ndarray, stamps: np.ndarray, travelled: np.ndarray,
              verifiable: np.ndarray) -> list[Candidate]:
@@ -66,14 +73,15 @@ class CandidateSearch:
         """
         c = self.config
         ids = self._within_radius(positions[:query_id], positions[query_id])
-        ids = ids[(travelled[query_id] - travelled[ids] >= c.min_travel) & (stamps[query_id] - stamps[ids] >= c.min_time_gap)]
+        ids = ids[(travelled[query_id] - travelled[ids] >= c.min_travel) &
+                  (stamps[query_id] - stamps[ids] >= c.min_time_gap)]
         passes = np.cumsum(np.r_[0, np.diff(ids) > 1])  # a gap in the ids ends a pass through the place
         ids, passes = ids[verifiable[ids]], passes[verifiable[ids]]
         distances = np.linalg.norm(positions[ids] - positions[query_id], axis=1)
         order = np.argsort(distances, kind="stable")
-        first_of_pass = np.zeros(len(ids), dtype=bool)
-        first_of_pass[order[np.unique(passes[order], return_index=True)[1]]] = True
-        chosen = np.r_[order[first_of_pass[order]], order[~first_of_pass[order]]][:c.max_candidates]
+        closest_of_pass = np.zeros(len(order), dtype=bool)
+        closest_of_pass[np.unique(passes[order], return_index=True)[1]] = True
+        chosen = np.r_[order[closest_of_pass], order[~closest_of_pass]][:c.max_candidates]
         return [Candidate(query_id, int(ids[i]), float(distances[i])) for i in chosen]
 
     def _within_radius(self, positions: np.ndarray, query: np.ndarray) -> np.ndarray:

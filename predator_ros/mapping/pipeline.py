@@ -45,7 +45,6 @@ class LoopClosurePipeline:
         self.odometry = OdometrySource(config.odometry)
         self.stats = MappingStats()
         self.loops: list[LoopEvent] = []  # accepted loops, in acceptance order
-        self._last_loops: tuple[int, tuple[int, ...]] | None = None  # newest loop source, its targets
         self._lock = threading.RLock()  # shared state
         self._scan_lock = threading.Lock()  # scan-path calls in turn: odometry and keyframes are sequential
 
@@ -97,7 +96,7 @@ class LoopClosurePipeline:
             if self.pose_graph is not None:
                 self.pose_graph.add_keyframe(keyframe.id, scan.T_odom_base)
             # 3. Candidates: earlier keyframes nearby, far enough back, unless a loop was just closed here.
-            if self.search.suppressed(keyframe.id, self._last_loops):
+            if self.search.suppressed(keyframe.id):
                 events.suppressed += 1
                 self.stats.add("counts", "suppressed")
                 return
@@ -151,8 +150,7 @@ class LoopClosurePipeline:
         """A LoopEvent, or the reason (str) why the pair could not be verified."""
         with self._lock:
             # 1. A loop accepted since this candidate was queued already closed this place.
-            if not candidate.external and self.search.suppressed(candidate.source_id, self._last_loops,
-                                                                 candidate.target_id):
+            if not candidate.external and self.search.suppressed(candidate.source_id, candidate.target_id):
                 self.stats.add("dropped", "suppressed_after_loop")
                 return "suppressed after a recent loop"
             source, target = (self.keyframes.lookup(i) for i in (candidate.source_id, candidate.target_id))
@@ -202,10 +200,7 @@ class LoopClosurePipeline:
         with self._lock:
             self.loops.append(event)
             if not event.external:
-                if self._last_loops is None or event.source_id > self._last_loops[0]:
-                    self._last_loops = (event.source_id, (event.target_id,))
-                elif event.source_id == self._last_loops[0]:
-                    self._last_loops = (event.source_id, (*self._last_loops[1], event.target_id))
+                self.search.loop_accepted(event.source_id, event.target_id)
         if self.pose_graph is not None:
             with self.stats.time("pose_graph"):
                 event.graph_optimized = self.pose_graph.add_loop(event.source_id, event.target_id,
