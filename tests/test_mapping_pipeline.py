@@ -130,7 +130,10 @@ def test_events_and_counters_agree(drive):
     assert stats["counts"]["accepted"] == sum(e.accepted for e in drive.loops) == len(drive.pipeline.loops)
     # Keyframes right after an accepted loop search nothing, or their queued candidates are skipped.
     assert stats["counts"].get("suppressed", 0) + stats["dropped"].get("suppressed_after_loop", 0) >= 1
-    assert stats["counts"]["candidates"] == stats["counts"]["verified"] + stats["dropped"]["suppressed_after_loop"]
+    # Every candidate is verified or dropped for a counted reason (a slow worker may also overflow the queue).
+    dropped = sum(v for k, v in stats["dropped"].items()
+                  if k.startswith(("suppressed_after_loop", "queue_full", "evicted_before_verification")))
+    assert stats["counts"]["candidates"] == stats["counts"]["verified"] + dropped
     assert {"voxelise", "candidates", "verify", "encode"} <= set(stats["timings"])
 
 
