@@ -1,43 +1,56 @@
-"""Loop acceptance: each signal can reject on its own, with a reason naming it; drift-scaled tolerance."""
+"""Loop acceptance: evidence decides, each signal can reject on its own with a reason naming it; odometry
+never vetoes a prior-free estimate and bounds only the from-prior (ICP) hypothesis."""
 
 import dataclasses
 
 import numpy as np
 import pytest
 
-from predator_ros.geometry.transforms import from_xyz_rpy
-from predator_ros.mapping.acceptance import decide, odometry_tolerance
+from predator_ros.geometry.transforms import from_xyz_rpy, invert, transform_points
+from predator_ros.mapping.acceptance import FROM_PRIOR, PRIOR_FREE, Hypotheses, decide, odometry_tolerance
 from predator_ros.mapping.config import AcceptanceConfig
 from predator_ros.registration.result import RegistrationResult
 
-CONFIG = AcceptanceConfig(min_overlap=0.1, min_inliers=30, min_inlier_ratio=0.05, min_fitness=0.05, max_rmse=0.5,
-                          translation_drift=0.05, rotation_drift_deg=0.05, min_translation_tolerance=1.0,
-                          min_rotation_tolerance_deg=5.0, max_translation_tolerance=20.0,
-                          max_rotation_tolerance_deg=45.0)
+CONFIG = AcceptanceConfig(min_overlap=0.1, min_inliers=30, min_inlier_ratio=0.05, min_overlap_agreement=0.3,
+                          agreement_distance=0.6, min_fitness=0.05, max_rmse=0.5, translation_drift=0.05,
+                          rotation_drift_deg=0.05, min_translation_tolerance=1.0, min_rotation_tolerance_deg=5.0,
+                          max_translation_tolerance=20.0, max_rotation_tolerance_deg=45.0)
 T_TRUE = from_xyz_rpy(4.0, -2.0, 0.1, 0.0, 0.0, np.radians(170))
+RNG = np.random.default_rng(0)
+SOURCE = RNG.uniform(-20, 20, (400, 3))
+# Half of the source overlaps the target (the first 200 points, seen from the target frame); the network
+# predicts exactly that half.
+TARGET = np.vstack([transform_points(T_TRUE, SOURCE[:200]), RNG.uniform(60, 100, (200, 3))])
+PREDICTED = np.r_[np.full(200, 0.9), np.full(200, 0.05)]
+CORRESPONDENCES = np.stack([np.arange(400), np.arange(400)], axis=1)  # 200 right, 200 wrong
 
 
 def _result(**changes) -> RegistrationResult:
-    good = RegistrationResult(T_target_source=T_TRUE, source_points=np.zeros((100, 3)),
-                              target_points=np.zeros((100, 3)), correspondences=np.zeros((400, 2), np.int64),
-                              num_inliers=120, inlier_ratio=0.3, fitness=0.4, rmse=0.12, method="predator",
-                              source_overlap=np.full(100, 0.3), target_overlap=np.full(100, 0.25))
+    good = RegistrationResult(T_target_source=T_TRUE, source_points=SOURCE, target_points=TARGET,
+                              correspondences=CORRESPONDENCES, num_inliers=200, inlier_ratio=0.5, fitness=0.4,
+                              rmse=0.12, method="predator", source_overlap=PREDICTED, target_overlap=PREDICTED)
     return dataclasses.replace(good, **changes)
+
+
+def _icp(T: np.ndarray, **changes) -> RegistrationResult:
+    """A local result (no correspondences), as ICP started at the prior returns it."""
+    return dataclasses.replace(_result(T_target_source=T, correspondences=np.zeros((0, 2), np.int64), num_inliers=0,
+                                       inlier_ratio=0.0, method="icp_point_to_plane", source_overlap=None,
+                                       target_overlap=None), **changes)
 
 
 def test_good_loop_accepted_with_reason_and_signals():
     decision = decide(_result(), T_TRUE, path_length=80.0, config=CONFIG)
-    assert decision.accepted and decision.failed == ()
-    assert decision.reason.startswith("accepted: overlap 0.30/0.25, 120 inliers")
-    assert decision.signals["source_overlap"] == pytest.approx(0.3)
+    assert decision.accepted and decision.failed == () and decision.hypothesis == PRIOR_FREE
+    assert decision.reason.startswith("accepted: prior_free estimate, overlap 0.48/0.48, agreement 0.95, 200 inliers")
+    assert decision.signals["source_overlap"] == pytest.approx(0.475)
     assert decision.signals["allowed_translation"] == pytest.approx(4.0)  # 5 % of 80 m
 
 
 @pytest.mark.parametrize("changes, failed, reason", [
-    ({"source_overlap": np.full(100, 0.05)}, "source_overlap", "source_overlap 0.05 < 0.10"),
-    ({"target_overlap": np.full(100, 0.02)}, "target_overlap", "target_overlap 0.02 < 0.10"),
-    ({"num_inliers": 12}, "num_inliers", "num_inliers 12 < 30"),
-    ({"inlier_ratio": 0.03}, "inlier_ratio", "inlier_ratio 0.030 < 0.050"),
+    ({"source_overlap": np.full(400, 0.05)}, "source_overlap", "source_overlap 0.05 < 0.10"),
+    ({"target_overlap": np.full(400, 0.02)}, "target_overlap", "target_overlap 0.02 < 0.10"),
+    ({"num_inliers": 25}, "num_inliers", "num_inliers 25 < 30"),
     ({"fitness": 0.01}, "fitness", "fitness 0.010 < 0.050"),
     ({"rmse": 0.9}, "rmse", "rmse 0.900 m > 0.500 m"),
     ({"rmse": float("nan")}, "rmse", "rmse nan m"),
@@ -48,27 +61,79 @@ def test_each_signal_rejects_alone(changes, failed, reason):
     assert decision.reason.startswith("rejected: ") and reason in decision.reason
 
 
+def test_inlier_ratio_is_the_inliers_share_of_the_correspondences():
+    decision = decide(_result(num_inliers=15), T_TRUE, 80.0, dataclasses.replace(CONFIG, min_inliers=10))
+    assert not decision.accepted and decision.failed == ("inlier_ratio",)
+    assert "inlier_ratio 0.037 < 0.050" in decision.reason
+
+
+def test_a_pose_the_overlap_head_disagrees_with_is_rejected():
+    # The pose fits the points the network predicts NOT to overlap (a repetitive structure elsewhere).
+    scores = np.r_[np.full(200, 0.05), np.full(200, 0.9)]
+    decision = decide(_result(source_overlap=scores, target_overlap=scores), T_TRUE, 80.0, CONFIG)
+    assert not decision.accepted and decision.failed == ("overlap_agreement",)
+    assert "overlap_agreement 0.05 < 0.30" in decision.reason
+
+
 def test_several_failures_are_all_listed():
-    decision = decide(_result(num_inliers=3, rmse=2.0), T_TRUE, 80.0, CONFIG)
+    decision = decide(_result(num_inliers=25, rmse=2.0), T_TRUE, 80.0, CONFIG)
     assert decision.failed == ("num_inliers", "rmse")
-    assert "num_inliers 3 < 30; rmse 2.000 m > 0.500 m" in decision.reason
+    assert "num_inliers 25 < 30; rmse 2.000 m > 0.500 m" in decision.reason
 
 
 def test_missing_overlap_prediction_is_skipped_not_failed():
     decision = decide(_result(source_overlap=None, target_overlap=None), T_TRUE, 80.0, CONFIG)
     assert decision.accepted and np.isnan(decision.signals["source_overlap"])
+    assert np.isnan(decision.signals["overlap_agreement"])
 
 
-def test_odometry_consistency_scales_with_path_length():
-    T_odometry = from_xyz_rpy(4.0 + 3.0, -2.0, 0.1, 0.0, 0.0, np.radians(170))  # odometry 3 m off
-    short = decide(_result(), T_odometry, path_length=40.0, config=CONFIG)  # allows 2 m
-    assert not short.accepted and short.failed == ("odometry_translation",)
-    assert "3.00 m from odometry > 2.00 m allowed after 40 m" in short.reason
-    assert decide(_result(), T_odometry, path_length=100.0, config=CONFIG).accepted  # allows 5 m
-    turned = from_xyz_rpy(4.0, -2.0, 0.1, 0.0, 0.0, np.radians(170 - 8))
-    assert decide(_result(), turned, 40.0, CONFIG).failed == ("odometry_rotation",)  # 8 > 5 deg
-    unchecked = dataclasses.replace(CONFIG, odometry_check=False)
-    assert decide(_result(), T_odometry, 40.0, unchecked).accepted
+def test_large_drift_loop_is_accepted_on_evidence():
+    # Odometry puts the source 15 m and 25 deg away from where the geometry says it is.
+    T_odometry = T_TRUE @ from_xyz_rpy(15.0, 0.0, 0.0, 0.0, 0.0, np.radians(25))
+    decision = decide(_result(), T_odometry, path_length=40.0, config=CONFIG)
+    assert decision.accepted and decision.hypothesis == PRIOR_FREE
+    assert decision.signals["translation_deviation"] == pytest.approx(15.0)
+    assert decision.signals["rotation_deviation_deg"] == pytest.approx(25.0)
+
+
+def test_icp_from_the_prior_is_the_fallback_within_the_drift_tolerance():
+    T_odometry = T_TRUE @ from_xyz_rpy(0.5, 0.0, 0.0, 0.0, 0.0, 0.0)  # good odometry
+    weak = _result(num_inliers=25)  # the global estimate found too little
+    decision = decide(Hypotheses(weak, _icp(T_TRUE)), T_odometry, 80.0, CONFIG)
+    assert decision.accepted and decision.hypothesis == FROM_PRIOR
+    assert decision.reason.startswith("accepted: from_prior estimate")
+    # Its evidence is counted with the global estimate's correspondences and overlap scores.
+    assert decision.signals["num_inliers"] == 200 and decision.signals["overlap_agreement"] == pytest.approx(180 / 190)
+    assert np.allclose(decision.result.T_target_source, T_TRUE) and decision.result.source_overlap is PREDICTED
+    assert decision.signals["other_hypothesis"]["name"] == PRIOR_FREE
+
+
+def test_a_prior_free_estimate_that_passes_wins_over_icp():
+    wrong = T_TRUE @ from_xyz_rpy(3.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    decision = decide(Hypotheses(_result(), _icp(wrong)), wrong, 80.0, CONFIG)
+    assert decision.accepted and decision.hypothesis == PRIOR_FREE and np.allclose(decision.result.T_target_source,
+                                                                                    T_TRUE)
+
+
+def test_icp_that_left_the_drift_tolerance_is_rejected():
+    T_odometry = T_TRUE @ from_xyz_rpy(3.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # 3 m off; 40 m allow 2 m
+    decision = decide(Hypotheses(_result(num_inliers=25), _icp(T_TRUE)), T_odometry, 40.0, CONFIG)
+    assert not decision.accepted
+    assert set(decision.failed) == {"num_inliers", "odometry_translation"}
+    assert "prior_free: num_inliers 25 < 30" in decision.reason
+    assert "from_prior: 3.00 m from odometry > 2.00 m allowed after 40 m" in decision.reason
+
+
+def test_icp_converged_on_the_wrong_structure_is_rejected():
+    # A bad prior: ICP converges 5 m off, near the prior, where the predicted overlap finds no partners.
+    wrong = T_TRUE @ from_xyz_rpy(5.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    decision = decide(Hypotheses(_result(num_inliers=25), _icp(wrong, fitness=0.3)), wrong, 200.0, CONFIG)
+    assert not decision.accepted and "overlap_agreement" in decision.failed
+
+
+def test_icp_alone_is_judged_as_the_from_prior_hypothesis():
+    decision = decide(_icp(T_TRUE), invert(invert(T_TRUE)), 80.0, CONFIG)
+    assert decision.accepted and decision.hypothesis == FROM_PRIOR and decision.signals["num_inliers"] == 0
 
 
 def test_tolerance_floor_and_cap():

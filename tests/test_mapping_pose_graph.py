@@ -1,4 +1,4 @@
-"""Pose graph (real GTSAM): a loop edge removes drift; the robust kernel keeps a wrong edge from bending it."""
+"""Pose graph (real GTSAM): a loop edge removes drift; GNC rejects a wrong edge, M-estimators bound its pull."""
 
 import numpy as np
 
@@ -65,11 +65,36 @@ def test_before_any_loop_map_equals_odom():
     assert np.allclose(graph.poses(), np.array(ODOMETRY))
 
 
-def test_robust_kernel_down_weights_a_wrong_loop_edge():
+def test_m_estimator_down_weights_a_wrong_loop_edge():
     robust = _graph(ODOMETRY, [TRUE_LOOP, WRONG_LOOP], robust_kernel="cauchy").poses()
     plain = _graph(ODOMETRY, [TRUE_LOOP, WRONG_LOOP], robust_kernel="none").poses()
     assert _ate(robust, TRUTH) < 0.5  # about what the true loop alone gives
     assert _ate(plain, TRUTH) > 5.0  # a Gaussian edge drags the far corner over
+
+
+def _loops_along(truth, sources, targets):
+    return [(s, t, invert(truth[t]) @ truth[s]) for s, t in zip(sources, targets)]
+
+
+def test_gnc_rejects_an_injected_inconsistent_loop_and_reports_it():
+    true_loops = _loops_along(TRUTH, [LAST, LAST - 1, LAST - 2], [0, 39, 38])
+    graph = _graph(ODOMETRY, true_loops)
+    assert graph.rejected == []
+    update = graph.add_loop(*WRONG_LOOP)
+    assert update.optimized and [(e.source_id, e.target_id) for e in update.rejected] == [WRONG_LOOP[:2]]
+    assert graph.loop_count == 3 and len(graph.rejected) == 1
+    assert _ate(graph.poses(), TRUTH) < 0.5
+
+
+def test_gnc_takes_a_lone_loop_after_a_large_drift():
+    # 3 % scale and 0.5 deg per 2 m step of heading bias: the end is metres and tens of degrees off.
+    bias = from_xyz_rpy(0.06, 0.0, 0.0, 0.0, 0.0, np.radians(0.5))
+    odometry = [TRUTH[0]]
+    for a, b in zip(TRUTH[:-1], TRUTH[1:]):
+        odometry.append(odometry[-1] @ invert(a) @ b @ bias)
+    assert np.linalg.norm(odometry[LAST][:3, 3] - TRUTH[LAST][:3, 3]) > 4.0
+    graph = _graph(odometry, [TRUE_LOOP])
+    assert graph.rejected == [] and np.linalg.norm(graph.poses()[LAST][:3, 3] - TRUTH[LAST][:3, 3]) < 0.5
 
 
 def test_keyframes_added_after_optimisation_follow_the_correction():

@@ -12,7 +12,8 @@ from rosbags.highlevel import AnyReader
 from replay_fixtures import LOOP_SETTINGS, revisit_bag
 from predator_ros.data.pairs import VoxelizedScans, loop_pairs
 from predator_ros.evaluation import Drift, DriftingOdometry, LoopRecord, ate_rmse
-from predator_ros.evaluation.loops import Revisits, check_loops, group_events, method_metrics
+from predator_ros.evaluation.loops import (REVISIT_MAX_DISTANCE, REVISIT_MIN_TRAVEL, Revisits, check_loops,
+                                          group_events, method_metrics)
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, transform_points, yaw_of
 from predator_ros.ros.bag_messages import kilted_typestore, matrix_from_odometry
 from predator_ros.ros.conversions import pointcloud2_to_array, time_to_seconds
@@ -90,33 +91,42 @@ def test_with_exact_odometry_every_accepted_loop_is_right_and_odometry_has_no_er
     summary = replay(tmp_path, "--drift", "0,0")
     evaluation = summary["evaluation"]
     assert evaluation["ate"]["odometry_rmse_m"] < 1e-6
-    assert summary["config"]["acceptance"]["min_inliers"] == 0  # ICP has no RANSAC: inlier checks off for it
     accepted = [loop for loop in summary["loops"] if loop["accepted"]]
     assert accepted and all(loop["correct"] and loop["rte_m"] < 0.5 for loop in accepted)
+    assert all(loop["hypothesis"] == "from_prior" for loop in accepted)  # ICP alone: judged as started at the prior
     metrics = evaluation["methods"]["icp"]
     assert metrics["precision"] == 1.0 and metrics["revisit_events_found"] == 1
 
 
 def test_revisits_precision_and_ate_of_a_drifting_replay(tmp_path):
     summary = replay(tmp_path)  # default drift: 2 % scale, 0.02 deg/m heading
-    evaluation, loop = summary["evaluation"], summary["config"]["loop"]
-    # Ground-truth revisits, recomputed with predator_ros.data.pairs on the keyframes of the run.
+    evaluation = summary["evaluation"]
+    # Ground-truth revisits, recomputed with predator_ros.data.pairs on the keyframes of the run (whole clouds;
+    # the evaluation estimates each overlap on a sample of the source, so borderline pairs may differ).
     clouds, truth = bag_scans_and_truth()
     stamps = sorted({round(l["source_stamp"], 6) for l in summary["loops"]} |
                     {round(l["target_stamp"], 6) for l in summary["loops"]})
     assert stamps, "the replay verified no candidate"
     keyframe_stamps = [round(s, 6) for s in _keyframe_stamps(tmp_path / "out")]
     poses = np.stack([truth[s] for s in keyframe_stamps])
-    candidates = loop_pairs(poses, np.array(keyframe_stamps), loop["search_radius"], loop["min_time_gap"],
-                            loop["min_travel"], max_per_scan=len(poses))
+    candidates = loop_pairs(poses, np.array(keyframe_stamps), REVISIT_MAX_DISTANCE, 0.0, REVISIT_MIN_TRAVEL,
+                            max_per_scan=len(poses))
     scans = VoxelizedScans(lambda k: clouds[keyframe_stamps[k]], voxel_size=summary["config"]["keyframe"]["voxel_size"])
     expected = sum(scans.overlap(p.source, p.target, p.T_target_source) >= 0.1 for p in candidates)
-    assert evaluation["revisit_pairs"] == expected > 0
+    assert expected > 0 and abs(evaluation["revisit_pairs"] - expected) <= max(2, 0.05 * expected)
     assert len(evaluation["revisit_events"]) == 1  # the drive passes its start once, the other way round
     metrics = evaluation["methods"]["icp"]
     assert metrics["accepted"] >= 1 and metrics["precision"] == 1.0
     assert evaluation["ate"]["corrected_rmse_m"] < evaluation["ate"]["odometry_rmse_m"]
     assert evaluation["ate"]["odometry_rmse_m"] > 0.1
+
+
+def test_ground_truth_revisits_do_not_depend_on_the_loop_config(tmp_path):
+    normal = replay(tmp_path / "normal")["evaluation"]
+    blind = replay(tmp_path / "blind", "--set", "loop.min_travel=100000")["evaluation"]  # no candidate at all
+    assert blind["revisit_pairs"] == normal["revisit_pairs"] > 0
+    assert blind["methods"]["icp"]["verified"] == 0
+    assert (blind["methods"]["icp"]["revisit_events_found"], blind["methods"]["icp"]["revisit_events"]) == (0, 1)
 
 
 def _keyframe_stamps(out):

@@ -1,10 +1,12 @@
 """Loop-closure evaluation against ground truth: revisits, loop correctness, precision and recall.
 
-Ground-truth revisits are the keyframe pairs the candidate search is allowed to return: the later
-keyframe (source) within `search_radius` of the earlier one (target) in ground truth, at least
-`min_travel` metres (along the ground-truth path) and `min_time_gap` seconds apart, and with at least
-MIN_REVISIT_OVERLAP of the source cloud overlapping the target (Eq. 1 of the paper on the voxelised
-keyframe clouds, tolerance 1.5 voxels as in predator_ros.data.pairs).
+Ground-truth revisits come from ground-truth poses and overlap alone, never from the loop
+parameters being evaluated (a config that excludes every loop must not look perfect): keyframe
+pairs at least REVISIT_MIN_TRAVEL metres apart along the ground-truth path, within
+REVISIT_MAX_DISTANCE of each other (only a bound on the work: farther pairs hardly overlap), with at
+least MIN_REVISIT_OVERLAP of the later (source) cloud overlapping the earlier one (Eq. 1 of the paper
+on the voxelised keyframe clouds, tolerance 1.5 voxels as in predator_ros.data.pairs, estimated on
+at most OVERLAP_SAMPLE points of the source).
 
 A loop is correct when its transform meets the KITTI registration criteria (RTE < 2 m, RRE < 5 deg)
 against the ground-truth T_target_source. For each method, over the pairs it verified:
@@ -29,6 +31,9 @@ from predator_ros.geometry.transforms import invert
 from predator_ros.evaluation.records import KeyframeSet, LoopRecord
 
 MIN_REVISIT_OVERLAP = 0.1
+REVISIT_MIN_TRAVEL = 50.0  # m along the ground-truth path
+REVISIT_MAX_DISTANCE = 50.0  # m between the keyframes
+OVERLAP_SAMPLE = 3000  # source points per overlap estimate
 EVENT_GAP = 10  # keyframes
 
 
@@ -46,8 +51,7 @@ class Revisits:
         return None
 
 
-def ground_truth_revisits(keyframes: KeyframeSet, T_world_base: np.ndarray, search_radius: float,
-                          min_travel: float, min_time_gap: float) -> Revisits:
+def ground_truth_revisits(keyframes: KeyframeSet, T_world_base: np.ndarray) -> Revisits:
     """Revisit pairs among the keyframes, given their ground-truth poses (N, 4, 4; NaN where unknown)."""
     positions = T_world_base[:, :3, 3]
     known = np.flatnonzero(np.isfinite(positions).all(axis=1))
@@ -56,19 +60,19 @@ def ground_truth_revisits(keyframes: KeyframeSet, T_world_base: np.ndarray, sear
     travelled[known] = np.concatenate([[0.0], np.cumsum(steps)])
     overlaps = {}
     if len(known) >= 2:
-        pairs = cKDTree(positions[known]).query_pairs(search_radius, output_type="ndarray")
+        pairs = cKDTree(positions[known]).query_pairs(REVISIT_MAX_DISTANCE, output_type="ndarray")
         pairs = np.sort(known[pairs], axis=1)[:, ::-1]  # (later = source, earlier = target)
         tolerance, trees = default_tolerance(keyframes.voxel_size), {}
         for source, target in pairs.tolist():
-            if (keyframes.stamps[source] - keyframes.stamps[target] < min_time_gap or
-                    travelled[source] - travelled[target] < min_travel or
+            if (travelled[source] - travelled[target] < REVISIT_MIN_TRAVEL or
                     keyframes.clouds[source] is None or keyframes.clouds[target] is None):
                 continue
             if target not in trees:
                 trees[target] = cKDTree(keyframes.clouds[target])
+            cloud = keyframes.clouds[source]
+            sample = cloud[::max(1, len(cloud) // OVERLAP_SAMPLE)]
             T_gt = invert(T_world_base[target]) @ T_world_base[source]
-            overlap = overlap_fraction(keyframes.clouds[source], keyframes.clouds[target], T_gt, tolerance,
-                                       target_tree=trees[target])
+            overlap = overlap_fraction(sample, keyframes.clouds[target], T_gt, tolerance, target_tree=trees[target])
             if overlap >= MIN_REVISIT_OVERLAP:
                 overlaps[(source, target)] = overlap
     return Revisits(dict(sorted(overlaps.items())), group_events(list(sorted(overlaps))))

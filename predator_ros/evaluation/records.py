@@ -13,7 +13,7 @@ import numpy as np
 from predator_ros.mapping import LoopEvent, edge_score
 
 LOOP_FIELDS = ("source_id", "target_id", "source_stamp", "target_stamp", "accepted", "reason", "source_overlap",
-               "target_overlap", "num_inliers", "inlier_ratio", "fitness", "rmse", "time_s")
+               "target_overlap", "num_inliers", "inlier_ratio", "fitness", "rmse", "time_s", "hypothesis")
 
 
 @dataclass
@@ -35,6 +35,7 @@ class LoopRecord:
     fitness: float = float("nan")
     rmse: float = float("nan")
     time_s: float = float("nan")  # verification wall time of this pair
+    hypothesis: str = ""  # prior_free or from_prior (fast replays only)
 
     @classmethod
     def from_event(cls, event: LoopEvent, method: str) -> "LoopRecord":
@@ -42,7 +43,7 @@ class LoopRecord:
                    np.asarray(event.T_target_source, dtype=float), bool(event.accepted), event.reason,
                    float(event.source_overlap), float(event.target_overlap), int(event.num_inliers),
                    float(event.inlier_ratio), float(event.fitness), float(event.rmse),
-                   float(event.timings.get("total", np.nan)))
+                   float(event.timings.get("total", np.nan)), event.hypothesis)
 
     @property
     def pair(self) -> tuple[int, int]:

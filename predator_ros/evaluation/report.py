@@ -26,7 +26,6 @@ from predator_ros.evaluation import plots
 from predator_ros.evaluation.records import KeyframeSet, LoopRecord
 from predator_ros.evaluation.summary import Evaluation, evaluate, table, write_json
 from predator_ros.evaluation.trajectory import Trajectory
-from predator_ros.mapping.config import LoopConfig
 
 
 def basic_metrics(records: list[LoopRecord]) -> dict:
@@ -74,7 +73,7 @@ def plot_pair(path: Path, record: LoopRecord, columns: np.ndarray, gt_overlap: f
 
 
 def write_report(out: Path, header: dict, keyframes: KeyframeSet, loops: list[LoopRecord],
-                 comparison: dict[str, list[LoopRecord]], ground_truth: Trajectory | None, loop_config: LoopConfig,
+                 comparison: dict[str, list[LoopRecord]], ground_truth: Trajectory | None,
                  counts: dict, timings: dict, pairs: dict[tuple[int, int], np.ndarray], make_plots: bool = True
                  ) -> tuple[dict, str]:
     """Evaluate (when ground truth covers the keyframes), plot, and write summary.json; returns the
@@ -83,7 +82,7 @@ def write_report(out: Path, header: dict, keyframes: KeyframeSet, loops: list[Lo
     runs = {method: loops, **comparison}
     evaluation = None
     if ground_truth is not None and len(ground_truth) and len(keyframes) >= 2:
-        evaluation = evaluate(keyframes, runs, ground_truth, loop_config)
+        evaluation = evaluate(keyframes, runs, ground_truth)
     methods = evaluation.metrics if evaluation is not None else {name: basic_metrics(r) for name, r in runs.items()}
     written = []
     if make_plots and len(keyframes) >= 2:

@@ -13,7 +13,6 @@ from predator_ros.evaluation.loops import (LoopCheck, Revisits, check_loops, gro
                                            method_metrics)
 from predator_ros.evaluation.records import KeyframeSet, LoopRecord
 from predator_ros.evaluation.trajectory import Trajectory, ate_rmse
-from predator_ros.mapping.config import LoopConfig
 
 
 @dataclass
@@ -37,11 +36,10 @@ class Evaluation:
                 "methods": self.metrics, "ate": self.ate}
 
 
-def evaluate(keyframes: KeyframeSet, runs: dict[str, list[LoopRecord]], ground_truth: Trajectory,
-             loop: LoopConfig) -> Evaluation:
+def evaluate(keyframes: KeyframeSet, runs: dict[str, list[LoopRecord]], ground_truth: Trajectory) -> Evaluation:
     """Judge every method's verified pairs and the trajectory of `keyframes` against `ground_truth`."""
     T_world_base = ground_truth.poses_at(keyframes.stamps)
-    revisits = ground_truth_revisits(keyframes, T_world_base, loop.search_radius, loop.min_travel, loop.min_time_gap)
+    revisits = ground_truth_revisits(keyframes, T_world_base)
     checks = {name: check_loops(records, T_world_base, revisits) for name, records in runs.items()}
     metrics = {name: method_metrics(method_checks, revisits) for name, method_checks in checks.items()}
     truth = T_world_base[:, :3, 3]

@@ -1,28 +1,68 @@
-"""Loop acceptance: several independent signals, never one fitness number.
+"""Loop acceptance: geometric evidence decides, odometry only adds a second hypothesis.
 
-A wrong low-overlap registration can score a good fitness on a repetitive scene, so a loop is
-accepted only when all of these agree: both clouds are predicted to overlap (PREDATOR's overlap
-head, when the verifier provides it), RANSAC found enough inliers and a sane inlier ratio, the
-refinement fits, and the transform is consistent with odometry. Odometry drifts, so the allowed
-deviation grows with the path length between the two keyframes times a drift rate, within a
-floor (sensor noise on short paths) and a cap (beyond it odometry says little).
+A loop closure exists to correct odometry, so a transform far from odometry must be acceptable
+when the geometry supports it. Each candidate can carry two hypotheses:
+  prior_free  a global registration (PREDATOR, FPFH + RANSAC) that never saw the odometry prior;
+  from_prior  a local refinement (ICP) started at the loop-corrected odometry prior.
+The prior-free estimate is accepted on its own evidence, with no odometry check at all: feature
+correspondences that agree with it (support: count and ratio), predicted overlap on both clouds,
+agreement of the overlap head with the overlap the pose actually produces, and the refinement's
+fitness and RMSE. The from-prior estimate is the fallback for when the global one fails (too few
+inliers at very low overlap): ICP always stays near its start, so it is trusted only where its
+start is, i.e. within the drift tolerance of odometry, and only with the same overlap agreement,
+which is what exposes ICP's wrong convergence on a repetitive scene when the prior is metres off.
+A wrong loop that still passes is the pose graph's to reject (GNC, pose_graph.py).
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-from predator_ros.geometry.transforms import invert, rotation_angle_deg
+from predator_ros.geometry.transforms import invert, rotation_angle_deg, transform_points
 from predator_ros.mapping.config import AcceptanceConfig
+
+PRIOR_FREE, FROM_PRIOR = "prior_free", "from_prior"
+
+
+@dataclass
+class Hypotheses:
+    """The estimates of one candidate pair: at least one of them is set."""
+
+    prior_free: Any = None  # RegistrationResult of a global method
+    from_prior: Any = None  # RegistrationResult of a local method started at the prior
+
+    @property
+    def timings(self) -> dict[str, float]:
+        """Seconds per stage of both, added up."""
+        total: dict[str, float] = {}
+        for result in (self.prior_free, self.from_prior):
+            for stage, seconds in (getattr(result, "timings", None) or {}).items():
+                total[stage] = total.get(stage, 0.0) + seconds
+        return total
+
+    @classmethod
+    def of(cls, verification) -> "Hypotheses":
+        """`verification` as Hypotheses: a single result without correspondences came from a local
+        method started at the prior (ICP, GICP); one with correspondences is prior-free."""
+        if isinstance(verification, cls):
+            return verification
+        if len(getattr(verification, "correspondences", ())) == 0:
+            return cls(from_prior=verification)
+        return cls(prior_free=verification)
 
 
 class LoopDecision(NamedTuple):
     accepted: bool
     reason: str  # human-readable, e.g. "rejected: inlier_ratio 0.03 < 0.05"
-    signals: dict  # every measured value and threshold, for logs and summaries
+    signals: dict  # every measured value and threshold of the reported hypothesis, for logs and summaries
     failed: tuple[str, ...] = ()  # names of the failed checks, e.g. ("inlier_ratio",)
+    hypothesis: str = ""  # PRIOR_FREE or FROM_PRIOR: the one accepted (or reported, when rejected)
+    result: Any = None  # its registration result, with the predicted overlap scores where there are any
 
 
 def mean_overlap(scores) -> float:
@@ -42,22 +82,85 @@ def odometry_tolerance(path_length: float, config: AcceptanceConfig) -> tuple[fl
     return float(translation), float(rotation)
 
 
-def decide(result, T_predicted: np.ndarray, path_length: float, config: AcceptanceConfig) -> LoopDecision:
-    """Judge a verifier result against every check; `T_predicted` is odometry's T_target_source.
+def overlap_agreement(T_target_source: np.ndarray, reference, distance: float) -> tuple[float, float]:
+    """How far the overlap head agrees with the pose: per cloud, the overlap-weighted share of its points
+    that have a neighbour in the other cloud within `distance` under T (nan without predicted scores).
 
-    `result` has T_target_source, source_overlap, target_overlap (per-point arrays, scalars or None),
-    num_inliers, inlier_ratio, fitness and rmse (as predator_ros.registration.RegistrationResult).
-    """
+    The scores are predicted before any pose exists, so a wrong pose that happens to fit some structure
+    still leaves the points the network marked as overlapping without partners."""
+    scores = (getattr(reference, "source_overlap", None), getattr(reference, "target_overlap", None))
+    if any(s is None or np.ndim(s) != 1 or len(s) == 0 for s in scores):
+        return float("nan"), float("nan")
+    source = transform_points(T_target_source, reference.source_points)
+    target = reference.target_points
+    agreements = []
+    for points, others, weights in ((source, target, scores[0]), (target, source, scores[1])):
+        near = cKDTree(others).query(points, distance_upper_bound=distance)[0] < distance
+        weights = np.asarray(weights, dtype=float)
+        agreements.append(float((weights * near).sum() / max(weights.sum(), 1e-12)))
+    return agreements[0], agreements[1]
+
+
+def correspondence_support(T_target_source: np.ndarray, reference, distance: float) -> int:
+    """Feature correspondences of `reference` (a prior-free result) within `distance` under T."""
+    pairs = getattr(reference, "correspondences", None)
+    if pairs is None or len(pairs) == 0:
+        return 0
+    moved = transform_points(T_target_source, reference.source_points[pairs[:, 0]])
+    return int((np.linalg.norm(moved - reference.target_points[pairs[:, 1]], axis=1) < distance).sum())
+
+
+def decide(verification, T_predicted: np.ndarray, path_length: float, config: AcceptanceConfig) -> LoopDecision:
+    """Judge a verification (a RegistrationResult or Hypotheses) of one pair; `T_predicted` is odometry's
+    T_target_source and `path_length` the distance travelled between the two keyframes."""
+    hypotheses = Hypotheses.of(verification)
+    judged = []
+    for name in (PRIOR_FREE, FROM_PRIOR):
+        result = getattr(hypotheses, name)
+        if result is not None:
+            judged.append(_judge(name, result, hypotheses.prior_free, T_predicted, path_length, config))
+    accepted = [decision for decision in judged if decision.accepted]
+    if accepted:
+        decision = accepted[0]  # prior-free first: its evidence does not lean on odometry
+        if len(judged) == 2:
+            other = judged[1] if decision is judged[0] else judged[0]
+            decision.signals["other_hypothesis"] = {"name": other.hypothesis, "accepted": other.accepted,
+                                                    "reason": other.reason}
+        return decision
+    primary = judged[0]
+    reason = primary.reason if len(judged) == 1 else \
+        "rejected: " + "; ".join(f"{d.hypothesis}: {d.reason.removeprefix('rejected: ')}" for d in judged)
+    failed = tuple(dict.fromkeys(name for d in judged for name in d.failed))
+    if len(judged) == 2:
+        primary.signals["other_hypothesis"] = {"name": judged[1].hypothesis, "accepted": False,
+                                               "reason": judged[1].reason}
+    return primary._replace(reason=reason, failed=failed)
+
+
+def _judge(name: str, result, reference, T_predicted: np.ndarray, path_length: float,
+           config: AcceptanceConfig) -> LoopDecision:
+    """One hypothesis against its checks; evidence from features and scores comes from `reference`."""
     T = np.asarray(result.T_target_source, dtype=float)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        return LoopDecision(False, "rejected: transform is not a finite 4x4 matrix", {}, ("transform",))
+        return LoopDecision(False, "rejected: transform is not a finite 4x4 matrix", {"hypothesis": name},
+                            ("transform",), name, result)
+    scored = reference if reference is not None else result
     deviation = invert(T_predicted) @ T
     allowed_translation, allowed_rotation = odometry_tolerance(path_length, config)
+    source_agreement, target_agreement = overlap_agreement(T, scored, config.agreement_distance)
+    if name == PRIOR_FREE:
+        num_inliers, correspondences = int(result.num_inliers), len(result.correspondences)
+    else:
+        num_inliers = correspondence_support(T, reference, config.agreement_distance)
+        correspondences = 0 if reference is None else len(reference.correspondences)
     signals = {
-        "source_overlap": mean_overlap(result.source_overlap),
-        "target_overlap": mean_overlap(result.target_overlap),
-        "num_inliers": int(result.num_inliers),
-        "inlier_ratio": float(result.inlier_ratio),
+        "hypothesis": name,
+        "source_overlap": mean_overlap(getattr(scored, "source_overlap", None)),
+        "target_overlap": mean_overlap(getattr(scored, "target_overlap", None)),
+        "num_inliers": num_inliers,
+        "inlier_ratio": num_inliers / correspondences if correspondences else 0.0,
+        "overlap_agreement": float(np.mean([source_agreement, target_agreement])),
+        "source_agreement": source_agreement, "target_agreement": target_agreement,
         "fitness": float(result.fitness),
         "rmse": float(result.rmse),
         "path_length": float(path_length),
@@ -73,13 +176,18 @@ def decide(result, T_predicted: np.ndarray, path_length: float, config: Acceptan
          f"source_overlap {s['source_overlap']:.2f} < {c.min_overlap:.2f}"),
         ("target_overlap", np.isnan(s["target_overlap"]) or s["target_overlap"] >= c.min_overlap,
          f"target_overlap {s['target_overlap']:.2f} < {c.min_overlap:.2f}"),
-        ("num_inliers", s["num_inliers"] >= c.min_inliers, f"num_inliers {s['num_inliers']} < {c.min_inliers}"),
-        ("inlier_ratio", s["inlier_ratio"] >= c.min_inlier_ratio,
-         f"inlier_ratio {s['inlier_ratio']:.3f} < {c.min_inlier_ratio:.3f}"),
+        ("overlap_agreement", np.isnan(s["overlap_agreement"]) or s["overlap_agreement"] >= c.min_overlap_agreement,
+         f"overlap_agreement {s['overlap_agreement']:.2f} < {c.min_overlap_agreement:.2f}"),
         ("fitness", s["fitness"] >= c.min_fitness, f"fitness {s['fitness']:.3f} < {c.min_fitness:.3f}"),
         ("rmse", s["rmse"] <= c.max_rmse, f"rmse {s['rmse']:.3f} m > {c.max_rmse:.3f} m"),
     ]
-    if c.odometry_check:
+    if name == PRIOR_FREE:
+        checks[2:2] = [
+            ("num_inliers", s["num_inliers"] >= c.min_inliers, f"num_inliers {s['num_inliers']} < {c.min_inliers}"),
+            ("inlier_ratio", s["inlier_ratio"] >= c.min_inlier_ratio,
+             f"inlier_ratio {s['inlier_ratio']:.3f} < {c.min_inlier_ratio:.3f}"),
+        ]
+    else:  # ICP ends near where it starts: only a start within the drift tolerance makes it evidence
         checks += [
             ("odometry_translation", s["translation_deviation"] <= allowed_translation,
              f"{s['translation_deviation']:.2f} m from odometry > {allowed_translation:.2f} m allowed "
@@ -88,16 +196,20 @@ def decide(result, T_predicted: np.ndarray, path_length: float, config: Acceptan
              f"{s['rotation_deviation_deg']:.1f} deg from odometry > {allowed_rotation:.1f} deg allowed "
              f"after {path_length:.0f} m"),
         ]
-    failed = [(name, text) for name, passed, text in checks if not passed]
+    failed = [(check, text) for check, passed, text in checks if not passed]
+    reported = result if name == PRIOR_FREE or reference is None else \
+        dataclasses.replace(reference, T_target_source=T, fitness=result.fitness, rmse=result.rmse,
+                            num_inliers=num_inliers, inlier_ratio=s["inlier_ratio"], method=result.method)
     if failed:
         return LoopDecision(False, "rejected: " + "; ".join(text for _, text in failed), signals,
-                            tuple(name for name, _ in failed))
-    return LoopDecision(True, _accepted_reason(s), signals)
+                            tuple(check for check, _ in failed), name, reported)
+    return LoopDecision(True, _accepted_reason(s), signals, (), name, reported)
 
 
 def _accepted_reason(s: dict) -> str:
     overlap = "" if np.isnan(s["source_overlap"]) else \
         f"overlap {s['source_overlap']:.2f}/{s['target_overlap']:.2f}, "
-    return (f"accepted: {overlap}{s['num_inliers']} inliers (ratio {s['inlier_ratio']:.2f}), "
-            f"fitness {s['fitness']:.2f}, rmse {s['rmse']:.3f} m, {s['translation_deviation']:.2f} m / "
-            f"{s['rotation_deviation_deg']:.1f} deg from odometry")
+    agreement = "" if np.isnan(s["overlap_agreement"]) else f"agreement {s['overlap_agreement']:.2f}, "
+    return (f"accepted: {s['hypothesis']} estimate, {overlap}{agreement}{s['num_inliers']} inliers "
+            f"(ratio {s['inlier_ratio']:.2f}), fitness {s['fitness']:.2f}, rmse {s['rmse']:.3f} m, "
+            f"{s['translation_deviation']:.2f} m / {s['rotation_deviation_deg']:.1f} deg from odometry")

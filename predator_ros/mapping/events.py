@@ -73,6 +73,9 @@ class LoopEvent:
     external: bool = False  # requested through the service rather than found by the search
     signals: dict = field(default_factory=dict, repr=False)
     timings: dict = field(default_factory=dict, repr=False)  # the verifier's, per stage (s)
+    failed: tuple[str, ...] = ()  # names of the failed checks when rejected
+    hypothesis: str = ""  # the accepted (or reported) hypothesis: prior_free or from_prior
+    revoked: bool = False  # accepted at first, rejected by a later pose-graph optimisation
     graph_optimized: bool = False  # the pose graph was re-optimised after this loop
     T_map_odom: np.ndarray = field(default_factory=lambda: np.eye(4), repr=False)  # correction after this loop
     result: Any = field(default=None, repr=False)  # the verifier's own result (per-point scores etc.)
@@ -83,19 +86,25 @@ class LoopEvent:
     def edge_score(self) -> float:
         return edge_score(self.source_overlap, self.target_overlap, self.fitness)
 
+    def reject_by_pose_graph(self, revoked: bool) -> None:
+        """The pose graph found this loop inconsistent with odometry and the other loops."""
+        self.accepted, self.revoked, self.failed = False, revoked, ("pose_graph",)
+        when = "a later optimisation" if revoked else "the pose graph"
+        self.reason = f"rejected: {when} found it inconsistent with odometry and the other loops (GNC outlier)"
 
-def loop_event(candidate: Candidate, source: Keyframe, target: Keyframe, result, decision: LoopDecision,
+
+def loop_event(candidate: Candidate, source: Keyframe, target: Keyframe, verification, decision: LoopDecision,
                voxel_size: float, T_map_odom: np.ndarray) -> LoopEvent:
-    """The event of one verified pair; `result` is None when the verifier failed."""
-    s = decision.signals
+    """The event of one verified pair; `verification` (the verifier's output) is None when it failed."""
+    s, result = decision.signals, decision.result
     T = np.full((4, 4), np.nan) if result is None else np.asarray(result.T_target_source, dtype=float)
     covariance = loop_covariance(s.get("rmse", np.nan), s.get("num_inliers", 0), source.points, voxel_size)
     return LoopEvent(
         source.id, target.id, source.stamp, target.stamp, T, covariance, s.get("source_overlap", np.nan),
         s.get("target_overlap", np.nan), s.get("num_inliers", 0), s.get("inlier_ratio", np.nan),
         s.get("fitness", np.nan), s.get("rmse", np.nan), decision.accepted, decision.reason, candidate.external,
-        s, dict(getattr(result, "timings", None) or {}), T_map_odom=T_map_odom, result=result, source=source,
-        target=target)
+        s, dict(getattr(verification, "timings", None) or {}), failed=decision.failed,
+        hypothesis=decision.hypothesis, T_map_odom=T_map_odom, result=result, source=source, target=target)
 
 
 @dataclass
@@ -118,3 +127,4 @@ class PairOutcome:
     success: bool
     message: str
     event: LoopEvent | None = None
+    revoked: list[LoopEvent] = field(default_factory=list)  # earlier loops the pose graph rejected after it

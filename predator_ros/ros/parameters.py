@@ -16,7 +16,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import ParameterException
 
 from predator_ros.mapping import ConfigError, MappingConfig, ParameterSpec, parameter_specs, with_updates
-from predator_ros.ros.verifiers import METHODS, mapping_config_for
+from predator_ros.ros.verifiers import METHODS
 
 RELIABILITY = ("best_effort", "reliable")
 
@@ -110,7 +110,7 @@ def mapping_config(values: dict) -> MappingConfig:
     """The validated MappingConfig of a full set of parameter values; raises ConfigError."""
     updates = {name: value for name, value in values.items() if name not in NODE_NAMES}
     updates["odometry.source"] = "topic" if values["odometry_topic"] else "kiss_icp"
-    return mapping_config_for(values["verification.method"], with_updates(MappingConfig(), updates))
+    return with_updates(MappingConfig(), updates)
 
 
 def problems(values: dict) -> str | None:

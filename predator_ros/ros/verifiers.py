@@ -5,8 +5,8 @@ candidates the same way:
   predator     PREDATOR (global; each keyframe encoded once, cached, then register_encoded per pair)
   fpfh_ransac  FPFH + RANSAC (global, classical)
   icp, gicp    point-to-plane ICP / generalized ICP from the pipeline's loop-corrected odometry guess
-ICP and GICP have no RANSAC stage and report no inliers, so `mapping_config_for` turns the two
-inlier checks off for them; every other acceptance check applies unchanged.
+The global methods come with ICP from the prior as their second hypothesis (acceptance.py).
+ICP and GICP alone are judged as that hypothesis: no inlier checks, the odometry tolerance applies.
 """
 
 from __future__ import annotations
@@ -15,10 +15,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from predator_ros.mapping import Encoder, MappingConfig, Verifier, with_updates
+from predator_ros.mapping import Encoder, Verifier
 
 METHODS = ("predator", "fpfh_ransac", "icp", "gicp")
-LOCAL_METHODS = ("icp", "gicp")  # refinement only: they need the initial guess and have no inliers
+LOCAL_METHODS = ("icp", "gicp")  # refinement only: they need the initial guess
 
 
 @dataclass
@@ -27,6 +27,11 @@ class Verification:
     registrar: Any  # register(source, target, init) -> RegistrationResult, for arbitrary clouds
     verifier: Verifier  # (source keyframe, target keyframe, init) -> RegistrationResult
     encoder: Encoder | None  # keyframe -> cached encoding (PREDATOR only)
+    prior_verifier: Verifier | None  # ICP from the prior, the second hypothesis of a global method
+
+    def pipeline_arguments(self) -> dict:
+        """Keyword arguments of LoopClosurePipeline (and .load) for this method."""
+        return {"verifier": self.verifier, "encoder": self.encoder, "prior_verifier": self.prior_verifier}
 
 
 def build_verification(method: str, weights: str | Path | None = None, device: str | None = None) -> Verification:
@@ -37,23 +42,21 @@ def build_verification(method: str, weights: str | Path | None = None, device: s
     """
     from predator_ros import registration
 
+    classes = {"fpfh_ransac": registration.FpfhRansac, "icp": registration.IcpPointToPlane,
+               "gicp": registration.Gicp}
+    if method not in METHODS:
+        raise ValueError(f"unknown verification method {method!r}; choose one of {', '.join(METHODS)}")
+    icp = registration.IcpPointToPlane()
+    prior_verifier = None if method in LOCAL_METHODS else _keyframe_verifier(icp)
     if method == "predator":
         registrar = registration.Registrar(weights=weights or None, device=device or None)
         return Verification(method, registrar,
                             lambda source, target, init: registrar.register_encoded(source.encoding, target.encoding,
                                                                                     init),
-                            lambda keyframe: registrar.encode(keyframe.points))
-    classes = {"fpfh_ransac": registration.FpfhRansac, "icp": registration.IcpPointToPlane,
-               "gicp": registration.Gicp}
-    if method not in classes:
-        raise ValueError(f"unknown verification method {method!r}; choose one of {', '.join(METHODS)}")
+                            lambda keyframe: registrar.encode(keyframe.points), prior_verifier)
     registrar = classes[method]()
-    return Verification(method, registrar,
-                        lambda source, target, init: registrar.register(source.points, target.points, init), None)
+    return Verification(method, registrar, _keyframe_verifier(registrar), None, prior_verifier)
 
 
-def mapping_config_for(method: str, config: MappingConfig) -> MappingConfig:
-    """`config` with the checks `method` cannot pass switched off (the inlier checks for ICP/GICP)."""
-    if method in LOCAL_METHODS:
-        return with_updates(config, {"acceptance.min_inliers": 0, "acceptance.min_inlier_ratio": 0.0})
-    return config
+def _keyframe_verifier(registrar) -> Verifier:
+    return lambda source, target, init: registrar.register(source.points, target.points, init)
