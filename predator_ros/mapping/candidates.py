@@ -27,6 +27,19 @@ class Candidate(NamedTuple):
     distance: float  # between their estimated positions (m); nan for external requests
     external: bool = False  # requested from outside (service): skips the search, not the checks
     init_T_target_source: np.ndarray | None = None  # caller's prior, else the pipeline predicts one
+    origin: str = "radius"  # which source proposed it: "radius" or "place_recognition" (no position prior)
+
+
+def far_back(query_id: int, stamps: np.ndarray, travelled: np.ndarray, config: LoopConfig) -> np.ndarray:
+    """Boolean mask over ids 0..query_id-1: at least `min_travel` back along the path AND `min_time_gap` older."""
+    return ((travelled[query_id] - travelled[:query_id] >= config.min_travel) &
+            (stamps[query_id] - stamps[:query_id] >= config.min_time_gap))
+
+
+def merge(radius: list[Candidate], retrieved: list[Candidate]) -> list[Candidate]:
+    """Radius candidates, then the retrieved ones aiming at another keyframe (each pair is verified once)."""
+    targets = {c.target_id for c in radius}
+    return radius + [c for c in retrieved if c.target_id not in targets]
 
 
 class CandidateSearch:
@@ -73,8 +86,7 @@ class CandidateSearch:
         """
         c = self.config
         ids = self._within_radius(positions[:query_id], positions[query_id])
-        ids = ids[(travelled[query_id] - travelled[ids] >= c.min_travel) &
-                  (stamps[query_id] - stamps[ids] >= c.min_time_gap)]
+        ids = ids[far_back(query_id, stamps, travelled, c)[ids]]
         passes = np.cumsum(np.r_[0, np.diff(ids) > 1])  # a gap in the ids ends a pass through the place
         ids, passes = ids[verifiable[ids]], passes[verifiable[ids]]
         distances = np.linalg.norm(positions[ids] - positions[query_id], axis=1)

@@ -42,6 +42,16 @@ class LoopConfig:
     max_candidates: int = param(3, "Candidates per keyframe: the closest of each earlier pass, then the "
                                 "next closest", (1, 100))
     min_interval: int = param(5, "No new loop search for this many keyframes after an accepted loop", (0, 100_000))
+    place_recognition: str = param("none", "Second candidate source, by appearance and with no position prior: "
+                                   "'scan_context' (numpy), 'map_closures' (needs the map-closures package) "
+                                   "or 'none' (radius search only)", choices=("none", "scan_context", "map_closures"))
+    place_recognition_top_k: int = param(3, "Candidates per keyframe from place recognition, besides the radius "
+                                         "search's", (1, 100))
+    place_recognition_max_distance: float = param(0.3, "Place-recognition candidates need a descriptor distance "
+                                                  "at most this (scan_context: 1 - column cosine; map_closures: "
+                                                  "1 / ORB inliers)", (0.0, 1.0))
+    place_recognition_local_map: int = param(5, "Keyframes stacked (by odometry) into each descriptor; a few "
+                                             "fill the grid of a sparse 16-beam scan", (1, 100))
 
 
 @dataclass

@@ -19,11 +19,12 @@ import numpy as np
 from predator_ros.geometry.transforms import invert
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.mapping.acceptance import LoopDecision, decide
-from predator_ros.mapping.candidates import Candidate, CandidateSearch
+from predator_ros.mapping.candidates import Candidate, CandidateSearch, far_back, merge
 from predator_ros.mapping.config import ConfigError, MappingConfig, validate
 from predator_ros.mapping.events import LoopEvent, PairOutcome, ScanEvents, VerificationResult, loop_event
 from predator_ros.mapping.keyframes import Keyframe, KeyframeBuffer
 from predator_ros.mapping.odometry import MatchedScan, OdometrySource, Released
+from predator_ros.mapping.place_recognition import place_recognition
 from predator_ros.mapping.pose_graph import PoseGraph
 from predator_ros.mapping.stats import MappingStats
 from predator_ros.mapping.verification_queue import VerificationQueue
@@ -40,6 +41,7 @@ class LoopClosurePipeline:
         self.verifier, self.encoder = verifier, encoder
         self.keyframes = KeyframeBuffer(config.keyframe)
         self.search = CandidateSearch(config.loop)
+        self.places = place_recognition(config.loop, config.keyframe.max_clouds)  # None: radius search only
         self.queue = VerificationQueue(config.queue)
         self.pose_graph = PoseGraph(config.pose_graph) if config.pose_graph.enabled else None
         self.odometry = OdometrySource(config.odometry)
@@ -87,8 +89,16 @@ class LoopClosurePipeline:
                 return
         with self.stats.time("voxelise"):
             cloud = voxel_downsample(scan.payload, self.config.keyframe.voxel_size)
+        place = None
+        if self.places is not None:  # every keyframe is described, also those whose search is suppressed
+            with self._lock:
+                self.places.catch_up(self.keyframes, self.keyframes.next_id)  # after a load: the stored ones first
+            with self.stats.time("place_recognition"):
+                place = self.places.describe(self.keyframes.next_id, scan.T_odom_base, cloud)
         with self._lock:
             keyframe, evictions = self.keyframes.add(scan.stamp, scan.T_odom_base, cloud, voxelise=False)
+            if self.places is not None:
+                self.places.add(keyframe.id, place)
             self._record_evictions(evictions, events)
             events.keyframes.append(keyframe)
             self.stats.add("counts", "keyframes")
@@ -101,8 +111,13 @@ class LoopClosurePipeline:
                 self.stats.add("counts", "suppressed")
                 return
             with self.stats.time("candidates"):
-                candidates = self.search.find(keyframe.id, self.positions(), self.keyframes.stamps,
-                                              self.keyframes.travelled, self.keyframes.has_cloud())
+                positions, stamps, travelled, has_cloud = (self.positions(), self.keyframes.stamps,
+                                                           self.keyframes.travelled, self.keyframes.has_cloud())
+                candidates = self.search.find(keyframe.id, positions, stamps, travelled, has_cloud)
+                if self.places is not None:  # and keyframes that look alike, wherever drift or a load put them
+                    allowed = far_back(keyframe.id, stamps, travelled, self.config.loop) & has_cloud[:keyframe.id]
+                    candidates = merge(candidates, self.places.find(keyframe.id, place, allowed, positions,
+                                                                    self.config.loop))
         # 4. Queue them for the verifier thread; the queue is bounded and says what it dropped.
         self.stats.add("counts", "candidates", len(candidates))
         for candidate in candidates:

@@ -1,0 +1,76 @@
+"""Relocalization: where in the stored map is this scan, with no prior at all?
+
+Place recognition proposes the stored keyframes that look most alike; the pipeline's verifier
+(PREDATOR, a global method) registers the scan against each, most alike first, with no prior, and
+the loop acceptance judges each prior-free estimate on its geometric evidence alone. The first accepted one gives T_map_base = T_map_keyframe @ T_keyframe_scan.
+A scan of a place the map does not hold finds no accepted pair: a clear "not found".
+
+The relocalizer keeps its own Scan Context index of single keyframes (a query is one scan, so no
+local maps), caught up with the store at each call; it shares nothing with the scan thread.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import numpy as np
+
+from predator_ros.geometry.voxel import voxel_downsample
+from predator_ros.mapping.acceptance import decide
+from predator_ros.mapping.keyframes import Keyframe
+from predator_ros.mapping.place_recognition import PlaceRecognition
+
+
+class Relocalization(NamedTuple):
+    found: bool
+    reason: str  # why found or not, human-readable
+    T_map_base: np.ndarray | None  # 4x4 pose of the scan in the map frame; None when not found
+    keyframe_id: int | None  # the stored keyframe it was registered against
+    evidence: dict  # acceptance signals and descriptor distance of the match; per candidate tried, its reason
+    tried: list[tuple[int, float, str]]  # (keyframe id, descriptor distance, decision reason), in order
+
+
+class Relocalizer:
+    def __init__(self, pipeline, top_k: int = 5, max_distance: float = 0.5):
+        """`pipeline`: a LoopClosurePipeline holding the map (e.g. loaded from a directory)."""
+        self.pipeline, self.top_k, self.max_distance = pipeline, top_k, max_distance
+        self.places = PlaceRecognition("scan_context", local_map=1, capacity=pipeline.config.keyframe.max_clouds)
+
+    def __call__(self, points: np.ndarray) -> Relocalization:
+        """Find the scan `points` (N, 3, base frame) in the map."""
+        pipeline = self.pipeline
+        cloud = voxel_downsample(np.asarray(points, dtype=float)[:, :3], pipeline.config.keyframe.voxel_size)
+        with pipeline._lock:
+            self.places.catch_up(pipeline.keyframes, pipeline.keyframes.next_id)
+            has_cloud, T_map_base = pipeline.keyframes.has_cloud(), pipeline.positions(full=True)
+            matches = self.places.index.query(self.places.index.describe(-1, cloud), has_cloud, self.top_k,
+                                              self.max_distance)
+        if not matches:
+            return Relocalization(False, f"not found: no stored keyframe looks alike (of {int(has_cloud.sum())})",
+                                  None, None, {}, [])
+        query = Keyframe(-1, float("nan"), np.eye(4), 0.0, cloud)
+        if pipeline.encoder is not None:
+            query.encoding = pipeline.encoder(query)
+        tried = []
+        for match in matches:
+            with pipeline._lock:
+                lookup = pipeline.keyframes.lookup(match.target_id)
+                target = dataclasses.replace(lookup.keyframe) if lookup.ok else None
+            if target is None:
+                tried.append((match.target_id, match.distance, lookup.reason))
+                continue
+            try:
+                pipeline._ensure_encoded(target)  # cached on the keyframe: a second query there is cheap
+                result = pipeline.verifier(query, target, None)  # no prior
+                decision = decide(result, np.eye(4), 0.0, pipeline.config.acceptance)  # prior-free
+            except Exception as error:  # a failing pair (e.g. too few points) is one candidate less
+                tried.append((match.target_id, match.distance, f"rejected: verification failed: {error!r}"))
+                continue
+            tried.append((match.target_id, match.distance, decision.reason))
+            if decision.accepted:
+                evidence = {**decision.signals, "descriptor_distance": match.distance}
+                return Relocalization(True, decision.reason, T_map_base[target.id] @ result.T_target_source,
+                                      target.id, evidence, tried)
+        return Relocalization(False, f"not found: none of {len(tried)} look-alike keyframes verified", None, None,
+                              {}, tried)
