@@ -28,8 +28,6 @@ optimizer:
 validation:
   pairs: 36
   every_minutes: 50.0
-  num_samples: 1000
-  ransac_max_iterations: 50000
 epochs: 150
 pairs_per_epoch: 500
 checkpoint_minutes: 10.0

@@ -8,9 +8,10 @@ import torch
 
 from launchless_script import load_script
 from predator_ros.data.pairs import ScanPair
-from predator_ros.evaluation.registration_benchmark import (BenchmarkPair, Clouds, build_method, replace_section,
-                                                            run_methods, run_sweep, select_pairs, summarize,
-                                                            summarize_sweep, sweep_table)
+from predator_ros.evaluation.registration_benchmark import (BenchmarkPair, Clouds, back_end_grid, build_method,
+                                                            group_order, pair_groups, replace_section, run_methods,
+                                                            run_sweep, select_pairs, summarize, summarize_sweep,
+                                                            sweep_table)
 from predator_ros.geometry.transforms import make_transform
 from predator_ros.model import ModelConfig, PredatorModel, save_checkpoint
 from training_helpers import make_tiny_data
@@ -87,12 +88,33 @@ def test_replace_section_appends_when_missing():
     assert replace_section("# B\n\n## Model\n\nx\n", "## Registration", "table").endswith("## Registration\n\ntable\n\n")
 
 
-def test_sweep_has_one_row_per_sampling_and_size(data_root):
+def test_sweep_solves_one_network_output_with_every_back_end(data_root):
     torch.manual_seed(0)
     easy = BenchmarkPair("00", ScanPair(5, 5, np.eye(4), 1.0, "kitti10m", ">60"), ("kitti10m",))
-    records = run_sweep([easy], Clouds(data_root, cached=True), PredatorModel(ModelConfig.cpu_lean()),
-                        samples=(300, 100), progress=False)
+    grid = back_end_grid(mutual=(True,), samples=(300, 100), sampling=("prob_om",))
+    records = run_sweep([easy], Clouds(data_root, cached=True), {"random": PredatorModel(ModelConfig.cpu_lean())},
+                        grid, progress=False)
     rows = summarize_sweep(records)
-    assert [r["setting"] for r in rows] == [("prob_om", 300), ("rand", 300), ("prob_om", 100), ("rand", 100)]
-    assert all(0.0 <= r["recall_ransac"] <= 1.0 and r["time_encoded"] > 0 for r in rows)
-    assert "| rand | 100 | kitti10m | 1 |" in sweep_table(rows)
+    settings = [("random", "mutual", n, "prob_om", e) for n in (300, 100) for e in ("ransac", "robin_gnc")]
+    assert list(dict.fromkeys(r["setting"] for r in rows)) == settings
+    assert all(0.0 <= r["recall_ransac"] <= 1.0 and 0 < r["time_backend"] < r["time_encoded"] < r["time_oneshot"]
+               for r in rows)
+    table = sweep_table(rows)
+    assert "| random | mutual | 100 | prob_om | robin_gnc |" in table and "RR kitti10m (1)" in table
+
+
+def test_low_overlap_pairs_get_their_own_group():
+    low = ScanPair(1, 2, np.eye(4), 0.15, "loop", "10-30")
+    assert pair_groups(low, False) == ("overlap 10-30", "overlap <20", "loop", "loop 10-30")
+    assert pair_groups(ScanPair(1, 2, np.eye(4), 0.25, "kitti10m", "10-30"), True) == ("overlap 10-30",)
+    assert sorted(["loop", "overlap <20", "overlap 30-60", "overlap 10-30"], key=group_order) == [
+        "overlap 10-30", "overlap <20", "overlap 30-60", "loop"]
+
+
+def test_subsection_is_kept_by_its_parent_and_inserted_at_its_end():
+    doc = "# B\n\n## Registration\n\nold\n\n```\n# a shell comment, not a heading\n```\n\n## Node\n\nn\n"
+    doc = replace_section(doc, "### Back-end sweep", "sweep", parent="## Registration")
+    assert doc.index("## Registration") < doc.index("### Back-end sweep") < doc.index("## Node")
+    doc = replace_section(doc, "## Registration", "new")
+    assert "old" not in doc and "shell comment" not in doc and "sweep" in doc
+    assert doc.index("new") < doc.index("### Back-end sweep") < doc.index("## Node")

@@ -3,6 +3,8 @@
 Accuracy needs trained weights; the test with the shipped weights belongs with them (issue 5).
 """
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -82,6 +84,18 @@ def test_cached_tier_equals_one_shot(registrar, pair, result, encoded):
     first, second = (Registrar(model=registrar.model, config=unrefined).register_encoded(*encoded)
                      for _ in range(2))
     assert np.array_equal(first.T_target_source, second.T_target_source)  # RANSAC is exactly repeatable
+
+
+def test_match_then_solve_is_register_encoded(registrar, encoded, result):
+    matched = registrar.match(*encoded)
+    solved = registrar.solve(matched)
+    assert np.array_equal(solved.correspondences, result.correspondences)
+    assert np.allclose(solved.T_target_source, result.T_target_source, rtol=0, atol=1e-9)
+    assert solved.num_inliers == result.num_inliers and solved.timings["match"] == 0.0
+    robin = Registrar(model=registrar.model, config=dataclasses.replace(registrar.config, estimator="robin_gnc"))
+    other = robin.solve(matched)  # same network output and correspondences, another robust estimator
+    assert np.array_equal(other.correspondences, result.correspondences)
+    assert other.inlier_ratio == pytest.approx(other.num_inliers / len(other.correspondences))
 
 
 def test_sampling_modes_use_the_scores(model, encoded, result):

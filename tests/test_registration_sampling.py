@@ -7,7 +7,7 @@ from scipy.spatial.distance import cdist
 from predator_ros.geometry.transforms import from_xyz_rpy, transform_points
 from predator_ros.registration.config import RegistrationConfig
 from predator_ros.registration.matching import match_features, nearest_neighbours_both_ways
-from predator_ros.registration.ransac import estimate
+from predator_ros.registration.robust import estimate
 from predator_ros.registration.sampling import sample_indices
 
 

@@ -25,11 +25,13 @@ from predator_ros.data.pairs import BUCKETS, ScanPair
 from predator_ros.geometry.metrics import (feature_match_recall, inlier_ratio, registration_success,
                                            relative_rotation_error_deg, relative_translation_error)
 from predator_ros.registration import FpfhRansac, Gicp, IcpPointToPlane, Registrar, RegistrationConfig
+from predator_ros.registration.config import ESTIMATORS
 
 METHODS = ("predator_prob_om", "predator_rand", "fpfh_ransac", "icp_point_to_plane", "gicp")
 LOCAL_METHODS = ("icp_point_to_plane", "gicp")
-SWEEP_SAMPLES = (5000, 2500, 1000, 500, 250)
+SWEEP_SAMPLES = (1000, 2500, 5000, 10000)
 REPORTED_BUCKETS = BUCKETS[1:]  # pairs below 10 % overlap are not mined
+LOW_OVERLAP = 0.2  # the 'overlap <20' group (issue 11 target: >= 40 % recall below 20 % overlap)
 GENERATE_HINT = ("generate it with: PYTHONPATH=. python launchless_scripts/make_training_data.py "
                  "--spec config/training_data.yaml --splits test")
 
@@ -42,16 +44,20 @@ class BenchmarkPair:
 
 
 def pair_groups(pair: ScanPair, from_drive_list: bool) -> tuple[str, ...]:
+    """Report groups of a pair; the first names its pool, 'overlap <20' singles out the hardest of 10-30."""
+    low = ("overlap <20",) if pair.overlap < LOW_OVERLAP else ()
     if pair.kind == "loop":
-        return (f"overlap {pair.bucket}", "loop", f"loop {pair.bucket}")
-    return (f"overlap {pair.bucket}",) if from_drive_list else ("kitti10m",)
+        return (f"overlap {pair.bucket}", *low, "loop", f"loop {pair.bucket}")
+    return (f"overlap {pair.bucket}", *low) if from_drive_list else ("kitti10m",)
 
 
 def select_pairs(root: str | Path, sequences, max_per_pool: int | None, seed: int,
                  only_pools: Iterable[str] | None = None) -> list[BenchmarkPair]:
     """Pairs of `sequences`, at most `max_per_pool` drawn (seeded) from each pool: KITTI 10 m
     pairs ('kitti10m'), loop pairs of each bucket ('loop 10-30', ...) and each overlap bucket of the
-    drive pairs ('overlap 10-30', ...), over all sequences together; `only_pools` keeps those named."""
+    drive pairs ('overlap 10-30', ...), over all sequences together; `only_pools` keeps those named,
+    'name=N' caps that pool at N instead."""
+    caps = None if only_pools is None else dict(_pool_cap(name, max_per_pool) for name in only_pools)
     root = Path(root)
     if not (root / "pairs").is_dir():
         raise FileNotFoundError(f"data root {root} has no pairs/ folder; {GENERATE_HINT}")
@@ -69,13 +75,18 @@ def select_pairs(root: str | Path, sequences, max_per_pool: int | None, seed: in
     rng = np.random.default_rng(seed)
     chosen = []
     for name in sorted(pools):
-        if only_pools is not None and name not in only_pools:
+        if caps is not None and name not in caps:
             continue
-        pool = pools[name]
-        if max_per_pool is not None and len(pool) > max_per_pool:
-            pool = [pool[i] for i in sorted(rng.choice(len(pool), max_per_pool, replace=False))]
+        pool, cap = pools[name], max_per_pool if caps is None else caps[name]
+        if cap is not None and len(pool) > cap:
+            pool = [pool[i] for i in sorted(rng.choice(len(pool), cap, replace=False))]
         chosen.extend(pool)
     return chosen
+
+
+def _pool_cap(name: str, default: int | None) -> tuple[str, int | None]:
+    pool, _, cap = name.partition("=")
+    return pool, int(cap) if cap else default
 
 
 class Clouds:
@@ -96,14 +107,17 @@ class Clouds:
         return self._sequences[sequence].scan(index)[:, :3].astype(np.float64)
 
 
-def build_method(name: str, weights=None, model=None, num_samples: int = 1000, seed: int = 0):
-    """A registration method of METHODS with refinement off (the benchmark refines separately)."""
-    config = RegistrationConfig(refinement="none", num_samples=num_samples, seed=seed)
+def build_method(name: str, weights=None, model=None, num_samples: int | None = None, seed: int = 0):
+    """A registration method of METHODS with the RegistrationConfig defaults (num_samples None: the
+    default), refinement off (the benchmark refines separately)."""
+    config = RegistrationConfig(refinement="none", seed=seed)
+    if num_samples is not None:
+        config = dataclasses.replace(config, num_samples=num_samples)
     if name.startswith("predator_"):
         config = dataclasses.replace(config, sampling=name.removeprefix("predator_"))
         return Registrar(model=model, config=config) if model is not None else Registrar(weights=weights, config=config)
-    if name == "fpfh_ransac":
-        return FpfhRansac(dataclasses.replace(config, mutual=True))
+    if name == "fpfh_ransac":  # the classical baseline as named: all voxels, mutual matches, RANSAC
+        return FpfhRansac(dataclasses.replace(config, mutual=True, estimator="ransac"))
     if name in LOCAL_METHODS:
         return {"icp_point_to_plane": IcpPointToPlane, "gicp": Gicp}[name](config)
     raise ValueError(f"unknown benchmark method {name!r}; choose from {METHODS}")
@@ -154,24 +168,62 @@ def run_methods(pairs: list[BenchmarkPair], clouds: Clouds, methods: dict, progr
     return records
 
 
-def run_sweep(pairs: list[BenchmarkPair], clouds: Clouds, model, samples=SWEEP_SAMPLES, seed: int = 0,
+@dataclass(frozen=True)
+class BackEnd:
+    """One back-end setting of the sweep: what RegistrationConfig fields it changes."""
+
+    mutual: bool
+    num_samples: int
+    sampling: str
+    estimator: str
+
+    @property
+    def label(self) -> tuple:
+        return ("mutual" if self.mutual else "union", self.num_samples, self.sampling, self.estimator)
+
+
+def back_end_grid(mutual=(True, False), samples=SWEEP_SAMPLES, sampling=("prob_om", "rand"),
+                  estimators=ESTIMATORS) -> list[BackEnd]:
+    return [BackEnd(m, n, mode, e) for m in mutual for n in samples for mode in sampling for e in estimators]
+
+
+def run_sweep(pairs: list[BenchmarkPair], clouds: Clouds, models: dict, back_ends: list[BackEnd], seed: int = 0,
               progress: bool = True) -> list[dict]:
-    """Table-1-style sweep: PREDATOR prob_om vs rand over the number of sampled points, RANSAC alone,
-    every pair encoded once and registered with each setting."""
-    registrars = {(mode, n): Registrar(model=model, config=RegistrationConfig(
-        sampling=mode, num_samples=n, refinement="none", seed=seed)) for mode in ("prob_om", "rand") for n in samples}
-    encoder = next(iter(registrars.values()))
+    """Back-end sweep without refinement. For each model (label -> PredatorModel) every cloud is encoded
+    once and every pair matched once by the network; each back end then solves the same network output.
+    Times per pair: 'time_backend' (sample + correspond + robust estimate), 'time_encoded' (+ the network
+    match, = register_encoded) and 'time_oneshot' (+ encoding both clouds, = register)."""
     records = []
-    for item in tqdm(pairs, desc="sweep", unit="pair", disable=None if progress else True):
-        p = item.pair
-        encoded = (encoder.encode(clouds(item.sequence, p.source), "source"),
-                   encoder.encode(clouds(item.sequence, p.target), "target"))
-        for (mode, n), registrar in registrars.items():
-            result = registrar.register_encoded(*encoded)
-            records.append({"method": f"predator_{mode}", "samples": n, "groups": list(item.groups),
-                            "ransac": _errors(result.T_target_source, p.T_target_source),
-                            "inlier_ratio": _inlier_ratio(result, p.T_target_source),
-                            "time_encoded": result.timings["total"]})
+    for weights, model in models.items():
+        registrars = {b: Registrar(model=model, config=RegistrationConfig(
+            sampling=b.sampling, num_samples=b.num_samples, mutual=b.mutual, estimator=b.estimator,
+            refinement="none", seed=seed)) for b in back_ends}
+        encoder = next(iter(registrars.values()))
+        encoded: dict[tuple, tuple] = {}  # (sequence, scan) -> (Encoded, seconds)
+
+        def encode(sequence: str, index: int):
+            if (sequence, index) not in encoded:
+                start = time.perf_counter()
+                value = encoder.encode(clouds(sequence, index))
+                encoded[sequence, index] = value, time.perf_counter() - start
+            return encoded[sequence, index]
+
+        for item in tqdm(pairs, desc=f"sweep {weights}", unit="pair", disable=None if progress else True):
+            p = item.pair
+            (source, source_s), (target, target_s) = encode(item.sequence, p.source), encode(item.sequence, p.target)
+            start = time.perf_counter()
+            matched = encoder.match(source, target)
+            match_s = time.perf_counter() - start
+            for back_end, registrar in registrars.items():
+                result = registrar.solve(matched)
+                backend_s = sum(result.timings[stage] for stage in ("sample", "correspond", "ransac"))
+                records.append({"setting": (weights, *back_end.label), "groups": list(item.groups),
+                                "sequence": item.sequence, "source": p.source, "target": p.target,
+                                "overlap": p.overlap, "ransac": _errors(result.T_target_source, p.T_target_source),
+                                "inlier_ratio": _inlier_ratio(result, p.T_target_source),
+                                "correspondences": len(result.correspondences), "num_inliers": result.num_inliers,
+                                "time_backend": backend_s, "time_encoded": match_s + backend_s,
+                                "time_oneshot": source_s + target_s + match_s + backend_s})
     return records
 
 
@@ -200,7 +252,7 @@ def summarize(records: list[dict], key: str = "method") -> list[dict]:
             ratios = [r["inlier_ratio"] for r in chosen if "inlier_ratio" in r]
             row["inlier_ratio"] = _mean(ratios)
             row["feature_match_recall"] = feature_match_recall(ratios) if ratios else None
-            for timing in ("time_oneshot", "time_refined", "time_encoded", "time_encoded_refined"):
+            for timing in ("time_oneshot", "time_refined", "time_encoded", "time_encoded_refined", "time_backend"):
                 row[timing] = _median([r[timing] for r in chosen if timing in r])
             rows.append(row)
     return rows
@@ -208,7 +260,8 @@ def summarize(records: list[dict], key: str = "method") -> list[dict]:
 
 def group_order(group: str) -> tuple:
     kind, _, bucket = group.partition(" ")
-    return ({"overlap": 0, "kitti10m": 1, "loop": 2}.get(kind, 3), BUCKETS.index(bucket) if bucket in BUCKETS else -1)
+    position = BUCKETS.index(bucket) if bucket in BUCKETS else 1.5 if bucket == "<20" else -1  # <20 after 10-30
+    return {"overlap": 0, "kitti10m": 1, "loop": 2}.get(kind, 3), position
 
 
 def _cell(value, scale: float = 1.0, digits: int = 2) -> str:
@@ -227,24 +280,70 @@ def markdown_table(rows: list[dict]) -> str:
 
 
 def sweep_table(rows: list[dict]) -> str:
-    head = "| sampling | samples | group | pairs | RR | IR | FMR | median s encoded |\n" + "|---" * 8 + "|\n"
-    return head + "".join(
-        f"| {r['setting'][0]} | {r['setting'][1]} | {r['group']} | {r['pairs']} | {_cell(r['recall_ransac'])} "
-        f"| {_cell(r['inlier_ratio'], 1, 3)} | {_cell(r['feature_match_recall'])} | {_cell(r['time_encoded'], 1, 3)} |\n"
-        for r in rows)
+    """Groups as columns (recall, pairs in the header), one line per setting; times over all pairs."""
+    groups = sorted({r["group"] for r in rows}, key=group_order)
+    pairs = {r["group"]: r["pairs"] for r in rows}
+    settings = list(dict.fromkeys(r["setting"] for r in rows))
+    cells = {(r["setting"], r["group"]): r for r in rows}
+    head = ("| weights | NN | samples | sampling | estimator | "
+            + " | ".join(f"RR {g.removeprefix('overlap ')} ({pairs[g]})" for g in groups)
+            + " | IR 10-30 | median s back end | cached | one-shot |\n" + "|---" * (len(groups) + 9) + "|\n")
+    lines = []
+    for setting in settings:
+        recall = [_cell(cells[setting, g]["recall_ransac"]) if (setting, g) in cells else "-" for g in groups]
+        low = cells.get((setting, "overlap 10-30"), {})
+        total = cells[setting, "all"]
+        lines.append("| " + " | ".join(str(v) for v in setting) + " | " + " | ".join(recall)
+                     + f" | {_cell(low.get('inlier_ratio'), 1, 3)} | {_cell(total['time_backend'], 1, 3)} "
+                     f"| {_cell(total['time_encoded'], 1, 3)} | {_cell(total['time_oneshot'], 1, 3)} |\n")
+    return head + "".join(lines)
 
 
 def summarize_sweep(records: list[dict]) -> list[dict]:
-    keyed = [{**r, "setting": (r["method"].removeprefix("predator_"), r["samples"])} for r in records]
-    return sorted(summarize(keyed, key="setting"), key=lambda r: (group_order(r["group"]), -r["setting"][1], r["setting"][0]))
+    """summarize() per setting, plus an 'all' group per setting for the times over every pair."""
+    return summarize([{**r, "groups": [*r["groups"], "all"]} for r in records], key="setting")
 
 
-def replace_section(document: str, heading: str, body: str) -> str:
-    """`document` with the section `heading` (up to the next '## ' heading) replaced, or appended."""
+def _heading_level(line: str) -> int:
+    marks = len(line) - len(line.lstrip("#"))
+    return marks if marks and line[marks:marks + 1] == " " else 0
+
+
+def _heading_lines(lines: list[str]) -> dict[int, int]:
+    """Line index -> level of every markdown heading outside fenced code blocks."""
+    headings, fenced = {}, False
+    for i, line in enumerate(lines):
+        if line.startswith("```"):
+            fenced = not fenced
+        elif not fenced and _heading_level(line):
+            headings[i] = _heading_level(line)
+    return headings
+
+
+def replace_section(document: str, heading: str, body: str, parent: str | None = None) -> str:
+    """`document` with the text under `heading` replaced up to the next heading of any level (so its
+    subsections stay); when missing, the section goes at the end of section `parent` (with its
+    subsections) or of the document."""
     lines = document.splitlines(keepends=True)
-    start = next((i for i, line in enumerate(lines) if line.rstrip() == heading), None)
+    headings = _heading_lines(lines)
     section = f"{heading}\n\n{body.strip()}\n\n"
-    if start is None:
+    start = next((i for i in headings if lines[i].rstrip() == heading), None)
+    if start is not None:
+        end = next((i for i in headings if i > start), len(lines))
+        return "".join(lines[:start]) + section + "".join(lines[end:])
+    top = next((i for i in headings if parent is not None and lines[i].rstrip() == parent), None)
+    if top is None:
         return document.rstrip() + "\n\n" + section
-    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
-    return "".join(lines[:start]) + section + "".join(lines[end:])
+    end = next((i for i, level in headings.items() if i > top and level <= headings[top]), len(lines))
+    return "".join(lines[:end]).rstrip() + "\n\n" + section + "".join(lines[end:])
+
+
+def load_weights(path: str | Path):
+    """PredatorModel of a model-only checkpoint or of a full training state (e.g. train_state/cpu_lean/last.pt)."""
+    from predator_ros.model import CheckpointError, load_checkpoint
+    from predator_ros.training.state import load_state
+
+    try:
+        return load_checkpoint(path)[0]
+    except CheckpointError:
+        return load_state(path, "cpu")[0]

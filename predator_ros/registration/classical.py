@@ -43,11 +43,12 @@ class FpfhRansac:
         4/4 test pairs vs 3/4 without it.
       RANSAC gets the same threshold, checkers and iteration/confidence budget as PREDATOR;
         10x the iterations registered no additional far pair.
+    The robust estimator is config.estimator like PREDATOR's; the default config pins 'ransac'.
     `init` is not used (a global method); it is validated and kept in the result.
     """
 
     def __init__(self, config: RegistrationConfig | None = None):
-        self.config = config if config is not None else RegistrationConfig(mutual=True)
+        self.config = config if config is not None else RegistrationConfig(mutual=True, estimator="ransac")
 
     def features(self, cloud: o3d.geometry.PointCloud) -> np.ndarray:
         """(N, 33) FPFH descriptors of a voxelised cloud (normals estimated if missing)."""

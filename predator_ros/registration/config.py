@@ -11,6 +11,7 @@ from pathlib import Path
 
 SAMPLING_MODES = ("prob_om", "rand", "topk")
 REFINEMENTS = ("none", "point_to_plane", "gicp")
+ESTIMATORS = ("ransac", "robin_gnc")
 
 
 @dataclass(frozen=True)
@@ -27,7 +28,13 @@ class RegistrationConfig:
       mutual: keep only mutual nearest neighbours in descriptor space; otherwise the union of
         both directions' nearest neighbours is used (more correspondences, more outliers).
       seed: seeds the sampler and Open3D's RANSAC so a call is reproducible; None = random.
-    RANSAC on correspondences (Open3D):
+    Robust estimate from the correspondences:
+      estimator: 'ransac' (Open3D RANSAC, the ransac_* settings below) or 'robin_gnc' (KISS-Matcher's
+        ROBIN max-clique pruning + GNC-TLS solver, deterministic, pip kiss-matcher). Either way the
+        pose is refitted on, and num_inliers counts, the correspondences within ransac_distance,
+        so acceptance thresholds on num_inliers / inlier_ratio mean the same for both.
+      robin_noise_bound: the max-clique consistency and GNC noise bound of 'robin_gnc', (0, inf) m;
+        KISS-Matcher's own default is 1 V.
       ransac_distance: inlier threshold, (0, inf) m; 2 V.
       ransac_n: correspondences per hypothesis, >= 3.
       ransac_max_iterations, ransac_confidence: Open3D >= 0.12 stops early once `confidence`
@@ -47,6 +54,8 @@ class RegistrationConfig:
     num_samples: int = 1000
     mutual: bool = False
     seed: int | None = 0
+    estimator: str = "ransac"
+    robin_noise_bound: float = 0.3
     ransac_distance: float = 0.6
     ransac_n: int = 3
     ransac_max_iterations: int = 50_000
@@ -66,6 +75,7 @@ class RegistrationConfig:
         checks = {
             "sampling": self.sampling in SAMPLING_MODES,
             "refinement": self.refinement in REFINEMENTS,
+            "estimator": self.estimator in ESTIMATORS,
             "num_samples": self.num_samples >= 3,
             "ransac_n": self.ransac_n >= 3,
             "ransac_max_iterations": self.ransac_max_iterations >= 1,
@@ -77,12 +87,12 @@ class RegistrationConfig:
             "min_points": self.min_points >= self.ransac_n,
         }
         checks.update({name: getattr(self, name) > 0 for name in (
-            "ransac_distance", "refine_distance", "voxel_size", "normal_radius", "fpfh_radius")})
+            "robin_noise_bound", "ransac_distance", "refine_distance", "voxel_size", "normal_radius", "fpfh_radius")})
         bad = [name for name, ok in checks.items() if not ok]
         if bad:
             raise ValueError(f"RegistrationConfig: invalid {', '.join(f'{n}={getattr(self, n)!r}' for n in bad)}"
                              f" (see the RegistrationConfig docstring for ranges; sampling in "
-                             f"{SAMPLING_MODES}, refinement in {REFINEMENTS})")
+                             f"{SAMPLING_MODES}, estimator in {ESTIMATORS}, refinement in {REFINEMENTS})")
 
     @classmethod
     def from_dict(cls, values: dict) -> "RegistrationConfig":

@@ -10,7 +10,7 @@ import numpy as np
 import open3d as o3d
 
 from predator_ros.registration.config import RegistrationConfig
-from predator_ros.registration.ransac import estimate
+from predator_ros.registration.robust import estimate
 from predator_ros.registration.refine import evaluate, refine
 from predator_ros.registration.result import RegistrationResult
 from predator_ros.registration.timing import timed
@@ -40,7 +40,7 @@ def finish(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, T: 
 def solve_correspondences(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud,
                           correspondences: np.ndarray, config: RegistrationConfig, timings: dict,
                           method: str, init: np.ndarray | None = None, **scores) -> RegistrationResult:
-    """RANSAC on (K, 2) [source, target] index pairs, then config.refinement."""
+    """config.estimator (RANSAC or ROBIN + GNC) on (K, 2) [source, target] index pairs, then config.refinement."""
     with timed(timings, "ransac"):
         T, inliers = estimate(np.asarray(source.points), np.asarray(target.points), correspondences, config)
     return finish(source, target, T, config.refinement, config, timings, method,

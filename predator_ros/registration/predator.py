@@ -1,10 +1,12 @@
 """PREDATOR registration (paper Sec. 3-4): encode, overlap-attention match, score-guided sampling,
-descriptor matching, RANSAC on correspondences, optional ICP/GICP refinement.
+descriptor matching, a robust estimate on correspondences (RANSAC or ROBIN + GNC), optional ICP/GICP
+refinement.
 
 Two tiers: `register(source, target)` in one call, or `encode(cloud)` once per cloud (cache the
 Encoded, e.g. per keyframe) and `register_encoded(a, b)` per candidate pair. Both run the same code:
 for the same inputs and seed the correspondences and RANSAC pose are identical, the refined pose
-equal up to round-off (Open3D's ICP sums in parallel).
+equal up to round-off (Open3D's ICP sums in parallel). register_encoded is `match` (the network)
+then `solve` (the back end); a benchmark can solve one Matched with many configs.
 
 `init` is not used to estimate the pose: PREDATOR is a global method, and seeding it with a prior
 would hide failures exactly where ICP fails. A given init is validated and returned in
@@ -13,6 +15,7 @@ RegistrationResult.init, so callers (loop verification) can compare the estimate
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -115,25 +118,50 @@ class Registrar:
             return self._register(encoded_source, encoded_target, validate_init(init), timings)
 
     def _register(self, encoded_source, encoded_target, init, timings) -> RegistrationResult:
+        with timed(timings, "match"):
+            matched = self.match(encoded_source, encoded_target)
+        return self.solve(matched, init, timings)
+
+    def match(self, encoded_source, encoded_target) -> "Matched":
+        """The network half of register_encoded: overlap attention and decoder on two Encoded."""
         import torch
 
-        config = self.config
-        with timed(timings, "match"), torch.inference_mode():
+        with torch.inference_mode():
             output = self.model.match(encoded_source, encoded_target)
         source, target = output.source, output.target
-        source_points, target_points = _numpy(source.points), _numpy(target.points)
-        scores = {f"{cloud}_{score}": _numpy(getattr(side, score)).astype(np.float64)
-                  for cloud, side in (("source", source), ("target", target))
-                  for score in ("overlap", "matchability")}
+        return Matched(_numpy(source.points), _numpy(target.points), _numpy(source.descriptors),
+                       _numpy(target.descriptors),
+                       {f"{cloud}_{score}": _numpy(getattr(side, score)).astype(np.float64)
+                        for cloud, side in (("source", source), ("target", target))
+                        for score in ("overlap", "matchability")})
+
+    def solve(self, matched: "Matched", init=None, timings: dict | None = None) -> RegistrationResult:
+        """The back-end half of register_encoded: sampling, descriptor matching, robust estimate and
+        refinement with this Registrar's config. One Matched can be solved with several configs."""
+        config, scores = self.config, matched.scores
+        timings = empty_timings() if timings is None else timings
         rng = np.random.default_rng(config.seed)
         with timed(timings, "sample"):
-            source_keep = sample_indices(len(source_points), config.num_samples, config.sampling, rng,
+            source_keep = sample_indices(len(matched.source_points), config.num_samples, config.sampling, rng,
                                          scores["source_overlap"] * scores["source_matchability"])
-            target_keep = sample_indices(len(target_points), config.num_samples, config.sampling, rng,
+            target_keep = sample_indices(len(matched.target_points), config.num_samples, config.sampling, rng,
                                          scores["target_overlap"] * scores["target_matchability"])
         with timed(timings, "correspond"):
-            pairs = match_features(_numpy(source.descriptors)[source_keep],
-                                   _numpy(target.descriptors)[target_keep], config.mutual)
+            pairs = match_features(matched.source_descriptors[source_keep],
+                                   matched.target_descriptors[target_keep], config.mutual)
             correspondences = np.stack([source_keep[pairs[:, 0]], target_keep[pairs[:, 1]]], axis=1)
-        return solve_correspondences(as_open3d(source_points), as_open3d(target_points), correspondences,
-                                     config, timings, self.method, init=init, **scores)
+        return solve_correspondences(as_open3d(matched.source_points), as_open3d(matched.target_points),
+                                     correspondences, config, timings, self.method,
+                                     init=validate_init(init), **scores)
+
+
+@dataclass(frozen=True)
+class Matched:
+    """The network's output for one pair, as numpy: voxel points, descriptors and the per-point
+    scores (source_overlap, source_matchability, target_overlap, target_matchability)."""
+
+    source_points: np.ndarray
+    target_points: np.ndarray
+    source_descriptors: np.ndarray
+    target_descriptors: np.ndarray
+    scores: dict[str, np.ndarray]

@@ -28,7 +28,8 @@ class RegistrationResult:
         None for classical methods); likewise source_matchability, target_matchability.
     correspondences: (K, 2) int64 [source index, target index] pairs fed to RANSAC; (0, 2) for
         the local methods ICP and GICP.
-    num_inliers: correspondences within ransac_distance under the RANSAC pose (before refinement).
+    num_inliers: correspondences within ransac_distance under the robust estimate (config.estimator,
+        after its inlier refit, before refinement); the same count for RANSAC and ROBIN + GNC.
     inlier_ratio: num_inliers / K, 0.0 when K = 0.
     fitness: fraction of source points with a target point within the final stage's distance
         (refine_distance after refinement, ransac_distance without) under T_target_source.
@@ -36,8 +37,8 @@ class RegistrationResult:
     timings: seconds per stage: preprocess (validation; voxelisation for classical methods),
         encode (PREDATOR: crop, voxel pyramid and encoder; FPFH: normals and features), match
         (network overlap attention and decoder), sample, correspond (descriptor nearest
-        neighbours), ransac (incl. the inlier refit), refine (incl. its normals or covariances,
-        and the final fitness/rmse), total.
+        neighbours), ransac (the robust estimator, RANSAC or ROBIN + GNC, incl. the inlier refit),
+        refine (incl. its normals or covariances, and the final fitness/rmse), total.
     method: e.g. 'predator/prob_om', 'fpfh_ransac', 'icp_point_to_plane', 'gicp'.
     init: the initial guess given by the caller (None if none), kept for consistency checks.
     """

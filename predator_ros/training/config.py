@@ -33,8 +33,7 @@ class OptimizerConfig:
 class ValidationConfig:
     pairs: int = 40  # fixed, bucket-stratified subset of the val split
     every_minutes: float = 50.0  # also validate mid-epoch after this much training time; 0 = epoch ends only
-    num_samples: int = 1000  # points sampled per cloud for registration (Registrar prob_om)
-    ransac_max_iterations: int = 50_000
+    # Registration uses the RegistrationConfig defaults (what ships), not settings of its own.
 
 
 @dataclass

@@ -134,8 +134,8 @@ class Trainer:
         if not self.val_indices:
             return None
         start = time.perf_counter()
-        metrics = validate(self.model, self.val_set, self.val_indices, self.cfg.validation,
-                           self.progress.matchability_enabled, self.progress_bar)
+        metrics = validate(self.model, self.val_set, self.val_indices, self.progress.matchability_enabled,
+                           self.progress_bar)
         p = self.progress
         p.train_seconds += time.perf_counter() - start
         p.last_validation_seconds = p.train_seconds

@@ -1,12 +1,15 @@
 """Validation on a fixed pair subset: losses, inlier ratio, feature-match recall, registration recall.
 
-Registration runs the product path (Registrar: prob(om) sampling, feature matching, RANSAC) with the
-current weights, without ICP refinement, so recall reflects the learned features alone. The
-subset is not augmented: it is the pairs as a vehicle sees them (loops include opposite directions).
+Registration runs the product path with the current weights: Registrar with the shipped
+RegistrationConfig defaults (sampling, correspondence filter, robust estimator), so model selection
+uses the back end that ships (issue 11: another back end picked another checkpoint); without ICP
+refinement, so recall reflects the learned features alone. The subset is not augmented: it is the
+pairs as a vehicle sees them (loops include opposite directions).
 """
 
 from __future__ import annotations
 
+import dataclasses
 
 import numpy as np
 import torch
@@ -16,15 +19,13 @@ from predator_ros.geometry.metrics import (KITTI_MAX_RRE_DEG, KITTI_MAX_RTE_M, f
                                            relative_rotation_error_deg, relative_translation_error)
 from predator_ros.model import PredatorLoss, PredatorModel
 from predator_ros.registration import Registrar, RegistrationConfig
-from predator_ros.training.config import ValidationConfig
 from predator_ros.training.dataset import PairDataset
 
 
-def validate(model: PredatorModel, dataset: PairDataset, indices: list[int], cfg: ValidationConfig,
-             matchability_enabled: bool, progress: bool = True) -> dict:
+def validate(model: PredatorModel, dataset: PairDataset, indices: list[int], matchability_enabled: bool,
+             progress: bool = True) -> dict:
     """Mean metrics over the subset (also per overlap bucket: recall_<bucket>)."""
-    registrar = Registrar(model=model, config=RegistrationConfig(
-        num_samples=cfg.num_samples, refinement="none", ransac_max_iterations=cfg.ransac_max_iterations, seed=0))
+    registrar = Registrar(model=model, config=dataclasses.replace(RegistrationConfig(), refinement="none", seed=0))
     loss_fn = PredatorLoss(model.cfg.loss, matchability_enabled=matchability_enabled, seed=0)
     rows = []
     try:
