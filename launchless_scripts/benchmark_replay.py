@@ -1,10 +1,14 @@
 #!/usr/bin/env python3
-"""Replay a bag with --fast --compare and write the numbers as the 'Replay' section of a Markdown file.
+"""Replay bags with --fast and write the numbers as sections of a Markdown file.
 
-Example (the command behind docs/BENCHMARKS.md, section Replay):
-  python launchless_scripts/benchmark_replay.py --method fpfh_ransac --write docs/BENCHMARKS.md
-It runs `replay_bag bags/sample_drive --method M --compare --config config/replay_sample.yaml` and
-reports loop-closure precision/recall, revisits found, transform errors, ATE and time per stage.
+Examples (the commands behind docs/BENCHMARKS.md, sections Replay and Drift sweep):
+  python launchless_scripts/benchmark_replay.py --method predator --write docs/BENCHMARKS.md
+  python launchless_scripts/benchmark_replay.py --sweep runs/bags/test07 runs/bags/test09 --write docs/BENCHMARKS.md
+The first runs `replay_bag bags/sample_drive --method M --compare --config config/replay_sample.yaml` and
+reports loop-closure precision/recall, revisits found, transform errors, ATE and time per stage. The sweep
+replays each bag with each method driving its own pose graph, under simulated odometry drift of 0, 1, 3
+and 5 % scale error with a matching heading drift (DRIFT_YAW_PER_SCALE deg/m per unit of scale error:
+3 % comes with 0.1 deg/m), with the defaults of the node.
 """
 
 from __future__ import annotations
@@ -41,11 +45,12 @@ def section(command: str, summary: dict, wall_s: float) -> str:
     lines = [
         "## Replay", "",
         "The sample bag replayed with `replay_bag --fast --compare`: the primary method (*) drives the pose "
-        "graph, the others verify the same candidates with the same acceptance checks (ICP/GICP without the "
-        "inlier checks). Ground truth from `/kitti/ground_truth`; odometry = ground truth with the simulated "
+        "graph (PREDATOR with ICP from the prior as its second hypothesis), the others verify the same "
+        "candidates alone with the same acceptance (ICP judged as started at the prior). Ground truth from "
+        "`/kitti/ground_truth`; odometry = ground truth with the simulated "
         f"drift {summary['input']['odometry'].get('scale', 0):.0%} scale, "
-        f"{summary['input']['odometry'].get('yaw_deg_per_m', 0)} deg/m heading. Revisit = keyframe pair within "
-        "the search radius, beyond loop.min_travel/min_time_gap, with >= 10 % ground-truth overlap; correct = "
+        f"{summary['input']['odometry'].get('yaw_deg_per_m', 0)} deg/m heading. Revisit = keyframe pair >= 50 m "
+        "apart along the path with >= 10 % ground-truth overlap (whatever the loop parameters); correct = "
         "KITTI criteria (RTE < 2 m, RRE < 5 deg); recall over the verified revisit pairs.", "",
         f"Command: `{command}`  ", f"Machine: {machine()}  ", f"Run: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
         f"{wall_s:.0f} s wall", "",
@@ -61,10 +66,61 @@ def section(command: str, summary: dict, wall_s: float) -> str:
     return "\n".join(lines) + "\n"
 
 
+DRIFT_YAW_PER_SCALE = 0.1 / 0.03
+SWEEP_DRIFTS = (0.0, 0.01, 0.03, 0.05)
+SWEEP_METHODS = ("predator", "icp", "fpfh_ransac")
+
+
+def sweep(bags: list[Path], drifts, methods, out: Path) -> list[dict]:
+    """One fast replay per bag, drift and method (each driving its own pose graph); their summaries' numbers."""
+    rows = []
+    for bag in bags:
+        for drift in drifts:
+            for method in methods:
+                run = out / f"{bag.name}_{drift:.2f}_{method}"
+                options = [str(bag), "--method", method, "--drift", f"{drift},{drift * DRIFT_YAW_PER_SCALE:.4f}",
+                           "--out", str(run), "--no-progress", "--no-plots"]
+                start = time.perf_counter()
+                if replay(options) != 0:
+                    raise SystemExit(f"replay failed: {' '.join(options)}")
+                summary = json.loads((run / "summary.json").read_text())
+                metrics = summary["evaluation"]["methods"][method]
+                rows.append({"bag": bag.name, "drift": drift, "method": method, **metrics,
+                             "candidates": summary["counts"]["candidates"], "wall_s": time.perf_counter() - start,
+                             **{f"ate_{k}": v for k, v in summary["evaluation"]["ate"].items()}})
+                print(f"{bag.name} drift {drift:.0%} {method}: {metrics['correct']}/{metrics['accepted']} correct, "
+                      f"{metrics['revisit_events_found']}/{metrics['revisit_events']} revisits, ATE "
+                      f"{rows[-1]['ate_odometry_rmse_m']:.2f} -> {rows[-1]['ate_corrected_rmse_m']:.2f} m", flush=True)
+    return rows
+
+
+def sweep_section(command: str, rows: list[dict], wall_s: float) -> str:
+    lines = [
+        "## Drift sweep", "",
+        "Held-out drives of this repository's generator (07: rural, an unseen style; 09: industrial), converted "
+        "with `kitti_to_bag.py` and replayed with `replay_bag --fast --drift SCALE,YAW` at the node's defaults; "
+        f"the heading drift matches the scale error ({DRIFT_YAW_PER_SCALE:.2f} deg/m per unit: 3 % comes with "
+        "0.1 deg/m). Each method drives its own pose graph. Revisit events: passes through a known place "
+        "with >= 10 % ground-truth overlap and >= 50 m travelled, whatever the loop parameters; closed = at least "
+        "one correct loop accepted in it; correct = RTE < 2 m and RRE < 5 deg.", "",
+        f"Command: `{command}`  ", f"Machine: {machine()}  ",
+        f"Run: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {wall_s:.0f} s wall", "",
+        "| drive | drift | method | candidates | verified | accepted | correct | false | revisit events closed "
+        "| ATE before m | ATE after m |",
+        "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['bag']} | {r['drift']:.0%} | {r['method']} | {r['candidates']} | {r['verified']} | "
+                     f"{r['accepted']} | {r['correct']} | {r['false_positives']} | "
+                     f"{r['revisit_events_found']}/{r['revisit_events']} | {r['ate_odometry_rmse_m']:.2f} | "
+                     f"{r['ate_corrected_rmse_m']:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
 def write_section(path: Path, body: str) -> None:
-    """Replace the '## Replay' section of `path` (up to the next '## ') with `body`, or append it."""
+    """Replace the section of `path` that `body` starts with (up to the next '## ') with `body`, or append it."""
+    heading = body.splitlines()[0]
     text = path.read_text() if path.exists() else "# Benchmarks\n"
-    pattern = re.compile(r"^## Replay\n.*?(?=^## |\Z)", re.S | re.M)
+    pattern = re.compile(rf"^{re.escape(heading)}\n.*?(?=^## |\Z)", re.S | re.M)
     text = pattern.sub(lambda _: body + "\n", text) if pattern.search(text) else text.rstrip() + "\n\n" + body
     path.write_text(text)
 
@@ -75,16 +131,28 @@ def main(argv=None) -> int:
     parser.add_argument("--config", type=Path, default=ROOT / "config" / "replay_sample.yaml")
     parser.add_argument("--method", default="predator")
     parser.add_argument("--out", type=Path, default=ROOT / "runs" / "benchmark_replay")
-    parser.add_argument("--write", type=Path, help="write the result as the 'Replay' section of this Markdown file")
+    parser.add_argument("--drift", default="0.02,0.02", help="simulated drift of the Replay section's run")
+    parser.add_argument("--sweep", type=Path, nargs="+", help="bags of the drift sweep (instead of the Replay run)")
+    parser.add_argument("--drifts", type=float, nargs="+", default=list(SWEEP_DRIFTS))
+    parser.add_argument("--methods", nargs="+", default=list(SWEEP_METHODS))
+    parser.add_argument("--write", type=Path, help="write the result as a section of this Markdown file")
     args = parser.parse_args(argv)
-    options = [str(args.bag), "--method", args.method, "--compare", "--config", str(args.config), "--out",
-               str(args.out), "--no-progress"]
+    command = "python launchless_scripts/benchmark_replay.py " + " ".join(argv or sys.argv[1:])
     start = time.perf_counter()
+    if args.sweep:
+        rows = sweep(args.sweep, args.drifts, args.methods, args.out)
+        (args.out / "sweep.json").write_text(json.dumps(rows, indent=1))
+        body = sweep_section(command.strip(), rows, time.perf_counter() - start)
+        if args.write:
+            write_section(args.write, body)
+        print(body)
+        return 0
+    options = [str(args.bag), "--method", args.method, "--compare", "--config", str(args.config), "--out",
+               str(args.out), "--no-progress", "--drift", args.drift]
     code = replay(options)
     if code != 0:
         return code
     summary = json.loads((args.out / "summary.json").read_text())
-    command = "python launchless_scripts/benchmark_replay.py " + " ".join(argv or sys.argv[1:])
     body = section(command.strip(), summary, time.perf_counter() - start)
     if args.write:
         write_section(args.write, body)

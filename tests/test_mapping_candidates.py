@@ -1,6 +1,7 @@
 """Loop candidate search: radius, recent past excluded by travel AND time, count cap, suppression."""
 
 import numpy as np
+import pytest
 
 from predator_ros.mapping.candidates import CandidateSearch
 from predator_ros.mapping.config import LoopConfig
@@ -55,7 +56,8 @@ def test_tree_and_tail_agree_with_brute_force_over_thousands():
     stamps, travelled = np.arange(count, dtype=float), np.r_[0, np.cumsum(np.linalg.norm(np.diff(positions, axis=0),
                                                                                            axis=1))]
     verifiable = rng.random(count) > 0.1
-    config = LoopConfig(search_radius=8.0, min_travel=30.0, min_time_gap=10.0, max_candidates=100)
+    config = LoopConfig(search_radius=8.0, search_radius_growth=0.0, min_travel=30.0, min_time_gap=10.0,
+                        max_candidates=100)
     search = CandidateSearch(config)
     for query in range(1, count, 7):  # the tree is rebuilt along the way as the tail grows
         if query == 1500:
@@ -68,6 +70,23 @@ def test_tree_and_tail_agree_with_brute_force_over_thousands():
         assert len(found) == min(len(ids), 100) and set(found) <= set(ids.tolist())  # capped, all eligible
         if len(ids) <= 100:
             assert sorted(found) == ids.tolist()
+
+
+def test_radius_grows_with_the_unanchored_path_for_drift():
+    # A revisit 20 m off in the odometry estimate: beyond the base radius, within the grown one.
+    positions, stamps, travelled = _out_and_back()
+    positions[30:, 1] += 17.0
+    verifiable = np.ones(len(positions), dtype=bool)
+    fixed = CandidateSearch(LoopConfig(search_radius=10.0, search_radius_growth=0.0, min_travel=20.0,
+                                       min_time_gap=5.0))
+    assert fixed.find(45, positions, stamps, travelled, verifiable) == []
+    growing = CandidateSearch(LoopConfig(search_radius=10.0, search_radius_growth=0.2, max_search_radius=30.0,
+                                         min_travel=20.0, min_time_gap=5.0))
+    assert growing.radii(45, travelled)[14] == pytest.approx(22.4)  # 10 m + 0.2 x 62 m
+    assert [c.target_id for c in growing.find(45, positions, stamps, travelled, verifiable)][0] == 14
+    growing.loop_accepted(44, 15)  # a loop just re-anchored the estimate: 2 m since, 10.4 m
+    assert growing.radii(45, travelled)[14] == pytest.approx(10.4) and growing.find(45, positions, stamps, travelled,
+                                                                      verifiable) == []
 
 
 def test_min_interval_suppression():

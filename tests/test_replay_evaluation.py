@@ -15,6 +15,7 @@ from predator_ros.evaluation import Drift, DriftingOdometry, LoopRecord, ate_rms
 from predator_ros.evaluation.loops import (REVISIT_MAX_DISTANCE, REVISIT_MIN_TRAVEL, Revisits, check_loops,
                                           group_events, method_metrics)
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, transform_points, yaw_of
+from predator_ros.mapping.config import LoopConfig
 from predator_ros.ros.bag_messages import kilted_typestore, matrix_from_odometry
 from predator_ros.ros.conversions import pointcloud2_to_array, time_to_seconds
 from predator_ros.ros.replay import main
@@ -127,6 +128,17 @@ def test_ground_truth_revisits_do_not_depend_on_the_loop_config(tmp_path):
     assert blind["revisit_pairs"] == normal["revisit_pairs"] > 0
     assert blind["methods"]["icp"]["verified"] == 0
     assert (blind["methods"]["icp"]["revisit_events_found"], blind["methods"]["icp"]["revisit_events"]) == (0, 1)
+
+
+def test_the_defaults_find_the_revisit_of_a_short_block_drive(tmp_path):
+    # The drive is back at its start after 100 m and 10 s: no loop setting changed, PREDATOR verifies.
+    out = tmp_path / "out"
+    assert main([str(revisit_bag()), "--out", str(out), "--method", "predator", "--no-progress", "--no-plots"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["config"]["loop"] == LoopConfig().__dict__
+    metrics = summary["evaluation"]["methods"]["predator"]
+    assert (metrics["revisit_events_found"], metrics["revisit_events"]) == (1, 1)
+    assert metrics["false_positives"] == 0
 
 
 def _keyframe_stamps(out):

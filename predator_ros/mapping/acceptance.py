@@ -27,6 +27,8 @@ from predator_ros.geometry.transforms import invert, rotation_angle_deg, transfo
 from predator_ros.mapping.config import AcceptanceConfig
 
 PRIOR_FREE, FROM_PRIOR = "prior_free", "from_prior"
+HORIZONTAL_NEIGHBOURS = 10  # points per local plane fit
+HORIZONTAL_NORMAL_Z = 0.9  # |normal z| above this: a horizontal surface (within 26 deg of level)
 
 
 @dataclass
@@ -83,11 +85,14 @@ def odometry_tolerance(path_length: float, config: AcceptanceConfig) -> tuple[fl
 
 
 def overlap_agreement(T_target_source: np.ndarray, reference, distance: float) -> tuple[float, float]:
-    """How far the overlap head agrees with the pose: per cloud, the overlap-weighted share of its points
-    that have a neighbour in the other cloud within `distance` under T (nan without predicted scores).
+    """How far the overlap head agrees with the pose: per cloud, the overlap-weighted share of its structure
+    points (not on horizontal surfaces) with a neighbour in the other cloud within `distance` under T
+    (nan without predicted scores).
 
     The scores are predicted before any pose exists, so a wrong pose that happens to fit some structure
-    still leaves the points the network marked as overlapping without partners."""
+    still leaves the points the network marked as overlapping without partners. Ground and other
+    horizontal surfaces are left out: they find partners under any pose at the right height, which is
+    how ICP on two different streets still reaches a fitness of 0.3."""
     scores = (getattr(reference, "source_overlap", None), getattr(reference, "target_overlap", None))
     if any(s is None or np.ndim(s) != 1 or len(s) == 0 for s in scores):
         return float("nan"), float("nan")
@@ -96,9 +101,21 @@ def overlap_agreement(T_target_source: np.ndarray, reference, distance: float) -
     agreements = []
     for points, others, weights in ((source, target, scores[0]), (target, source, scores[1])):
         near = cKDTree(others).query(points, distance_upper_bound=distance)[0] < distance
-        weights = np.asarray(weights, dtype=float)
+        weights = np.asarray(weights, dtype=float) * ~horizontal(points)
         agreements.append(float((weights * near).sum() / max(weights.sum(), 1e-12)))
     return agreements[0], agreements[1]
+
+
+def horizontal(points: np.ndarray, neighbours: int = HORIZONTAL_NEIGHBOURS) -> np.ndarray:
+    """Whether each point lies on a horizontal surface: the normal of its neighbourhood (smallest principal
+    axis) within HORIZONTAL_NORMAL_Z of vertical. Clouds are gravity-aligned in the base frame of a car."""
+    k = min(neighbours, len(points))
+    if k < 3:
+        return np.zeros(len(points), dtype=bool)
+    _, index = cKDTree(points).query(points, k=k)
+    local = points[index] - points[index].mean(axis=1, keepdims=True)
+    _, vectors = np.linalg.eigh(np.einsum("nki,nkj->nij", local, local))
+    return np.abs(vectors[:, 2, 0]) > HORIZONTAL_NORMAL_Z
 
 
 def correspondence_support(T_target_source: np.ndarray, reference, distance: float) -> int:
@@ -118,7 +135,7 @@ def decide(verification, T_predicted: np.ndarray, path_length: float, config: Ac
     for name in (PRIOR_FREE, FROM_PRIOR):
         result = getattr(hypotheses, name)
         if result is not None:
-            judged.append(_judge(name, result, hypotheses.prior_free, T_predicted, path_length, config))
+            judged.append(judge_hypothesis(name, result, hypotheses.prior_free, T_predicted, path_length, config))
     accepted = [decision for decision in judged if decision.accepted]
     if accepted:
         decision = accepted[0]  # prior-free first: its evidence does not lean on odometry
@@ -137,7 +154,7 @@ def decide(verification, T_predicted: np.ndarray, path_length: float, config: Ac
     return primary._replace(reason=reason, failed=failed)
 
 
-def _judge(name: str, result, reference, T_predicted: np.ndarray, path_length: float,
+def judge_hypothesis(name: str, result, reference, T_predicted: np.ndarray, path_length: float,
            config: AcceptanceConfig) -> LoopDecision:
     """One hypothesis against its checks; evidence from features and scores comes from `reference`."""
     T = np.asarray(result.T_target_source, dtype=float)

@@ -85,8 +85,10 @@ class CandidateSearch:
         positions (N, 3), stamps (N,), travelled (N,) and verifiable (N,) bool are indexed by keyframe id.
         """
         c = self.config
-        ids = self._within_radius(positions[:query_id], positions[query_id])
-        ids = ids[far_back(query_id, stamps, travelled, c)[ids]]
+        radii = self.radii(query_id, travelled)
+        ids = self._within_radius(positions[:query_id], positions[query_id], float(radii.max(initial=0.0)))
+        ids = ids[far_back(query_id, stamps, travelled, c)[ids] &
+                  (np.linalg.norm(positions[ids] - positions[query_id], axis=1) <= radii[ids])]
         passes = np.cumsum(np.r_[0, np.diff(ids) > 1])  # a gap in the ids ends a pass through the place
         ids, passes = ids[verifiable[ids]], passes[verifiable[ids]]
         distances = np.linalg.norm(positions[ids] - positions[query_id], axis=1)
@@ -96,15 +98,26 @@ class CandidateSearch:
         chosen = np.r_[order[closest_of_pass], order[~closest_of_pass]][:c.max_candidates]
         return [Candidate(query_id, int(ids[i]), float(distances[i])) for i in chosen]
 
-    def _within_radius(self, positions: np.ndarray, query: np.ndarray) -> np.ndarray:
+    def radii(self, query_id: int, travelled: np.ndarray) -> np.ndarray:
+        """Search radius towards each earlier keyframe: `search_radius` plus the drift odometry may have
+        gathered on the path between the two since the newest accepted loop re-anchored the estimate
+        (`search_radius_growth` per metre), at most `max_search_radius`."""
+        c = self.config
+        since_loop = travelled[query_id] - (travelled[self._loop_source] if self._loop_source is not None and
+                                            self._loop_source < query_id else travelled[0])
+        unanchored = np.minimum(travelled[query_id] - travelled[:query_id], since_loop)
+        return np.minimum(c.search_radius + c.search_radius_growth * unanchored,
+                          max(c.max_search_radius, c.search_radius))
+
+    def _within_radius(self, positions: np.ndarray, query: np.ndarray, radius: float) -> np.ndarray:
         count = len(positions)
         if self._indexed > count:  # fewer keyframes than indexed: positions were replaced
             self.positions_changed()
         if count - self._indexed > max(64, self._indexed // 4):
             self._tree, self._indexed = cKDTree(positions), count
-        in_tree = np.asarray(self._tree.query_ball_point(query, self.config.search_radius)
+        in_tree = np.asarray(self._tree.query_ball_point(query, radius)
                              if self._tree is not None
                              else [], dtype=np.int64)
         tail = positions[self._indexed:]
-        in_tail = self._indexed + np.flatnonzero(np.linalg.norm(tail - query, axis=1) <= self.config.search_radius)
+        in_tail = self._indexed + np.flatnonzero(np.linalg.norm(tail - query, axis=1) <= radius)
         return np.sort(np.concatenate([in_tree, in_tail]))

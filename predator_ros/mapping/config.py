@@ -37,8 +37,12 @@ class KeyframeConfig:
 class LoopConfig:
     search_radius: float = param(25.0, "Candidates lie within this distance of the new keyframe (m); wider than "
                                  "ICP tools use since PREDATOR registers low-overlap pairs", (0.5, 1000.0))
+    search_radius_growth: float = param(0.05, "The radius grows by this per metre driven between the two keyframes "
+                                        "since the last accepted loop: room for odometry drift (m/m)", (0.0, 1.0))
+    max_search_radius: float = param(75.0, "Cap on the grown search radius (m)", (0.5, 1000.0))
     min_travel: float = param(50.0, "Candidates are at least this far back along the path (m)", (0.0, 1e6))
-    min_time_gap: float = param(30.0, "Candidates are at least this much older than the new keyframe (s)", (0.0, 1e7))
+    min_time_gap: float = param(2.0, "Candidates are at least this much older than the new keyframe (s); "
+                                "min_travel does the gating, this only guards against standing still", (0.0, 1e7))
     max_candidates: int = param(3, "Candidates per keyframe: the closest of each earlier pass, then the "
                                 "next closest", (1, 100))
     min_interval: int = param(5, "No new loop search for this many keyframes after an accepted loop", (0, 100_000))
@@ -56,19 +60,34 @@ class LoopConfig:
 
 @dataclass
 class AcceptanceConfig:
+    """Evidence a loop needs (mapping/acceptance.py). Defaults calibrated on held-out pairs with hard
+    negatives: `python launchless_scripts/calibrate_acceptance.py` (docs/BENCHMARKS.md#acceptance)."""
+
     min_overlap: float = param(0.1, "Min mean predicted overlap of each cloud (skipped when not predicted)",
                                (0.0, 1.0))
-    min_inliers: int = param(30, "Min RANSAC inlier correspondences", (0, 10_000_000))
-    min_inlier_ratio: float = param(0.05, "Min share of correspondences that are inliers", (0.0, 1.0))
+    min_inliers: int = param(30, "Prior-free estimate: min feature correspondences within agreement_distance of "
+                             "the pose", (0, 10_000_000))
+    min_inlier_ratio: float = param(0.05, "Prior-free estimate: min share of the correspondences that are inliers",
+                                    (0.0, 1.0))
+    min_overlap_agreement: float = param(0.3, "Min overlap-weighted share of each cloud's points with a partner "
+                                         "under the pose (skipped when overlap is not predicted)", (0.0, 1.0))
+    agreement_distance: float = param(0.6, "Distance for inliers and overlap agreement (m)", (0.01, 10.0))
     min_fitness: float = param(0.05, "Min share of source points with a target neighbour after refinement", (0.0, 1.0))
     max_rmse: float = param(0.5, "Max refinement RMSE of the neighbour distances (m)", (0.001, 100.0))
-    odometry_check: bool = param(True, "Reject loops that disagree with odometry more than drift allows")
-    translation_drift: float = param(0.05, "Odometry translation drift per metre travelled (m/m)", (0.0, 1.0))
-    rotation_drift_deg: float = param(0.05, "Odometry heading drift per metre travelled (deg/m)", (0.0, 10.0))
-    min_translation_tolerance: float = param(1.0, "Allowed translation deviation on short paths (m)", (0.0, 1000.0))
-    min_rotation_tolerance_deg: float = param(5.0, "Allowed rotation deviation on short paths (deg)", (0.0, 180.0))
-    max_translation_tolerance: float = param(20.0, "Cap on the allowed translation deviation (m)", (0.0, 10000.0))
-    max_rotation_tolerance_deg: float = param(45.0, "Cap on the allowed rotation deviation (deg)", (0.0, 180.0))
+    prior_hypothesis: bool = param(True, "Also run ICP from the loop-corrected odometry prior; taken when the "
+                                   "prior-free estimate fails and ICP stays within the drift tolerance")
+    translation_drift: float = param(0.05, "From-prior estimate: odometry translation drift per metre travelled "
+                                     "(m/m)", (0.0, 1.0))
+    rotation_drift_deg: float = param(0.05, "From-prior estimate: odometry heading drift per metre travelled "
+                                      "(deg/m)", (0.0, 10.0))
+    min_translation_tolerance: float = param(1.0, "From-prior estimate: allowed deviation from odometry on short "
+                                             "paths (m)", (0.0, 1000.0))
+    min_rotation_tolerance_deg: float = param(5.0, "From-prior estimate: allowed rotation deviation on short "
+                                              "paths (deg)", (0.0, 180.0))
+    max_translation_tolerance: float = param(20.0, "From-prior estimate: cap on the allowed translation "
+                                             "deviation (m)", (0.0, 10000.0))
+    max_rotation_tolerance_deg: float = param(45.0, "From-prior estimate: cap on the allowed rotation "
+                                              "deviation (deg)", (0.0, 180.0))
 
 
 @dataclass
@@ -78,10 +97,14 @@ class PoseGraphConfig:
     odometry_sigma_rotation_deg: float = param(0.5, "Std dev of an odometry edge rotation (deg)", (1e-6, 180.0))
     loop_sigma_translation: float = param(0.2, "Std dev of a loop edge translation (m)", (1e-6, 100.0))
     loop_sigma_rotation_deg: float = param(2.0, "Std dev of a loop edge rotation (deg)", (1e-6, 180.0))
-    robust_kernel: str = param("cauchy", "Robust kernel on loop edges ('none' only for diagnosis)",
-                               choices=("cauchy", "huber", "none"))
-    kernel_width: float = param(3.0, "Robust kernel width in loop-noise standard deviations; much below 3 the "
-                                "first loop after a long drift can be ignored", (0.1, 100.0))
+    robust_kernel: str = param("gnc", "Loop-edge robustness: 'gnc' rejects loops inconsistent with odometry and "
+                               "the other loops (reported as rejected); 'cauchy'/'huber' only bound their pull; "
+                               "'none' only for diagnosis",
+                               choices=("gnc", "cauchy", "huber", "none"))
+    gnc_inlier_probability: float = param(0.9999, "GNC keeps a loop edge whose residual is below this chi-square "
+                                          "quantile (6 dof) of the loop noise", (0.5, 0.999999))
+    kernel_width: float = param(3.0, "Cauchy/Huber kernel width in loop-noise standard deviations",
+                                (0.1, 100.0))
     optimize_every: int = param(1, "Optimise after this many accepted loops", (1, 100_000))
     max_iterations: int = param(100, "Levenberg-Marquardt iterations per optimisation", (1, 10_000))
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from predator_ros.geometry.transforms import invert
 from predator_ros.geometry.voxel import voxel_downsample
-from predator_ros.mapping.acceptance import LoopDecision, decide
+from predator_ros.mapping.acceptance import Hypotheses, LoopDecision, decide
 from predator_ros.mapping.candidates import Candidate, CandidateSearch, far_back, merge
 from predator_ros.mapping.config import ConfigError, MappingConfig, validate
 from predator_ros.mapping.events import LoopEvent, PairOutcome, ScanEvents, VerificationResult, loop_event
@@ -30,15 +30,19 @@ from predator_ros.mapping.stats import MappingStats
 from predator_ros.mapping.verification_queue import VerificationQueue
 
 # verifier(source, target, init_T_target_source) -> result with the VerificationResult fields.
+# A global verifier ignores init; a local one (ICP) starts there.
 Verifier = Callable[[Keyframe, Keyframe, np.ndarray], VerificationResult]
 # encoder(keyframe) -> opaque encoding cached on the keyframe (e.g. Registrar.encode of its cloud).
 Encoder = Callable[[Keyframe], Any]
 
 
 class LoopClosurePipeline:
-    def __init__(self, config: MappingConfig, verifier: Verifier, encoder: Encoder | None = None):
+    def __init__(self, config: MappingConfig, verifier: Verifier, encoder: Encoder | None = None,
+                 prior_verifier: Verifier | None = None):
+        """`verifier` registers candidate pairs; `prior_verifier`, a local method, adds the from-prior
+        hypothesis next to a global verifier's (acceptance.prior_hypothesis)."""
         self.config = validate(config)
-        self.verifier, self.encoder = verifier, encoder
+        self.verifier, self.encoder, self.prior_verifier = verifier, encoder, prior_verifier
         self.keyframes = KeyframeBuffer(config.keyframe)
         self.search = CandidateSearch(config.loop)
         self.places = place_recognition(config.loop, config.keyframe.max_clouds)  # None: radius search only
@@ -140,15 +144,17 @@ class LoopClosurePipeline:
     # ---- worker thread -----------------------------------------------------------------------------------
 
     def verify_pending(self, max_items: int | None = None, timeout: float | None = 0.0) -> list[LoopEvent]:
-        """Verify queued candidates (waiting up to `timeout` s for the first); return their events."""
-        events = []
-        while max_items is None or len(events) < max_items:
-            candidate = self.queue.get(timeout if not events else 0.0)
+        """Verify up to `max_items` queued candidates (waiting up to `timeout` s for the first); return their
+        events, each followed by those of earlier loops it made the pose graph revoke."""
+        events, taken = [], 0
+        while max_items is None or taken < max_items:
+            candidate = self.queue.get(timeout if not taken else 0.0)
             if candidate is None:
                 break
+            taken += 1
             outcome = self._verify(candidate)
-            if isinstance(outcome, LoopEvent):
-                events.append(outcome)
+            if not isinstance(outcome, str):
+                events += outcome
         return events
 
     def verify_pair(self, source_id: int, target_id: int, init_T_target_source: np.ndarray | None = None
@@ -159,10 +165,10 @@ class LoopClosurePipeline:
         outcome = self._verify(Candidate(source_id, target_id, float("nan"), True, init_T_target_source))
         if isinstance(outcome, str):
             return PairOutcome(False, outcome)
-        return PairOutcome(True, outcome.reason, outcome)
+        return PairOutcome(True, outcome[0].reason, outcome[0], outcome[1:])
 
-    def _verify(self, candidate: Candidate) -> LoopEvent | str:
-        """A LoopEvent, or the reason (str) why the pair could not be verified."""
+    def _verify(self, candidate: Candidate) -> list[LoopEvent] | str:
+        """[its LoopEvent, revoked earlier loops...], or the reason (str) why the pair could not be verified."""
         with self._lock:
             # 1. A loop accepted since this candidate was queued already closed this place.
             if not candidate.external and self.search.suppressed(candidate.source_id, candidate.target_id):
@@ -184,22 +190,25 @@ class LoopClosurePipeline:
             # 2. Encode each keyframe once; the cache makes every later pair with it cheap.
             for keyframe in (source, target):
                 self._ensure_encoded(keyframe)
-            # 3. Register, outside the lock: the scan thread keeps running meanwhile.
+            # 3. Register, outside the lock: the scan thread keeps running meanwhile. Both hypotheses:
+            #    the global estimate, and ICP from the prior for when the global one finds too little.
             with self.stats.time("verify"):
-                result = self.verifier(source, target, init)
-            decision = decide(result, T_odometry, path_length, self.config.acceptance)
+                verification = Hypotheses.of(self.verifier(source, target, init))
+                if self.prior_verifier is not None and self.config.acceptance.prior_hypothesis and \
+                        candidate.origin != "place_recognition":  # retrieved by appearance: the prior is no guide
+                    verification.from_prior = self.prior_verifier(source, target, init)
+            decision = decide(verification, T_odometry, path_length, self.config.acceptance)
         except Exception as error:  # one failing pair (e.g. too few points) must not stop the mapping
-            result, decision = None, LoopDecision(False, f"rejected: verification failed: {error!r}", {},
-                                                  ("verification_error",))
-        # 4. Accepted: a loop edge in the pose graph; the next keyframes search nothing for a while.
-        event = loop_event(candidate, source, target, result, decision, self.config.keyframe.voxel_size,
+            verification, decision = None, LoopDecision(False, f"rejected: verification failed: {error!r}", {},
+                                                        ("verification_error",))
+        # 4. Accepted: a loop edge in the pose graph, unless the graph finds it inconsistent.
+        event = loop_event(candidate, source, target, verification, decision, self.config.keyframe.voxel_size,
                            self.T_map_odom())
         self.stats.add("counts", "verified")
-        self.stats.add("counts", "accepted" if decision.accepted else "rejected")
-        self.stats.add_all("rejected", decision.failed)
-        if decision.accepted:
-            self.add_loop(event)
-        return event
+        revoked = self.add_loop(event) if decision.accepted else []
+        self.stats.add("counts", "accepted" if event.accepted else "rejected")
+        self.stats.add_all("rejected", event.failed)
+        return [event, *revoked]
 
     def _ensure_encoded(self, keyframe: Keyframe) -> None:
         if self.encoder is None or keyframe.encoding is not None:
@@ -210,20 +219,38 @@ class LoopClosurePipeline:
             if self.keyframes.lookup(keyframe.id).ok:  # it may have been evicted while encoding
                 self._record_evictions(self.keyframes.set_encoding(keyframe.id, keyframe.encoding))
 
-    def add_loop(self, event: LoopEvent, *, optimize: bool = True) -> None:
-        """Record an accepted loop: history, pose-graph edge (optimised when due), search suppression."""
-        with self._lock:
-            self.loops.append(event)
-            if not event.external:
-                self.search.loop_accepted(event.source_id, event.target_id)
+    def add_loop(self, event: LoopEvent, *, optimize: bool = True) -> list[LoopEvent]:
+        """Record an accepted loop: pose-graph edge (optimised when due), history, search suppression.
+
+        The graph may reject it (then `event` ends rejected) or an earlier loop that the new one
+        contradicts: those earlier events are marked `revoked` and returned, to be reported again."""
+        rejected = []
         if self.pose_graph is not None:
             with self.stats.time("pose_graph"):
-                event.graph_optimized = self.pose_graph.add_loop(event.source_id, event.target_id,
-                                                                 event.T_target_source, optimize=optimize)
-            event.T_map_odom = self.pose_graph.T_map_odom()
+                update = self.pose_graph.add_loop(event.source_id, event.target_id, event.T_target_source,
+                                                  optimize=optimize)
+            event.graph_optimized, event.T_map_odom = update.optimized, self.pose_graph.T_map_odom()
+            rejected = update.rejected
+        with self._lock:
+            self.loops.append(event)
+            revoked = self._reject_graph_outliers(rejected, event)
+            if event.accepted and not event.external:
+                self.search.loop_accepted(event.source_id, event.target_id)
             if event.graph_optimized:
-                with self._lock:
-                    self.search.positions_changed()
+                self.search.positions_changed()
+        return [loop for loop in revoked if loop is not event]
+
+    def _reject_graph_outliers(self, edges, new_event: LoopEvent | None = None) -> list[LoopEvent]:
+        """Mark the loops of the graph's rejected edges rejected, drop them from the history; return them."""
+        rejected = {(edge.source_id, edge.target_id) for edge in edges}
+        revoked = [loop for loop in self.loops if (loop.source_id, loop.target_id) in rejected]
+        for loop in revoked:
+            loop.reject_by_pose_graph(revoked=loop is not new_event)
+            if loop.revoked:  # accepted earlier, so counted as accepted then
+                self.stats.add("counts", "revoked")
+                self.stats.add("rejected", "pose_graph")
+        self.loops = [loop for loop in self.loops if loop.accepted]
+        return revoked
 
     # ---- state -------------------------------------------------------------------------------------------
 
@@ -246,8 +273,9 @@ class LoopClosurePipeline:
     def optimize(self) -> None:
         """Optimise the pose graph now (e.g. at the end of a replay when optimize_every > 1)."""
         if self.pose_graph is not None and self.pose_graph.loop_count:
-            self.pose_graph.optimize()
+            rejected = self.pose_graph.optimize()
             with self._lock:
+                self._reject_graph_outliers(rejected)
                 self.search.positions_changed()
 
     def reconfigure(self, config: MappingConfig) -> None:
@@ -271,8 +299,10 @@ class LoopClosurePipeline:
 
     @classmethod
     def load(cls, directory: str | Path, verifier: Verifier, encoder: Encoder | None = None,
-             config: MappingConfig | None = None) -> "LoopClosurePipeline":
+             config: MappingConfig | None = None, prior_verifier: Verifier | None = None) -> "LoopClosurePipeline":
         """A pipeline holding what `save` wrote, with the saved config unless one is given."""
         from predator_ros.mapping.storage import load_pipeline
 
-        return load_pipeline(cls, Path(directory), verifier, encoder, config)
+        pipeline = load_pipeline(cls, Path(directory), verifier, encoder, config)
+        pipeline.prior_verifier = prior_verifier
+        return pipeline

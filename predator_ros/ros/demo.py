@@ -1,8 +1,13 @@
-"""`make demo`: replay the bundled sample bag (bags/sample_drive) and print what loop closure found.
+"""`make demo`: replay the bundled sample bag (bags/sample_drive) twice and print what loop closure found.
 
-Verification uses PREDATOR with the shipped weights and compares ICP and FPFH + RANSAC on the same
-candidates. Should the weights file be missing (e.g. a checkout without it), the demo says so and
-verifies with FPFH + RANSAC, so the whole flow still runs. Outputs go to runs/demo/.
+1. with the replay's default simulated odometry (2 % scale error, 0.02 deg/m heading drift): the prior
+   is good, and ICP from it closes the loops too;
+2. with bad odometry (3 % scale error, 0.1 deg/m heading drift, metres of error at the revisits): the
+   case PREDATOR is here for. ICP from the prior cannot close these loops; PREDATOR closes them and the
+   pose graph removes most of the drift.
+Both verify with PREDATOR (shipped weights) and compare ICP from the prior and FPFH + RANSAC on the
+same candidates. Should the weights file be missing (e.g. a checkout without it), the demo says so and
+verifies with FPFH + RANSAC, so the whole flow still runs. Outputs go to runs/demo/<run>/.
 """
 
 from __future__ import annotations
@@ -17,6 +22,8 @@ ROOT = Path(__file__).resolve().parents[2]
 SAMPLE_BAG = ROOT / "bags" / "sample_drive"
 CONFIG = ROOT / "config" / "replay_sample.yaml"
 OUT = ROOT / "runs" / "demo"
+RUNS = (("good_odometry", "0.02,0.02", "simulated odometry with 2 % scale error and 0.02 deg/m heading drift"),
+        ("bad_odometry", "0.03,0.1", "bad odometry: 3 % scale error and 0.1 deg/m heading drift"))
 
 
 def main() -> int:
@@ -29,13 +36,17 @@ def main() -> int:
         method = "fpfh_ransac"
         print(f"demo: the PREDATOR weights {DEFAULT_WEIGHTS.relative_to(ROOT)} are missing, so this run verifies "
               "loops with FPFH + RANSAC to show the full flow; with the weights in place it uses PREDATOR.", flush=True)
-    print(f"demo: replaying {SAMPLE_BAG.relative_to(ROOT)} (150 scans, 3 revisits at 20-70 % overlap) with "
-          f"--method {method} --compare", flush=True)
-    code = replay.main([str(SAMPLE_BAG), "--method", method, "--compare", "--config", str(CONFIG), "--out", str(OUT)])
-    if code == 0:
-        print(f"demo: plots {OUT / 'trajectory.png'} and {OUT / 'overlap_pair.png'}; summary {OUT / 'summary.json'}; "
-              f"output bag {OUT / 'replay'}")
-    return code
+    for number, (name, drift, description) in enumerate(RUNS, 1):
+        out = OUT / name
+        print(f"\ndemo {number}/{len(RUNS)}: replaying {SAMPLE_BAG.relative_to(ROOT)} (150 scans, 376 m, three "
+              f"revisits) with {description}; --method {method} --compare", flush=True)
+        code = replay.main([str(SAMPLE_BAG), "--method", method, "--compare", "--config", str(CONFIG),
+                            "--drift", drift, "--out", str(out)])
+        if code != 0:
+            return code
+        print(f"demo: plots {out / 'trajectory.png'} and {out / 'overlap_pair.png'}; summary {out / 'summary.json'}; "
+              f"output bag {out / 'replay'}")
+    return 0
 
 
 if __name__ == "__main__":

@@ -1,0 +1,146 @@
+"""Calibrate the loop-acceptance thresholds on held-out pairs, hard negatives included.
+
+Data (this repository's generator, held-out test sequences: unseen style, unseen sensor):
+  positives       revisit and drive pairs of every overlap bucket (registration_benchmark.select_pairs);
+  hard negatives  keyframes of one drive 20-80 m apart whose clouds do not overlap (< 2 %: the next
+                  street, the other side of a block), and pairs across two different worlds (the same
+                  generator's repetitive facades, kerbs and trees, never the same place).
+Each pair is verified as the node verifies a candidate: PREDATOR with the shipped weights and the
+default back end (prior-free), and ICP from a prior (from-prior), once from a good prior (odometry
+right to 0.3 m / 1 deg) and once from a bad one (3-15 m, 5-25 deg off, as after a long drift).
+Every hypothesis is judged with all thresholds at zero to collect its signals, then the grid of
+thresholds is searched for the highest recall at the target precision (1.0: no false loop).
+A loop counts as correct by the KITTI criteria (RTE < 2 m, RRE < 5 deg).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from predator_ros.data.kitti import KittiSequence
+from predator_ros.data.pairs import VoxelizedScans
+from predator_ros.evaluation.registration_benchmark import Clouds, select_pairs
+from predator_ros.geometry.metrics import registration_success
+from predator_ros.geometry.transforms import from_xyz_rpy, invert
+from predator_ros.mapping.acceptance import FROM_PRIOR, PRIOR_FREE, judge_hypothesis
+from predator_ros.mapping.config import AcceptanceConfig
+
+PERMISSIVE = AcceptanceConfig(min_overlap=0.0, min_inliers=0, min_inlier_ratio=0.0, min_overlap_agreement=0.0,
+                              min_fitness=0.0, max_rmse=100.0, max_translation_tolerance=10000.0,
+                              max_rotation_tolerance_deg=180.0, translation_drift=1.0, rotation_drift_deg=10.0)
+PATH_LENGTH = 200.0  # m between the keyframes: the default drift tolerance then allows 10 m / 10 deg
+GRID = {"min_inliers": (10, 15, 20, 30, 40, 60),
+        "min_inlier_ratio": (0.0, 0.02, 0.03, 0.05),
+        "min_overlap_agreement": (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)}
+
+
+def hard_negatives(root: str | Path, sequences, count: int, seed: int) -> list[tuple[str, int, str, int]]:
+    """(sequence, index, sequence, index) pairs that show different places."""
+    rng = np.random.default_rng(seed)
+    negatives = []
+    for sequence in sequences:  # nearby, no overlap
+        kitti = KittiSequence(root, sequence)
+        positions = kitti.poses[:, :3, 3]
+        scans = VoxelizedScans(lambda i, k=kitti: k.scan(i)[:, :3], voxel_size=0.3)
+        tries = 0
+        while sum(n[0] == sequence for n in negatives) < count // (len(sequences) + 1) and tries < 2000:
+            tries += 1
+            i, j = sorted(rng.choice(len(positions), 2, replace=False))
+            if not 20.0 <= np.linalg.norm(positions[i] - positions[j]) <= 80.0:
+                continue
+            if scans.overlap(j, i, invert(kitti.poses[i]) @ kitti.poses[j]) < 0.02:
+                negatives.append((sequence, int(j), sequence, int(i)))
+    lengths = {s: len(KittiSequence(root, s).poses) for s in sequences}
+    while len(negatives) < count:  # different worlds
+        a, b = rng.choice(list(sequences), 2, replace=False)
+        negatives.append((str(a), int(rng.integers(lengths[a])), str(b), int(rng.integers(lengths[b]))))
+    return negatives
+
+
+def _prior(T_gt: np.ndarray, rng: np.random.Generator, bad: bool) -> np.ndarray:
+    distance, angle = (rng.uniform(3.0, 15.0), rng.uniform(5.0, 25.0)) if bad else (0.3, 1.0)
+    heading = rng.uniform(0, 2 * np.pi)
+    error = from_xyz_rpy(distance * np.cos(heading), distance * np.sin(heading), 0.0, 0.0, 0.0,
+                         np.radians(angle) * rng.choice([-1, 1]))
+    return T_gt @ error
+
+
+def collect(root: str | Path, sequences, pairs_per_pool: int, negatives: int, seed: int = 0,
+            weights=None, progress: bool = True) -> list[dict]:
+    """Signals of every hypothesis of every calibration pair, with its label."""
+    from predator_ros.registration import IcpPointToPlane, Registrar
+
+    registrar, icp = Registrar(weights=weights), IcpPointToPlane()
+    clouds, rng = Clouds(root, cached=True), np.random.default_rng(seed)
+    items = [("positive", item.sequence, item.pair.source, item.sequence, item.pair.target, item.pair.T_target_source,
+              item.groups[0]) for item in select_pairs(root, sequences, pairs_per_pool, seed)]
+    for a, i, b, j in hard_negatives(root, sequences, negatives, seed):
+        items.append(("negative", a, i, b, j, None, "same drive, no overlap" if a == b else "another world"))
+    records = []
+    for kind, sequence_s, source_id, sequence_t, target_id, T_gt, group in tqdm(items, disable=not progress,
+                                                                               desc="calibration pairs"):
+        source, target = clouds(sequence_s, source_id), clouds(sequence_t, target_id)
+        global_result = registrar.register(source, target)
+        truth = T_gt if T_gt is not None else np.eye(4)
+        hypotheses = [(PRIOR_FREE, global_result, "")]
+        for bad in (False, True):
+            init = _prior(truth, rng, bad)
+            hypotheses.append((FROM_PRIOR, icp.register(source, target, init), "bad prior" if bad else "good prior"))
+        for name, result, prior in hypotheses:
+            init = result.init if result.init is not None else truth
+            decision = judge_hypothesis(name, result, global_result, init, PATH_LENGTH, PERMISSIVE)
+            correct = T_gt is not None and bool(registration_success(result.T_target_source, T_gt))
+            records.append({"kind": kind, "group": group, "hypothesis": name, "prior": prior, "correct": correct,
+                            **{k: decision.signals[k] for k in ("num_inliers", "inlier_ratio", "overlap_agreement",
+                                                                 "source_overlap", "target_overlap", "fitness",
+                                                                 "rmse", "translation_deviation",
+                                                                 "rotation_deviation_deg")}})
+    return records
+
+
+def _passes(record: dict, config: AcceptanceConfig) -> bool:
+    """Whether a record's hypothesis passes `config` (odometry bounds not applied: PATH_LENGTH allows them)."""
+    checks = [record["source_overlap"] >= config.min_overlap or np.isnan(record["source_overlap"]),
+              record["target_overlap"] >= config.min_overlap or np.isnan(record["target_overlap"]),
+              record["overlap_agreement"] >= config.min_overlap_agreement or np.isnan(record["overlap_agreement"]),
+              record["fitness"] >= config.min_fitness, record["rmse"] <= config.max_rmse]
+    if record["hypothesis"] == PRIOR_FREE:
+        checks += [record["num_inliers"] >= config.min_inliers, record["inlier_ratio"] >= config.min_inlier_ratio]
+    return all(checks)
+
+
+def score(records: list[dict], config: AcceptanceConfig) -> dict:
+    """Precision and recall of `config` per hypothesis (recall over the correct estimates of positives)."""
+    result = {}
+    for name in (PRIOR_FREE, FROM_PRIOR):
+        mine = [r for r in records if r["hypothesis"] == name]
+        accepted = [r for r in mine if _passes(r, config)]
+        correct = [r for r in accepted if r["correct"]]
+        possible = [r for r in mine if r["correct"]]
+        result[name] = {"accepted": len(accepted), "correct": len(correct), "false": len(accepted) - len(correct),
+                        "precision": len(correct) / len(accepted) if accepted else float("nan"),
+                        "recall": len(correct) / len(possible) if possible else float("nan"),
+                        "registered": len(possible), "pairs": len(mine)}
+    return result
+
+
+def calibrate(records: list[dict], base: AcceptanceConfig | None = None) -> tuple[AcceptanceConfig, list[dict]]:
+    """The thresholds of GRID with no false acceptance and the most correct ones (ties: the strictest),
+    and every grid point's scores (the precision/recall curve)."""
+    base = base or AcceptanceConfig()
+    curve, best, best_key = [], base, None
+    for values in itertools.product(*GRID.values()):
+        config = dataclasses.replace(base, **dict(zip(GRID, values)))
+        scores = score(records, config)
+        false = sum(s["false"] for s in scores.values())
+        correct = sum(s["correct"] for s in scores.values())
+        curve.append({**dict(zip(GRID, values)), **{f"{n}_{k}": v for n, s in scores.items() for k, v in s.items()}})
+        key = (false == 0, correct, values)
+        if best_key is None or key > best_key:
+            best, best_key = config, key
+    return best, curve
