@@ -131,27 +131,33 @@ def ranked_candidates(method: str, drive: Drive, odometry: np.ndarray | None, lo
             return [[] for _ in drive.clouds]
         positions = odometry[:, :3, 3]
         for j in range(len(positions)):
-            start = time.perf_counter()
+            start = clocks()
             eligible = np.flatnonzero(drive.travelled[j] - drive.travelled[:j] >= min_travel)
             distance = np.linalg.norm(positions[eligible] - positions[j], axis=1)
             inside = distance <= config.search_radius
             out.append(eligible[inside][np.argsort(distance[inside], kind="stable")][:k].tolist())
-            timings.append((0.0, time.perf_counter() - start))
+            timings.append((0.0, 0.0, *np.subtract(clocks(), start)))
         return out
     index = ScanContextIndex(capacity=len(drive.clouds)) if method == "scan_context" else \
         MapClosuresIndex(capacity=len(drive.clouds), fetch=k + 200)
     stack = LocalMap(local_map, pillar_size=1.0 if method == "scan_context" else None)
     poses = odometry if odometry is not None else drifting_odometry(drive.poses, 0.10)  # only stacking reads it
     for j, cloud in enumerate(drive.clouds):
-        start = time.perf_counter()
+        start = clocks()
         handle = index.describe(j, stack.add(poses[j], cloud))
         index.add(j, handle)
-        described = time.perf_counter()
+        described = clocks()
         allowed = drive.travelled[j] - drive.travelled[:j] >= min_travel
         matches = index.query(handle, allowed, k, max_distance=np.inf)
-        timings.append((described - start, time.perf_counter() - described))
+        timings.append((*np.subtract(described, start), *np.subtract(clocks(), described)))
         out.append([m.target_id for m in matches])
     return out
+
+
+def clocks() -> tuple[float, float]:
+    """(CPU time of this process, wall time): on a shared machine the CPU time is the cost, the wall time
+    an upper bound."""
+    return time.process_time(), time.perf_counter()
 
 
 def recall(ranked: list[list[int]], revisits: dict, opposite: bool | None) -> tuple[list[float], int]:
@@ -183,11 +189,13 @@ def markdown(rows: list[dict], costs: dict, summary: dict, argv: list[str], host
         drift = "unbounded" if r["drift"] == "unbounded" else f"{r['drift']} % (measured {r['measured_drift']:.1%})"
         lines.append(f"| {r['method']} | {drift} | " + " | ".join(f"{v:.2f}" for v in r["all"]) +
                      f" | {r['same'][1]:.2f} | {r['opposite'][1]:.2f} |")
-    lines += ["", "| source | descriptor per keyframe (median / p95 / max) | query (median / p95 / max) |",
-              "| --- | --- | --- |"]
-    for method, (describe, query) in costs.items():
-        lines.append(f"| {method} | " + " / ".join(f"{v:.1f}" for v in describe) + " ms | " +
-                     " / ".join(f"{v:.1f}" for v in query) + " ms |")
+    lines += ["", "Cost per keyframe, CPU time (wall time, an upper bound on this shared machine), median / p95 (ms):\n",
+              "| source | descriptor (local map + describe) | query (top-k) | total |", "| --- | --- | --- | --- |"]
+    for method, (describe_cpu, describe_wall, query_cpu, query_wall, total_cpu, total_wall) in costs.items():
+        lines.append(f"| {method} | " + " | ".join(f"{cpu[0]:.1f} / {cpu[1]:.1f} ({wall[0]:.1f} / {wall[1]:.1f})"
+                                                  for cpu, wall in ((describe_cpu, describe_wall),
+                                                                    (query_cpu, query_wall),
+                                                                    (total_cpu, total_wall))) + " |")
     return "\n".join(lines)
 
 
@@ -200,11 +208,19 @@ def main(argv=None) -> int:
     rows, timings = [], {m: [] for m in args.methods}
     for drift in args.drifts:
         odometry = [None if drift == "unbounded" else drifting_odometry(d.poses, float(drift) / 100) for d in drives]
-        for method in args.methods:
-            if method == "map_closures" and drift not in ("0", "unbounded"):
-                continue  # ~0.1 s a keyframe: measured at drift 0 and with 10 % drift stacking (unbounded)
-            ranked = [ranked_candidates(method, d, o, args.local_map, args.min_travel, timings[method])
-                      for d, o in zip(drives, odometry)]
+        ranked_by = {}
+        for method in args.methods + (["radius + scan_context"] if {"radius", "scan_context"} <= set(args.methods)
+                                      else []):
+            if method == "map_closures" and drift != "0":
+                continue  # ~0.1 s a keyframe: measured once; its retrieval never reads positions either
+            if method == "radius + scan_context":  # as the pipeline merges them: radius's first, then new targets
+                radius_first = [[r[:LoopConfig().max_candidates] for r in drive] for drive in ranked_by["radius"]]
+                ranked = [[first + [t for t in retrieved if t not in first] for first, retrieved in zip(*pair)]
+                          for pair in zip(radius_first, ranked_by["scan_context"])]
+            else:
+                ranked = [ranked_candidates(method, d, o, args.local_map, args.min_travel, timings[method])
+                          for d, o in zip(drives, odometry)]
+            ranked_by[method] = ranked
             result = {"method": method, "drift": drift}
             for name, opposite in (("all", None), ("same", False), ("opposite", True)):
                 per_drive = [recall(r, v, opposite) for r, v in zip(ranked, revisits)]
@@ -217,8 +233,12 @@ def main(argv=None) -> int:
                                                           d.travelled[-1] for d, o in zip(drives, odometry)]))
             rows.append(result)
             print(json.dumps(result), flush=True)
-    costs = {m: tuple(tuple(float(np.percentile(np.array(t)[:, c] * 1000, p)) for p in (50, 95, 100))
-                      for c in (0, 1)) for m, t in timings.items() if t}
+    costs = {}
+    for method, samples in timings.items():  # columns: describe cpu, wall, query cpu, wall -> + total cpu, wall
+        if samples:
+            ms = np.array(samples) * 1000
+            ms = np.column_stack([ms, ms[:, 0] + ms[:, 2], ms[:, 1] + ms[:, 3]])
+            costs[method] = [[float(np.percentile(ms[:, c], p)) for p in (50, 95)] for c in range(6)]
     summary = {"drives": ", ".join(f"{d.name} ({len(d.clouds)} keyframes, {d.travelled[-1]:.0f} m)" for d in drives),
                "revisits": sum(len(v) for v in revisits),
                "opposite": sum(o for v in revisits for _, o in v.values()),

@@ -54,7 +54,7 @@ class LoopConfig:
     place_recognition_max_distance: float = param(0.3, "Place-recognition candidates need a descriptor distance "
                                                   "at most this (scan_context: 1 - column cosine; map_closures: "
                                                   "1 / ORB inliers)", (0.0, 1.0))
-    place_recognition_local_map: int = param(5, "Keyframes stacked (by odometry) into each descriptor; a few "
+    place_recognition_local_map: int = param(3, "Keyframes stacked (by odometry) into each descriptor; a few "
                                              "fill the grid of a sparse 16-beam scan", (1, 100))
 
 

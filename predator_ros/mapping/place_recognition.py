@@ -120,11 +120,17 @@ def _unit_columns(grid: np.ndarray) -> np.ndarray:
 
 class ScanContextIndex:
     """Scan Context descriptors of up to `capacity` keyframes (a ring buffer grown by doubling);
-    top-k retrieval among allowed ids: ring keys preselect, column-shift distances rank."""
+    top-k retrieval among allowed ids: ring keys preselect, column-shift distances rank.
 
-    def __init__(self, capacity: int, preselect: int = 50, descriptor: ScanContext | None = None):
+    A query is also described as if taken `lateral` metres to each side: a revisit in the other lane
+    or the other direction is 3-7 m aside, which moves every point by a ring or more near the sensor.
+    (Measured on the held-out drives: recall@5 0.85 -> 0.92, docs/BENCHMARKS.md#place-recognition.)
+    """
+
+    def __init__(self, capacity: int, preselect: int = 50, descriptor: ScanContext | None = None,
+                 lateral: tuple[float, ...] = (-4.0, 4.0)):
         self.descriptor = descriptor or ScanContext()
-        self.capacity, self.preselect = capacity, preselect
+        self.capacity, self.preselect, self.lateral = capacity, preselect, lateral
         self._count = 0  # descriptors ever added; slot of the next one: _count % capacity
         self._ids = np.full(0, -1, dtype=np.int64)
         self._grids = np.zeros((0, self.descriptor.rings, self.descriptor.sectors), dtype=np.float32)
@@ -134,11 +140,13 @@ class ScanContextIndex:
         return min(self._count, self.capacity)
 
     def describe(self, keyframe_id: int, local_map: np.ndarray) -> np.ndarray:
-        """The query handle of a local map: its grid (pure: any thread, no lock)."""
-        return self.descriptor.describe(local_map)
+        """The query handle of a local map: its grid, then those shifted sideways (V, R, S); pure (any thread)."""
+        shifts = [np.zeros(3, dtype=np.float32)] + [np.array([0, y, 0], dtype=np.float32) for y in self.lateral]
+        return np.stack([self.descriptor.describe(local_map + shift) for shift in shifts])
 
-    def add(self, keyframe_id: int, grid: np.ndarray) -> None:
+    def add(self, keyframe_id: int, handle: np.ndarray) -> None:
         """Store a keyframe's grid (ids increase), replacing the oldest beyond capacity."""
+        grid = handle[0]
         slot = self._count % self.capacity
         if slot == len(self._ids):
             size = min(max(64, 2 * len(self._ids)), self.capacity) - len(self._ids)
@@ -148,17 +156,21 @@ class ScanContextIndex:
         self._ids[slot], self._grids[slot], self._keys[slot] = keyframe_id, grid, self.descriptor.ring_key(grid)
         self._count += 1
 
-    def query(self, grid: np.ndarray, allowed: np.ndarray, k: int, max_distance: float) -> list[Match]:
-        """The `k` stored keyframes closest to `grid` among ids where `allowed` (bool, by id) is true,
-        at most `max_distance` away, closest first."""
+    def query(self, handle: np.ndarray, allowed: np.ndarray, k: int, max_distance: float) -> list[Match]:
+        """The `k` stored keyframes closest to any grid of `handle` among ids where `allowed` (bool, by id)
+        is true, at most `max_distance` away, closest first."""
         ids = self._ids
         rows = np.flatnonzero((ids >= 0) & (ids < len(allowed)))
         rows = rows[allowed[ids[rows]]]
         if len(rows) == 0:
             return []
-        key_distance = np.linalg.norm(self._keys[rows] - self.descriptor.ring_key(grid), axis=1)
-        rows = rows[np.argsort(key_distance, kind="stable")[:self.preselect]]
-        distance, _ = self.descriptor.distances(grid, self._grids[rows])
+        best = {}
+        for grid in handle:
+            key_distance = np.linalg.norm(self._keys[rows] - self.descriptor.ring_key(grid), axis=1)
+            near = rows[np.argsort(key_distance, kind="stable")[:self.preselect]]
+            for row, value in zip(near, self.descriptor.distances(grid, self._grids[near])[0]):
+                best[row] = min(best.get(row, np.inf), value)
+        rows, distance = np.array(list(best)), np.array(list(best.values()))
         order = np.argsort(distance, kind="stable")[:k]
         return [Match(int(ids[rows[i]]), float(distance[i])) for i in order if distance[i] <= max_distance]
 
