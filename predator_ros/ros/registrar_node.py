@@ -58,6 +58,8 @@ class RegistrarNode(Node):
             raise ValueError(f"PREDATOR weights not found at {s.weights or DEFAULT_WEIGHTS}: pass a checkpoint with "
                              "-p verification.weights:=<file.pt> (launchless_scripts/train.py makes one) or run "
                              "another method: -p verification.method:=fpfh_ransac") from None
+        except ValueError as error:  # e.g. damaged weights (model.CheckpointError): the file and why, one line
+            raise ValueError(f"verification.method {s.method}: {error}") from None
         if s.load_directory:
             self.pipeline = LoopClosurePipeline.load(s.load_directory, self.verification.verifier,
                                                      self.verification.encoder, self.parameters.mapping_config())

@@ -66,6 +66,8 @@ def verification_for(method: str, args):
     try:
         return build_verification(method, args.weights, args.device)
     except WeightsNotFoundError:
+    except ValueError as error:  # e.g. damaged weights (model.CheckpointError)
+        raise UsageError(f"--method {method}: {error}") from None
         raise UsageError(f"PREDATOR weights not found at {args.weights or DEFAULT_WEIGHTS}: pass --weights "
                          f"<checkpoint.pt> or verify with another method, e.g. --method fpfh_ransac") from None
 
