@@ -119,6 +119,20 @@ def test_a_truncated_mcap_is_replayed_up_to_its_last_complete_record(tmp_path, c
     assert error_line(capsys).endswith("and no message is complete before the cut")
 
 
+def test_a_bag_directory_without_metadata_is_replayed_in_full(tmp_path, capsys, good_messages):
+    bag = write_bag(tmp_path / "copied", good_messages)
+    (bag / "metadata.yaml").unlink()  # only the .mcap was copied: a normal case, not a truncation
+    assert replay(bag, tmp_path / "out") == 0
+    assert capsys.readouterr().err == ""
+    result = summary(tmp_path / "out")
+    assert result["status"]["ok"] is True and result["counts"]["scans_read"] == 10
+    # Without metadata and cut: still read up to the cut, and reported.
+    mcap = next(bag.glob("*.mcap"))
+    mcap.write_bytes(mcap.read_bytes()[: int(mcap.stat().st_size * 0.7)])
+    assert replay(bag, tmp_path / "out") == EXIT_BAD_BAG
+    assert "is truncated (recording interrupted?)" in error_line(capsys)
+
+
 def test_a_file_that_is_no_bag(tmp_path, capsys):
     bag = tmp_path / "notes.mcap"
     bag.write_text("these are my notes, not a bag\n")

@@ -120,11 +120,18 @@ class BagInput:
         return reader
 
     def _open_recovered(self, problem: str):
-        """The complete part of a truncated MCAP bag, or ReplayError(problem) when there is none."""
+        """The MCAP files of a directory without metadata.yaml, else the complete part of a truncated MCAP
+        bag, or ReplayError(problem) when there is none."""
         from rosbags.highlevel import AnyReaderError
 
-        if not mcap_files(self.path):
+        files = mcap_files(self.path)
+        if not files:
             raise ReplayError(problem)
+        if self.path.is_dir():  # a rosbag2 directory without metadata.yaml: its files may well be complete
+            try:
+                return self._open(files)
+            except (AnyReaderError, OSError, ValueError, KeyError):
+                pass
         self._recovered = Path(tempfile.mkdtemp(prefix="replay_recovered_"))
         files, kept, total = recover_mcap(self.path, self._recovered)
         try:
