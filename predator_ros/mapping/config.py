@@ -3,7 +3,7 @@
 Each field carries machine-readable metadata (description, inclusive range or choices), so the ROS
 node can declare its parameters from `parameter_specs()` and both node and replay share one
 `validate()`. Sections follow the pipeline: keyframe -> loop -> acceptance -> pose_graph, plus the
-odometry front end and the verification queue. Frames are a node concern and live there.
+odometry front end, the verification queue and the scan input checks. Frames are a node concern and live there.
 """
 
 from __future__ import annotations
@@ -132,6 +132,19 @@ class QueueConfig:
 
 
 @dataclass
+class ScanConfig:
+    max_points: int = param(300_000, "Point budget of a scan: bigger clouds are thinned evenly to this many points "
+                            "before odometry (a 64-beam scan has about 120k)", (1000, 100_000_000))
+    min_points: int = param(10, "Scans with fewer usable points are rejected", (1, 1_000_000))
+    min_extent: float = param(1.0, "Scans whose points all fit in a box this small (longest side, m) are rejected "
+                              "as degenerate, e.g. all points identical", (0.0, 1000.0))
+    max_range: float = param(1000.0, "Points farther than this from the sensor are dropped as garbage (m)",
+                             (1.0, 1e7))
+    backlog: int = param(2, "Node: received scans waiting to be processed, at most; beyond, the oldest waiting "
+                         "scan is shed (counted): under overload the newest are processed", (1, 1000))
+
+
+@dataclass
 class MappingConfig:
     keyframe: KeyframeConfig = field(default_factory=KeyframeConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
@@ -139,6 +152,7 @@ class MappingConfig:
     pose_graph: PoseGraphConfig = field(default_factory=PoseGraphConfig)
     odometry: OdometryConfig = field(default_factory=OdometryConfig)
     queue: QueueConfig = field(default_factory=QueueConfig)
+    scan: ScanConfig = field(default_factory=ScanConfig)
 
 
 class ConfigError(ValueError):

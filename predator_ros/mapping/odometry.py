@@ -115,11 +115,21 @@ class KissIcpOdometry:
     INITIAL_THRESHOLD = 6.0  # m; kiss-icp's 2.0 does not reach a 3 m first step (stuck at ~0.3 m)
     TURN_GUESSES_DEG = tuple(sign * yaw for yaw in range(15, 91, 15) for sign in (-1.0, 1.0))
     MIN_INLIER_FRACTION = 0.5  # of the scan's points near the previous scan, for the predicted pose
+    # A cloud that fits nowhere (e.g. random points: KISS-ICP's 500 iterations never converge on one, at up
+    # to 0.1 s each) is refused before it enters KISS-ICP's local map, where it would slow down and mislead
+    # every later scan. Guesses are ranked with few iterations on at most FIT_POINTS points, so such a cloud
+    # costs a bounded few seconds. A scene that changed for good is taken after MAX_REFUSED refusals, unless
+    # it has more registration points than a scan has (then it is garbage).
+    MIN_FIT = 0.2  # the best guess must bring this share of the scan near the previous scan
+    FIT_ITERATIONS = 10  # ICP iterations to rank a guess (real scans converge in a few)
+    FIT_POINTS = 20_000  # registration points that rank a guess, at most (real 16-64 beam scans: ~2-5k)
+    MAX_REFUSED = 3  # consecutive refused scans, after which the next is registered anyway
 
     def __init__(self, config: OdometryConfig):
         try:
             from kiss_icp.config import KISSConfig
             from kiss_icp.kiss_icp import KissICP
+            from kiss_icp.registration import get_registration
         except ImportError as error:
             raise ImportError("odometry.source 'kiss_icp' needs the kiss-icp library: pip install 'kiss-icp>=1.3'"
                               ) from error
@@ -130,29 +140,41 @@ class KissIcpOdometry:
         kiss_config.mapping.voxel_size = config.kiss_icp_voxel_size
         kiss_config.adaptive_threshold.initial_threshold = self.INITIAL_THRESHOLD
         self._kiss = KissICP(kiss_config)
+        kiss_config.registration.max_num_iterations = self.FIT_ITERATIONS
+        self._ranking = get_registration(kiss_config)
         self._no_times = np.zeros(0)
         self._previous: tuple[cKDTree, np.ndarray] | None = None  # previous scan's points and its pose
         self.turn_recoveries = 0  # scans whose prediction was replaced by a turned guess
+        self._refused = 0  # consecutive scans refused for fitting nowhere
 
-    def register(self, points: np.ndarray) -> np.ndarray:
-        """Register the next scan (N, 3) and return its T_odom_base."""
+    def register(self, points: np.ndarray) -> np.ndarray | None:
+        """Register the next scan (N, 3) and return its T_odom_base; None when it fits the previous scan
+        nowhere (refused: KISS-ICP's state is unchanged)."""
         points = np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float64)
         if self._previous is not None:
-            self._kiss.last_delta = self._best_delta(points)
+            delta, fit, size = self._best_delta(points)
+            if fit < self.MIN_FIT and (self._refused < self.MAX_REFUSED or size > self.FIT_POINTS):
+                self._refused += 1
+                return None
+            self._kiss.last_delta = delta
+        self._refused = 0
         frame, _ = self._kiss.register_frame(points, self._no_times)
         _, downsampled = self._kiss.voxelize(frame)
         self._previous = (cKDTree(downsampled), self._kiss.last_pose.copy())
         return self._kiss.last_pose.copy()
 
-    def _best_delta(self, points: np.ndarray) -> np.ndarray:
-        """The motion guess for this scan: KISS-ICP's prediction, or a turned one when that fits the previous
-        scan badly and the turned one fits it better."""
+    def _best_delta(self, points: np.ndarray) -> tuple[np.ndarray, float, int]:
+        """The motion guess for this scan, how well it fits the previous scan, and the scan's number of
+        registration points: KISS-ICP's prediction, or a turned one when that fits badly and the turned one
+        fits better."""
         kiss = self._kiss
         source, _ = kiss.voxelize(kiss.preprocessor.preprocess(points, self._no_times, kiss.last_delta))
+        size = len(source)
+        source = source[::-(-size // self.FIT_POINTS) or 1]  # evenly thinned to at most FIT_POINTS
         sigma = kiss.adaptive_threshold.get_threshold()
 
         def fit(delta: np.ndarray) -> float:
-            T = kiss.registration.align_points_to_map(source, kiss.local_map, kiss.last_pose @ delta, 3 * sigma, sigma)
+            T = self._ranking.align_points_to_map(source, kiss.local_map, kiss.last_pose @ delta, 3 * sigma, sigma)
             tree, T_odom_previous = self._previous
             distances, _ = tree.query(transform_points(invert(T_odom_previous) @ T, source),
                                       distance_upper_bound=kiss.config.mapping.voxel_size)
@@ -161,7 +183,7 @@ class KissIcpOdometry:
         predicted = kiss.last_delta
         best_fit = fit(predicted)
         if best_fit >= self.MIN_INLIER_FRACTION:
-            return predicted
+            return predicted, best_fit, size
         best = predicted
         for yaw in self.TURN_GUESSES_DEG:
             delta = predicted @ from_xyz_rpy(0.0, 0.0, 0.0, 0.0, 0.0, np.radians(yaw))
@@ -169,20 +191,28 @@ class KissIcpOdometry:
             if delta_fit > best_fit:
                 best, best_fit = delta, delta_fit
         self.turn_recoveries += best is not predicted
-        return best
+        return best, best_fit, size
 
 
 class OdometrySource:
     """Resolves scans to posed scans: a pose given with the scan wins, else KISS-ICP (odometry.source
-    'kiss_icp') or the stamped stream fed through `odometry()` ('topic'). Not thread-safe: one caller."""
+    'kiss_icp') or the stamped stream fed through `odometry()` ('topic'). Scans must come in stamp order
+    (KISS-ICP and the keyframes are sequential): one at or before the newest so far is dropped as
+    'stamp_not_increasing'. Not thread-safe: one caller."""
 
     def __init__(self, config: OdometryConfig):
         self.buffer = OdometryBuffer(config)
         self.kiss_icp = KissIcpOdometry(config) if config.source == "kiss_icp" else None
+        self.newest_scan = -np.inf
 
     def scan(self, stamp: float, points: np.ndarray, T_odom_base: np.ndarray | None = None) -> Released:
+        if not stamp > self.newest_scan:
+            return Released([], [(stamp, "stamp_not_increasing")])
+        self.newest_scan = stamp
         if T_odom_base is None and self.kiss_icp is not None:
             T_odom_base = self.kiss_icp.register(points)
+            if T_odom_base is None:
+                return Released([], [(stamp, "odometry_no_fit")])
         if T_odom_base is not None:
             return Released([MatchedScan(stamp, points, np.asarray(T_odom_base, dtype=float))], [])
         return self.buffer.add_scan(stamp, points)

@@ -26,6 +26,7 @@ from predator_ros.mapping.keyframes import Keyframe, KeyframeBuffer
 from predator_ros.mapping.odometry import MatchedScan, OdometrySource, Released
 from predator_ros.mapping.place_recognition import place_recognition
 from predator_ros.mapping.pose_graph import PoseGraph
+from predator_ros.mapping.scan_checks import checked_points
 from predator_ros.mapping.stats import MappingStats
 from predator_ros.mapping.verification_queue import VerificationQueue
 
@@ -57,15 +58,18 @@ class LoopClosurePipeline:
     # ---- scan thread -------------------------------------------------------------------------------------
 
     def process_scan(self, stamp: float, points: np.ndarray, T_odom_base: np.ndarray | None = None) -> ScanEvents:
-        """Feed one scan (N, 3) in the base frame; odometry given, from KISS-ICP, or matched by stamp."""
+        """Feed one scan (N, 3) in the base frame; odometry given, from KISS-ICP, or matched by stamp.
+        Scans that cannot be used (scan_checks.py; stamps not after the last scan's) are dropped, counted."""
         events = ScanEvents()
         self.stats.add("counts", "scans")
         points = np.asarray(points, dtype=float)
         if points.ndim != 2 or points.shape[1] != 3:
             return self._drop_scan(events, stamp, "bad_shape")
-        points = points[np.isfinite(points).all(axis=1)]
-        if len(points) == 0:
-            return self._drop_scan(events, stamp, "empty_scan")
+        if not np.isfinite(stamp):
+            return self._drop_scan(events, stamp, "bad_stamp")
+        points, problem = checked_points(points, self.config.scan)
+        if problem:
+            return self._drop_scan(events, stamp, problem)
         with self._scan_lock:
             with self.stats.time("odometry"):
                 released = self.odometry.scan(stamp, points, T_odom_base)
@@ -75,6 +79,9 @@ class LoopClosurePipeline:
     def add_odometry(self, stamp: float, T_odom_base: np.ndarray) -> ScanEvents:
         """Feed one odometry pose (odometry.source 'topic'); processes the held scans it can now match."""
         events = ScanEvents()
+        if not np.isfinite(stamp):  # it would break the stamp order of the odometry history
+            self.stats.add("dropped", "odometry_bad_stamp")
+            return events
         with self._scan_lock:
             self._process_released(self.odometry.odometry(stamp, T_odom_base), events)
         return events

@@ -67,7 +67,7 @@ def pointcloud2_to_array(msg, field_names: tuple[str, ...] = ("x", "y", "z"), dt
     Handles padding, extra fields, organised clouds (row padding too), every PointField type and
     both byte orders. With drop_nonfinite, rows with a NaN/inf in any requested field are dropped
     (organised clouds mark missing returns that way), so M <= width * height.
-    Raises ConversionError for a missing field, an impossible point_step/row_step or wrong data size.
+    Raises ConversionError for a missing or duplicate field, an impossible point_step/row_step or wrong data size.
     """
     layout = _field_layout(msg, field_names)
     n_points = msg.width * msg.height
@@ -85,6 +85,9 @@ def _field_layout(msg, field_names: tuple[str, ...]) -> np.dtype:
     """Structured dtype with the requested fields at their offsets, itemsize point_step."""
     if msg.point_step <= 0:
         raise ConversionError(f"point_step must be positive, got {msg.point_step}")
+    names = [field.name for field in msg.fields]
+    if len(set(names)) != len(names):  # which of two 'x' fields is meant is anyone's guess
+        raise ConversionError(f"PointCloud2 has duplicate field names: {names}")
     available = {field.name: field for field in msg.fields}
     byte_order = ">" if msg.is_bigendian else "<"
     formats = []

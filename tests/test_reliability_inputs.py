@@ -1,0 +1,120 @@
+"""Inputs a hostile but fair user can send never stop the scan path: degenerate and huge clouds are refused
+or thinned with a reason before odometry, stamps that go backwards or repeat are refused, duplicate
+PointCloud2 fields are malformed, and damaged weights give one line without unsafe advice."""
+
+from __future__ import annotations
+
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from registration_scene import scan, street_scene
+
+from predator_ros.geometry.transforms import from_xyz_rpy, invert
+from predator_ros.mapping import LoopClosurePipeline, MappingConfig, with_updates
+from predator_ros.mapping.config import ScanConfig
+from predator_ros.mapping.scan_checks import checked_points
+from predator_ros.model import CheckpointError, load_checkpoint
+from predator_ros.ros.conversions import ConversionError, array_to_pointcloud2, pointcloud2_to_array
+
+REPO = Path(__file__).resolve().parents[1]
+NO_LOOPS = {"pose_graph.enabled": False, "loop.min_travel": 1e6}
+
+
+def never_verified(source, target, init):
+    raise AssertionError("no loop candidate is expected here")
+
+
+def kiss_pipeline() -> LoopClosurePipeline:
+    config = with_updates(MappingConfig(), {**NO_LOOPS, "odometry.source": "kiss_icp", "odometry.kiss_icp_max_range":
+                                            30.0, "odometry.kiss_icp_voxel_size": 0.5})
+    return LoopClosurePipeline(config, never_verified)
+
+
+def test_degenerate_clouds_are_refused_with_a_reason_before_odometry():
+    pipeline = kiss_pipeline()
+    rng = np.random.default_rng(0)
+    absurd = rng.uniform(-1, 1, (3000, 3)) * 1e38
+    cases = [("empty_scan", absurd), ("too_few_points", np.array([[1.0, 2.0, 3.0]])),
+             ("degenerate_extent", np.tile([[4.0, 5.0, 6.0]], (5000, 1))),
+             ("empty_scan", np.full((100, 3), np.inf))]
+    for i, (reason, points) in enumerate(cases):
+        assert pipeline.process_scan(float(i), points).dropped == [(float(i), reason)]
+    assert pipeline.stats.dropped == {"empty_scan": 2, "too_few_points": 1, "degenerate_extent": 1}
+    assert pipeline.odometry.kiss_icp._previous is None  # KISS-ICP never saw one of them
+
+
+def test_absurd_points_are_dropped_and_big_clouds_thinned_to_the_budget():
+    config = ScanConfig(max_points=1000, max_range=100.0)
+    points = np.random.default_rng(1).uniform(-50, 50, (4500, 3))
+    points[:7] = [1e38, 0.0, 0.0]
+    kept, problem = checked_points(points, config)
+    assert problem == "" and 500 < len(kept) <= 1000 and np.abs(kept).max() <= 50.0  # every 5th of 4493
+
+
+def test_a_random_cloud_between_real_scans_is_refused_and_odometry_goes_on():
+    world, pipeline = street_scene(seed=3), kiss_pipeline()
+    truth = [from_xyz_rpy(-10 + 0.8 * i, 0.0, 1.7, 0.0, 0.0, 0.0) for i in range(12)]
+    for i in range(6):
+        pipeline.process_scan(0.1 * i, scan(world, truth[i], 30.0, seed=i))
+    cube = np.random.default_rng(2).uniform(-25, 25, (600_000, 3))  # thinned to 300k, then fits nowhere
+    assert pipeline.process_scan(0.65, cube).dropped == [(0.65, "odometry_no_fit")]
+    for i in range(6, 12):
+        pipeline.process_scan(0.1 * i, scan(world, truth[i], 30.0, seed=i))
+    T_odom_base = pipeline.odometry.kiss_icp._kiss.last_pose
+    assert np.linalg.norm(T_odom_base[:3, 3] - (invert(truth[0]) @ truth[-1])[:3, 3]) < 0.1
+
+
+def test_stamps_that_go_backwards_or_repeat_are_refused_and_counted():
+    pipeline = LoopClosurePipeline(with_updates(MappingConfig(), NO_LOOPS), never_verified)
+    points = np.random.default_rng(3).uniform(-20, 20, (2000, 3))
+    for stamp, x in ((1.0, 0.0), (2.0, 2.0), (2.0, 4.0), (1.5, 6.0), (3.0, 8.0), (float("nan"), 10.0)):
+        pipeline.process_scan(stamp, points, from_xyz_rpy(x, 0, 0, 0, 0, 0))
+    assert pipeline.keyframes.stamps.tolist() == [1.0, 2.0, 3.0]
+    assert pipeline.stats.dropped == {"stamp_not_increasing": 2, "bad_stamp": 1}
+
+
+def test_duplicate_pointfield_names_are_malformed():
+    cloud = array_to_pointcloud2(np.array([[1.0, 2.0, 3.0]]))
+    cloud.fields = [*cloud.fields, type(cloud.fields[0])(name="x", offset=8, datatype=7, count=1)]
+    with pytest.raises(ConversionError, match="duplicate field names"):
+        pointcloud2_to_array(cloud)
+
+
+class _Touches:
+    """A pickle that would create a file if it were ever unpickled with code execution."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def __reduce__(self):
+        return open, (str(self.path), "w")
+
+
+@pytest.mark.parametrize("content", ["empty", "pickle", "truncated"])
+def test_damaged_weights_give_one_line_naming_the_file(tmp_path, content):
+    path, sentinel = tmp_path / f"{content}.pt", tmp_path / "code_ran"
+    shipped = (REPO / "predator_ros" / "weights" / "predator_cpu_lean.pt").read_bytes()
+    path.write_bytes({"empty": b"", "pickle": pickle.dumps(_Touches(sentinel)),
+                      "truncated": shipped[: len(shipped) // 3]}[content])
+    with pytest.raises(CheckpointError) as error:
+        load_checkpoint(path)
+    text = str(error.value)
+    assert str(path) in text and "\n" not in text and len(text) < 400, text
+    assert text.split(str(path), 1)[1].strip(" :"), "the reason is empty"
+    assert "weights_only" not in text.replace("weights_only=True", "") and "False" not in text, text
+    assert not sentinel.exists()
+
+
+def test_the_node_refuses_damaged_weights_with_one_line(tmp_path):
+    weights = tmp_path / "broken.pt"
+    weights.write_bytes(pickle.dumps({"not": "a checkpoint"}, protocol=4))
+    result = subprocess.run([sys.executable, "-m", "predator_ros.ros.registrar_node", "--ros-args", "-p",
+                             f"verification.weights:={weights}"], cwd=REPO, capture_output=True, text=True,
+                            timeout=120)
+    lines = (result.stdout + result.stderr).strip().splitlines()
+    assert result.returncode != 0 and len(lines) == 1, lines
+    assert lines[0].startswith("registrar: ") and str(weights) in lines[0] and "weights_only" not in lines[0]
