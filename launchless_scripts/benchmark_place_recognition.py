@@ -12,10 +12,11 @@ revisit pairs: 30 m). It is opposite-direction when the best-overlapping
 true revisit was driven more than 90 deg the other way. Recall@k: the share of revisit keyframes
 with a true revisit among the first k candidates, each source gated like the pipeline (min travel).
 
-Odometry is the truth with a scale error and a heading drift per metre, scaled so the final position
-error is about `drift` times the path length; "unbounded" means no prior at all (the radius search
-then has nothing; place recognition never reads positions). Local maps for the descriptors are
-stacked with the drifting odometry. Timings: per keyframe, descriptor (local map + describe) and query.
+Odometry is the truth with a 1 % scale error and a heading drift per metre, the heading rate chosen
+(by bisection) so that the relative position of each revisit pair is off by `drift` times the path
+driven between them, on average; "unbounded" means no prior at all (the radius search then has
+nothing; place recognition never reads positions). Local maps for the descriptors are
+stacked with the drifting odometry (for "unbounded", with 1e-3 rad/m heading drift). Timings: per keyframe, descriptor (local map + describe) and query.
 """
 
 from __future__ import annotations
@@ -82,7 +83,7 @@ class Drive:
         self.tolerance = default_tolerance(voxel_size)
 
     def revisits(self, min_travel: float, min_overlap: float, max_distance: float) -> dict[int, tuple[set[int], bool]]:
-        """{query keyframe: (its true revisits, opposite-direction?)}."""
+        """{query keyframe: (its true revisits, opposite-direction?, the one overlapping most)}."""
         positions = self.poses[:, :3, 3]
         tree, trees = cKDTree(positions), {}
         found = {}
@@ -98,27 +99,41 @@ class Drive:
             if true:
                 best = max(true, key=overlaps.get)
                 turn = abs((yaw_of(self.poses[j]) - yaw_of(self.poses[best]) + np.pi) % (2 * np.pi) - np.pi)
-                found[j] = (true, bool(turn > np.pi / 2))
+                found[j] = (true, bool(turn > np.pi / 2), best)
         return found
 
 
-def drifting_odometry(poses: np.ndarray, drift: float) -> np.ndarray:
-    """Odometry accumulating a scale error and a heading drift that together give about `drift` final
-    position error per metre of path (half from each)."""
-    bias_scale, odometry = drift / 2, [poses[0]]
+def drifting_odometry(poses: np.ndarray, yaw_rate: float, scale_error: float = 0.01) -> np.ndarray:
+    """The truth with each step `scale_error` too long and turned by `yaw_rate` (rad/m) too much."""
+    odometry = [poses[0]]
     for a, b in zip(poses[:-1], poses[1:]):
         step = invert(a) @ b
         length = np.linalg.norm(step[:3, 3])
-        step[:3, 3] *= 1 + bias_scale
-        # a heading error growing linearly along the path gives a lateral error of about yaw_rate * L^2 / 2;
-        # yaw_rate = drift / L_total keeps that at drift * L_total / 2 at the end.
-        odometry.append(odometry[-1] @ step @ from_xyz_rpy(0, 0, 0, 0, 0, drift_rate(poses, drift) * length))
+        step[:3, 3] *= 1 + scale_error
+        odometry.append(odometry[-1] @ step @ from_xyz_rpy(0, 0, 0, 0, 0, yaw_rate * length))
     return np.array(odometry)
 
 
-def drift_rate(poses: np.ndarray, drift: float) -> float:
-    total = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1).sum()
-    return drift / max(total, 1.0)
+def pair_drift(drive: "Drive", odometry: np.ndarray, revisits: dict) -> float:
+    """Mean over revisit keyframes of the error of their relative position to the best true revisit,
+    per metre driven between them."""
+    errors = []
+    for j, (_, _, i) in revisits.items():
+        estimated, true = odometry[j, :3, 3] - odometry[i, :3, 3], drive.poses[j, :3, 3] - drive.poses[i, :3, 3]
+        errors.append(np.linalg.norm(estimated - true) / (drive.travelled[j] - drive.travelled[i]))
+    return float(np.mean(errors)) if errors else 0.0
+
+
+def calibrated_odometry(drive: "Drive", revisits: dict, drift: float) -> np.ndarray:
+    """Drifting odometry whose pair drift is `drift` (within 5 %), by bisection on the heading rate."""
+    low, high = 0.0, 0.01
+    for _ in range(30):
+        odometry = drifting_odometry(drive.poses, (low + high) / 2, scale_error=0.01 if drift else 0.0)
+        measured = pair_drift(drive, odometry, revisits)
+        if abs(measured - drift) <= 0.05 * drift or drift == 0:
+            break
+        low, high = ((low + high) / 2, high) if measured < drift else (low, (low + high) / 2)
+    return odometry if drift else drive.poses.copy()
 
 
 def ranked_candidates(method: str, drive: Drive, odometry: np.ndarray | None, local_map: int, min_travel: float,
@@ -141,7 +156,7 @@ def ranked_candidates(method: str, drive: Drive, odometry: np.ndarray | None, lo
     index = ScanContextIndex(capacity=len(drive.clouds)) if method == "scan_context" else \
         MapClosuresIndex(capacity=len(drive.clouds), fetch=k + 200)
     stack = LocalMap(local_map, pillar_size=1.0 if method == "scan_context" else None)
-    poses = odometry if odometry is not None else drifting_odometry(drive.poses, 0.10)  # only stacking reads it
+    poses = odometry if odometry is not None else drifting_odometry(drive.poses, 1e-3)  # only stacking reads it
     for j, cloud in enumerate(drive.clouds):
         start = clocks()
         handle = index.describe(j, stack.add(poses[j], cloud))
@@ -161,7 +176,7 @@ def clocks() -> tuple[float, float]:
 
 
 def recall(ranked: list[list[int]], revisits: dict, opposite: bool | None) -> tuple[list[float], int]:
-    queries = [j for j, (_, is_opposite) in revisits.items() if opposite is None or is_opposite == opposite]
+    queries = [j for j, (_, is_opposite, _) in revisits.items() if opposite is None or is_opposite == opposite]
     if not queries:
         return [float("nan")] * len(KS), 0
     return [float(np.mean([bool(set(ranked[j][:k]) & revisits[j][0]) for j in queries])) for k in KS], len(queries)
@@ -207,7 +222,8 @@ def main(argv=None) -> int:
     revisits = [d.revisits(args.min_travel, args.min_overlap, args.max_distance) for d in drives]
     rows, timings = [], {m: [] for m in args.methods}
     for drift in args.drifts:
-        odometry = [None if drift == "unbounded" else drifting_odometry(d.poses, float(drift) / 100) for d in drives]
+        odometry = [None if drift == "unbounded" else calibrated_odometry(d, v, float(drift) / 100)
+                    for d, v in zip(drives, revisits)]
         ranked_by = {}
         for method in args.methods + (["radius + scan_context"] if {"radius", "scan_context"} <= set(args.methods)
                                       else []):
@@ -229,8 +245,8 @@ def main(argv=None) -> int:
                                 for i in range(len(KS))]
                 result[f"{name}_count"] = count
             if drift != "unbounded":
-                result["measured_drift"] = float(np.mean([np.linalg.norm(o[-1, :3, 3] - d.poses[-1, :3, 3]) /
-                                                          d.travelled[-1] for d, o in zip(drives, odometry)]))
+                result["measured_drift"] = float(np.mean([pair_drift(d, o, v)
+                                                          for d, o, v in zip(drives, odometry, revisits)]))
             rows.append(result)
             print(json.dumps(result), flush=True)
     costs = {}
@@ -241,7 +257,7 @@ def main(argv=None) -> int:
             costs[method] = [[float(np.percentile(ms[:, c], p)) for p in (50, 95)] for c in range(6)]
     summary = {"drives": ", ".join(f"{d.name} ({len(d.clouds)} keyframes, {d.travelled[-1]:.0f} m)" for d in drives),
                "revisits": sum(len(v) for v in revisits),
-               "opposite": sum(o for v in revisits for _, o in v.values()),
+               "opposite": sum(o for v in revisits for _, o, _ in v.values()),
                "min_overlap": args.min_overlap, "min_travel": args.min_travel, "max_distance": args.max_distance}
     print(json.dumps({"summary": summary, "costs": costs}))
     if args.out:

@@ -174,3 +174,27 @@ def test_relocalize_outside_the_map_is_not_found(mapped_drive):
     lost = Relocalizer(pipeline)(elsewhere.scan(2)[:, :3])
     assert not lost.found and lost.T_map_base is None and lost.keyframe_id is None
     assert lost.reason.startswith("not found")
+
+
+def test_a_second_session_in_its_own_frame_finds_the_loaded_map(street, tmp_path):
+    """Keyframes loaded from a saved map are described on the first new scan; the new session's
+    odometry frame is 300 m and 120 deg off the map's, and retrieval still finds the revisits."""
+    truth, scans = street
+    half = len(truth) // 2
+    icp = IcpPointToPlane()
+    verifier = lambda source, target, init: icp.register(source.points, target.points, init)  # noqa: E731
+    config = _config(place_recognition="scan_context")
+    first = LoopClosurePipeline(config, verifier)
+    for i in range(half):
+        first.process_scan(i * 0.1, scans[i], truth[i])
+    first.save(tmp_path / "map")
+    second = LoopClosurePipeline.load(tmp_path / "map", verifier)
+    unknown = from_xyz_rpy(300.0, -200.0, 5.0, 0, 0, np.radians(120))  # the new odometry frame, never told
+    candidates = []
+    for i in range(half, len(truth)):
+        candidates += second.process_scan(100 + i * 0.1, scans[i], unknown @ truth[i]).candidates
+    truth_x = np.array([T[0, 3] for T in truth])
+    to_map = [c for c in candidates if c.target_id < half]
+    assert to_map and all(c.origin == "place_recognition" for c in to_map)  # the radius search cannot see them
+    revisits = {c.source_id for c in to_map if abs(truth_x[c.source_id] - truth_x[c.target_id]) <= 6.0}
+    assert len(revisits) >= 0.6 * (half - 15)
