@@ -256,9 +256,8 @@ def test_runtime_reconfigure_applies_or_refuses(reloaded):
 
 
 def test_loading_a_bad_directory_says_what_is_wrong(tmp_path):
-    with pytest.raises(FileNotFoundError, match="not a saved mapping state: keyframes.json is missing"):
+    with pytest.raises(FileNotFoundError, match="not a saved mapping state: manifest.json is missing"):
         LoopClosurePipeline.load(tmp_path, CoarseToFineIcp())
-    for name in ("keyframes.json", "loops.json"):
-        (tmp_path / name).write_text("{truncated")
-    with pytest.raises(ValueError, match="keyframes.json is corrupt"):
+    (tmp_path / "manifest.json").write_text("{truncated")
+    with pytest.raises(ValueError, match="manifest.json is damaged"):
         LoopClosurePipeline.load(tmp_path, CoarseToFineIcp(), config=CONFIG)

@@ -105,7 +105,7 @@ def test_saved_keyframes_load_into_a_new_node(registrar, ros_context, tmp_path):
     response = registrar.call(registrar.save_keyframes, Trigger.Request())
     saved = tmp_path / "saved"
     assert response.success and response.message == f"saved 8 keyframes (8 stored) and 1 loops to {saved}"
-    assert (saved / "keyframes.json").is_file() and len(list((saved / "clouds").glob("*.npy"))) == 4
+    assert (saved / "manifest.json").is_file() and len(list((saved / "clouds").glob("*.npy"))) == 4
     with running_registrar(ros_context, {**PARAMETERS, "load_directory": str(saved)}) as loaded:
         pipeline = loaded.node.pipeline
         assert pipeline.keyframes.next_id == 8 and [(l.source_id, l.target_id) for l in pipeline.loops] == [(7, 6)]
@@ -124,7 +124,7 @@ def test_save_errors_are_answers(registrar, tmp_path):
 
 
 def test_a_missing_saved_state_is_a_startup_error(ros_context, tmp_path):
-    with pytest.raises(FileNotFoundError, match="is not a saved mapping state: keyframes.json is missing"):
+    with pytest.raises(FileNotFoundError, match="is not a saved mapping state: manifest.json is missing"):
         RegistrarNode(context=ros_context, parameter_overrides=[
             Parameter(name, value=value) for name, value in {**PARAMETERS, "load_directory": str(tmp_path)}.items()])
 
