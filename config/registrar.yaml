@@ -121,3 +121,14 @@ registrar:
     queue.size: 16
     # When full: 'drop_oldest' keeps the newest candidates (the robot is there now), 'drop_newest' refuses new ones (valid: drop_oldest, drop_newest)
     queue.drop_policy: "drop_oldest"
+
+    # Point budget of a scan: bigger clouds are thinned evenly to this many points before odometry (a 64-beam scan has about 120k) (valid: 1000 .. 100000000)
+    scan.max_points: 300000
+    # Scans with fewer usable points are rejected (valid: 1 .. 1000000)
+    scan.min_points: 10
+    # Scans whose points all fit in a box this small (longest side, m) are rejected as degenerate, e.g. all points identical (valid: 0.0 .. 1000.0)
+    scan.min_extent: 1.0
+    # Points farther than this from the sensor are dropped as garbage (m) (valid: 1.0 .. 10000000.0)
+    scan.max_range: 1000.0
+    # Node: received scans waiting to be processed, at most; beyond, the oldest waiting scan is shed (counted): under overload the newest are processed (valid: 1 .. 1000)
+    scan.backlog: 2

@@ -179,6 +179,15 @@ def time_to_seconds(msg: Time) -> float:
     return msg.sec + msg.nanosec * 1e-9
 
 
+MAX_TIME = 2.0**31 - 1.0  # s: the last whole second a builtin_interfaces/Time holds (int32 seconds)
+
+
+def output_time(seconds: float) -> Time:
+    """seconds_to_time for the stamps of outputs, clamped to [0, MAX_TIME] (NaN: 0), so that no stamp an
+    input carried can make publishing fail (the node also refuses such inputs on arrival)."""
+    return seconds_to_time(min(seconds, MAX_TIME) if seconds >= 0.0 else 0.0)
+
+
 def seconds_to_time(seconds: float) -> Time:
     """builtin_interfaces/Time of a non-negative time in seconds, rounded to the nanosecond."""
     if not math.isfinite(seconds) or seconds < 0 or seconds >= 2**31:

@@ -13,15 +13,15 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from predator_ros.geometry.transforms import to_quaternion_xyzw
 from predator_ros.mapping import LoopEvent
-from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_transform, seconds_to_time
+from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_transform, output_time
 from predator_ros.ros.loop_display import OVERLAP_FIELDS, overlap_columns, score_rgb
 
 
 def loop_closure(event: LoopEvent, stamp: Time, frame_id: str) -> LoopClosure:
     """LoopClosure of a verified pair; reason is "" when accepted (as the message defines), else why not."""
     msg = LoopClosure(header=Header(stamp=stamp, frame_id=frame_id), source_id=event.source_id,
-                      target_id=event.target_id, source_stamp=seconds_to_time(event.source_stamp),
-                      target_stamp=seconds_to_time(event.target_stamp), accepted=bool(event.accepted),
+                      target_id=event.target_id, source_stamp=output_time(event.source_stamp),
+                      target_stamp=output_time(event.target_stamp), accepted=bool(event.accepted),
                       reason="" if event.accepted else event.reason)
     if np.all(np.isfinite(event.T_target_source)):  # NaN when the verifier failed: identity is left
         msg.t_target_source = matrix_to_transform(event.T_target_source)
@@ -85,7 +85,7 @@ def keyframe_poses(T_map_base: np.ndarray, header: Header) -> PoseArray:
 
 def path(stamps: np.ndarray, T_map_base: np.ndarray, header: Header) -> Path:
     """nav_msgs/Path through the loop-corrected keyframe poses, each stamped with its scan time."""
-    return Path(header=header, poses=[PoseStamped(header=Header(stamp=seconds_to_time(stamp),
+    return Path(header=header, poses=[PoseStamped(header=Header(stamp=output_time(stamp),
                                                                 frame_id=header.frame_id), pose=pose)
                                       for stamp, pose in zip(stamps.tolist(), _poses(T_map_base))])
 

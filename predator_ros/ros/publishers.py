@@ -28,7 +28,7 @@ from visualization_msgs.msg import MarkerArray
 
 from predator_ros.mapping import LoopClosurePipeline, LoopEvent
 from predator_ros.ros import messages
-from predator_ros.ros.conversions import seconds_to_time
+from predator_ros.ros.conversions import output_time
 
 REJECTED_EDGES_SHOWN = 500  # the most recent rejected pairs drawn in ~/loop_markers
 
@@ -59,7 +59,7 @@ class RegistrarPublishers:
         settings = self.node.parameters.settings
         msg = messages.loop_closure(event, self.node.get_clock().now().to_msg(), settings.odom_frame)
         self.loop_closures.publish(msg)
-        cloud = messages.overlap_cloud(event, base_frame, seconds_to_time(event.target_stamp))
+        cloud = messages.overlap_cloud(event, base_frame, output_time(event.target_stamp))
         if cloud is not None:
             self.overlap_cloud.publish(cloud)
         if not event.accepted:
@@ -86,7 +86,7 @@ class RegistrarPublishers:
     def map_to_odom(self, scan_stamp: float) -> None:
         settings = self.node.parameters.settings
         if settings.publish_tf:
-            stamp = seconds_to_time(scan_stamp + settings.transform_tolerance)
+            stamp = output_time(scan_stamp + settings.transform_tolerance)
             self.tf.publish(messages.map_to_odom(self.pipeline.T_map_odom(), stamp, settings.map_frame,
                                                  settings.odom_frame))
 

@@ -1,11 +1,15 @@
 """The `registrar` node: LiDAR clouds in, verified loop closures out.
 
-Threads: clouds, odometry and services each have a mutually exclusive callback group, so under a
-MultiThreadedExecutor (main() uses one) clouds are taken in order, odometry is never starved by a
-busy cloud stream (the pipeline serialises the two itself) and a slow pair request never stalls
-the scans. Candidates are verified on a worker thread of the node, which works under any executor.
-The verification queue is bounded: when full it drops by `queue.drop_policy` (default: the oldest
-candidate) and counts every drop.
+Threads: the cloud callback only queues each cloud into a bounded backlog (scan_intake.py) that a scan
+thread of the node works off in order, shedding the oldest waiting cloud when odometry falls behind
+(`scan.backlog`, counted); odometry and timers each have a mutually exclusive callback group and the
+services a reentrant one, so under a MultiThreadedExecutor (main() uses one) odometry is never starved
+by a busy cloud stream (the pipeline serialises the two itself) and a cheap request (an unknown id, a
+bad cloud) answers at once while a registration runs: registrations (and saves) run one at a time on
+the requests' own executor threads, a few more wait, the rest are answered "busy". Candidates are
+verified on a worker thread of the node. The verification queue is bounded: when full it drops by
+`queue.drop_policy` (default: the oldest candidate) and counts every drop. Stamps outside what a ROS
+Time can carry on the outputs (STAMP_RANGE) are refused on arrival, counted.
 
 Topics and services: see publishers.py and services.py; parameters: parameters.py and the README.
 """
@@ -19,7 +23,7 @@ from collections import Counter, OrderedDict
 import rclpy
 import rclpy.logging
 from nav_msgs.msg import Odometry
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
@@ -32,12 +36,21 @@ from predator_ros.registration import DEFAULT_WEIGHTS, WeightsNotFoundError
 from predator_ros.ros.conversions import ConversionError, pointcloud2_to_array, pose_to_matrix, time_to_seconds
 from predator_ros.ros.parameters import NODE_NAMES, RegistrarParameters
 from predator_ros.ros.publishers import RegistrarPublishers
+from predator_ros.ros.scan_intake import ScanBacklog, StreamGaps
 from predator_ros.ros.services import RegistrarServices
 from predator_ros.ros.verifiers import build_verification
 
 _RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
 ODOMETRY_DEPTH = 100  # odometry comes faster than clouds, and waits while a cloud is processed
 WARN_EVERY_S = 5.0  # throttle of repeated warnings (bad clouds, drops)
+# Input stamps the node takes (s): scan + transform_tolerance (<= 10 s) must still fit a ROS Time (int32 s).
+STAMP_RANGE = (0.0, 2.0**31 - 11.0)
+STOP_TIMEOUT_S = 3.0  # shutdown waits this long for each thread of the node (a scan or pair in progress)
+EXECUTOR_THREADS = 8  # points, odometry, timers, one registration running, RegistrarServices.WAITING, cheap ones
+_DROP_HINTS = {"no_odometry": " (see odometry.hold_time)", "odometry_gap": " (see odometry.max_stamp_gap)",
+               "stamp_not_increasing": ": its stamp is not after the previous scan's",
+               "odometry_no_fit": ": it fits the previous scans nowhere (not a LiDAR scan of this place?)",
+               "too_few_points": " (see scan.min_points)", "degenerate_extent": " (see scan.min_extent)"}
 
 
 class RegistrarNode(Node):
@@ -67,6 +80,8 @@ class RegistrarNode(Node):
             self.pipeline = LoopClosurePipeline(self.parameters.mapping_config(), self.verification.verifier,
                                                 self.verification.encoder)
         self.clouds_received = self.points_received = self.odometry_received = 0
+        self.clouds_taken = self.messages_lost = 0  # from DDS; what the middleware reported lost
+        self.backlog, self.stream_gaps = ScanBacklog(self.pipeline.config.scan.backlog), StreamGaps()
         self.rejected: Counter[str] = Counter()  # inputs not used, by reason
         self.base_frame = s.base_frame
         self._warned: set[str] = set()
@@ -78,19 +93,22 @@ class RegistrarNode(Node):
         qos = QoSProfile(depth=s.depth, reliability=_RELIABILITY[s.reliability])
         self.create_subscription(PointCloud2, "points", self._on_points, qos,
                                  callback_group=MutuallyExclusiveCallbackGroup(),
-                                 event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self._on_bad_qos))
+                                 event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self._on_bad_qos,
+                                                                            message_lost=self._on_lost))
         if s.odometry_topic:
             self.create_subscription(Odometry, s.odometry_topic, self._on_odometry,
                                      QoSProfile(depth=ODOMETRY_DEPTH, reliability=_RELIABILITY[s.reliability]),
                                      callback_group=MutuallyExclusiveCallbackGroup())
-        self._service_handlers = RegistrarServices(self, MutuallyExclusiveCallbackGroup())
+        self._service_handlers = RegistrarServices(self, ReentrantCallbackGroup())
         steady, timers = Clock(clock_type=ClockType.STEADY_TIME), MutuallyExclusiveCallbackGroup()
         self.create_timer(s.report_period_s, self.report, callback_group=timers, clock=steady)
         self.create_timer(s.publish_period_s, self._publish_trajectory, callback_group=timers, clock=steady)
 
         self._stopping = threading.Event()
         self._worker = threading.Thread(target=self._verify_candidates, name="registrar-verify", daemon=True)
+        self._scans = threading.Thread(target=self._process_scans, name="registrar-scans", daemon=True)
         self._worker.start()
+        self._scans.start()
         odometry = f"odometry from {self.resolve_topic_name(s.odometry_topic)}" if s.odometry_topic else \
             "odometry from KISS-ICP"
         self.get_logger().info(
@@ -100,7 +118,37 @@ class RegistrarNode(Node):
     # ---- inputs (the cloud and the odometry callback groups) ---------------------------------------------
 
     def _on_points(self, msg: PointCloud2) -> None:
-        start = time.perf_counter()
+        self.clouds_taken += 1
+        self.stream_gaps.add(time_to_seconds(msg.header.stamp))
+        self.backlog.put((msg, time.perf_counter()))
+
+    def _on_lost(self, info) -> None:
+        self.messages_lost += info.total_count_change
+        self._reject("lost_in_transport", f"the middleware lost {info.total_count_change} clouds on the way "
+                                          f"({info.total_count} so far); reliability:=reliable avoids that")
+
+    def _process_scans(self) -> None:
+        while not self._stopping.is_set():
+            item = self.backlog.get(timeout=0.2)
+            if item is not None and self.context.ok():
+                try:
+                    self._process_cloud(*item)
+                except Exception as error:  # noqa: BLE001 - one cloud must never stop the scan thread
+                    self._reject("processing_failed", f"could not process a cloud: {error!r}")
+
+    def _stamp(self, header, what: str) -> float | None:
+        """The header stamp in seconds, or None (refused, counted) when outputs could not carry it."""
+        stamp = time_to_seconds(header.stamp)
+        if STAMP_RANGE[0] <= stamp < STAMP_RANGE[1]:
+            return stamp
+        self._reject("bad_stamp", f"skipped {what} from frame '{header.frame_id}' stamped {header.stamp.sec} s "
+                                  f"{header.stamp.nanosec} ns: stamps must lie in [0, {STAMP_RANGE[1]:.0f}) s")
+        return None
+
+    def _process_cloud(self, msg: PointCloud2, received: float) -> None:
+        stamp = self._stamp(msg.header, "a cloud")
+        if stamp is None:
+            return
         try:
             xyz = pointcloud2_to_array(msg)
         except ConversionError as error:
@@ -117,12 +165,14 @@ class RegistrarNode(Node):
         elif msg.header.frame_id != self.base_frame:
             self._warn_once(f"frame:{msg.header.frame_id}", f"clouds arrive in frame '{msg.header.frame_id}' but "
                             f"base_frame is '{self.base_frame}'; they are used as if in base_frame (no TF lookup)")
-        stamp = time_to_seconds(msg.header.stamp)
         self._guarded(self.pipeline.process_scan, stamp, xyz)
         self.outputs.map_to_odom(stamp)
-        self.pipeline.stats.record_time("scan_callback", time.perf_counter() - start)
+        self.pipeline.stats.record_time("scan_callback", time.perf_counter() - received)  # backlog wait included
 
     def _on_odometry(self, msg: Odometry) -> None:
+        stamp = self._stamp(msg.header, "an odometry message")
+        if stamp is None:
+            return
         try:
             T_odom_base = pose_to_matrix(msg.pose.pose)
         except ConversionError as error:
@@ -133,7 +183,7 @@ class RegistrarNode(Node):
         if msg.header.frame_id != odom_frame:
             self._warn_once("odom_frame", f"odometry is in frame '{msg.header.frame_id}' but odom_frame is "
                                           f"'{odom_frame}'; /tf and LoopClosure use '{odom_frame}'")
-        self._guarded(self.pipeline.add_odometry, time_to_seconds(msg.header.stamp), T_odom_base)
+        self._guarded(self.pipeline.add_odometry, stamp, T_odom_base)
 
     def _guarded(self, step, *args) -> None:
         """Run a pipeline step on an input; a failure (e.g. inside KISS-ICP) skips that input, counted."""
@@ -146,8 +196,8 @@ class RegistrarNode(Node):
         """Log and count what a scan (or an odometry message releasing held scans) did."""
         log = self.get_logger()
         for stamp, reason in events.dropped:
-            log.warning(f"dropped the scan at {stamp:.3f} s: {reason} (see odometry.hold_time, max_stamp_gap)",
-                        throttle_duration_sec=WARN_EVERY_S)
+            self._warn_once(f"drop:{reason}", f"dropped the scan at {stamp:.3f} s: {reason}"
+                                              f"{_DROP_HINTS.get(reason, '')}; more are counted in ~/stats")
         self._trajectory_changed |= bool(events.keyframes)
         now = time.perf_counter()
         with self._queued_lock:
@@ -219,22 +269,26 @@ class RegistrarNode(Node):
     def _on_parameters_changed(self, names: set[str]) -> None:
         if names - NODE_NAMES:
             self.pipeline.reconfigure(self.parameters.mapping_config())
+            self.backlog.size = self.pipeline.config.scan.backlog
             self.get_logger().info(f"applied {', '.join(sorted(names))}")
 
     def counts(self) -> dict:
-        return {"clouds_received": self.clouds_received, "points_received": self.points_received,
-                "odometry_received": self.odometry_received,
-                "rejected_inputs": dict(self.rejected), "queue_length": len(self.pipeline.queue)}
+        return {"clouds_taken": self.clouds_taken, "clouds_shed": self.backlog.shed,
+                "clouds_lost_reported": self.messages_lost, "clouds_missing_by_stamp": self.stream_gaps.missing,
+                "clouds_received": self.clouds_received, "points_received": self.points_received,
+                "odometry_received": self.odometry_received, "rejected_inputs": dict(self.rejected),
+                "backlog_length": len(self.backlog), "queue_length": len(self.pipeline.queue)}
 
     @property
     def clouds_rejected(self) -> int:
-        return self.rejected["malformed"] + self.rejected["no_finite_points"]
+        return self.rejected["malformed"] + self.rejected["no_finite_points"] + self.rejected["bad_stamp"]
 
     def summary(self) -> str:
         progress = self.pipeline.stats.progress()
         dropped = self.pipeline.stats.as_dict()["dropped"]
         text = (f"received {self.clouds_received} clouds ({self.points_received} finite points), skipped "
-                f"{self.clouds_rejected} unusable; {progress['keyframes']} keyframes, {progress['candidates']} "
+                f"{self.clouds_rejected} unusable, shed {self.backlog.shed}; {progress['keyframes']} keyframes, "
+                f"{progress['candidates']} "
                 f"candidates, {progress['verified']} verified, {progress['accepted']} accepted")
         return text + (f"; dropped {dict(dropped)}" if dropped else "")
 
@@ -246,7 +300,8 @@ class RegistrarNode(Node):
         stopping = getattr(self, "_stopping", None)
         if stopping is not None:
             stopping.set()
-            self._worker.join()  # at most the pair being verified now
+            for thread in (self._scans, self._worker):  # at most the scan or pair in progress: bounded
+                thread.join(timeout=STOP_TIMEOUT_S)
         super().destroy_node()
 
 
@@ -257,7 +312,7 @@ def main(args=None) -> None:
     except (ValueError, OSError, ImportError) as error:  # bad parameters, missing weights or state
         rclpy.try_shutdown()
         raise SystemExit(f"registrar: {error}") from None
-    executor = MultiThreadedExecutor(num_threads=3)
+    executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
     executor.add_node(node)
     try:
         executor.spin()
@@ -267,7 +322,7 @@ def main(args=None) -> None:
         # A signal has already shut the context down: log the totals only once the node (and with
         # it the /rosout publisher of its logger) is gone, to the console alone.
         summary = node.summary()
-        executor.shutdown()
+        executor.shutdown(timeout_sec=STOP_TIMEOUT_S)  # a registration request in progress is abandoned
         node.destroy_node()
         rclpy.logging.get_logger("registrar").info(summary)
         rclpy.try_shutdown()

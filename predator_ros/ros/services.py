@@ -1,6 +1,10 @@
 """The registrar's services. Every request gets an answer: bad input is success=false with a message,
 never an exception (one would stop the executor that serves the node).
 
+Cheap answers (unknown ids, bad clouds) come at once, under any load: the services share a reentrant
+callback group, and only the work itself (a registration, a save) takes turns: one runs, WAITING more
+wait on their own executor threads, and beyond that a request is answered "busy" rather than queued.
+
   ~/register_keyframes  predator_ros_interfaces/RegisterKeyframes  verify a loop between two stored
                         keyframes with the full acceptance checks; the result is also published on
                         ~/loop_closures and, when accepted, enters the pose graph
@@ -11,7 +15,9 @@ never an exception (one would stop the executor that serves the node).
 
 from __future__ import annotations
 
+import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
@@ -31,16 +37,49 @@ def _fail(response, message: str):
 
 
 class RegistrarServices:
+    WAITING = 2  # registrations or saves waiting for the one in progress, at most
+
     def __init__(self, node, callback_group):
         self.node = node
+        self._running = threading.Lock()
+        self._admitted = threading.BoundedSemaphore(1 + self.WAITING)
         node.create_service(RegisterKeyframes, "~/register_keyframes", self.register_keyframes,
                             callback_group=callback_group)
         node.create_service(RegisterClouds, "~/register_clouds", self.register_clouds, callback_group=callback_group)
         node.create_service(Trigger, "~/save_keyframes", self.save_keyframes, callback_group=callback_group)
 
+    @contextmanager
+    def _turn(self):
+        """True once it is this request's turn for heavy work; False at once when too many are waiting."""
+        if not self._admitted.acquire(blocking=False):
+            yield False
+            return
+        try:
+            with self._running:
+                yield True
+        finally:
+            self._admitted.release()
+
+    def _busy(self, response):
+        return _fail(response, f"busy: {1 + self.WAITING} registration or save requests are in progress or "
+                               "waiting; try again later")
+
+    def _unknown_pair(self, source_id: int, target_id: int) -> str:
+        """Why the pair cannot be verified, found without waiting (verify_pair checks again under its lock)."""
+        if source_id == target_id:
+            return f"source and target are the same keyframe {source_id}"
+        keyframes = self.node.pipeline.keyframes
+        return keyframes.lookup(source_id).reason or keyframes.lookup(target_id).reason
+
     def register_keyframes(self, request, response):
         try:
-            outcome = self.node.pipeline.verify_pair(request.source_id, request.target_id, _initial_guess(request))
+            init, problem = _initial_guess(request), self._unknown_pair(request.source_id, request.target_id)
+            if problem:
+                return _fail(response, problem)
+            with self._turn() as admitted:
+                if not admitted:
+                    return self._busy(response)
+                outcome = self.node.pipeline.verify_pair(request.source_id, request.target_id, init)
         except ConversionError as error:
             return _fail(response, f"initial_guess: {error}")
         except Exception as error:  # noqa: BLE001 - a service must answer whatever went wrong
@@ -60,7 +99,10 @@ class RegistrarServices:
                     clouds.append(pointcloud2_to_array(getattr(request, name)))
                 except ConversionError as error:
                     return _fail(response, f"{name}: {error}")
-            result = self.node.verification.registrar.register(*clouds, init=init)
+            with self._turn() as admitted:
+                if not admitted:
+                    return self._busy(response)
+                result = self.node.verification.registrar.register(*clouds, init=init)
         except Exception as error:  # noqa: BLE001 - e.g. too few points, a bad guess, a failing network
             return _fail(response, str(error) if isinstance(error, ValueError) else repr(error))
         response.success = True
@@ -76,7 +118,10 @@ class RegistrarServices:
     def save_keyframes(self, request, response):
         directory = Path(self.node.parameters.settings.save_directory).expanduser()
         try:
-            self.node.pipeline.save(directory)
+            with self._turn() as admitted:
+                if not admitted:
+                    return self._busy(response)
+                self.node.pipeline.save(directory)
         except (OSError, ValueError) as error:
             return _fail(response, f"could not save to {directory}: {error}")
         keyframes = self.node.pipeline.keyframes

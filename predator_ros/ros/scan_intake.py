@@ -1,0 +1,65 @@
+"""How clouds get from DDS to the registrar's scan thread, and what is counted on the way.
+
+The subscription callback only puts each message into a ScanBacklog, so DDS is always read at once and
+nothing piles up unseen in the middleware's history; the scan thread takes them in order. When odometry
+cannot keep up, the backlog sheds its oldest message for each new one (counted): the newest scans, where the
+robot is now, are the ones processed. What never reached the node is counted twice over: by the
+middleware's message-lost event where it reports one, and by StreamGaps from the stamps of what arrived.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+
+class ScanBacklog:
+    """At most `size` items waiting for one consumer; a put into a full backlog sheds the oldest."""
+
+    def __init__(self, size: int):
+        self.size = size
+        self.shed = 0
+        self._items: deque = deque()
+        self._ready = threading.Condition()
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def put(self, item: Any) -> None:
+        with self._ready:
+            self._items.append(item)
+            while len(self._items) > self.size:
+                self._items.popleft()
+                self.shed += 1
+            self._ready.notify()
+
+    def get(self, timeout: float) -> Any | None:
+        """The oldest waiting item, or None after `timeout` s without one."""
+        with self._ready:
+            if not self._items:
+                self._ready.wait(timeout)
+            return self._items.popleft() if self._items else None
+
+
+class StreamGaps:
+    """Messages missing from a periodic stream, estimated from the stamps that arrived: a gap of k typical
+    periods (the median of the recent ones) means k - 1 messages never came."""
+
+    WINDOW = 50  # recent periods the typical one is the median of
+    MIN_PERIODS = 5  # periods seen before gaps are counted
+
+    def __init__(self):
+        self.missing = 0
+        self._periods: deque[float] = deque(maxlen=self.WINDOW)
+        self._last: float | None = None
+
+    def add(self, stamp: float) -> None:
+        if self._last is not None and stamp > self._last:
+            period = stamp - self._last
+            if len(self._periods) >= self.MIN_PERIODS:
+                self.missing += max(int(round(period / float(np.median(self._periods)))) - 1, 0)
+            self._periods.append(period)
+        self._last = stamp if self._last is None else max(stamp, self._last)

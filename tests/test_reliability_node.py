@@ -1,0 +1,80 @@
+"""The registrar over loopback DDS under hostile input: stamps no ROS Time output can carry are refused
+(with and without /tf) and the node goes on; a burst of clouds faster than odometry is shed from the oldest,
+every cloud accounted for; cheap requests answer while a registration runs, and too many heavy ones are
+answered "busy" instead of piling up."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from nav_msgs.msg import Odometry
+from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
+from registration_scene import scan, street_scene
+from ros_node_harness import START_STAMP, running_registrar, wait_for
+
+from predator_ros.geometry.transforms import from_xyz_rpy
+from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_pose
+
+FPFH = {"verification.method": "fpfh_ransac", "reliability": "reliable"}
+BAD_STAMPS = [(-5, 0), (2147483647, 999999999), (2147483640, 0)]  # the last: + transform_tolerance overflows
+
+
+def stamped_cloud(points: np.ndarray, sec: int, nanosec: int):
+    cloud = array_to_pointcloud2(points, frame_id="velodyne")
+    cloud.header.stamp.sec, cloud.header.stamp.nanosec = sec, nanosec
+    return cloud
+
+
+@pytest.mark.parametrize("publish_tf", [True, False])
+def test_stamps_outputs_cannot_carry_are_refused_and_the_node_goes_on(ros_context, publish_tf):
+    points = np.random.default_rng(0).uniform(-20, 20, (3000, 3))
+    with running_registrar(ros_context, {**FPFH, "odometry_topic": "odom", "publish_tf": publish_tf,
+                                         "publish_period_s": 0.05}) as harness:
+        for sec, nanosec in BAD_STAMPS:
+            odometry = Odometry(child_frame_id="velodyne")
+            odometry.header.frame_id, odometry.pose.pose = "odom", matrix_to_pose(np.eye(4))
+            odometry.header.stamp.sec, odometry.header.stamp.nanosec = sec, nanosec
+            harness.odometry.publish(odometry)
+            handled = harness.node.clouds_rejected
+            harness.points.publish(stamped_cloud(points, sec, nanosec))
+            assert wait_for(lambda: harness.node.clouds_rejected > handled, 10)
+        assert wait_for(lambda: harness.node.rejected["bad_stamp"] == 2 * len(BAD_STAMPS))
+        for i in range(3):  # still alive: good clouds become keyframes, and the trajectory timer publishes
+            harness.send_scan(points, START_STAMP + i, T_odom_base=from_xyz_rpy(2.0 * i, 0, 0, 0, 0, 0))
+        assert wait_for(lambda: harness.node.pipeline.keyframes.next_id == 3)
+        assert wait_for(lambda: harness.received["path"] and len(harness.received["path"][-1].poses) == 3)
+        assert bool(harness.received["tf"]) == publish_tf
+
+
+def test_a_burst_faster_than_odometry_is_shed_oldest_first_and_accounted(ros_context):
+    world = street_scene(seed=3)
+    scans = [scan(world, from_xyz_rpy(-10 + 0.5 * i, 0, 1.7, 0, 0, 0), 30.0, seed=i) for i in range(20)]
+    with running_registrar(ros_context, {**FPFH, "scan.backlog": 2, "depth": 50}) as harness:  # KISS-ICP
+        for i, points in enumerate(scans):  # all at once: odometry takes ~0.1 s a scan
+            harness.points.publish(stamped_cloud(points, 100 + i, 0))
+        node = harness.node
+        assert wait_for(lambda: node.clouds_taken == len(scans) and len(node.backlog) == 0, 60)
+        assert wait_for(lambda: node.pipeline.stats.counts["scans"] + node.backlog.shed == len(scans), 60)
+        assert node.backlog.shed > 0 and node.clouds_received == len(scans) - node.backlog.shed
+        assert node.pipeline.odometry.newest_scan == 100 + len(scans) - 1  # the newest is always kept
+        stats = node.counts()
+        assert stats["clouds_shed"] == node.backlog.shed and stats["clouds_missing_by_stamp"] == 0
+
+
+def test_cheap_requests_answer_while_a_registration_runs_and_excess_heavy_ones_are_busy(ros_context):
+    rng = np.random.default_rng(1)
+    heavy = RegisterClouds.Request(source=array_to_pointcloud2(rng.uniform(-30, 30, (15000, 3))),
+                                   target=array_to_pointcloud2(rng.uniform(-30, 30, (15000, 3))))
+    with running_registrar(ros_context, {**FPFH, "odometry_topic": "odom"}) as harness:
+        assert harness.register_clouds.wait_for_service(timeout_sec=20)
+        services = harness.node._service_handlers
+        heavy_calls = [harness.register_clouds.call_async(heavy) for _ in range(services.WAITING + 2)]
+        assert wait_for(services._running.locked, 20)
+        cheap = harness.call(harness.register_keyframes, RegisterKeyframes.Request(source_id=999, target_id=3))
+        assert not cheap.success and cheap.message.startswith("unknown keyframe id 999")
+        assert services._running.locked(), "the registration ended before the cheap answer: make it heavier"
+        assert wait_for(lambda: all(call.done() for call in heavy_calls), 180)
+        messages = [call.result().message for call in heavy_calls]
+        assert sum(message.startswith("busy:") for message in messages) >= 1, messages
+        assert sum(call.result().success or not message.startswith("busy:")
+                   for call, message in zip(heavy_calls, messages)) >= 1, messages
