@@ -38,7 +38,8 @@ def test_stamps_outputs_cannot_carry_are_refused_and_the_node_goes_on(ros_contex
             handled = harness.node.clouds_rejected
             harness.points.publish(stamped_cloud(points, sec, nanosec))
             assert wait_for(lambda: harness.node.clouds_rejected > handled, 10)
-        assert wait_for(lambda: harness.node.rejected["bad_stamp"] == 2 * len(BAD_STAMPS))
+        assert wait_for(lambda: harness.node.rejected["bad_stamp"] == harness.node.rejected["bad_odometry"] ==
+                        len(BAD_STAMPS))
         for i in range(3):  # still alive: good clouds become keyframes, and the trajectory timer publishes
             harness.send_scan(points, START_STAMP + i, T_odom_base=from_xyz_rpy(2.0 * i, 0, 0, 0, 0, 0))
         assert wait_for(lambda: harness.node.pipeline.keyframes.next_id == 3)

@@ -136,17 +136,17 @@ class RegistrarNode(Node):
                 except Exception as error:  # noqa: BLE001 - one cloud must never stop the scan thread
                     self._reject("processing_failed", f"could not process a cloud: {error!r}")
 
-    def _stamp(self, header, what: str) -> float | None:
+    def _stamp(self, header, what: str, reason: str) -> float | None:
         """The header stamp in seconds, or None (refused, counted) when outputs could not carry it."""
         stamp = time_to_seconds(header.stamp)
         if STAMP_RANGE[0] <= stamp < STAMP_RANGE[1]:
             return stamp
-        self._reject("bad_stamp", f"skipped {what} from frame '{header.frame_id}' stamped {header.stamp.sec} s "
+        self._reject(reason, f"skipped {what} from frame '{header.frame_id}' stamped {header.stamp.sec} s "
                                   f"{header.stamp.nanosec} ns: stamps must lie in [0, {STAMP_RANGE[1]:.0f}) s")
         return None
 
     def _process_cloud(self, msg: PointCloud2, received: float) -> None:
-        stamp = self._stamp(msg.header, "a cloud")
+        stamp = self._stamp(msg.header, "a cloud", "bad_stamp")
         if stamp is None:
             return
         try:
@@ -170,7 +170,7 @@ class RegistrarNode(Node):
         self.pipeline.stats.record_time("scan_callback", time.perf_counter() - received)  # backlog wait included
 
     def _on_odometry(self, msg: Odometry) -> None:
-        stamp = self._stamp(msg.header, "an odometry message")
+        stamp = self._stamp(msg.header, "an odometry message", "bad_odometry")
         if stamp is None:
             return
         try:
