@@ -3,12 +3,17 @@
 registration:
   # Interest points: prob_om (probability ~ overlap x matchability, the paper's choice) | rand | topk.
   sampling: prob_om
-  # Points drawn per cloud, >= 3; the paper's Tab. 1 sweeps 5000..250 (prob_om best at 1000).
-  num_samples: 1000
+  # Points drawn per cloud, >= 3 (chosen by the back-end sweep in docs/BENCHMARKS.md).
+  num_samples: 2500
   # true: mutual nearest neighbours only; false: union of both directions' nearest neighbours.
-  mutual: false
+  mutual: true
   # Seeds sampling and RANSAC so results repeat; null for a fresh random draw each call.
   seed: 0
+  # Robust estimator: ransac (Open3D) | robin_gnc (KISS-Matcher's ROBIN max clique + GNC, pip kiss-matcher);
+  # either way num_inliers counts the correspondences within ransac_distance of the final estimate.
+  estimator: robin_gnc
+  # Noise bound of robin_gnc's consistency test and GNC solver, metres (> 0).
+  robin_noise_bound: 0.3
   # RANSAC inlier threshold (> 0, 2 V), sample size (>= 3), iteration cap and confidence in (0, 1).
   ransac_distance: 0.6
   ransac_n: 3

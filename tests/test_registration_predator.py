@@ -106,9 +106,9 @@ def test_sampling_modes_use_the_scores(model, encoded, result):
     rand = Registrar(model=model, config=RegistrationConfig(num_samples=50, sampling="rand",
                                                             seed=1)).register_encoded(*encoded)
     assert rand.method == "predator/rand" and len(np.unique(rand.correspondences[:, 0])) <= 50
-    mutual = Registrar(model=model, config=RegistrationConfig(num_samples=300, mutual=True)).register_encoded(
-        *encoded)
-    assert 0 < len(mutual.correspondences) < len(result.correspondences)
+    mutual, union = (Registrar(model=model, config=RegistrationConfig(num_samples=300, mutual=mutual)).register_encoded(
+        *encoded) for mutual in (True, False))
+    assert 0 < len(mutual.correspondences) < len(union.correspondences)
 
 
 def test_init_is_kept_but_not_used(registrar, pair, result):

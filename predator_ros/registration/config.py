@@ -21,16 +21,19 @@ class RegistrationConfig:
     Sampling and matching (PREDATOR Sec. 4, 'Interest point sampling'):
       sampling: 'prob_om' draws points with probability proportional to overlap x matchability
         (the paper's default), 'rand' uniformly, 'topk' the highest scores (clusters, see Fig. 6).
-      num_samples: points drawn from each cloud, in [3, inf); the paper sweeps 5000..250 (Tab. 1),
-        where prob_om peaks at 1000 on both 3DMatch and 3DLoMatch, hence the default. Matching
-        and RANSAC cost grows with it (cached tier, ~18k voxels, random weights, 2 shared cores:
-        about 0.5 s more at 5000 than at 1000); re-tune with trained weights on KITTI-like pairs.
-      mutual: keep only mutual nearest neighbours in descriptor space; otherwise the union of
-        both directions' nearest neighbours is used (more correspondences, more outliers).
+      num_samples: points drawn from each cloud, in [3, inf). Default 2500, chosen with mutual and
+        robin_gnc by the back-end sweep on held-out pairs (docs/BENCHMARKS.md, 'Back-end sweep'):
+        1000 lost 10-30 % recall with the shipped weights, 5000 gained nothing at twice the cost.
+        (The paper's Tab. 1 peaks at 1000 on 3DMatch with RANSAC and its union matching.)
+      mutual: keep only mutual nearest neighbours in descriptor space (default: a higher inlier
+        ratio than the union at every setting of the sweep; with RANSAC 10-18 points more 10-30 %
+        recall; robin_gnc on the union came close only at a higher cost); otherwise the union of both
+        directions' nearest neighbours (more correspondences, more outliers).
       seed: seeds the sampler and Open3D's RANSAC so a call is reproducible; None = random.
     Robust estimate from the correspondences:
-      estimator: 'ransac' (Open3D RANSAC, the ransac_* settings below) or 'robin_gnc' (KISS-Matcher's
-        ROBIN max-clique pruning + GNC-TLS solver, deterministic, pip kiss-matcher). Either way the
+      estimator: 'ransac' (Open3D RANSAC, the ransac_* settings below) or 'robin_gnc' (default;
+        KISS-Matcher's ROBIN max-clique pruning + GNC-TLS solver, deterministic, pip kiss-matcher;
+        in the sweep as good as or better than RANSAC at every setting, and faster). Either way the
         pose is refitted on, and num_inliers counts, the correspondences within ransac_distance,
         so acceptance thresholds on num_inliers / inlier_ratio mean the same for both.
       robin_noise_bound: the max-clique consistency and GNC noise bound of 'robin_gnc', (0, inf) m;
@@ -51,10 +54,10 @@ class RegistrationConfig:
     """
 
     sampling: str = "prob_om"
-    num_samples: int = 1000
-    mutual: bool = False
+    num_samples: int = 2500
+    mutual: bool = True
     seed: int | None = 0
-    estimator: str = "ransac"
+    estimator: str = "robin_gnc"
     robin_noise_bound: float = 0.3
     ransac_distance: float = 0.6
     ransac_n: int = 3
