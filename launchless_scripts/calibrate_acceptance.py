@@ -12,11 +12,11 @@ import argparse
 import json
 import os
 import platform
+import sys
 from pathlib import Path
 
-import numpy as np
-
-from predator_ros.evaluation.acceptance_calibration import GRID, calibrate, collect, score
+from predator_ros.evaluation.acceptance_calibration import (GRID, RECALL_SLACK, RECORDS, calibrate, collect,
+                                                           load_records, score)
 from predator_ros.evaluation.registration_benchmark import replace_section
 from predator_ros.evaluation.summary import jsonable
 from predator_ros.mapping.acceptance import FROM_PRIOR, PRIOR_FREE
@@ -25,13 +25,15 @@ from predator_ros.mapping.acceptance import FROM_PRIOR, PRIOR_FREE
 def markdown(command: str, records: list[dict], chosen, curve: list[dict], plot: Path | None) -> str:
     scores = score(records, chosen)
     groups = sorted({(r["kind"], r["group"]) for r in records})
-    lines = [f"Command: `{command}`", "",
+    lines = [f"Command: `{command}` (`--records runs/acceptance_calibration.json` re-scores the stored signals "
+             "without registering again)", "",
              f"Machine: {platform.machine()}, {os.cpu_count()} cores, shared (timings are not part of this).", "",
              f"{sum(r['hypothesis'] == PRIOR_FREE for r in records)} pairs: "
              + ", ".join(f"{sum(1 for r in records if (r['kind'], r['group']) == g and r['hypothesis'] == PRIOR_FREE)}"
                          f" {g[0]} ({g[1]})" for g in groups)
              + ". Each is verified prior-free (PREDATOR) and from a good and a bad prior (ICP).", "",
-             "Chosen thresholds (no false acceptance, most correct loops; ties: the strictest): "
+             f"Chosen thresholds (no false acceptance; within {RECALL_SLACK:.0%} of the most correct loops, the "
+             "strictest, for a margin to the negatives): "
              + ", ".join(f"`{name}` {getattr(chosen, name)}" for name in GRID) + ".", "",
              "| hypothesis | pairs | correctly registered | accepted | correct | false | precision | recall |",
              "|---|---|---|---|---|---|---|---|"]
@@ -84,10 +86,11 @@ def main(argv=None) -> int:
     parser.add_argument("--records", type=Path, default=None, help="reuse the records of an earlier --out")
     parser.add_argument("--write-markdown", type=Path, default=None)
     parser.add_argument("--plot", type=Path, default=Path("docs/img/acceptance_pr.png"))
+    parser.add_argument("--records-out", type=Path, default=RECORDS,
+                        help="with --write-markdown: the signals, for tests/test_evaluation_acceptance_calibration.py")
     args = parser.parse_args(argv)
     if args.records is not None:
-        records = json.loads(args.records.read_text())["records"]
-        records = [{k: (np.nan if v is None else v) for k, v in r.items()} for r in records]
+        records = load_records(args.records)
     else:
         records = collect(args.root, args.sequences, args.pairs_per_pool, args.negatives, args.seed, args.weights)
     chosen, curve = calibrate(records)
@@ -98,10 +101,15 @@ def main(argv=None) -> int:
                      indent=1))
     if args.write_markdown is not None:
         plot = plot_curve(args.plot, curve, chosen)
-        command = "python launchless_scripts/calibrate_acceptance.py " + " ".join(argv or [])
+        # The records' own command: --records only re-scores them.
+        options = sys.argv[1:] if argv is None else argv
+        kept = [o for i, o in enumerate(options) if o != "--records" and (i == 0 or options[i - 1] != "--records")]
+        command = "python launchless_scripts/calibrate_acceptance.py " + " ".join(kept)
         body = markdown(command.strip(), records, chosen, curve, plot)
         document = args.write_markdown.read_text() if args.write_markdown.is_file() else ""
         args.write_markdown.write_text(replace_section(document, "## Acceptance", body))
+        args.records_out.parent.mkdir(parents=True, exist_ok=True)
+        args.records_out.write_text(json.dumps(jsonable({"records": records}), separators=(",", ":")) + "\n")
     return 0
 
 

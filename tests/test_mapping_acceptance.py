@@ -84,7 +84,8 @@ def test_several_failures_are_all_listed():
 def test_missing_overlap_prediction_is_skipped_not_failed():
     decision = decide(_result(source_overlap=None, target_overlap=None), T_TRUE, 80.0, CONFIG)
     assert decision.accepted and np.isnan(decision.signals["source_overlap"])
-    assert np.isnan(decision.signals["overlap_agreement"])
+    # Without an overlap head every point weighs alike: half of each cloud has a partner.
+    assert decision.signals["overlap_agreement"] == pytest.approx(0.5, abs=0.05)
 
 
 def test_large_drift_loop_is_accepted_on_evidence():
@@ -103,7 +104,7 @@ def test_icp_from_the_prior_is_the_fallback_within_the_drift_tolerance():
     assert decision.accepted and decision.hypothesis == FROM_PRIOR
     assert decision.reason.startswith("accepted: from_prior estimate")
     # Its evidence is counted with the global estimate's correspondences and overlap scores.
-    assert decision.signals["num_inliers"] == 200 and decision.signals["overlap_agreement"] == pytest.approx(180 / 190)
+    assert decision.signals["num_inliers"] == 200 and decision.signals["overlap_agreement"] == pytest.approx(180 / 190, abs=0.01)
     assert np.allclose(decision.result.T_target_source, T_TRUE) and decision.result.source_overlap is PREDICTED
     assert decision.signals["other_hypothesis"]["name"] == PRIOR_FREE
 

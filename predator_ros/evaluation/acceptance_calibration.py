@@ -31,12 +31,16 @@ from predator_ros.mapping.acceptance import FROM_PRIOR, PRIOR_FREE, judge_hypoth
 from predator_ros.mapping.config import AcceptanceConfig
 
 PERMISSIVE = AcceptanceConfig(min_overlap=0.0, min_inliers=0, min_inlier_ratio=0.0, min_overlap_agreement=0.0,
-                              min_fitness=0.0, max_rmse=100.0, max_translation_tolerance=10000.0,
+                              min_prior_support=0, min_prior_agreement=0.0, min_fitness=0.0, max_rmse=100.0, max_translation_tolerance=10000.0,
                               max_rotation_tolerance_deg=180.0, translation_drift=1.0, rotation_drift_deg=10.0)
+RECORDS = Path("docs/data/acceptance_calibration.json")  # the signals behind the shipped defaults
+RECALL_SLACK = 0.03  # correct loops given up for margin
 PATH_LENGTH = 200.0  # m between the keyframes: the default drift tolerance then allows 10 m / 10 deg
-GRID = {"min_inliers": (10, 15, 20, 30, 40, 60),
-        "min_inlier_ratio": (0.0, 0.02, 0.03, 0.05),
-        "min_overlap_agreement": (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)}
+GRID = {"min_inliers": (15, 20, 25, 30, 35, 40, 50, 60),
+        "min_inlier_ratio": (0.0, 0.01, 0.02, 0.03),
+        "min_overlap_agreement": (0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55),
+        "min_prior_support": (0, 10, 15, 20, 25, 30),
+        "min_prior_agreement": (0.2, 0.25, 0.3, 0.35, 0.4, 0.45)}
 
 
 def hard_negatives(root: str | Path, sequences, count: int, seed: int) -> list[tuple[str, int, str, int]]:
@@ -103,14 +107,26 @@ def collect(root: str | Path, sequences, pairs_per_pool: int, negatives: int, se
     return records
 
 
+def load_records(path: str | Path) -> list[dict]:
+    """Records as `collect` made them, from a JSON file (missing values were written as null)."""
+    import json
+
+    records = json.loads(Path(path).read_text())["records"]
+    return [{k: np.nan if v is None else v for k, v in record.items()} for record in records]
+
+
 def _passes(record: dict, config: AcceptanceConfig) -> bool:
     """Whether a record's hypothesis passes `config` (odometry bounds not applied: PATH_LENGTH allows them)."""
+    prior_free = record["hypothesis"] == PRIOR_FREE
+    agreement = config.min_overlap_agreement if prior_free else config.min_prior_agreement
     checks = [record["source_overlap"] >= config.min_overlap or np.isnan(record["source_overlap"]),
               record["target_overlap"] >= config.min_overlap or np.isnan(record["target_overlap"]),
-              record["overlap_agreement"] >= config.min_overlap_agreement or np.isnan(record["overlap_agreement"]),
+              record["overlap_agreement"] >= agreement or np.isnan(record["overlap_agreement"]),
               record["fitness"] >= config.min_fitness, record["rmse"] <= config.max_rmse]
-    if record["hypothesis"] == PRIOR_FREE:
+    if prior_free:
         checks += [record["num_inliers"] >= config.min_inliers, record["inlier_ratio"] >= config.min_inlier_ratio]
+    else:
+        checks.append(record["num_inliers"] >= config.min_prior_support)
     return all(checks)
 
 
@@ -130,17 +146,20 @@ def score(records: list[dict], config: AcceptanceConfig) -> dict:
 
 
 def calibrate(records: list[dict], base: AcceptanceConfig | None = None) -> tuple[AcceptanceConfig, list[dict]]:
-    """The thresholds of GRID with no false acceptance and the most correct ones (ties: the strictest),
-    and every grid point's scores (the precision/recall curve)."""
+    """Thresholds of GRID with no false acceptance and, within RECALL_SLACK of the most correct loops, the
+    strictest (highest grid positions added up: the widest margin to the negatives seen); and every grid
+    point's scores (the precision/recall curve)."""
     base = base or AcceptanceConfig()
-    curve, best, best_key = [], base, None
-    for values in itertools.product(*GRID.values()):
-        config = dataclasses.replace(base, **dict(zip(GRID, values)))
-        scores = score(records, config)
-        false = sum(s["false"] for s in scores.values())
+    curve, feasible = [], []
+    for positions in itertools.product(*(range(len(values)) for values in GRID.values())):
+        values = {name: GRID[name][i] for name, i in zip(GRID, positions)}
+        scores = score(records, dataclasses.replace(base, **values))
         correct = sum(s["correct"] for s in scores.values())
-        curve.append({**dict(zip(GRID, values)), **{f"{n}_{k}": v for n, s in scores.items() for k, v in s.items()}})
-        key = (false == 0, correct, values)
-        if best_key is None or key > best_key:
-            best, best_key = config, key
-    return best, curve
+        curve.append({**values, **{f"{n}_{k}": v for n, s in scores.items() for k, v in s.items()}})
+        if sum(s["false"] for s in scores.values()) == 0:
+            feasible.append((correct, sum(positions), values))
+    if not feasible:
+        raise ValueError("no threshold of the grid avoids every false acceptance; widen GRID")
+    best = max(correct for correct, _, _ in feasible)
+    _, _, values = max((f for f in feasible if f[0] >= (1 - RECALL_SLACK) * best), key=lambda f: (f[1], f[0]))
+    return dataclasses.replace(base, **values), curve

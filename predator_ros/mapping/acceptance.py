@@ -86,18 +86,20 @@ def odometry_tolerance(path_length: float, config: AcceptanceConfig) -> tuple[fl
 
 def overlap_agreement(T_target_source: np.ndarray, reference, distance: float) -> tuple[float, float]:
     """How far the overlap head agrees with the pose: per cloud, the overlap-weighted share of its structure
-    points (not on horizontal surfaces) with a neighbour in the other cloud within `distance` under T
-    (nan without predicted scores).
+    points (not on horizontal surfaces) with a neighbour in the other cloud within `distance` under T.
+    A global method without an overlap head weighs every point alike; nan without a global result.
 
     The scores are predicted before any pose exists, so a wrong pose that happens to fit some structure
     still leaves the points the network marked as overlapping without partners. Ground and other
     horizontal surfaces are left out: they find partners under any pose at the right height, which is
     how ICP on two different streets still reaches a fitness of 0.3."""
-    scores = (getattr(reference, "source_overlap", None), getattr(reference, "target_overlap", None))
-    if any(s is None or np.ndim(s) != 1 or len(s) == 0 for s in scores):
+    if reference is None or len(reference.source_points) == 0 or len(reference.target_points) == 0:
         return float("nan"), float("nan")
     source = transform_points(T_target_source, reference.source_points)
     target = reference.target_points
+    scores = [predicted if predicted is not None and np.ndim(predicted) == 1 and len(predicted) == len(points)
+              else np.ones(len(points))
+              for predicted, points in ((reference.source_overlap, source), (reference.target_overlap, target))]
     agreements = []
     for points, others, weights in ((source, target, scores[0]), (target, source, scores[1])):
         near = cKDTree(others).query(points, distance_upper_bound=distance)[0] < distance
@@ -155,16 +157,16 @@ def decide(verification, T_predicted: np.ndarray, path_length: float, config: Ac
 
 
 def judge_hypothesis(name: str, result, reference, T_predicted: np.ndarray, path_length: float,
-           config: AcceptanceConfig) -> LoopDecision:
-    """One hypothesis against its checks; evidence from features and scores comes from `reference`."""
+                     config: AcceptanceConfig) -> LoopDecision:
+    """One hypothesis against its checks; evidence from features and scores comes from `reference`, the
+    prior-free result of the pair (None when there is none, e.g. ICP verifying alone)."""
     T = np.asarray(result.T_target_source, dtype=float)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         return LoopDecision(False, "rejected: transform is not a finite 4x4 matrix", {"hypothesis": name},
                             ("transform",), name, result)
-    scored = reference if reference is not None else result
     deviation = invert(T_predicted) @ T
     allowed_translation, allowed_rotation = odometry_tolerance(path_length, config)
-    source_agreement, target_agreement = overlap_agreement(T, scored, config.agreement_distance)
+    source_agreement, target_agreement = overlap_agreement(T, reference, config.agreement_distance)
     if name == PRIOR_FREE:
         num_inliers, correspondences = int(result.num_inliers), len(result.correspondences)
     else:
@@ -172,8 +174,8 @@ def judge_hypothesis(name: str, result, reference, T_predicted: np.ndarray, path
         correspondences = 0 if reference is None else len(reference.correspondences)
     signals = {
         "hypothesis": name,
-        "source_overlap": mean_overlap(getattr(scored, "source_overlap", None)),
-        "target_overlap": mean_overlap(getattr(scored, "target_overlap", None)),
+        "source_overlap": mean_overlap(getattr(reference, "source_overlap", None)),
+        "target_overlap": mean_overlap(getattr(reference, "target_overlap", None)),
         "num_inliers": num_inliers,
         "inlier_ratio": num_inliers / correspondences if correspondences else 0.0,
         "overlap_agreement": float(np.mean([source_agreement, target_agreement])),
@@ -188,23 +190,28 @@ def judge_hypothesis(name: str, result, reference, T_predicted: np.ndarray, path
     }
     # (name, passed, text when failed); nan compares False, so missing overlaps must be skipped explicitly.
     s, c = signals, config
+    prior_free = name == PRIOR_FREE
+    min_agreement = c.min_overlap_agreement if prior_free else c.min_prior_agreement
     checks = [
         ("source_overlap", np.isnan(s["source_overlap"]) or s["source_overlap"] >= c.min_overlap,
          f"source_overlap {s['source_overlap']:.2f} < {c.min_overlap:.2f}"),
         ("target_overlap", np.isnan(s["target_overlap"]) or s["target_overlap"] >= c.min_overlap,
          f"target_overlap {s['target_overlap']:.2f} < {c.min_overlap:.2f}"),
-        ("overlap_agreement", np.isnan(s["overlap_agreement"]) or s["overlap_agreement"] >= c.min_overlap_agreement,
-         f"overlap_agreement {s['overlap_agreement']:.2f} < {c.min_overlap_agreement:.2f}"),
+        ("overlap_agreement", np.isnan(s["overlap_agreement"]) or s["overlap_agreement"] >= min_agreement,
+         f"overlap_agreement {s['overlap_agreement']:.2f} < {min_agreement:.2f}"),
         ("fitness", s["fitness"] >= c.min_fitness, f"fitness {s['fitness']:.3f} < {c.min_fitness:.3f}"),
         ("rmse", s["rmse"] <= c.max_rmse, f"rmse {s['rmse']:.3f} m > {c.max_rmse:.3f} m"),
     ]
-    if name == PRIOR_FREE:
+    if prior_free:
         checks[2:2] = [
             ("num_inliers", s["num_inliers"] >= c.min_inliers, f"num_inliers {s['num_inliers']} < {c.min_inliers}"),
             ("inlier_ratio", s["inlier_ratio"] >= c.min_inlier_ratio,
              f"inlier_ratio {s['inlier_ratio']:.3f} < {c.min_inlier_ratio:.3f}"),
         ]
     else:  # ICP ends near where it starts: only a start within the drift tolerance makes it evidence
+        if reference is not None:  # and the features must not contradict it
+            checks.insert(2, ("prior_support", s["num_inliers"] >= c.min_prior_support,
+                              f"support {s['num_inliers']} < {c.min_prior_support}"))
         checks += [
             ("odometry_translation", s["translation_deviation"] <= allowed_translation,
              f"{s['translation_deviation']:.2f} m from odometry > {allowed_translation:.2f} m allowed "

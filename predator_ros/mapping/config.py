@@ -65,12 +65,17 @@ class AcceptanceConfig:
 
     min_overlap: float = param(0.1, "Min mean predicted overlap of each cloud (skipped when not predicted)",
                                (0.0, 1.0))
-    min_inliers: int = param(30, "Prior-free estimate: min feature correspondences within agreement_distance of "
+    min_inliers: int = param(35, "Prior-free estimate: min feature correspondences within agreement_distance of "
                              "the pose", (0, 10_000_000))
-    min_inlier_ratio: float = param(0.05, "Prior-free estimate: min share of the correspondences that are inliers",
+    min_inlier_ratio: float = param(0.02, "Prior-free estimate: min share of the correspondences that are inliers",
                                     (0.0, 1.0))
-    min_overlap_agreement: float = param(0.3, "Min overlap-weighted share of each cloud's points with a partner "
-                                         "under the pose (skipped when overlap is not predicted)", (0.0, 1.0))
+    min_overlap_agreement: float = param(0.45, "Prior-free estimate: min overlap-weighted share of each cloud's "
+                                         "structure points (not ground) with a partner under the pose (skipped "
+                                         "when overlap is not predicted)", (0.0, 1.0))
+    min_prior_support: int = param(25, "From-prior estimate: min feature correspondences of the prior-free "
+                                   "estimate within agreement_distance of its pose", (0, 10_000_000))
+    min_prior_agreement: float = param(0.35, "From-prior estimate: min overlap agreement, as min_overlap_agreement",
+                                       (0.0, 1.0))
     agreement_distance: float = param(0.6, "Distance for inliers and overlap agreement (m)", (0.01, 10.0))
     min_fitness: float = param(0.05, "Min share of source points with a target neighbour after refinement", (0.0, 1.0))
     max_rmse: float = param(0.5, "Max refinement RMSE of the neighbour distances (m)", (0.001, 100.0))
@@ -122,6 +127,8 @@ class OdometryConfig:
     kiss_icp_min_range: float = param(1.0, "KISS-ICP: ignore points closer than this, e.g. the vehicle (m)",
                                       (0.0, 100.0))
     kiss_icp_voxel_size: float = param(1.0, "KISS-ICP: voxel size of its local map (m)", (0.01, 10.0))
+    kiss_icp_process: bool = param(False, "KISS-ICP in a child process, so its long calls (which hold Python's "
+                                   "lock) never stall the other threads; the node always does this")
 
 
 @dataclass
