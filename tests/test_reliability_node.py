@@ -14,6 +14,7 @@ from ros_node_harness import START_STAMP, running_registrar, wait_for
 
 from predator_ros.geometry.transforms import from_xyz_rpy
 from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_pose
+from predator_ros.ros.scan_intake import StreamGaps
 
 FPFH = {"verification.method": "fpfh_ransac", "reliability": "reliable"}
 BAD_STAMPS = [(-5, 0), (2147483647, 999999999), (2147483640, 0)]  # the last: + transform_tolerance overflows
@@ -79,3 +80,11 @@ def test_cheap_requests_answer_while_a_registration_runs_and_excess_heavy_ones_a
         assert sum(message.startswith("busy:") for message in messages) >= 1, messages
         assert sum(call.result().success or not message.startswith("busy:")
                    for call, message in zip(heavy_calls, messages)) >= 1, messages
+
+
+def test_stamp_gaps_count_missing_clouds_but_not_wild_stamps():
+    gaps = StreamGaps()
+    stamps = [100 + 0.1 * i for i in range(10)] + [101.3, 2**31 - 1.0, 101.4, 101.4, 101.35, 101.8, 1e6, 101.9]
+    for stamp in stamps:
+        gaps.add(stamp)
+    assert gaps.missing == 3 + 3  # 101.0, 101.1, 101.2 and 101.5, 101.6, 101.7 never came

@@ -194,6 +194,55 @@ class KissIcpOdometry:
         return best, best_fit, size
 
 
+class KissIcpProcess:
+    """KissIcpOdometry in a child process, with the same register(). Each of KISS-ICP's C++ calls holds
+    Python's global lock for 40-110 ms on a 64-beam scan, which would stall every other thread of the
+    process (service answers, the verifier) that long; across a pipe, the scan thread waits without it."""
+
+    STOP_TIMEOUT_S = 1.0  # then a registration in progress is killed
+
+    def __init__(self, config: OdometryConfig):
+        import multiprocessing
+
+        context = multiprocessing.get_context("spawn")  # no fork of a process with middleware threads
+        self._pipe, child = context.Pipe()
+        self._process = context.Process(target=_serve_kiss_icp, args=(config, child), name="kiss-icp", daemon=True)
+        self._process.start()
+        child.close()
+        self.turn_recoveries = 0
+
+    def register(self, points: np.ndarray) -> np.ndarray | None:
+        self._pipe.send(np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float64))
+        outcome, self.turn_recoveries = self._pipe.recv()
+        if isinstance(outcome, Exception):
+            raise outcome
+        return outcome
+
+    def close(self) -> None:
+        self._pipe.close()  # the child sees the end of its input and exits
+        self._process.join(self.STOP_TIMEOUT_S)
+        if self._process.is_alive():
+            self._process.kill()
+
+
+def _serve_kiss_icp(config: OdometryConfig, pipe) -> None:
+    """The child of KissIcpProcess: register what comes down the pipe until it closes."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it closes the pipe
+    odometry = KissIcpOdometry(config)
+    while True:
+        try:
+            points = pipe.recv()
+        except (EOFError, OSError):
+            return
+        try:
+            outcome = odometry.register(points)
+        except Exception as error:  # noqa: BLE001 - handed to the parent, which counts the scan as failed
+            outcome = error
+        pipe.send((outcome, odometry.turn_recoveries))
+
+
 class OdometrySource:
     """Resolves scans to posed scans: a pose given with the scan wins, else KISS-ICP (odometry.source
     'kiss_icp') or the stamped stream fed through `odometry()` ('topic'). Scans must come in stamp order
@@ -202,7 +251,8 @@ class OdometrySource:
 
     def __init__(self, config: OdometryConfig):
         self.buffer = OdometryBuffer(config)
-        self.kiss_icp = KissIcpOdometry(config) if config.source == "kiss_icp" else None
+        kiss_icp = KissIcpProcess if config.kiss_icp_process else KissIcpOdometry
+        self.kiss_icp = kiss_icp(config) if config.source == "kiss_icp" else None
         self.newest_scan = -np.inf
 
     def scan(self, stamp: float, points: np.ndarray, T_odom_base: np.ndarray | None = None) -> Released:
@@ -219,3 +269,8 @@ class OdometrySource:
 
     def odometry(self, stamp: float, T_odom_base: np.ndarray) -> Released:
         return self.buffer.add_odometry(stamp, T_odom_base)
+
+    def close(self) -> None:
+        """Stop KISS-ICP's child process, if it has one."""
+        if isinstance(self.kiss_icp, KissIcpProcess):
+            self.kiss_icp.close()

@@ -51,7 +51,7 @@ NODE_SPECS = [
 NODE_NAMES = {spec.name for spec in NODE_SPECS}
 RUNTIME_NODE_PARAMETERS = {"publish_tf", "transform_tolerance", "save_directory"}
 RESTART_SECTIONS = ("pose_graph.", "odometry.")
-DERIVED = {"odometry.source"}
+DERIVED = {"odometry.source", "odometry.kiss_icp_process"}
 
 
 @dataclass(frozen=True)
@@ -110,6 +110,7 @@ def mapping_config(values: dict) -> MappingConfig:
     """The validated MappingConfig of a full set of parameter values; raises ConfigError."""
     updates = {name: value for name, value in values.items() if name not in NODE_NAMES}
     updates["odometry.source"] = "topic" if values["odometry_topic"] else "kiss_icp"
+    updates["odometry.kiss_icp_process"] = True  # services and the verifier keep running during its calls
     return with_updates(MappingConfig(), updates)
 
 

@@ -16,6 +16,7 @@ Topics and services: see publishers.py and services.py; parameters: parameters.p
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from collections import Counter, OrderedDict
@@ -45,7 +46,7 @@ ODOMETRY_DEPTH = 100  # odometry comes faster than clouds, and waits while a clo
 WARN_EVERY_S = 5.0  # throttle of repeated warnings (bad clouds, drops)
 # Input stamps the node takes (s): scan + transform_tolerance (<= 10 s) must still fit a ROS Time (int32 s).
 STAMP_RANGE = (0.0, 2.0**31 - 11.0)
-STOP_TIMEOUT_S = 3.0  # shutdown waits this long for each thread of the node (a scan or pair in progress)
+STOP_TIMEOUT_S = 1.5  # shutdown waits this long for the executor, then as long for the node's threads
 EXECUTOR_THREADS = 8  # points, odometry, timers, one registration running, RegistrarServices.WAITING, cheap ones
 _DROP_HINTS = {"no_odometry": " (see odometry.hold_time)", "odometry_gap": " (see odometry.max_stamp_gap)",
                "stamp_not_increasing": ": its stamp is not after the previous scan's",
@@ -123,9 +124,11 @@ class RegistrarNode(Node):
         self.backlog.put((msg, time.perf_counter()))
 
     def _on_lost(self, info) -> None:
-        self.messages_lost += info.total_count_change
-        self._reject("lost_in_transport", f"the middleware lost {info.total_count_change} clouds on the way "
-                                          f"({info.total_count} so far); reliability:=reliable avoids that")
+        if info.total_count >= 2**31:  # Fast DDS (Kilted wheels) was seen reporting 2^64 - 2^31 and the like
+            return
+        self.messages_lost = max(self.messages_lost, int(info.total_count))
+        self._warn_once("lost", f"the middleware lost clouds on the way ({info.total_count} so far, counted in "
+                                "~/stats); reliability:=reliable avoids that")
 
     def _process_scans(self) -> None:
         while not self._stopping.is_set():
@@ -300,12 +303,15 @@ class RegistrarNode(Node):
         stopping = getattr(self, "_stopping", None)
         if stopping is not None:
             stopping.set()
-            for thread in (self._scans, self._worker):  # at most the scan or pair in progress: bounded
-                thread.join(timeout=STOP_TIMEOUT_S)
+            deadline = time.monotonic() + STOP_TIMEOUT_S  # a scan or pair in progress is abandoned after it
+            for thread in (self._scans, self._worker):
+                thread.join(timeout=max(0.0, deadline - time.monotonic()))
+            self.pipeline.odometry.close()
         super().destroy_node()
 
 
 def main(args=None) -> None:
+    sys.setswitchinterval(0.001)  # threads take turns every 1 ms (not 5): a cheap request waits less
     rclpy.init(args=args)  # also installs SIGINT/SIGTERM handlers that shut the context down
     try:
         node = RegistrarNode()

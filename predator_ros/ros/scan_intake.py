@@ -46,10 +46,12 @@ class ScanBacklog:
 
 class StreamGaps:
     """Messages missing from a periodic stream, estimated from the stamps that arrived: a gap of k typical
-    periods (the median of the recent ones) means k - 1 messages never came."""
+    periods (the median of the recent ones) means k - 1 messages never came. A jump of more than MAX_GAP
+    periods, either way, is a wild stamp or a restarted stream, not losses: counting starts over there."""
 
     WINDOW = 50  # recent periods the typical one is the median of
     MIN_PERIODS = 5  # periods seen before gaps are counted
+    MAX_GAP = 100  # periods
 
     def __init__(self):
         self.missing = 0
@@ -57,9 +59,12 @@ class StreamGaps:
         self._last: float | None = None
 
     def add(self, stamp: float) -> None:
-        if self._last is not None and stamp > self._last:
-            period = stamp - self._last
-            if len(self._periods) >= self.MIN_PERIODS:
-                self.missing += max(int(round(period / float(np.median(self._periods)))) - 1, 0)
+        period = stamp - self._last if self._last is not None else None
+        typical = float(np.median(self._periods)) if len(self._periods) >= self.MIN_PERIODS else None
+        if period is None or (typical is not None and abs(period) > self.MAX_GAP * typical):
+            self._last = stamp
+        elif period > 0:
+            if typical is not None:
+                self.missing += max(int(round(period / typical)) - 1, 0)
             self._periods.append(period)
-        self._last = stamp if self._last is None else max(stamp, self._last)
+            self._last = stamp
