@@ -65,6 +65,16 @@ def encoding_bytes(cloud: np.ndarray) -> int:
                              encoded.superpoint_features))
 
 
+def after_caps(samples: list[dict], max_count: int) -> str:
+    """One line: how RSS moved once every cap binds."""
+    bound = [s for s in samples if s["keyframes_seen"] >= max_count]
+    if len(bound) < 2:
+        return "The stream ended before every cap bound.\n"
+    return (f"Once every cap binds ({bound[0]['keyframes_seen']} keyframes on), RSS moves by "
+            f"{bound[-1]['rss_mib'] - bound[0]['rss_mib']:+.0f} MiB over the next "
+            f"{bound[-1]['keyframes_seen'] - bound[0]['keyframes_seen']} keyframes.\n")
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = parse_args(argv)
@@ -109,6 +119,7 @@ def main(argv=None) -> int:
             f"(Python, torch and the model loaded once to size the encoding: {size / 2 ** 20:.1f} MiB each). "
             f"Caps: max_count {args.max_count}, max_clouds {args.max_clouds}, max_encodings {args.max_encodings}; "
             f"place recognition {args.place_recognition}.\n",
+            after_caps(samples, args.max_count),
             "| keyframes seen | RSS (MiB) | keyframes held | clouds | encodings | descriptors |",
             "| --- | --- | --- | --- | --- | --- |", *rows])
         document = args.write_markdown.read_text()

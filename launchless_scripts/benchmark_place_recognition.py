@@ -15,8 +15,9 @@ with a true revisit among the first k candidates, each source gated like the pip
 Odometry is the truth with a 1 % scale error and a heading drift per metre, the heading rate chosen
 (by bisection) so that the relative position of each revisit pair is off by `drift` times the path
 driven between them, on average; "unbounded" means no prior at all (the radius search then has
-nothing; place recognition never reads positions). Local maps for the descriptors are
-stacked with the drifting odometry (for "unbounded", with 1e-3 rad/m heading drift). Timings: per keyframe, descriptor (local map + describe) and query.
+nothing; place recognition never reads positions). Local maps for the descriptors are stacked with
+the drifting odometry (for "unbounded", with 1e-3 rad/m heading drift). Timings: per keyframe,
+descriptor (local map + describe) and query, CPU time and wall time.
 """
 
 from __future__ import annotations
@@ -204,7 +205,8 @@ def markdown(rows: list[dict], costs: dict, summary: dict, argv: list[str], host
         drift = "unbounded" if r["drift"] == "unbounded" else f"{r['drift']} % (measured {r['measured_drift']:.1%})"
         lines.append(f"| {r['method']} | {drift} | " + " | ".join(f"{v:.2f}" for v in r["all"]) +
                      f" | {r['same'][1]:.2f} | {r['opposite'][1]:.2f} |")
-    lines += ["", "Cost per keyframe, CPU time (wall time, an upper bound on this shared machine), median / p95 (ms):\n",
+    lines += ["", "Cost per keyframe, CPU time (wall time, an upper bound on this shared machine), "
+              "median / p95 (ms):\n",
               "| source | descriptor (local map + describe) | query (top-k) | total |", "| --- | --- | --- | --- |"]
     for method, (describe_cpu, describe_wall, query_cpu, query_wall, total_cpu, total_wall) in costs.items():
         lines.append(f"| {method} | " + " | ".join(f"{cpu[0]:.1f} / {cpu[1]:.1f} ({wall[0]:.1f} / {wall[1]:.1f})"

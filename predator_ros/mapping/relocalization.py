@@ -2,7 +2,8 @@
 
 Place recognition proposes the stored keyframes that look most alike; the pipeline's verifier
 (PREDATOR, a global method) registers the scan against each, most alike first, with no prior, and
-the loop acceptance judges each prior-free estimate on its geometric evidence alone. The first accepted one gives T_map_base = T_map_keyframe @ T_keyframe_scan.
+the loop acceptance judges each prior-free estimate on its geometric evidence alone. The first
+accepted one gives T_map_base = T_map_keyframe @ T_keyframe_scan.
 A scan of a place the map does not hold finds no accepted pair: a clear "not found".
 
 The relocalizer keeps its own Scan Context index of single keyframes (a query is one scan, so no
