@@ -51,38 +51,58 @@ registrar:
 
     # Candidates lie within this distance of the new keyframe (m); wider than ICP tools use since PREDATOR registers low-overlap pairs (valid: 0.5 .. 1000.0)
     loop.search_radius: 25.0
+    # The radius grows by this per metre driven between the two keyframes since the last accepted loop: room for odometry drift (m/m) (valid: 0.0 .. 1.0)
+    loop.search_radius_growth: 0.05
+    # Cap on the grown search radius (m) (valid: 0.5 .. 1000.0)
+    loop.max_search_radius: 75.0
     # Candidates are at least this far back along the path (m) (valid: 0.0 .. 1000000.0)
     loop.min_travel: 50.0
-    # Candidates are at least this much older than the new keyframe (s) (valid: 0.0 .. 10000000.0)
-    loop.min_time_gap: 30.0
+    # Candidates are at least this much older than the new keyframe (s); min_travel does the gating, this only guards against standing still (valid: 0.0 .. 10000000.0)
+    loop.min_time_gap: 2.0
     # Candidates per keyframe: the closest of each earlier pass, then the next closest (valid: 1 .. 100)
     loop.max_candidates: 3
     # No new loop search for this many keyframes after an accepted loop (valid: 0 .. 100000)
     loop.min_interval: 5
+    # Second candidate source, by appearance and with no position prior: 'scan_context' (numpy), 'map_closures' (needs the map-closures package) or 'none' (radius search only) (valid: none, scan_context, map_closures)
+    loop.place_recognition: "none"
+    # Candidates per keyframe from place recognition, besides the radius search's (valid: 1 .. 100)
+    loop.place_recognition_top_k: 3
+    # Place-recognition candidates need a descriptor distance at most this (scan_context: 1 - column cosine; map_closures: 1 / ORB inliers) (valid: 0.0 .. 1.0)
+    loop.place_recognition_max_distance: 0.3
+    # Keyframes stacked (by odometry) into each descriptor; a few fill the grid of a sparse 16-beam scan (valid: 1 .. 100)
+    loop.place_recognition_local_map: 3
 
     # Min mean predicted overlap of each cloud (skipped when not predicted) (valid: 0.0 .. 1.0)
     acceptance.min_overlap: 0.1
-    # Min RANSAC inlier correspondences (valid: 0 .. 10000000)
-    acceptance.min_inliers: 30
-    # Min share of correspondences that are inliers (valid: 0.0 .. 1.0)
-    acceptance.min_inlier_ratio: 0.05
+    # Prior-free estimate: min feature correspondences within agreement_distance of the pose (valid: 0 .. 10000000)
+    acceptance.min_inliers: 35
+    # Prior-free estimate: min share of the correspondences that are inliers (valid: 0.0 .. 1.0)
+    acceptance.min_inlier_ratio: 0.02
+    # Prior-free estimate: min overlap-weighted share of each cloud's structure points (not ground) with a partner under the pose (skipped when overlap is not predicted) (valid: 0.0 .. 1.0)
+    acceptance.min_overlap_agreement: 0.45
+    # From-prior estimate: min feature correspondences of the prior-free estimate within agreement_distance of its pose (valid: 0 .. 10000000)
+    acceptance.min_prior_support: 25
+    # From-prior estimate: min overlap agreement, as min_overlap_agreement (valid: 0.0 .. 1.0)
+    acceptance.min_prior_agreement: 0.35
+    # Distance for inliers and overlap agreement (m) (valid: 0.01 .. 10.0)
+    acceptance.agreement_distance: 0.6
     # Min share of source points with a target neighbour after refinement (valid: 0.0 .. 1.0)
     acceptance.min_fitness: 0.05
     # Max refinement RMSE of the neighbour distances (m) (valid: 0.001 .. 100.0)
     acceptance.max_rmse: 0.5
-    # Reject loops that disagree with odometry more than drift allows
-    acceptance.odometry_check: true
-    # Odometry translation drift per metre travelled (m/m) (valid: 0.0 .. 1.0)
+    # Also run ICP from the loop-corrected odometry prior; taken when the prior-free estimate fails and ICP stays within the drift tolerance
+    acceptance.prior_hypothesis: true
+    # From-prior estimate: odometry translation drift per metre travelled (m/m) (valid: 0.0 .. 1.0)
     acceptance.translation_drift: 0.05
-    # Odometry heading drift per metre travelled (deg/m) (valid: 0.0 .. 10.0)
+    # From-prior estimate: odometry heading drift per metre travelled (deg/m) (valid: 0.0 .. 10.0)
     acceptance.rotation_drift_deg: 0.05
-    # Allowed translation deviation on short paths (m) (valid: 0.0 .. 1000.0)
+    # From-prior estimate: allowed deviation from odometry on short paths (m) (valid: 0.0 .. 1000.0)
     acceptance.min_translation_tolerance: 1.0
-    # Allowed rotation deviation on short paths (deg) (valid: 0.0 .. 180.0)
+    # From-prior estimate: allowed rotation deviation on short paths (deg) (valid: 0.0 .. 180.0)
     acceptance.min_rotation_tolerance_deg: 5.0
-    # Cap on the allowed translation deviation (m) (valid: 0.0 .. 10000.0)
+    # From-prior estimate: cap on the allowed translation deviation (m) (valid: 0.0 .. 10000.0)
     acceptance.max_translation_tolerance: 20.0
-    # Cap on the allowed rotation deviation (deg) (valid: 0.0 .. 180.0)
+    # From-prior estimate: cap on the allowed rotation deviation (deg) (valid: 0.0 .. 180.0)
     acceptance.max_rotation_tolerance_deg: 45.0
 
     # Optimise a pose graph over odometry and loop edges (needs gtsam) (read-only)
@@ -95,9 +115,11 @@ registrar:
     pose_graph.loop_sigma_translation: 0.2
     # Std dev of a loop edge rotation (deg) (valid: 1e-06 .. 180.0; read-only)
     pose_graph.loop_sigma_rotation_deg: 2.0
-    # Robust kernel on loop edges ('none' only for diagnosis) (valid: cauchy, huber, none; read-only)
-    pose_graph.robust_kernel: "cauchy"
-    # Robust kernel width in loop-noise standard deviations; much below 3 the first loop after a long drift can be ignored (valid: 0.1 .. 100.0; read-only)
+    # Loop-edge robustness: 'gnc' rejects loops inconsistent with odometry and the other loops (reported as rejected); 'cauchy'/'huber' only bound their pull; 'none' only for diagnosis (valid: gnc, cauchy, huber, none; read-only)
+    pose_graph.robust_kernel: "gnc"
+    # GNC keeps a loop edge whose residual is below this chi-square quantile (6 dof) of the loop noise (valid: 0.5 .. 0.999999; read-only)
+    pose_graph.gnc_inlier_probability: 0.9999
+    # Cauchy/Huber kernel width in loop-noise standard deviations (valid: 0.1 .. 100.0; read-only)
     pose_graph.kernel_width: 3.0
     # Optimise after this many accepted loops (valid: 1 .. 100000; read-only)
     pose_graph.optimize_every: 1
