@@ -47,7 +47,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--reliability", choices=("best_effort", "reliable"), default="best_effort")
     parser.add_argument("--odometry", action="store_true", help="publish odometry instead of KISS-ICP in the node")
     parser.add_argument("--cheap-period", type=float, default=0.1, help="s between cheap service calls")
-    parser.add_argument("--heavy-period", type=float, default=3.0, help="s between register_clouds calls")
+    parser.add_argument("--heavy-period", type=float, default=3.0, help="s between register_clouds calls (0: none)")
     parser.add_argument("--write", type=Path, help="replace the Reliability section of this Markdown file")
     args = parser.parse_args(argv)
     args.argv = sys.argv[1:] if argv is None else argv
@@ -170,8 +170,10 @@ def run(args) -> dict:
         heavy_request = RegisterClouds.Request(source=clouds[0], target=clouds[1])
         callers = [threading.Thread(target=call_repeatedly, daemon=True, args=(
             probe.cheap, RegisterKeyframes.Request(source_id=999999, target_id=0), args.cheap_period, stop,
-            cheap_latency, cheap_answers)), threading.Thread(target=call_repeatedly, daemon=True, args=(
-                probe.heavy, heavy_request, args.heavy_period, stop, heavy_latency, heavy_answers))]
+            cheap_latency, cheap_answers))]
+        if args.heavy_period > 0:
+            callers.append(threading.Thread(target=call_repeatedly, daemon=True, args=(
+                probe.heavy, heavy_request, args.heavy_period, stop, heavy_latency, heavy_answers)))
         for caller in callers:
             caller.start()
         start, published, good, stamp = time.perf_counter(), 0, 0, 1000.0
@@ -240,8 +242,8 @@ def report(args, result: dict) -> str:
          "bad_stamp, node alive to the end"),
         ("4. cheap service call under the flood: p99 < 50 ms", cheap_p99 < 0.05 and result["cheap_ok"],
          percentiles(result["cheap"])),
-        ("4. register_clouds during the flood answers (or says busy)", bool(result["heavy"]),
-         f"{percentiles(result['heavy'])}, {result['heavy_busy']} busy"),
+        ("4. register_clouds during the flood answers (or says busy)", bool(result["heavy"]) or not args.heavy_period,
+         f"{percentiles(result['heavy'])}, {result['heavy_busy']} busy" if args.heavy_period else "not called"),
         ("4. every cloud accounted for: processed, shed, refused or lost", accounted,
          f"published {published}: never arrived {never} (middleware reported {node.get('clouds_lost_reported', 0)}"
          f", stamp gaps {node.get('clouds_missing_by_stamp', 0)}), shed {shed}, refused on arrival {refused}, "

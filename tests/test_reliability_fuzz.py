@@ -71,6 +71,13 @@ def random_keyframes_request(rng) -> RegisterKeyframes.Request:
     return request
 
 
+def process(node: RegistrarNode, cloud: PointCloud2) -> None:
+    """What the node does with a cloud, here and now: the check on arrival, then the scan thread's part."""
+    stamp = node._stamp(cloud.header, "a cloud", "bad_stamp")
+    if stamp is not None:
+        node._process_cloud(cloud, stamp, time.perf_counter())
+
+
 def test_a_thousand_random_inputs_never_stop_the_node(ros_context):
     rng = np.random.default_rng(12)
     node = RegistrarNode(context=ros_context, parameter_overrides=[Parameter(k, value=v) for k, v in
@@ -80,7 +87,7 @@ def test_a_thousand_random_inputs_never_stop_the_node(ros_context):
         for i in range(MESSAGES):
             kind = rng.random()
             if kind < 0.6:
-                node._process_cloud(random_cloud(rng), time.perf_counter())
+                process(node, random_cloud(rng))
             elif kind < 0.85:
                 node._on_odometry(random_odometry(rng))
             elif kind < 0.95:
@@ -100,7 +107,7 @@ def test_a_thousand_random_inputs_never_stop_the_node(ros_context):
         node._on_odometry(odometry)
         good = array_to_pointcloud2(rng.uniform(-20, 20, (3000, 3)), frame_id="velodyne")
         good.header.stamp.sec = int(stamp)
-        node._process_cloud(good, time.perf_counter())
+        process(node, good)
         assert node.pipeline.keyframes.next_id == before + 1, node.summary()
     finally:
         node.destroy_node()

@@ -120,8 +120,10 @@ class RegistrarNode(Node):
 
     def _on_points(self, msg: PointCloud2) -> None:
         self.clouds_taken += 1
-        self.stream_gaps.add(time_to_seconds(msg.header.stamp))
-        self.backlog.put((msg, time.perf_counter()))
+        stamp = self._stamp(msg.header, "a cloud", "bad_stamp")  # on arrival: counted even under overload
+        if stamp is not None:
+            self.stream_gaps.add(stamp)
+            self.backlog.put((msg, stamp, time.perf_counter()))
 
     def _on_lost(self, info) -> None:
         if info.total_count >= 2**31:  # Fast DDS (Kilted wheels) was seen reporting 2^64 - 2^31 and the like
@@ -148,10 +150,7 @@ class RegistrarNode(Node):
                                   f"{header.stamp.nanosec} ns: stamps must lie in [0, {STAMP_RANGE[1]:.0f}) s")
         return None
 
-    def _process_cloud(self, msg: PointCloud2, received: float) -> None:
-        stamp = self._stamp(msg.header, "a cloud", "bad_stamp")
-        if stamp is None:
-            return
+    def _process_cloud(self, msg: PointCloud2, stamp: float, received: float) -> None:
         try:
             xyz = pointcloud2_to_array(msg)
         except ConversionError as error:
