@@ -69,6 +69,7 @@ def section(command: str, summary: dict, wall_s: float) -> str:
 DRIFT_YAW_PER_SCALE = 0.1 / 0.03
 SWEEP_DRIFTS = (0.0, 0.01, 0.03, 0.05)
 SWEEP_METHODS = ("predator", "icp", "fpfh_ransac")
+NEAR_EVENT_M = 25.0  # revisit events that come this close (ground truth): within the default search radius
 
 
 def sweep(bags: list[Path], drifts, methods, out: Path) -> list[dict]:
@@ -85,7 +86,8 @@ def sweep(bags: list[Path], drifts, methods, out: Path) -> list[dict]:
                     raise SystemExit(f"replay failed: {' '.join(options)}")
                 summary = json.loads((run / "summary.json").read_text())
                 metrics = summary["evaluation"]["methods"][method]
-                rows.append({"bag": bag.name, "drift": drift, "method": method, **metrics,
+                near = sum(e["closest_m"] <= NEAR_EVENT_M for e in summary["evaluation"]["revisit_events"])
+                rows.append({"bag": bag.name, "drift": drift, "method": method, **metrics, "near_events": near,
                              "candidates": summary["counts"]["candidates"], "wall_s": time.perf_counter() - start,
                              **{f"ate_{k}": v for k, v in summary["evaluation"]["ate"].items()}})
                 print(f"{bag.name} drift {drift:.0%} {method}: {metrics['correct']}/{metrics['accepted']} correct, "
@@ -102,16 +104,19 @@ def sweep_section(command: str, rows: list[dict], wall_s: float) -> str:
         f"the heading drift matches the scale error ({DRIFT_YAW_PER_SCALE:.2f} deg/m per unit: 3 % comes with "
         "0.1 deg/m). Each method drives its own pose graph. Revisit events: passes through a known place "
         "with >= 10 % ground-truth overlap and >= 50 m travelled, whatever the loop parameters; closed = at least "
-        "one correct loop accepted in it; correct = RTE < 2 m and RRE < 5 deg.", "",
+        "one correct loop accepted in it; correct = RTE < 2 m and RRE < 5 deg. Events that never come within "
+        f"{NEAR_EVENT_M:.0f} m (the default loop.search_radius) are counted as missed; their number is given "
+        "apart (far events: mostly single keyframe pairs seeing the same open field from 30-50 m).", "",
         f"Command: `{command}`  ", f"Machine: {machine()}  ",
         f"Run: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {wall_s:.0f} s wall", "",
         "| drive | drift | method | candidates | verified | accepted | correct | false | revisit events closed "
-        "| ATE before m | ATE after m |",
-        "|---|---|---|---|---|---|---|---|---|---|---|"]
+        f"| of them within {NEAR_EVENT_M:.0f} m | ATE before m | ATE after m |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['bag']} | {r['drift']:.0%} | {r['method']} | {r['candidates']} | {r['verified']} | "
                      f"{r['accepted']} | {r['correct']} | {r['false_positives']} | "
-                     f"{r['revisit_events_found']}/{r['revisit_events']} | {r['ate_odometry_rmse_m']:.2f} | "
+                     f"{r['revisit_events_found']}/{r['revisit_events']} | {r['near_events']} | "
+                     f"{r['ate_odometry_rmse_m']:.2f} | "
                      f"{r['ate_corrected_rmse_m']:.2f} |")
     return "\n".join(lines) + "\n"
 

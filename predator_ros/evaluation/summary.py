@@ -28,8 +28,10 @@ class Evaluation:
         for event in self.revisits.events:
             overlaps = [self.revisits.overlaps[pair] for pair in event]
             sources, targets = [s for s, _ in event], [t for _, t in event]
+            closest = min(float(np.linalg.norm(self.T_world_base[a, :3, 3] - self.T_world_base[b, :3, 3]))
+                          for a, b in event)
             events.append({"source_ids": [min(sources), max(sources)], "target_ids": [min(targets), max(targets)],
-                           "pairs": len(event), "overlap_min": min(overlaps),
+                           "pairs": len(event), "closest_m": closest, "overlap_min": min(overlaps),
                            "overlap_median": float(np.median(overlaps)), "overlap_max": max(overlaps)})
         return {"keyframes_with_ground_truth": int(np.isfinite(self.T_world_base[:, 0, 3]).sum()),
                 "revisit_pairs": len(self.revisits.overlaps), "revisit_events": events,

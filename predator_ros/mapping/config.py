@@ -46,7 +46,7 @@ class LoopConfig:
     max_candidates: int = param(3, "Candidates per keyframe: the closest of each earlier pass, then the "
                                 "next closest", (1, 100))
     min_interval: int = param(5, "No new loop search for this many keyframes after an accepted loop", (0, 100_000))
-    place_recognition: str = param("none", "Second candidate source, by appearance and with no position prior: "
+    place_recognition: str = param("scan_context", "Second candidate source, by appearance and with no position prior: "
                                    "'scan_context' (numpy), 'map_closures' (needs the map-closures package) "
                                    "or 'none' (radius search only)", choices=("none", "scan_context", "map_closures"))
     place_recognition_top_k: int = param(3, "Candidates per keyframe from place recognition, besides the radius "
