@@ -227,6 +227,8 @@ def report(args, result: dict) -> str:
     counts, dropped, rejected = stats.get("counts", {}), stats.get("dropped", {}), node.get("rejected_inputs", {})
     published, taken, shed = result["published"], node.get("clouds_taken", 0), node.get("clouds_shed", 0)
     scans = counts.get("scans", 0)
+    candidate_drops = ("queue_full", "suppressed_after_loop", "evicted_before_verification")
+    dropped = {k: v for k, v in dropped.items() if not k.startswith(candidate_drops)}  # scans only
     processed = scans - sum(dropped.values())
     refused = sum(rejected.values()) - rejected.get("lost_in_transport", 0) - rejected.get("bad_odometry", 0)
     never = published - taken
