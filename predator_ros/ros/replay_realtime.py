@@ -144,8 +144,9 @@ class RealtimePlayer:
             return False
         values = json.loads(stats.data)
         node = values.get("node", {})
-        taken = node.get("clouds_received", 0) + sum(node.get("clouds_rejected", {}).values())
-        return (taken >= scans_sent and node.get("queue_length", 1) == 0 and
+        # Every cloud taken in (processed, refused or shed by the node's backlog), none waiting.
+        return (node.get("clouds_taken", 0) >= scans_sent and node.get("backlog_length", 1) == 0 and
+                node.get("queue_length", 1) == 0 and
                 values["counts"].get("verified", 0) == self.recorder.count("loop_closures"))
 
     def close(self) -> None:
