@@ -37,6 +37,7 @@ from predator_ros.registration import DEFAULT_WEIGHTS, WeightsNotFoundError
 from predator_ros.ros.conversions import ConversionError, pointcloud2_to_array, pose_to_matrix, time_to_seconds
 from predator_ros.ros.parameters import NODE_NAMES, RegistrarParameters
 from predator_ros.ros.publishers import RegistrarPublishers
+from predator_ros.ros.registration_worker import RegistrationWorker
 from predator_ros.ros.scan_intake import ScanBacklog, StreamGaps
 from predator_ros.ros.services import RegistrarServices
 from predator_ros.ros.verifiers import build_verification
@@ -83,6 +84,7 @@ class RegistrarNode(Node):
         self.clouds_received = self.points_received = self.odometry_received = 0
         self.clouds_taken = self.messages_lost = 0  # from DDS; what the middleware reported lost
         self.backlog, self.stream_gaps = ScanBacklog(self.pipeline.config.scan.backlog), StreamGaps()
+        self.registration_worker = RegistrationWorker(s.method, s.weights, s.device)  # ~/register_clouds
         self.rejected: Counter[str] = Counter()  # inputs not used, by reason
         self.base_frame = s.base_frame
         self._warned: set[str] = set()
@@ -306,6 +308,7 @@ class RegistrarNode(Node):
             for thread in (self._scans, self._worker):
                 thread.join(timeout=max(0.0, deadline - time.monotonic()))
             self.pipeline.odometry.close()
+            self.registration_worker.close()
         super().destroy_node()
 
 

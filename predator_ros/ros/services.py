@@ -102,7 +102,7 @@ class RegistrarServices:
             with self._turn() as admitted:
                 if not admitted:
                     return self._busy(response)
-                result = self.node.verification.registrar.register(*clouds, init=init)
+                result = self.node.registration_worker.register(*clouds, init=init)
         except Exception as error:  # noqa: BLE001 - e.g. too few points, a bad guess, a failing network
             return _fail(response, str(error) if isinstance(error, ValueError) else repr(error))
         response.success = True
