@@ -4,6 +4,7 @@ never an exception (one would stop the executor that serves the node).
 Cheap answers (unknown ids, bad clouds) come at once, under any load: the services share a reentrant
 callback group, and only the work itself (a registration, a save) takes turns: one runs, WAITING more
 wait on their own executor threads, and beyond that a request is answered "busy" rather than queued.
+register_clouds registers in a child process (registration_worker.py), so the node runs on meanwhile.
 
   ~/register_keyframes  predator_ros_interfaces/RegisterKeyframes  verify a loop between two stored
                         keyframes with the full acceptance checks; the result is also published on
