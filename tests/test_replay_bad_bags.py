@@ -175,4 +175,4 @@ def test_configuration_errors_are_usage_errors_and_the_node_file_is_understood(t
     assert replay(bag, tmp_path / "out", "--config", str(REPO / "config" / "registrar.yaml"),
                   "--set", "keyframe.distance=2.5") == 0
     config = summary(tmp_path / "out")["config"]
-    assert config["keyframe"]["distance"] == 2.5 and config["loop"]["min_time_gap"] == 30.0
+    assert config["keyframe"]["distance"] == 2.5 and config["loop"]["min_time_gap"] == 2.0  # as in the file

@@ -65,11 +65,11 @@ class AcceptanceConfig:
 
     min_overlap: float = param(0.1, "Min mean predicted overlap of each cloud (skipped when not predicted)",
                                (0.0, 1.0))
-    min_inliers: int = param(35, "Prior-free estimate: min feature correspondences within agreement_distance of "
+    min_inliers: int = param(25, "Prior-free estimate: min feature correspondences within agreement_distance of "
                              "the pose", (0, 10_000_000))
-    min_inlier_ratio: float = param(0.02, "Prior-free estimate: min share of the correspondences that are inliers",
+    min_inlier_ratio: float = param(0.03, "Prior-free estimate: min share of the correspondences that are inliers",
                                     (0.0, 1.0))
-    min_overlap_agreement: float = param(0.45, "Prior-free estimate: min overlap-weighted share of each cloud's "
+    min_overlap_agreement: float = param(0.3, "Prior-free estimate: min overlap-weighted share of each cloud's "
                                          "structure points (not ground) with a partner under the pose (skipped "
                                          "when overlap is not predicted)", (0.0, 1.0))
     min_prior_support: int = param(25, "From-prior estimate: min feature correspondences of the prior-free "

@@ -44,7 +44,7 @@ NODE_SPECS = [
     _spec("report_period_s", 5.0, "Seconds between progress lines in the log and ~/stats messages", (0.1, 3600.0)),
     _spec("publish_period_s", 1.0, "Seconds between ~/path and ~/keyframes updates (when changed)", (0.05, 3600.0)),
     _spec("verification.method", "predator", "Loop verification: 'predator', 'fpfh_ransac', or 'icp' / 'gicp' "
-          "from the odometry guess (their inlier checks are off)", choices=METHODS),
+          "alone from the odometry guess", choices=METHODS),
     _spec("verification.weights", "", "PREDATOR checkpoint; empty: the shipped predator_ros/weights file"),
     _spec("verification.device", "cpu", "Torch device of the PREDATOR network, e.g. 'cpu' or 'cuda'"),
 ]

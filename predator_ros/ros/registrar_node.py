@@ -76,11 +76,11 @@ class RegistrarNode(Node):
         except ValueError as error:  # e.g. damaged weights (model.CheckpointError): the file and why, one line
             raise ValueError(f"verification.method {s.method}: {error}") from None
         if s.load_directory:
-            self.pipeline = LoopClosurePipeline.load(s.load_directory, self.verification.verifier,
-                                                     self.verification.encoder, self.parameters.mapping_config())
+            self.pipeline = LoopClosurePipeline.load(s.load_directory, config=self.parameters.mapping_config(),
+                                                     **self.verification.pipeline_arguments())
         else:
-            self.pipeline = LoopClosurePipeline(self.parameters.mapping_config(), self.verification.verifier,
-                                                self.verification.encoder)
+            self.pipeline = LoopClosurePipeline(self.parameters.mapping_config(),
+                                                **self.verification.pipeline_arguments())
         self.clouds_received = self.points_received = self.odometry_received = 0
         self.clouds_taken = self.messages_lost = 0  # from DDS; what the middleware reported lost
         self.backlog, self.stream_gaps = ScanBacklog(self.pipeline.config.scan.backlog), StreamGaps()
@@ -258,6 +258,9 @@ class RegistrarNode(Node):
         if event.accepted:
             self._trajectory_changed = True
             self.get_logger().info(f"loop {event.source_id} -> {event.target_id} {event.reason}")
+        elif event.revoked:  # republished as rejected: the pose graph no longer uses it
+            self._trajectory_changed = True
+            self.get_logger().warning(f"loop {event.source_id} -> {event.target_id} {event.reason}")
         else:
             self.get_logger().debug(f"loop {event.source_id} -> {event.target_id} {event.reason}")
         return msg

@@ -100,8 +100,13 @@ class FastReplay:
 
     def _on_event(self, event: LoopEvent) -> None:
         record = LoopRecord.from_event(event, self.method)
-        self.loops.append(record)
-        self.stage_totals.update(event.timings)
+        if event.revoked:  # an earlier loop the pose graph rejected: its record now says so
+            for index, earlier in enumerate(self.loops):
+                if earlier.pair == record.pair and earlier.accepted:
+                    record.time_s, self.loops[index] = earlier.time_s, record
+        else:
+            self.loops.append(record)
+            self.stage_totals.update(event.timings)
         columns = overlap_columns(event)
         if event.accepted:
             self._changed = True

@@ -197,8 +197,7 @@ def run_realtime(args, config: MappingConfig) -> RunResult:
     inputs = {"keyframes": keyframe_set(decoded["path"][-1] if decoded["path"] else None, played.odometry,
                                       played.clouds, voxel),
               "loops": records, "comparison": {}, "ground_truth": played.truth,
-              "loop_config": prepared.config.loop, "pairs": overlap_pairs(decoded["loop_closures"], decoded["overlap_cloud"],
-                                                                   records)}
+              "pairs": overlap_pairs(decoded["loop_closures"], decoded["overlap_cloud"], records)}
     head = header(args, prepared, "realtime")
     head["node"] = {"name": args.node_name, "parameters": settings, "rate": args.rate}
     missing = played.scans - len(played.clouds)

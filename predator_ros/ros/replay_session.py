@@ -41,8 +41,6 @@ class Prepared:
 
 def prepare(args, config: MappingConfig) -> Prepared:
     """Open the bag and decide where odometry comes from (see replay.py's docstring)."""
-    from predator_ros.ros.verifiers import mapping_config_for
-
     bag = BagInput(args.bag, args.topic, args.odometry_topic, args.ground_truth_topic, args.fields,
                    use_odometry=not args.kiss_icp)
     topics, drift = bag.topics, None
@@ -54,7 +52,7 @@ def prepare(args, config: MappingConfig) -> Prepared:
         odometry, source = {"source": "ground_truth_with_drift", "topic": topics.ground_truth,
                             "scale": args.drift.scale, "yaw_deg_per_m": args.drift.yaw_deg_per_m}, "topic"
         drift = DriftingOdometry(args.drift)
-    config = mapping_config_for(args.method, with_updates(config, {"odometry.source": source}))
+    config = with_updates(config, {"odometry.source": source})
     return Prepared(bag, config, odometry, drift)
 
 
@@ -66,19 +64,17 @@ def verification_for(method: str, args):
     try:
         return build_verification(method, args.weights, args.device)
     except WeightsNotFoundError:
-    except ValueError as error:  # e.g. damaged weights (model.CheckpointError)
-        raise UsageError(f"--method {method}: {error}") from None
         raise UsageError(f"PREDATOR weights not found at {args.weights or DEFAULT_WEIGHTS}: pass --weights "
                          f"<checkpoint.pt> or verify with another method, e.g. --method fpfh_ransac") from None
+    except ValueError as error:  # e.g. damaged weights (model.CheckpointError)
+        raise UsageError(f"--method {method}: {error}") from None
 
 
 def comparison_for(args, config: MappingConfig) -> Comparison | None:
-    from predator_ros.ros.verifiers import mapping_config_for
-
     if not args.compare:
         return None
-    methods = [ComparedMethod(name, verification_for(name, args).registrar.register,
-                              mapping_config_for(name, config).acceptance) for name in args.compare]
+    methods = [ComparedMethod(name, verification_for(name, args).registrar.register, config.acceptance)
+               for name in args.compare]
     return Comparison(methods, config.keyframe.voxel_size)
 
 
@@ -139,7 +135,7 @@ def run_fast(args, config: MappingConfig) -> RunResult:
         verification = verification_for(args.method, args)
         comparison = comparison_for(args, prepared.config)
         verifier = comparison.wrap(verification.verifier) if comparison else verification.verifier
-        pipeline = LoopClosurePipeline(prepared.config, verifier, verification.encoder)
+        pipeline = LoopClosurePipeline(prepared.config, verifier, verification.encoder, verification.prior_verifier)
         outputs = output_bag(args)
         replay = FastReplay(prepared.bag, pipeline, args.method, outputs, prepared.drift)
         fault, interrupted = None, False
@@ -160,6 +156,6 @@ def run_fast(args, config: MappingConfig) -> RunResult:
              if comparison else {}}
     inputs = {"keyframes": KeyframeSet.from_pipeline(pipeline), "loops": replay.loops,
               "comparison": {m.name: m.records for m in comparison.methods} if comparison else {},
-              "ground_truth": replay.ground_truth, "loop_config": prepared.config.loop, "pairs": replay.kept_pairs()}
+              "ground_truth": replay.ground_truth, "pairs": replay.kept_pairs()}
     return finish(args, header(args, prepared, "fast"), started, replay.scans_read, dict(replay.skipped), fault,
                   interrupted, pipeline.stats.as_dict(), extra, inputs)

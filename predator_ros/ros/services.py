@@ -88,6 +88,8 @@ class RegistrarServices:
         response.success, response.message = outcome.success, outcome.message
         if outcome.event is not None:
             response.loop_closure = self.node.on_loop_event(outcome.event)
+        for revoked in outcome.revoked:  # earlier loops the pose graph rejected after this one
+            self.node.on_loop_event(revoked)
         return response
 
     def register_clouds(self, request, response):
