@@ -29,7 +29,7 @@ registrar:
     # Seconds between ~/path and ~/keyframes updates (when changed) (valid: 0.05 .. 3600.0; read-only)
     publish_period_s: 1.0
 
-    # Loop verification: 'predator', 'fpfh_ransac', or 'icp' / 'gicp' from the odometry guess (their inlier checks are off) (valid: predator, fpfh_ransac, icp, gicp; read-only)
+    # Loop verification: 'predator', 'fpfh_ransac', or 'icp' / 'gicp' alone from the odometry guess (valid: predator, fpfh_ransac, icp, gicp; read-only)
     verification.method: "predator"
     # PREDATOR checkpoint; empty: the shipped predator_ros/weights file (read-only)
     verification.weights: ""
@@ -64,7 +64,7 @@ registrar:
     # No new loop search for this many keyframes after an accepted loop (valid: 0 .. 100000)
     loop.min_interval: 5
     # Second candidate source, by appearance and with no position prior: 'scan_context' (numpy), 'map_closures' (needs the map-closures package) or 'none' (radius search only) (valid: none, scan_context, map_closures)
-    loop.place_recognition: "none"
+    loop.place_recognition: "scan_context"
     # Candidates per keyframe from place recognition, besides the radius search's (valid: 1 .. 100)
     loop.place_recognition_top_k: 3
     # Place-recognition candidates need a descriptor distance at most this (scan_context: 1 - column cosine; map_closures: 1 / ORB inliers) (valid: 0.0 .. 1.0)
@@ -75,11 +75,11 @@ registrar:
     # Min mean predicted overlap of each cloud (skipped when not predicted) (valid: 0.0 .. 1.0)
     acceptance.min_overlap: 0.1
     # Prior-free estimate: min feature correspondences within agreement_distance of the pose (valid: 0 .. 10000000)
-    acceptance.min_inliers: 35
+    acceptance.min_inliers: 25
     # Prior-free estimate: min share of the correspondences that are inliers (valid: 0.0 .. 1.0)
-    acceptance.min_inlier_ratio: 0.02
+    acceptance.min_inlier_ratio: 0.03
     # Prior-free estimate: min overlap-weighted share of each cloud's structure points (not ground) with a partner under the pose (skipped when overlap is not predicted) (valid: 0.0 .. 1.0)
-    acceptance.min_overlap_agreement: 0.45
+    acceptance.min_overlap_agreement: 0.3
     # From-prior estimate: min feature correspondences of the prior-free estimate within agreement_distance of its pose (valid: 0 .. 10000000)
     acceptance.min_prior_support: 25
     # From-prior estimate: min overlap agreement, as min_overlap_agreement (valid: 0.0 .. 1.0)

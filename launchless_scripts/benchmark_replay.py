@@ -72,8 +72,9 @@ SWEEP_METHODS = ("predator", "icp", "fpfh_ransac")
 NEAR_EVENT_M = 25.0  # revisit events that come this close (ground truth): within the default search radius
 
 
-def sweep(bags: list[Path], drifts, methods, out: Path) -> list[dict]:
-    """One fast replay per bag, drift and method (each driving its own pose graph); their summaries' numbers."""
+def sweep(bags: list[Path], drifts, methods, out: Path, resume: bool = False) -> list[dict]:
+    """One fast replay per bag, drift and method (each driving its own pose graph); their summaries' numbers.
+    `resume` keeps the runs that already have a complete summary.json."""
     rows = []
     for bag in bags:
         for drift in drifts:
@@ -82,7 +83,9 @@ def sweep(bags: list[Path], drifts, methods, out: Path) -> list[dict]:
                 options = [str(bag), "--method", method, "--drift", f"{drift},{drift * DRIFT_YAW_PER_SCALE:.4f}",
                            "--out", str(run), "--no-progress", "--no-plots"]
                 start = time.perf_counter()
-                if replay(options) != 0:
+                done = resume and (run / "summary.json").is_file() and \
+                    json.loads((run / "summary.json").read_text()).get("status", {}).get("complete")
+                if not done and replay(options) != 0:
                     raise SystemExit(f"replay failed: {' '.join(options)}")
                 summary = json.loads((run / "summary.json").read_text())
                 metrics = summary["evaluation"]["methods"][method]
@@ -140,12 +143,13 @@ def main(argv=None) -> int:
     parser.add_argument("--sweep", type=Path, nargs="+", help="bags of the drift sweep (instead of the Replay run)")
     parser.add_argument("--drifts", type=float, nargs="+", default=list(SWEEP_DRIFTS))
     parser.add_argument("--methods", nargs="+", default=list(SWEEP_METHODS))
+    parser.add_argument("--resume", action="store_true", help="sweep: keep the runs already complete in --out")
     parser.add_argument("--write", type=Path, help="write the result as a section of this Markdown file")
     args = parser.parse_args(argv)
     command = "python launchless_scripts/benchmark_replay.py " + " ".join(argv or sys.argv[1:])
     start = time.perf_counter()
     if args.sweep:
-        rows = sweep(args.sweep, args.drifts, args.methods, args.out)
+        rows = sweep(args.sweep, args.drifts, args.methods, args.out, args.resume)
         (args.out / "sweep.json").write_text(json.dumps(rows, indent=1))
         body = sweep_section(command.strip(), rows, time.perf_counter() - start)
         if args.write:

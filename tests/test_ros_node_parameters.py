@@ -12,6 +12,7 @@ from launchless_script import load_script
 from rclpy.parameter import Parameter
 from ros_node_harness import running_registrar
 
+from predator_ros.mapping.config import AcceptanceConfig
 from predator_ros.ros.parameters import registrar_specs
 from predator_ros.ros.registrar_node import RegistrarNode
 
@@ -62,11 +63,12 @@ def test_runtime_changes_are_validated_and_applied(ros_context):
         assert node.get_parameter("loop.search_radius").value == 40.0
 
 
-def test_icp_runs_without_the_inlier_checks(ros_context):
+def test_icp_verifies_alone_and_a_global_method_gets_icp_as_its_second_hypothesis(ros_context):
     with running_registrar(ros_context, {**FPFH, "verification.method": "icp"}) as harness:
-        acceptance = harness.node.pipeline.config.acceptance
-        assert (acceptance.min_inliers, acceptance.min_inlier_ratio) == (0, 0.0)
-        assert harness.node.pipeline.config.acceptance.min_fitness == 0.05  # the other checks stay
+        assert harness.node.pipeline.prior_verifier is None  # ICP is itself the from-prior hypothesis
+        assert harness.node.pipeline.config.acceptance == AcceptanceConfig()  # one acceptance for every method
+    with running_registrar(ros_context, FPFH) as harness:
+        assert harness.node.pipeline.prior_verifier is not None
 
 
 def test_params_file_holds_every_parameter_at_its_default_and_loads(ros_context):

@@ -1,0 +1,294 @@
+"""Flood a `registrar` process with LiDAR clouds, mix bad ones in, call its services during the flood, and
+report what became of every cloud (processed, shed, refused, lost), the node's RSS over time, service
+latency percentiles and how long SIGINT takes to stop it.
+
+The node runs as its own process (python -m predator_ros.ros.registrar_node, KISS-ICP odometry unless
+--odometry), so its threads compete as in the field; clouds are a generated 64-beam drive, published
+back to back at --rate. Bad clouds, every --bad-every-th: stamp sec=-5, stamp sec=2^31-1, 1e38
+coordinates, one point, 5000 identical points, duplicate x fields, and once a 2-million-point random cube.
+
+Example (the command behind docs/BENCHMARKS.md, section Reliability):
+    python launchless_scripts/stress_node.py --rate 50 --duration 30 --write docs/BENCHMARKS.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import uuid
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]  # the checkout the node process imports from
+
+STATS_PERIOD_S = 0.5
+SECTION = "## Reliability"
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--rate", type=float, default=50.0, help="clouds per second (default 50)")
+    parser.add_argument("--duration", type=float, default=30.0, help="seconds of flood (default 30)")
+    parser.add_argument("--beams", type=int, default=64, help="LiDAR beams of the generated drive (default 64)")
+    parser.add_argument("--bad-every", type=int, default=10, help="every n-th cloud is a bad one (0: none)")
+    parser.add_argument("--reliability", choices=("best_effort", "reliable"), default="best_effort")
+    parser.add_argument("--odometry", action="store_true", help="publish odometry instead of KISS-ICP in the node")
+    parser.add_argument("--cheap-period", type=float, default=0.1, help="s between cheap service calls")
+    parser.add_argument("--heavy-period", type=float, default=3.0, help="s between register_clouds calls (0: none)")
+    parser.add_argument("--write", type=Path, help="replace the Reliability section of this Markdown file")
+    args = parser.parse_args(argv)
+    args.argv = sys.argv[1:] if argv is None else argv
+    return args
+
+
+def drive_clouds(beams: int, count: int = 40) -> list[np.ndarray]:
+    from predator_ros.data.synthetic import STYLES, plan_drive
+
+    drive = plan_drive(5, count, replace(STYLES["grid"], cells=(2, 2), block=(60.0, 75.0)), beams, scan_spacing=1.0)
+    return [drive.scan(i)[:, :3].astype(np.float32) for i in range(count)]
+
+
+def bad_clouds():
+    """(name, PointCloud2 or a function of the stamp setting one) of every bad kind the flood mixes in."""
+    from sensor_msgs.msg import PointField
+
+    from predator_ros.ros.conversions import array_to_pointcloud2
+
+    rng = np.random.default_rng(0)
+    duplicate = array_to_pointcloud2(rng.uniform(-20, 20, (3000, 3)))
+    duplicate.fields = [*duplicate.fields, PointField(name="x", offset=8, datatype=PointField.FLOAT32, count=1)]
+    return [("stamp sec=-5", array_to_pointcloud2(rng.uniform(-20, 20, (3000, 3))), (-5, 0)),
+            ("stamp sec=2^31-1", array_to_pointcloud2(rng.uniform(-20, 20, (3000, 3))), (2**31 - 1, 999999999)),
+            ("1e38 coordinates", array_to_pointcloud2(rng.uniform(-1, 1, (3000, 3)) * 1e38), None),
+            ("one point", array_to_pointcloud2(np.array([[1.0, 2.0, 3.0]])), None),
+            ("5000 identical points", array_to_pointcloud2(np.tile([[4.0, 5.0, 6.0]], (5000, 1))), None),
+            ("duplicate x field", duplicate, None)]
+
+
+class Probe:
+    """Publishes clouds, calls services, records ~/stats; spun on its own thread."""
+
+    def __init__(self, namespace: str, reliability: str):
+        import rclpy
+        from nav_msgs.msg import Odometry
+        from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
+        from rclpy.executors import MultiThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import PointCloud2
+        from std_msgs.msg import String
+
+        rclpy.init()
+        self.node = rclpy.create_node("stress", namespace=namespace)
+        policy = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}[reliability]
+        self.points = self.node.create_publisher(PointCloud2, "points", QoSProfile(depth=10, reliability=policy))
+        self.odometry = self.node.create_publisher(Odometry, "odom", QoSProfile(depth=100, reliability=policy))
+        self.cheap = self.node.create_client(RegisterKeyframes, "registrar/register_keyframes")
+        self.heavy = self.node.create_client(RegisterClouds, "registrar/register_clouds")
+        self.stats: dict = {}
+        self.node.create_subscription(String, "registrar/stats", lambda msg: setattr(self, "stats", json.loads(
+            msg.data)), QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self.executor = MultiThreadedExecutor(num_threads=3)
+        self.executor.add_node(self.node)
+        threading.Thread(target=self.executor.spin, daemon=True).start()
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def call_repeatedly(client, request, period: float, stop: threading.Event, latencies: list, answers: list):
+    """Call every `period` s (after the previous answer) until stopped; record latency and answer text."""
+    while not stop.is_set():
+        start = time.perf_counter()
+        future = client.call_async(request)
+        while not future.done() and not stop.is_set():
+            time.sleep(0.0005)
+        if future.done():
+            latencies.append(time.perf_counter() - start)
+            answers.append(future.result().message)
+        stop.wait(max(0.0, period - (time.perf_counter() - start)))
+
+
+def rss_mb(pid: int) -> float:
+    text = Path(f"/proc/{pid}/status").read_text()
+    return int(re.search(r"VmRSS:\s+(\d+) kB", text).group(1)) / 1024
+
+
+def percentiles(values: list[float]) -> str:
+    if not values:
+        return "none answered"
+    ms = 1e3 * np.asarray(values)
+    return (f"p50 {np.percentile(ms, 50):.1f} / p95 {np.percentile(ms, 95):.1f} / p99 {np.percentile(ms, 99):.1f}"
+            f" / max {ms.max():.1f} ms (n={len(ms)})")
+
+
+def run(args) -> dict:
+    from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
+
+    from predator_ros.geometry.transforms import from_xyz_rpy
+    from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_pose
+
+    clouds = [array_to_pointcloud2(points, frame_id="velodyne") for points in drive_clouds(args.beams)]
+    bad, cube = bad_clouds(), array_to_pointcloud2(np.random.default_rng(1).uniform(-50, 50, (2_000_000, 3)))
+    namespace = f"/stress_{uuid.uuid4().hex[:8]}"
+    log = tempfile.NamedTemporaryFile("w+", prefix="registrar_", suffix=".log")
+    ros_args = ["-p", "verification.method:=fpfh_ransac", "-p", f"reliability:={args.reliability}",
+                "-p", f"report_period_s:={STATS_PERIOD_S}", "-r", f"__ns:={namespace}"]
+    if args.odometry:
+        ros_args += ["-p", "odometry_topic:=odom"]
+    env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    process = subprocess.Popen([sys.executable, "-m", "predator_ros.ros.registrar_node", "--ros-args", *ros_args],
+                               env=env, stdout=log, stderr=subprocess.STDOUT)
+    probe = Probe(namespace, args.reliability)
+    result: dict = {"kinds": {}, "rss_mb": []}
+    try:
+        deadline = time.monotonic() + 60
+        while probe.points.get_subscription_count() == 0 or not probe.cheap.service_is_ready():
+            if time.monotonic() > deadline or process.poll() is not None:
+                raise RuntimeError(f"the registrar did not come up:\n{Path(log.name).read_text()}")
+            time.sleep(0.1)
+        time.sleep(1.0)
+        result["rss_mb"].append((0.0, rss_mb(process.pid)))
+        stop = threading.Event()
+        cheap_latency, cheap_answers, heavy_latency, heavy_answers = [], [], [], []
+        heavy_request = RegisterClouds.Request(source=clouds[0], target=clouds[1])
+        callers = [threading.Thread(target=call_repeatedly, daemon=True, args=(
+            probe.cheap, RegisterKeyframes.Request(source_id=999999, target_id=0), args.cheap_period, stop,
+            cheap_latency, cheap_answers))]
+        if args.heavy_period > 0:
+            callers.append(threading.Thread(target=call_repeatedly, daemon=True, args=(
+                probe.heavy, heavy_request, args.heavy_period, stop, heavy_latency, heavy_answers)))
+        for caller in callers:
+            caller.start()
+        start, published, good, stamp = time.perf_counter(), 0, 0, 1000.0
+        total = int(args.rate * args.duration)
+        for i in range(total):
+            time.sleep(max(0.0, start + i / args.rate - time.perf_counter()))
+            stamp += 1.0 / args.rate
+            if args.bad_every and i % args.bad_every == args.bad_every - 1:
+                k = i // args.bad_every
+                name, msg, fixed = ("2M random points", cube, None) if k == 3 else bad[k % len(bad)]
+                result["kinds"][name] = result["kinds"].get(name, 0) + 1
+            else:
+                name, msg, fixed = "good", clouds[good % len(clouds)], None
+                good += 1
+            sec, nanosec = fixed or (int(stamp), int(round((stamp % 1) * 1e9)) % 1_000_000_000)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+            if args.odometry:
+                from nav_msgs.msg import Odometry
+
+                odometry = Odometry(child_frame_id="velodyne")
+                odometry.header.frame_id, odometry.header.stamp = "odom", msg.header.stamp
+                odometry.pose.pose = matrix_to_pose(from_xyz_rpy(good * 1.0, 0, 0, 0, 0, 0))
+                probe.odometry.publish(odometry)
+            probe.points.publish(msg)
+            published += 1
+            if i % max(int(args.rate), 1) == 0:
+                result["rss_mb"].append((time.perf_counter() - start, rss_mb(process.pid)))
+        flood_s = time.perf_counter() - start
+        result["kinds"]["good"] = good
+        time.sleep(5.0)  # the backlog drains (at most scan.backlog clouds) and a last ~/stats comes
+        stop.set()
+        result["rss_mb"].append((time.perf_counter() - start, rss_mb(process.pid)))
+        result.update(published=published, flood_s=flood_s, stats=probe.stats, cheap=cheap_latency,
+                      heavy=heavy_latency, heavy_busy=sum(a.startswith("busy") for a in heavy_answers),
+                      cheap_ok=all(a.startswith("unknown keyframe id") for a in cheap_answers))
+        stopping = time.perf_counter()
+        process.send_signal(signal.SIGINT)
+        process.wait(timeout=60)
+        result["sigint_s"] = time.perf_counter() - stopping
+        result["returncode"] = process.returncode
+        result["traceback"] = "Traceback" in Path(log.name).read_text()
+        return result
+    finally:
+        probe.close()
+        if process.poll() is None:
+            process.kill()
+
+
+def report(args, result: dict) -> str:
+    stats, node = result["stats"], result["stats"].get("node", {})
+    counts, dropped, rejected = stats.get("counts", {}), stats.get("dropped", {}), node.get("rejected_inputs", {})
+    published, taken, shed = result["published"], node.get("clouds_taken", 0), node.get("clouds_shed", 0)
+    scans = counts.get("scans", 0)
+    candidate_drops = ("queue_full", "suppressed_after_loop", "evicted_before_verification")
+    dropped = {k: v for k, v in dropped.items() if not k.startswith(candidate_drops)}  # scans only
+    processed = scans - sum(dropped.values())
+    refused = sum(rejected.values()) - rejected.get("lost_in_transport", 0) - rejected.get("bad_odometry", 0)
+    never = published - taken
+    accounted = taken == shed + scans + refused + node.get("backlog_length", 0)
+    rss = [mb for _, mb in result["rss_mb"]]
+    cheap_p99 = np.percentile(result["cheap"], 99) if result["cheap"] else np.inf
+    pathological = {k: v for k, v in dropped.items() if k in ("odometry_no_fit", "too_few_points", "empty_scan",
+                                                                "degenerate_extent", "stamp_not_increasing")}
+    verdict = lambda ok: "pass" if ok else "FAIL"  # noqa: E731
+    rows = [
+        ("1. stamps sec=-5 / sec=2^31-1 never stop the node", rejected.get("bad_stamp", 0) > 0 and
+         result["returncode"] == 0 and not result["traceback"], f"{rejected.get('bad_stamp', 0)} refused as "
+         "bad_stamp, node alive to the end"),
+        ("4. cheap service call under the flood: p99 < 50 ms", cheap_p99 < 0.05 and result["cheap_ok"],
+         percentiles(result["cheap"])),
+        ("4. register_clouds during the flood answers (or says busy)", bool(result["heavy"]) or not args.heavy_period,
+         f"{percentiles(result['heavy'])}, {result['heavy_busy']} busy" if args.heavy_period else "not called"),
+        ("4. every cloud accounted for: processed, shed, refused or lost", accounted,
+         f"published {published}: never arrived {never} (middleware reported {node.get('clouds_lost_reported', 0)}"
+         f", stamp gaps {node.get('clouds_missing_by_stamp', 0)}), shed {shed}, refused on arrival {refused}, "
+         f"scans {scans} (processed {processed}, dropped {dict(dropped)})"),
+        ("4. RSS bounded", max(rss) < 2 * rss[1] + 200, f"{rss[0]:.0f} MB at the start, max {max(rss):.0f} MB, "
+         f"{rss[-1]:.0f} MB at the end"),
+        ("5. pathological clouds refused before KISS-ICP", bool(pathological), str(pathological)),
+        ("5. SIGINT stops the node within a few seconds", result["sigint_s"] < 5 and result["returncode"] == 0,
+         f"{result['sigint_s']:.1f} s, exit {result['returncode']}"),
+        ("8. duplicate PointField names refused", rejected.get("malformed", 0) > 0,
+         f"{rejected.get('malformed', 0)} malformed"),
+    ]
+    lines = [
+        f"- Command: `python launchless_scripts/stress_node.py {' '.join(args.argv)}`",
+        f"- Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores shared with other jobs "
+        f"(load average {os.getloadavg()[0]:.1f} at the end), Python {platform.python_version()}; the flood "
+        "publisher runs on the same cores, so timings are upper bounds",
+        f"- Flood: {published} clouds in {result['flood_s']:.1f} s ({args.beams}-beam, {args.reliability}), "
+        f"{'odometry topic' if args.odometry else 'KISS-ICP in the node'}; mixed in: "
+        + ", ".join(f"{name} x{count}" for name, count in result["kinds"].items() if name != "good"),
+        "",
+        "| case | result | measured |",
+        "| --- | --- | --- |",
+        *(f"| {case} | {verdict(ok)} | {text} |" for case, ok, text in rows),
+    ]
+    return "\n".join(lines)
+
+
+def write_section(path: Path, body: str) -> None:
+    text = path.read_text()
+    section = f"{SECTION}\n\n{body}\n"
+    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.DOTALL | re.MULTILINE)
+    text = pattern.sub(lambda _: section + "\n", text) if pattern.search(text) else text.rstrip() + "\n\n" + section
+    path.write_text(text)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    result = run(args)
+    text = report(args, result)
+    print(text)
+    if args.write:
+        write_section(args.write, text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
