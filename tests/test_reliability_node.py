@@ -58,7 +58,8 @@ def test_a_burst_faster_than_odometry_is_shed_oldest_first_and_accounted(ros_con
         assert wait_for(lambda: node.clouds_taken == len(scans) and len(node.backlog) == 0, 60)
         assert wait_for(lambda: node.pipeline.stats.counts["scans"] + node.backlog.shed == len(scans), 60)
         assert node.backlog.shed > 0 and node.clouds_received == len(scans) - node.backlog.shed
-        assert node.pipeline.odometry.newest_scan == 100 + len(scans) - 1  # the newest is always kept
+        # the newest is always kept (its stamp reaches odometry once the scan in flight is done)
+        assert wait_for(lambda: node.pipeline.odometry.newest_scan == 100 + len(scans) - 1, 60)
         stats = node.counts()
         assert stats["clouds_shed"] == node.backlog.shed and stats["clouds_missing_by_stamp"] == 0
 
