@@ -82,7 +82,6 @@ def sweep(bags: list[Path], drifts, methods, out: Path, resume: bool = False) ->
                 run = out / f"{bag.name}_{drift:.2f}_{method}"
                 options = [str(bag), "--method", method, "--drift", f"{drift},{drift * DRIFT_YAW_PER_SCALE:.4f}",
                            "--out", str(run), "--no-progress", "--no-plots"]
-                start = time.perf_counter()
                 done = resume and (run / "summary.json").is_file() and \
                     json.loads((run / "summary.json").read_text()).get("status", {}).get("complete")
                 if not done and replay(options) != 0:
@@ -91,7 +90,7 @@ def sweep(bags: list[Path], drifts, methods, out: Path, resume: bool = False) ->
                 metrics = summary["evaluation"]["methods"][method]
                 near = sum(e["closest_m"] <= NEAR_EVENT_M for e in summary["evaluation"]["revisit_events"])
                 rows.append({"bag": bag.name, "drift": drift, "method": method, **metrics, "near_events": near,
-                             "candidates": summary["counts"]["candidates"], "wall_s": time.perf_counter() - start,
+                             "candidates": summary["counts"]["candidates"], "wall_s": summary["wall_time_s"],
                              **{f"ate_{k}": v for k, v in summary["evaluation"]["ate"].items()}})
                 print(f"{bag.name} drift {drift:.0%} {method}: {metrics['correct']}/{metrics['accepted']} correct, "
                       f"{metrics['revisit_events_found']}/{metrics['revisit_events']} revisits, ATE "
@@ -99,7 +98,7 @@ def sweep(bags: list[Path], drifts, methods, out: Path, resume: bool = False) ->
     return rows
 
 
-def sweep_section(command: str, rows: list[dict], wall_s: float) -> str:
+def sweep_section(command: str, rows: list[dict]) -> str:
     lines = [
         "## Drift sweep", "",
         "Held-out drives of this repository's generator (07: rural, an unseen style; 09: industrial), converted "
@@ -111,7 +110,8 @@ def sweep_section(command: str, rows: list[dict], wall_s: float) -> str:
         f"{NEAR_EVENT_M:.0f} m (the default loop.search_radius) are counted as missed; their number is given "
         "apart (far events: mostly single keyframe pairs seeing the same open field from 30-50 m).", "",
         f"Command: `{command}`  ", f"Machine: {machine()}  ",
-        f"Run: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {wall_s:.0f} s wall", "",
+        f"Run: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, replays {sum(r['wall_s'] for r in rows):.0f} s "
+        "wall in all", "",
         "| drive | drift | method | candidates | verified | accepted | correct | false | revisit events closed "
         f"| of them within {NEAR_EVENT_M:.0f} m | ATE before m | ATE after m |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -151,7 +151,7 @@ def main(argv=None) -> int:
     if args.sweep:
         rows = sweep(args.sweep, args.drifts, args.methods, args.out, args.resume)
         (args.out / "sweep.json").write_text(json.dumps(rows, indent=1))
-        body = sweep_section(command.strip(), rows, time.perf_counter() - start)
+        body = sweep_section(command.strip(), rows)
         if args.write:
             write_section(args.write, body)
         print(body)
