@@ -54,7 +54,11 @@ def test_fast_reproduces_the_loops_of_the_node_fed_in_realtime(registrar, tmp_pa
     assert realtime["mode"] == "realtime" and realtime["method"] == "icp"  # read from the node's parameters
     assert realtime["node"]["parameters"]["loop.min_time_gap"] == 5.0
     assert any(accepted for *_, accepted in loops(fast))
-    assert loops(realtime) == loops(fast)
+    # The same loops; a target may be the neighbouring keyframe of the same place when the node's (GNC) pose-graph
+    # update lands after the next search, which the fast replay always runs first.
+    assert [(source, accepted) for source, _, accepted in loops(realtime)] == \
+        [(source, accepted) for source, _, accepted in loops(fast)]
+    assert all(abs(a - b) <= 2 for (_, a, _), (_, b, _) in zip(loops(realtime), loops(fast)))
     for a, b in zip(fast["loops"], realtime["loops"]):
         np.testing.assert_allclose(a["T_target_source"], b["T_target_source"], atol=1e-4)
     assert realtime["counts"]["keyframes"] == fast["counts"]["keyframes"]
