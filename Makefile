@@ -95,7 +95,7 @@ test: setup
 	$(TEST_ENV) $(PY) -m pytest -p no:cacheprovider $(PYTEST_ARGS) tests
 
 demo: setup
-	$(TEST_ENV) $(PY) -m predator_ros.ros.demo
+	$(TEST_ENV) $(PY) -m predator_ros.replay.demo
 
 clean:
 	rm -rf build predator_ros.egg-info

@@ -25,7 +25,7 @@ setup(
     entry_points={
         "console_scripts": [
             "registrar = predator_ros.ros.registrar_node:main",
-            "replay_bag = predator_ros.ros.replay:main",
+            "replay_bag = predator_ros.replay.command:main",
         ],
     },
 )

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from predator_ros.data.kitti import KittiSequence
-from predator_ros.evaluation.registration_benchmark import replace_section
+from predator_ros.benchmarks.registration import replace_section
 from predator_ros.geometry.transforms import from_xyz_rpy
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.mapping import LoopClosurePipeline, MappingConfig, with_updates

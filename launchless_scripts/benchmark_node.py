@@ -2,7 +2,7 @@
 """Replay a generated 10 Hz LiDAR drive in real time into a `registrar` process and report whether
 it kept up: per-scan callback time, scan-to-/tf latency, per-candidate verification time and
 candidate latency (queue wait + verification), median and p95, plus drops. How it measures:
-predator_ros/ros/node_benchmark.py.
+predator_ros/benchmarks/node.py.
 
 Example (the command behind the numbers in docs/BENCHMARKS.md, section Node):
     python launchless_scripts/benchmark_node.py --scans 300 --method fpfh_ransac --write docs/BENCHMARKS.md
@@ -21,7 +21,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without install
 
-from predator_ros.ros.node_benchmark import (ODOMETRY_HOLD_S, PERIOD_S, NodeBenchmarkConfig,  # noqa: E402
+from predator_ros.benchmarks.node import (ODOMETRY_HOLD_S, PERIOD_S, NodeBenchmarkConfig,  # noqa: E402
                                              NodeBenchmarkRun, run_node_benchmark)
 
 

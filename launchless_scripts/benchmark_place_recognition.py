@@ -36,7 +36,7 @@ from scipy.spatial import cKDTree
 
 from predator_ros.data.kitti import KittiSequence
 from predator_ros.data.pairs import default_tolerance
-from predator_ros.evaluation.registration_benchmark import replace_section
+from predator_ros.benchmarks.registration import replace_section
 from predator_ros.geometry.metrics import overlap_fraction
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, rotation_angle_deg, yaw_of
 from predator_ros.geometry.voxel import voxel_downsample

@@ -23,7 +23,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from predator_ros.evaluation.registration_benchmark import (GENERATE_HINT, METHODS, SWEEP_SAMPLES, Clouds,
+from predator_ros.benchmarks.registration import (GENERATE_HINT, METHODS, SWEEP_SAMPLES, Clouds,
                                                             back_end_grid, build_method, load_weights, markdown_table,
                                                             replace_section, run_methods, run_sweep, select_pairs,
                                                             summarize, summarize_sweep, sweep_table)

@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # run from a checkout without install
 
 from predator_ros.evaluation import table  # noqa: E402
-from predator_ros.ros.replay import main as replay  # noqa: E402
+from predator_ros.replay.command import main as replay  # noqa: E402
 
 
 def machine() -> str:

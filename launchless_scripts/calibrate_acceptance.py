@@ -15,9 +15,9 @@ import platform
 import sys
 from pathlib import Path
 
-from predator_ros.evaluation.acceptance_calibration import (GRID, RECALL_SLACK, RECORDS, calibrate, collect,
+from predator_ros.benchmarks.acceptance_calibration import (GRID, RECALL_SLACK, RECORDS, calibrate, collect,
                                                            load_records, score)
-from predator_ros.evaluation.registration_benchmark import replace_section
+from predator_ros.benchmarks.registration import replace_section
 from predator_ros.evaluation.summary import jsonable
 from predator_ros.mapping.acceptance import FROM_PRIOR, PRIOR_FREE
 

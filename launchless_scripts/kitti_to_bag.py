@@ -33,7 +33,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402
 from predator_ros.data.kitti import KittiFormatError, KittiSequence  # noqa: E402
 from predator_ros.geometry.transforms import invert  # noqa: E402
 from predator_ros.geometry.voxel import voxel_downsample  # noqa: E402
-from predator_ros.ros.bag_messages import (  # noqa: E402
+from predator_ros.bags.typestore import (  # noqa: E402
     NANOSECONDS, kilted_typestore, odometry_from_matrix, pointcloud2_from_xyzi, tf_message,
     transform_stamped_from_matrix)
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without install
 
-from predator_ros.ros.replay import main  # noqa: E402
+from predator_ros.replay.command import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -72,7 +72,7 @@ def write_bag(path: Path, messages, storage: str = "mcap", typestore=None) -> Pa
     """A rosbag2 of (topic, msgtype, stamp_ns, message or raw CDR bytes) in the given order."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    from predator_ros.ros.bag_messages import kilted_typestore
+    from predator_ros.bags.typestore import kilted_typestore
 
     typestore = typestore or kilted_typestore()
     writer = Writer(path, version=9, storage_plugin={"mcap": StoragePlugin.MCAP,
@@ -91,7 +91,7 @@ def write_bag(path: Path, messages, storage: str = "mcap", typestore=None) -> Pa
 def straight_drive(count: int = 10, points: int = 1500, seed: int = 0):
     """(topic, msgtype, stamp_ns, message) of `count` random clouds 1 m apart with ground truth."""
     from predator_ros.geometry.transforms import make_transform
-    from predator_ros.ros.bag_messages import odometry_from_matrix, pointcloud2_from_xyzi
+    from predator_ros.bags.typestore import odometry_from_matrix, pointcloud2_from_xyzi
 
     rng = np.random.default_rng(seed)
     start = 1_600_000_000 * 10**9

@@ -14,7 +14,7 @@ from launchless_script import SCRIPTS, load_script
 from predator_ros.data.kitti import KittiSequence, write_sequence
 from predator_ros.data.pair_io import load_pairs
 from predator_ros.geometry.transforms import from_xyz_rpy, invert
-from predator_ros.ros.bag_messages import (
+from predator_ros.bags.typestore import (
     kilted_typestore, matrix_from_odometry, matrix_from_transform_stamped, stamp_ns, xyzi_from_pointcloud2)
 
 REPO = Path(__file__).resolve().parents[1]

@@ -8,7 +8,7 @@ import dataclasses
 import itertools
 from pathlib import Path
 
-from predator_ros.evaluation.acceptance_calibration import GRID, RECORDS, calibrate, load_records, score
+from predator_ros.benchmarks.acceptance_calibration import GRID, RECORDS, calibrate, load_records, score
 from predator_ros.mapping.config import AcceptanceConfig
 
 def _records():

@@ -8,7 +8,7 @@ import torch
 
 from launchless_script import load_script
 from predator_ros.data.pairs import ScanPair
-from predator_ros.evaluation.registration_benchmark import (BenchmarkPair, Clouds, back_end_grid, build_method,
+from predator_ros.benchmarks.registration import (BenchmarkPair, Clouds, back_end_grid, build_method,
                                                             group_order, pair_groups, replace_section, run_methods,
                                                             run_sweep, select_pairs, summarize, summarize_sweep,
                                                             sweep_table)

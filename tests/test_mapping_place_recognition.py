@@ -147,7 +147,7 @@ def test_pipeline_caps_hold_on_a_long_stream():
 @pytest.fixture(scope="module")
 def mapped_drive():
     """A map of the first 70 scans (every 2nd, true poses) of a drive whose later scans revisit it the other way."""
-    from predator_ros.ros.verifiers import build_verification
+    from predator_ros.mapping.verifiers import build_verification
 
     drive = plan_drive(4242, 200, "suburb", 32, 1.5, 1)
     verification = build_verification("predator")

@@ -14,7 +14,7 @@ from ros_node_harness import START_STAMP, running_registrar, wait_for
 
 from predator_ros.geometry.transforms import from_xyz_rpy
 from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_pose
-from predator_ros.ros.scan_intake import StreamGaps
+from predator_ros.mapping.scan_intake import StreamGaps
 
 FPFH = {"verification.method": "fpfh_ransac", "reliability": "reliable"}
 BAD_STAMPS = [(-5, 0), (2147483647, 999999999), (2147483640, 0)]  # the last: + transform_tolerance overflows

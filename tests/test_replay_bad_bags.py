@@ -15,8 +15,8 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
 from replay_fixtures import straight_drive, write_bag
-from predator_ros.ros.bag_messages import kilted_typestore
-from predator_ros.ros.replay import EXIT_BAD_BAG, EXIT_USAGE, main
+from predator_ros.bags.typestore import kilted_typestore
+from predator_ros.replay.command import EXIT_BAD_BAG, EXIT_USAGE, main
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -16,9 +16,9 @@ from predator_ros.evaluation.loops import (REVISIT_MAX_DISTANCE, REVISIT_MIN_TRA
                                           group_events, method_metrics)
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, transform_points, yaw_of
 from predator_ros.mapping.config import LoopConfig
-from predator_ros.ros.bag_messages import kilted_typestore, matrix_from_odometry
+from predator_ros.bags.typestore import kilted_typestore, matrix_from_odometry
 from predator_ros.ros.conversions import pointcloud2_to_array, time_to_seconds
-from predator_ros.ros.replay import main
+from predator_ros.replay.command import main
 
 
 def test_ate_ignores_a_rigid_offset_and_measures_scale_error():

@@ -13,10 +13,10 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from replay_fixtures import LOOP_SETTINGS, revisit_bag
-from predator_ros.ros.bag_messages import kilted_typestore
-from predator_ros.ros.loop_display import OVERLAP_FIELDS
+from predator_ros.bags.typestore import kilted_typestore
+from predator_ros.outputs.display import OVERLAP_FIELDS
 from predator_ros.ros.conversions import pointcloud2_to_array, pose_to_matrix, time_to_seconds, transform_to_matrix
-from predator_ros.ros.replay import main
+from predator_ros.replay.command import main
 
 NODE_TOPICS = {f"/registrar/{name}" for name in
                ("loop_closures", "overlap_cloud", "loop_markers", "keyframes", "path", "stats")} | {"/tf"}

@@ -6,7 +6,7 @@ guess, and judges the result with `decide` against the same odometry prediction 
 Comparison results never reach the pose graph: the candidate stream (which the primary method's
 loops shape through loop.min_interval and the corrected search positions) is the same for all.
 Each method brings its own AcceptanceConfig, so checks a method cannot pass can be switched off
-for it (ICP and GICP report no RANSAC inliers; predator_ros.ros.verifiers.mapping_config_for).
+for it (ICP and GICP report no RANSAC inliers; predator_ros.mapping.verifiers.mapping_config_for).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Mapping-core results -> the registrar's output messages (what they show: loop_display.py)."""
+"""Mapping-core results -> the registrar's output messages (what they show: outputs/display.py)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from predator_ros.geometry.transforms import to_quaternion_xyzw
 from predator_ros.mapping import LoopEvent
 from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_transform, output_time
-from predator_ros.ros.loop_display import OVERLAP_FIELDS, overlap_columns, score_rgb
+from predator_ros.outputs.display import OVERLAP_FIELDS, overlap_columns, score_rgb
 
 
 def loop_closure(event: LoopEvent, stamp: Time, frame_id: str) -> LoopClosure:

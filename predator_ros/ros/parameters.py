@@ -16,7 +16,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import ParameterException
 
 from predator_ros.mapping import ConfigError, MappingConfig, ParameterSpec, parameter_specs, with_updates
-from predator_ros.ros.verifiers import METHODS
+from predator_ros.mapping.verifiers import METHODS
 
 RELIABILITY = ("best_effort", "reliable")
 

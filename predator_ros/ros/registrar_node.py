@@ -37,10 +37,10 @@ from predator_ros.registration import DEFAULT_WEIGHTS, WeightsNotFoundError
 from predator_ros.ros.conversions import ConversionError, pointcloud2_to_array, pose_to_matrix, time_to_seconds
 from predator_ros.ros.parameters import NODE_NAMES, RegistrarParameters
 from predator_ros.ros.publishers import RegistrarPublishers
-from predator_ros.ros.registration_worker import RegistrationWorker
-from predator_ros.ros.scan_intake import ScanBacklog, StreamGaps
+from predator_ros.registration.worker import RegistrationWorker
+from predator_ros.mapping.scan_intake import ScanBacklog, StreamGaps
 from predator_ros.ros.services import RegistrarServices
-from predator_ros.ros.verifiers import build_verification
+from predator_ros.mapping.verifiers import build_verification
 
 _RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
 ODOMETRY_DEPTH = 100  # odometry comes faster than clouds, and waits while a cloud is processed

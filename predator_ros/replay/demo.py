@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from predator_ros.registration import DEFAULT_WEIGHTS
-from predator_ros.ros import replay
+from predator_ros.replay import command
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLE_BAG = ROOT / "bags" / "sample_drive"

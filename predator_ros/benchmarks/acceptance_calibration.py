@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from predator_ros.data.kitti import KittiSequence
 from predator_ros.data.pairs import VoxelizedScans
-from predator_ros.evaluation.registration_benchmark import Clouds, select_pairs
+from predator_ros.benchmarks.registration import Clouds, select_pairs
 from predator_ros.geometry.metrics import registration_success
 from predator_ros.geometry.transforms import from_xyz_rpy, invert
 from predator_ros.mapping.acceptance import FROM_PRIOR, PRIOR_FREE, judge_hypothesis

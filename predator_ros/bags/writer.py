@@ -3,9 +3,9 @@
 Topics and types are the node's (predator_ros/ros/publishers.py), under its name (default
 /registrar): loop_closures, overlap_cloud, loop_markers, keyframes, path, stats, and /tf. The
 predator_ros_interfaces/LoopClosure definition is registered from its .msg file into the Kilted
-typestore of bag_messages, so the bag carries the definition and any tool can decode it. Latched topics
+typestore of bags.typestore, so the bag carries the definition and any tool can decode it. Latched topics
 (markers, keyframes, path) are offered transient-local, as the node does, so `ros2 bag play`
-serves them to late subscribers. What the messages show comes from loop_display, as the node's.
+serves them to late subscribers. What the messages show comes from outputs.display, as the node's.
 """
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import get_types_from_msg
 
 from predator_ros.mapping import LoopEvent
-from predator_ros.ros.bag_messages import (header, kilted_typestore, pose_from_matrix, tf_message,
+from predator_ros.bags.typestore import (header, kilted_typestore, pose_from_matrix, tf_message,
                                           transform_stamped_from_matrix)
-from predator_ros.ros.loop_display import score_rgb
+from predator_ros.outputs.display import score_rgb
 
 LOOP_CLOSURE = "predator_ros_interfaces/msg/LoopClosure"
 OUTPUT_TYPES = {"loop_closures": LOOP_CLOSURE, "overlap_cloud": "sensor_msgs/msg/PointCloud2",

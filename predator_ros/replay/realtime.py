@@ -22,11 +22,11 @@ import numpy as np
 from predator_ros.evaluation import Trajectory
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.mapping import MappingConfig
-from predator_ros.ros.bag_input import ReplayError, UsageError
-from predator_ros.ros.bag_outputs import OUTPUT_TYPES
-from predator_ros.ros.replay_fast import as_published, ns
-from predator_ros.ros.replay_recorder import Recorder, keyframe_set, loop_record, node_settings, overlap_pairs
-from predator_ros.ros.replay_session import RunResult, finish, header, output_bag, prepare, progress_bar
+from predator_ros.bags.reader import ReplayError, UsageError
+from predator_ros.bags.writer import OUTPUT_TYPES
+from predator_ros.replay.in_process import as_published, ns
+from predator_ros.replay.recorder import Recorder, keyframe_set, loop_record, node_settings, overlap_pairs
+from predator_ros.replay.session import RunResult, finish, header, output_bag, prepare, progress_bar
 
 DISCOVERY_TIMEOUT_S = 30.0
 SETTLE_S = 1.5  # after the node caught up: time for its last ~/path (publish_period_s) to arrive

@@ -25,13 +25,13 @@ import yaml
 
 from predator_ros.evaluation import Drift
 from predator_ros.mapping import ConfigError, MappingConfig, config_from_dict, with_updates
-from predator_ros.ros.bag_input import ReplayError, UsageError
+from predator_ros.bags.reader import ReplayError, UsageError
 
 EXIT_USAGE, EXIT_BAD_BAG, EXIT_INTERRUPTED = 2, 3, 130
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    from predator_ros.ros.verifiers import METHODS
+    from predator_ros.mapping.verifiers import METHODS
 
     parser = argparse.ArgumentParser(prog="replay_bag", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -112,13 +112,13 @@ def main(argv=None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     if args.realtime:
-        from predator_ros.ros.replay_realtime import run_realtime as run
+        from predator_ros.replay.realtime import run_realtime as run
     else:
-        from predator_ros.ros.replay_session import run_fast as run
+        from predator_ros.replay.session import run_fast as run
     try:
         result = run(args, config)
     except ReplayError as error:  # nothing could be replayed: the bag (or an option) is unusable
-        from predator_ros.ros.replay_session import write_failure
+        from predator_ros.replay.session import write_failure
 
         write_failure(args, str(error))
         print(f"replay_bag: error: {error}", file=sys.stderr)

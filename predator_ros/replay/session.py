@@ -1,6 +1,6 @@
 """One replay run: open the bag, choose odometry and verification, replay, write the report.
 
-Shared by --fast (run_fast, here) and --realtime (replay_realtime.run_realtime): both resolve
+Shared by --fast (run_fast, here) and --realtime (realtime.run_realtime): both resolve
 inputs with `prepare` and finish with `finish`, so their summaries have the same schema.
 """
 
@@ -16,8 +16,8 @@ from tqdm import tqdm
 from predator_ros.evaluation import ComparedMethod, Comparison, DriftingOdometry, KeyframeSet, write_json
 from predator_ros.evaluation.report import write_report
 from predator_ros.mapping import LoopClosurePipeline, MappingConfig, with_updates
-from predator_ros.ros.bag_input import BagInput, ReplayError, UsageError
-from predator_ros.ros.bag_outputs import OutputBag
+from predator_ros.bags.reader import BagInput, ReplayError, UsageError
+from predator_ros.bags.writer import OutputBag
 
 OUTPUT_BAG = "replay"  # <out>/replay/replay.mcap
 
@@ -59,7 +59,7 @@ def prepare(args, config: MappingConfig) -> Prepared:
 def verification_for(method: str, args):
     """build_verification with a missing PREDATOR checkpoint as a UsageError that says what to do."""
     from predator_ros.registration import DEFAULT_WEIGHTS, WeightsNotFoundError
-    from predator_ros.ros.verifiers import build_verification
+    from predator_ros.mapping.verifiers import build_verification
 
     try:
         return build_verification(method, args.weights, args.device)
@@ -126,7 +126,7 @@ def write_failure(args, error: str) -> None:
 
 
 def run_fast(args, config: MappingConfig) -> RunResult:
-    from predator_ros.ros.replay_fast import FastReplay
+    from predator_ros.replay.in_process import FastReplay
 
     started = time.perf_counter()
     prepared = prepare(args, config)

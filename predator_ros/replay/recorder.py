@@ -10,7 +10,7 @@ import time
 import numpy as np
 
 from predator_ros.evaluation import KeyframeSet, LoopRecord, Trajectory
-from predator_ros.ros.loop_display import OVERLAP_FIELDS
+from predator_ros.outputs.display import OVERLAP_FIELDS
 
 
 class Recorder:

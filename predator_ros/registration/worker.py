@@ -49,7 +49,7 @@ class RegistrationWorker:
 def _serve(method: str, weights: str, device: str, pipe) -> None:
     import signal
 
-    from predator_ros.ros.verifiers import build_verification
+    from predator_ros.mapping.verifiers import build_verification
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it closes the pipe
     registrar = build_verification(method, weights, device).registrar

@@ -20,8 +20,8 @@ from typing import Iterator
 
 import numpy as np
 
-from predator_ros.ros.bag_messages import kilted_typestore
-from predator_ros.ros.bag_recovery import mcap_files, recover_mcap
+from predator_ros.bags.typestore import kilted_typestore
+from predator_ros.bags.recovery import mcap_files, recover_mcap
 from predator_ros.ros.conversions import ConversionError, pointcloud2_to_array, pose_to_matrix, time_to_seconds
 
 POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"

@@ -18,10 +18,10 @@ import numpy as np
 
 from predator_ros.evaluation import DriftingOdometry, LoopRecord, Trajectory
 from predator_ros.mapping import LoopClosurePipeline, LoopEvent, ScanEvents
-from predator_ros.ros import bag_outputs as out
-from predator_ros.ros.bag_input import BagInput, Message
+from predator_ros.bags import writer as out
+from predator_ros.bags.reader import BagInput, Message
 from predator_ros.ros.conversions import matrix_to_pose, pose_to_matrix
-from predator_ros.ros.loop_display import OVERLAP_FIELDS, overlap_columns
+from predator_ros.outputs.display import OVERLAP_FIELDS, overlap_columns
 
 PUBLISH_PERIOD_S = 1.0  # the node's publish_period_s default
 REPORT_PERIOD_S = 5.0  # the node's report_period_s default
