@@ -26,7 +26,8 @@ TEST_ENV := $(ROS_ENV) ROS_DOMAIN_ID=$(ROS_DOMAIN_ID) ROS_AUTOMATIC_DISCOVERY_RA
 
 INTERFACE_PACKAGES := interfaces/tf2_msgs predator_ros_interfaces
 INTERFACE_SOURCES := $(shell find $(INTERFACE_PACKAGES) -type f)
-PACKAGE_SOURCES := setup.py setup.cfg package.xml resource/predator_ros $(wildcard config/*.yaml) \
+PACKAGE_SOURCES := setup.py setup.cfg package.xml resource/predator_ros \
+                   $(wildcard config/*.yaml config/*.rviz config/*.json bags/sample_drive/*) \
                    $(shell find predator_ros -name '*.py') \
                    $(wildcard predator_ros/weights/*.pt predator_ros/model/*.npy)
 

@@ -1,4 +1,4 @@
-# Training of the shipped CPU-lean PREDATOR weights (launchless_scripts/train.py --config this).
+# Training of the shipped CPU-lean PREDATOR weights (predator-ros train --config this).
 name: cpu_lean
 model_preset: cpu_lean           # ModelConfig.cpu_lean(); overrides below are merged into it
 model_overrides: {}

@@ -1,4 +1,4 @@
-# Split of the generated training data (launchless_scripts/make_training_data.py).
+# Split of the generated training data (predator-ros make-data).
 # Seeds are disjoint; 'rural' and 'campus' appear in NO train/val sequence (unseen styles for test),
 # 16-beam appears only in test.
 root: runs/data/synthetic_kitti

@@ -1,51 +1,7 @@
 #!/usr/bin/env python3
-"""Write a synthetic LiDAR sequence in KITTI odometry format (velodyne/*.bin, calib.txt, times.txt,
-poses/NN.txt), readable by predator_ros.data.kitti.KittiSequence.
+"""Thin entry point of `predator-ros make-synthetic-kitti` (--help for its options)."""
 
-Example:
-    python launchless_scripts/make_synthetic_kitti.py --seed 7 --scans 500 --out /tmp/synth --style suburb
-"""
-
-from __future__ import annotations
-
-import argparse
-import sys
-import time
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from predator_ros.data.synthetic import STYLES, count_revisit_events, generate_sequence  # noqa: E402
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seed", type=int, required=True, help="world and drive seed (same seed: identical files)")
-    parser.add_argument("--scans", type=int, required=True, help="number of scans (10 Hz)")
-    parser.add_argument("--out", type=Path, required=True, help="dataset root (gets sequences/NN and poses/NN.txt)")
-    parser.add_argument("--sequence", default="00", help="sequence name, e.g. 00 (default 00)")
-    parser.add_argument("--style", default="grid", choices=sorted(STYLES), help="layout style (default grid)")
-    parser.add_argument("--beams", type=int, default=64, choices=[64, 32, 16], help="LiDAR preset by beams (default 64)")
-    parser.add_argument("--scan-spacing", type=float, default=1.0,
-                        help="mean metres between scans, i.e. speed x 0.1 s (default 1.0 = 36 km/h)")
-    parser.add_argument("--revisits", type=int, default=0,
-                        help="guarantee at least this many revisit events (compact drive with early revisits)")
-    args = parser.parse_args(argv)
-    if args.scans < 1 or args.scan_spacing <= 0:
-        parser.error("--scans must be >= 1 and --scan-spacing > 0")
-    start = time.perf_counter()
-    try:
-        drive = generate_sequence(args.out, args.sequence, args.seed, args.scans, args.style, args.beams,
-                                  args.scan_spacing, args.revisits, progress=True)
-    except (RuntimeError, ValueError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 1
-    elapsed = time.perf_counter() - start
-    print(f"wrote {args.scans} scans to {args.out}/sequences/{args.sequence} ({drive.arc_length[-1]:.0f} m driven, "
-          f"{count_revisit_events(drive.revisits)} revisit events, {len(drive.world.triangles)} triangles, "
-          f"{elapsed:.1f} s = {elapsed / args.scans:.3f} s/scan incl. world)")
-    return 0
-
+from predator_ros.cli import run
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run("make-synthetic-kitti")

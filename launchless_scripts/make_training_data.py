@@ -1,46 +1,7 @@
 #!/usr/bin/env python3
-"""Generate the train/val/test synthetic KITTI sequences of a split spec, cache voxelised scans, mine pairs.
+"""Thin entry point of `predator-ros make-data` (--help for its options)."""
 
-Example:
-    python launchless_scripts/make_training_data.py --spec config/training_data.yaml --splits train val --jobs 2
-Re-running skips finished work (resumable).
-"""
-
-from __future__ import annotations
-
-import argparse
-import sys
-import time
-from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from predator_ros.training.data_spec import SPLITS, DataSpec  # noqa: E402
-from predator_ros.training.prepare import prepare_sequence  # noqa: E402
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--spec", type=Path, default=Path("config/training_data.yaml"), help="split spec YAML")
-    parser.add_argument("--root", type=Path, default=None, help="data root (default: the spec's root)")
-    parser.add_argument("--splits", nargs="+", default=list(SPLITS), choices=SPLITS, help="splits to build")
-    parser.add_argument("--jobs", type=int, default=1, help="sequences prepared in parallel (default 1)")
-    args = parser.parse_args(argv)
-    try:
-        spec = DataSpec.from_yaml(args.spec)
-    except (OSError, ValueError, TypeError) as error:
-        print(f"error: bad spec {args.spec}: {error}", file=sys.stderr)
-        return 1
-    root = args.root or Path(spec.root)
-    todo = [seq for split in args.splits for seq in spec.sequences(split)]
-    start = time.perf_counter()
-    with ProcessPoolExecutor(max(1, args.jobs)) as pool:
-        for line in pool.map(prepare_sequence, [root] * len(todo), [spec] * len(todo), todo):
-            print(f"[{time.perf_counter() - start:6.0f} s] {line}", flush=True)
-    print(f"data ready under {root} ({time.perf_counter() - start:.0f} s)")
-    return 0
-
+from predator_ros.cli import run
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run("make-data")

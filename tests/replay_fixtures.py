@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from launchless_script import load_script
+from predator_ros.bags import kitti_to_bag
 
 EVERY = 3
 # The replay settings the drive needs: it is 12 s long and revisits its start after about 100 m.
@@ -60,8 +60,8 @@ def invert_first(poses: np.ndarray) -> np.ndarray:
 @lru_cache(maxsize=None)
 def revisit_bag(storage: str = "mcap") -> Path:
     out = _root() / f"revisit_{storage}"
-    code = load_script("kitti_to_bag").main([str(kitti_sequence()), "00", str(out), "--voxel", "0.3",
-                                             "--storage", storage, "--no-progress"])
+    code = kitti_to_bag.main([str(kitti_sequence()), "00", str(out), "--voxel", "0.3", "--storage", storage,
+                              "--no-progress"])
     assert code == 0
     return out
 

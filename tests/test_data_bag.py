@@ -1,8 +1,6 @@
 """KITTI sequence -> rosbag2 (mcap and sqlite3) round trip through real rosbags files."""
 
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -10,20 +8,17 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import QosDurability
 
-from launchless_script import SCRIPTS, load_script
 from predator_ros.data.kitti import KittiSequence, write_sequence
 from predator_ros.data.pair_io import load_pairs
 from predator_ros.geometry.transforms import from_xyz_rpy, invert
+from predator_ros.bags import kitti_to_bag
 from predator_ros.bags.typestore import (
     kilted_typestore, matrix_from_odometry, matrix_from_transform_stamped, stamp_ns, xyzi_from_pointcloud2)
 
 REPO = Path(__file__).resolve().parents[1]
-SCRIPT = SCRIPTS / "kitti_to_bag.py"
 START_NS = 1_700_000_000_123_456_789
 # KITTI's real velodyne -> camera-0 calibration has this rotation (up to round-off).
 TR = from_xyz_rpy(-0.0119, -0.0540, -0.2921, -np.pi / 2, 0.0, -np.pi / 2)
-
-kitti_to_bag = load_script("kitti_to_bag")
 
 
 @pytest.fixture(scope="module")
@@ -137,10 +132,9 @@ def test_sequence_without_poses_gets_clouds_only(sequence, tmp_path):
     assert set(messages) == {"/velodyne_points", "/tf_static"}
 
 
-def test_script_runs_without_a_terminal(sequence, tmp_path):
-    env = dict(os.environ, PYTHONPATH=str(REPO))
-    result = subprocess.run([sys.executable, str(SCRIPT), str(sequence.root), "04", str(tmp_path / "bag")],
-                            capture_output=True, text=True, env=env, stdin=subprocess.DEVNULL, timeout=120)
+def test_the_installed_command_runs_without_a_terminal(sequence, tmp_path):
+    result = subprocess.run(["predator-ros", "kitti-to-bag", str(sequence.root), "04", str(tmp_path / "bag")],
+                            capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=120)
     assert result.returncode == 0, result.stderr
     assert "wrote" in result.stdout and "/velodyne_points: 6" in result.stdout
     assert "Traceback" not in result.stderr

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from launchless_script import load_script
+from predator_ros.data import plot_pair_overlaps
 from predator_ros.data.kitti import write_sequence
 from predator_ros.data.pair_io import load_pairs, save_pairs
 from predator_ros.data.pair_mining import PairMiningConfig, bucket_counts, mine_pairs
@@ -230,7 +230,7 @@ def test_overlap_histogram_script_writes_png_and_table(tmp_path, capsys):
     poses[:, 2, 3] = 1.7
     scans = [np.column_stack([s, np.full(len(s), 0.5)]) for s in (_scan(world, p) for p in poses)]
     write_sequence(tmp_path / "kitti", "03", scans, poses, np.arange(len(poses)) * 0.1, np.eye(4))
-    module = load_script("plot_pair_overlaps")
+    module = plot_pair_overlaps
     png, csv_path = tmp_path / "hist.png", tmp_path / "pairs.csv"
     assert module.main([str(tmp_path / "kitti"), "03", str(png), "--kitti-stride", "1",
                         "--pairs-out", str(csv_path)]) == 0

@@ -10,10 +10,10 @@ import open3d as o3d
 import pytest
 import yaml
 
-from launchless_script import load_script
 from predator_ros.data.kitti import KittiSequence
 from predator_ros.data.synthetic import (STYLES, Lidar, build_world, count_revisit_events, generate_sequence,
                                          lidar_preset, plan_drive)
+from predator_ros.data.synthetic import make_synthetic_kitti as script
 from predator_ros.data.synthetic.materials import MATERIAL_ID
 from predator_ros.geometry.transforms import from_xyz_rpy, transform_points, yaw_of
 
@@ -143,7 +143,6 @@ def test_bad_arguments_raise_clear_errors():
 
 
 def test_command_line_writes_a_sequence(tmp_path, capsys):
-    script = load_script("make_synthetic_kitti")
     assert script.main(["--seed", "2", "--scans", "2", "--out", str(tmp_path), "--sequence", "09", "--beams", "16",
                         "--style", "rural"]) == 0
     assert "wrote 2 scans" in capsys.readouterr().out

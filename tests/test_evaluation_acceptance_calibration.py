@@ -1,6 +1,6 @@
 """The shipped acceptance thresholds are what the calibration picks from its stored signals.
 
-The signals (docs/data/acceptance_calibration.json) come from `python launchless_scripts/calibrate_acceptance.py
+The signals (docs/data/acceptance_calibration.json) come from `predator-ros calibrate-acceptance
 --write-markdown docs/BENCHMARKS.md`: held-out pairs and hard negatives verified with the shipped weights.
 """
 

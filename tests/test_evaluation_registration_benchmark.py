@@ -1,4 +1,4 @@
-"""The registration benchmark (launchless_scripts/benchmark_registration.py) on a tiny generated sequence."""
+"""The registration benchmark (predator-ros benchmark registration) on a tiny generated sequence."""
 
 import json
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from launchless_script import load_script
+from predator_ros.benchmarks import registration_command as benchmark
 from predator_ros.data.pairs import ScanPair
 from predator_ros.benchmarks.registration import (BenchmarkPair, Clouds, back_end_grid, build_method,
                                                             group_order, pair_groups, replace_section, run_methods,
@@ -15,8 +15,6 @@ from predator_ros.benchmarks.registration import (BenchmarkPair, Clouds, back_en
 from predator_ros.geometry.transforms import make_transform
 from predator_ros.model import ModelConfig, PredatorModel, save_checkpoint
 from training_helpers import make_tiny_data
-
-benchmark = load_script("benchmark_registration")
 
 
 @pytest.fixture(scope="module")

@@ -1,13 +1,14 @@
 """KPConv: the shipped kernel, the sparse operator against the defining sum, its custom backward."""
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
+from typer.testing import CliRunner
+
+from predator_ros.cli import app
 from predator_ros.geometry.pyramid import radius_neighbors
 from predator_ros.model.kpconv import KERNEL_POINTS_FILE, KPConv, Neighborhood, load_kernel_points
 
@@ -20,10 +21,10 @@ def repulsion_energy(points):
     return (1.0 / d[np.triu_indices(len(points), 1)]).sum()
 
 
-def test_kernel_file_is_reproduced_by_its_script(tmp_path):
+def test_kernel_file_is_reproduced_by_its_command(tmp_path):
     out = tmp_path / "kernel.npy"
-    subprocess.run([sys.executable, str(ROOT / "launchless_scripts" / "make_kernel_points.py"), "--output", str(out)],
-                   check=True, capture_output=True)
+    result = CliRunner().invoke(app, ["make-kernel-points", "--output", str(out)])
+    assert result.exit_code == 0, result.output
     assert np.array_equal(np.load(out), np.load(KERNEL_POINTS_FILE))
     kernel = load_kernel_points()
     assert kernel.shape == (15, 3) and np.all(kernel[0] == 0)

@@ -6,7 +6,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -46,9 +45,9 @@ def good_messages():
     return list(straight_drive(10))
 
 
-def test_a_missing_bag_is_one_line_and_exit_3_from_the_script(tmp_path):
-    result = subprocess.run([sys.executable, str(REPO / "launchless_scripts" / "replay_bag.py"),
-                             str(tmp_path / "nope"), "--out", str(tmp_path / "out"), "--method", "icp"],
+def test_a_missing_bag_is_one_line_and_exit_3_from_the_installed_command(tmp_path):
+    result = subprocess.run(["predator-ros", "replay", str(tmp_path / "nope"), "--out", str(tmp_path / "out"),
+                             "--method", "icp"],
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == EXIT_BAD_BAG
     assert result.stderr.strip() == f"replay_bag: error: bag {tmp_path / 'nope'} does not exist"

@@ -1,16 +1,15 @@
-"""launchless_scripts/benchmark_node.py runs end to end (a short drive into a real registrar process)
+"""predator-ros benchmark node runs end to end (a short drive into a real registrar process)
 and writes its own subsection of the shared benchmarks file, leaving the other sections alone."""
 
 from __future__ import annotations
 
-from launchless_script import load_script
+from predator_ros.benchmarks import node_report
 
 
 def test_benchmark_replays_a_short_drive_and_writes_its_section(tmp_path, capsys):
     benchmarks = tmp_path / "BENCHMARKS.md"
     benchmarks.write_text("# Benchmarks\n\n## Model\n\nkeep me\n")
-    assert load_script("benchmark_node").main(["--scans", "20", "--revisits", "0", "--beams", "16",
-                                               "--write", str(benchmarks)]) == 0
+    assert node_report.main(["--scans", "20", "--revisits", "0", "--beams", "16", "--write", str(benchmarks)]) == 0
     text = benchmarks.read_text()
     assert text.startswith("# Benchmarks\n\n## Model\n\nkeep me\n\n## Node\n")
     assert "### `fpfh_ransac`, odometry topic, 16 beams\n" in text

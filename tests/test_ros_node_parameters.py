@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 import yaml
-from launchless_script import load_script
 from rclpy.parameter import Parameter
 from ros_node_harness import running_registrar
 
 from predator_ros.mapping.config import AcceptanceConfig
+from predator_ros.ros import parameter_table
 from predator_ros.ros.parameters import registrar_specs
 from predator_ros.ros.registrar_node import RegistrarNode
 
@@ -25,8 +25,8 @@ FPFH = {"verification.method": "fpfh_ransac", "reliability": "reliable"}
     ({"keyframe.distance": 2}, "parameter keyframe.distance"),  # an integer for a float
     ({"loop.max_candidates": 1000}, "out of range"),
     ({"queue.drop_policy": "drop_random"}, "queue.drop_policy: 'drop_random' is not one of drop_oldest, drop_newest"),
-    ({"reliability": "sometimes"}, "parameter reliability must be one of best_effort, reliable, got 'sometimes'"),
-    ({"verification.method": "magic"}, "parameter verification.method must be one of predator, fpfh_ransac"),
+    ({"reliability": "sometimes"}, "reliability: 'sometimes' is not one of best_effort, reliable"),
+    ({"verification.method": "magic"}, "verification.method: 'magic' is not one of predator, fpfh_ransac"),
     ({"keyframe.max_encodings": 3000}, "need max_encodings (3000) <= max_clouds (2000)"),
 ])
 def test_invalid_parameters_stop_the_start_with_the_reason(ros_context, overrides, message):
@@ -75,7 +75,7 @@ def test_params_file_holds_every_parameter_at_its_default_and_loads(ros_context)
     path = ROOT / "config" / "registrar.yaml"
     values = yaml.safe_load(path.read_text())["registrar"]["ros__parameters"]
     assert values == {spec.name: spec.default for spec in registrar_specs()}
-    assert path.read_text() == load_script("print_parameter_table").params_yaml(registrar_specs())
+    assert path.read_text() == parameter_table.params_yaml(registrar_specs())
     node = RegistrarNode(context=ros_context, cli_args=["--ros-args", "--params-file", str(path),
                                                         "-p", "verification.method:=fpfh_ransac"])
     try:
@@ -86,9 +86,9 @@ def test_params_file_holds_every_parameter_at_its_default_and_loads(ros_context)
 
 
 def test_readme_parameter_table_is_the_generated_one():
-    table = load_script("print_parameter_table").markdown_table(registrar_specs())
+    table = parameter_table.markdown_table(registrar_specs())
     assert table in (ROOT / "README.md").read_text(), \
-        "README parameter table is stale: paste `python launchless_scripts/print_parameter_table.py`"
+        "README parameter table is stale: paste `predator-ros params-table`"
 
 
 def test_every_parameter_is_declared_with_a_description_and_its_range(ros_context):

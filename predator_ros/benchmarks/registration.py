@@ -1,6 +1,6 @@
 """Pairwise registration benchmark on generated KITTI-format test sequences (issue 5, item 5).
 
-Pairs come from the pair lists of launchless_scripts/make_training_data.py: `pairs/<seq>.csv` holds
+Pairs come from the pair lists of predator-ros make-data: `pairs/<seq>.csv` holds
 the KITTI 10 m protocol pairs and the loop pairs, `pairs/<seq>_drive.csv` the extra low-overlap
 pairs along the drive. Groups reported: 'overlap <bucket>' (drive and loop pairs by overlap),
 'kitti10m' and 'loop' (plus 'loop <bucket>'). Every method runs without refinement (global
@@ -32,7 +32,7 @@ LOCAL_METHODS = ("icp_point_to_plane", "gicp")
 SWEEP_SAMPLES = (1000, 2500, 5000, 10000)
 REPORTED_BUCKETS = BUCKETS[1:]  # pairs below 10 % overlap are not mined
 LOW_OVERLAP = 0.2  # the 'overlap <20' group (issue 11 target: >= 40 % recall below 20 % overlap)
-GENERATE_HINT = ("generate it with: PYTHONPATH=. python launchless_scripts/make_training_data.py "
+GENERATE_HINT = ("generate it with: predator-ros make-data "
                  "--spec config/training_data.yaml --splits test")
 
 

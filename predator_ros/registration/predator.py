@@ -42,7 +42,7 @@ def load_model(weights: str | Path | None = None, device=None):
     if not path.is_file():
         raise WeightsNotFoundError(
             f"PREDATOR weights not found at {path}. The shipped weights live at {DEFAULT_WEIGHTS}; "
-            "train some with launchless_scripts/train.py, pass weights=<checkpoint.pt>, "
+            "train some with predator-ros train, pass weights=<checkpoint.pt>, "
             "or pass model=PredatorModel(...) to use an untrained model")
     from predator_ros.model import load_checkpoint
 

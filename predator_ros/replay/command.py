@@ -33,7 +33,7 @@ EXIT_USAGE, EXIT_BAD_BAG, EXIT_INTERRUPTED = 2, 3, 130
 def parse_args(argv=None) -> argparse.Namespace:
     from predator_ros.mapping.verifiers import METHODS
 
-    parser = argparse.ArgumentParser(prog="replay_bag", description=__doc__,
+    parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("bag", type=Path, help="rosbag2 directory, .mcap / .db3 file, or ROS 1 .bag")
     parser.add_argument("--out", type=Path, help="output directory (default: runs/replay_<bag name>)")

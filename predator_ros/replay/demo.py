@@ -7,7 +7,7 @@
    pose graph removes most of the drift.
 Both verify with PREDATOR (shipped weights) and compare ICP from the prior and FPFH + RANSAC on the
 same candidates. Should the weights file be missing (e.g. a checkout without it), the demo says so and
-verifies with FPFH + RANSAC, so the whole flow still runs. Outputs go to runs/demo/<run>/.
+verifies with FPFH + RANSAC, so the whole flow still runs. Outputs go to runs/demo/<run>/ (of the working directory).
 """
 
 from __future__ import annotations
@@ -17,30 +17,28 @@ from pathlib import Path
 
 from predator_ros.registration import DEFAULT_WEIGHTS
 from predator_ros.replay import command
+from predator_ros.share import SAMPLE_BAG, SAMPLE_CONFIG
 
-ROOT = Path(__file__).resolve().parents[2]
-SAMPLE_BAG = ROOT / "bags" / "sample_drive"
-CONFIG = ROOT / "config" / "replay_sample.yaml"
-OUT = ROOT / "runs" / "demo"
+OUT = Path("runs") / "demo"
 RUNS = (("good_odometry", "0.02,0.02", "simulated odometry with 2 % scale error and 0.02 deg/m heading drift"),
         ("bad_odometry", "0.03,0.1", "bad odometry: 3 % scale error and 0.1 deg/m heading drift"))
 
 
 def main() -> int:
     if not SAMPLE_BAG.is_dir():
-        print(f"demo: the sample bag is not at {SAMPLE_BAG}; run the demo from a checkout of the repository",
+        print(f"demo: the sample bag is not at {SAMPLE_BAG}; install the package (make setup) to put it there",
               file=sys.stderr)
         return 2
     method = "predator"
     if not DEFAULT_WEIGHTS.is_file():
         method = "fpfh_ransac"
-        print(f"demo: the PREDATOR weights {DEFAULT_WEIGHTS.relative_to(ROOT)} are missing, so this run verifies "
+        print(f"demo: the PREDATOR weights {DEFAULT_WEIGHTS} are missing, so this run verifies "
               "loops with FPFH + RANSAC to show the full flow; with the weights in place it uses PREDATOR.", flush=True)
     for number, (name, drift, description) in enumerate(RUNS, 1):
         out = OUT / name
-        print(f"\ndemo {number}/{len(RUNS)}: replaying {SAMPLE_BAG.relative_to(ROOT)} (150 scans, 376 m, three "
+        print(f"\ndemo {number}/{len(RUNS)}: replaying {SAMPLE_BAG.name} (150 scans, 376 m, three "
               f"revisits) with {description}; --method {method} --compare", flush=True)
-        code = replay.main([str(SAMPLE_BAG), "--method", method, "--compare", "--config", str(CONFIG),
+        code = command.main([str(SAMPLE_BAG), "--method", method, "--compare", "--config", str(SAMPLE_CONFIG),
                             "--drift", drift, "--out", str(out)])
         if code != 0:
             return code

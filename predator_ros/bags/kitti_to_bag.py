@@ -1,0 +1,176 @@
+"""Convert a KITTI odometry sequence (real or synthetic) to a ROS 2 bag (mcap default, or sqlite3).
+
+Topics (frames as in REP 105, KITTI's "world" being the velodyne frame of scan 0):
+  /velodyne_points     sensor_msgs/PointCloud2  x, y, z, intensity float32, frame `velodyne`
+  /kitti/ground_truth  nav_msgs/Odometry        pose T_world_velodyne, frame `world`, child `velodyne`
+  /tf                  tf2_msgs/TFMessage       world -> base_link per scan
+  /tf_static           tf2_msgs/TFMessage       base_link -> velodyne (identity), velodyne -> camera_0
+                                                (inverse of calib Tr), transient-local QoS
+Stamps: --start-time plus times.txt, in integer nanoseconds. Sequences without poses (KITTI 11-21)
+get the point clouds and the static transforms only.
+
+Example:
+  predator-ros kitti-to-bag /data/kitti 00 bags/kitti00 --last 499 --voxel 0.2
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.rosbag2 import StoragePlugin, Writer
+
+from predator_ros.data.kitti import KittiFormatError, KittiSequence
+from predator_ros.geometry.transforms import invert
+from predator_ros.geometry.voxel import voxel_downsample
+from predator_ros.bags.typestore import (
+    NANOSECONDS, kilted_typestore, odometry_from_matrix, pointcloud2_from_xyzi, tf_message,
+    transform_stamped_from_matrix)
+
+STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+_NO_TIME = QosTime(sec=0, nsec=0)
+# What robot_state_publisher offers, so `ros2 bag play` serves /tf_static to late subscribers.
+TF_STATIC_QOS = Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL, _NO_TIME,
+                    _NO_TIME, QosLiveliness.AUTOMATIC, _NO_TIME, False)
+
+
+@dataclass(frozen=True)
+class BagOptions:
+    storage: str = "mcap"
+    first: int = 0
+    last: int | None = None  # inclusive; None = the last scan
+    every: int = 1
+    voxel: float = 0.0  # 0 keeps every point
+    topic: str = "/velodyne_points"
+    odometry_topic: str = "/kitti/ground_truth"
+    lidar_frame: str = "velodyne"
+    base_frame: str = "base_link"
+    world_frame: str = "world"
+    start_time_ns: int = 1_600_000_000 * NANOSECONDS
+    progress: bool = True
+
+
+def scan_indices(length: int, options: BagOptions) -> range:
+    last = length - 1 if options.last is None else options.last
+    if not 0 <= options.first <= last < length or options.every < 1:
+        raise ValueError(f"scan range --first {options.first} --last {last} --every {options.every} "
+                         f"is not valid for a sequence of {length} scans (indices 0..{length - 1})")
+    return range(options.first, last + 1, options.every)
+
+
+def partial_path(output: Path) -> Path:
+    """Where the bag is written until it is complete (same name inside, so its files keep their names)."""
+    return output.with_name(output.name + ".partial") / output.name
+
+
+def write_bag(sequence: KittiSequence, output: Path, options: BagOptions) -> dict:
+    """Write the bag into `output`, replacing it if it exists; returns message counts per topic.
+
+    The bag is written under `<output>.partial` and renamed when complete, so an interrupted run
+    never leaves something that looks like a finished bag, nor destroys an older bag.
+    """
+    indices = scan_indices(len(sequence), options)
+    partial = partial_path(output)
+    if partial.parent.exists():
+        shutil.rmtree(partial.parent)
+    partial.parent.mkdir(parents=True)
+    typestore = kilted_typestore()
+    counts = {}
+    writer = Writer(partial, version=9, storage_plugin=STORAGES[options.storage])
+    writer.open()
+
+    def connect(topic, msgtype, **qos):
+        counts[topic] = 0
+        return writer.add_connection(topic, msgtype, typestore=typestore, **qos)
+
+    def write(connection, stamp, msg):
+        writer.write(connection, stamp, typestore.serialize_cdr(msg, msg.__msgtype__))
+        counts[connection.topic] += 1
+
+    try:  # close (not abort) on errors too, so the scans written so far stay readable
+        start = options.start_time_ns + int(round(sequence.times[indices[0]] * NANOSECONDS))
+        clouds = connect(options.topic, "sensor_msgs/msg/PointCloud2")
+        tf_static = connect("/tf_static", "tf2_msgs/msg/TFMessage", offered_qos_profiles=[TF_STATIC_QOS])
+        write(tf_static, start, tf_message([
+            transform_stamped_from_matrix(np.eye(4), start, options.base_frame, options.lidar_frame),
+            transform_stamped_from_matrix(invert(sequence.Tr), start, options.lidar_frame, "camera_0")]))
+        if sequence.poses is not None:
+            odometry = connect(options.odometry_topic, "nav_msgs/msg/Odometry")
+            tf = connect("/tf", "tf2_msgs/msg/TFMessage")
+        for i in tqdm(indices, desc=f"sequence {sequence.sequence} -> {output.name}", unit="scan",
+                      disable=None if options.progress else True):
+            stamp = options.start_time_ns + int(round(sequence.times[i] * NANOSECONDS))
+            points = sequence.scan(i)
+            if options.voxel > 0:
+                points = points[voxel_downsample(points[:, :3], options.voxel, return_index=True)[1]]
+            write(clouds, stamp, pointcloud2_from_xyzi(points, stamp, options.lidar_frame))
+            if sequence.poses is not None:
+                T_world_lidar = sequence.poses[i]
+                write(odometry, stamp, odometry_from_matrix(T_world_lidar, stamp, options.world_frame,
+                                                            options.lidar_frame))
+                write(tf, stamp, tf_message([transform_stamped_from_matrix(
+                    T_world_lidar, stamp, options.world_frame, options.base_frame)]))
+    finally:
+        writer.close()
+    if output.exists():
+        shutil.rmtree(output)
+    partial.rename(output)
+    partial.parent.rmdir()
+    return counts
+
+
+def bag_size_bytes(path: Path) -> int:
+    return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
+
+
+def parse_args(argv=None) -> tuple[argparse.Namespace, BagOptions]:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("root", type=Path, help="KITTI odometry root (holds sequences/ and poses/)")
+    parser.add_argument("sequence", help="sequence name, e.g. 00")
+    parser.add_argument("output", type=Path, help="bag folder to create")
+    parser.add_argument("--storage", choices=sorted(STORAGES), default="mcap")
+    parser.add_argument("--first", type=int, default=0, help="first scan index (default 0)")
+    parser.add_argument("--last", type=int, default=None, help="last scan index, inclusive (default: last scan)")
+    parser.add_argument("--every", type=int, default=1, help="keep every k-th scan (default 1)")
+    parser.add_argument("--voxel", type=float, default=0.0,
+                        help="voxel size in m to downsample each scan (default 0: keep all points)")
+    parser.add_argument("--topic", default="/velodyne_points", help="PointCloud2 topic")
+    parser.add_argument("--odometry-topic", default="/kitti/ground_truth", help="ground-truth Odometry topic")
+    parser.add_argument("--start-time", type=float, default=1_600_000_000.0,
+                        help="epoch seconds of times.txt's zero (default 1600000000)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    if args.voxel < 0 or args.start_time < 0:
+        parser.error("--voxel and --start-time must not be negative")
+    options = BagOptions(storage=args.storage, first=args.first, last=args.last, every=args.every,
+                         voxel=args.voxel, topic=args.topic, odometry_topic=args.odometry_topic,
+                         start_time_ns=int(round(args.start_time * 1e6)) * 1000, progress=not args.no_progress)
+    return args, options
+
+
+def main(argv=None) -> int:
+    args, options = parse_args(argv)
+    if args.output.exists() and not args.overwrite:
+        print(f"error: {args.output} exists; pass --overwrite to replace it", file=sys.stderr)
+        return 2
+    try:
+        sequence = KittiSequence(args.root, args.sequence)
+        counts = write_bag(sequence, args.output, options)
+    except (KittiFormatError, ValueError) as error:
+        kept = f" (the scans written so far are in {partial_path(args.output)})" \
+            if partial_path(args.output).exists() else ""
+        print(f"error: {error}{kept}", file=sys.stderr)
+        return 2
+    if sequence.poses is None:
+        print("note: the sequence has no poses file; wrote point clouds and static transforms only")
+    summary = ", ".join(f"{topic}: {n}" for topic, n in counts.items())
+    print(f"wrote {args.output} ({options.storage}, {bag_size_bytes(args.output) / 1e6:.1f} MB): {summary}")
+    return 0
