@@ -91,7 +91,7 @@ def write_bag(path: Path, messages, storage: str = "mcap", typestore=None) -> Pa
 def straight_drive(count: int = 10, points: int = 1500, seed: int = 0):
     """(topic, msgtype, stamp_ns, message) of `count` random clouds 1 m apart with ground truth."""
     from predator_ros.geometry.transforms import make_transform
-    from predator_ros.bags.typestore import odometry_from_matrix, pointcloud2_from_xyzi
+    from predator_ros.bags.typestore import BAG_MESSAGES
 
     rng = np.random.default_rng(seed)
     start = 1_600_000_000 * 10**9
@@ -99,6 +99,6 @@ def straight_drive(count: int = 10, points: int = 1500, seed: int = 0):
         stamp = start + i * 100_000_000
         xyzi = np.column_stack([rng.uniform(-30, 30, (points, 2)), rng.uniform(-2, 5, points),
                                 rng.uniform(0, 1, points)])
-        yield "/velodyne_points", "sensor_msgs/msg/PointCloud2", stamp, pointcloud2_from_xyzi(xyzi, stamp)
+        yield "/velodyne_points", "sensor_msgs/msg/PointCloud2", stamp, BAG_MESSAGES.pointcloud2(xyzi, ("x", "y", "z", "intensity"), stamp, "velodyne")
         pose = make_transform(None, [float(i), 0.0, 0.0])
-        yield "/kitti/ground_truth", "nav_msgs/msg/Odometry", stamp, odometry_from_matrix(pose, stamp)
+        yield "/kitti/ground_truth", "nav_msgs/msg/Odometry", stamp, BAG_MESSAGES.odometry(pose, stamp, "world", "velodyne")

@@ -12,8 +12,13 @@ from predator_ros.data.kitti import KittiSequence, write_sequence
 from predator_ros.data.pair_io import load_pairs
 from predator_ros.geometry.transforms import from_xyz_rpy, invert
 from predator_ros.bags import kitti_to_bag
-from predator_ros.bags.typestore import (
-    kilted_typestore, matrix_from_odometry, matrix_from_transform_stamped, stamp_ns, xyzi_from_pointcloud2)
+from predator_ros.bags.typestore import kilted_typestore
+from predator_ros.messages.decode import pointcloud2_to_array, pose_to_matrix, transform_to_matrix
+from predator_ros.messages.stamps import stamp_nanoseconds
+
+
+def xyzi(cloud) -> np.ndarray:
+    return pointcloud2_to_array(cloud, ("x", "y", "z", "intensity"), np.float32, drop_nonfinite=False)
 
 REPO = Path(__file__).resolve().parents[1]
 START_NS = 1_700_000_000_123_456_789
@@ -61,17 +66,17 @@ def test_bag_reads_back_identical_points_and_poses(sequence, tmp_path, storage):
     start_us = round(START_NS / 1000) * 1000
     for i, ((t_cloud, cloud), (t_odom, odom), (_, tf_msg)) in enumerate(zip(clouds, odometry, tf)):
         expected_ns = start_us + round(sequence.times[i] * 1e9)
-        assert t_cloud == t_odom == stamp_ns(cloud.header) == stamp_ns(odom.header) == expected_ns
+        assert t_cloud == t_odom == stamp_nanoseconds(cloud.header.stamp) == stamp_nanoseconds(odom.header.stamp) == expected_ns
         assert cloud.header.frame_id == "velodyne"
         assert [f.name for f in cloud.fields] == ["x", "y", "z", "intensity"]
-        np.testing.assert_array_equal(xyzi_from_pointcloud2(cloud), sequence.scan(i))
+        np.testing.assert_array_equal(xyzi(cloud), sequence.scan(i))
         assert (odom.header.frame_id, odom.child_frame_id) == ("world", "velodyne")
-        np.testing.assert_allclose(matrix_from_odometry(odom), sequence.poses[i], atol=1e-12)
+        np.testing.assert_allclose(pose_to_matrix(odom.pose.pose), sequence.poses[i], atol=1e-12)
         (world_base,) = tf_msg.transforms
         assert (world_base.header.frame_id, world_base.child_frame_id) == ("world", "base_link")
-        np.testing.assert_allclose(matrix_from_transform_stamped(world_base), sequence.poses[i], atol=1e-12)
+        np.testing.assert_allclose(transform_to_matrix(world_base.transform), sequence.poses[i], atol=1e-12)
     ((_, static),) = messages["/tf_static"]
-    frames = {(t.header.frame_id, t.child_frame_id): matrix_from_transform_stamped(t) for t in static.transforms}
+    frames = {(t.header.frame_id, t.child_frame_id): transform_to_matrix(t.transform) for t in static.transforms}
     np.testing.assert_allclose(frames[("base_link", "velodyne")], np.eye(4), atol=1e-15)
     np.testing.assert_allclose(frames[("velodyne", "camera_0")], invert(sequence.Tr), atol=1e-9)
     assert qos["/tf_static"][0].durability == QosDurability.TRANSIENT_LOCAL
@@ -86,7 +91,7 @@ def test_range_subsampling_and_voxel_options(sequence, tmp_path):
     assert len(clouds) == 2 and len(messages["/kitti/ground_truth"]) == 2
     for (stamp, cloud), i in zip(clouds, (1, 3)):
         assert stamp == round(START_NS / 1000) * 1000 + round(sequence.times[i] * 1e9)
-        points, original = xyzi_from_pointcloud2(cloud), sequence.scan(i)
+        points, original = xyzi(cloud), sequence.scan(i)
         assert 0 < len(points) < len(original)
         keys = np.floor(points[:, :3] / 10).astype(int)
         assert len(np.unique(keys, axis=0)) == len(points)  # one point per 10 m voxel
@@ -147,8 +152,8 @@ def test_sample_bag_matches_its_loop_list():
     messages, _ = _read(bag)
     clouds, odometry = messages["/velodyne_points"], messages["/kitti/ground_truth"]
     assert len(clouds) == len(odometry) == len(messages["/tf"]) >= 150
-    assert all(len(xyzi_from_pointcloud2(cloud)) > 1000 for _, cloud in clouds)
-    poses = np.stack([matrix_from_odometry(odom) for _, odom in odometry])
+    assert all(len(xyzi(cloud)) > 1000 for _, cloud in clouds)
+    poses = np.stack([pose_to_matrix(odom.pose.pose) for _, odom in odometry])
     pairs = load_pairs(loops)
     assert {p.bucket for p in pairs} & {"10-30", "30-60"}
     for p in pairs:

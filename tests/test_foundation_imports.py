@@ -114,3 +114,18 @@ def test_the_static_check_sees_ros_imports():
              "def f():\n    from predator_ros_interfaces.msg import LoopClosure\n"
     ros = {name for name in imported_modules(source) if _ROS_MODULE.match(name)}
     assert ros == {"rclpy", "sensor_msgs", "predator_ros_interfaces"}
+
+
+def test_every_module_in_predator_ros_ros_is_a_ros_adapter():
+    """ros/ holds the node and its ROS adapters only: each of its modules imports rclpy or a message
+    package at its top level (a ROS-free helper belongs in the core)."""
+    not_ros = []
+    for path in sorted(ROS_ADAPTER_DIR.glob("*.py")):
+        if path.name == "__init__.py":
+            continue
+        top_level = ast.parse(path.read_text()).body
+        names = imported_modules(ast.unparse(ast.Module([n for n in top_level if isinstance(
+            n, (ast.Import, ast.ImportFrom))], type_ignores=[])))
+        if not any(_ROS_MODULE.match(name) for name in names):
+            not_ros.append(path.name)
+    assert not not_ros, f"ROS-free modules in predator_ros/ros/: {not_ros}"

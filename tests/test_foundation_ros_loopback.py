@@ -20,8 +20,8 @@ from sensor_msgs.msg import PointCloud2
 from tf2_msgs.msg import TFMessage
 
 from predator_ros.geometry.transforms import from_xyz_rpy, invert
-from predator_ros.ros.conversions import (array_to_pointcloud2, matrix_to_transform, pointcloud2_to_array,
-                                          seconds_to_time, transform_to_matrix)
+from predator_ros.messages.decode import pointcloud2_to_array, transform_to_matrix
+from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_transform, seconds_to_time
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 

@@ -18,7 +18,8 @@ from predator_ros.mapping import LoopClosurePipeline, MappingConfig, with_update
 from predator_ros.mapping.config import ScanConfig
 from predator_ros.mapping.scan_checks import checked_points
 from predator_ros.model import CheckpointError, load_checkpoint
-from predator_ros.ros.conversions import ConversionError, array_to_pointcloud2, pointcloud2_to_array
+from predator_ros.messages.decode import ConversionError, pointcloud2_to_array
+from predator_ros.ros.conversions import array_to_pointcloud2
 
 REPO = Path(__file__).resolve().parents[1]
 NO_LOOPS = {"pose_graph.enabled": False, "loop.min_travel": 1e6}

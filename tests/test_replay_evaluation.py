@@ -16,8 +16,9 @@ from predator_ros.evaluation.loops import (REVISIT_MAX_DISTANCE, REVISIT_MIN_TRA
                                           group_events, method_metrics)
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, transform_points, yaw_of
 from predator_ros.mapping.config import LoopConfig
-from predator_ros.bags.typestore import kilted_typestore, matrix_from_odometry
-from predator_ros.ros.conversions import pointcloud2_to_array, time_to_seconds
+from predator_ros.bags.typestore import kilted_typestore
+from predator_ros.messages.decode import pointcloud2_to_array, pose_to_matrix
+from predator_ros.messages.stamps import time_to_seconds
 from predator_ros.replay.command import main
 
 
@@ -84,7 +85,7 @@ def bag_scans_and_truth():
             if connection.topic == "/velodyne_points":
                 clouds[stamp] = pointcloud2_to_array(msg)
             else:
-                truth[stamp] = matrix_from_odometry(msg)
+                truth[stamp] = pose_to_matrix(msg.pose.pose)
     return clouds, truth
 
 

@@ -14,8 +14,9 @@ from rosbags.typesys import Stores, get_typestore
 
 from replay_fixtures import LOOP_SETTINGS, revisit_bag
 from predator_ros.bags.typestore import kilted_typestore
-from predator_ros.outputs.display import OVERLAP_FIELDS
-from predator_ros.ros.conversions import pointcloud2_to_array, pose_to_matrix, time_to_seconds, transform_to_matrix
+from predator_ros.messages.display import OVERLAP_FIELDS
+from predator_ros.messages.decode import pointcloud2_to_array, pose_to_matrix, transform_to_matrix
+from predator_ros.messages.stamps import time_to_seconds
 from predator_ros.replay.command import main
 
 NODE_TOPICS = {f"/registrar/{name}" for name in

@@ -69,9 +69,9 @@ def test_fast_reproduces_the_loops_of_the_node_fed_in_realtime(registrar, tmp_pa
 
 
 def test_realtime_without_a_node_says_how_to_start_one(tmp_path, capsys, monkeypatch):
-    from predator_ros.replay import realtime
+    from predator_ros.ros import replay_player
 
-    monkeypatch.setattr(realtime, "DISCOVERY_TIMEOUT_S", 1.0)
+    monkeypatch.setattr(replay_player, "DISCOVERY_TIMEOUT_S", 1.0)
     topic = f"/nobody_{uuid.uuid4().hex[:8]}/points"
     assert main([str(revisit_bag()), "--out", str(tmp_path / "out"), "--realtime", "--points-topic", topic,
                  "--no-progress"]) == EXIT_USAGE

@@ -11,9 +11,9 @@ from geometry_msgs.msg import Pose, Transform
 from sensor_msgs.msg import PointCloud2, PointField
 
 from predator_ros.geometry.transforms import from_xyz_rpy, random_yaw_transform
-from predator_ros.ros.conversions import (ConversionError, array_to_pointcloud2, matrix_to_pose,
-                                          matrix_to_transform, pointcloud2_to_array, pose_to_matrix,
-                                          seconds_to_time, time_to_seconds, transform_to_matrix)
+from predator_ros.messages.decode import ConversionError, pointcloud2_to_array, pose_to_matrix, transform_to_matrix
+from predator_ros.messages.stamps import time_to_seconds
+from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_pose, matrix_to_transform, seconds_to_time
 
 _NUMPY_TO_POINTFIELD = {"i1": PointField.INT8, "u1": PointField.UINT8, "i2": PointField.INT16,
                         "u2": PointField.UINT16, "i4": PointField.INT32, "u4": PointField.UINT32,

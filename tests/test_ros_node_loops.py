@@ -10,8 +10,9 @@ from ros_node_harness import START_STAMP, revisit_drive, running_registrar, scan
 
 from predator_ros.geometry.transforms import invert, rotation_angle_deg
 from predator_ros.registration import DEFAULT_WEIGHTS
-from predator_ros.ros.conversions import pointcloud2_to_array, time_to_seconds, transform_to_matrix
-from predator_ros.outputs.display import OVERLAP_FIELDS
+from predator_ros.messages.decode import pointcloud2_to_array, transform_to_matrix
+from predator_ros.messages.stamps import time_to_seconds
+from predator_ros.messages.display import OVERLAP_FIELDS
 
 KITTI_RTE_M, KITTI_RRE_DEG = 2.0, 5.0  # a registration counts as successful within these
 

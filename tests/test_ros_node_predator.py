@@ -14,8 +14,9 @@ from ros_node_harness import running_registrar, wait_for
 
 from predator_ros.geometry.transforms import from_xyz_rpy
 from predator_ros.model import ModelConfig, PredatorModel, save_checkpoint
-from predator_ros.ros.conversions import array_to_pointcloud2, pointcloud2_to_array
-from predator_ros.outputs.display import OVERLAP_FIELDS
+from predator_ros.messages.decode import pointcloud2_to_array
+from predator_ros.ros.conversions import array_to_pointcloud2
+from predator_ros.messages.display import OVERLAP_FIELDS
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,8 @@ from ros_node_harness import running_registrar, wait_for
 from std_srvs.srv import Trigger
 
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, rotation_angle_deg
-from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_transform, transform_to_matrix
+from predator_ros.messages.decode import transform_to_matrix
+from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_transform
 from predator_ros.ros.registrar_node import RegistrarNode
 
 STEP = 2.0  # m between the scans of the straight drive

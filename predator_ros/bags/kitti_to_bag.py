@@ -24,21 +24,18 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from predator_ros.data.kitti import KittiFormatError, KittiSequence
 from predator_ros.geometry.transforms import invert
 from predator_ros.geometry.voxel import voxel_downsample
-from predator_ros.bags.typestore import (
-    NANOSECONDS, kilted_typestore, odometry_from_matrix, pointcloud2_from_xyzi, tf_message,
-    transform_stamped_from_matrix)
+from predator_ros.bags.typestore import BAG_MESSAGES, kilted_typestore
+from predator_ros.bags.writer import LATCHED_QOS
+from predator_ros.messages.stamps import NANOSECONDS
+
+XYZI_FIELDS = ("x", "y", "z", "intensity")  # little-endian float32, point_step 16
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
-_NO_TIME = QosTime(sec=0, nsec=0)
-# What robot_state_publisher offers, so `ros2 bag play` serves /tf_static to late subscribers.
-TF_STATIC_QOS = Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL, _NO_TIME,
-                    _NO_TIME, QosLiveliness.AUTOMATIC, _NO_TIME, False)
 
 
 @dataclass(frozen=True)
@@ -97,10 +94,10 @@ def write_bag(sequence: KittiSequence, output: Path, options: BagOptions) -> dic
     try:  # close (not abort) on errors too, so the scans written so far stay readable
         start = options.start_time_ns + int(round(sequence.times[indices[0]] * NANOSECONDS))
         clouds = connect(options.topic, "sensor_msgs/msg/PointCloud2")
-        tf_static = connect("/tf_static", "tf2_msgs/msg/TFMessage", offered_qos_profiles=[TF_STATIC_QOS])
-        write(tf_static, start, tf_message([
-            transform_stamped_from_matrix(np.eye(4), start, options.base_frame, options.lidar_frame),
-            transform_stamped_from_matrix(invert(sequence.Tr), start, options.lidar_frame, "camera_0")]))
+        tf_static = connect("/tf_static", "tf2_msgs/msg/TFMessage", offered_qos_profiles=[LATCHED_QOS])  # as robot_state_publisher
+        write(tf_static, start, BAG_MESSAGES.tf([
+            BAG_MESSAGES.transform_stamped(np.eye(4), start, options.base_frame, options.lidar_frame),
+            BAG_MESSAGES.transform_stamped(invert(sequence.Tr), start, options.lidar_frame, "camera_0")]))
         if sequence.poses is not None:
             odometry = connect(options.odometry_topic, "nav_msgs/msg/Odometry")
             tf = connect("/tf", "tf2_msgs/msg/TFMessage")
@@ -110,12 +107,12 @@ def write_bag(sequence: KittiSequence, output: Path, options: BagOptions) -> dic
             points = sequence.scan(i)
             if options.voxel > 0:
                 points = points[voxel_downsample(points[:, :3], options.voxel, return_index=True)[1]]
-            write(clouds, stamp, pointcloud2_from_xyzi(points, stamp, options.lidar_frame))
+            write(clouds, stamp, BAG_MESSAGES.pointcloud2(points, XYZI_FIELDS, stamp, options.lidar_frame))
             if sequence.poses is not None:
                 T_world_lidar = sequence.poses[i]
-                write(odometry, stamp, odometry_from_matrix(T_world_lidar, stamp, options.world_frame,
+                write(odometry, stamp, BAG_MESSAGES.odometry(T_world_lidar, stamp, options.world_frame,
                                                             options.lidar_frame))
-                write(tf, stamp, tf_message([transform_stamped_from_matrix(
+                write(tf, stamp, BAG_MESSAGES.tf([BAG_MESSAGES.transform_stamped(
                     T_world_lidar, stamp, options.world_frame, options.base_frame)]))
     finally:
         writer.close()

@@ -22,7 +22,8 @@ import numpy as np
 
 from predator_ros.bags.typestore import kilted_typestore
 from predator_ros.bags.recovery import mcap_files, recover_mcap
-from predator_ros.ros.conversions import ConversionError, pointcloud2_to_array, pose_to_matrix, time_to_seconds
+from predator_ros.messages.decode import ConversionError, pointcloud2_to_array, pose_to_matrix
+from predator_ros.messages.stamps import time_to_seconds
 
 POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"
 ODOMETRY = "nav_msgs/msg/Odometry"

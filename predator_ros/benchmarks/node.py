@@ -1,5 +1,5 @@
 """Real-time replay of a generated drive into a `registrar` process, measured from outside (the
-machinery of launchless_scripts/benchmark_node.py, here because it speaks ROS).
+machinery of launchless_scripts/benchmark_node.py; its ROS client is predator_ros/ros/node_probe.py).
 
 The drive (synthetic town with revisits, odometry from the ground truth with drift) is generated and
 serialised before the clock starts; the node runs in its own process (python -m, from this checkout),
@@ -10,12 +10,10 @@ scan's stamp (transform_tolerance 0). The node's own timings come from its ~/sta
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -24,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from predator_ros.geometry.transforms import from_xyz_rpy, invert
+from predator_ros.messages.stamps import output_nanoseconds
 
 ROOT = Path(__file__).resolve().parents[2]
 PERIOD_S = 0.1  # 10 Hz
@@ -83,64 +82,6 @@ def start_node(namespace: str, method: str, kiss_icp: bool, extra: list[str], lo
                             env=env, stdout=log, stderr=subprocess.STDOUT)  # a file: a full pipe would block it
 
 
-class Probe:
-    """Publishes the drive; records /tf arrival per scan stamp, loop closures and the node's ~/stats."""
-
-    def __init__(self, namespace: str):
-        import rclpy
-        from nav_msgs.msg import Odometry
-        from predator_ros_interfaces.msg import LoopClosure
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-        from sensor_msgs.msg import PointCloud2
-        from std_msgs.msg import String
-        from tf2_msgs.msg import TFMessage
-
-        rclpy.init()
-        self.node = rclpy.create_node("benchmark", namespace=namespace)
-        qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-        self.points = self.node.create_publisher(PointCloud2, "points", qos)
-        self.odometry = self.node.create_publisher(Odometry, "odom", qos)
-        self.tf_arrival: dict[int, float] = {}  # stamp (ns) -> arrival time
-        self.loops, self.stats = [], {}
-        self.node.create_subscription(TFMessage, "/tf", self._on_tf, qos)
-        self.node.create_subscription(LoopClosure, "registrar/loop_closures", self.loops.append, qos)
-        self.node.create_subscription(String, "registrar/stats", self._on_stats, qos)
-        self.executor = SingleThreadedExecutor()
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self._thread.start()
-
-    def _on_tf(self, msg) -> None:
-        now = time.perf_counter()
-        for transform in msg.transforms:
-            self.tf_arrival.setdefault(transform.header.stamp.sec * 10**9 + transform.header.stamp.nanosec, now)
-
-    def _on_stats(self, msg) -> None:
-        self.stats = json.loads(msg.data)
-
-    def close(self) -> None:
-        import rclpy
-
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown()
-
-
-def messages(clouds, odometry, stamps):
-    """Serialisable messages built up front, so the replay loop only publishes."""
-    from nav_msgs.msg import Odometry
-
-    from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_pose, seconds_to_time
-
-    built = []
-    for points, T, stamp in zip(clouds, odometry, stamps):
-        odom = Odometry(child_frame_id="velodyne")
-        odom.header.frame_id, odom.header.stamp, odom.pose.pose = "odom", seconds_to_time(stamp), matrix_to_pose(T)
-        built.append((array_to_pointcloud2(points, frame_id="velodyne", stamp=seconds_to_time(stamp)), odom))
-    return built
-
-
 def settled(stats: dict) -> bool:
     """Every candidate so far verified or dropped for a counted reason, and none waiting."""
     counts, dropped = stats.get("counts", {}), stats.get("dropped", {})
@@ -150,12 +91,16 @@ def settled(stats: dict) -> bool:
 
 
 def run_node_benchmark(config: NodeBenchmarkConfig) -> NodeBenchmarkRun:
+    from predator_ros.ros.node_probe import NodeProbe
+
     clouds, odometry, stamps, revisits = generate(config.seed, config.scans, config.beams, config.revisits)
-    built = messages(clouds, odometry, stamps)
+    # Messages built up front, so the replay loop only publishes.
+    built = [(NodeProbe.cloud(points, stamp), NodeProbe.odometry_message(T, output_nanoseconds(stamp)))
+             for points, T, stamp in zip(clouds, odometry, stamps)]
     namespace = f"/bench_{uuid.uuid4().hex[:8]}"
     log = tempfile.NamedTemporaryFile("w+", prefix="registrar_", suffix=".log")
     process = start_node(namespace, config.method, config.kiss_icp, config.params, log)
-    probe = Probe(namespace)
+    probe = NodeProbe(namespace)
     try:
         deadline = time.monotonic() + 60
         while probe.points.get_subscription_count() == 0 or (not config.kiss_icp and

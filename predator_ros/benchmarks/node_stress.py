@@ -14,7 +14,6 @@ Example (the command behind docs/BENCHMARKS.md, section Reliability):
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import re
@@ -59,57 +58,6 @@ def drive_clouds(beams: int, count: int = 40) -> list[np.ndarray]:
     return [drive.scan(i)[:, :3].astype(np.float32) for i in range(count)]
 
 
-def bad_clouds():
-    """(name, PointCloud2 or a function of the stamp setting one) of every bad kind the flood mixes in."""
-    from sensor_msgs.msg import PointField
-
-    from predator_ros.ros.conversions import array_to_pointcloud2
-
-    rng = np.random.default_rng(0)
-    duplicate = array_to_pointcloud2(rng.uniform(-20, 20, (3000, 3)))
-    duplicate.fields = [*duplicate.fields, PointField(name="x", offset=8, datatype=PointField.FLOAT32, count=1)]
-    return [("stamp sec=-5", array_to_pointcloud2(rng.uniform(-20, 20, (3000, 3))), (-5, 0)),
-            ("stamp sec=2^31-1", array_to_pointcloud2(rng.uniform(-20, 20, (3000, 3))), (2**31 - 1, 999999999)),
-            ("1e38 coordinates", array_to_pointcloud2(rng.uniform(-1, 1, (3000, 3)) * 1e38), None),
-            ("one point", array_to_pointcloud2(np.array([[1.0, 2.0, 3.0]])), None),
-            ("5000 identical points", array_to_pointcloud2(np.tile([[4.0, 5.0, 6.0]], (5000, 1))), None),
-            ("duplicate x field", duplicate, None)]
-
-
-class Probe:
-    """Publishes clouds, calls services, records ~/stats; spun on its own thread."""
-
-    def __init__(self, namespace: str, reliability: str):
-        import rclpy
-        from nav_msgs.msg import Odometry
-        from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
-        from rclpy.executors import MultiThreadedExecutor
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-        from sensor_msgs.msg import PointCloud2
-        from std_msgs.msg import String
-
-        rclpy.init()
-        self.node = rclpy.create_node("stress", namespace=namespace)
-        policy = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}[reliability]
-        self.points = self.node.create_publisher(PointCloud2, "points", QoSProfile(depth=10, reliability=policy))
-        self.odometry = self.node.create_publisher(Odometry, "odom", QoSProfile(depth=100, reliability=policy))
-        self.cheap = self.node.create_client(RegisterKeyframes, "registrar/register_keyframes")
-        self.heavy = self.node.create_client(RegisterClouds, "registrar/register_clouds")
-        self.stats: dict = {}
-        self.node.create_subscription(String, "registrar/stats", lambda msg: setattr(self, "stats", json.loads(
-            msg.data)), QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-        self.executor = MultiThreadedExecutor(num_threads=3)
-        self.executor.add_node(self.node)
-        threading.Thread(target=self.executor.spin, daemon=True).start()
-
-    def close(self) -> None:
-        import rclpy
-
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown()
-
-
 def call_repeatedly(client, request, period: float, stop: threading.Event, latencies: list, answers: list):
     """Call every `period` s (after the previous answer) until stopped; record latency and answer text."""
     while not stop.is_set():
@@ -137,13 +85,11 @@ def percentiles(values: list[float]) -> str:
 
 
 def run(args) -> dict:
-    from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
-
     from predator_ros.geometry.transforms import from_xyz_rpy
-    from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_pose
+    from predator_ros.ros.node_probe import NodeProbe, bad_clouds
 
-    clouds = [array_to_pointcloud2(points, frame_id="velodyne") for points in drive_clouds(args.beams)]
-    bad, cube = bad_clouds(), array_to_pointcloud2(np.random.default_rng(1).uniform(-50, 50, (2_000_000, 3)))
+    clouds = [NodeProbe.cloud(points) for points in drive_clouds(args.beams)]
+    bad, cube = bad_clouds(), NodeProbe.cloud(np.random.default_rng(1).uniform(-50, 50, (2_000_000, 3)))
     namespace = f"/stress_{uuid.uuid4().hex[:8]}"
     log = tempfile.NamedTemporaryFile("w+", prefix="registrar_", suffix=".log")
     ros_args = ["-p", "verification.method:=fpfh_ransac", "-p", f"reliability:={args.reliability}",
@@ -153,7 +99,7 @@ def run(args) -> dict:
     env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
     process = subprocess.Popen([sys.executable, "-m", "predator_ros.ros.registrar_node", "--ros-args", *ros_args],
                                env=env, stdout=log, stderr=subprocess.STDOUT)
-    probe = Probe(namespace, args.reliability)
+    probe = NodeProbe(namespace, args.reliability, depth=10)
     result: dict = {"kinds": {}, "rss_mb": []}
     try:
         deadline = time.monotonic() + 60
@@ -165,9 +111,9 @@ def run(args) -> dict:
         result["rss_mb"].append((0.0, rss_mb(process.pid)))
         stop = threading.Event()
         cheap_latency, cheap_answers, heavy_latency, heavy_answers = [], [], [], []
-        heavy_request = RegisterClouds.Request(source=clouds[0], target=clouds[1])
+        heavy_request = probe.clouds_request(clouds[0], clouds[1])
         callers = [threading.Thread(target=call_repeatedly, daemon=True, args=(
-            probe.cheap, RegisterKeyframes.Request(source_id=999999, target_id=0), args.cheap_period, stop,
+            probe.cheap, probe.unknown_keyframes_request(), args.cheap_period, stop,
             cheap_latency, cheap_answers))]
         if args.heavy_period > 0:
             callers.append(threading.Thread(target=call_repeatedly, daemon=True, args=(
@@ -189,12 +135,8 @@ def run(args) -> dict:
             sec, nanosec = fixed or (int(stamp), int(round((stamp % 1) * 1e9)) % 1_000_000_000)
             msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
             if args.odometry:
-                from nav_msgs.msg import Odometry
-
-                odometry = Odometry(child_frame_id="velodyne")
-                odometry.header.frame_id, odometry.header.stamp = "odom", msg.header.stamp
-                odometry.pose.pose = matrix_to_pose(from_xyz_rpy(good * 1.0, 0, 0, 0, 0, 0))
-                probe.odometry.publish(odometry)
+                probe.odometry.publish(probe.odometry_message(from_xyz_rpy(good * 1.0, 0, 0, 0, 0, 0),
+                                                              sec * 10**9 + nanosec))
             probe.points.publish(msg)
             published += 1
             if i % max(int(args.rate), 1) == 0:

@@ -18,10 +18,12 @@ import numpy as np
 
 from predator_ros.evaluation import DriftingOdometry, LoopRecord, Trajectory
 from predator_ros.mapping import LoopClosurePipeline, LoopEvent, ScanEvents
-from predator_ros.bags import writer as out
 from predator_ros.bags.reader import BagInput, Message
-from predator_ros.ros.conversions import matrix_to_pose, pose_to_matrix
-from predator_ros.outputs.display import OVERLAP_FIELDS, overlap_columns
+from predator_ros.bags.typestore import BAG_MESSAGES as messages
+from predator_ros.bags.writer import OutputBag
+from predator_ros.messages.decode import pose_to_matrix
+from predator_ros.messages.display import overlap_columns
+from predator_ros.messages.stamps import output_nanoseconds as ns
 
 PUBLISH_PERIOD_S = 1.0  # the node's publish_period_s default
 REPORT_PERIOD_S = 5.0  # the node's report_period_s default
@@ -32,17 +34,18 @@ PAIRS_KEPT = 20  # lowest-overlap accepted pairs whose clouds are kept for the o
 
 def as_published(T: np.ndarray) -> np.ndarray:
     """T after a trip through a geometry_msgs/Pose, as the node reads a published odometry pose."""
-    return pose_to_matrix(matrix_to_pose(T))
-
-
-def ns(stamp: float) -> int:
-    return int(round(stamp * 1e9))
+    return pose_to_matrix(messages.pose(T))
 
 
 class FastReplay:
-    def __init__(self, bag: BagInput, pipeline: LoopClosurePipeline, method: str, outputs: out.OutputBag | None,
-                 drift: DriftingOdometry | None = None, frames: tuple[str, str] = ("map", "odom")):
+    def __init__(self, bag: BagInput, pipeline: LoopClosurePipeline, method: str, outputs: OutputBag | None,
+                 drift: DriftingOdometry | None = None, frames: tuple[str, str] = ("map", "odom"),
+                 own_frame: bool = False):
+        """`own_frame`: odometry derived from ground truth starts at identity (a new session of a
+        multi-session map must not inherit the ground-truth frame); `T_ground_truth_odom` then says where."""
         self.bag, self.pipeline, self.method, self.outputs, self.drift = bag, pipeline, method, outputs, drift
+        self.own_frame = own_frame
+        self.T_ground_truth_odom = None if drift is None else np.eye(4)
         self.map_frame, self.odom_frame = frames
         self.ground_truth = Trajectory()
         self.loops: list[LoopRecord] = []
@@ -68,7 +71,10 @@ class FastReplay:
             else:
                 self.ground_truth.add(message.stamp, message.T)
                 if self.drift is not None:
-                    T_odom = as_published(self.drift.step(message.T))
+                    T_odom = self.drift.step(message.T)
+                    if self.own_frame and len(self.ground_truth) == 1:  # the first pose: the frame's origin
+                        self.T_ground_truth_odom = T_odom
+                    T_odom = as_published(np.linalg.solve(self.T_ground_truth_odom, T_odom))
                     self._handle(self.pipeline.add_odometry(message.stamp, T_odom))
             self._verify()
             self._publish_periodic()
@@ -88,7 +94,7 @@ class FastReplay:
         self.base_frame = self.base_frame or message.frame_id
         self._handle(self.pipeline.process_scan(message.stamp, message.points))
         if self.outputs is not None:
-            self.outputs.write("tf", ns(message.stamp), out.map_to_odom(
+            self.outputs.write("tf", ns(message.stamp), messages.map_to_odom(
                 self.pipeline.T_map_odom(), ns(message.stamp + TF_TOLERANCE_S), self.map_frame, self.odom_frame))
 
     def _handle(self, events: ScanEvents) -> None:
@@ -117,10 +123,9 @@ class FastReplay:
         if self.outputs is None:
             return
         stamp = ns(self._now)
-        self.outputs.write("loop_closures", stamp, out.loop_closure(event, stamp, self.odom_frame))
+        self.outputs.write("loop_closures", stamp, messages.loop_closure(event, stamp, self.odom_frame))
         if columns is not None:
-            self.outputs.write("overlap_cloud", stamp, out.pointcloud2(columns, OVERLAP_FIELDS, ns(event.target_stamp),
-                                                                       self.base_frame))
+            self.outputs.write("overlap_cloud", stamp, messages.overlap_cloud(event, self.base_frame))
         self._markers(stamp)
 
     def _keep_pair(self, score: float, columns: np.ndarray) -> None:
@@ -137,7 +142,7 @@ class FastReplay:
 
     def _markers(self, stamp: int) -> None:
         accepted = [(loop.source_id, loop.target_id, loop.edge_score) for loop in self.pipeline.loops]
-        self.outputs.write("loop_markers", stamp, out.loop_markers(accepted, list(self._rejected),
+        self.outputs.write("loop_markers", stamp, messages.loop_markers(accepted, list(self._rejected),
                                                                    self.pipeline.positions(), stamp, self.map_frame))
 
     def _publish_periodic(self, force: bool = False) -> None:
@@ -147,10 +152,10 @@ class FastReplay:
         if self._changed and (force or self._now - self._last_publish >= PUBLISH_PERIOD_S):
             self._changed, self._last_publish = False, self._now
             stamps, T_map_base = self.pipeline.path()
-            self.outputs.write("keyframes", stamp, out.keyframe_poses(T_map_base, stamp, self.map_frame))
-            self.outputs.write("path", stamp, out.path(stamps, T_map_base, stamp, self.map_frame))
+            self.outputs.write("keyframes", stamp, messages.keyframe_poses(T_map_base, stamp, self.map_frame))
+            self.outputs.write("path", stamp, messages.path(stamps, T_map_base, stamp, self.map_frame))
             self._markers(stamp)
         if force or self._now - self._last_report >= REPORT_PERIOD_S:
             self._last_report = self._now
-            self.outputs.write("stats", stamp, out.stats({**self.pipeline.stats.as_dict(),
+            self.outputs.write("stats", stamp, messages.stats({**self.pipeline.stats.as_dict(),
                                                           "replay": {"clouds_skipped": dict(self.skipped)}}))

@@ -13,22 +13,20 @@ Start the node with, e.g.:
 from __future__ import annotations
 
 import json
-import threading
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from predator_ros.evaluation import Trajectory
-from predator_ros.geometry.voxel import voxel_downsample
+from predator_ros.evaluation import KeyframeSet, LoopRecord, Trajectory
+from predator_ros.messages.decode import pointcloud2_to_array, pose_to_matrix, transform_to_matrix
+from predator_ros.messages.display import OVERLAP_FIELDS
+from predator_ros.messages.stamps import time_to_seconds
 from predator_ros.mapping import MappingConfig
-from predator_ros.bags.reader import ReplayError, UsageError
-from predator_ros.bags.writer import OUTPUT_TYPES
-from predator_ros.replay.in_process import as_published, ns
-from predator_ros.replay.recorder import Recorder, keyframe_set, loop_record, node_settings, overlap_pairs
+from predator_ros.bags.reader import UsageError
+from predator_ros.messages.topics import OUTPUT_TYPES
 from predator_ros.replay.session import RunResult, finish, header, output_bag, prepare, progress_bar
 
-DISCOVERY_TIMEOUT_S = 30.0
 SETTLE_S = 1.5  # after the node caught up: time for its last ~/path (publish_period_s) to arrive
 
 
@@ -44,120 +42,9 @@ class Played:
     interrupted: bool = False
 
 
-class RealtimePlayer:
-    def __init__(self, args):
-        import rclpy
-        from nav_msgs.msg import Odometry
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-        from rosgraph_msgs.msg import Clock
-        from sensor_msgs.msg import PointCloud2
-
-        self.args, self.Odometry, self.PointCloud2, self.Clock = args, Odometry, PointCloud2, Clock
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node("replay_bag", context=self.context)
-        reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        self.clock = self.node.create_publisher(Clock, "/clock", QoSProfile(depth=10))
-        self.points = self.node.create_publisher(PointCloud2, args.points_topic, QoSProfile(
-            depth=10, reliability=ReliabilityPolicy.RELIABLE))
-        self.odometry = self.node.create_publisher(Odometry, args.odom_topic, reliable)
-        self.recorder = Recorder(self.node, "/" + args.node_name.strip("/"))
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
-
-    def wait_for_node(self) -> dict | None:
-        deadline = time.monotonic() + DISCOVERY_TIMEOUT_S
-        while self.points.get_subscription_count() == 0 and time.monotonic() < deadline:
-            time.sleep(0.05)
-        if self.points.get_subscription_count() == 0:
-            raise UsageError(f"no registrar listens on {self.args.points_topic} (waited {DISCOVERY_TIMEOUT_S:.0f} s); "
-                             f"start it with: registrar --ros-args -p use_sim_time:=true -p odometry_topic:="
-                             f"{self.args.odom_topic} -r points:={self.args.points_topic}")
-        return node_settings(self.node, "/" + self.args.node_name.strip("/"))
-
-    def send_clock(self, stamp: float) -> None:
-        from builtin_interfaces.msg import Time
-
-        sec = int(stamp)
-        self.recorder.now_ns = ns(stamp)
-        self.clock.publish(self.Clock(clock=Time(sec=sec, nanosec=min(int(round((stamp - sec) * 1e9)), 999_999_999))))
-
-    def send_odometry(self, stamp: float, T: np.ndarray, frame_id: str, child_frame_id: str) -> None:
-        from predator_ros.ros.conversions import matrix_to_pose, seconds_to_time
-
-        msg = self.Odometry(child_frame_id=child_frame_id)
-        msg.header.stamp, msg.header.frame_id = seconds_to_time(stamp), frame_id
-        msg.pose.pose = matrix_to_pose(T)
-        self.odometry.publish(msg)
-
-    def send_cloud(self, message) -> None:
-        """The bag's own bytes when they are CDR (rosbag2); re-encoded x, y, z otherwise (ROS 1)."""
-        from predator_ros.ros.conversions import array_to_pointcloud2, seconds_to_time
-
-        if message.cdr:
-            self.points.publish(message.raw)
-        else:
-            self.points.publish(array_to_pointcloud2(message.points, message.frame_id, seconds_to_time(message.stamp)))
-
-    def play(self, prepared, voxel_size: float, progress) -> Played:
-        """Publish the bag at --rate, /clock before each message; a faulty bag ends it early."""
-        played, start_wall, start_bag = Played(), time.monotonic(), None
-        try:
-            for message in prepared.bag.messages():
-                start_bag = message.stamp if start_bag is None else start_bag
-                delay = start_wall + (message.stamp - start_bag) / self.args.rate - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-                self.send_clock(message.stamp)
-                if message.kind == "scan":
-                    played.scans += 1
-                    if message.points is not None and len(message.points):
-                        self.send_cloud(message)
-                        played.clouds[round(message.stamp, 6)] = voxel_downsample(message.points, voxel_size)
-                    progress.update(1)
-                    progress.set_postfix(keyframes=len(getattr(self.recorder.latest("keyframes"), "poses", [])),
-                                         verified=self.recorder.count("loop_closures"), refresh=False)
-                elif message.kind == "odometry":
-                    played.odometry.add(message.stamp, message.T)
-                    if message.cdr:
-                        self.odometry.publish(message.raw)
-                    else:
-                        self.send_odometry(message.stamp, message.T, "odom", message.child_frame_id)
-                else:
-                    played.truth.add(message.stamp, message.T)
-                    if prepared.drift is not None:
-                        T = as_published(prepared.drift.step(message.T))
-                        played.odometry.add(message.stamp, T)
-                        self.send_odometry(message.stamp, T, "odom", message.child_frame_id)
-        except ReplayError as error:
-            played.fault = str(error)
-        except KeyboardInterrupt:
-            played.fault, played.interrupted = "interrupted: the outputs hold what was replayed until then", True
-        return played
-
-    def caught_up(self, scans_sent: int) -> bool:
-        stats = self.recorder.latest("stats")
-        if stats is None:
-            return False
-        values = json.loads(stats.data)
-        node = values.get("node", {})
-        # Every cloud taken in (processed, refused or shed by the node's backlog), none waiting.
-        return (node.get("clouds_taken", 0) >= scans_sent and node.get("backlog_length", 1) == 0 and
-                node.get("queue_length", 1) == 0 and
-                values["counts"].get("verified", 0) == self.recorder.count("loop_closures"))
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.thread.join(timeout=10)
-        self.node.destroy_node()
-        self.context.try_shutdown()
-
-
 def run_realtime(args, config: MappingConfig) -> RunResult:
     from predator_ros.ros.parameters import mapping_config
+    from predator_ros.ros.replay_player import RealtimePlayer
 
     if args.compare:
         raise UsageError("--compare needs --fast: in --realtime the node verifies with its one method")
@@ -203,3 +90,34 @@ def run_realtime(args, config: MappingConfig) -> RunResult:
     missing = played.scans - len(played.clouds)
     skipped = {"not published (no finite points)": missing} if missing else {}
     return finish(args, head, started, played.scans, skipped, played.fault, played.interrupted, stats, {}, inputs)
+
+
+def loop_record(msg, method: str) -> LoopRecord:
+
+    return LoopRecord(method, msg.source_id, msg.target_id, time_to_seconds(msg.source_stamp),
+                      time_to_seconds(msg.target_stamp), transform_to_matrix(msg.t_target_source), msg.accepted,
+                      msg.reason or "accepted", msg.source_overlap, msg.target_overlap, msg.inlier_count,
+                      msg.inlier_ratio, msg.fitness, msg.rmse)
+
+
+def overlap_pairs(closures: list, clouds: list, records: list[LoopRecord]) -> dict:
+    """Overlap clouds of the accepted loops: the node publishes one per closure that has a result,
+    in the same order, stamped with the target keyframe's stamp."""
+
+    pairs, queue = {}, list(clouds)
+    for msg, record in zip(closures, records):
+        if "verification failed" in record.reason or "not a finite" in record.reason or not queue:
+            continue
+        cloud = queue.pop(0)
+        if record.accepted and abs(time_to_seconds(cloud.header.stamp) - record.target_stamp) < 1e-6:
+            pairs[record.pair] = pointcloud2_to_array(cloud, OVERLAP_FIELDS, drop_nonfinite=False)
+    return pairs
+
+
+def keyframe_set(path_msg, odometry: Trajectory, clouds: dict, voxel_size: float) -> KeyframeSet:
+
+    poses = path_msg.poses if path_msg is not None else []
+    stamps = np.array([time_to_seconds(p.header.stamp) for p in poses])
+    T_map_base = np.array([pose_to_matrix(p.pose) for p in poses]).reshape(-1, 4, 4)
+    return KeyframeSet(stamps, odometry.poses_at(stamps).reshape(-1, 4, 4), T_map_base,
+                       [clouds.get(round(s, 6)) for s in stamps], voxel_size)

@@ -34,7 +34,8 @@ from sensor_msgs.msg import PointCloud2
 
 from predator_ros.mapping import LoopClosurePipeline, LoopEvent, ScanEvents
 from predator_ros.registration import DEFAULT_WEIGHTS, WeightsNotFoundError
-from predator_ros.ros.conversions import ConversionError, pointcloud2_to_array, pose_to_matrix, time_to_seconds
+from predator_ros.messages.decode import ConversionError, pointcloud2_to_array, pose_to_matrix
+from predator_ros.messages.stamps import time_to_seconds
 from predator_ros.ros.parameters import NODE_NAMES, RegistrarParameters
 from predator_ros.ros.publishers import RegistrarPublishers
 from predator_ros.registration.worker import RegistrationWorker

@@ -25,7 +25,8 @@ from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
 from std_srvs.srv import Trigger
 
 from predator_ros.mapping.acceptance import mean_overlap
-from predator_ros.ros.conversions import ConversionError, matrix_to_transform, pointcloud2_to_array, transform_to_matrix
+from predator_ros.messages.decode import ConversionError, pointcloud2_to_array, transform_to_matrix
+from predator_ros.ros.conversions import matrix_to_transform
 
 
 def _initial_guess(request):
