@@ -154,3 +154,8 @@ registrar:
     scan.max_range: 1000.0
     # Node: received scans waiting to be processed, at most; beyond, the oldest waiting scan is shed (counted): under overload the newest are processed (valid: 1 .. 1000)
     scan.backlog: 2
+
+    # With load_directory: find the first scans in the loaded map (no prior) before mapping on, so a restarted robot continues in the saved map frame (read-only)
+    relocalization.on_start: false
+    # Scans tried at start-up before giving up (then mapping goes on unrelocalized) (valid: 1 .. 1000; read-only)
+    relocalization.start_attempts: 5

@@ -12,6 +12,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/LoopClosure.msg"
   "srv/RegisterKeyframes.srv"
   "srv/RegisterClouds.srv"
+  "srv/Relocalize.srv"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs sensor_msgs
 )
 

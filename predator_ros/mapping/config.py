@@ -152,6 +152,14 @@ class ScanConfig:
 
 
 @dataclass
+class RelocalizationConfig:
+    on_start: bool = param(False, "With load_directory: find the first scans in the loaded map (no prior) before "
+                           "mapping on, so a restarted robot continues in the saved map frame")
+    start_attempts: int = param(5, "Scans tried at start-up before giving up (then mapping goes on unrelocalized)",
+                                (1, 1000))
+
+
+@dataclass
 class MappingConfig:
     keyframe: KeyframeConfig = field(default_factory=KeyframeConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
@@ -160,6 +168,7 @@ class MappingConfig:
     odometry: OdometryConfig = field(default_factory=OdometryConfig)
     queue: QueueConfig = field(default_factory=QueueConfig)
     scan: ScanConfig = field(default_factory=ScanConfig)
+    relocalization: RelocalizationConfig = field(default_factory=RelocalizationConfig)
 
 
 class ConfigError(ValueError):

@@ -8,6 +8,9 @@ A scan of a place the map does not hold finds no accepted pair: a clear "not fou
 
 The relocalizer keeps its own Scan Context index of single keyframes (a query is one scan, so no
 local maps), caught up with the store at each call; it shares nothing with the scan thread.
+
+A restarted robot's odometry starts in a frame of its own. ContinuedOdometry carries it into the loaded
+map's odometry frame from one relocalized scan, so new keyframes continue the saved trajectory and graph.
 """
 
 from __future__ import annotations
@@ -17,9 +20,11 @@ from typing import NamedTuple
 
 import numpy as np
 
+from predator_ros.geometry.transforms import invert
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.mapping.acceptance import decide
 from predator_ros.mapping.keyframes import Keyframe
+from predator_ros.mapping.odometry import OdometrySource, Released
 from predator_ros.mapping.place_recognition import PlaceRecognition
 
 
@@ -75,3 +80,45 @@ class Relocalizer:
                                       target.id, evidence, tried)
         return Relocalization(False, f"not found: none of {len(tried)} look-alike keyframes verified", None, None,
                               {}, tried)
+
+
+class ContinuedOdometry:
+    """A new session's odometry (an OdometrySource), carried into the loaded map's odometry frame.
+
+    The scan at `stamp` lies at `T_saved_odom_base` in the saved odometry frame (the relocalization, through
+    the loaded map -> odom correction); once odometry gives that scan its pose, every pose is carried by the
+    same offset T_saved_odom_odom. Scans matched before it are dropped ('before_relocalization'); when the
+    relocalized scan itself was dropped (no odometry for it), `lost` is set and later ones are dropped too,
+    so the caller can relocalize again.
+    """
+
+    def __init__(self, source: OdometrySource, stamp: float, T_saved_odom_base: np.ndarray):
+        self.source, self.stamp, self.T_saved_odom_base = source, stamp, np.asarray(T_saved_odom_base, dtype=float)
+        self.T_saved_odom_odom: np.ndarray | None = None  # fixed by the relocalized scan
+        self.lost = False
+
+    def scan(self, stamp: float, points: np.ndarray, T_odom_base: np.ndarray | None = None) -> Released:
+        return self._carried(self.source.scan(stamp, points, T_odom_base))
+
+    def odometry(self, stamp: float, T_odom_base: np.ndarray) -> Released:
+        return self._carried(self.source.odometry(stamp, T_odom_base))
+
+    def close(self) -> None:
+        self.source.close()
+
+    @property
+    def newest_scan(self) -> float:
+        return self.source.newest_scan
+
+    def _carried(self, released: Released) -> Released:
+        matched, dropped = [], list(released.dropped)
+        self.lost |= any(stamp == self.stamp for stamp, _ in released.dropped) and self.T_saved_odom_odom is None
+        for scan in released.matched:
+            if self.T_saved_odom_odom is None and scan.stamp == self.stamp:
+                self.T_saved_odom_odom = self.T_saved_odom_base @ invert(scan.T_odom_base)
+            if self.T_saved_odom_odom is None:
+                self.lost |= scan.stamp > self.stamp
+                dropped.append((scan.stamp, "before_relocalization"))
+            else:
+                matched.append(scan._replace(T_odom_base=self.T_saved_odom_odom @ scan.T_odom_base))
+        return Released(matched, dropped)

@@ -4,7 +4,7 @@ ranges, checked at start and whenever they are set.
 rclpy enforces types, ranges (ParameterDescriptor ranges) and read-only flags itself; this module
 adds the checks a descriptor cannot express (choices, max_encodings <= max_clouds <= max_count, ...)
 by building the MappingConfig the values would give. `odometry.source` is not a parameter: it
-follows `odometry_topic` (empty: KISS-ICP). pose_graph.* and odometry.* (and most node parameters)
+follows `odometry_topic` (empty: KISS-ICP). pose_graph.*, odometry.*, relocalization.* (and most node parameters)
 are read-only: they shape objects made at startup.
 """
 
@@ -50,7 +50,7 @@ NODE_SPECS = [
 ]
 NODE_NAMES = {spec.name for spec in NODE_SPECS}
 RUNTIME_NODE_PARAMETERS = {"publish_tf", "transform_tolerance", "save_directory"}
-RESTART_SECTIONS = ("pose_graph.", "odometry.")
+RESTART_SECTIONS = ("pose_graph.", "odometry.", "relocalization.")
 DERIVED = {"odometry.source", "odometry.kiss_icp_process"}
 
 

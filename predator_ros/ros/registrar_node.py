@@ -11,6 +11,11 @@ verified on a worker thread of the node. The verification queue is bounded: when
 `queue.drop_policy` (default: the oldest candidate) and counts every drop. Stamps outside what a ROS
 Time can carry on the outputs (STAMP_RANGE) are refused on arrival, counted.
 
+Start-up relocalization (load_directory and relocalization.on_start): the scan thread finds each new scan
+in the loaded map, with no prior, until one is found (or relocalization.start_attempts are spent); only
+then does mapping go on, with the new odometry carried into the saved frame (ContinuedOdometry), so the
+robot continues in the old map frame and map -> odom on /tf includes the offset. Scans before are not mapped.
+
 Topics and services: see publishers.py and services.py; parameters: parameters.py and the README.
 """
 
@@ -21,6 +26,7 @@ import threading
 import time
 from collections import Counter, OrderedDict
 
+import numpy as np
 import rclpy
 import rclpy.logging
 from nav_msgs.msg import Odometry
@@ -32,7 +38,9 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 
+from predator_ros.geometry.transforms import invert
 from predator_ros.mapping import LoopClosurePipeline, LoopEvent, ScanEvents
+from predator_ros.mapping.relocalization import ContinuedOdometry, Relocalization, Relocalizer
 from predator_ros.registration import DEFAULT_WEIGHTS, WeightsNotFoundError
 from predator_ros.messages.decode import ConversionError, pointcloud2_to_array, pose_to_matrix
 from predator_ros.messages.stamps import time_to_seconds
@@ -93,6 +101,11 @@ class RegistrarNode(Node):
         self._queued_lock = threading.Lock()  # the scan callback adds, the worker and services take
         self._trajectory_changed = False
         self.outputs = RegistrarPublishers(self, self.pipeline)
+        self.relocalizer = Relocalizer(self.pipeline)  # ~/relocalize and start-up; indexes the map on first use
+        self.latest_scan = None  # points of the newest usable scan, for ~/relocalize use_latest_scan
+        self._relocalizing = bool(s.load_directory) and self.pipeline.config.relocalization.on_start
+        self.relocalization = {"on_start": "pending" if self._relocalizing else "off", "start_attempts": 0,
+                               "start_keyframe_id": None, "start_T_map_base": None, "requests": 0, "found": 0}
 
         qos = QoSProfile(depth=s.depth, reliability=_RELIABILITY[s.reliability])
         self.create_subscription(PointCloud2, "points", self._on_points, qos,
@@ -165,14 +178,66 @@ class RegistrarNode(Node):
             return
         self.clouds_received += 1
         self.points_received += len(xyz)
+        self.latest_scan = xyz
         if not self.base_frame:
             self.base_frame = msg.header.frame_id
         elif msg.header.frame_id != self.base_frame:
             self._warn_once(f"frame:{msg.header.frame_id}", f"clouds arrive in frame '{msg.header.frame_id}' but "
                             f"base_frame is '{self.base_frame}'; they are used as if in base_frame (no TF lookup)")
+        self._relocalize_again_if_lost()
+        if self._relocalizing and not self._relocalized_at_start(stamp, xyz):
+            return
         self._guarded(self.pipeline.process_scan, stamp, xyz)
         self.outputs.map_to_odom(stamp)
         self.pipeline.stats.record_time("scan_callback", time.perf_counter() - received)  # backlog wait included
+
+    def relocalize(self, points) -> Relocalization:
+        """Find a scan in the map with no prior (service or start-up); counted in ~/stats."""
+        found = self.relocalizer(points)
+        self.relocalization["requests"] += 1
+        self.relocalization["found"] += found.found
+        return found
+
+    def _relocalized_at_start(self, stamp: float, xyz) -> bool:
+        """Start-up: True once mapping may go on with this scan (found in the map, or attempts spent)."""
+        report, attempts = self.relocalization, self.pipeline.config.relocalization.start_attempts
+        report["start_attempts"] += 1
+        found = self.relocalize(xyz)
+        log = self.get_logger()
+        if found.found:
+            T_saved_odom_base = invert(self.pipeline.T_map_odom()) @ found.T_map_base
+            with self.pipeline._scan_lock:  # odometry must not be released half-carried
+                self.pipeline.odometry = ContinuedOdometry(self.pipeline.odometry, stamp, T_saved_odom_base)
+            self._relocalizing = False
+            report.update(on_start="found", start_keyframe_id=found.keyframe_id,
+                          start_T_map_base=np.round(found.T_map_base, 4).tolist())
+            x, y, z = found.T_map_base[:3, 3]
+            log.info(f"relocalized the scan at {stamp:.3f} s in the loaded map at ({x:.2f}, {y:.2f}, {z:.2f}) m, "
+                     f"at keyframe {found.keyframe_id} (attempt {report['start_attempts']}): {found.reason}; "
+                     "mapping continues in the saved map frame")
+            return True
+        if report["start_attempts"] >= attempts:
+            self._relocalizing = False
+            report["on_start"] = "not_found"
+            log.warning(f"start-up relocalization gave up after {attempts} scans ({found.reason}); mapping goes "
+                        "on unrelocalized, in the saved odometry frame")
+            return True
+        self._reject("not_relocalized", f"the scan at {stamp:.3f} s is not mapped: {found.reason} "
+                                        f"(start-up relocalization, attempt {report['start_attempts']} of {attempts})")
+        return False
+
+    def _relocalize_again_if_lost(self) -> None:
+        odometry = self.pipeline.odometry
+        if isinstance(odometry, ContinuedOdometry) and odometry.lost:  # its relocalized scan got no odometry
+            with self.pipeline._scan_lock:
+                self.pipeline.odometry = odometry.source
+            self._relocalizing, self.relocalization["on_start"] = True, "pending"
+            self.get_logger().warning("the relocalized scan got no odometry: relocalizing again")
+
+    def T_map_odom(self):
+        """map_frame -> odom_frame: the pipeline's correction, and the offset of a relocalized session."""
+        offset = getattr(self.pipeline.odometry, "T_saved_odom_odom", None)
+        return self.pipeline.T_map_odom() if offset is None else self.pipeline.T_map_odom() @ offset
 
     def _on_odometry(self, msg: Odometry) -> None:
         stamp = self._stamp(msg.header, "an odometry message", "bad_odometry")
@@ -285,7 +350,8 @@ class RegistrarNode(Node):
                 "clouds_lost_reported": self.messages_lost, "clouds_missing_by_stamp": self.stream_gaps.missing,
                 "clouds_received": self.clouds_received, "points_received": self.points_received,
                 "odometry_received": self.odometry_received, "rejected_inputs": dict(self.rejected),
-                "backlog_length": len(self.backlog), "queue_length": len(self.pipeline.queue)}
+                "backlog_length": len(self.backlog), "queue_length": len(self.pipeline.queue),
+                "relocalization": self.relocalization}
 
     @property
     def clouds_rejected(self) -> int:

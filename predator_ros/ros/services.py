@@ -12,6 +12,8 @@ register_clouds registers in a child process (registration_worker.py), so the no
   ~/register_clouds     predator_ros_interfaces/RegisterClouds  register any two clouds (nothing stored)
   ~/save_keyframes      std_srvs/Trigger  write keyframes, poses and loop edges to `save_directory`;
                         a later run loads them with `load_directory`
+  ~/relocalize          predator_ros_interfaces/Relocalize  find a cloud (or the newest scan) in the map with
+                        no prior: T_map_base, the matched keyframe and the evidence, or "not found: ..."
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
+from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes, Relocalize
 from std_srvs.srv import Trigger
 
 from predator_ros.mapping.acceptance import mean_overlap
@@ -49,6 +51,7 @@ class RegistrarServices:
                             callback_group=callback_group)
         node.create_service(RegisterClouds, "~/register_clouds", self.register_clouds, callback_group=callback_group)
         node.create_service(Trigger, "~/save_keyframes", self.save_keyframes, callback_group=callback_group)
+        node.create_service(Relocalize, "~/relocalize", self.relocalize, callback_group=callback_group)
 
     @contextmanager
     def _turn(self):
@@ -63,8 +66,8 @@ class RegistrarServices:
             self._admitted.release()
 
     def _busy(self, response):
-        return _fail(response, f"busy: {1 + self.WAITING} registration or save requests are in progress or "
-                               "waiting; try again later")
+        return _fail(response, f"busy: {1 + self.WAITING} registration, relocalization or save requests are in "
+                               "progress or waiting; try again later")
 
     def _unknown_pair(self, source_id: int, target_id: int) -> str:
         """Why the pair cannot be verified, found without waiting (verify_pair checks again under its lock)."""
@@ -132,4 +135,32 @@ class RegistrarServices:
         response.success = True
         response.message = (f"saved {keyframes.next_id} keyframes ({len(keyframes.stored())} stored) and "
                             f"{len(self.node.pipeline.loops)} loops to {directory}")
+        return response
+
+    def relocalize(self, request, response):
+        if request.use_latest_scan:
+            points = self.node.latest_scan
+            if points is None:
+                return _fail(response, "use_latest_scan: no scan received yet")
+        else:
+            try:
+                points = pointcloud2_to_array(request.cloud)
+            except ConversionError as error:
+                return _fail(response, f"cloud: {error}")
+            if len(points) == 0:
+                return _fail(response, "cloud: no finite point")
+        try:
+            with self._turn() as admitted:  # PREDATOR on up to top_k keyframes: seconds
+                if not admitted:
+                    return self._busy(response)
+                found = self.node.relocalize(points)
+        except Exception as error:  # noqa: BLE001 - a service must answer whatever went wrong
+            return _fail(response, f"relocalization failed: {error!r}")
+        response.success, response.message, response.candidates_tried = found.found, found.reason, len(found.tried)
+        if found.found:
+            evidence = found.evidence
+            response.t_map_base, response.keyframe_id = matrix_to_transform(found.T_map_base), found.keyframe_id
+            response.inlier_count, response.inlier_ratio = int(evidence["num_inliers"]), evidence["inlier_ratio"]
+            response.overlap_agreement = evidence["overlap_agreement"]
+            response.descriptor_distance = evidence["descriptor_distance"]
         return response
