@@ -1,0 +1,167 @@
+"""`predator-ros benchmark batch`: throughput of run_batch with 1 and 2 workers (docs/BENCHMARKS.md#batch-on-ray).
+
+The input is one bag cut into --parts sessions of consecutive scans (split_bag): each part is a drive
+of its own, and the revisits of the whole drive become loops between the parts. Each worker count is
+run once on Ray, after the serial run (workers=1, no Ray) whose loops every Ray run must equal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import bisect
+import heapq
+import os
+import sys
+from pathlib import Path
+
+from predator_ros.batch import BatchSettings, run_batch
+
+SECTION = "Batch on Ray"
+
+
+def split_bag(bag: Path, out_dir: Path, parts: int, points_topic: str = "/velodyne_points") -> list[Path]:
+    """`parts` bags of consecutive scans of `bag`, every topic cut at the same stamps; messages older than
+    the first scan (e.g. /tf_static) go into every part."""
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+
+    from predator_ros.bags.typestore import kilted_typestore
+
+    with Reader(bag) as reader:
+        connections = {c.id: c for c in reader.connections}
+        messages = [(connection.id, stamp, bytes(raw)) for connection, stamp, raw in reader.messages()]
+    scans = sorted(stamp for cid, stamp, _ in messages if connections[cid].topic == points_topic)
+    cuts = [scans[len(scans) * k // parts] for k in range(1, parts)]
+    typestore, paths = kilted_typestore(), []
+    for part in range(parts):
+        path = out_dir / f"{Path(bag).name}_part{part}"
+        writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        writer.open()
+        written = {}
+        for cid, stamp, raw in messages:
+            if bisect.bisect_right(cuts, stamp) == part or stamp < scans[0]:
+                if cid not in written:
+                    c = connections[cid]
+                    written[cid] = writer.add_connection(c.topic, c.msgtype, typestore=typestore,
+                                                         offered_qos_profiles=c.ext.offered_qos_profiles)
+                writer.write(written[cid], stamp, raw)
+        writer.close()
+        paths.append(path)
+    return paths
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="predator-ros benchmark batch", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--bag", type=Path, default=Path("bags/sample_drive"), help="the drive to cut into sessions")
+    parser.add_argument("--parts", type=int, default=4, help="sessions cut from it (default 4)")
+    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="Ray worker counts (default 1 2)")
+    parser.add_argument("--method", default="predator", help="loop verification (default predator)")
+    parser.add_argument("--out", type=Path, default=Path("runs/benchmark_batch"), help="outputs of every run")
+    parser.add_argument("--write", type=Path, help=f"replace the '## {SECTION}' section of this Markdown file")
+    return parser.parse_args(argv)
+
+
+def stage_columns(result) -> str:
+    return " | ".join(f"{t.wall_s:.1f}" for t in result.timings.values())
+
+
+def report(args, bags: list[Path], runs: list[tuple[str, object, tuple]], model: str) -> str:
+    import platform
+    from datetime import datetime, timezone
+
+    serial = runs[0][1]
+    first = serial.timings
+    lines = [
+        f"`run_batch` on {len(bags)} sessions cut from `{args.bag}` (`split_bag`, consecutive scans), verified with "
+        f"{args.method}; sessions = each bag replayed as `replay_bag --fast` (odometry = ground truth with the "
+        f"default 2 % / 0.02 deg/m drift) with its own loops, retrieval = Scan Context over the earlier bags "
+        f"(every 5th keyframe, top 3), encode and verify = the cross-bag candidates, pose_graph = one graph over all "
+        f"bags (a session each).",
+        "",
+        f"Command: `nice -n 10 predator-ros benchmark batch --bag {args.bag} --parts {args.parts} --write "
+        f"docs/BENCHMARKS.md`  ",
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, shared with "
+        f"other engineers' jobs (load average before each run below)  ",
+        f"Run: {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC",
+        "",
+        f"{sum(s['keyframes'] for s in serial.sessions)} keyframes in {len(bags)} bags; "
+        f"{first['verify'].tasks} cross-bag candidates, {first['encode'].tasks} keyframes encoded for them; "
+        f"{len(serial.loops)} loops, {sum(loop.accepted for loop in serial.loops)} accepted "
+        f"({sum(loop.accepted and loop.source_bag != loop.target_bag for loop in serial.loops)} between bags). "
+        f"Every Ray run gave the serial run's loops, in the same order: "
+        f"{'yes' if all(r.loop_table() == serial.loop_table() for _, r, _ in runs) else 'NO'}.",
+        "",
+        "| run | load avg (1/5/15 min) | wall s | bags/hour | " + " | ".join(f"{name} s" for name in first) + " |",
+        "|---|---|---|---|" + "---|" * len(first),
+    ]
+    for name, result, load in runs:
+        lines.append(f"| {name} | {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} | {result.wall_s:.1f} | "
+                     f"{3600 * len(bags) / result.wall_s:.0f} | {stage_columns(result)} |")
+    lines += ["", "Work per stage (the tasks' own seconds, serial run): " + ", ".join(
+        f"{name} {t.task_s:.1f} s in {t.tasks} tasks" for name, t in first.items() if t.tasks) + ".", "", model]
+    return "\n".join(lines)
+
+
+def predicted_wall(serial, workers: int, overhead_s: float) -> float:
+    """Wall time of `workers` from the serial run's parts: bags handed to the first free worker in order (as Ray
+    does), encode and verify work shared out evenly, retrieval and the pose graph as they were, plus Ray's cost."""
+    free = [0.0] * workers
+    for seconds in (s["seconds"] for s in serial.sessions):
+        heapq.heapreplace(free, free[0] + seconds)
+    t = serial.timings
+    return (max(free) + t["retrieval"].wall_s + (t["encode"].task_s + t["verify"].task_s) / workers +
+            t["pose_graph"].wall_s + overhead_s)
+
+
+def scaling_model(serial, ray_runs: dict[int, object]) -> str:
+    t, bags = serial.timings, [s["seconds"] for s in serial.sessions]
+    one = ray_runs.get(1)
+    overhead = one.wall_s - serial.wall_s if one is not None else 0.0
+    lines = [
+        "Model for N workers (seconds from the serial run; N beyond the number of bags helps encode and verify only):",
+        "",
+        "    T(N) = sessions(N) + retrieval + (encode + verify) / N + pose_graph + ray",
+        "",
+        f"- sessions(N): each bag replayed whole by one worker, bags handed out in order; here "
+        f"{', '.join(f'{s:.1f}' for s in bags)} s per bag, so {sum(bags):.1f} s on one worker and at least the "
+        f"longest bag, {max(bags):.1f} s, on any number. Within a bag the replay is serial (its own loops "
+        f"depend on the pose graph as it goes).",
+        f"- retrieval {t['retrieval'].wall_s:.2f} s and pose_graph {t['pose_graph'].wall_s:.2f} s: serial, in the "
+        f"driver (one Scan Context index over all keyframes; one GNC optimisation over all sessions).",
+        f"- encode {t['encode'].task_s:.1f} s ({t['encode'].tasks} keyframes) and verify {t['verify'].task_s:.1f} s "
+        f"({t['verify'].tasks} pairs): independent tasks, shared out by Ray.",
+        f"- ray: starting a local Ray, its worker processes (each loads the PREDATOR weights once) and the object "
+        f"transfers, {overhead:.1f} s here (Ray with 1 worker minus the serial run).",
+        "",
+        "| N | predicted s | measured s |",
+        "|---|---|---|",
+    ]
+    for workers in sorted({1, 2, 4, 8, *ray_runs}):
+        measured = f"{ray_runs[workers].wall_s:.1f}" if workers in ray_runs else "-"
+        lines.append(f"| {workers} | {predicted_wall(serial, workers, overhead):.1f} | {measured} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    bags = split_bag(args.bag, args.out, args.parts)
+    settings = BatchSettings(method=args.method)
+    load = os.getloadavg()
+    runs = [("serial (no Ray)", run_batch(bags, args.out / "serial", 1, settings=settings, use_ray=False), load)]
+    ray_runs = {}
+    for workers in args.workers:
+        load = os.getloadavg()
+        ray_runs[workers] = run_batch(bags, args.out / f"ray_{workers}", workers, settings=settings)
+        runs.append((f"Ray, {workers} worker{'s' * (workers > 1)}", ray_runs[workers], load))
+    body = report(args, bags, runs, scaling_model(runs[0][1], ray_runs))
+    print(body)
+    if args.write:
+        from predator_ros.benchmarks.registration import replace_section
+
+        args.write.write_text(replace_section(args.write.read_text(), f"## {SECTION}", body))
+    return 0 if all(r.loop_table() == runs[0][1].loop_table() for _, r, _ in runs) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
