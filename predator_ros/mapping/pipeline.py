@@ -5,6 +5,11 @@ Two entry points, meant for two threads:
   verify_pending() worker thread: queue -> encode once -> verify -> accept? -> loop edge -> event
 Shared state (keyframes, trajectory, loops) is guarded by one lock, held only for bookkeeping;
 odometry, voxelisation, encoding, registration and graph optimisation run outside it.
+
+Multi-session maps: `start_session` (after loading a saved map) begins a drive in its own odometry
+frame. Keyframes of different sessions share no frame until the pose graph ties them, so candidates
+between sessions come from place recognition only (the radius search has no meaningful position
+across sessions) and are verified prior-free (no ICP from a prior that does not exist).
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ from predator_ros.geometry.transforms import invert
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.mapping.acceptance import Hypotheses, LoopDecision, decide
 from predator_ros.mapping.candidates import Candidate, CandidateSearch, far_back, merge
-from predator_ros.mapping.config import ConfigError, MappingConfig, validate
+from predator_ros.mapping.config import ConfigError, MappingConfig
 from predator_ros.mapping.events import LoopEvent, PairOutcome, ScanEvents, VerificationResult, loop_event
 from predator_ros.mapping.keyframes import Keyframe, KeyframeBuffer
 from predator_ros.mapping.odometry import MatchedScan, OdometrySource, Released
@@ -33,7 +38,7 @@ from predator_ros.mapping.verification_queue import VerificationQueue
 # verifier(source, target, init_T_target_source) -> result with the VerificationResult fields.
 # A global verifier ignores init; a local one (ICP) starts there.
 Verifier = Callable[[Keyframe, Keyframe, np.ndarray], VerificationResult]
-# encoder(keyframe) -> opaque encoding cached on the keyframe (e.g. Registrar.encode of its cloud).
+# encoder(keyframe) -> opaque encoding cached on the keyframe (e.g. PredatorRegistration.encode of its cloud).
 Encoder = Callable[[Keyframe], Any]
 
 
@@ -42,7 +47,7 @@ class LoopClosurePipeline:
                  prior_verifier: Verifier | None = None):
         """`verifier` registers candidate pairs; `prior_verifier`, a local method, adds the from-prior
         hypothesis next to a global verifier's (acceptance.prior_hypothesis)."""
-        self.config = validate(config)
+        self.config = config  # validated when built, immutable
         self.verifier, self.encoder, self.prior_verifier = verifier, encoder, prior_verifier
         self.keyframes = KeyframeBuffer(config.keyframe)
         self.search = CandidateSearch(config.loop)
@@ -52,6 +57,8 @@ class LoopClosurePipeline:
         self.odometry = OdometrySource(config.odometry)
         self.stats = MappingStats()
         self.loops: list[LoopEvent] = []  # accepted loops, in acceptance order
+        self.session_starts = [0]  # first keyframe id of each session (start_session)
+        self._session_fresh = False  # the next keyframe is the first of a new session
         self._lock = threading.RLock()  # shared state
         self._scan_lock = threading.Lock()  # scan-path calls in turn: odometry and keyframes are sequential
 
@@ -96,8 +103,9 @@ class LoopClosurePipeline:
         events.scans_processed += 1
         # 1. Keyframe? Only when the base moved or turned enough since the last one.
         with self._lock:
-            if not self.keyframes.should_add(scan.T_odom_base):
+            if not (self._session_fresh or self.keyframes.should_add(scan.T_odom_base)):
                 return
+            self._session_fresh = False
         with self.stats.time("voxelise"):
             cloud = voxel_downsample(scan.payload, self.config.keyframe.voxel_size)
         place = None
@@ -124,9 +132,11 @@ class LoopClosurePipeline:
             with self.stats.time("candidates"):
                 positions, stamps, travelled, has_cloud = (self.positions(), self.keyframes.stamps,
                                                            self.keyframes.travelled, self.keyframes.has_cloud())
-                candidates = self.search.find(keyframe.id, positions, stamps, travelled, has_cloud)
+                earlier_session = np.arange(len(has_cloud)) < self.session_starts[-1]
+                candidates = self.search.find(keyframe.id, positions, stamps, travelled, has_cloud & ~earlier_session)
                 if self.places is not None:  # and keyframes that look alike, wherever drift or a load put them
-                    allowed = far_back(keyframe.id, stamps, travelled, self.config.loop) & has_cloud[:keyframe.id]
+                    allowed = (far_back(keyframe.id, stamps, travelled, self.config.loop) |
+                               earlier_session[:keyframe.id]) & has_cloud[:keyframe.id]
                     candidates = merge(candidates, self.places.find(keyframe.id, place, allowed, positions,
                                                                     self.config.loop))
         # 4. Queue them for the verifier thread; the queue is bounded and says what it dropped.
@@ -202,7 +212,8 @@ class LoopClosurePipeline:
             with self.stats.time("verify"):
                 verification = Hypotheses.of(self.verifier(source, target, init))
                 if self.prior_verifier is not None and self.config.acceptance.prior_hypothesis and \
-                        candidate.origin != "place_recognition":  # retrieved by appearance: the prior is no guide
+                        candidate.origin != "place_recognition" and self.same_session(source.id, target.id):
+                    # (retrieved by appearance, or another session: the prior is no guide)
                     verification.from_prior = self.prior_verifier(source, target, init)
             decision = decide(verification, T_odometry, path_length, self.config.acceptance)
         except Exception as error:  # one failing pair (e.g. too few points) must not stop the mapping
@@ -259,6 +270,35 @@ class LoopClosurePipeline:
         self.loops = [loop for loop in self.loops if loop.accepted]
         return revoked
 
+    # ---- sessions ----------------------------------------------------------------------------------------
+
+    def start_session(self) -> int:
+        """The next scans are a new drive in its own odometry frame (e.g. after loading a saved map); returns
+        the session's index. Its first scan becomes a keyframe; odometry starts afresh."""
+        with self._scan_lock, self._lock:
+            if self.keyframes.next_id > self.session_starts[-1]:  # an empty session is just replaced
+                self.session_starts.append(self.keyframes.next_id)
+            self._session_fresh = True
+            self.odometry.close()
+            self.odometry = OdometrySource(self.config.odometry)
+            if self.places is not None:  # local maps never stack keyframes of two odometry frames
+                self.places.start_session(self.keyframes, self.keyframes.next_id)
+            if self.pose_graph is not None:
+                self.pose_graph.start_session()
+            return len(self.session_starts) - 1
+
+    def session_of(self, keyframe_id: int) -> int:
+        return int(np.searchsorted(self.session_starts, keyframe_id, side="right")) - 1
+
+    def same_session(self, a: int, b: int) -> bool:
+        return self.session_of(a) == self.session_of(b)
+
+    def session_T_map_odom(self, session: int) -> np.ndarray | None:
+        """Session `session`'s odometry frame in the map frame (session 0's); None until a loop ties them."""
+        if session == 0:
+            return np.eye(4)
+        return self.pose_graph.session_T_map_odom(session) if self.pose_graph is not None else None
+
     # ---- state -------------------------------------------------------------------------------------------
 
     def positions(self, full: bool = False) -> np.ndarray:
@@ -287,7 +327,6 @@ class LoopClosurePipeline:
 
     def reconfigure(self, config: MappingConfig) -> None:
         """Apply new keyframe/loop/acceptance/queue values at runtime; pose_graph and odometry need a restart."""
-        validate(config)
         for fixed in ("pose_graph", "odometry"):
             if getattr(config, fixed) != getattr(self.config, fixed):
                 raise ConfigError(f"{fixed}.* parameters cannot change at runtime; restart with the new values")

@@ -51,6 +51,10 @@ class LocalMap:
         self.pillar_size = pillar_size  # None: keep the clouds whole (map_closures counts point density)
         self._recent: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=size)  # (T_odom_base, points)
 
+    def clear(self) -> None:
+        """Forget the recent keyframes (a new session: another odometry frame)."""
+        self._recent.clear()
+
     def add(self, T_odom_base: np.ndarray, cloud: np.ndarray) -> np.ndarray:
         """Add a keyframe; return its local map (M, 3) float32 in its base frame."""
         points = np.asarray(cloud, dtype=np.float32) if self.pillar_size is None else pillars(cloud, self.pillar_size)
@@ -246,6 +250,11 @@ class PlaceRecognition:
             if self.next_id <= keyframe.id < until and keyframe.points is not None:
                 self.add(keyframe.id, self.describe(keyframe.id, keyframe.T_odom_base, keyframe.points))
         self.next_id = max(self.next_id, until)
+
+    def start_session(self, keyframes: KeyframeBuffer, first_id: int) -> None:
+        """Describe the stored keyframes before `first_id`; later local maps stack none of them."""
+        self.catch_up(keyframes, first_id)
+        self.local_map.clear()
 
     def find(self, query_id: int, handle, allowed: np.ndarray, positions: np.ndarray,
              config: LoopConfig) -> list[Candidate]:

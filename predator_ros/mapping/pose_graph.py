@@ -12,10 +12,19 @@ which edge was wrong.
 
 Optimisation runs on a snapshot taken under the lock, so keyframes keep arriving meanwhile; those
 added in the meantime are re-anchored afterwards via the new map -> odom correction.
+
+Sessions (multi-session maps): `start_session` makes the next keyframe the first of a drive in its
+own odometry frame, with no odometry edge to the keyframe before it. Its first node is that
+session's free anchor: T_map_odom of the session = T_map_base @ inv(T_odom_base) of its first
+keyframe. Until a loop ties the session to session 0 (the map), a gauge prior holds that node where
+it is (it constrains nothing else); the first such loop moves the whole session rigidly onto the
+map (so the optimiser starts near the answer, not 90 degrees off), and from then on the session is
+placed by its loops alone.
 """
 
 from __future__ import annotations
 
+import bisect
 import threading
 from typing import NamedTuple
 
@@ -63,6 +72,7 @@ class PoseGraph:
         self._odometry_noise = self._diagonal(config.odometry_sigma_rotation_deg, config.odometry_sigma_translation)
         self._loop_noise = self._diagonal(config.loop_sigma_rotation_deg, config.loop_sigma_translation)
         self._anchor_noise = gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)
+        self._session_starts = [0]  # first keyframe id of each session
 
     def __len__(self) -> int:
         return len(self._T_odom_base)
@@ -70,6 +80,31 @@ class PoseGraph:
     @property
     def loop_count(self) -> int:
         return len(self._loops)
+
+    @property
+    def session_starts(self) -> list[int]:
+        with self._lock:
+            return list(self._session_starts)
+
+    def start_session(self) -> int:
+        """The next keyframe starts a new session in its own odometry frame; returns the session's index.
+        Until a loop ties it to the map, its odometry frame is drawn at the map origin."""
+        with self._lock:
+            if len(self._T_odom_base) > self._session_starts[-1]:  # an empty session is just replaced
+                self._session_starts.append(len(self._T_odom_base))
+            self._T_map_odom = np.eye(4)
+            return len(self._session_starts) - 1
+
+    def session_of(self, keyframe_id: int) -> int:
+        return bisect.bisect_right(self._session_starts, keyframe_id) - 1
+
+    def session_T_map_odom(self, session: int) -> np.ndarray | None:
+        """The session's odometry frame in the map frame (session 0's), None until a loop ties them."""
+        with self._lock:
+            start = self._session_starts[session]
+            if start >= len(self._T_odom_base) or self._components(self._loops)[session] != 0:
+                return None
+            return self._T_map_base[start] @ invert(self._T_odom_base[start])
 
     def add_keyframe(self, keyframe_id: int, T_odom_base: np.ndarray) -> None:
         """Add the next keyframe (ids must come in order 0, 1, 2, ...) with its odometry edge."""
@@ -85,7 +120,9 @@ class PoseGraph:
         with self._lock:
             if not (0 <= min(source_id, target_id) and max(source_id, target_id) < len(self._T_odom_base)):
                 raise ValueError(f"loop {source_id}->{target_id} refers to a keyframe not in the graph")
-            self._loops.append(LoopEdge(source_id, target_id, np.array(T_target_source, dtype=float)))
+            edge = LoopEdge(source_id, target_id, np.array(T_target_source, dtype=float))
+            self._join_sessions(edge)
+            self._loops.append(edge)
             due = optimize and len(self._loops) % self.config.optimize_every == 0
         if due:
             return GraphUpdate(True, self.optimize())
@@ -123,13 +160,52 @@ class PoseGraph:
         with self._lock:
             return np.array(self._T_map_base).reshape(-1, 4, 4)
 
+    def _components(self, loops: list[LoopEdge]) -> list[int]:
+        """Per session, the lowest session it is tied to by loops (0: merged into the map)."""
+        label = list(range(len(self._session_starts)))
+
+        def root(s: int) -> int:
+            while label[s] != s:
+                s = label[s]
+            return s
+
+        for loop in loops:
+            a, b = sorted((root(self.session_of(loop.source_id)), root(self.session_of(loop.target_id))))
+            label[b] = a
+        return [root(s) for s in range(len(label))]
+
+    def _join_sessions(self, edge: LoopEdge) -> None:
+        """A loop between two sessions not yet tied: move the later one's nodes rigidly so the loop holds."""
+        components = self._components(self._loops)
+        source, target = (components[self.session_of(i)] for i in (edge.source_id, edge.target_id))
+        if source == target:
+            return
+        moved = max(source, target)
+        if moved == source:  # T_map_source should be T_map_target @ T_target_source
+            correction = self._T_map_base[edge.target_id] @ edge.T_target_source @ invert(
+                self._T_map_base[edge.source_id])
+        else:
+            correction = self._T_map_base[edge.source_id] @ invert(edge.T_target_source) @ invert(
+                self._T_map_base[edge.target_id])
+        for key in range(len(self._T_map_base)):
+            if components[self.session_of(key)] == moved:
+                self._T_map_base[key] = correction @ self._T_map_base[key]
+        if components[self.session_of(len(self._T_map_base) - 1)] == moved:
+            self._T_map_odom = correction @ self._T_map_odom
+
     def _factor_graph(self, count: int, loops: list[LoopEdge]):
-        """(graph, number of leading known-inlier factors): anchor and odometry first, then the loops."""
+        """(graph, number of leading known-inlier factors): anchor, gauge priors and odometry first, then the loops."""
         gtsam = self._gtsam
         graph = gtsam.NonlinearFactorGraph()
         if count:
             graph.add(gtsam.PriorFactorPose3(0, gtsam.Pose3(self._T_odom_base[0]), self._anchor_noise))
+        components = self._components(loops)
+        for session, start in enumerate(self._session_starts[1:], 1):
+            if start < count and components[session] == session:  # not tied to an earlier session: hold it
+                graph.add(gtsam.PriorFactorPose3(start, gtsam.Pose3(self._T_map_base[start]), self._anchor_noise))
         for key in range(1, count):
+            if key in self._session_starts:  # no odometry edge across sessions: their frames are unrelated
+                continue
             T_previous_current = invert(self._T_odom_base[key - 1]) @ self._T_odom_base[key]
             graph.add(gtsam.BetweenFactorPose3(key - 1, key, gtsam.Pose3(T_previous_current), self._odometry_noise))
         known_inliers = graph.size()

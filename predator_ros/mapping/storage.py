@@ -6,7 +6,8 @@ Layout (readable without this package):
   config.G.yaml           the MappingConfig used (G: the generation, one more per save)
   keyframes.G.json        every keyframe ever made: id, stamp, travelled, T_odom_base, T_map_base (4x4 lists),
                           cloud file (null once evicted), whether its record was still stored, metadata;
-                          plus T_map_odom
+                          plus T_map_odom and sessions (the first keyframe id of each drive, each in its own
+                          odometry frame: a merged multi-session map; [0] when absent)
   loops.G.json            accepted loop edges: ids, stamps, T_target_source, covariance and quality signals
   clouds/NNNNNN.H.npy     voxelised cloud of keyframe NNNNNN, float32 (N, 3), in its base frame; H: the start
                           of its SHA-256, so a file never changes once written
@@ -61,7 +62,7 @@ def snapshot(pipeline) -> dict:
               "T_target_source": loop.T_target_source.tolist(), "covariance": loop.covariance.tolist()}
              for loop in pipeline.loops]
     return {"config": pipeline.config, "keyframes": records, "loops": loops,
-            "T_map_odom": pipeline.T_map_odom().tolist()}
+            "T_map_odom": pipeline.T_map_odom().tolist(), "sessions": list(pipeline.session_starts)}
 
 
 def write(state: dict, directory: Path) -> Path:
@@ -87,7 +88,8 @@ def write(state: dict, directory: Path) -> Path:
     names = {"config": f"config.{generation}.yaml", "keyframes": f"keyframes.{generation}.json",
              "loops": f"loops.{generation}.json"}
     contents = {"config": yaml.safe_dump(config_to_dict(state["config"]), sort_keys=False).encode(),
-                "keyframes": _json({"keyframes": records, "T_map_odom": state["T_map_odom"]}),
+                "keyframes": _json({"keyframes": records, "T_map_odom": state["T_map_odom"],
+                                    "sessions": state.get("sessions", [0])}),
                 "loops": _json({"loops": state["loops"]})}
     for part, name in names.items():
         files[name] = _write_durably(directory / name, contents[part])
@@ -112,7 +114,10 @@ def load_pipeline(cls, directory: Path, verifier, encoder, config):
             raise StateError(f"{directory / manifest['config']}: {error}") from None
     pipeline = cls(config, verifier, encoder)
     keyframes = _parsed(directory, manifest, manifest["keyframes"], "keyframes")
+    sessions = set(_parsed(directory, manifest, manifest["keyframes"], "sessions", default=[0])) - {0}
     for record in keyframes:
+        if record["id"] in sessions:  # a merged map: this keyframe begins another drive
+            pipeline.start_session()
         points = _cloud(directory, manifest, record["cloud"]) if record["cloud"] else None
         keyframe, _ = pipeline.keyframes.add(record["stamp"], np.array(record["T_odom_base"]), points,
                                              record["metadata"], voxelise=False)
@@ -158,9 +163,10 @@ def _verified(directory: Path, manifest: dict, name: str) -> bytes:
     return data
 
 
-def _parsed(directory: Path, manifest: dict, name: str, key: str) -> list:
+def _parsed(directory: Path, manifest: dict, name: str, key: str, default=None) -> list:
     try:
-        return json.loads(_verified(directory, manifest, name))[key]
+        data = json.loads(_verified(directory, manifest, name))
+        return data[key] if default is None else data.get(key, default)
     except (ValueError, KeyError, TypeError) as error:
         raise StateError(f"{directory / name} is damaged: {error!r}") from None
 

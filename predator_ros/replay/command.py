@@ -5,6 +5,10 @@
 Outputs in --out: replay.mcap/ (every output topic of the node), summary.json, trajectory.png,
 overlap_pair.png; a table on stdout (precision/recall/ATE when the bag has ground truth).
 
+Multi-session (--fast): --save-map DIR writes the session's map (the node's load_directory reads it);
+--prior-map DIR loads a saved map as session 0 and merges the bag into it as a new session in its own
+odometry frame (see replay/multi_session.py for its outputs).
+
 Odometry, in this order: --kiss-icp; else an odometry topic (--odometry-topic or the one
 non-ground-truth nav_msgs/Odometry topic); else, when the bag has ground truth (e.g.
 /kitti/ground_truth), that ground truth with a simulated drift (--drift SCALE,YAW_DEG_PER_M,
@@ -57,6 +61,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--kiss-icp", action="store_true", help="odometry from the clouds with KISS-ICP")
     parser.add_argument("--drift", default="0.02,0.02", help="simulated odometry drift from ground truth: "
                                                              "SCALE,YAW_DEG_PER_M (default 0.02,0.02)")
+    parser.add_argument("--save-map", type=Path, metavar="DIR",
+                        help="write the map (with --prior-map: the merged map) to DIR, as the node's load_directory reads")
+    parser.add_argument("--prior-map", type=Path, metavar="DIR",
+                        help="load the map saved in DIR as session 0; this bag becomes a new session merged into it")
     parser.add_argument("--rate", type=float, default=1.0, help="--realtime: playback speed (default 1.0)")
     parser.add_argument("--node-name", default="/registrar", help="--realtime: the node's name (default /registrar)")
     parser.add_argument("--points-topic", default="/points", help="--realtime: topic the node listens on for clouds")
@@ -75,6 +83,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         parser.error(f"--drift needs SCALE,YAW_DEG_PER_M, e.g. 0.02,0.02; got {args.drift}")
     if args.rate <= 0:
         parser.error("--rate must be positive")
+    if args.realtime and (args.save_map or args.prior_map):
+        parser.error("--save-map and --prior-map need --fast (a node: -p prior_map:=DIR, ~/save_keyframes)")
     if args.compare is not None:
         args.compare = [m for m in (args.compare or ["icp", "fpfh_ransac"]) if m != args.method]
     args.out = args.out or Path("runs") / f"replay_{args.bag.resolve().name.removesuffix('.mcap')}"

@@ -135,9 +135,18 @@ def run_fast(args, config: MappingConfig) -> RunResult:
         verification = verification_for(args.method, args)
         comparison = comparison_for(args, prepared.config)
         verifier = comparison.wrap(verification.verifier) if comparison else verification.verifier
-        pipeline = LoopClosurePipeline(prepared.config, verifier, verification.encoder, verification.prior_verifier)
+        prior_poses = None
+        if args.prior_map:
+            from predator_ros.replay.multi_session import load_prior_map
+
+            pipeline, prior_poses = load_prior_map(args.prior_map, prepared.config, verifier, verification.encoder,
+                                                   verification.prior_verifier)
+        else:
+            pipeline = LoopClosurePipeline(prepared.config, verifier, verification.encoder,
+                                           verification.prior_verifier)
         outputs = output_bag(args)
-        replay = FastReplay(prepared.bag, pipeline, args.method, outputs, prepared.drift)
+        replay = FastReplay(prepared.bag, pipeline, args.method, outputs, prepared.drift,
+                            own_frame=prior_poses is not None)
         fault, interrupted = None, False
         with progress_bar(args, prepared.bag.scan_count, args.method) as progress:
             try:
@@ -154,8 +163,18 @@ def run_fast(args, config: MappingConfig) -> RunResult:
     extra = {"registration_total_s": dict(replay.stage_totals),
              "comparison_total_s": {m.name: sum(r.time_s for r in m.records) for m in comparison.methods}
              if comparison else {}}
-    inputs = {"keyframes": KeyframeSet.from_pipeline(pipeline), "loops": replay.loops,
-              "comparison": {m.name: m.records for m in comparison.methods} if comparison else {},
+    head = header(args, prepared, "fast")
+    if prior_poses is not None:
+        from predator_ros.replay.multi_session import prior_map_outputs, within_sessions
+
+        head["prior_map"] = prior_map_outputs(args, pipeline, prior_poses, replay.loops, replay.T_ground_truth_odom)
+        loops = within_sessions(pipeline, replay.loops)  # inter-session loops are reported under prior_map
+        compared = {m.name: within_sessions(pipeline, m.records) for m in comparison.methods} if comparison else {}
+    else:
+        if args.save_map:
+            head["outputs"]["map"] = str(pipeline.save(args.save_map))
+        loops, compared = replay.loops, {m.name: m.records for m in comparison.methods} if comparison else {}
+    inputs = {"keyframes": KeyframeSet.from_pipeline(pipeline), "loops": loops, "comparison": compared,
               "ground_truth": replay.ground_truth, "pairs": replay.kept_pairs()}
-    return finish(args, header(args, prepared, "fast"), started, replay.scans_read, dict(replay.skipped), fault,
+    return finish(args, head, started, replay.scans_read, dict(replay.skipped), fault,
                   interrupted, pipeline.stats.as_dict(), extra, inputs)

@@ -1,0 +1,95 @@
+"""Make the second session of the sample data: the sample drive's area driven the other way round, from
+another start, as its own small rosbag2 (bags/sample_drive_reverse).
+
+The world and the first drive are regenerated from the sample bag's settings (make_sample_bag's defaults:
+seed 3, 450 scans, grid, 32 beams). The second drive follows the first drive's path backwards from scan
+--from down to scan --to, shifted --lane-shift metres to the right (the lane of the other direction), at
+the same 10 Hz / 1 m pace; every --every-th scan goes into the bag, voxel-downsampled like the first.
+
+Its /kitti/ground_truth is in the first bag's world frame (the velodyne frame of sample_drive's first
+scan), so the true T_map_odom of a replay with --prior-map is its first ground-truth pose; stamps start
+--start-offset seconds after the first bag's.
+
+  python -m predator_ros.bags.make_second_session --out bags/sample_drive_reverse
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from predator_ros.bags.kitti_to_bag import BagOptions, bag_size_bytes, write_bag
+from predator_ros.data.kitti import KittiSequence, write_sequence
+from predator_ros.data.synthetic import KITTI_TR, Lidar, plan_drive
+from predator_ros.data.synthetic.roads import polyline_frames, resample_polyline
+from predator_ros.data.synthetic.trajectory import SCAN_PERIOD, sample_poses
+from predator_ros.geometry.transforms import invert, yaw_of
+
+SAMPLE = {"seed": 3, "num_scans": 450, "style": "grid", "lidar": 32, "min_revisits": 2}  # make_sample_bag's
+SAMPLE_EVERY = 3  # the first bag keeps every 3rd scan
+
+
+def reversed_drive(drive, first: int, last: int, lane_shift: float, seed: int) -> np.ndarray:
+    """Poses T_world_velodyne (N, 4, 4) along the first drive's path from scan `first` back to `last`,
+    `lane_shift` m to the right of the new direction, 1 m apart at 10 Hz."""
+    path = resample_polyline(drive.poses_world[first:last - 1:-1, :2, 3], 0.25)
+    _, _, left = polyline_frames(path)
+    path = resample_polyline(path - lane_shift * left, 0.25)
+    length = np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
+    rng = np.random.default_rng([seed, 7])
+    poses, _ = sample_poses(rng, drive.world.terrain, path, int(length * 0.75), 1.0, drive.lidar.sensor_height)
+    return poses
+
+
+def summary(out: Path, counts: dict, poses: np.ndarray, first_poses: np.ndarray) -> str:
+    """Per message: the nearest message of the first bag, its distance and the heading change."""
+    lines = [f"bag: {out} ({bag_size_bytes(out) / 1e6:.1f} MB)", "", "| topic | messages |", "|---|---|"]
+    lines += [f"| {topic} | {n} |" for topic, n in counts.items()]
+    lines += ["", "| message | nearest sample_drive message | distance m | heading change deg |", "|---|---|---|---|"]
+    for k, T in enumerate(poses):
+        distance = np.linalg.norm(first_poses[:, :2, 3] - T[:2, 3], axis=1)
+        near = int(distance.argmin())
+        turn = abs(np.degrees(np.angle(np.exp(1j * (yaw_of(T) - yaw_of(first_poses[near]))))))
+        lines.append(f"| {k} | {near} | {distance[near]:.1f} | {turn:.0f} |")
+    T0 = poses[0]
+    lines.append(f"\ntrue T_map_odom (first ground-truth pose): {T0[:3, 3].round(2).tolist()} m, "
+                 f"yaw {np.degrees(yaw_of(T0)):.1f} deg")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=Path("bags/sample_drive_reverse"), help="bag folder to write")
+    parser.add_argument("--from", dest="first", type=int, default=265, help="first drive's scan to start at")
+    parser.add_argument("--to", dest="last", type=int, default=100, help="first drive's scan to drive back to")
+    parser.add_argument("--lane-shift", type=float, default=3.5, help="to the right of the new direction (m)")
+    parser.add_argument("--every", type=int, default=5, help="keep every k-th generated scan in the bag")
+    parser.add_argument("--voxel", type=float, default=0.4, help="voxel downsampling of the bag's clouds (m)")
+    parser.add_argument("--start-offset", type=float, default=600.0, help="seconds after the first bag's start")
+    parser.add_argument("--overwrite", action="store_true")
+    args = parser.parse_args(argv)
+    if args.out.exists() and not args.overwrite:
+        print(f"error: {args.out} exists; pass --overwrite to replace it", file=sys.stderr)
+        return 2
+    drive = plan_drive(SAMPLE["seed"], SAMPLE["num_scans"], SAMPLE["style"], SAMPLE["lidar"],
+                       min_revisits=SAMPLE["min_revisits"])
+    T_world_map = drive.poses_world[0]  # the first bag's world: its first scan
+    poses_world = reversed_drive(drive, args.first, args.last, args.lane_shift, SAMPLE["seed"])
+    kept = np.arange(0, len(poses_world), args.every)
+    lidar = Lidar(drive.lidar)
+    scans = (lidar.scan(drive.world, poses_world[i], np.random.default_rng([SAMPLE["seed"], 8, int(i)])) for i in kept)
+    poses = invert(T_world_map) @ poses_world[kept]
+    with tempfile.TemporaryDirectory() as tmp:
+        write_sequence(tmp, "00", scans, poses, kept * SCAN_PERIOD, KITTI_TR)
+        options = BagOptions(voxel=args.voxel, start_time_ns=BagOptions.start_time_ns + int(args.start_offset * 1e9))
+        counts = write_bag(KittiSequence(tmp, "00"), args.out, options)
+    print(summary(args.out, counts, poses, drive.poses[::SAMPLE_EVERY]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
