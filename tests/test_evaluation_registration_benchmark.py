@@ -28,14 +28,14 @@ def test_constructed_easy_pair_succeeds_and_wrong_ground_truth_fails(data_root):
     easy = BenchmarkPair("00", ScanPair(5, 5, np.eye(4), 1.0, "kitti10m", ">60"), ("kitti10m",))
     far = make_transform(np.eye(3), np.array([10.0, 0.0, 0.0]))
     wrong = BenchmarkPair("00", ScanPair(5, 5, far, 1.0, "kitti10m", ">60"), ("overlap >60",))
-    methods = {name: build_method(name) for name in ("icp_point_to_plane", "fpfh_ransac")}
+    methods = {name: build_method(name) for name in ("icp", "fpfh_ransac")}
     records = run_methods([easy, wrong], Clouds(data_root, cached=True), methods, progress=False)
     rows = {(r["method"], r["group"]): r for r in summarize(records)}
-    assert rows[("icp_point_to_plane", "kitti10m")]["recall_refined"] == 1.0
+    assert rows[("icp", "kitti10m")]["recall_refined"] == 1.0
     assert rows[("fpfh_ransac", "kitti10m")]["recall_ransac"] == 1.0
     assert rows[("fpfh_ransac", "kitti10m")]["rte_ransac"] < 0.05
     assert rows[("fpfh_ransac", "kitti10m")]["inlier_ratio"] > 0.5
-    assert rows[("icp_point_to_plane", "overlap >60")]["recall_refined"] == 0.0
+    assert rows[("icp", "overlap >60")]["recall_refined"] == 0.0
     assert rows[("fpfh_ransac", "overlap >60")]["rte_ransac"] is None  # no success to average
 
 
@@ -59,24 +59,24 @@ def test_cli_with_untrained_predator_writes_json_and_markdown(data_root, tmp_pat
     out = tmp_path / "results.json"
     assert benchmark.main(["--weights", str(weights), "--data-root", str(data_root), "--sequences", "00",
                            "--max-pairs-per-bucket", "1", "--cached-clouds", "--threads", "1", "--no-progress",
-                           "--methods", "predator_prob_om", "fpfh_ransac", "gicp", "--out", str(out),
+                           "--methods", "predator", "fpfh_ransac", "gicp", "--out", str(out),
                            "--write-markdown", str(doc), "--note", "plumbing test"]) == 0
     result = json.loads(out.read_text())
     groups = {row["group"] for row in result["rows"]}
     assert "kitti10m" in groups and any(g.startswith("overlap ") for g in groups)
-    assert {row["method"] for row in result["rows"]} == {"predator_prob_om", "fpfh_ransac", "gicp"}
+    assert {row["method"] for row in result["rows"]} == {"predator", "fpfh_ransac", "gicp"}
     recalls = [row[k] for row in result["rows"] for k in ("recall_ransac", "recall_refined") if row[k] is not None]
     assert recalls and all(0.0 <= r <= 1.0 for r in recalls)
-    predator = [r for r in result["records"] if r["method"] == "predator_prob_om"]
+    predator = [r for r in result["records"] if r["method"] == "predator"]
     assert all(r["time_encoded"] > 0 and r["encoded_matches_oneshot"] for r in predator)
     text = doc.read_text()
     assert "old numbers" not in text and "keep me" in text and "keep too" in text
     assert text.index("## Registration") < text.index("## Node") and "plumbing test" in text
-    assert "--max-pairs-per-bucket 1" in text and "| predator_prob_om | kitti10m |" in text
+    assert "--max-pairs-per-bucket 1" in text and "| predator | kitti10m |" in text
 
 
 def test_clear_errors_for_missing_data_or_weights(data_root, tmp_path):
-    with pytest.raises(SystemExit, match="make_training_data.py"):
+    with pytest.raises(SystemExit, match="predator-ros make-data"):
         benchmark.main(["--data-root", str(tmp_path / "nothing"), "--methods", "gicp"])
     with pytest.raises(SystemExit, match="weights .* not found"):
         benchmark.main(["--data-root", str(data_root), "--weights", str(tmp_path / "none.pt")])

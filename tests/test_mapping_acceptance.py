@@ -35,7 +35,7 @@ def _result(**changes) -> RegistrationResult:
 def _icp(T: np.ndarray, **changes) -> RegistrationResult:
     """A local result (no correspondences), as ICP started at the prior returns it."""
     return dataclasses.replace(_result(T_target_source=T, correspondences=np.zeros((0, 2), np.int64), num_inliers=0,
-                                       inlier_ratio=0.0, method="icp_point_to_plane", source_overlap=None,
+                                       inlier_ratio=0.0, method="icp", source_overlap=None,
                                        target_overlap=None), **changes)
 
 

@@ -37,7 +37,7 @@ def _rectangle_drive():
 
 
 def _encoder(keyframe):
-    """Stands in for Registrar.encode: the verifier checks it got the cached value."""
+    """Stands in for PredatorRegistration.encode: the verifier checks it got the cached value."""
     return ("encoding", keyframe.id)
 
 

@@ -103,7 +103,7 @@ def test_result_repr_is_short_and_readable(near_pair):
     source, target, T_gt = near_pair
     result = IcpPointToPlane().register(source, target, init=T_gt)
     text = repr(result)
-    assert text.startswith("RegistrationResult(icp_point_to_plane)")
+    assert text.startswith("RegistrationResult(icp)")
     assert 4 <= len(text.splitlines()) <= 8
     x, y, z = result.translation
     assert f"[{x:.3f}, {y:.3f}, {z:.3f}] m" in text

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from registration_scene import scan_pair
 
-from predator_ros.registration import (DEFAULT_WEIGHTS, FpfhRansac, Gicp, IcpPointToPlane, Registrar,
+from predator_ros.registration import (DEFAULT_WEIGHTS, FpfhRansac, Gicp, IcpPointToPlane, PredatorRegistration,
                                        RegistrationConfig, RegistrationInputError, WeightsNotFoundError,
                                        register)
 from predator_ros.registration.validation import validate_cloud
@@ -87,7 +87,7 @@ def test_min_points_is_configurable(good):
 def test_registrar_validates_before_running_the_network(good):
     source, target = good
     # Validation happens before the model is used, so any object stands in for it here.
-    registrar = Registrar(model=_Unused(), config=RegistrationConfig())
+    registrar = PredatorRegistration(model=_Unused(), config=RegistrationConfig())
     for cloud, message in bad_clouds(source).values():
         if message == "after":
             continue  # voxel count is known only after the model voxelises; see test_registration_predator
@@ -111,12 +111,12 @@ class _Unused:
 
 def test_missing_weights_give_a_file_not_found_error_with_a_hint(tmp_path):
     missing = tmp_path / "nope.pt"
-    with pytest.raises(WeightsNotFoundError, match="train.py") as error:
-        Registrar(weights=missing)
+    with pytest.raises(WeightsNotFoundError, match="predator-ros train") as error:
+        PredatorRegistration(weights=missing)
     assert isinstance(error.value, FileNotFoundError) and str(missing) in str(error.value)
     assert DEFAULT_WEIGHTS.name == "predator_cpu_lean.pt" and DEFAULT_WEIGHTS.parent.name == "weights"
     with pytest.raises(ValueError, match="either model or weights"):
-        Registrar(model=_Unused(), weights=missing)
+        PredatorRegistration(model=_Unused(), weights=missing)
 
 
 def test_unknown_method_in_convenience_register(good):

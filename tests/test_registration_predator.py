@@ -11,7 +11,7 @@ import torch
 from registration_scene import scan_pair
 
 from predator_ros.model import ModelConfig, PredatorModel, save_checkpoint
-from predator_ros.registration import (STAGES, Registrar, RegistrationConfig, RegistrationInputError,
+from predator_ros.registration import (STAGES, PredatorRegistration, RegistrationConfig, RegistrationInputError,
                                        register)
 
 
@@ -29,7 +29,7 @@ def pair():
 
 @pytest.fixture(scope="module")
 def registrar(model):
-    return Registrar(model=model, config=RegistrationConfig(num_samples=300))
+    return PredatorRegistration(model=model, config=RegistrationConfig(num_samples=300))
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +81,7 @@ def test_cached_tier_equals_one_shot(registrar, pair, result, encoded):
     assert np.array_equal(again.correspondences, result.correspondences)
     assert np.allclose(again.T_target_source, result.T_target_source, rtol=0, atol=1e-9)
     unrefined = RegistrationConfig(num_samples=300, refinement="none")
-    first, second = (Registrar(model=registrar.model, config=unrefined).register_encoded(*encoded)
+    first, second = (PredatorRegistration(model=registrar.model, config=unrefined).register_encoded(*encoded)
                      for _ in range(2))
     assert np.array_equal(first.T_target_source, second.T_target_source)  # RANSAC is exactly repeatable
 
@@ -92,21 +92,21 @@ def test_match_then_solve_is_register_encoded(registrar, encoded, result):
     assert np.array_equal(solved.correspondences, result.correspondences)
     assert np.allclose(solved.T_target_source, result.T_target_source, rtol=0, atol=1e-9)
     assert solved.num_inliers == result.num_inliers and solved.timings["match"] == 0.0
-    robin = Registrar(model=registrar.model, config=dataclasses.replace(registrar.config, estimator="robin_gnc"))
+    robin = PredatorRegistration(model=registrar.model, config=dataclasses.replace(registrar.config, estimator="robin_gnc"))
     other = robin.solve(matched)  # same network output and correspondences, another robust estimator
     assert np.array_equal(other.correspondences, result.correspondences)
     assert other.inlier_ratio == pytest.approx(other.num_inliers / len(other.correspondences))
 
 
 def test_sampling_modes_use_the_scores(model, encoded, result):
-    topk = Registrar(model=model, config=RegistrationConfig(num_samples=50, sampling="topk",
+    topk = PredatorRegistration(model=model, config=RegistrationConfig(num_samples=50, sampling="topk",
                                                             refinement="none")).register_encoded(*encoded)
     scores = result.source_overlap * result.source_matchability  # same model and clouds
     assert set(np.unique(topk.correspondences[:, 0])) <= set(np.argsort(-scores)[:50])
-    rand = Registrar(model=model, config=RegistrationConfig(num_samples=50, sampling="rand",
+    rand = PredatorRegistration(model=model, config=RegistrationConfig(num_samples=50, sampling="rand",
                                                             seed=1)).register_encoded(*encoded)
     assert rand.method == "predator/rand" and len(np.unique(rand.correspondences[:, 0])) <= 50
-    mutual, union = (Registrar(model=model, config=RegistrationConfig(num_samples=300, mutual=mutual)).register_encoded(
+    mutual, union = (PredatorRegistration(model=model, config=RegistrationConfig(num_samples=300, mutual=mutual)).register_encoded(
         *encoded) for mutual in (True, False))
     assert 0 < len(mutual.correspondences) < len(union.correspondences)
 

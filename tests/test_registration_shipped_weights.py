@@ -12,7 +12,7 @@ from predator_ros.data.pairs import mutual_overlap
 from predator_ros.data.synthetic import plan_drive
 from predator_ros.geometry.metrics import registration_success
 from predator_ros.geometry.transforms import invert, transform_points
-from predator_ros.registration import DEFAULT_WEIGHTS, Registrar
+from predator_ros.registration import DEFAULT_WEIGHTS, PredatorRegistration
 
 # (source scan, target scan) of revisits with 30-60 % overlap in both directions.
 REVISITS = [(19, 99), (10, 110)]
@@ -26,7 +26,7 @@ def drive():
 @pytest.fixture(scope="module")
 def registrar():
     assert DEFAULT_WEIGHTS.is_file(), f"the shipped weights are missing: {DEFAULT_WEIGHTS}"
-    return Registrar()
+    return PredatorRegistration()
 
 
 @pytest.mark.parametrize("source_id,target_id", REVISITS)

@@ -77,9 +77,9 @@ def _prior(T_gt: np.ndarray, rng: np.random.Generator, bad: bool) -> np.ndarray:
 def collect(root: str | Path, sequences, pairs_per_pool: int, negatives: int, seed: int = 0,
             weights=None, progress: bool = True) -> list[dict]:
     """Signals of every hypothesis of every calibration pair, with its label."""
-    from predator_ros.registration import IcpPointToPlane, Registrar
+    from predator_ros.registration import IcpPointToPlane, PredatorRegistration
 
-    registrar, icp = Registrar(weights=weights), IcpPointToPlane()
+    registrar, icp = PredatorRegistration(weights=weights), IcpPointToPlane()
     clouds, rng = Clouds(root, cached=True), np.random.default_rng(seed)
     items = [("positive", item.sequence, item.pair.source, item.sequence, item.pair.target, item.pair.T_target_source,
               item.groups[0]) for item in select_pairs(root, sequences, pairs_per_pool, seed)]

@@ -56,9 +56,9 @@ def encoding_bytes(cloud: np.ndarray) -> int:
     """Bytes of the tensors in a real (compacted) PREDATOR encoding of `cloud`."""
     import torch
 
-    from predator_ros.registration import Registrar
+    from predator_ros.registration import PredatorRegistration
 
-    encoded = Registrar().encode(cloud)
+    encoded = PredatorRegistration().encode(cloud)
     return sum(value.nbytes if isinstance(value, torch.Tensor) else sum(t.nbytes for t in value)
                for value in (encoded.points, encoded.upsamples, encoded.superpoint_knn, encoded.skips,
                              encoded.superpoint_features))

@@ -24,11 +24,10 @@ from predator_ros.data.pair_io import load_pairs
 from predator_ros.data.pairs import BUCKETS, ScanPair
 from predator_ros.geometry.metrics import (feature_match_recall, inlier_ratio, registration_success,
                                            relative_rotation_error_deg, relative_translation_error)
-from predator_ros.registration import FpfhRansac, Gicp, IcpPointToPlane, Registrar, RegistrationConfig
+from predator_ros.registration import (LOCAL_METHODS, METHODS, FpfhRansac, IcpPointToPlane, PredatorRegistration,
+                                       RegistrationConfig)
 from predator_ros.registration.config import ESTIMATORS
 
-METHODS = ("predator_prob_om", "predator_rand", "fpfh_ransac", "icp_point_to_plane", "gicp")
-LOCAL_METHODS = ("icp_point_to_plane", "gicp")
 SWEEP_SAMPLES = (1000, 2500, 5000, 10000)
 REPORTED_BUCKETS = BUCKETS[1:]  # pairs below 10 % overlap are not mined
 LOW_OVERLAP = 0.2  # the 'overlap <20' group (issue 11 target: >= 40 % recall below 20 % overlap)
@@ -108,19 +107,19 @@ class Clouds:
 
 
 def build_method(name: str, weights=None, model=None, num_samples: int | None = None, seed: int = 0):
-    """A registration method of METHODS with the RegistrationConfig defaults (num_samples None: the
-    default), refinement off (the benchmark refines separately)."""
+    """A registration method of registration.METHODS with the RegistrationConfig defaults (num_samples None:
+    the default), refinement off (the benchmark refines separately)."""
     config = RegistrationConfig(refinement="none", seed=seed)
     if num_samples is not None:
         config = dataclasses.replace(config, num_samples=num_samples)
-    if name.startswith("predator_"):
-        config = dataclasses.replace(config, sampling=name.removeprefix("predator_"))
-        return Registrar(model=model, config=config) if model is not None else Registrar(weights=weights, config=config)
+    if name == "predator":
+        return PredatorRegistration(model=model, config=config) if model is not None else \
+            PredatorRegistration(weights=weights, config=config)
     if name == "fpfh_ransac":  # the classical baseline as named: all voxels, mutual matches, RANSAC
         return FpfhRansac(dataclasses.replace(config, mutual=True, estimator="ransac"))
     if name in LOCAL_METHODS:
-        return {"icp_point_to_plane": IcpPointToPlane, "gicp": Gicp}[name](config)
-    raise ValueError(f"unknown benchmark method {name!r}; choose from {METHODS}")
+        return METHODS[name](config)
+    raise ValueError(f"unknown benchmark method {name!r}; choose from {', '.join(METHODS)}")
 
 
 def _errors(T: np.ndarray, T_gt: np.ndarray) -> dict:
@@ -145,7 +144,7 @@ def evaluate_pair(name: str, method, source: np.ndarray, target: np.ndarray, T_g
     refined = refiner.register(result.source_points, result.target_points, init=result.T_target_source)
     record.update(refined=_errors(refined.T_target_source, T_gt),
                   time_refined=record["time_oneshot"] + refined.timings["refine"])
-    if isinstance(method, Registrar):
+    if isinstance(method, PredatorRegistration):
         encoded = method.encode(source, "source"), method.encode(target, "target")
         start = time.perf_counter()
         again = method.register_encoded(*encoded)
@@ -195,7 +194,7 @@ def run_sweep(pairs: list[BenchmarkPair], clouds: Clouds, models: dict, back_end
     match, = register_encoded) and 'time_oneshot' (+ encoding both clouds, = register)."""
     records = []
     for weights, model in models.items():
-        registrars = {b: Registrar(model=model, config=RegistrationConfig(
+        registrars = {b: PredatorRegistration(model=model, config=RegistrationConfig(
             sampling=b.sampling, num_samples=b.num_samples, mutual=b.mutual, estimator=b.estimator,
             refinement="none", seed=seed)) for b in back_ends}
         encoder = next(iter(registrars.values()))

@@ -1,4 +1,4 @@
-"""Registration benchmark: PREDATOR prob(om)/rand vs FPFH+RANSAC, ICP and GICP on held-out test pairs,
+"""Registration benchmark: PREDATOR vs FPFH+RANSAC, ICP and GICP on held-out test pairs,
 and a back-end sweep (correspondence filter, sampled points, sampling mode, robust estimator, checkpoints).
 
     predator-ros benchmark registration --max-pairs-per-bucket 20 \
@@ -22,11 +22,11 @@ import shlex
 import sys
 from pathlib import Path
 
-from predator_ros.benchmarks.registration import (GENERATE_HINT, METHODS, SWEEP_SAMPLES, Clouds,
+from predator_ros.benchmarks.registration import (GENERATE_HINT, SWEEP_SAMPLES, Clouds,
                                                             back_end_grid, build_method, load_weights, markdown_table,
                                                             replace_section, run_methods, run_sweep, select_pairs,
                                                             summarize, summarize_sweep, sweep_table)
-from predator_ros.registration import DEFAULT_WEIGHTS, SAMPLING_MODES, RegistrationConfig
+from predator_ros.registration import DEFAULT_WEIGHTS, METHODS, SAMPLING_MODES, RegistrationConfig
 from predator_ros.registration.config import ESTIMATORS
 
 SECTION, SWEEP_SECTION = "## Registration", "### Back-end sweep"
@@ -132,7 +132,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     if not args.data_root.is_dir():
         sys.exit(f"error: data root {args.data_root} does not exist; {GENERATE_HINT}")
-    uses_predator = any(m.startswith("predator_") for m in args.methods)
+    uses_predator = "predator" in args.methods
     sweep_weights = (args.sweep_weights or [args.weights]) if args.sweep else []
     for weights in ([args.weights] if uses_predator else []) + sweep_weights:
         if not weights.is_file():

@@ -38,7 +38,7 @@ from predator_ros.mapping.verification_queue import VerificationQueue
 # verifier(source, target, init_T_target_source) -> result with the VerificationResult fields.
 # A global verifier ignores init; a local one (ICP) starts there.
 Verifier = Callable[[Keyframe, Keyframe, np.ndarray], VerificationResult]
-# encoder(keyframe) -> opaque encoding cached on the keyframe (e.g. Registrar.encode of its cloud).
+# encoder(keyframe) -> opaque encoding cached on the keyframe (e.g. PredatorRegistration.encode of its cloud).
 Encoder = Callable[[Keyframe], Any]
 
 

@@ -92,7 +92,7 @@ class IcpPointToPlane(_LocalMethod):
     """Point-to-plane ICP (Open3D) from init, correspondence distance config.refine_distance."""
 
     refinement = "point_to_plane"
-    method = "icp_point_to_plane"
+    method = "icp"
 
 
 class Gicp(_LocalMethod):

@@ -57,7 +57,7 @@ def _numpy(values) -> np.ndarray:
     return np.asarray(values)
 
 
-class Registrar:
+class PredatorRegistration:
     """PREDATOR registration with a fixed model and config; reuse one instance for many pairs.
 
     model: a PredatorModel to use as is (e.g. untrained, or just trained); otherwise the weights
@@ -82,7 +82,7 @@ class Registrar:
 
     def encode(self, cloud, name: str = "cloud"):
         """Validate a raw (N, 3) cloud in metres and run the encoder. The Encoded is compacted
-        (no neighbour lists) for caching, and valid for this Registrar's model only."""
+        (no neighbour lists) for caching, and valid for this PredatorRegistration's model only."""
         return self._encode(validate_cloud(cloud, name, self.config.min_points), name).compact()
 
     def _encode(self, points: np.ndarray, name: str):
@@ -137,7 +137,7 @@ class Registrar:
 
     def solve(self, matched: "Matched", init=None, timings: dict | None = None) -> RegistrationResult:
         """The back-end half of register_encoded: sampling, descriptor matching, robust estimate and
-        refinement with this Registrar's config. One Matched can be solved with several configs."""
+        refinement with this PredatorRegistration's config. One Matched can be solved with several configs."""
         config, scores = self.config, matched.scores
         timings = empty_timings() if timings is None else timings
         rng = np.random.default_rng(config.seed)

@@ -39,7 +39,7 @@ class RegistrationResult:
         (network overlap attention and decoder), sample, correspond (descriptor nearest
         neighbours), ransac (the robust estimator, RANSAC or ROBIN + GNC, incl. the inlier refit),
         refine (incl. its normals or covariances, and the final fitness/rmse), total.
-    method: e.g. 'predator/prob_om', 'fpfh_ransac', 'icp_point_to_plane', 'gicp'.
+    method: e.g. 'predator/prob_om', 'fpfh_ransac', 'icp', 'gicp'.
     init: the initial guess given by the caller (None if none), kept for consistency checks.
     """
 

@@ -52,14 +52,14 @@ def _serve(method: str, weights: str, device: str, pipe) -> None:
     from predator_ros.mapping.verifiers import build_verification
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it closes the pipe
-    registrar = build_verification(method, weights, device).registrar
+    registration = build_verification(method, weights, device).registration
     while True:
         try:
             source, target, init = pipe.recv()
         except (EOFError, OSError):
             return
         try:
-            outcome = registrar.register(source, target, init=init)
+            outcome = registration.register(source, target, init=init)
         except Exception as error:  # noqa: BLE001 - handed to the parent, which answers with it
             # Plain types: any exception class may not survive the pipe, these two always do.
             outcome = ValueError(str(error)) if isinstance(error, ValueError) else \

@@ -73,7 +73,7 @@ def verification_for(method: str, args):
 def comparison_for(args, config: MappingConfig) -> Comparison | None:
     if not args.compare:
         return None
-    methods = [ComparedMethod(name, verification_for(name, args).registrar.register, config.acceptance)
+    methods = [ComparedMethod(name, verification_for(name, args).registration.register, config.acceptance)
                for name in args.compare]
     return Comparison(methods, config.keyframe.voxel_size)
 

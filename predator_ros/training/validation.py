@@ -1,6 +1,6 @@
 """Validation on a fixed pair subset: losses, inlier ratio, feature-match recall, registration recall.
 
-Registration runs the product path with the current weights: Registrar with the shipped
+Registration runs the product path with the current weights: PredatorRegistration with the shipped
 RegistrationConfig defaults (sampling, correspondence filter, robust estimator), so model selection
 uses the back end that ships (issue 11: another back end picked another checkpoint); without ICP
 refinement, so recall reflects the learned features alone. The subset is not augmented: it is the
@@ -18,14 +18,14 @@ from tqdm import tqdm
 from predator_ros.geometry.metrics import (KITTI_MAX_RRE_DEG, KITTI_MAX_RTE_M, feature_match_recall, inlier_ratio,
                                            relative_rotation_error_deg, relative_translation_error)
 from predator_ros.model import PredatorLoss, PredatorModel
-from predator_ros.registration import Registrar, RegistrationConfig
+from predator_ros.registration import PredatorRegistration, RegistrationConfig
 from predator_ros.training.dataset import PairDataset
 
 
 def validate(model: PredatorModel, dataset: PairDataset, indices: list[int], matchability_enabled: bool,
              progress: bool = True) -> dict:
     """Mean metrics over the subset (also per overlap bucket: recall_<bucket>)."""
-    registrar = Registrar(model=model, config=dataclasses.replace(RegistrationConfig(), refinement="none", seed=0))
+    registrar = PredatorRegistration(model=model, config=dataclasses.replace(RegistrationConfig(), refinement="none", seed=0))
     loss_fn = PredatorLoss(model.cfg.loss, matchability_enabled=matchability_enabled, seed=0)
     rows = []
     try:
@@ -46,7 +46,7 @@ def validate(model: PredatorModel, dataset: PairDataset, indices: list[int], mat
                                                       result.target_points[corr[:, 1]], T),
                          "success": float(rte < KITTI_MAX_RTE_M and rre < KITTI_MAX_RRE_DEG)})
     finally:
-        model.train()  # Registrar put the shared model in eval mode
+        model.train()  # PredatorRegistration put the shared model in eval mode
     return summarize(rows)
 
 
