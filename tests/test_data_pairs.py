@@ -218,7 +218,7 @@ def test_mine_pairs_labels_both_kinds_from_a_config(tmp_path):
     assert sum(counts["loop"].values()) == len(loops) > 0
     # Opposite direction 4 m apart within a 25 m range: the revisits overlap substantially.
     assert np.median([p.overlap for p in loops]) > 0.3
-    with pytest.raises(ValueError, match="unknown pair mining parameters"):
+    with pytest.raises(ValueError, match="unknown key loop_raduis"):
         PairMiningConfig.from_dict({"loop_raduis": 5.0})
     with pytest.raises(ValueError):
         PairMiningConfig(voxel_size=0.0)

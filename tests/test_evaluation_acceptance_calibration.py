@@ -4,7 +4,6 @@ The signals (docs/data/acceptance_calibration.json) come from `predator-ros cali
 --write-markdown docs/BENCHMARKS.md`: held-out pairs and hard negatives verified with the shipped weights.
 """
 
-import dataclasses
 import itertools
 from pathlib import Path
 
@@ -31,5 +30,5 @@ def test_calibrated_thresholds_accept_no_negative_and_most_positives():
     groups = {r["group"] for r in records if r["kind"] == "negative"}
     assert groups == {"same drive, no overlap", "another world"}
     # and the thresholds matter: with all of them at zero, false loops get through
-    permissive = dataclasses.replace(AcceptanceConfig(), **{name: 0 for name in GRID})
+    permissive = AcceptanceConfig(**{name: 0 for name in GRID})
     assert sum(s["false"] for s in score(records, permissive).values()) > 0

@@ -62,7 +62,7 @@ def test_each_signal_rejects_alone(changes, failed, reason):
 
 
 def test_inlier_ratio_is_the_inliers_share_of_the_correspondences():
-    decision = decide(_result(num_inliers=15), T_TRUE, 80.0, dataclasses.replace(CONFIG, min_inliers=10))
+    decision = decide(_result(num_inliers=15), T_TRUE, 80.0, CONFIG.replace(min_inliers=10))
     assert not decision.accepted and decision.failed == ("inlier_ratio",)
     assert "inlier_ratio 0.037 < 0.050" in decision.reason
 

@@ -2,12 +2,10 @@
 
 import pytest
 
-from predator_ros.mapping.config import (ConfigError, MappingConfig, config_from_dict, load_config, parameter_specs,
-                                         save_config, validate, with_updates)
+from predator_ros.mapping.config import ConfigError, KeyframeConfig, MappingConfig, parameter_specs, with_updates
 
 
 def test_defaults_are_valid_and_every_field_is_described():
-    validate(MappingConfig())
     specs = parameter_specs()
     names = {spec.name for spec in specs}
     assert {"keyframe.distance", "loop.search_radius", "acceptance.min_inlier_ratio", "pose_graph.robust_kernel",
@@ -44,6 +42,18 @@ def test_all_problems_are_reported_at_once():
 def test_yaml_round_trip_and_int_for_float(tmp_path):
     config = with_updates(MappingConfig(), {"loop.search_radius": 30, "pose_graph.robust_kernel": "huber"})
     assert config.loop.search_radius == 30.0 and isinstance(config.loop.search_radius, float)
-    save_config(config, tmp_path / "mapping.yaml")
-    assert load_config(tmp_path / "mapping.yaml") == config
-    assert config_from_dict(None) == MappingConfig()
+    config.to_yaml(tmp_path / "mapping.yaml")
+    assert MappingConfig.from_yaml(tmp_path / "mapping.yaml") == config
+    assert MappingConfig.from_dict(None) == MappingConfig() == MappingConfig.from_dict({"loop": None})
+
+
+def test_sections_are_validated_when_built_and_immutable():
+    with pytest.raises(ConfigError, match=r"max_encodings \(3\) <= max_clouds \(2\)"):
+        KeyframeConfig(max_encodings=3, max_clouds=2)
+    config = MappingConfig()
+    with pytest.raises(ValueError, match="frozen"):
+        config.keyframe.distance = 2.0
+    changed = config.keyframe.replace(distance=2.0)
+    assert changed.distance == 2.0 and config.keyframe.distance == 1.5
+    with pytest.raises(ConfigError, match="keyframe.distance|distance: -2.0 is outside"):
+        config.keyframe.replace(distance=-2.0)

@@ -1,6 +1,5 @@
 """Checkpoints and configs: bit-exact round trips, weights_only loading, clear errors."""
 
-import dataclasses
 
 import pytest
 import torch
@@ -12,7 +11,7 @@ from predator_ros.model import CheckpointError, ModelConfig, PredatorModel, load
 @pytest.fixture(scope="module")
 def model():
     torch.manual_seed(3)
-    cfg = dataclasses.replace(ModelConfig.cpu_lean(), neighbor_limits=[21, 22, 23, 24])
+    cfg = ModelConfig.cpu_lean().replace(neighbor_limits=[21, 22, 23, 24])
     return PredatorModel(cfg)
 
 
@@ -66,7 +65,7 @@ def test_mismatched_files_raise(model, saved, tmp_path):
         torch.save(content, path)
         with pytest.raises(CheckpointError):
             load_checkpoint(path)
-    other = PredatorModel(dataclasses.replace(model.cfg, first_dim=16))
+    other = PredatorModel(model.cfg.replace(first_dim=16))
     state = other.state_dict()  # weights of another width under a correct digest
     from predator_ros.model.checkpoint import _digest
 

@@ -1,6 +1,5 @@
 """Losses of Sec. 3.5 on constructed cases, the matchability switch, gradients to every weight."""
 
-import dataclasses
 
 import numpy as np
 import pytest
@@ -84,7 +83,7 @@ def test_pair_loss_perfect_versus_swapped():
 def test_matchability_switch_and_weights():
     pair = constructed_pair(swap=True)
     off = PredatorLoss(CFG, seed=0)(pair, T_TARGET_SOURCE)
-    on = PredatorLoss(dataclasses.replace(CFG, matchability_weight=2.0), matchability_enabled=True, seed=0)(
+    on = PredatorLoss(CFG.replace(matchability_weight=2.0), matchability_enabled=True, seed=0)(
         pair, T_TARGET_SOURCE)
     assert torch.allclose(off["total"], off["circle"] + off["overlap"])
     assert torch.allclose(on["total"], on["circle"] + on["overlap"] + 2.0 * on["matchability"])

@@ -1,6 +1,5 @@
 """The assembled network: shapes, ranges, invariances, the cached encode/match split, devices."""
 
-import dataclasses
 
 import numpy as np
 import pytest
@@ -17,7 +16,7 @@ FIELDS = ("descriptors", "overlap", "matchability", "overlap_logits", "matchabil
 @pytest.fixture(scope="module")
 def model():
     torch.manual_seed(0)
-    return PredatorModel(dataclasses.replace(ModelConfig.cpu_lean(), max_range=None))
+    return PredatorModel(ModelConfig.cpu_lean().replace(max_range=None))
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +97,7 @@ def test_outputs_independent_of_input_order(model, clouds, output):
 
 
 def test_range_crop_and_bad_input():
-    model = PredatorModel(dataclasses.replace(ModelConfig.cpu_lean(), max_range=6.0))
+    model = PredatorModel(ModelConfig.cpu_lean().replace(max_range=6.0))
     source, target = scan_pair(seed=2, max_range=10.0)[:2]
     with torch.inference_mode():
         out = model(torch.as_tensor(source), np.concatenate([target, [[np.nan, 0, 0]]]))

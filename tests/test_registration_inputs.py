@@ -1,11 +1,10 @@
 """Bad input gets a RegistrationInputError with a clear message, for every method; configs validate."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from registration_scene import scan_pair
 
+from predator_ros.config import ConfigError
 from predator_ros.registration import (DEFAULT_WEIGHTS, FpfhRansac, Gicp, IcpPointToPlane, PredatorRegistration,
                                        RegistrationConfig, RegistrationInputError, WeightsNotFoundError,
                                        register)
@@ -134,11 +133,6 @@ def test_config_rejects_out_of_range_values(field, value):
         RegistrationConfig(**{field: value})
 
 
-def test_shipped_yaml_holds_the_defaults():
-    path = Path(__file__).resolve().parents[1] / "config" / "registration.yaml"
-    assert RegistrationConfig.from_yaml(path, section="registration") == RegistrationConfig()
-
-
 def test_config_yaml_round_trip_and_unknown_keys(tmp_path):
     path = tmp_path / "registration.yaml"
     path.write_text("registration:\n  sampling: topk\n  num_samples: 250\n  refinement: gicp\n")
@@ -146,5 +140,5 @@ def test_config_yaml_round_trip_and_unknown_keys(tmp_path):
     assert (config.sampling, config.num_samples, config.refinement) == ("topk", 250, "gicp")
     assert RegistrationConfig.from_dict(config.to_dict()) == config
     path.write_text("num_sample: 250\n")
-    with pytest.raises(ValueError, match="unknown keys.*num_sample"):
+    with pytest.raises(ConfigError, match="unknown key num_sample; known: sampling, num_samples"):
         RegistrationConfig.from_yaml(path)

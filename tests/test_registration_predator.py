@@ -3,7 +3,6 @@
 Accuracy needs trained weights; the test with the shipped weights belongs with them (issue 5).
 """
 
-import dataclasses
 
 import numpy as np
 import pytest
@@ -92,7 +91,7 @@ def test_match_then_solve_is_register_encoded(registrar, encoded, result):
     assert np.array_equal(solved.correspondences, result.correspondences)
     assert np.allclose(solved.T_target_source, result.T_target_source, rtol=0, atol=1e-9)
     assert solved.num_inliers == result.num_inliers and solved.timings["match"] == 0.0
-    robin = PredatorRegistration(model=registrar.model, config=dataclasses.replace(registrar.config, estimator="robin_gnc"))
+    robin = PredatorRegistration(model=registrar.model, config=registrar.config.replace(estimator="robin_gnc"))
     other = robin.solve(matched)  # same network output and correspondences, another robust estimator
     assert np.array_equal(other.correspondences, result.correspondences)
     assert other.inlier_ratio == pytest.approx(other.num_inliers / len(other.correspondences))

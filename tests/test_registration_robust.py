@@ -5,8 +5,6 @@ a further 120 deg), voxelised; correspondences are true nearest neighbours under
 of which 85 % are replaced by random target points.
 """
 
-import dataclasses
-
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
@@ -84,7 +82,7 @@ def test_robin_gnc_without_enough_or_without_consistent_correspondences(pair):
 
 
 def test_estimator_and_noise_bound_are_validated():
-    with pytest.raises(ValueError, match="estimator='teaser'"):
+    with pytest.raises(ValueError, match="estimator: 'teaser' is not one of"):
         RegistrationConfig(estimator="teaser")
     with pytest.raises(ValueError, match="robin_noise_bound"):
-        dataclasses.replace(RegistrationConfig(), robin_noise_bound=0.0)
+        RegistrationConfig(robin_noise_bound=0.0)

@@ -15,7 +15,6 @@ A loop counts as correct by the KITTI criteria (RTE < 2 m, RRE < 5 deg).
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 from pathlib import Path
 
@@ -153,7 +152,7 @@ def calibrate(records: list[dict], base: AcceptanceConfig | None = None) -> tupl
     curve, feasible = [], []
     for positions in itertools.product(*(range(len(values)) for values in GRID.values())):
         values = {name: GRID[name][i] for name, i in zip(GRID, positions)}
-        scores = score(records, dataclasses.replace(base, **values))
+        scores = score(records, base.replace(**values))
         correct = sum(s["correct"] for s in scores.values())
         curve.append({**values, **{f"{n}_{k}": v for n, s in scores.items() for k, v in s.items()}})
         if sum(s["false"] for s in scores.values()) == 0:
@@ -162,4 +161,4 @@ def calibrate(records: list[dict], base: AcceptanceConfig | None = None) -> tupl
         raise ValueError("no threshold of the grid avoids every false acceptance; widen GRID")
     best = max(correct for correct, _, _ in feasible)
     _, _, values = max((f for f in feasible if f[0] >= (1 - RECALL_SLACK) * best), key=lambda f: (f[1], f[0]))
-    return dataclasses.replace(base, **values), curve
+    return base.replace(**values), curve

@@ -79,7 +79,7 @@ def measure(args) -> dict:
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
-    cfg = dataclasses.replace(getattr(ModelConfig, args.config)(), max_range=None)  # the crop sets the size
+    cfg = getattr(ModelConfig, args.config)().replace(max_range=None)  # the crop sets the size
     sequence = KittiSequence(args.kitti_root, args.sequence)
     source = cloud_of_size(sequence, args.first + args.gap, args.size, cfg.voxel_size)
     target = cloud_of_size(sequence, args.first, args.size, cfg.voxel_size)

@@ -10,7 +10,6 @@ rows; ICP and GICP start from identity and have only the refined row.
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -111,12 +110,12 @@ def build_method(name: str, weights=None, model=None, num_samples: int | None = 
     the default), refinement off (the benchmark refines separately)."""
     config = RegistrationConfig(refinement="none", seed=seed)
     if num_samples is not None:
-        config = dataclasses.replace(config, num_samples=num_samples)
+        config = config.replace(num_samples=num_samples)
     if name == "predator":
         return PredatorRegistration(model=model, config=config) if model is not None else \
             PredatorRegistration(weights=weights, config=config)
     if name == "fpfh_ransac":  # the classical baseline as named: all voxels, mutual matches, RANSAC
-        return FpfhRansac(dataclasses.replace(config, mutual=True, estimator="ransac"))
+        return FpfhRansac(config.replace(mutual=True, estimator="ransac"))
     if name in LOCAL_METHODS:
         return METHODS[name](config)
     raise ValueError(f"unknown benchmark method {name!r}; choose from {', '.join(METHODS)}")
@@ -140,7 +139,7 @@ def evaluate_pair(name: str, method, source: np.ndarray, target: np.ndarray, T_g
         return {**record, "refined": _errors(result.T_target_source, T_gt), "time_refined": result.timings["total"]}
     record.update(ransac=_errors(result.T_target_source, T_gt), inlier_ratio=_inlier_ratio(result, T_gt),
                   correspondences=len(result.correspondences))
-    refiner = IcpPointToPlane(dataclasses.replace(method.config, refinement="point_to_plane"))
+    refiner = IcpPointToPlane(method.config.replace(refinement="point_to_plane"))
     refined = refiner.register(result.source_points, result.target_points, init=result.T_target_source)
     record.update(refined=_errors(refined.T_target_source, T_gt),
                   time_refined=record["time_oneshot"] + refined.timings["refine"])

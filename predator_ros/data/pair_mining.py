@@ -2,54 +2,31 @@
 
 from __future__ import annotations
 
-import dataclasses
 from collections import Counter
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
+from pydantic import Field
 
+from predator_ros.config import ConfigModel
 from predator_ros.data.pairs import BUCKETS, ScanPair, VoxelizedScans, kitti_pairs, label_pairs, loop_pairs
 
 
-@dataclass(frozen=True)
-class PairMiningConfig:
+class PairMiningConfig(ConfigModel):
     """Pair mining parameters (metres, seconds). Defaults follow the paper's KITTI setup (V = 0.3)."""
 
-    voxel_size: float = 0.3           # (0, 2]: voxel of the overlap computation
-    tolerance: float | None = None    # overlap distance v; None = 1.5 * voxel_size
-    min_distance: float = 10.0        # KITTI protocol: partner at least this far
-    kitti_stride: int | None = None   # None = disjoint evaluation pairs; k = a pair every k scans
-    max_lookahead: int = 100          # scans searched for the 10 m partner
-    loop_radius: float = 30.0         # revisit: positions within this
-    loop_min_time_gap: float = 30.0   # ... and at least this far apart in time
-    loop_min_travel: float = 50.0     # ... and in distance driven
-    loop_max_per_scan: int = 3        # loop pairs per query scan, nearest to farthest
-    min_overlap: float | None = 0.1   # drop pairs below; None keeps them as '<10'
-    refine: bool = False              # ICP-refine ground truth (real KITTI; synthetic GT is exact)
-
-    def __post_init__(self):
-        if not 0 < self.voxel_size <= 2:
-            raise ValueError(f"voxel_size must be in (0, 2] m, got {self.voxel_size}")
-        if self.min_distance <= 0 or self.loop_radius <= 0:
-            raise ValueError("min_distance and loop_radius must be positive")
-        if self.loop_max_per_scan < 1 or self.max_lookahead < 1:
-            raise ValueError("loop_max_per_scan and max_lookahead must be at least 1")
-
-    @classmethod
-    def from_dict(cls, values: dict) -> "PairMiningConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(values) - known
-        if unknown:
-            raise ValueError(f"unknown pair mining parameters {sorted(unknown)}; known: {sorted(known)}")
-        return cls(**values)
-
-    @classmethod
-    def from_yaml(cls, path: str | Path) -> "PairMiningConfig":
-        import yaml
-
-        return cls.from_dict(yaml.safe_load(Path(path).read_text()) or {})
+    voxel_size: float = Field(0.3, gt=0.0, le=2.0, description="Voxel of the overlap computation (m)")
+    tolerance: float | None = Field(None, gt=0.0, description="Overlap distance v (m); None = 1.5 * voxel_size")
+    min_distance: float = Field(10.0, gt=0.0, description="KITTI protocol: partner at least this far (m)")
+    kitti_stride: int | None = Field(None, ge=1, description=(
+        "None = disjoint evaluation pairs; k = a pair every k scans"))
+    max_lookahead: int = Field(100, ge=1, description="Scans searched for the 10 m partner")
+    loop_radius: float = Field(30.0, gt=0.0, description="Revisit: positions within this (m)")
+    loop_min_time_gap: float = Field(30.0, ge=0.0, description="... and at least this far apart in time (s)")
+    loop_min_travel: float = Field(50.0, ge=0.0, description="... and in distance driven (m)")
+    loop_max_per_scan: int = Field(3, ge=1, description="Loop pairs per query scan, nearest to farthest")
+    min_overlap: float | None = Field(0.1, ge=0.0, le=1.0, description="Drop pairs below; None keeps them as '<10'")
+    refine: bool = Field(False, description="ICP-refine ground truth (real KITTI; synthetic GT is exact)")
 
 
 def mine_pairs(poses: np.ndarray, times: np.ndarray, load_xyz: Callable[[int], np.ndarray],

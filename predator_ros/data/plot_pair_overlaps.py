@@ -12,7 +12,6 @@ Example:
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 from pathlib import Path
 
@@ -77,7 +76,7 @@ def main(argv=None) -> int:
     config = PairMiningConfig.from_yaml(args.config) if args.config else PairMiningConfig(min_overlap=None)
     overrides = {"voxel_size": args.voxel, "kitti_stride": args.kitti_stride, "loop_radius": args.loop_radius,
                  "loop_max_per_scan": args.loop_max_per_scan, "min_overlap": args.min_overlap}
-    config = dataclasses.replace(config, **{k: v for k, v in overrides.items() if v is not None})
+    config = config.replace(**{k: v for k, v in overrides.items() if v is not None})
     try:
         sequence = KittiSequence(args.root, args.sequence)
     except KittiFormatError as error:

@@ -25,7 +25,7 @@ from predator_ros.geometry.transforms import invert
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.mapping.acceptance import Hypotheses, LoopDecision, decide
 from predator_ros.mapping.candidates import Candidate, CandidateSearch, far_back, merge
-from predator_ros.mapping.config import ConfigError, MappingConfig, validate
+from predator_ros.mapping.config import ConfigError, MappingConfig
 from predator_ros.mapping.events import LoopEvent, PairOutcome, ScanEvents, VerificationResult, loop_event
 from predator_ros.mapping.keyframes import Keyframe, KeyframeBuffer
 from predator_ros.mapping.odometry import MatchedScan, OdometrySource, Released
@@ -47,7 +47,7 @@ class LoopClosurePipeline:
                  prior_verifier: Verifier | None = None):
         """`verifier` registers candidate pairs; `prior_verifier`, a local method, adds the from-prior
         hypothesis next to a global verifier's (acceptance.prior_hypothesis)."""
-        self.config = validate(config)
+        self.config = config  # validated when built, immutable
         self.verifier, self.encoder, self.prior_verifier = verifier, encoder, prior_verifier
         self.keyframes = KeyframeBuffer(config.keyframe)
         self.search = CandidateSearch(config.loop)
@@ -327,7 +327,6 @@ class LoopClosurePipeline:
 
     def reconfigure(self, config: MappingConfig) -> None:
         """Apply new keyframe/loop/acceptance/queue values at runtime; pose_graph and odometry need a restart."""
-        validate(config)
         for fixed in ("pose_graph", "odometry"):
             if getattr(config, fixed) != getattr(self.config, fixed):
                 raise ConfigError(f"{fixed}.* parameters cannot change at runtime; restart with the new values")

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from predator_ros.mapping.config import ConfigError, config_from_dict, config_to_dict
+from predator_ros.mapping.config import ConfigError, MappingConfig
 from predator_ros.mapping.events import LoopEvent
 
 FORMAT = "predator_ros.mapping"
@@ -87,7 +87,7 @@ def write(state: dict, directory: Path) -> Path:
         records.append({**record, "cloud": cloud})
     names = {"config": f"config.{generation}.yaml", "keyframes": f"keyframes.{generation}.json",
              "loops": f"loops.{generation}.json"}
-    contents = {"config": yaml.safe_dump(config_to_dict(state["config"]), sort_keys=False).encode(),
+    contents = {"config": yaml.safe_dump(state["config"].to_dict(), sort_keys=False).encode(),
                 "keyframes": _json({"keyframes": records, "T_map_odom": state["T_map_odom"],
                                     "sessions": state.get("sessions", [0])}),
                 "loops": _json({"loops": state["loops"]})}
@@ -109,7 +109,7 @@ def load_pipeline(cls, directory: Path, verifier, encoder, config):
     manifest = _read_manifest(directory)
     if config is None:
         try:
-            config = config_from_dict(yaml.safe_load(_verified(directory, manifest, manifest["config"])))
+            config = MappingConfig.from_dict(yaml.safe_load(_verified(directory, manifest, manifest["config"])))
         except (yaml.YAMLError, ConfigError) as error:
             raise StateError(f"{directory / manifest['config']}: {error}") from None
     pipeline = cls(config, verifier, encoder)

@@ -2,12 +2,12 @@
 
 from predator_ros.model.calibration import calibrate_neighbor_limits, with_neighbor_limits
 from predator_ros.model.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from predator_ros.model.config import LossConfig, ModelConfig, OptimConfig
+from predator_ros.model.config import LossConfig, ModelConfig
 from predator_ros.model.losses import PredatorLoss
 from predator_ros.model.predator import Encoded, PairOutput, PredatorModel, SideOutput
 
 __all__ = [
-    "CheckpointError", "Encoded", "LossConfig", "ModelConfig", "OptimConfig", "PairOutput", "PredatorLoss",
+    "CheckpointError", "Encoded", "LossConfig", "ModelConfig", "PairOutput", "PredatorLoss",
     "PredatorModel", "SideOutput", "calibrate_neighbor_limits", "load_checkpoint", "save_checkpoint",
     "with_neighbor_limits",
 ]

@@ -7,7 +7,6 @@ change the outputs, which is why a checkpoint stores them with the weights.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Iterable
 
 import numpy as np
@@ -34,4 +33,4 @@ def calibrate_neighbor_limits(clouds_xyz: Iterable, cfg: ModelConfig, quantile: 
 
 def with_neighbor_limits(cfg: ModelConfig, limits) -> ModelConfig:
     """A copy of cfg with the given neighbour limits frozen in."""
-    return dataclasses.replace(cfg, neighbor_limits=[int(v) for v in limits])
+    return cfg.replace(neighbor_limits=[int(v) for v in limits])

@@ -6,8 +6,6 @@ All share preprocessing (voxel grid, normals), RANSAC, refinement and scoring wi
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import open3d as o3d
 
@@ -77,7 +75,7 @@ class _LocalMethod:
 
     def __init__(self, config: RegistrationConfig | None = None):
         base = config if config is not None else RegistrationConfig()
-        self.config = dataclasses.replace(base, refinement=self.refinement)
+        self.config = base.replace(refinement=self.refinement)
 
     def register(self, source, target, init=None) -> RegistrationResult:
         timings = empty_timings()

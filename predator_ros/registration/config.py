@@ -1,4 +1,4 @@
-"""Parameters of the registration pipelines, as one typed dataclass loadable from YAML.
+"""Parameters of the registration pipelines, as one typed config model loadable from YAML.
 
 Distances are in metres and default to multiples of the KITTI voxel size V = 0.3 m used by the
 paper (Tab. 6); scale them together if you change V.
@@ -6,116 +6,67 @@ paper (Tab. 6); scale them together if you change V.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
-from pathlib import Path
+from typing import Literal, Self
+
+from pydantic import Field, model_validator
+
+from predator_ros.config import ConfigModel
 
 SAMPLING_MODES = ("prob_om", "rand", "topk")
 REFINEMENTS = ("none", "point_to_plane", "gicp")
 ESTIMATORS = ("ransac", "robin_gnc")
 
 
-@dataclass(frozen=True)
-class RegistrationConfig:
+class RegistrationConfig(ConfigModel):
     """Registration parameters shared by PREDATOR and the classical baselines.
 
-    Sampling and matching (PREDATOR Sec. 4, 'Interest point sampling'):
-      sampling: 'prob_om' draws points with probability proportional to overlap x matchability
-        (the paper's default), 'rand' uniformly, 'topk' the highest scores (clusters, see Fig. 6).
-      num_samples: points drawn from each cloud, in [3, inf). Default 2500, chosen with mutual and
-        robin_gnc by the back-end sweep on held-out pairs (docs/BENCHMARKS.md, 'Back-end sweep'):
-        1000 lost 10-30 % recall with the shipped weights, 5000 gained nothing at twice the cost.
-        (The paper's Tab. 1 peaks at 1000 on 3DMatch with RANSAC and its union matching.)
-      mutual: keep only mutual nearest neighbours in descriptor space (default: a higher inlier
-        ratio than the union at every setting of the sweep; with RANSAC 10-18 points more 10-30 %
-        recall; robin_gnc on the union came close only at a higher cost); otherwise the union of both
-        directions' nearest neighbours (more correspondences, more outliers).
-      seed: seeds the sampler and Open3D's RANSAC so a call is reproducible; None = random.
-    Robust estimate from the correspondences:
-      estimator: 'ransac' (Open3D RANSAC, the ransac_* settings below) or 'robin_gnc' (default;
-        KISS-Matcher's ROBIN max-clique pruning + GNC-TLS solver, deterministic, pip kiss-matcher;
-        in the sweep as good as or better than RANSAC at every setting, and faster). Either way the
-        pose is refitted on, and num_inliers counts, the correspondences within ransac_distance,
-        so acceptance thresholds on num_inliers / inlier_ratio mean the same for both.
-      robin_noise_bound: the max-clique consistency and GNC noise bound of 'robin_gnc', (0, inf) m;
-        KISS-Matcher's own default is 1 V.
-      ransac_distance: inlier threshold, (0, inf) m; 2 V.
-      ransac_n: correspondences per hypothesis, >= 3.
-      ransac_max_iterations, ransac_confidence: Open3D >= 0.12 stops early once `confidence`
-        in (0, 1) is reached; max_iterations bounds the time.
-      edge_length_check: prune hypotheses whose edge lengths disagree by more than this
-        similarity in (0, 1]; 0 disables.
-    Refinement from the RANSAC pose (or from init for ICP/GICP):
-      refinement: 'none', 'point_to_plane' (ICP) or 'gicp' (generalized ICP).
-      refine_distance: correspondence distance, (0, inf) m; refine_max_iterations >= 1.
-    Preprocessing (classical methods voxelise with voxel_size; PREDATOR uses its model's V):
-      voxel_size: (0, inf) m. normal_radius: normals/covariances radius, 2.5 V; normal_max_nn >= 3.
-      fpfh_radius: FPFH support, 10 V (tuning in classical.FpfhRansac); fpfh_max_nn >= 10.
-      min_points: fewest points a cloud may have after voxelisation, >= ransac_n.
+    num_samples, mutual and estimator were chosen together by the back-end sweep on held-out pairs
+    (docs/BENCHMARKS.md, 'Back-end sweep'): with the shipped weights 1000 samples lost 10-30 % recall and 5000
+    gained nothing at twice the cost (the paper's Tab. 1 peaks at 1000 on 3DMatch with RANSAC and union
+    matching); mutual matching had a higher inlier ratio than the union at every setting; robin_gnc was as good
+    as or better than RANSAC everywhere, and faster. Either estimator refits the pose on, and num_inliers counts,
+    the correspondences within ransac_distance, so acceptance thresholds mean the same for both.
     """
 
-    sampling: str = "prob_om"
-    num_samples: int = 2500
-    mutual: bool = True
-    seed: int | None = 0
-    estimator: str = "robin_gnc"
-    robin_noise_bound: float = 0.3
-    ransac_distance: float = 0.6
-    ransac_n: int = 3
-    ransac_max_iterations: int = 50_000
-    ransac_confidence: float = 0.999
-    edge_length_check: float = 0.9
-    refinement: str = "point_to_plane"
-    refine_distance: float = 0.6
-    refine_max_iterations: int = 30
-    voxel_size: float = 0.3
-    normal_radius: float = 0.75
-    normal_max_nn: int = 30
-    fpfh_radius: float = 3.0
-    fpfh_max_nn: int = 100
-    min_points: int = 100
+    # Sampling and matching (PREDATOR Sec. 4, 'Interest point sampling')
+    sampling: Literal[SAMPLING_MODES] = Field("prob_om", description=(
+        "Interest points: 'prob_om' draws points with probability proportional to overlap x matchability (the "
+        "paper's default), 'rand' uniformly, 'topk' the highest scores (they cluster, see Fig. 6)"))
+    num_samples: int = Field(2500, ge=3, description="Points drawn from each cloud")
+    mutual: bool = Field(True, description=(
+        "Keep only mutual nearest neighbours in descriptor space; otherwise the union of both directions' "
+        "nearest neighbours (more correspondences, more outliers)"))
+    seed: int | None = Field(0, description=(
+        "Seeds the sampler and Open3D's RANSAC so a call is reproducible; None: a fresh random draw each call"))
+    # Robust estimate from the correspondences
+    estimator: Literal[ESTIMATORS] = Field("robin_gnc", description=(
+        "'ransac' (Open3D RANSAC, the ransac_* settings) or 'robin_gnc' (KISS-Matcher's ROBIN max-clique "
+        "pruning + GNC-TLS solver, deterministic, pip kiss-matcher)"))
+    robin_noise_bound: float = Field(0.3, gt=0.0, description=(
+        "Max-clique consistency and GNC noise bound of 'robin_gnc' (m); KISS-Matcher's own default is 1 V"))
+    ransac_distance: float = Field(0.6, gt=0.0, description="Inlier threshold (m), 2 V")
+    ransac_n: int = Field(3, ge=3, description="Correspondences per RANSAC hypothesis")
+    ransac_max_iterations: int = Field(50_000, ge=1, description="RANSAC iterations at most (bounds the time)")
+    ransac_confidence: float = Field(0.999, gt=0.0, lt=1.0, description=(
+        "Open3D >= 0.12 stops RANSAC early once this confidence is reached"))
+    edge_length_check: float = Field(0.9, ge=0.0, le=1.0, description=(
+        "Prune hypotheses whose edge lengths disagree by more than this similarity; 0 disables"))
+    # Refinement from the estimate (or from init for ICP/GICP)
+    refinement: Literal[REFINEMENTS] = Field("point_to_plane", description=(
+        "'none', 'point_to_plane' (ICP) or 'gicp' (generalized ICP)"))
+    refine_distance: float = Field(0.6, gt=0.0, description="Refinement correspondence distance (m)")
+    refine_max_iterations: int = Field(30, ge=1, description="Refinement iterations at most")
+    # Preprocessing (classical methods voxelise with voxel_size; PREDATOR uses its model's V)
+    voxel_size: float = Field(0.3, gt=0.0, description="Voxel size of the classical methods (m)")
+    normal_radius: float = Field(0.75, gt=0.0, description="Radius of normals and GICP covariances (m), 2.5 V")
+    normal_max_nn: int = Field(30, ge=3, description="Neighbours of a normal at most")
+    fpfh_radius: float = Field(3.0, gt=0.0, description=(
+        "FPFH support radius (m), 10 V (tuning in classical.FpfhRansac)"))
+    fpfh_max_nn: int = Field(100, ge=10, description="Neighbours of an FPFH feature at most")
+    min_points: int = Field(100, description="Fewest points a cloud may have, in the input and after voxelisation")
 
-    def __post_init__(self):
-        checks = {
-            "sampling": self.sampling in SAMPLING_MODES,
-            "refinement": self.refinement in REFINEMENTS,
-            "estimator": self.estimator in ESTIMATORS,
-            "num_samples": self.num_samples >= 3,
-            "ransac_n": self.ransac_n >= 3,
-            "ransac_max_iterations": self.ransac_max_iterations >= 1,
-            "ransac_confidence": 0.0 < self.ransac_confidence < 1.0,
-            "edge_length_check": 0.0 <= self.edge_length_check <= 1.0,
-            "refine_max_iterations": self.refine_max_iterations >= 1,
-            "normal_max_nn": self.normal_max_nn >= 3,
-            "fpfh_max_nn": self.fpfh_max_nn >= 10,
-            "min_points": self.min_points >= self.ransac_n,
-        }
-        checks.update({name: getattr(self, name) > 0 for name in (
-            "robin_noise_bound", "ransac_distance", "refine_distance", "voxel_size", "normal_radius", "fpfh_radius")})
-        bad = [name for name, ok in checks.items() if not ok]
-        if bad:
-            raise ValueError(f"RegistrationConfig: invalid {', '.join(f'{n}={getattr(self, n)!r}' for n in bad)}"
-                             f" (see the RegistrationConfig docstring for ranges; sampling in "
-                             f"{SAMPLING_MODES}, estimator in {ESTIMATORS}, refinement in {REFINEMENTS})")
-
-    @classmethod
-    def from_dict(cls, values: dict) -> "RegistrationConfig":
-        """Build from a mapping; unknown keys are an error so typos do not pass silently."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ValueError(f"RegistrationConfig: unknown keys {unknown}; known: {sorted(known)}")
-        return cls(**values)
-
-    @classmethod
-    def from_yaml(cls, path: str | Path, section: str | None = None) -> "RegistrationConfig":
-        """Load from a YAML file, optionally from one top-level `section` of it."""
-        import yaml
-
-        with open(path) as stream:
-            values = yaml.safe_load(stream) or {}
-        if section is not None:
-            values = values.get(section) or {}
-        return cls.from_dict(values)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+    @model_validator(mode="after")
+    def _enough_points(self) -> Self:
+        if self.min_points < self.ransac_n:
+            raise ValueError(f"min_points ({self.min_points}) must be at least ransac_n ({self.ransac_n})")
+        return self

@@ -28,7 +28,7 @@ from pathlib import Path
 import yaml
 
 from predator_ros.evaluation import Drift
-from predator_ros.mapping import ConfigError, MappingConfig, config_from_dict, with_updates
+from predator_ros.mapping import ConfigError, MappingConfig, with_updates
 from predator_ros.bags.reader import ReplayError, UsageError
 
 EXIT_USAGE, EXIT_BAD_BAG, EXIT_INTERRUPTED = 2, 3, 130
@@ -101,7 +101,7 @@ def load_mapping_config(path: Path | None, overrides: list[str]) -> MappingConfi
             config = with_updates(config, {k: v for k, v in nodes[0].items()
                                            if "." in k and not k.startswith("verification.")})
         else:
-            config = config_from_dict(data)
+            config = MappingConfig.from_dict(data)
     updates = {}
     for item in overrides:
         key, sep, value = item.partition("=")

@@ -102,12 +102,10 @@ def progress_bar(args, total: int, method: str) -> tqdm:
 def finish(args, head: dict, started: float, scans: int, skipped: dict, fault: str | None, interrupted: bool,
            stats: dict, extra_timings: dict, report_inputs: dict) -> RunResult:
     """Write summary.json and plots for a finished (or faulted) run."""
-    import dataclasses
-
     wall = time.perf_counter() - started
     if fault is None and scans and sum(skipped.values()) == scans:
         fault = f"no usable point clouds: all {scans} were skipped ({', '.join(skipped)})"
-    head = {**head, "config": dataclasses.asdict(head["config"]),
+    head = {**head, "config": head["config"].to_dict(),
             "status": {"ok": fault is None, "complete": fault is None, "error": fault},
             "wall_time_s": wall, "scans_per_s": scans / wall if wall > 0 else None}
     counts = {"scans_read": scans, "clouds_skipped": skipped, **stats["counts"],

@@ -1,83 +1,74 @@
-"""Parameters of the registrar: the node's own plus the mapping core's, declared with descriptions and
-ranges, checked at start and whenever they are set.
+"""Parameters of the registrar: the node's own (NodeSettings) plus the mapping core's (MappingConfig), declared
+with the descriptions and ranges of those config models, checked at start and whenever they are set.
 
 rclpy enforces types, ranges (ParameterDescriptor ranges) and read-only flags itself; this module
 adds the checks a descriptor cannot express (choices, max_encodings <= max_clouds <= max_count, ...)
-by building the MappingConfig the values would give. `odometry.source` is not a parameter: it
+by building the NodeSettings and MappingConfig the values would give. `odometry.source` is not a parameter: it
 follows `odometry_topic` (empty: KISS-ICP). pose_graph.*, odometry.*, relocalization.* (and most node parameters)
 are read-only: they shape objects made at startup.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from typing import Literal
 
+from pydantic import ConfigDict, Field
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
 
-from predator_ros.mapping import ConfigError, MappingConfig, ParameterSpec, parameter_specs, with_updates
-from predator_ros.mapping.verifiers import METHODS
+from predator_ros.config import ConfigError, ConfigModel, ParameterSpec, parameter_specs
+from predator_ros.mapping import MappingConfig, with_updates
+from predator_ros.registration import METHODS
 
 RELIABILITY = ("best_effort", "reliable")
 
 
-def _spec(name, default, description, range=None, choices=None) -> ParameterSpec:
-    return ParameterSpec(name, default, type(default), range, choices, description)
+class NodeSettings(ConfigModel):
+    """The node's own parameters: Python names, with the ROS names (verification.*) as aliases."""
+
+    model_config = ConfigDict(validate_by_name=True)
+
+    reliability: Literal[RELIABILITY] = Field("best_effort", description=(
+        "QoS reliability of the points and odometry subscriptions: 'best_effort' (sensor-data QoS, matches any "
+        "publisher) or 'reliable' (no drops of big clouds, needs a reliable publisher)"))
+    depth: int = Field(10, ge=1, le=1000, description="QoS history depth of the points subscription")
+    odometry_topic: str = Field("", description=(
+        "nav_msgs/Odometry topic with the pose of the cloud frame in odom_frame; empty: odometry from the clouds "
+        "themselves (KISS-ICP)"))
+    map_frame: str = Field("map", description=(
+        "Frame of the loop-corrected outputs (~/path, ~/keyframes, ~/loop_markers)"))
+    odom_frame: str = Field("odom", description=(
+        "Frame of the odometry; map_frame -> odom_frame is published on /tf"))
+    base_frame: str = Field("", description="Frame of the scans; empty: the frame_id of the incoming clouds")
+    publish_tf: bool = Field(True, description="Publish the map_frame -> odom_frame correction on /tf")
+    transform_tolerance: float = Field(0.2, ge=0.0, le=10.0, description=(
+        "map -> odom is stamped this long after each scan, so TF lookups succeed until the next one (s)"))
+    save_directory: str = Field("~/.ros/predator_ros/keyframes", description=(
+        "Where ~/save_keyframes writes keyframes, poses and loop edges"))
+    load_directory: str = Field("", description=(
+        "Start from a state written by ~/save_keyframes; empty: start empty"))
+    report_period_s: float = Field(5.0, ge=0.1, le=3600.0, description=(
+        "Seconds between progress lines in the log and ~/stats messages"))
+    publish_period_s: float = Field(1.0, ge=0.05, le=3600.0, description=(
+        "Seconds between ~/path and ~/keyframes updates (when changed)"))
+    method: Literal[tuple(METHODS)] = Field("predator", alias="verification.method", description=(
+        "Loop verification: 'predator', 'fpfh_ransac', or 'icp' / 'gicp' alone from the odometry guess"))
+    weights: str = Field("", alias="verification.weights", description=(
+        "PREDATOR checkpoint; empty: the shipped predator_ros/weights file"))
+    device: str = Field("cpu", alias="verification.device", description=(
+        "Torch device of the PREDATOR network, e.g. 'cpu' or 'cuda'"))
 
 
-NODE_SPECS = [
-    _spec("reliability", "best_effort", "QoS reliability of the points and odometry subscriptions: 'best_effort' "
-          "(sensor-data QoS, matches any publisher) or 'reliable' (no drops of big clouds, needs a reliable "
-          "publisher)", choices=RELIABILITY),
-    _spec("depth", 10, "QoS history depth of the points subscription", (1, 1000)),
-    _spec("odometry_topic", "", "nav_msgs/Odometry topic with the pose of the cloud frame in odom_frame; "
-          "empty: odometry from the clouds themselves (KISS-ICP)"),
-    _spec("map_frame", "map", "Frame of the loop-corrected outputs (~/path, ~/keyframes, ~/loop_markers)"),
-    _spec("odom_frame", "odom", "Frame of the odometry; map_frame -> odom_frame is published on /tf"),
-    _spec("base_frame", "", "Frame of the scans; empty: the frame_id of the incoming clouds"),
-    _spec("publish_tf", True, "Publish the map_frame -> odom_frame correction on /tf"),
-    _spec("transform_tolerance", 0.2, "map -> odom is stamped this long after each scan, so TF lookups "
-          "succeed until the next one (s)", (0.0, 10.0)),
-    _spec("save_directory", "~/.ros/predator_ros/keyframes", "Where ~/save_keyframes writes keyframes, poses "
-          "and loop edges"),
-    _spec("load_directory", "", "Start from a state written by ~/save_keyframes; empty: start empty"),
-    _spec("report_period_s", 5.0, "Seconds between progress lines in the log and ~/stats messages", (0.1, 3600.0)),
-    _spec("publish_period_s", 1.0, "Seconds between ~/path and ~/keyframes updates (when changed)", (0.05, 3600.0)),
-    _spec("verification.method", "predator", "Loop verification: 'predator', 'fpfh_ransac', or 'icp' / 'gicp' "
-          "alone from the odometry guess", choices=METHODS),
-    _spec("verification.weights", "", "PREDATOR checkpoint; empty: the shipped predator_ros/weights file"),
-    _spec("verification.device", "cpu", "Torch device of the PREDATOR network, e.g. 'cpu' or 'cuda'"),
-]
+NODE_SPECS = parameter_specs(NodeSettings())
 NODE_NAMES = {spec.name for spec in NODE_SPECS}
 RUNTIME_NODE_PARAMETERS = {"publish_tf", "transform_tolerance", "save_directory"}
 RESTART_SECTIONS = ("pose_graph.", "odometry.", "relocalization.")
 DERIVED = {"odometry.source", "odometry.kiss_icp_process"}
 
 
-@dataclass(frozen=True)
-class NodeSettings:
-    """Typed view of the node's own parameters (verification.* without its prefix)."""
-
-    reliability: str
-    depth: int
-    odometry_topic: str
-    map_frame: str
-    odom_frame: str
-    base_frame: str
-    publish_tf: bool
-    transform_tolerance: float
-    method: str
-    weights: str
-    device: str
-    save_directory: str
-    load_directory: str
-    report_period_s: float
-    publish_period_s: float
-
-
 def registrar_specs() -> list[ParameterSpec]:
     """Every parameter of the node, in declaration order (the README table is generated from this)."""
-    return NODE_SPECS + [spec for spec in parameter_specs() if spec.name not in DERIVED]
+    return NODE_SPECS + [spec for spec in parameter_specs(MappingConfig()) if spec.name not in DERIVED]
 
 
 def read_only(name: str) -> bool:
@@ -99,11 +90,8 @@ def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
 
 
 def settings_of(values: dict) -> NodeSettings:
-    return NodeSettings(**{f.name: values[_node_name(f.name)] for f in fields(NodeSettings)})
-
-
-def _node_name(field_name: str) -> str:
-    return f"verification.{field_name}" if field_name in ("method", "weights", "device") else field_name
+    """The validated NodeSettings of a full set of parameter values; raises ConfigError."""
+    return NodeSettings.from_dict({name: values[name] for name in NODE_NAMES})
 
 
 def mapping_config(values: dict) -> MappingConfig:
@@ -116,10 +104,8 @@ def mapping_config(values: dict) -> MappingConfig:
 
 def problems(values: dict) -> str | None:
     """Why these values cannot run, or None."""
-    for spec in NODE_SPECS:
-        if spec.choices is not None and values[spec.name] not in spec.choices:
-            return f"parameter {spec.name} must be one of {', '.join(spec.choices)}, got {values[spec.name]!r}"
     try:
+        settings_of(values)
         mapping_config(values)
     except ConfigError as error:
         return str(error)
@@ -144,13 +130,10 @@ class RegistrarParameters:
         problem = problems(self.values)
         if problem:
             raise ValueError(problem)
+        self.settings = settings_of(self.values)  # read per published message: validated once per change
         self._on_change = on_change
         node.add_on_set_parameters_callback(self._check)
         node.add_post_set_parameters_callback(self._apply)
-
-    @property
-    def settings(self) -> NodeSettings:
-        return settings_of(self.values)
 
     def mapping_config(self) -> MappingConfig:
         return mapping_config(self.values)
@@ -161,4 +144,5 @@ class RegistrarParameters:
 
     def _apply(self, parameters) -> None:
         self.values.update({p.name: p.value for p in parameters})
+        self.settings = settings_of(self.values)
         self._on_change({p.name for p in parameters})

@@ -8,22 +8,22 @@ a source point p that lies at T p in the target frame lies at R_t T p = (R_t T R
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
+from pydantic import Field
 
+from predator_ros.config import ConfigModel
 from predator_ros.geometry.transforms import invert, random_yaw_transform
 
 
-@dataclass(frozen=True)
-class AugmentConfig:
-    enabled: bool = True
-    max_yaw_deg: float = 180.0  # per cloud, uniform in [-max, max]
-    max_tilt_deg: float = 3.0  # roll and pitch, per cloud
-    jitter_sigma: float = 0.015  # m, Gaussian per coordinate, clipped at 3 sigma
-    scale_min: float = 0.95  # one scale for both clouds
-    scale_max: float = 1.05
-    max_points: int = 0  # random subsample of each cloud to at most this many points; 0 = keep all
+class AugmentConfig(ConfigModel):
+    enabled: bool = Field(True, description="Augment training pairs")
+    max_yaw_deg: float = Field(180.0, ge=0.0, le=180.0, description="Per cloud, uniform in [-max, max] (deg)")
+    max_tilt_deg: float = Field(3.0, ge=0.0, le=90.0, description="Roll and pitch, per cloud (deg)")
+    jitter_sigma: float = Field(0.015, ge=0.0, description="Gaussian per coordinate, clipped at 3 sigma (m)")
+    scale_min: float = Field(0.95, gt=0.0, description="One scale for both clouds, uniform in [min, max]")
+    scale_max: float = Field(1.05, gt=0.0, description="See scale_min")
+    max_points: int = Field(0, ge=0, description=(
+        "Random subsample of each cloud to at most this many points; 0 = keep all"))
 
 
 def augment_pair(source: np.ndarray, target: np.ndarray, T_target_source: np.ndarray, cfg: AugmentConfig,

@@ -1,86 +1,72 @@
-"""Typed training configuration (config/train_cpu_lean.yaml); every section is a dataclass."""
+"""Typed training configuration (config/train_cpu_lean.yaml); every section is a config model."""
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass, field
-from pathlib import Path
+from typing import Any, Literal
 
-import yaml
+from pydantic import Field
 
+from predator_ros.config import ConfigModel
 from predator_ros.model import ModelConfig
 from predator_ros.training.augment import AugmentConfig
 
 OPTIMIZERS = ("sgd", "adam")
+MODEL_PRESETS = ("cpu_lean", "kitti_paper")
 
 
-@dataclass(frozen=True)
-class OptimizerConfig:
-    name: str = "sgd"  # 'sgd' (the paper) or 'adam'
-    learning_rate: float = 0.05
-    momentum: float = 0.98  # SGD momentum; Adam uses beta1 = momentum if < 1
-    weight_decay: float = 1e-6
-    lr_decay_per_epoch: float = 0.95  # lr x this after every epoch (paper: 0.95)
-    warmup_steps: int = 0  # linear warm-up from 0 over this many steps (batch size 1 is noisy)
-    grad_clip: float = 0.0  # clip the gradient norm at this; 0 = off
+class OptimizerConfig(ConfigModel):
+    """Appendix "Implementation and training" (odometryKITTI): SGD, batch size 1 pair, lr x 0.95 per epoch."""
 
-    def __post_init__(self):
-        if self.name not in OPTIMIZERS:
-            raise ValueError(f"optimizer must be one of {OPTIMIZERS}, got {self.name!r}")
+    name: Literal[OPTIMIZERS] = Field("sgd", description="'sgd' (the paper) or 'adam'")
+    learning_rate: float = Field(0.05, gt=0.0, description="Initial learning rate")
+    momentum: float = Field(0.98, ge=0.0, le=1.0, description="SGD momentum; Adam uses beta1 = momentum if < 1")
+    weight_decay: float = Field(1e-6, ge=0.0, description="L2 weight decay")
+    lr_decay_per_epoch: float = Field(0.95, gt=0.0, le=1.0, description="lr x this after every epoch (paper: 0.95)")
+    warmup_steps: int = Field(0, ge=0, description=(
+        "Linear warm-up from 0 over this many steps (batch size 1 is noisy)"))
+    grad_clip: float = Field(0.0, ge=0.0, description="Clip the gradient norm at this; 0 = off")
 
 
-@dataclass(frozen=True)
-class ValidationConfig:
-    pairs: int = 40  # fixed, bucket-stratified subset of the val split
-    every_minutes: float = 50.0  # also validate mid-epoch after this much training time; 0 = epoch ends only
-    # Registration uses the RegistrationConfig defaults (what ships), not settings of its own.
+class ValidationConfig(ConfigModel):
+    """Registration uses the RegistrationConfig defaults (what ships), not settings of its own."""
+
+    pairs: int = Field(40, ge=0, description="Fixed, bucket-stratified subset of the val split; 0 = no validation")
+    every_minutes: float = Field(50.0, ge=0.0, description=(
+        "Also validate mid-epoch after this much training time; 0 = epoch ends only"))
 
 
-@dataclass
-class TrainConfig:
-    name: str = "cpu_lean"
-    model_preset: str = "cpu_lean"  # ModelConfig.<preset>()
-    model_overrides: dict = field(default_factory=dict)  # ModelConfig fields, e.g. {loss: {num_samples: 256}}
-    calibrate_scans: int = 24  # fresh run: calibrate neighbour limits on this many training scans; 0 = preset
-    data_spec: str = "config/training_data.yaml"
-    data_root: str | None = None  # default: the spec's root
-    train_split: str = "train"
-    val_split: str = "val"
-    include_drive_pairs: bool = True
-    bucket_weights: dict = field(default_factory=dict)  # e.g. {"10-30": 0.4, "30-60": 0.35, ">60": 0.25}
-    augment: AugmentConfig = field(default_factory=AugmentConfig)
-    optimizer: OptimizerConfig = field(default_factory=OptimizerConfig)
-    validation: ValidationConfig = field(default_factory=ValidationConfig)
-    switch_window: int = 20  # matchability loss on once the mean matched fraction of this many steps > switch
-    epochs: int = 150
-    pairs_per_epoch: int = 500  # an "epoch" is this many sampled pairs (decay + validation cadence)
-    checkpoint_minutes: float = 10.0
-    run_dir: str = "runs/cpu_lean"
-    export_path: str = "runs/cpu_lean/best_model.pt"  # best-so-far model-only checkpoint
-    threads: int = 2  # torch intra-op threads on CPU
-    seed: int = 0
-    log_every: int = 10  # steps between CSV rows of training metrics
+class TrainConfig(ConfigModel):
+    name: str = Field("cpu_lean", description="Name of the run")
+    model_preset: Literal[MODEL_PRESETS] = Field("cpu_lean", description="ModelConfig.<preset>()")
+    model_overrides: dict[str, Any] = Field({}, description=(
+        "ModelConfig fields merged into the preset, e.g. {loss: {num_samples: 256}}"))
+    calibrate_scans: int = Field(24, ge=0, description=(
+        "Fresh run: calibrate neighbour limits on this many training scans; 0 = the preset's"))
+    data_spec: str = Field("config/training_data.yaml", description="The DataSpec file")
+    data_root: str | None = Field(None, description="Root of the generated data; None: the spec's root")
+    train_split: str = Field("train", description="Split trained on")
+    val_split: str = Field("val", description="Split validated on")
+    include_drive_pairs: bool = Field(True, description="Also the low-overlap pairs along the drive")
+    bucket_weights: dict[str, float] = Field({}, description=(
+        'Sampling weight per overlap bucket, e.g. {"10-30": 0.4, "30-60": 0.35, ">60": 0.25}'))
+    augment: AugmentConfig = AugmentConfig()
+    optimizer: OptimizerConfig = OptimizerConfig()
+    validation: ValidationConfig = ValidationConfig()
+    switch_window: int = Field(20, ge=1, description=(
+        "Matchability loss on once the mean matched fraction of this many steps > loss.matchability_switch"))
+    epochs: int = Field(150, ge=1, description="Epochs to train")
+    pairs_per_epoch: int = Field(500, ge=1, description=(
+        "An 'epoch' is this many sampled pairs (decay and validation cadence)"))
+    checkpoint_minutes: float = Field(10.0, gt=0.0, description="Minutes between resumable checkpoints")
+    run_dir: str = Field("runs/cpu_lean", description="Checkpoints and CSV logs go here")
+    export_path: str = Field("runs/cpu_lean/best_model.pt", description="Best-so-far model-only checkpoint")
+    threads: int = Field(2, ge=0, description="torch intra-op threads on CPU; 0 = torch's default")
+    seed: int = Field(0, description="Seeds sampling, augmentation and initialisation")
+    log_every: int = Field(10, ge=1, description="Steps between CSV rows of training metrics")
 
-    def model_config(self) -> ModelConfig:
+    def network_config(self) -> ModelConfig:
+        """The preset with model_overrides merged in (a section's keys into that section)."""
         base = getattr(ModelConfig, self.model_preset)().to_dict()
         for key, value in self.model_overrides.items():
             base[key] = {**base[key], **value} if isinstance(value, dict) else value
         return ModelConfig.from_dict(base)
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict) -> "TrainConfig":
-        data = dict(data)
-        known = {f.name for f in dataclasses.fields(cls)}
-        if set(data) - known:
-            raise ValueError(f"unknown training config keys {sorted(set(data) - known)}; known: {sorted(known)}")
-        sections = {"augment": AugmentConfig, "optimizer": OptimizerConfig, "validation": ValidationConfig}
-        for key, kind in sections.items():
-            data[key] = kind(**(data.get(key) or {}))
-        return cls(**data)
-
-    @classmethod
-    def from_yaml(cls, path: str | Path) -> "TrainConfig":
-        return cls.from_dict(yaml.safe_load(Path(path).read_text()) or {})

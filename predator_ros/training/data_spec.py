@@ -7,24 +7,27 @@ styles and LiDARs each split sees, so held-out claims can be checked against it.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Literal, Self
 
-import yaml
+from pydantic import Field, model_validator
+
+from predator_ros.config import ConfigModel
 
 SPLITS = ("train", "val", "test")
 
 
-@dataclass(frozen=True)
-class SequenceSpec:
-    sequence: str  # KITTI sequence name under <root>/sequences/
-    seed: int
-    style: str = "grid"
-    beams: int = 64  # 64, 32 or 16
-    scans: int = 500
-    revisits: int = 3  # guaranteed revisit events (loop pairs)
-    scan_spacing: float = 1.0
-    cells: tuple[int, int] | None = None  # override the style's road-grid size (small worlds for tests)
+class SequenceSpec(ConfigModel):
+    sequence: str = Field(description="KITTI sequence name under <root>/sequences/ (quote it in YAML: \"00\")")
+    seed: int = Field(description="Seed of the world and the drive; unique across all splits")
+    style: str = Field("grid", description="Layout style (predator_ros.data.synthetic.STYLES)")
+    beams: int = Field(64, ge=1, description="LiDAR beams: 64, 32 or 16")
+    scans: int = Field(500, ge=1, description="Scans in the sequence")
+    revisits: int = Field(3, ge=0, description="Guaranteed revisit events (loop pairs)")
+    scan_spacing: float = Field(1.0, gt=0.0, description="Distance driven between scans (m)")
+    # YAML writes the pair as a list
+    cells: tuple[int, int] | None = Field(None, strict=False, description=(
+        "Override the style's road-grid size (small worlds for tests)"))
 
     def style_config(self):
         from predator_ros.data.synthetic import STYLES
@@ -32,58 +35,42 @@ class SequenceSpec:
         if self.style not in STYLES:
             raise ValueError(f"unknown style {self.style!r}; choose from {sorted(STYLES)}")
         style = STYLES[self.style]
-        return style if self.cells is None else dataclasses.replace(style, cells=tuple(self.cells))
+        return style if self.cells is None else dataclasses.replace(style, cells=self.cells)
 
 
-@dataclass(frozen=True)
-class DriveSpec:
+class DriveSpec(ConfigModel):
     """Extra pairs along the drive, source and target 10-40 m apart: the low-overlap regime."""
 
-    min_distance: float = 10.0
-    max_distance: float = 40.0
-    every: int = 4  # one pair starts every `every` scans
-    per_scan: int = 1
+    min_distance: float = Field(10.0, ge=0.0, description="Source and target at least this far apart (m)")
+    max_distance: float = Field(40.0, ge=0.0, description="... and at most this far (m)")
+    every: int = Field(4, ge=1, description="One pair starts every `every` scans")
+    per_scan: int = Field(1, ge=0, description="Pairs per starting scan")
 
 
-@dataclass
-class DataSpec:
-    root: str = "runs/data/synthetic_kitti"
-    voxel_size: float = 0.3  # cache voxel (= model V)
-    max_range: float = 60.0  # cache crop (= model range crop)
-    min_overlap: float = 0.1
-    train_kitti_stride: int = 2  # training: a 10 m pair every k scans (val/test: the disjoint protocol)
-    refine_ground_truth: bool = False  # ICP-refine GT poses (real KITTI only; synthetic GT is exact)
-    drive: DriveSpec = field(default_factory=DriveSpec)
-    splits: dict[str, list[SequenceSpec]] = field(default_factory=dict)
+class DataSpec(ConfigModel):
+    root: str = Field("runs/data/synthetic_kitti", description="Where the sequences, caches and pairs go")
+    voxel_size: float = Field(0.3, gt=0.0, description="Cache voxel (m), = model V")
+    max_range: float = Field(60.0, gt=0.0, description="Cache crop (m), = model range crop")
+    min_overlap: float = Field(0.1, ge=0.0, le=1.0, description="Pairs below this overlap are dropped")
+    train_kitti_stride: int = Field(2, ge=1, description=(
+        "Training: a 10 m pair every k scans (val/test: the disjoint protocol)"))
+    refine_ground_truth: bool = Field(False, description="ICP-refine GT poses (real KITTI only; synthetic GT is exact)")
+    drive: DriveSpec = DriveSpec()
+    splits: dict[Literal[SPLITS], list[SequenceSpec]] = Field({}, description="Sequences of each split")
 
-    def __post_init__(self):
+    @model_validator(mode="after")
+    def _unique_sequences(self) -> Self:
         seeds = [s.seed for split in self.splits.values() for s in split]
         names = [s.sequence for split in self.splits.values() for s in split]
         if len(set(seeds)) != len(seeds) or len(set(names)) != len(names):
             raise ValueError("every sequence needs its own seed and name across all splits")
-        unknown = set(self.splits) - set(SPLITS)
-        if unknown:
-            raise ValueError(f"unknown splits {sorted(unknown)}; use {SPLITS}")
+        return self
 
     def sequences(self, split: str) -> list[SequenceSpec]:
         return list(self.splits.get(split, []))
 
     def split_of(self, sequence: str) -> str:
         return next(name for name, seqs in self.splits.items() if any(s.sequence == sequence for s in seqs))
-
-    @classmethod
-    def from_dict(cls, data: dict) -> "DataSpec":
-        data = dict(data)
-        known = {f.name for f in fields(cls)}
-        if set(data) - known:
-            raise ValueError(f"unknown data spec keys {sorted(set(data) - known)}; known: {sorted(known)}")
-        splits = {name: [SequenceSpec(**{**s, "sequence": str(s["sequence"])}) for s in seqs]
-                  for name, seqs in (data.pop("splits", None) or {}).items()}
-        return cls(**{**data, "drive": DriveSpec(**(data.pop("drive", None) or {})), "splits": splits})
-
-    @classmethod
-    def from_yaml(cls, path: str | Path) -> "DataSpec":
-        return cls.from_dict(yaml.safe_load(Path(path).read_text()) or {})
 
 
 def cache_dir(root: str | Path, sequence: str, voxel_size: float, max_range: float) -> Path:

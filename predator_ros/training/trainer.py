@@ -76,7 +76,7 @@ class Trainer:
 
     def _calibrated_config(self):
         """Fresh run: neighbour limits from evenly spread training scans, frozen into the config."""
-        model_cfg = self.cfg.model_config()
+        model_cfg = self.cfg.network_config()
         if self.cfg.calibrate_scans <= 0:
             return model_cfg
         refs = self.train_set.refs

@@ -9,8 +9,6 @@ pairs as a vehicle sees them (loops include opposite directions).
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import torch
 from tqdm import tqdm
@@ -25,7 +23,7 @@ from predator_ros.training.dataset import PairDataset
 def validate(model: PredatorModel, dataset: PairDataset, indices: list[int], matchability_enabled: bool,
              progress: bool = True) -> dict:
     """Mean metrics over the subset (also per overlap bucket: recall_<bucket>)."""
-    registrar = PredatorRegistration(model=model, config=dataclasses.replace(RegistrationConfig(), refinement="none", seed=0))
+    registrar = PredatorRegistration(model=model, config=RegistrationConfig(refinement="none", seed=0))
     loss_fn = PredatorLoss(model.cfg.loss, matchability_enabled=matchability_enabled, seed=0)
     rows = []
     try:
