@@ -31,11 +31,12 @@ PACKAGE_SOURCES := setup.py setup.cfg package.xml resource/predator_ros \
                    $(shell find predator_ros -name '*.py') \
                    $(wildcard predator_ros/weights/*.pt predator_ros/model/*.npy)
 
-.PHONY: help setup apt test demo clean
+.PHONY: help setup apt test test-fast demo clean
 
 help:
 	@echo "make setup  apt packages, .venv (torch CPU, ROS 2 wheels, requirements.txt), interfaces, predator_ros"
 	@echo "make test   setup, then the test suite (pytest tests/) on loopback DDS; PYTEST_ARGS=... narrows it"
+	@echo "make test-fast  setup, then the tests not marked slow (pytest -m 'not slow')"
 	@echo "make demo   setup, then the end-to-end demo"
 	@echo "make clean  remove build/ (keeps .venv)"
 
@@ -94,6 +95,10 @@ $(STAMPS)/package: $(STAMPS)/interfaces $(PACKAGE_SOURCES)
 # test exits 5, which fails the target.
 test: setup
 	$(TEST_ENV) $(PY) -m pytest -p no:cacheprovider $(PYTEST_ARGS) tests
+
+# The quick subset: still real rclpy, DDS, bags and Open3D, without the tests marked slow (tests/conftest.py).
+test-fast: setup
+	$(TEST_ENV) $(PY) -m pytest -p no:cacheprovider -m "not slow" $(PYTEST_ARGS) tests
 
 demo: setup
 	$(TEST_ENV) $(PY) -m predator_ros.replay.demo

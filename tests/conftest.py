@@ -80,3 +80,30 @@ def spin_until(ros_executor):
 def unique_topic():
     """A topic name no other test (or concurrent test session) uses."""
     return f"/test_{uuid.uuid4().hex[:12]}"
+
+
+# Markers (registered in setup.cfg), set by file so a test file needs no decorator:
+#   ros      talks to rclpy/DDS (the module uses rclpy or the node harness, or the test a ROS fixture)
+#   weights  loads the shipped PREDATOR weights
+#   slow     tens of seconds or more; `make test-fast` runs -m "not slow"
+ROS_FIXTURES = {"ros_context", "ros_executor", "make_node", "spin_until"}
+WEIGHTS_FILES = {"test_registration_shipped_weights.py", "test_mapping_false_loops.py", "test_ros_node_predator.py",
+                 "test_mapping_place_recognition.py", "test_replay_evaluation.py"}
+SLOW_FILES = {"test_foundation_colcon.py", "test_ros_node_benchmark.py", "test_replay_realtime.py",
+              "test_reliability_fuzz.py", "test_reliability_node.py", "test_registration_shipped_weights.py",
+              "test_mapping_false_loops.py", "test_ros_node_predator.py", "test_training_trainer.py",
+              "test_evaluation_registration_benchmark.py", "test_batch_ray.py", "test_mapping_multi_session.py"}
+
+
+def pytest_collection_modifyitems(config, items):
+    sources = {}
+    for item in items:
+        path = item.path
+        if path not in sources:
+            sources[path] = path.read_text()
+        if ROS_FIXTURES & set(item.fixturenames) or "rclpy" in sources[path] or "ros_node_harness" in sources[path]:
+            item.add_marker(pytest.mark.ros)
+        if path.name in WEIGHTS_FILES:
+            item.add_marker(pytest.mark.weights)
+        if path.name in SLOW_FILES:
+            item.add_marker(pytest.mark.slow)

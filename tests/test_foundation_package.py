@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import ast
+import re
+import sys
 import sysconfig
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -41,10 +44,39 @@ def test_package_xml_declares_an_ament_python_package_of_this_version():
     assert root.find("export/build_type").text == "ament_python"
     depends = {element.text for element in root.iter() if element.tag.endswith("depend")}
     assert {"rclpy", "sensor_msgs", "geometry_msgs", "nav_msgs", "std_msgs", "visualization_msgs", "tf2_msgs",
-            "sensor_msgs_py", "predator_ros_interfaces", "python3-numpy", "python3-scipy"} <= depends
+            "predator_ros_interfaces", "python3-numpy", "python3-scipy"} <= depends
     interfaces = ET.parse(REPO / "predator_ros_interfaces" / "package.xml").getroot()
     assert interfaces.findtext("version") == predator_ros.__version__
     assert interfaces.find("export/build_type").text == "ament_cmake"
+
+
+# Import name -> rosdep key, for what is not a ROS package of the same name; optional imports are None.
+ROSDEP_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "torch": "python3-torch", "open3d": "python3-open3d",
+               "gtsam": "python3-gtsam", "rosbags": "python3-rosbags", "pydantic": "python3-pydantic",
+               "yaml": "python3-yaml", "tqdm": "python3-tqdm", "matplotlib": "python3-matplotlib",
+               "typer": "python3-typer", "kiss_icp": "python3-kiss-icp-pip", "kiss_matcher": "python3-kiss-matcher-pip",
+               "ray": "python3-ray-pip", "map_closures": None}
+
+
+def imported_top_level_modules() -> set[str]:
+    """Top-level modules the package imports, and ROS packages whose types it names ('pkg/msg/Type')."""
+    names = set()
+    for path in (REPO / "predator_ros").rglob("*.py"):
+        source = path.read_text()
+        names.update(re.findall(r"\b(\w+_(?:msgs|srvs|interfaces))/(?:msg|srv)/[A-Z]", source))
+        for node in ast.walk(ast.parse(source)):
+            if isinstance(node, ast.Import):
+                names.update(alias.name.split(".")[0] for alias in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names.add(node.module.split(".")[0])
+    return names - set(sys.stdlib_module_names) - {"predator_ros"}
+
+
+def test_package_xml_declares_every_import_and_nothing_else():
+    root = ET.parse(REPO / "package.xml").getroot()
+    runtime = {element.text for element in root if element.tag in ("depend", "exec_depend")}
+    needed = {ROSDEP_KEYS.get(name, name) for name in imported_top_level_modules()} - {None}
+    assert needed == runtime, f"missing: {sorted(needed - runtime)}, unused: {sorted(runtime - needed)}"
 
 
 def test_registrar_executable_is_installed():
