@@ -1,11 +1,11 @@
 """Checkpoints and configs: bit-exact round trips, weights_only loading, clear errors."""
 
-
 import pytest
 import torch
 from registration_scene import scan_pair
 
 from predator_ros.model import CheckpointError, ModelConfig, PredatorModel, load_checkpoint, save_checkpoint
+from predator_ros.registration import DEFAULT_WEIGHTS
 
 
 @pytest.fixture(scope="module")
@@ -91,3 +91,13 @@ def test_config_yaml_round_trip(tmp_path):
         ModelConfig.from_yaml(path)
     with pytest.raises(ValueError):
         ModelConfig(level_dims=[64, 128])
+
+
+def test_configs_of_older_checkpoints_load_without_their_unused_optim_section():
+    """Checkpoints before the optimiser moved to TrainConfig hold `optim` (the shipped weights among them)."""
+    legacy = {**ModelConfig.cpu_lean().to_dict(), "optim": {"learning_rate": 0.05, "epochs": 150}}
+    assert ModelConfig.from_dict(legacy) == ModelConfig.cpu_lean()
+    assert "optim" not in ModelConfig.cpu_lean().to_dict()
+    assert "optim" in torch.load(DEFAULT_WEIGHTS, weights_only=True)["config"]
+    model, _ = load_checkpoint(DEFAULT_WEIGHTS)
+    assert ModelConfig.from_dict(model.cfg.to_dict()) == model.cfg
