@@ -5,9 +5,17 @@ import pytest
 from registration_scene import scan_pair
 
 from predator_ros.config import ConfigError
-from predator_ros.registration import (DEFAULT_WEIGHTS, FpfhRansac, Gicp, IcpPointToPlane, PredatorRegistration,
-                                       RegistrationConfig, RegistrationInputError, WeightsNotFoundError,
-                                       register)
+from predator_ros.registration import (
+    DEFAULT_WEIGHTS,
+    FpfhRansac,
+    Gicp,
+    IcpPointToPlane,
+    PredatorRegistration,
+    RegistrationConfig,
+    RegistrationInputError,
+    WeightsNotFoundError,
+    register,
+)
 from predator_ros.registration.validation import validate_cloud
 
 METHODS = [FpfhRansac, IcpPointToPlane, Gicp]

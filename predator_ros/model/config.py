@@ -85,12 +85,12 @@ class ModelConfig(ConfigModel):
         return self
 
     @classmethod
-    def cpu_lean(cls) -> "ModelConfig":
+    def cpu_lean(cls) -> ModelConfig:
         """The CPU default: paper structure, a quarter of the width, one ResNet block per level."""
         return cls()
 
     @classmethod
-    def kitti_paper(cls) -> "ModelConfig":
+    def kitti_paper(cls) -> ModelConfig:
         """The paper's odometryKITTI network: 3 strided convs, radius 4.25 V, first conv 128, final 32."""
         return cls(first_dim=128, level_dims=[256, 512, 1024, 2048], blocks_per_level=[1, 2, 2, 2],
                    neighbor_limits=[62, 64, 66, 66], neighbor_quantile=0.85, gnn_dim=256,
