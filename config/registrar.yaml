@@ -24,6 +24,8 @@ registrar:
     save_directory: "~/.ros/predator_ros/keyframes"
     # Start from a state written by ~/save_keyframes; empty: start empty (read-only)
     load_directory: ""
+    # A saved map (~/save_keyframes, replay_bag --save-map) to load as session 0; this drive becomes a new session in its own odometry frame, merged into it by place-recognition loops; empty: none (read-only)
+    prior_map: ""
     # Seconds between progress lines in the log and ~/stats messages (valid: 0.1 .. 3600.0; read-only)
     report_period_s: 5.0
     # Seconds between ~/path and ~/keyframes updates (when changed) (valid: 0.05 .. 3600.0; read-only)

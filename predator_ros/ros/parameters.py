@@ -10,9 +10,9 @@ are read-only: they shape objects made at startup.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, Self
 
-from pydantic import ConfigDict, Field
+from pydantic import ConfigDict, Field, model_validator
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
 
@@ -47,6 +47,9 @@ class NodeSettings(ConfigModel):
         "Where ~/save_keyframes writes keyframes, poses and loop edges"))
     load_directory: str = Field("", description=(
         "Start from a state written by ~/save_keyframes; empty: start empty"))
+    prior_map: str = Field("", description=(
+        "A saved map (~/save_keyframes, replay_bag --save-map) to load as session 0; this drive becomes a new "
+        "session in its own odometry frame, merged into it by place-recognition loops; empty: none"))
     report_period_s: float = Field(5.0, ge=0.1, le=3600.0, description=(
         "Seconds between progress lines in the log and ~/stats messages"))
     publish_period_s: float = Field(1.0, ge=0.05, le=3600.0, description=(
@@ -57,6 +60,13 @@ class NodeSettings(ConfigModel):
         "PREDATOR checkpoint; empty: the shipped predator_ros/weights file"))
     device: str = Field("cpu", alias="verification.device", description=(
         "Torch device of the PREDATOR network, e.g. 'cpu' or 'cuda'"))
+
+    @model_validator(mode="after")
+    def _one_start_map(self) -> Self:
+        if self.load_directory and self.prior_map:
+            raise ValueError("load_directory (continue a saved map) and prior_map (add a session to one) exclude "
+                             "each other")
+        return self
 
 
 NODE_SPECS = parameter_specs(NodeSettings())

@@ -84,12 +84,15 @@ class RegistrarNode(Node):
                              "another method: -p verification.method:=fpfh_ransac") from None
         except ValueError as error:  # e.g. damaged weights (model.CheckpointError): the file and why, one line
             raise ValueError(f"verification.method {s.method}: {error}") from None
-        if s.load_directory:
-            self.pipeline = LoopClosurePipeline.load(s.load_directory, config=self.parameters.mapping_config(),
+        if s.load_directory or s.prior_map:
+            self.pipeline = LoopClosurePipeline.load(s.load_directory or s.prior_map,
+                                                     config=self.parameters.mapping_config(),
                                                      **self.verification.pipeline_arguments())
         else:
             self.pipeline = LoopClosurePipeline(self.parameters.mapping_config(),
                                                 **self.verification.pipeline_arguments())
+        if s.prior_map:  # the saved map is session 0; this drive starts in an odometry frame of its own
+            self.pipeline.start_session()
         self.clouds_received = self.points_received = self.odometry_received = 0
         self.clouds_taken = self.messages_lost = 0  # from DDS; what the middleware reported lost
         self.backlog, self.stream_gaps = ScanBacklog(self.pipeline.config.scan.backlog), StreamGaps()
@@ -130,7 +133,9 @@ class RegistrarNode(Node):
             "odometry from KISS-ICP"
         self.get_logger().info(
             f"listening on {self.resolve_topic_name('points')} ({s.reliability}, depth {s.depth}), {odometry}, "
-            f"verification {s.method}, {self.pipeline.keyframes.next_id} keyframes loaded")
+            f"verification {s.method}, {self.pipeline.keyframes.next_id} keyframes loaded"
+            + (f" from prior_map as session 0, this drive session {len(self.pipeline.session_starts) - 1}"
+               if s.prior_map else ""))
 
     # ---- inputs (the cloud and the odometry callback groups) ---------------------------------------------
 
@@ -351,7 +356,7 @@ class RegistrarNode(Node):
                 "clouds_received": self.clouds_received, "points_received": self.points_received,
                 "odometry_received": self.odometry_received, "rejected_inputs": dict(self.rejected),
                 "backlog_length": len(self.backlog), "queue_length": len(self.pipeline.queue),
-                "relocalization": self.relocalization}
+                "relocalization": self.relocalization, "sessions": list(self.pipeline.session_starts)}
 
     @property
     def clouds_rejected(self) -> int:
