@@ -2,7 +2,7 @@
 never an exception (one would stop the executor that serves the node).
 
 Cheap answers (unknown ids, bad clouds) come at once, under any load: the services share a reentrant
-callback group, and only the work itself (a registration, a save) takes turns: one runs, WAITING more
+callback group, and only the work itself (a registration, a relocalization, a save) takes turns: one runs, WAITING more
 wait on their own executor threads, and beyond that a request is answered "busy" rather than queued.
 register_clouds registers in a child process (registration_worker.py), so the node runs on meanwhile.
 
