@@ -13,7 +13,7 @@ import json
 import sys
 
 from predator_ros.mapping import ParameterSpec
-from predator_ros.ros.parameters import read_only, registrar_specs
+from predator_ros.node_settings import read_only, registrar_specs
 
 
 def _value(value) -> str:

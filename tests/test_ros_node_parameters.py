@@ -12,8 +12,8 @@ from rclpy.parameter import Parameter
 from ros_node_harness import running_registrar
 
 from predator_ros.mapping.config import AcceptanceConfig
-from predator_ros.ros import parameter_table
-from predator_ros.ros.parameters import registrar_specs
+from predator_ros import parameter_table
+from predator_ros.node_settings import registrar_specs
 from predator_ros.ros.registrar_node import RegistrarNode
 
 ROOT = Path(__file__).resolve().parents[1]

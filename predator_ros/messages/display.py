@@ -14,6 +14,7 @@ from predator_ros.geometry.transforms import transform_points
 from predator_ros.mapping import LoopEvent
 
 OVERLAP_FIELDS = ("x", "y", "z", "overlap", "matchability", "cloud")  # cloud: 0 target, 1 source
+REJECTED_EDGES_SHOWN = 500  # the most recent rejected pairs drawn in ~/loop_markers
 
 
 def _scores(values, count: int) -> np.ndarray:

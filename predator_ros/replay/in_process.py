@@ -5,7 +5,8 @@ add_odometry, with the node's decoders and stamps), and after every message the 
 are verified at once, in order: the node verifies on a worker thread meanwhile, so a replay matches
 the node fed in real time whenever the node keeps up. Outputs go to the output bag as the node
 would publish them: loop closures, overlap clouds and markers per verified pair, /tf per scan, path
-and keyframes at most every PUBLISH_PERIOD_S of bag time, stats every REPORT_PERIOD_S.
+and keyframes at most every publish_period_s of bag time, stats every report_period_s (the node's
+defaults, NODE_DEFAULTS).
 """
 
 from __future__ import annotations
@@ -22,13 +23,11 @@ from predator_ros.bags.reader import BagInput, Message
 from predator_ros.bags.typestore import BAG_MESSAGES as messages
 from predator_ros.bags.writer import OutputBag
 from predator_ros.messages.decode import pose_to_matrix
-from predator_ros.messages.display import overlap_columns
+from predator_ros.messages.display import REJECTED_EDGES_SHOWN, overlap_columns
 from predator_ros.messages.stamps import output_nanoseconds as ns
+from predator_ros.node_settings import NodeSettings
 
-PUBLISH_PERIOD_S = 1.0  # the node's publish_period_s default
-REPORT_PERIOD_S = 5.0  # the node's report_period_s default
-TF_TOLERANCE_S = 0.2  # the node's transform_tolerance default
-REJECTED_EDGES_SHOWN = 500  # as the node's markers
+NODE_DEFAULTS = NodeSettings()  # output periods and TF tolerance as the node's defaults
 PAIRS_KEPT = 20  # lowest-overlap accepted pairs whose clouds are kept for the overlap plot
 
 
@@ -95,7 +94,7 @@ class FastReplay:
         self._handle(self.pipeline.process_scan(message.stamp, message.points))
         if self.outputs is not None:
             self.outputs.write("tf", ns(message.stamp), messages.map_to_odom(
-                self.pipeline.T_map_odom(), ns(message.stamp + TF_TOLERANCE_S), self.map_frame, self.odom_frame))
+                self.pipeline.T_map_odom(), ns(message.stamp + NODE_DEFAULTS.transform_tolerance), self.map_frame, self.odom_frame))
 
     def _handle(self, events: ScanEvents) -> None:
         self._changed |= bool(events.keyframes)
@@ -149,13 +148,13 @@ class FastReplay:
         if self.outputs is None:
             return
         stamp = ns(self._now)
-        if self._changed and (force or self._now - self._last_publish >= PUBLISH_PERIOD_S):
+        if self._changed and (force or self._now - self._last_publish >= NODE_DEFAULTS.publish_period_s):
             self._changed, self._last_publish = False, self._now
             stamps, T_map_base = self.pipeline.path()
             self.outputs.write("keyframes", stamp, messages.keyframe_poses(T_map_base, stamp, self.map_frame))
             self.outputs.write("path", stamp, messages.path(stamps, T_map_base, stamp, self.map_frame))
             self._markers(stamp)
-        if force or self._now - self._last_report >= REPORT_PERIOD_S:
+        if force or self._now - self._last_report >= NODE_DEFAULTS.report_period_s:
             self._last_report = self._now
             self.outputs.write("stats", stamp, messages.stats({**self.pipeline.stats.as_dict(),
                                                           "replay": {"clouds_skipped": dict(self.skipped)}}))

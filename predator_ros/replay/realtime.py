@@ -43,7 +43,7 @@ class Played:
 
 
 def run_realtime(args, config: MappingConfig) -> RunResult:
-    from predator_ros.ros.parameters import mapping_config
+    from predator_ros.node_settings import mapping_config
     from predator_ros.ros.replay_player import RealtimePlayer
 
     if args.compare:

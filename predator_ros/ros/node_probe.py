@@ -21,8 +21,7 @@ from tf2_msgs.msg import TFMessage
 
 from predator_ros.messages.stamps import output_nanoseconds
 from predator_ros.ros.conversions import ROS_MESSAGES
-
-RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
+from predator_ros.ros.parameters import RELIABILITY_POLICIES
 
 
 class NodeProbe:
@@ -31,11 +30,11 @@ class NodeProbe:
     def __init__(self, namespace: str, reliability: str = "reliable", depth: int = 50):
         rclpy.init()
         self.node = rclpy.create_node("probe", namespace=namespace)
-        qos = QoSProfile(depth=depth, reliability=RELIABILITY[reliability])
+        qos = QoSProfile(depth=depth, reliability=RELIABILITY_POLICIES[reliability])
         reliable = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
         self.points = self.node.create_publisher(PointCloud2, "points", qos)
         self.odometry = self.node.create_publisher(Odometry, "odom", QoSProfile(  # small, never the bottleneck
-            depth=max(depth, 100), reliability=RELIABILITY[reliability]))
+            depth=max(depth, 100), reliability=RELIABILITY_POLICIES[reliability]))
         self.cheap = self.node.create_client(RegisterKeyframes, "registrar/register_keyframes")
         self.heavy = self.node.create_client(RegisterClouds, "registrar/register_clouds")
         self.tf_arrival: dict[int, float] = {}  # stamp (ns) -> arrival time

@@ -19,11 +19,10 @@ from collections import deque
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from predator_ros.mapping import LoopClosurePipeline, LoopEvent
+from predator_ros.messages.display import REJECTED_EDGES_SHOWN
 from predator_ros.messages.stamps import output_nanoseconds
 from predator_ros.messages.topics import DEPTHS, LATCHED, OUTPUT_TYPES
 from predator_ros.ros.conversions import ROS_MESSAGES, RclpyTypes
-
-REJECTED_EDGES_SHOWN = 500  # the most recent rejected pairs drawn in ~/loop_markers
 
 
 def _qos(name: str) -> QoSProfile:

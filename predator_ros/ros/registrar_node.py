@@ -35,7 +35,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import PointCloud2
 
 from predator_ros.geometry.transforms import invert
@@ -44,14 +44,14 @@ from predator_ros.mapping.relocalization import ContinuedOdometry, Relocalizatio
 from predator_ros.registration import DEFAULT_WEIGHTS, WeightsNotFoundError
 from predator_ros.messages.decode import ConversionError, pointcloud2_to_array, pose_to_matrix
 from predator_ros.messages.stamps import time_to_seconds
-from predator_ros.ros.parameters import NODE_NAMES, RegistrarParameters
+from predator_ros.node_settings import NODE_NAMES
+from predator_ros.ros.parameters import RELIABILITY_POLICIES, RegistrarParameters
 from predator_ros.ros.publishers import RegistrarPublishers
 from predator_ros.registration.worker import RegistrationWorker
 from predator_ros.mapping.scan_intake import ScanBacklog, StreamGaps
 from predator_ros.ros.services import RegistrarServices
 from predator_ros.mapping.verifiers import build_verification
 
-_RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
 ODOMETRY_DEPTH = 100  # odometry comes faster than clouds, and waits while a cloud is processed
 WARN_EVERY_S = 5.0  # throttle of repeated warnings (bad clouds, drops)
 # Input stamps the node takes (s): scan + transform_tolerance (<= 10 s) must still fit a ROS Time (int32 s).
@@ -110,14 +110,14 @@ class RegistrarNode(Node):
         self.relocalization = {"on_start": "pending" if self._relocalizing else "off", "start_attempts": 0,
                                "start_keyframe_id": None, "start_T_map_base": None, "requests": 0, "found": 0}
 
-        qos = QoSProfile(depth=s.depth, reliability=_RELIABILITY[s.reliability])
+        qos = QoSProfile(depth=s.depth, reliability=RELIABILITY_POLICIES[s.reliability])
         self.create_subscription(PointCloud2, "points", self._on_points, qos,
                                  callback_group=MutuallyExclusiveCallbackGroup(),
                                  event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self._on_bad_qos,
                                                                             message_lost=self._on_lost))
         if s.odometry_topic:
             self.create_subscription(Odometry, s.odometry_topic, self._on_odometry,
-                                     QoSProfile(depth=ODOMETRY_DEPTH, reliability=_RELIABILITY[s.reliability]),
+                                     QoSProfile(depth=ODOMETRY_DEPTH, reliability=RELIABILITY_POLICIES[s.reliability]),
                                      callback_group=MutuallyExclusiveCallbackGroup())
         self._service_handlers = RegistrarServices(self, ReentrantCallbackGroup())
         steady, timers = Clock(clock_type=ClockType.STEADY_TIME), MutuallyExclusiveCallbackGroup()

@@ -26,7 +26,7 @@ from predator_ros.messages.topics import LATCHED, OUTPUT_TYPES, topic_name
 from predator_ros.replay.in_process import as_published
 from predator_ros.replay.realtime import Played
 from predator_ros.ros.conversions import ROS_MESSAGES, RclpyTypes
-from predator_ros.ros.parameters import registrar_specs
+from predator_ros.node_settings import registrar_specs
 
 DISCOVERY_TIMEOUT_S = 30.0
 
