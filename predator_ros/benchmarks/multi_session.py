@@ -3,13 +3,14 @@ no prior at all (its odometry re-based to identity, candidates from place recogn
 
 Per drive: `replay_bag <drive>_a --drift 0,0 --save-map` (the map: ground-truth poses, no loop search), then
 `replay_bag <drive>_b --prior-map` (default simulated drift). The bags are halves of the KITTI-format drive
-(kitti_to_bag --last / --first), so both ground truths share the drive's world frame and the truth of
-every inter-session loop is known. A true inter-session revisit: a keyframe of session 1 with a session-0
-keyframe within REVISIT_RADIUS_M; an event: a run of such keyframes (a gap of more than EVENT_GAP keyframes
-ends it); closed: a correct accepted inter-session loop from one of its keyframes (RTE < 2 m, RRE < 5 deg);
-false: an accepted inter-session loop that is not correct.
+(kitti_to_bag --last / --first), so both ground truths share the drive's world frame and, laid end to end,
+are the drive's path. True inter-session revisits are the project's ground-truth revisits
+(evaluation.loops.ground_truth_revisits: >= 50 m apart along the path, >= 10 % overlap) over the merged
+map's keyframes, kept where the source is of session 1 and the target of session 0, grouped into events;
+an event is closed by a correct accepted inter-session loop on one of its pairs (RTE < 2 m, RRE < 5 deg);
+a false loop is an accepted inter-session loop that is not correct.
 
-  python -m predator_ros.benchmarks.multi_session runs/data/synthetic_kitti 09 07 --bags runs/bags \
+  python -m predator_ros.benchmarks.multi_session runs/data/synthetic_kitti 07 08 09 --bags runs/bags \
       --out runs/multi_session --write docs/BENCHMARKS.md
 """
 
@@ -20,18 +21,21 @@ import json
 import os
 import platform
 import sys
-import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from predator_ros.benchmarks import results as results_store
 from predator_ros.benchmarks.registration import replace_section
 from predator_ros.data.kitti import KittiSequence
+from predator_ros.evaluation import KeyframeSet, LoopRecord, ground_truth_revisits
+from predator_ros.evaluation.loops import Revisits, check_loops, group_events, method_metrics
+from predator_ros.evaluation.records import LOOP_FIELDS
 from predator_ros.geometry.transforms import invert, rotation_angle_deg
+from predator_ros.mapping import LoopClosurePipeline
 from predator_ros.replay import command
 
-REVISIT_RADIUS_M = 15.0
-EVENT_GAP = 2
 START_S = 1_600_000_000.0  # kitti_to_bag's default start time
 SETTINGS = ["--set", "keyframe.distance=5.0", "--no-plots", "--no-progress"]  # 2 cores: a keyframe every 5 m
 
@@ -41,45 +45,68 @@ def ground_truth(sequence: KittiSequence, stamps: np.ndarray) -> np.ndarray:
     return np.asarray(sequence.poses)[index]
 
 
-def evaluate(summary: dict, sequence: KittiSequence, out: Path) -> dict:
+def inter_session_revisits(keyframes: KeyframeSet, T_world_base: np.ndarray, start: int) -> Revisits:
+    """The ground-truth revisits from a session-1 keyframe (id >= start) to a session-0 one, as events."""
+    overlaps = {pair: overlap for pair, overlap in ground_truth_revisits(keyframes, T_world_base).overlaps.items()
+                if pair[0] >= start > pair[1]}
+    return Revisits(overlaps, group_events(list(overlaps)))
+
+
+def loop_record(loop: dict) -> LoopRecord:
+    fields = {name: float("nan") if loop[name] is None else loop[name] for name in LOOP_FIELDS}
+    return LoopRecord("predator", **fields, T_target_source=np.array(loop["T_target_source"], dtype=float))
+
+
+def event_extent(event: list[tuple[int, int]]) -> dict:
+    sources, targets = zip(*event)
+    return {"source_ids": [min(sources), max(sources)], "target_ids": [min(targets), max(targets)],
+            "pairs": len(event)}
+
+
+def evaluate(summary: dict, truth: Callable[[np.ndarray], np.ndarray]) -> dict:
+    """The inter-session result of a --prior-map run's summary.json; `truth(stamps)`: T_world_base (N, 4, 4)."""
     prior = summary["prior_map"]
     start = prior["sessions"][1]
-    rows = [np.loadtxt(out / f"trajectory_session{s}.txt", ndmin=2) for s in (0, 1)]
-    truth = [ground_truth(sequence, r[:, 0]) for r in rows]
-    distance = np.linalg.norm(truth[1][:, None, :3, 3] - truth[0][None, :, :3, 3], axis=2)
-    revisit = np.flatnonzero(distance.min(axis=1) <= REVISIT_RADIUS_M)
-    events = np.split(revisit, np.flatnonzero(np.diff(revisit) > EVENT_GAP + 1) + 1) if len(revisit) else []
-    correct, false = set(), 0
-    for loop in prior["inter_session_loops"]["accepted"]:
-        source, target = loop["source_id"] - start, loop["target_id"]
-        error = invert(invert(truth[0][target]) @ truth[1][source]) @ np.array(loop["T_target_source"])
-        if np.linalg.norm(error[:3, 3]) < 2.0 and rotation_angle_deg(error[:3, :3]) < 5.0:
-            correct.add(source)
-        else:
-            false += 1
-    closed = sum(bool(correct & set(event.tolist())) for event in events)
-    result = {"keyframes": [len(r) for r in rows], "revisit_keyframes": len(revisit), "events": len(events),
-              "closed": closed, "accepted": len(prior["inter_session_loops"]["accepted"]),
-              "rejected": len(prior["inter_session_loops"]["rejected"]), "false": false}
+    keyframes = KeyframeSet.from_pipeline(LoopClosurePipeline.load(prior["merged_map"], verifier=None))
+    T_world_base = truth(keyframes.stamps)
+    revisits = inter_session_revisits(keyframes, T_world_base, start)
+    loops = prior["inter_session_loops"]
+    checks = check_loops([loop_record(loop) for loop in loops["accepted"] + loops["rejected"]], T_world_base,
+                         revisits)
+    metrics = method_metrics(checks, revisits)
+    closed = {revisits.event_of(c.record.pair) for c in checks if c.revisit and c.record.accepted and c.correct}
+    # an open event either had candidates PREDATOR rejected (verified) or none from place recognition
+    verified = {revisits.event_of(c.record.pair) for c in checks if c.revisit}
+    result = {"keyframes": [start, len(keyframes) - start], "revisit_pairs": len(revisits.overlaps),
+              "events": metrics["revisit_events"], "closed": metrics["revisit_events_found"],
+              "accepted": metrics["accepted"], "rejected": metrics["verified"] - metrics["accepted"],
+              "correct": metrics["correct"], "false": metrics["false_positives"],
+              "open_events": [event_extent(event) | {"verified": index in verified}
+                              for index, event in enumerate(revisits.events) if index not in closed],
+              "T_map_odom_error": None}
     if prior["T_map_odom"] is not None:
         error = invert(np.array(prior["T_ground_truth_odom"])) @ np.array(prior["T_map_odom"])
         result["T_map_odom_error"] = [float(np.linalg.norm(error[:3, 3])), rotation_angle_deg(error[:3, :3])]
     return result
 
 
-def run(root: Path, drive: str, bags: Path, out: Path) -> dict:
-    map_dir, session_out = out / f"test{drive}_map", out / f"test{drive}_b"
-    started = time.perf_counter()
-    code = command.main([str(bags / f"test{drive}_a"), "--drift", "0,0", "--set", "loop.place_recognition=none",
-                         "--set", "loop.min_travel=1000000", "--save-map", str(map_dir), "--out",
-                         str(out / f"test{drive}_a"), *SETTINGS])
-    assert code == 0, f"session 0 of {drive}: exit {code}"
-    code = command.main([str(bags / f"test{drive}_b"), "--prior-map", str(map_dir), "--out", str(session_out),
-                         *SETTINGS])
-    assert code == 0, f"session 1 of {drive}: exit {code}"
-    summary = json.loads((session_out / "summary.json").read_text())
-    return {"drive": drive, **evaluate(summary, KittiSequence(root, drive), session_out),
-            "wall_s": time.perf_counter() - started}
+def replay(arguments: list[str], out: Path, reuse: bool) -> dict:
+    """replay_bag's summary.json of a run into `out`; with `reuse`, a complete earlier run's."""
+    summary = out / "summary.json"
+    if not (reuse and summary.is_file() and json.loads(summary.read_text())["status"]["complete"]):
+        code = command.main([*arguments, "--out", str(out), *SETTINGS])
+        assert code == 0, f"replay_bag {arguments[0]}: exit {code}"
+    return json.loads(summary.read_text())
+
+
+def run(root: Path, drive: str, bags: Path, out: Path, reuse: bool) -> dict:
+    map_dir = out / f"test{drive}_map"
+    first = replay([str(bags / f"test{drive}_a"), "--drift", "0,0", "--set", "loop.place_recognition=none",
+                    "--set", "loop.min_travel=1000000", "--save-map", str(map_dir)], out / f"test{drive}_a", reuse)
+    second = replay([str(bags / f"test{drive}_b"), "--prior-map", str(map_dir)], out / f"test{drive}_b", reuse)
+    sequence = KittiSequence(root, drive)
+    return {"drive": drive, **evaluate(second, lambda stamps: ground_truth(sequence, stamps)),
+            "wall_s": [first["wall_time_s"], second["wall_time_s"]]}
 
 
 def markdown(results: list[dict], argv: list[str]) -> str:
@@ -88,23 +115,34 @@ def markdown(results: list[dict], argv: list[str]) -> str:
              "the first half is replayed with ground-truth odometry and saved (`--save-map`), the second is merged "
              "into it (`--prior-map`) with no prior at all: its odometry (2 % scale, 0.02 deg/m simulated drift) is "
              "re-based to identity, candidates between the sessions come from Scan Context only and are verified "
-             "prior-free. Revisit: a session-1 keyframe within 15 m of a session-0 keyframe (ground truth); event: a "
-             "run of them; closed: a correct accepted inter-session loop in it (RTE < 2 m, RRE < 5 deg). "
-             "`keyframe.distance` 5 m, the node's defaults otherwise.", "",
+             "prior-free. True revisits are the ground-truth revisits of the other sections (>= 10 % overlap, "
+             ">= 50 m apart along the drive) between a session-1 and a session-0 keyframe, grouped into events; "
+             "closed: a correct accepted inter-session loop on one of its pairs (RTE < 2 m, RRE < 5 deg); false: "
+             "an accepted inter-session loop that is not correct. `keyframe.distance` 5 m, the node's defaults "
+             "otherwise. T_map_odom error: the estimated second odometry frame against the truth.", "",
              f"Command: `python -m predator_ros.benchmarks.multi_session {' '.join(argv)}`  ",
              f"Machine: {platform.machine()}, 2 cores, Python {platform.python_version()}, load average {load} "
              "at the end; shared with other jobs", "",
-             "| drive | keyframes (session 0 / 1) | revisit keyframes | events closed | inter-session loops accepted "
-             "| rejected | false | T_map_odom error (m / deg) | wall s |", "|---|---|---|---|---|---|---|---|---|"]
+             "| drive | keyframes (session 0 / 1) | revisit pairs | events closed | inter-session loops accepted "
+             "| rejected | false | T_map_odom error (m / deg) | wall s (session 0 / 1) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in results:
-        error = r.get("T_map_odom_error")
-        lines.append(f"| test{r['drive']} | {r['keyframes'][0]} / {r['keyframes'][1]} | {r['revisit_keyframes']} | "
+        error = r["T_map_odom_error"]
+        lines.append(f"| test{r['drive']} | {r['keyframes'][0]} / {r['keyframes'][1]} | {r['revisit_pairs']} | "
                      f"{r['closed']}/{r['events']} | {r['accepted']} | {r['rejected']} | {r['false']} | "
-                     f"{f'{error[0]:.2f} / {error[1]:.2f}' if error else 'not found'} | {r['wall_s']:.0f} |")
+                     f"{f'{error[0]:.2f} / {error[1]:.2f}' if error else 'not found'} | "
+                     f"{r['wall_s'][0]:.0f} / {r['wall_s'][1]:.0f} |")
     events, closed = sum(r["events"] for r in results), sum(r["closed"] for r in results)
     lines += ["", f"In all: {closed}/{events} inter-session revisit events closed "
               f"({closed / max(events, 1):.0%}; target >= 90 %), {sum(r['false'] for r in results)} false loops "
               "(target 0)."]
+    for r in results:
+        for event in r["open_events"]:
+            cause = "its candidates were rejected by PREDATOR" if event["verified"] else \
+                "place recognition proposed no candidate of it"
+            lines.append(f"Open in test{r['drive']}: keyframes {event['source_ids'][0]}-"
+                         f"{event['source_ids'][1]} against {event['target_ids'][0]}-{event['target_ids'][1]} "
+                         f"({event['pairs']} pairs): {cause}.")
     return "\n".join(lines)
 
 
@@ -115,17 +153,19 @@ def main(argv=None) -> int:
     parser.add_argument("drives", nargs="+")
     parser.add_argument("--bags", type=Path, default=Path("runs/bags"), help="holds test<drive>_a and test<drive>_b")
     parser.add_argument("--out", type=Path, default=Path("runs/multi_session"))
+    parser.add_argument("--reuse", action="store_true", help="evaluate the complete runs already in --out again")
     parser.add_argument("--write", type=Path, help="replace the '## Multi-session' section of this Markdown file")
     args = parser.parse_args(argv)
     results = []
     for drive in args.drives:
-        results.append(run(args.root, drive, args.bags, args.out))
+        results.append(run(args.root, drive, args.bags, args.out, args.reuse))
         print(json.dumps(results[-1]), flush=True)
         (args.out / "results.json").write_text(json.dumps(results, indent=1))
     text = markdown(results, argv)
     print(text)
     if args.write:
         args.write.write_text(replace_section(args.write.read_text(), "## Multi-session", text))
+        results_store.store("multi_session", results)
     return 0
 
 
