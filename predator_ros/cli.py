@@ -43,6 +43,7 @@ TOOLS = [
     (app, "batch", "predator_ros.batch.command", "Many bags at once on Ray, merged into one map."),
     (app, "calibrate-acceptance", "predator_ros.benchmarks.calibrate_acceptance",
      "Calibrate the loop-acceptance thresholds on held-out pairs."),
+    (app, "docs", "predator_ros.docs", "Regenerate the README results table, the parameter docs and params file."),
     (app, "params-table", "predator_ros.parameter_table",
      "Print the registrar's parameters (README table, or --yaml the params file)."),
     (benchmark, "registration", "predator_ros.benchmarks.registration_command",

@@ -12,7 +12,6 @@ from rclpy.parameter import Parameter
 from ros_node_harness import running_registrar
 
 from predator_ros.mapping.config import AcceptanceConfig
-from predator_ros import parameter_table
 from predator_ros.node_settings import registrar_specs
 from predator_ros.ros.registrar_node import RegistrarNode
 
@@ -75,7 +74,6 @@ def test_params_file_holds_every_parameter_at_its_default_and_loads(ros_context)
     path = ROOT / "config" / "registrar.yaml"
     values = yaml.safe_load(path.read_text())["registrar"]["ros__parameters"]
     assert values == {spec.name: spec.default for spec in registrar_specs()}
-    assert path.read_text() == parameter_table.params_yaml(registrar_specs())
     node = RegistrarNode(context=ros_context, cli_args=["--ros-args", "--params-file", str(path),
                                                         "-p", "verification.method:=fpfh_ransac"])
     try:
@@ -83,12 +81,6 @@ def test_params_file_holds_every_parameter_at_its_default_and_loads(ros_context)
         assert node.get_parameter("verification.method").value == "fpfh_ransac"
     finally:
         node.destroy_node()
-
-
-def test_readme_parameter_table_is_the_generated_one():
-    table = parameter_table.markdown_table(registrar_specs())
-    assert table in (ROOT / "README.md").read_text(), \
-        "README parameter table is stale: paste `predator-ros params-table`"
 
 
 def test_every_parameter_is_declared_with_a_description_and_its_range(ros_context):

@@ -1,0 +1,117 @@
+"""The README's results table, generated from the benchmark results kept in docs/data/.
+
+Each benchmark command, when it writes its section of docs/BENCHMARKS.md, also stores its result
+JSON there (`store`); `predator-ros docs` renders the table from those files into README.md
+(predator_ros/docs.py), and a test checks the README holds what they render, so the table cannot
+drift from the measurements. A row whose result file is missing is left out.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Callable
+
+BENCHMARKS = "docs/BENCHMARKS.md"
+
+
+def store(name: str, result, markdown: Path) -> Path:
+    """Keep a benchmark's result as data/<name>.json next to the Markdown file its section went to
+    (docs/BENCHMARKS.md -> docs/data/<name>.json): what the README table is made from."""
+    path = Path(markdown).parent / "data" / f"{name}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result, indent=1, sort_keys=True) + "\n")
+    return path
+
+
+def _link(section: str) -> str:
+    return f"[{section}]({BENCHMARKS}#{section.lower().replace(' ', '-')})"
+
+
+def _registration(data: dict) -> list[tuple[str, str, str]]:
+    rows = {(row["method"], row["group"]): row for row in data["rows"]}
+
+    def recall(method: str, group: str) -> str:
+        row = rows.get((method, group))
+        return "n/a" if row is None else f"{row['recall_ransac']:.2f} ({round(row['recall_ransac'] * row['pairs'])}/" \
+                                          f"{row['pairs']})"
+
+    method = "predator"
+    return [("registration recall at 10-30 % overlap (RTE < 2 m, RRE < 5 deg, no ICP)",
+             recall(method, "overlap 10-30"), _link("Registration")),
+            ("below 20 % overlap", recall(method, "overlap <20"), _link("Registration")),
+            ("30-60 % / > 60 % / KITTI 10 m", " / ".join(recall(method, group).split(" ")[0] for group in
+                                                      ("overlap 30-60", "overlap >60", "kitti10m")),
+             _link("Registration"))]
+
+
+def _acceptance(data: dict) -> list[tuple[str, str, str]]:
+    import numpy as np
+
+    from predator_ros.benchmarks.acceptance_calibration import score
+    from predator_ros.mapping.config import AcceptanceConfig
+
+    # The shipped defaults: a test checks they are what the calibration picks from these records.
+    records = [{k: np.nan if v is None else v for k, v in record.items()} for record in data["records"]]
+    scores = score(records, AcceptanceConfig())
+    accepted = sum(s["accepted"] for s in scores.values())
+    precision = sum(s["correct"] for s in scores.values()) / accepted
+    kinds = [r["kind"] for r in records if r["hypothesis"] == "prior_free"]
+    return [(f"acceptance on {kinds.count('positive')} positives and {len(kinds) - kinds.count('positive')} hard "
+             f"negatives", f"precision {precision:.2f}, recall {scores['prior_free']['recall']:.2f} (prior-free), "
+             f"{scores['from_prior']['recall']:.2f} (from-prior)", _link("Acceptance"))]
+
+
+def _place_recognition(data: dict) -> list[tuple[str, str, str]]:
+    scan_context = [row for row in data["rows"] if row["method"] == "scan_context"]
+    worst = min(row["all"][1] for row in scan_context)  # recall@5 at the worst drift level, no prior included
+    cost_ms = data["costs"]["scan_context"][4][0]  # total CPU time, median
+    return [("place recognition: a true revisit in the top 5", f"{worst:.2f} of revisit keyframes at any drift "
+             f"(no prior included), {cost_ms:.0f} ms CPU per keyframe", _link("Place recognition"))]
+
+
+def _drift_sweep(rows: list[dict]) -> list[tuple[str, str, str]]:
+    bags, drifts = sorted({row["bag"] for row in rows}), sorted({row["drift"] for row in rows})
+    predator = [row for row in rows if row["method"] == "predator"]
+    icp = [row for row in rows if row["method"] == "icp" and row["drift"] >= 0.03]
+    at_3 = [row for row in predator if row["drift"] == 0.03]
+    ate = " and ".join(f"{row['ate_odometry_rmse_m']:.1f} -> {row['ate_corrected_rmse_m']:.1f} m" for row in at_3)
+    events = sum(row["revisit_events_found"] for row in at_3), sum(row["revisit_events"] for row in at_3)
+    text = (f"PREDATOR: {sum(r['false_positives'] for r in predator)} false loops in "
+            f"{sum(r['accepted'] for r in predator)} accepted; at 3 %: revisit events closed {events[0]}/{events[1]},"
+            f" ATE {ate}")
+    if icp:
+        false = [row["false_positives"] for row in icp]
+        text += f". ICP from the prior: {min(false)}-{max(false)} false loops per run from 3 % on"
+    levels = "/".join(f"{100 * d:g}" for d in drifts)
+    return [(f"drift sweep, {len(bags)} drives, {levels} % drift, each method its own pose graph", text,
+             _link("Drift sweep"))]
+
+
+def _demo(data: dict) -> list[tuple[str, str, str]]:
+    rows = []
+    for run, summary in sorted(data.items(), reverse=True):  # good odometry first
+        methods, ate = summary["methods"], summary["ate"]
+        ours, icp = methods["predator"], methods.get("icp")
+        text = (f"PREDATOR {ours['correct']}/{ours['verified']} correct, {ours['revisit_events_found']}/"
+                f"{ours['revisit_events']} revisits")
+        text += f", ATE {ate['odometry_rmse_m']:.2f} -> {ate['corrected_rmse_m']:.2f} m"
+        if icp is not None:
+            text += f"; ICP from the prior {icp['correct']}/{icp['verified']}"
+        rows.append((f"sample bag, {run.replace('_', ' ')} (`make demo`)", text, _link("Replay")))
+    return rows
+
+
+FORMATTERS: dict[str, Callable] = {"registration": _registration, "acceptance_calibration": _acceptance,
+                                   "place_recognition": _place_recognition, "drift_sweep": _drift_sweep,
+                                   "demo": _demo}
+
+
+def results_table(data_dir: Path) -> str:
+    lines = ["| what | result | section |", "|---|---|---|"]
+    for name, formatter in FORMATTERS.items():
+        path = Path(data_dir) / f"{name}.json"
+        if path.is_file():
+            lines += [f"| {what} | {result} | {section} |" for what, result, section in
+                      formatter(json.loads(path.read_text()))]
+    return "\n".join(lines)
