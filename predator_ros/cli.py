@@ -53,6 +53,8 @@ TOOLS = [
     (benchmark, "replay", "predator_ros.benchmarks.replay", "Replay bags --fast: the Replay and Drift sweep sections."),
     (benchmark, "place-recognition", "predator_ros.benchmarks.place_recognition",
      "Recall of the place-recognition candidates."),
+    (benchmark, "relocalization", "predator_ros.benchmarks.relocalization",
+     "Find held-out scans in a 1000-keyframe map; scans elsewhere not found."),
     (benchmark, "memory", "predator_ros.benchmarks.memory", "RSS over a long keyframe stream."),
     (benchmark, "batch", "predator_ros.benchmarks.batch", "run_batch with 1 and 2 workers: throughput, scaling."),
     (benchmark, "multi-session", "predator_ros.benchmarks.multi_session",

@@ -102,9 +102,26 @@ def _demo(data: dict) -> list[tuple[str, str, str]]:
     return rows
 
 
+def _relocalization(data: dict) -> list[tuple[str, str, str]]:
+    summary = data["summary"]
+    return [(f"relocalization in a {summary['keyframes']}-keyframe map, no prior",
+             f"{summary['success']}/{summary['inside']} in-map scans found within 0.5 m / 2 deg "
+             f"({summary['inside_wrong']} at a wrong pose), {summary['not_found']}/{summary['outside']} scans of "
+             f"another world not found; {summary['cpu_s_median']:.1f} s CPU per query (target 2 s)",
+             _link("Relocalization"))]
+
+
+def _multi_session(drives: list[dict]) -> list[tuple[str, str, str]]:
+    events, closed = sum(d["events"] for d in drives), sum(d["closed"] for d in drives)
+    false = sum(d["false"] for d in drives)
+    return [(f"second session with no prior, {len(drives)} held-out drives",
+             f"inter-session revisit events closed {closed}/{events}, {false} false loops", _link("Multi-session"))]
+
+
 FORMATTERS: dict[str, Callable] = {"registration": _registration, "acceptance_calibration": _acceptance,
                                    "place_recognition": _place_recognition, "drift_sweep": _drift_sweep,
-                                   "demo": _demo}
+                                   "demo": _demo, "relocalization": _relocalization,
+                                   "multi_session": _multi_session}
 
 
 def results_table(data_dir: Path) -> str:
