@@ -27,7 +27,6 @@ def test_ray_batch_gives_the_loops_of_the_serial_run(sessions, tmp_path):
 
     serial = run_batch(sessions, tmp_path / "serial", 1, settings=SETTINGS, use_ray=False)
     parallel = run_batch(sessions, tmp_path / "ray", 2, settings=SETTINGS)
-    print(serial.loop_table(), {name: (t.wall_s, t.task_s, t.tasks) for name, t in parallel.timings.items()})
     assert not ray.is_initialized()  # the Ray it started is shut down
     cross = [loop for loop in serial.loop_table() if loop[0] != loop[2]]
     assert any(accepted for *_, accepted in cross), serial.loop_table()

@@ -22,7 +22,7 @@ OBJECT_STORE_BYTES = 256 * 2**20  # keyframe clouds and encodings of a few bags;
 
 
 class InProcess:
-    """Every task runs at once, here, when submitted."""
+    """Every task runs at once, here, when submitted (torch on one thread meanwhile)."""
 
     def put(self, value):
         return value
@@ -56,7 +56,16 @@ class RayTasks:
 @contextmanager
 def task_runner(workers: int, use_ray: bool = True) -> Iterator[InProcess | RayTasks]:
     if not use_ray:
-        yield InProcess()
+        import torch
+
+        # One CPU, as a Ray task gets (Ray starts its workers with OMP_NUM_THREADS=1): the same per-task cost,
+        # and no intra-op threads spinning against other processes on a busy machine.
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            yield InProcess()
+        finally:
+            torch.set_num_threads(threads)
         return
     import ray
 

@@ -11,6 +11,7 @@ import argparse
 import bisect
 import heapq
 import os
+import shutil
 import sys
 from pathlib import Path
 
@@ -34,6 +35,8 @@ def split_bag(bag: Path, out_dir: Path, parts: int, points_topic: str = "/velody
     typestore, paths = kilted_typestore(), []
     for part in range(parts):
         path = out_dir / f"{Path(bag).name}_part{part}"
+        if path.exists():
+            shutil.rmtree(path)  # a previous run's
         writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
         writer.open()
         written = {}
@@ -54,7 +57,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--bag", type=Path, default=Path("bags/sample_drive"), help="the drive to cut into sessions")
     parser.add_argument("--parts", type=int, default=4, help="sessions cut from it (default 4)")
-    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="Ray worker counts (default 1 2)")
+    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2],
+                        help="Ray worker counts (default 1 2; the model needs 1)")
     parser.add_argument("--method", default="predator", help="loop verification (default predator)")
     parser.add_argument("--out", type=Path, default=Path("runs/benchmark_batch"), help="outputs of every run")
     parser.add_argument("--write", type=Path, help=f"replace the '## {SECTION}' section of this Markdown file")
@@ -97,48 +101,59 @@ def report(args, bags: list[Path], runs: list[tuple[str, object, tuple]], model:
     for name, result, load in runs:
         lines.append(f"| {name} | {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} | {result.wall_s:.1f} | "
                      f"{3600 * len(bags) / result.wall_s:.0f} | {stage_columns(result)} |")
+    by_workers = {result.workers: result for name, result, _ in runs if result.ray}
+    if {1, 2} <= set(by_workers):
+        load = next(load for _, result, load in runs if result is by_workers[2])[0]
+        lines += ["", f"Speed-up with 2 workers: {by_workers[1].wall_s / by_workers[2].wall_s:.2f}x the 1-worker "
+                      f"Ray run. The serial run is the same tasks in this process, torch on one thread."]
+        if load >= os.cpu_count():
+            lines[-1] += (f" The load average before the 2-worker run was {load:.1f} on {os.cpu_count()} cores: "
+                          f"other jobs held the cores, so a second worker found no idle one and only split the "
+                          f"share of CPU the first had, while paying for a second process (its start and its own "
+                          f"copy of the weights, in sessions). The model below is what idle cores give.")
     lines += ["", "Work per stage (the tasks' own seconds, serial run): " + ", ".join(
         f"{name} {t.task_s:.1f} s in {t.tasks} tasks" for name, t in first.items() if t.tasks) + ".", "", model]
     return "\n".join(lines)
 
 
-def predicted_wall(serial, workers: int, overhead_s: float) -> float:
-    """Wall time of `workers` from the serial run's parts: bags handed to the first free worker in order (as Ray
-    does), encode and verify work shared out evenly, retrieval and the pose graph as they were, plus Ray's cost."""
+def predicted_wall(base, workers: int, overhead_s: float) -> float:
+    """Wall time with `workers` from the parts of a 1-worker run: bags handed to the first free worker in order
+    (as Ray does), encode and verify work shared out evenly, retrieval and the pose graph as they were."""
     free = [0.0] * workers
-    for seconds in (s["seconds"] for s in serial.sessions):
+    for seconds in (s["seconds"] for s in base.sessions):
         heapq.heapreplace(free, free[0] + seconds)
-    t = serial.timings
+    t = base.timings
     return (max(free) + t["retrieval"].wall_s + (t["encode"].task_s + t["verify"].task_s) / workers +
             t["pose_graph"].wall_s + overhead_s)
 
 
-def scaling_model(serial, ray_runs: dict[int, object]) -> str:
-    t, bags = serial.timings, [s["seconds"] for s in serial.sessions]
-    one = ray_runs.get(1)
-    overhead = one.wall_s - serial.wall_s if one is not None else 0.0
+def scaling_model(ray_runs: dict[int, object]) -> str:
+    base = ray_runs[1]
+    t, bags = base.timings, [s["seconds"] for s in base.sessions]
+    overhead = base.wall_s - sum(timing.wall_s for timing in t.values())
     lines = [
-        "Model for N workers (seconds from the serial run; N beyond the number of bags helps encode and verify only):",
+        "Model for N workers, from the parts of the Ray 1-worker run (N beyond the number of bags speeds up encode "
+        "and verify only):",
         "",
         "    T(N) = sessions(N) + retrieval + (encode + verify) / N + pose_graph + ray",
         "",
-        f"- sessions(N): each bag replayed whole by one worker, bags handed out in order; here "
-        f"{', '.join(f'{s:.1f}' for s in bags)} s per bag, so {sum(bags):.1f} s on one worker and at least the "
-        f"longest bag, {max(bags):.1f} s, on any number. Within a bag the replay is serial (its own loops "
-        f"depend on the pose graph as it goes).",
-        f"- retrieval {t['retrieval'].wall_s:.2f} s and pose_graph {t['pose_graph'].wall_s:.2f} s: serial, in the "
-        f"driver (one Scan Context index over all keyframes; one GNC optimisation over all sessions).",
+        f"- sessions(N) [parallel by bag]: each bag replayed whole by one worker, bags handed out in order; here "
+        f"{', '.join(f'{s:.1f}' for s in bags)} s per bag, {sum(bags):.1f} s on one worker, never less than the "
+        f"longest bag ({max(bags):.1f} s). Within a bag the replay is serial: its own loops depend on its pose "
+        f"graph as it goes.",
+        f"- retrieval {t['retrieval'].wall_s:.2f} s and pose_graph {t['pose_graph'].wall_s:.2f} s [serial, in the "
+        f"driver]: one Scan Context index over all keyframes; one GNC optimisation over all sessions.",
         f"- encode {t['encode'].task_s:.1f} s ({t['encode'].tasks} keyframes) and verify {t['verify'].task_s:.1f} s "
-        f"({t['verify'].tasks} pairs): independent tasks, shared out by Ray.",
-        f"- ray: starting a local Ray, its worker processes (each loads the PREDATOR weights once) and the object "
-        f"transfers, {overhead:.1f} s here (Ray with 1 worker minus the serial run).",
+        f"({t['verify'].tasks} pairs) [parallel by task].",
+        f"- ray {overhead:.1f} s [serial]: starting and stopping the local Ray and the object transfers (run wall "
+        f"minus its stages); each worker process loads the PREDATOR weights once, inside its first bag.",
         "",
         "| N | predicted s | measured s |",
         "|---|---|---|",
     ]
     for workers in sorted({1, 2, 4, 8, *ray_runs}):
         measured = f"{ray_runs[workers].wall_s:.1f}" if workers in ray_runs else "-"
-        lines.append(f"| {workers} | {predicted_wall(serial, workers, overhead):.1f} | {measured} |")
+        lines.append(f"| {workers} | {predicted_wall(base, workers, overhead):.1f} | {measured} |")
     return "\n".join(lines)
 
 
@@ -154,7 +169,7 @@ def main(argv=None) -> int:
         load = os.getloadavg()
         ray_runs[workers] = run_batch(bags, args.out / f"ray_{workers}", workers, settings=settings)
         runs.append((f"Ray, {workers} worker{'s' * (workers > 1)}", ray_runs[workers], load))
-    body = report(args, bags, runs, scaling_model(runs[0][1], ray_runs))
+    body = report(args, bags, runs, scaling_model(ray_runs))
     print(body)
     if args.write:
         from predator_ros.benchmarks.registration import replace_section
