@@ -15,6 +15,7 @@ setup(
         ("share/" + package_name + "/config", glob("config/*.yaml") + glob("config/*.rviz") + glob("config/*.json")),
         # The demo and `predator-ros benchmark replay` read the sample bag from here (predator_ros.share).
         ("share/" + package_name + "/bags/sample_drive", glob("bags/sample_drive/*")),
+        ("share/" + package_name + "/bags/sample_drive_reverse", glob("bags/sample_drive_reverse/*")),
     ],
     # The kernel points and shipped weights are read by filesystem path, so install unzipped.
     package_data={"predator_ros.model": ["kernel_points_k15.npy"], "predator_ros.weights": ["*.pt"]},

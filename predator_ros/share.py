@@ -26,4 +26,5 @@ def share_directory() -> Path:
 
 SHARE = share_directory()
 SAMPLE_BAG = SHARE / "bags" / "sample_drive"
+SAMPLE_REVERSE_BAG = SHARE / "bags" / "sample_drive_reverse"  # its second session (make_second_session)
 SAMPLE_CONFIG = SHARE / "config" / "replay_sample.yaml"

@@ -1,4 +1,5 @@
-"""`make demo`: replay the bundled sample bag (bags/sample_drive) twice and print what loop closure found.
+"""`make demo`: replay the bundled sample bag (bags/sample_drive) twice and print what loop closure found;
+then merge a second session into the first run's map.
 
 1. with the replay's default simulated odometry (2 % scale error, 0.02 deg/m heading drift): the prior
    is good, and ICP from it closes the loops too;
@@ -6,29 +7,39 @@
    case PREDATOR is here for. ICP from the prior cannot close these loops; PREDATOR closes them and the
    pose graph removes most of the drift.
 Both verify with PREDATOR (shipped weights) and compare ICP from the prior and FPFH + RANSAC on the
-same candidates. Should the weights file be missing (e.g. a checkout without it), the demo says so and
-verifies with FPFH + RANSAC, so the whole flow still runs. Outputs go to runs/demo/<run>/ (of the working directory).
+same candidates. Then a second session: the first run's map (saved with --save-map) is loaded with
+--prior-map and bags/sample_drive_reverse (the same area the other way round, from another start, in its
+own odometry frame) is merged into it; the demo prints the inter-session loops and the error of the
+estimated T_map_odom against the truth (T_ground_truth_odom; it includes the map's own residual error).
+Should the weights file be missing (e.g. a checkout without it), the demo says so and verifies with
+FPFH + RANSAC, so the whole flow still runs. Outputs go to runs/demo/<run>/ (of the working directory).
 """
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
+from predator_ros.geometry.transforms import invert, rotation_angle_deg
 from predator_ros.registration import DEFAULT_WEIGHTS
 from predator_ros.replay import command
-from predator_ros.share import SAMPLE_BAG, SAMPLE_CONFIG
+from predator_ros.share import SAMPLE_BAG, SAMPLE_CONFIG, SAMPLE_REVERSE_BAG
 
 OUT = Path("runs") / "demo"
 RUNS = (("good_odometry", "0.02,0.02", "simulated odometry with 2 % scale error and 0.02 deg/m heading drift"),
         ("bad_odometry", "0.03,0.1", "bad odometry: 3 % scale error and 0.1 deg/m heading drift"))
+MAP = OUT / "good_odometry" / "map"  # the first run's map: session 0 of the multi-session run
 
 
 def main() -> int:
-    if not SAMPLE_BAG.is_dir():
-        print(f"demo: the sample bag is not at {SAMPLE_BAG}; install the package (make setup) to put it there",
-              file=sys.stderr)
-        return 2
+    for bag in (SAMPLE_BAG, SAMPLE_REVERSE_BAG):
+        if not bag.is_dir():
+            print(f"demo: the sample bag is not at {bag}; install the package (make setup) to put it there",
+                  file=sys.stderr)
+            return 2
     method = "predator"
     if not DEFAULT_WEIGHTS.is_file():
         method = "fpfh_ransac"
@@ -38,13 +49,39 @@ def main() -> int:
         out = OUT / name
         print(f"\ndemo {number}/{len(RUNS)}: replaying {SAMPLE_BAG.name} (150 scans, 376 m, three "
               f"revisits) with {description}; --method {method} --compare", flush=True)
+        save = ["--save-map", str(MAP)] if out == MAP.parent else []
         code = command.main([str(SAMPLE_BAG), "--method", method, "--compare", "--config", str(SAMPLE_CONFIG),
-                            "--drift", drift, "--out", str(out)])
+                            "--drift", drift, "--out", str(out), *save])
         if code != 0:
             return code
         print(f"demo: plots {out / 'trajectory.png'} and {out / 'overlap_pair.png'}; summary {out / 'summary.json'}; "
               f"output bag {out / 'replay'}")
+    return second_session(method)
+
+
+def second_session(method: str) -> int:
+    """Merge bags/sample_drive_reverse into the good-odometry run's map, with no prior between them."""
+    out = OUT / "second_session"
+    print(f"\ndemo: a second session, {SAMPLE_REVERSE_BAG.name} (the same area the other way round, another start, "
+          f"its own odometry frame), merged into {MAP} with --prior-map; --method {method}", flush=True)
+    code = command.main([str(SAMPLE_REVERSE_BAG), "--method", method, "--config", str(SAMPLE_CONFIG),
+                        "--prior-map", str(MAP), "--out", str(out)])
+    if code != 0:
+        return code
+    print(f"demo: second session: {merge_line(json.loads((out / 'summary.json').read_text())['prior_map'])}; "
+          f"plot {out / 'sessions.png'}")
     return 0
+
+
+def merge_line(prior: dict) -> str:
+    """One line of summary.json's prior_map: inter-session loops and T_map_odom against the truth."""
+    loops = prior["inter_session_loops"]
+    text = f"inter-session loops {len(loops['accepted'])} accepted, {len(loops['rejected'])} rejected; "
+    if prior["T_map_odom"] is None:
+        return text + "T_map_odom not found (no inter-session loop accepted)"
+    error = invert(np.array(prior["T_ground_truth_odom"])) @ np.array(prior["T_map_odom"])
+    return text + (f"T_map_odom {np.linalg.norm(error[:3, 3]):.2f} m / {rotation_angle_deg(error[:3, :3]):.2f} deg "
+                   "from the truth")
 
 
 if __name__ == "__main__":
