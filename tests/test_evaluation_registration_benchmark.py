@@ -8,10 +8,10 @@ import torch
 
 from predator_ros.benchmarks import registration_command as benchmark
 from predator_ros.data.pairs import ScanPair
-from predator_ros.benchmarks.registration import (BenchmarkPair, Clouds, back_end_grid, build_method,
-                                                            group_order, pair_groups, replace_section, run_methods,
-                                                            run_sweep, select_pairs, summarize, summarize_sweep,
-                                                            sweep_table)
+from predator_ros.benchmarks.registration import (BenchmarkPair, Clouds, back_end_grid, build_method, group_order,
+                                                   pair_groups, run_methods, run_sweep, select_pairs, summarize,
+                                                   summarize_sweep, sweep_table)
+from predator_ros.benchmarks.results import replace_section
 from predator_ros.geometry.transforms import make_transform
 from predator_ros.model import ModelConfig, PredatorModel, save_checkpoint
 from training_helpers import make_tiny_data

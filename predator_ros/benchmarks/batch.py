@@ -172,9 +172,13 @@ def main(argv=None) -> int:
     body = report(args, bags, runs, scaling_model(ray_runs))
     print(body)
     if args.write:
-        from predator_ros.benchmarks.registration import replace_section
+        from predator_ros.benchmarks.results import store, write_section
 
-        args.write.write_text(replace_section(args.write.read_text(), f"## {SECTION}", body))
+        write_section(args.write, f"## {SECTION}", body)
+        store("batch", {"bags": len(bags), "identical": all(r.loop_table() == runs[0][1].loop_table()
+                                                             for _, r, _ in runs),
+                        "runs": [{"run": name, "ray": result.ray, "workers": result.workers, "wall_s": result.wall_s,
+                                  "load": load[0]} for name, result, load in runs]}, args.write)
     return 0 if all(r.loop_table() == runs[0][1].loop_table() for _, r, _ in runs) else 1
 
 

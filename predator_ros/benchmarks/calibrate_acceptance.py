@@ -16,7 +16,7 @@ from pathlib import Path
 
 from predator_ros.benchmarks.acceptance_calibration import (GRID, RECALL_SLACK, RECORDS, calibrate, collect,
                                                            load_records, score)
-from predator_ros.benchmarks.registration import replace_section
+from predator_ros.benchmarks.results import write_section
 from predator_ros.evaluation.summary import jsonable
 from predator_ros.mapping.acceptance import FROM_PRIOR, PRIOR_FREE
 
@@ -105,8 +105,7 @@ def main(argv=None) -> int:
         kept = [o for i, o in enumerate(options) if o != "--records" and (i == 0 or options[i - 1] != "--records")]
         command = "predator-ros calibrate-acceptance " + " ".join(kept)
         body = markdown(command.strip(), records, chosen, curve, plot)
-        document = args.write_markdown.read_text() if args.write_markdown.is_file() else ""
-        args.write_markdown.write_text(replace_section(document, "## Acceptance", body))
+        write_section(args.write_markdown, "## Acceptance", body)
         args.records_out.parent.mkdir(parents=True, exist_ok=True)
         args.records_out.write_text(json.dumps(jsonable({"records": records}), separators=(",", ":")) + "\n")
     return 0

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from predator_ros.data.kitti import KittiSequence
-from predator_ros.benchmarks.registration import replace_section
+from predator_ros.benchmarks.results import store, write_section
 from predator_ros.geometry.transforms import from_xyz_rpy
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.mapping import LoopClosurePipeline, MappingConfig, with_updates
@@ -121,6 +121,6 @@ def main(argv=None) -> int:
             after_caps(samples, args.max_count),
             "| keyframes seen | RSS (MiB) | keyframes held | clouds | encodings | descriptors |",
             "| --- | --- | --- | --- | --- | --- |", *rows])
-        document = args.write_markdown.read_text()
-        args.write_markdown.write_text(replace_section(document, "## Memory", body))
+        write_section(args.write_markdown, "## Memory", body)
+        store("memory", result, args.write_markdown)
     return 0

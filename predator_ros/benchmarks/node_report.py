@@ -12,12 +12,12 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import re
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from predator_ros.benchmarks.results import write_section
 from predator_ros.benchmarks.node import (ODOMETRY_HOLD_S, PERIOD_S, NodeBenchmarkConfig,
                                              NodeBenchmarkRun, run_node_benchmark)
 
@@ -69,18 +69,7 @@ def report(args, run: NodeBenchmarkRun) -> str:
     return "\n".join(line for line in lines if line is not None) + "\n"
 
 
-def write_section(path: Path, title: str, body: str) -> None:
-    """Put `body` under '### title' in the '## Node' section of a shared Markdown file (replacing an
-    earlier run of the same title), leaving every other section alone."""
-    text = path.read_text() if path.exists() else "# Benchmarks\n"
-    found = re.search(r"^## Node\n.*?(?=^## |\Z)", text, re.S | re.M)
-    section = found.group(0) if found else \
-        "## Node\n\nA generated drive replayed in real time into the `registrar` " \
-        "(predator-ros benchmark node).\n"
-    block = f"### {title}\n\n{body}\n"
-    run = re.compile(rf"^### {re.escape(title)}\n.*?(?=^### |\Z)", re.S | re.M)
-    section = run.sub(lambda _: block, section) if run.search(section) else section.rstrip() + "\n\n" + block
-    path.write_text(text.replace(found.group(0), section) if found else text.rstrip() + "\n\n" + section)
+NODE_INTRO = "A generated drive replayed in real time into the `registrar` (predator-ros benchmark node)."
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -104,6 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.write:
         odometry = "KISS-ICP odometry" if args.kiss_icp else "odometry topic"
         title = ", ".join([f"`{args.method}`", odometry, f"{args.beams} beams", *(f"`{p}`" for p in args.param)])
-        write_section(args.write, title, body)
+        if "\n## Node\n" not in (args.write.read_text() if args.write.is_file() else ""):
+            write_section(args.write, "## Node", NODE_INTRO)  # the section's reading, once written, stays
+        write_section(args.write, f"### {title}", body, parent="## Node")
         print(f"wrote the Node section of {args.write}")
     return 0

@@ -35,7 +35,7 @@ from scipy.spatial import cKDTree
 
 from predator_ros.data.kitti import KittiSequence
 from predator_ros.data.pairs import default_tolerance
-from predator_ros.benchmarks.registration import replace_section
+from predator_ros.benchmarks.results import store, write_section
 from predator_ros.geometry.metrics import overlap_fraction
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, rotation_angle_deg, yaw_of
 from predator_ros.geometry.voxel import voxel_downsample
@@ -265,7 +265,7 @@ def main(argv=None) -> int:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps({"summary": summary, "rows": rows, "costs": costs, "machine": host}, indent=1))
     if args.write_markdown:
-        document = args.write_markdown.read_text() if args.write_markdown.is_file() else "# Benchmarks\n"
-        args.write_markdown.write_text(replace_section(document, "## Place recognition",
-                                                       markdown(rows, costs, summary, argv, host)))
+        write_section(args.write_markdown, "## Place recognition", markdown(rows, costs, summary, argv, host))
+        store("place_recognition", {"summary": summary, "rows": rows, "costs": costs, "machine": host},
+              args.write_markdown)
     return 0

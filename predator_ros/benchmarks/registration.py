@@ -302,40 +302,6 @@ def summarize_sweep(records: list[dict]) -> list[dict]:
     return summarize([{**r, "groups": [*r["groups"], "all"]} for r in records], key="setting")
 
 
-def _heading_level(line: str) -> int:
-    marks = len(line) - len(line.lstrip("#"))
-    return marks if marks and line[marks:marks + 1] == " " else 0
-
-
-def _heading_lines(lines: list[str]) -> dict[int, int]:
-    """Line index -> level of every markdown heading outside fenced code blocks."""
-    headings, fenced = {}, False
-    for i, line in enumerate(lines):
-        if line.startswith("```"):
-            fenced = not fenced
-        elif not fenced and _heading_level(line):
-            headings[i] = _heading_level(line)
-    return headings
-
-
-def replace_section(document: str, heading: str, body: str, parent: str | None = None) -> str:
-    """`document` with the text under `heading` replaced up to the next heading of any level (so its
-    subsections stay); when missing, the section goes at the end of section `parent` (with its
-    subsections) or of the document."""
-    lines = document.splitlines(keepends=True)
-    headings = _heading_lines(lines)
-    section = f"{heading}\n\n{body.strip()}\n\n"
-    start = next((i for i in headings if lines[i].rstrip() == heading), None)
-    if start is not None:
-        end = next((i for i in headings if i > start), len(lines))
-        return "".join(lines[:start]) + section + "".join(lines[end:])
-    top = next((i for i in headings if parent is not None and lines[i].rstrip() == parent), None)
-    if top is None:
-        return document.rstrip() + "\n\n" + section
-    end = next((i for i, level in headings.items() if i > top and level <= headings[top]), len(lines))
-    return "".join(lines[:end]).rstrip() + "\n\n" + section + "".join(lines[end:])
-
-
 def load_weights(path: str | Path):
     """PredatorModel of a model-only checkpoint or of a full training state (e.g. train_state/cpu_lean/last.pt)."""
     from predator_ros.model import CheckpointError, load_checkpoint

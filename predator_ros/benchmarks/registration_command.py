@@ -22,10 +22,10 @@ import shlex
 import sys
 from pathlib import Path
 
-from predator_ros.benchmarks.registration import (GENERATE_HINT, SWEEP_SAMPLES, Clouds,
-                                                            back_end_grid, build_method, load_weights, markdown_table,
-                                                            replace_section, run_methods, run_sweep, select_pairs,
-                                                            summarize, summarize_sweep, sweep_table)
+from predator_ros.benchmarks.registration import (GENERATE_HINT, SWEEP_SAMPLES, Clouds, back_end_grid, build_method,
+                                                   load_weights, markdown_table, run_methods, run_sweep, select_pairs,
+                                                   summarize, summarize_sweep, sweep_table)
+from predator_ros.benchmarks.results import store, write_section
 from predator_ros.registration import DEFAULT_WEIGHTS, METHODS, SAMPLING_MODES, RegistrationConfig
 from predator_ros.registration.config import ESTIMATORS
 
@@ -178,12 +178,12 @@ def main(argv=None) -> int:
         print(f"wrote {args.out}")
     if args.write_markdown:
         path = args.write_markdown
-        document = path.read_text() if path.is_file() else "# Benchmarks\n"
         if rows:
-            document = replace_section(document, SECTION, markdown(args, argv, rows, started, host))
+            write_section(path, SECTION, markdown(args, argv, rows, started, host))
+            store("registration", {"command": argv, "machine": host, "started": started.isoformat(), "rows": rows},
+                  path)
         if sweep_rows:
-            document = replace_section(document, SWEEP_SECTION,
-                                       sweep_markdown(args, argv, sweep_rows, started, host, sweep_weights), SECTION)
-        path.write_text(document)
+            write_section(path, SWEEP_SECTION, sweep_markdown(args, argv, sweep_rows, started, host, sweep_weights),
+                          SECTION)
         print(f"wrote {path}")
     return 0

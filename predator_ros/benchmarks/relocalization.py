@@ -27,8 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from predator_ros.benchmarks.registration import replace_section
-from predator_ros.benchmarks.results import store
+from predator_ros.benchmarks.results import store, write_section
 from predator_ros.data.kitti import KittiSequence
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, rotation_angle_deg
 from predator_ros.mapping import LoopClosurePipeline, MappingConfig, with_updates
@@ -180,7 +179,6 @@ def main(argv=None) -> int:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(result, indent=1))
     if args.write_markdown:
-        document = args.write_markdown.read_text() if args.write_markdown.is_file() else "# Benchmarks\n"
-        args.write_markdown.write_text(replace_section(document, "## Relocalization", markdown(result, argv)))
+        write_section(args.write_markdown, "## Relocalization", markdown(result, argv))
         store("relocalization", result, args.write_markdown)
     return 0

@@ -16,11 +16,11 @@ import argparse
 import json
 import os
 import platform
-import re
 import sys
 import time
 from pathlib import Path
 
+from predator_ros.benchmarks.results import store, write_section
 from predator_ros.evaluation import table
 from predator_ros.replay.command import main as replay
 from predator_ros.share import SAMPLE_BAG, SAMPLE_CONFIG
@@ -121,15 +121,6 @@ def sweep_section(command: str, rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_section(path: Path, body: str) -> None:
-    """Replace the section of `path` that `body` starts with (up to the next '## ') with `body`, or append it."""
-    heading = body.splitlines()[0]
-    text = path.read_text() if path.exists() else "# Benchmarks\n"
-    pattern = re.compile(rf"^{re.escape(heading)}\n.*?(?=^## |\Z)", re.S | re.M)
-    text = pattern.sub(lambda _: body + "\n", text) if pattern.search(text) else text.rstrip() + "\n\n" + body
-    path.write_text(text)
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--bag", type=Path, default=SAMPLE_BAG)
@@ -150,7 +141,8 @@ def main(argv=None) -> int:
         (args.out / "sweep.json").write_text(json.dumps(rows, indent=1))
         body = sweep_section(command.strip(), rows)
         if args.write:
-            write_section(args.write, body)
+            write_section(args.write, *body.split("\n", 1))
+            store("drift_sweep", rows, args.write)
         print(body)
         return 0
     options = [str(args.bag), "--method", args.method, "--compare", "--config", str(args.config), "--out",
@@ -161,7 +153,11 @@ def main(argv=None) -> int:
     summary = json.loads((args.out / "summary.json").read_text())
     body = section(command.strip(), summary, time.perf_counter() - start)
     if args.write:
-        write_section(args.write, body)
+        write_section(args.write, *body.split("\n", 1))
+        evaluation = summary["evaluation"]
+        kept = args.write.parent / "data" / "replay.json"  # one entry per drift: the good and the bad run
+        runs = json.loads(kept.read_text()) if kept.is_file() else {}
+        store("replay", {**runs, args.drift: {"methods": evaluation["methods"], "ate": evaluation["ate"]}}, args.write)
         print(f"wrote the Replay section of {args.write}")
     else:
         print(body)

@@ -1,9 +1,8 @@
-"""The README's results table, generated from the benchmark results kept in docs/data/.
-
-Each benchmark command, when it writes its section of docs/BENCHMARKS.md, also stores its result
-JSON there (`store`); `predator-ros docs` renders the table from those files into README.md
-(predator_ros/docs.py), and a test checks the README holds what they render, so the table cannot
-drift from the measurements. A row whose result file is missing is left out.
+"""Benchmark results: each benchmark command writes its section of docs/BENCHMARKS.md
+(`write_section`) and stores its result JSON beside it in docs/data/ (`store`); the README's results
+table is rendered from those files (`results_table`, by `predator-ros docs`: predator_ros/docs.py),
+and a test checks the README holds what they render, so the table cannot drift from the
+measurements. A row whose result file is missing is left out.
 """
 
 from __future__ import annotations
@@ -22,6 +21,47 @@ def store(name: str, result, markdown: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=1, sort_keys=True) + "\n")
     return path
+
+
+def _heading_level(line: str) -> int:
+    marks = len(line) - len(line.lstrip("#"))
+    return marks if marks and line[marks:marks + 1] == " " else 0
+
+
+def _heading_lines(lines: list[str]) -> dict[int, int]:
+    """Line index -> level of every markdown heading outside fenced code blocks."""
+    headings, fenced = {}, False
+    for i, line in enumerate(lines):
+        if line.startswith("```"):
+            fenced = not fenced
+        elif not fenced and _heading_level(line):
+            headings[i] = _heading_level(line)
+    return headings
+
+
+def replace_section(document: str, heading: str, body: str, parent: str | None = None) -> str:
+    """`document` with the text under `heading` replaced up to the next heading of any level (so its
+    subsections stay); when missing, the section goes at the end of section `parent` (with its
+    subsections) or of the document."""
+    lines = document.splitlines(keepends=True)
+    headings = _heading_lines(lines)
+    section = f"{heading}\n\n{body.strip()}\n\n"
+    start = next((i for i in headings if lines[i].rstrip() == heading), None)
+    if start is not None:
+        end = next((i for i in headings if i > start), len(lines))
+        return "".join(lines[:start]) + section + "".join(lines[end:])
+    top = next((i for i in headings if parent is not None and lines[i].rstrip() == parent), None)
+    if top is None:
+        return document.rstrip() + "\n\n" + section
+    end = next((i for i, level in headings.items() if i > top and level <= headings[top]), len(lines))
+    return "".join(lines[:end]).rstrip() + "\n\n" + section + "".join(lines[end:])
+
+
+def write_section(markdown: Path, heading: str, body: str, parent: str | None = None) -> None:
+    """Replace the section `heading` of a Markdown file (made when missing), as replace_section."""
+    markdown = Path(markdown)
+    document = markdown.read_text() if markdown.is_file() else "# Benchmarks\n"
+    markdown.write_text(replace_section(document, heading, body, parent))
 
 
 def _link(section: str) -> str:
@@ -88,17 +128,18 @@ def _drift_sweep(rows: list[dict]) -> list[tuple[str, str, str]]:
              _link("Drift sweep"))]
 
 
-def _demo(data: dict) -> list[tuple[str, str, str]]:
+def _replay(runs: dict) -> list[tuple[str, str, str]]:
     rows = []
-    for run, summary in sorted(data.items(), reverse=True):  # good odometry first
-        methods, ate = summary["methods"], summary["ate"]
+    for drift, run in sorted(runs.items()):  # "SCALE,YAW_DEG_PER_M": the drift the sample bag was replayed with
+        methods, ate = run["methods"], run["ate"]
         ours, icp = methods["predator"], methods.get("icp")
         text = (f"PREDATOR {ours['correct']}/{ours['verified']} correct, {ours['revisit_events_found']}/"
-                f"{ours['revisit_events']} revisits")
-        text += f", ATE {ate['odometry_rmse_m']:.2f} -> {ate['corrected_rmse_m']:.2f} m"
+                f"{ours['revisit_events']} revisits, ATE {ate['odometry_rmse_m']:.2f} -> {ate['corrected_rmse_m']:.2f} m")
         if icp is not None:
             text += f"; ICP from the prior {icp['correct']}/{icp['verified']}"
-        rows.append((f"sample bag, {run.replace('_', ' ')} (`make demo`)", text, _link("Replay")))
+        scale, yaw = (float(v) for v in drift.split(","))
+        rows.append((f"sample bag (`make demo`), odometry drift {100 * scale:g} % and {yaw:g} deg/m", text,
+                     _link("Replay")))
     return rows
 
 
@@ -118,10 +159,19 @@ def _multi_session(drives: list[dict]) -> list[tuple[str, str, str]]:
              f"inter-session revisit events closed {closed}/{events}, {false} false loops", _link("Multi-session"))]
 
 
+def _batch(data: dict) -> list[tuple[str, str, str]]:
+    ray = {run["workers"]: run for run in data["runs"] if run["ray"]}
+    text = f"loops identical to the serial run: {'yes' if data['identical'] else 'NO'}"
+    if {1, 2} <= set(ray):
+        text += (f"; 2 workers {ray[1]['wall_s'] / ray[2]['wall_s']:.2f}x the 1-worker run "
+                 f"(load {ray[2]['load']:.1f} on 2 cores)")
+    return [(f"batch on Ray, {data['bags']} bags", text, _link("Batch on Ray"))]
+
+
 FORMATTERS: dict[str, Callable] = {"registration": _registration, "acceptance_calibration": _acceptance,
                                    "place_recognition": _place_recognition, "drift_sweep": _drift_sweep,
-                                   "demo": _demo, "relocalization": _relocalization,
-                                   "multi_session": _multi_session}
+                                   "replay": _replay, "relocalization": _relocalization,
+                                   "multi_session": _multi_session, "batch": _batch}
 
 
 def results_table(data_dir: Path) -> str:
