@@ -26,8 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from predator_ros.benchmarks import results as results_store
-from predator_ros.benchmarks.registration import replace_section
+from predator_ros.benchmarks.results import store, write_section
 from predator_ros.data.kitti import KittiSequence
 from predator_ros.evaluation import KeyframeSet, LoopRecord, ground_truth_revisits
 from predator_ros.evaluation.loops import Revisits, check_loops, group_events, method_metrics
@@ -164,8 +163,8 @@ def main(argv=None) -> int:
     text = markdown(results, argv)
     print(text)
     if args.write:
-        args.write.write_text(replace_section(args.write.read_text(), "## Multi-session", text))
-        results_store.store("multi_session", results)
+        write_section(args.write, "## Multi-session", text)
+        store("multi_session", results, args.write)
     return 0
 
 
