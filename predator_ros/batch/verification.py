@@ -14,8 +14,8 @@ import numpy as np
 
 from predator_ros.evaluation import LoopRecord
 from predator_ros.geometry.transforms import invert
-from predator_ros.mapping import Candidate, Keyframe, LoopDecision, decide
-from predator_ros.mapping.acceptance import Hypotheses
+from predator_ros.mapping import Candidate, Keyframe
+from predator_ros.mapping.acceptance import verify_and_decide
 from predator_ros.mapping.events import loop_event
 from predator_ros.batch.settings import BatchSettings
 
@@ -50,11 +50,7 @@ def verify(candidate: Candidate, source: Keyframe, target: Keyframe, source_enco
     target = dataclasses.replace(target, encoding=target_encoding)
     T_predicted = invert(target.T_odom_base) @ source.T_odom_base
     config = settings.config
-    try:
-        result = Hypotheses.of(for_settings(settings).verifier(source, target, T_predicted))
-        decision = decide(result, T_predicted, np.inf, config.acceptance)
-    except Exception as error:  # one failing pair must not stop the batch (as in the pipeline)
-        result, decision = None, LoopDecision(False, f"rejected: verification failed: {error!r}", {},
-                                              ("verification_error",))
+    result, decision = verify_and_decide(for_settings(settings).verifier, source, target, T_predicted, T_predicted,
+                                         np.inf, config.acceptance)
     event = loop_event(candidate, source, target, result, decision, config.keyframe.voxel_size, np.eye(4))
     return LoopRecord.from_event(event, settings.method), time.perf_counter() - started

@@ -156,6 +156,21 @@ def decide(verification, T_predicted: np.ndarray, path_length: float, config: Ac
     return primary._replace(reason=reason, failed=failed)
 
 
+def verify_and_decide(verifier, source, target, init: np.ndarray | None, T_predicted: np.ndarray,
+                      path_length: float, config: AcceptanceConfig,
+                      prior_verifier=None) -> tuple[Hypotheses | None, LoopDecision]:
+    """Register a keyframe pair (the global estimate from `verifier`, plus ICP from the prior `init` when
+    `prior_verifier` is given) and decide on it. A registration that fails (e.g. too few points) is a
+    rejection, not an exception: one failing pair must not stop the mapping."""
+    try:
+        verification = Hypotheses.of(verifier(source, target, init))
+        if prior_verifier is not None:
+            verification.from_prior = prior_verifier(source, target, init)
+        return verification, decide(verification, T_predicted, path_length, config)
+    except Exception as error:
+        return None, LoopDecision(False, f"rejected: verification failed: {error!r}", {}, ("verification_error",))
+
+
 def judge_hypothesis(name: str, result, reference, T_predicted: np.ndarray, path_length: float,
                      config: AcceptanceConfig) -> LoopDecision:
     """One hypothesis against its checks; evidence from features and scores comes from `reference`, the

@@ -22,7 +22,7 @@ import numpy as np
 
 from predator_ros.geometry.transforms import invert
 from predator_ros.geometry.voxel import voxel_downsample
-from predator_ros.mapping.acceptance import decide
+from predator_ros.mapping.acceptance import verify_and_decide
 from predator_ros.mapping.keyframes import Keyframe
 from predator_ros.mapping.odometry import OdometrySource, Released
 from predator_ros.mapping.place_recognition import PlaceRecognition
@@ -66,17 +66,13 @@ class Relocalizer:
             if target is None:
                 tried.append((match.target_id, match.distance, lookup.reason))
                 continue
-            try:
-                pipeline._ensure_encoded(target)  # cached on the keyframe: a second query there is cheap
-                result = pipeline.verifier(query, target, None)  # no prior
-                decision = decide(result, np.eye(4), 0.0, pipeline.config.acceptance)  # prior-free
-            except Exception as error:  # a failing pair (e.g. too few points) is one candidate less
-                tried.append((match.target_id, match.distance, f"rejected: verification failed: {error!r}"))
-                continue
+            pipeline._ensure_encoded(target)  # cached on the keyframe: a second query there is cheap
+            _, decision = verify_and_decide(pipeline.verifier, query, target, None, np.eye(4), 0.0,  # no prior
+                                            pipeline.config.acceptance)
             tried.append((match.target_id, match.distance, decision.reason))
             if decision.accepted:
                 evidence = {**decision.signals, "descriptor_distance": match.distance}
-                return Relocalization(True, decision.reason, T_map_base[target.id] @ result.T_target_source,
+                return Relocalization(True, decision.reason, T_map_base[target.id] @ decision.result.T_target_source,
                                       target.id, evidence, tried)
         return Relocalization(False, f"not found: none of {len(tried)} look-alike keyframes verified", None, None,
                               {}, tried)
