@@ -168,7 +168,12 @@ def verify_and_decide(verifier, source, target, init: np.ndarray | None, T_predi
             verification.from_prior = prior_verifier(source, target, init)
         return verification, decide(verification, T_predicted, path_length, config)
     except Exception as error:
-        return None, LoopDecision(False, f"rejected: verification failed: {error!r}", {}, ("verification_error",))
+        return None, verification_failed(error)
+
+
+def verification_failed(error: Exception) -> LoopDecision:
+    """The rejection of a pair whose registration (or encoding) raised."""
+    return LoopDecision(False, f"rejected: verification failed: {error!r}", {}, ("verification_error",))
 
 
 def judge_hypothesis(name: str, result, reference, T_predicted: np.ndarray, path_length: float,

@@ -7,9 +7,10 @@ Shared state (keyframes, trajectory, loops) is guarded by one lock, held only fo
 odometry, voxelisation, encoding, registration and graph optimisation run outside it.
 
 Multi-session maps: `start_session` (after loading a saved map) begins a drive in its own odometry
-frame. Keyframes of different sessions share no frame until the pose graph ties them, so candidates
-between sessions come from place recognition only (the radius search has no meaningful position
-across sessions) and are verified prior-free (no ICP from a prior that does not exist).
+frame. Keyframes of different sessions share no frame until the pose graph ties them, so the first
+candidates between sessions come from place recognition only; once a loop has tied the session to
+the map, the radius search covers the earlier sessions' keyframes too. Pairs of two sessions are
+verified prior-free (no ICP from a prior that does not exist).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import numpy as np
 
 from predator_ros.geometry.transforms import invert
 from predator_ros.geometry.voxel import voxel_downsample
-from predator_ros.mapping.acceptance import Hypotheses, LoopDecision, decide
+from predator_ros.mapping.acceptance import verification_failed, verify_and_decide
 from predator_ros.mapping.candidates import Candidate, CandidateSearch, far_back, merge
 from predator_ros.mapping.config import ConfigError, MappingConfig
 from predator_ros.mapping.events import LoopEvent, PairOutcome, ScanEvents, VerificationResult, loop_event
@@ -133,7 +134,14 @@ class LoopClosurePipeline:
                 positions, stamps, travelled, has_cloud = (self.positions(), self.keyframes.stamps,
                                                            self.keyframes.travelled, self.keyframes.has_cloud())
                 earlier_session = np.arange(len(has_cloud)) < self.session_starts[-1]
-                candidates = self.search.find(keyframe.id, positions, stamps, travelled, has_cloud & ~earlier_session)
+                radius_targets = has_cloud & ~earlier_session
+                if earlier_session.any() and self.session_T_map_odom(len(self.session_starts) - 1) is not None:
+                    # A loop tied this session to the map: positions are comparable now, so earlier sessions'
+                    # keyframes nearby are candidates too (far back in travel and time by construction).
+                    radius_targets = has_cloud
+                    stamps, travelled = stamps.copy(), travelled.copy()
+                    stamps[earlier_session] = travelled[earlier_session] = -np.inf
+                candidates = self.search.find(keyframe.id, positions, stamps, travelled, radius_targets)
                 if self.places is not None:  # and keyframes that look alike, wherever drift or a load put them
                     allowed = (far_back(keyframe.id, stamps, travelled, self.config.loop) |
                                earlier_session[:keyframe.id]) & has_cloud[:keyframe.id]
@@ -207,18 +215,18 @@ class LoopClosurePipeline:
             # 2. Encode each keyframe once; the cache makes every later pair with it cheap.
             for keyframe in (source, target):
                 self._ensure_encoded(keyframe)
-            # 3. Register, outside the lock: the scan thread keeps running meanwhile. Both hypotheses:
-            #    the global estimate, and ICP from the prior for when the global one finds too little.
-            with self.stats.time("verify"):
-                verification = Hypotheses.of(self.verifier(source, target, init))
-                if self.prior_verifier is not None and self.config.acceptance.prior_hypothesis and \
-                        candidate.origin != "place_recognition" and self.same_session(source.id, target.id):
-                    # (retrieved by appearance, or another session: the prior is no guide)
-                    verification.from_prior = self.prior_verifier(source, target, init)
-            decision = decide(verification, T_odometry, path_length, self.config.acceptance)
         except Exception as error:  # one failing pair (e.g. too few points) must not stop the mapping
-            verification, decision = None, LoopDecision(False, f"rejected: verification failed: {error!r}", {},
-                                                        ("verification_error",))
+            verification, decision = None, verification_failed(error)
+        else:
+            # 3. Register, outside the lock: the scan thread keeps running meanwhile. Both hypotheses: the
+            #    global estimate, and ICP from the prior for when the global one finds too little (not for a
+            #    pair retrieved by appearance, or of another session: the prior is no guide there).
+            use_prior = self.prior_verifier is not None and self.config.acceptance.prior_hypothesis and \
+                candidate.origin != "place_recognition" and self.same_session(source.id, target.id)
+            with self.stats.time("verify"):
+                verification, decision = verify_and_decide(self.verifier, source, target, init, T_odometry,
+                                                           path_length, self.config.acceptance,
+                                                           self.prior_verifier if use_prior else None)
         # 4. Accepted: a loop edge in the pose graph, unless the graph finds it inconsistent.
         event = loop_event(candidate, source, target, verification, decision, self.config.keyframe.voxel_size,
                            self.T_map_odom())

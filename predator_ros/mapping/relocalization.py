@@ -22,7 +22,7 @@ import numpy as np
 
 from predator_ros.geometry.transforms import invert
 from predator_ros.geometry.voxel import voxel_downsample
-from predator_ros.mapping.acceptance import verify_and_decide
+from predator_ros.mapping.acceptance import verification_failed, verify_and_decide
 from predator_ros.mapping.keyframes import Keyframe
 from predator_ros.mapping.odometry import OdometrySource, Released
 from predator_ros.mapping.place_recognition import PlaceRecognition
@@ -66,9 +66,13 @@ class Relocalizer:
             if target is None:
                 tried.append((match.target_id, match.distance, lookup.reason))
                 continue
-            pipeline._ensure_encoded(target)  # cached on the keyframe: a second query there is cheap
-            _, decision = verify_and_decide(pipeline.verifier, query, target, None, np.eye(4), 0.0,  # no prior
-                                            pipeline.config.acceptance)
+            try:
+                pipeline._ensure_encoded(target)  # cached on the keyframe: a second query there is cheap
+            except Exception as error:  # a failing keyframe is one candidate less
+                decision = verification_failed(error)
+            else:
+                _, decision = verify_and_decide(pipeline.verifier, query, target, None, np.eye(4), 0.0,  # no prior
+                                                pipeline.config.acceptance)
             tried.append((match.target_id, match.distance, decision.reason))
             if decision.accepted:
                 evidence = {**decision.signals, "descriptor_distance": match.distance}
