@@ -12,8 +12,9 @@ from rosbags.highlevel import AnyReader
 from replay_fixtures import LOOP_SETTINGS, revisit_bag
 from predator_ros.data.pairs import VoxelizedScans, loop_pairs
 from predator_ros.evaluation import Drift, DriftingOdometry, LoopRecord, ate_rmse
-from predator_ros.evaluation.loops import (REVISIT_MAX_DISTANCE, REVISIT_MIN_TRAVEL, Revisits, check_loops,
-                                          group_events, method_metrics)
+from predator_ros.evaluation.loops import (REVISIT_MAX_DISTANCE, REVISIT_MIN_PATH_RATIO, REVISIT_MIN_TRAVEL, Revisits,
+                                           check_loops, ground_truth_revisits, group_events, method_metrics)
+from predator_ros.evaluation.records import KeyframeSet
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, transform_points, yaw_of
 from predator_ros.mapping.config import LoopConfig
 from predator_ros.bags.typestore import kilted_typestore
@@ -111,8 +112,11 @@ def test_revisits_precision_and_ate_of_a_drifting_replay(tmp_path):
     assert stamps, "the replay verified no candidate"
     keyframe_stamps = [round(s, 6) for s in _keyframe_stamps(tmp_path / "out")]
     poses = np.stack([truth[s] for s in keyframe_stamps])
-    candidates = loop_pairs(poses, np.array(keyframe_stamps), REVISIT_MAX_DISTANCE, 0.0, REVISIT_MIN_TRAVEL,
-                            max_per_scan=len(poses))
+    travelled = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1))])
+    candidates = [p for p in loop_pairs(poses, np.array(keyframe_stamps), REVISIT_MAX_DISTANCE, 0.0,
+                                        REVISIT_MIN_TRAVEL, max_per_scan=len(poses))
+                  if travelled[p.source] - travelled[p.target] >= REVISIT_MIN_PATH_RATIO * np.linalg.norm(
+                      poses[p.source, :3, 3] - poses[p.target, :3, 3])]
     scans = VoxelizedScans(lambda k: clouds[keyframe_stamps[k]], voxel_size=summary["config"]["keyframe"]["voxel_size"])
     expected = sum(scans.overlap(p.source, p.target, p.T_target_source) >= 0.1 for p in candidates)
     assert expected > 0 and abs(evaluation["revisit_pairs"] - expected) <= max(2, 0.05 * expected)
@@ -121,6 +125,26 @@ def test_revisits_precision_and_ate_of_a_drifting_replay(tmp_path):
     assert metrics["accepted"] >= 1 and metrics["precision"] == 1.0
     assert evaluation["ate"]["corrected_rmse_m"] < evaluation["ate"]["odometry_rmse_m"]
     assert evaluation["ate"]["odometry_rmse_m"] > 0.1
+
+
+def test_two_keyframes_of_one_pass_along_a_straight_road_are_no_revisit():
+    """50 m apart along the path and in space, with most of the view shared: the same pass, not a revisit;
+    the same two places reached again after a U-turn are one."""
+    rng = np.random.default_rng(4)
+    world = np.column_stack([rng.uniform(-20, 260, 40000), rng.choice([-12.0, 12.0], 40000),
+                             rng.uniform(0, 8, 40000)])  # two long walls beside the road
+    out = [from_xyz_rpy(x, 0, 0, 0, 0, 0) for x in np.arange(0.0, 101.0, 5.0)]
+    back = [from_xyz_rpy(x, 0, 0, 0, 0, np.pi) for x in np.arange(100.0, -1.0, -5.0)]
+
+    def revisits(poses):
+        T = np.stack(poses)
+        clouds = [transform_points(invert(pose), world[np.linalg.norm(world - pose[:3, 3], axis=1) < 60])
+                  for pose in T]
+        return ground_truth_revisits(KeyframeSet(np.arange(len(T), dtype=float), T, T, clouds, 0.3), T)
+
+    assert revisits(out).overlaps == {}
+    found = revisits(out + back)
+    assert found.overlaps and all(source > len(out) for source, _ in found.overlaps)
 
 
 def test_ground_truth_revisits_do_not_depend_on_the_loop_config(tmp_path):

@@ -69,9 +69,10 @@ SWEEP_METHODS = ("predator", "icp", "fpfh_ransac")
 NEAR_EVENT_M = 25.0  # revisit events that come this close (ground truth): within the default search radius
 
 
-def sweep(bags: list[Path], drifts, methods, out: Path, resume: bool = False) -> list[dict]:
+def sweep(bags: list[Path], drifts, methods, out: Path, resume: bool = False, reevaluate: bool = False) -> list[dict]:
     """One fast replay per bag, drift and method (each driving its own pose graph); their summaries' numbers.
-    `resume` keeps the runs that already have a complete summary.json."""
+    `resume` keeps the runs that already have a complete summary.json; `reevaluate` judges those again
+    (after a change of the evaluation's definitions) instead of replaying them."""
     rows = []
     for bag in bags:
         for drift in drifts:
@@ -83,6 +84,10 @@ def sweep(bags: list[Path], drifts, methods, out: Path, resume: bool = False) ->
                     json.loads((run / "summary.json").read_text()).get("status", {}).get("complete")
                 if not done and replay(options) != 0:
                     raise SystemExit(f"replay failed: {' '.join(options)}")
+                if done and reevaluate:
+                    from predator_ros.replay.reevaluate import reevaluate as judge_again
+
+                    judge_again(run, bag)
                 summary = json.loads((run / "summary.json").read_text())
                 metrics = summary["evaluation"]["methods"][method]
                 near = sum(e["closest_m"] <= NEAR_EVENT_M for e in summary["evaluation"]["revisit_events"])
@@ -102,10 +107,11 @@ def sweep_section(command: str, rows: list[dict]) -> str:
         "with `kitti_to_bag.py` and replayed with `replay_bag --fast --drift SCALE,YAW` at the node's defaults; "
         f"the heading drift matches the scale error ({DRIFT_YAW_PER_SCALE:.2f} deg/m per unit: 3 % comes with "
         "0.1 deg/m). Each method drives its own pose graph. Revisit events: passes through a known place "
-        "with >= 10 % ground-truth overlap and >= 50 m travelled, whatever the loop parameters; closed = at least "
-        "one correct loop accepted in it; correct = RTE < 2 m and RRE < 5 deg. Events that never come within "
+        "with >= 10 % ground-truth overlap, >= 50 m travelled and a path at least twice the distance between "
+        "the keyframes (whatever the loop parameters); closed = at least one correct loop accepted in it; "
+        "correct = RTE < 2 m and RRE < 5 deg. Events that never come within "
         f"{NEAR_EVENT_M:.0f} m (the default loop.search_radius) are counted as missed; their number is given "
-        "apart (far events: mostly single keyframe pairs seeing the same open field from 30-50 m).", "",
+        "apart.", "",
         f"Command: `{command}`  ", f"Machine: {machine()}  ",
         f"Run: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, replays {sum(r['wall_s'] for r in rows):.0f} s "
         "wall in all", "",
@@ -132,12 +138,14 @@ def main(argv=None) -> int:
     parser.add_argument("--drifts", type=float, nargs="+", default=list(SWEEP_DRIFTS))
     parser.add_argument("--methods", nargs="+", default=list(SWEEP_METHODS))
     parser.add_argument("--resume", action="store_true", help="sweep: keep the runs already complete in --out")
+    parser.add_argument("--reevaluate", action="store_true",
+                        help="sweep with --resume: judge the kept runs again against ground truth (no replay)")
     parser.add_argument("--write", type=Path, help="write the result as a section of this Markdown file")
     args = parser.parse_args(argv)
     command = "predator-ros benchmark replay " + " ".join(argv or sys.argv[1:])
     start = time.perf_counter()
     if args.sweep:
-        rows = sweep(args.sweep, args.drifts, args.methods, args.out, args.resume)
+        rows = sweep(args.sweep, args.drifts, args.methods, args.out, args.resume, args.reevaluate)
         (args.out / "sweep.json").write_text(json.dumps(rows, indent=1))
         body = sweep_section(command.strip(), rows)
         if args.write:

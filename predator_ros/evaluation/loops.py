@@ -2,7 +2,9 @@
 
 Ground-truth revisits come from ground-truth poses and overlap alone, never from the loop
 parameters being evaluated (a config that excludes every loop must not look perfect): keyframe
-pairs at least REVISIT_MIN_TRAVEL metres apart along the ground-truth path, within
+pairs at least REVISIT_MIN_TRAVEL metres apart along the ground-truth path, and at least
+REVISIT_MIN_PATH_RATIO times their distance (the drive went away and came back: two keyframes of one
+pass along a straight road, 50 m apart both ways, are not a revisit), within
 REVISIT_MAX_DISTANCE of each other (only a bound on the work: farther pairs hardly overlap), with at
 least MIN_REVISIT_OVERLAP of the later (source) cloud overlapping the earlier one (Eq. 1 of the paper
 on the voxelised keyframe clouds, tolerance 1.5 voxels as in predator_ros.data.pairs, estimated on
@@ -33,6 +35,7 @@ from predator_ros.evaluation.records import KeyframeSet, LoopRecord
 MIN_REVISIT_OVERLAP = 0.1
 REVISIT_MIN_TRAVEL = 50.0  # m along the ground-truth path
 REVISIT_MAX_DISTANCE = 50.0  # m between the keyframes
+REVISIT_MIN_PATH_RATIO = 2.0  # path travelled between the keyframes / their distance
 OVERLAP_SAMPLE = 3000  # source points per overlap estimate
 EVENT_GAP = 10  # keyframes
 
@@ -64,7 +67,9 @@ def ground_truth_revisits(keyframes: KeyframeSet, T_world_base: np.ndarray) -> R
         pairs = np.sort(known[pairs], axis=1)[:, ::-1]  # (later = source, earlier = target)
         tolerance, trees = default_tolerance(keyframes.voxel_size), {}
         for source, target in pairs.tolist():
-            if (travelled[source] - travelled[target] < REVISIT_MIN_TRAVEL or
+            path = travelled[source] - travelled[target]
+            distance = np.linalg.norm(positions[source] - positions[target])
+            if (path < max(REVISIT_MIN_TRAVEL, REVISIT_MIN_PATH_RATIO * distance) or
                     keyframes.clouds[source] is None or keyframes.clouds[target] is None):
                 continue
             if target not in trees:
