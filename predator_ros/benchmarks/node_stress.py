@@ -8,7 +8,7 @@ back to back at --rate. Bad clouds, every --bad-every-th: stamp sec=-5, stamp se
 coordinates, one point, 5000 identical points, duplicate x fields, and once a 2-million-point random cube.
 
 Example (the command behind docs/BENCHMARKS.md, section Reliability):
-    python launchless_scripts/stress_node.py --rate 50 --duration 30 --write docs/BENCHMARKS.md
+    predator-ros benchmark stress --rate 50 --duration 30 --write docs/BENCHMARKS.md
 """
 
 from __future__ import annotations
@@ -120,6 +120,7 @@ def run(args) -> dict:
                 probe.heavy, heavy_request, args.heavy_period, stop, heavy_latency, heavy_answers)))
         for caller in callers:
             caller.start()
+        result["load_at_start"] = os.getloadavg()[0]
         start, published, good, stamp = time.perf_counter(), 0, 0, 1000.0
         total = int(args.rate * args.duration)
         for i in range(total):
@@ -199,10 +200,10 @@ def report(args, result: dict) -> str:
          f"{rejected.get('malformed', 0)} malformed"),
     ]
     lines = [
-        f"- Command: `python launchless_scripts/stress_node.py {' '.join(args.argv)}`",
+        f"- Command: `predator-ros benchmark stress {' '.join(args.argv)}`",
         f"- Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores shared with other jobs "
-        f"(load average {os.getloadavg()[0]:.1f} at the end), Python {platform.python_version()}; the flood "
-        "publisher runs on the same cores, so timings are upper bounds",
+        f"(load average {result['load_at_start']:.1f} at the start, {os.getloadavg()[0]:.1f} at the end), Python "
+        f"{platform.python_version()}; the flood publisher runs on the same cores, so timings are upper bounds",
         f"- Flood: {published} clouds in {result['flood_s']:.1f} s ({args.beams}-beam, {args.reliability}), "
         f"{'odometry topic' if args.odometry else 'KISS-ICP in the node'}; mixed in: "
         + ", ".join(f"{name} x{count}" for name, count in result["kinds"].items() if name != "good"),

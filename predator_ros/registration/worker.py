@@ -1,9 +1,12 @@
-"""Registration of arbitrary cloud pairs (the ~/register_clouds service) in a child process.
+"""Registration of cloud pairs in a child process: the ~/register_clouds service, and the node's loop
+verification by any method that registers the keyframes' points (all but PREDATOR's encoded path, whose
+ICP from the prior still goes here).
 
-Open3D's FPFH and RANSAC hold Python's global lock for up to seconds per call; run in the node, one
-request would stall its scan thread, its other services and its shutdown for that long. In a child
-process (its own registrar of the node's method, built on the first request) the node's threads keep
-running while the request's executor thread waits on the pipe.
+Open3D's FPFH, RANSAC and ICP hold Python's global lock for up to seconds per call; run in the node, one
+registration would stall its scan thread, its other services and its shutdown for that long (measured
+under a 50 Hz flood: 0.5-0.9 s stalls of every other thread while a loop was verified by FPFH). In a child
+process (its own registration per method, built on the first request of that method) the node's threads
+keep running while the caller waits on the pipe.
 """
 
 from __future__ import annotations
@@ -17,26 +20,40 @@ STOP_TIMEOUT_S = 1.0  # then a registration in progress is killed
 
 
 class RegistrationWorker:
-    def __init__(self, method: str, weights: str, device: str):
-        self._arguments = (method, weights, device)
+    def __init__(self, method: str, weights: str, device: str, name: str = "registrar-requests"):
+        """`method`: what register() uses unless told another; `weights`, `device`: PREDATOR's."""
+        self.method, self.name = method, name
+        self._arguments = (weights, device)
         self._lock = threading.Lock()  # one request at a time on the pipe
         self._pipe = self._process = None
 
-    def register(self, source: np.ndarray, target: np.ndarray, init: np.ndarray | None = None):
-        """RegistrationResult of the node's method; raises what the registrar raised (e.g. ValueError)."""
+    @property
+    def pid(self) -> int | None:
+        """The child's process id, once the first request started it."""
+        return self._process.pid if self._process is not None else None
+
+    def register(self, source: np.ndarray, target: np.ndarray, init: np.ndarray | None = None,
+                 method: str | None = None):
+        """RegistrationResult of `method` (default: the worker's); raises what the registration raised
+        (e.g. ValueError)."""
         with self._lock:
             if self._process is None:
                 context = multiprocessing.get_context("spawn")  # no fork of a process with middleware threads
                 self._pipe, child = context.Pipe()
                 self._process = context.Process(target=_serve, args=(*self._arguments, child), daemon=True,
-                                                 name="registrar-requests")
+                                                 name=self.name)
                 self._process.start()
                 child.close()
-            self._pipe.send((source, target, init))
+            self._pipe.send((method or self.method, source, target, init))
             outcome = self._pipe.recv()
         if isinstance(outcome, Exception):
             raise outcome
         return outcome
+
+    def keyframe_verifier(self, method: str | None = None):
+        """A pipeline Verifier (source keyframe, target keyframe, init) -> result that registers the two
+        keyframes' points here, as mapping.verifiers does in-process."""
+        return lambda source, target, init: self.register(source.points, target.points, init, method)
 
     def close(self) -> None:
         if self._process is not None:
@@ -46,20 +63,22 @@ class RegistrationWorker:
                 self._process.kill()
 
 
-def _serve(method: str, weights: str, device: str, pipe) -> None:
+def _serve(weights: str, device: str, pipe) -> None:
     import signal
 
     from predator_ros.mapping.verifiers import build_verification
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it closes the pipe
-    registration = build_verification(method, weights, device).registration
+    registrations = {}  # method -> its registration, built on its first request
     while True:
         try:
-            source, target, init = pipe.recv()
+            method, source, target, init = pipe.recv()
         except (EOFError, OSError):
             return
         try:
-            outcome = registration.register(source, target, init=init)
+            if method not in registrations:
+                registrations[method] = build_verification(method, weights, device).registration
+            outcome = registrations[method].register(source, target, init=init)
         except Exception as error:  # noqa: BLE001 - handed to the parent, which answers with it
             # Plain types: any exception class may not survive the pipe, these two always do.
             outcome = ValueError(str(error)) if isinstance(error, ValueError) else \

@@ -35,8 +35,13 @@ class NodeProbe:
         self.points = self.node.create_publisher(PointCloud2, "points", qos)
         self.odometry = self.node.create_publisher(Odometry, "odom", QoSProfile(  # small, never the bottleneck
             depth=max(depth, 100), reliability=RELIABILITY_POLICIES[reliability]))
-        self.cheap = self.node.create_client(RegisterKeyframes, "registrar/register_keyframes")
-        self.heavy = self.node.create_client(RegisterClouds, "registrar/register_clouds")
+        # The service clients have a DDS participant of their own, as a caller in another process has: in the
+        # flood publisher's, a request waited up to seconds behind its clouds (measured for issue 12).
+        self._clients_context = rclpy.Context()
+        rclpy.init(context=self._clients_context)
+        self._clients = rclpy.create_node("probe_clients", namespace=namespace, context=self._clients_context)
+        self.cheap = self._clients.create_client(RegisterKeyframes, "registrar/register_keyframes")
+        self.heavy = self._clients.create_client(RegisterClouds, "registrar/register_clouds")
         self.tf_arrival: dict[int, float] = {}  # stamp (ns) -> arrival time
         self.loops, self.stats = [], {}
         self.node.create_subscription(TFMessage, "/tf", self._on_tf, reliable)
@@ -44,7 +49,10 @@ class NodeProbe:
         self.node.create_subscription(String, "registrar/stats", self._on_stats, reliable)
         self.executor = MultiThreadedExecutor(num_threads=3)
         self.executor.add_node(self.node)
-        threading.Thread(target=self.executor.spin, daemon=True).start()
+        self._clients_executor = MultiThreadedExecutor(num_threads=2, context=self._clients_context)
+        self._clients_executor.add_node(self._clients)
+        for executor in (self.executor, self._clients_executor):
+            threading.Thread(target=executor.spin, daemon=True).start()
 
     def _on_tf(self, msg) -> None:
         now = time.perf_counter()
@@ -72,9 +80,11 @@ class NodeProbe:
         return RegisterClouds.Request(source=source, target=target)
 
     def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown()
+        for executor, node, context in ((self._clients_executor, self._clients, self._clients_context),
+                                        (self.executor, self.node, None)):
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown(context=context)
 
 
 def bad_clouds() -> list[tuple[str, PointCloud2, tuple[int, int] | None]]:

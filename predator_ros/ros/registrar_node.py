@@ -7,7 +7,9 @@ services a reentrant one, so under a MultiThreadedExecutor (main() uses one) odo
 by a busy cloud stream (the pipeline serialises the two itself) and a cheap request (an unknown id, a
 bad cloud) answers at once while a registration runs: registrations (and saves) run one at a time on
 the requests' own executor threads, a few more wait, the rest are answered "busy". Candidates are
-verified on a worker thread of the node. The verification queue is bounded: when full it drops by
+verified on a worker thread of the node; what holds Python's global lock for long (KISS-ICP, and every
+registration of keyframe points: FPFH, RANSAC, ICP) runs in child processes, so no thread of the node
+waits seconds for that lock. The verification queue is bounded: when full it drops by
 `queue.drop_policy` (default: the oldest candidate) and counts every drop. Stamps outside what a ROS
 Time can carry on the outputs (STAMP_RANGE) are refused on arrival, counted.
 
@@ -84,13 +86,13 @@ class RegistrarNode(Node):
                              "another method: -p verification.method:=fpfh_ransac") from None
         except ValueError as error:  # e.g. damaged weights (model.CheckpointError): the file and why, one line
             raise ValueError(f"verification.method {s.method}: {error}") from None
+        self.verification_worker = RegistrationWorker(s.method, s.weights, s.device, "registrar-verify")
         if s.load_directory or s.prior_map:
             self.pipeline = LoopClosurePipeline.load(s.load_directory or s.prior_map,
                                                      config=self.parameters.mapping_config(),
-                                                     **self.verification.pipeline_arguments())
+                                                     **self._pipeline_arguments())
         else:
-            self.pipeline = LoopClosurePipeline(self.parameters.mapping_config(),
-                                                **self.verification.pipeline_arguments())
+            self.pipeline = LoopClosurePipeline(self.parameters.mapping_config(), **self._pipeline_arguments())
         if s.prior_map:  # the saved map is session 0; this drive starts in an odometry frame of its own
             self.pipeline.start_session()
         self.clouds_received = self.points_received = self.odometry_received = 0
@@ -136,6 +138,17 @@ class RegistrarNode(Node):
             f"verification {s.method}, {self.pipeline.keyframes.next_id} keyframes loaded"
             + (f" from prior_map as session 0, this drive session {len(self.pipeline.session_starts) - 1}"
                if s.prior_map else ""))
+
+    def _pipeline_arguments(self) -> dict:
+        """The verification's, with every registration of keyframe points in verification_worker's process,
+        off this one's global lock: the global method's unless it is PREDATOR's (encodings cached on the
+        keyframes, registered here), and the ICP from the prior (mapping/verifiers.py) of any global method."""
+        arguments = self.verification.pipeline_arguments()
+        if arguments["encoder"] is None:
+            arguments["verifier"] = self.verification_worker.keyframe_verifier()
+        if arguments["prior_verifier"] is not None:
+            arguments["prior_verifier"] = self.verification_worker.keyframe_verifier("icp")
+        return arguments
 
     # ---- inputs (the cloud and the odometry callback groups) ---------------------------------------------
 
@@ -384,6 +397,7 @@ class RegistrarNode(Node):
                 thread.join(timeout=max(0.0, deadline - time.monotonic()))
             self.pipeline.odometry.close()
             self.registration_worker.close()
+            self.verification_worker.close()
         super().destroy_node()
 
 
