@@ -8,11 +8,11 @@ import os
 import signal
 
 import numpy as np
-from predator_ros_interfaces.srv import RegisterKeyframes
 from registration_scene import scan, street_scene
 from ros_node_harness import running_registrar, wait_for
 
 from predator_ros.geometry.transforms import from_xyz_rpy
+from predator_ros_interfaces.srv import RegisterKeyframes
 
 PARAMETERS = {"verification.method": "fpfh_ransac", "odometry_topic": "odom", "reliability": "reliable"}
 
