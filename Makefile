@@ -35,7 +35,8 @@ PACKAGE_SOURCES := setup.py setup.cfg package.xml resource/predator_ros \
 
 help:
 	@echo "make setup  apt packages, .venv (torch CPU, ROS 2 wheels, requirements.txt), interfaces, predator_ros"
-	@echo "make test   setup, then the test suite (pytest tests/) on loopback DDS; PYTEST_ARGS=... narrows it"
+	@echo "make lint   setup, then ruff check and ruff format --check (ruff.toml)"
+	@echo "make test   setup and lint, then the test suite (pytest tests/) on loopback DDS; PYTEST_ARGS=... narrows it"
 	@echo "make test-fast  setup, then the tests not marked slow (pytest -m 'not slow')"
 	@echo "make demo   setup, then the end-to-end demo"
 	@echo "make clean  remove build/ (keeps .venv)"
@@ -91,9 +92,14 @@ $(STAMPS)/package: $(STAMPS)/interfaces $(PACKAGE_SOURCES)
 	rm -rf build/lib build/bdist.* predator_ros.egg-info
 	@touch $@
 
+# ruff.toml: lint and formatting, checked before the tests (pre-commit runs the same on each commit).
+lint: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
 # PYTEST_ARGS narrows a run, e.g. make test PYTEST_ARGS="-k conversions". A run that collects no
 # test exits 5, which fails the target.
-test: setup
+test: setup lint
 	$(TEST_ENV) $(PY) -m pytest -p no:cacheprovider $(PYTEST_ARGS) tests
 
 # The quick subset: still real rclpy, DDS, bags and Open3D, without the tests marked slow (tests/conftest.py).

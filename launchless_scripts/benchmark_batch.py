@@ -4,4 +4,4 @@
 from predator_ros.cli import run
 
 if __name__ == "__main__":
-    run('benchmark', 'batch')
+    run("benchmark", "batch")

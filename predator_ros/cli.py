@@ -20,8 +20,12 @@ import sys
 
 import typer
 
-app = typer.Typer(name="predator-ros", no_args_is_help=True, add_completion=False,
-                  help="PREDATOR loop closure for LiDAR: replay, data, training, benchmarks.")
+app = typer.Typer(
+    name="predator-ros",
+    no_args_is_help=True,
+    add_completion=False,
+    help="PREDATOR loop closure for LiDAR: replay, data, training, benchmarks.",
+)
 benchmark = typer.Typer(no_args_is_help=True, help="Measure registration, the model, the node, the replay ...")
 plot = typer.Typer(no_args_is_help=True, help="Pictures for the docs.")
 app.add_typer(benchmark, name="benchmark")
@@ -32,33 +36,69 @@ TOOLS = [
     (app, "replay", "predator_ros.replay.command", "Replay a bag through the loop-closure pipeline (= replay_bag)."),
     (app, "kitti-to-bag", "predator_ros.bags.kitti_to_bag", "Convert a KITTI-format sequence to a rosbag2."),
     (app, "make-sample-bag", "predator_ros.bags.make_sample_bag", "Make the sample bag of bags/."),
-    (app, "make-second-session", "predator_ros.bags.make_second_session",
-     "Make bags/sample_drive_reverse: the sample area driven the other way round."),
-    (app, "make-synthetic-kitti", "predator_ros.data.synthetic.make_synthetic_kitti",
-     "Generate one synthetic KITTI-format sequence."),
-    (app, "make-data", "predator_ros.training.make_training_data",
-     "Generate and prepare the training/val/test data of a data spec."),
+    (
+        app,
+        "make-second-session",
+        "predator_ros.bags.make_second_session",
+        "Make bags/sample_drive_reverse: the sample area driven the other way round.",
+    ),
+    (
+        app,
+        "make-synthetic-kitti",
+        "predator_ros.data.synthetic.make_synthetic_kitti",
+        "Generate one synthetic KITTI-format sequence.",
+    ),
+    (
+        app,
+        "make-data",
+        "predator_ros.training.make_training_data",
+        "Generate and prepare the training/val/test data of a data spec.",
+    ),
     (app, "make-kernel-points", "predator_ros.model.make_kernel_points", "Recreate the rigid KPConv kernel."),
     (app, "train", "predator_ros.training.train", "Train PREDATOR on the prepared data."),
     (app, "batch", "predator_ros.batch.command", "Many bags at once on Ray, merged into one map."),
-    (app, "calibrate-acceptance", "predator_ros.benchmarks.calibrate_acceptance",
-     "Calibrate the loop-acceptance thresholds on held-out pairs."),
+    (
+        app,
+        "calibrate-acceptance",
+        "predator_ros.benchmarks.calibrate_acceptance",
+        "Calibrate the loop-acceptance thresholds on held-out pairs.",
+    ),
     (app, "docs", "predator_ros.docs", "Regenerate the README results table, the parameter docs and params file."),
-    (app, "params-table", "predator_ros.parameter_table",
-     "Print the registrar's parameters (README table, or --yaml the params file)."),
-    (benchmark, "registration", "predator_ros.benchmarks.registration_command",
-     "PREDATOR vs FPFH, ICP, GICP on held-out pairs; back-end sweep."),
+    (
+        app,
+        "params-table",
+        "predator_ros.parameter_table",
+        "Print the registrar's parameters (README table, or --yaml the params file).",
+    ),
+    (
+        benchmark,
+        "registration",
+        "predator_ros.benchmarks.registration_command",
+        "PREDATOR vs FPFH, ICP, GICP on held-out pairs; back-end sweep.",
+    ),
     (benchmark, "model", "predator_ros.benchmarks.model", "Time and size the PREDATOR network."),
     (benchmark, "node", "predator_ros.benchmarks.node_report", "A generated drive in real time into a registrar."),
     (benchmark, "replay", "predator_ros.benchmarks.replay", "Replay bags --fast: the Replay and Drift sweep sections."),
-    (benchmark, "place-recognition", "predator_ros.benchmarks.place_recognition",
-     "Recall of the place-recognition candidates."),
-    (benchmark, "relocalization", "predator_ros.benchmarks.relocalization",
-     "Find held-out scans in a 1000-keyframe map; scans elsewhere not found."),
+    (
+        benchmark,
+        "place-recognition",
+        "predator_ros.benchmarks.place_recognition",
+        "Recall of the place-recognition candidates.",
+    ),
+    (
+        benchmark,
+        "relocalization",
+        "predator_ros.benchmarks.relocalization",
+        "Find held-out scans in a 1000-keyframe map; scans elsewhere not found.",
+    ),
     (benchmark, "memory", "predator_ros.benchmarks.memory", "RSS over a long keyframe stream."),
     (benchmark, "batch", "predator_ros.benchmarks.batch", "run_batch with 1 and 2 workers: throughput, scaling."),
-    (benchmark, "multi-session", "predator_ros.benchmarks.multi_session",
-     "Held-out drives split in two sessions, the second merged with no prior."),
+    (
+        benchmark,
+        "multi-session",
+        "predator_ros.benchmarks.multi_session",
+        "Held-out drives split in two sessions, the second merged with no prior.",
+    ),
     (benchmark, "synthetic", "predator_ros.benchmarks.synthetic", "Time the synthetic data generator."),
     (benchmark, "stress", "predator_ros.benchmarks.node_stress", "Flood a registrar and count every cloud."),
     (plot, "pair-overlaps", "predator_ros.data.plot_pair_overlaps", "Histogram of mined pair overlaps."),
@@ -74,8 +114,9 @@ def _add_tool(group: typer.Typer, name: str, module: str, summary: str) -> None:
         sys.argv[0] = ctx.command_path  # argparse's usage line then reads "predator-ros benchmark node ..."
         raise typer.Exit(importlib.import_module(module).main(list(ctx.args)) or 0)
 
-    group.command(name, help=f"{summary} Options: --help.", context_settings=PASS_THROUGH,
-                  add_help_option=False)(command)
+    group.command(name, help=f"{summary} Options: --help.", context_settings=PASS_THROUGH, add_help_option=False)(
+        command
+    )
 
 
 for _group, _name, _module, _summary in TOOLS:

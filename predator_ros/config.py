@@ -114,9 +114,16 @@ def parameter_specs(config: ConfigModel, prefix: str = "") -> list[ParameterSpec
             continue
         choices = typing.get_args(info.annotation) if typing.get_origin(info.annotation) is Literal else None
         low, high = _bound(info, "ge"), _bound(info, "le")
-        specs.append(ParameterSpec(key, value, type(choices[0]) if choices else info.annotation,
-                                   None if low is None or high is None else (low, high), choices,
-                                   info.description or ""))
+        specs.append(
+            ParameterSpec(
+                key,
+                value,
+                type(choices[0]) if choices else info.annotation,
+                None if low is None or high is None else (low, high),
+                choices,
+                info.description or "",
+            )
+        )
     return specs
 
 
@@ -126,8 +133,16 @@ def explain(error: ValidationError, model: type[BaseModel]) -> str:
     return f"invalid {model.__name__}:\n  " + "\n  ".join(lines)
 
 
-_EXPECTED = {"int_type": "int", "float_type": "float", "bool_type": "bool", "string_type": "str",
-             "model_type": "a mapping", "dict_type": "a mapping", "list_type": "a list", "tuple_type": "a tuple"}
+_EXPECTED = {
+    "int_type": "int",
+    "float_type": "float",
+    "bool_type": "bool",
+    "string_type": "str",
+    "model_type": "a mapping",
+    "dict_type": "a mapping",
+    "list_type": "a list",
+    "tuple_type": "a tuple",
+}
 _BOUNDS = {"greater_than", "greater_than_equal", "less_than", "less_than_equal"}
 
 
@@ -141,8 +156,10 @@ def _explain_one(problem: dict, model: type[BaseModel]) -> str:
             return f"unknown config section {loc[0]!r}; known: {known}"
         return f"unknown key {name}; known: {known}"
     if kind in _BOUNDS and info is not None:
-        return f"{name}: {value!r} is outside {_range_text(info)}" + (f" ({info.description})" if info.description
-                                                                       else "")
+        value = float(value) if info.annotation is float else value  # -3 given for a float reads -3.0
+        return f"{name}: {value!r} is outside {_range_text(info)}" + (
+            f" ({info.description})" if info.description else ""
+        )
     if kind == "literal_error" and info is not None:
         return f"{name}: {value!r} is not one of {', '.join(map(str, typing.get_args(info.annotation)))}"
     if kind in _EXPECTED:

@@ -18,6 +18,7 @@ from predator_ros.benchmarks.results import results_table
 from predator_ros.node_settings import registrar_specs
 from predator_ros.parameter_table import markdown_table, params_yaml
 
+
 def begin_marker(name: str) -> str:
     return f"<!-- generated: {name} (predator-ros docs; do not edit) -->"
 
@@ -39,9 +40,11 @@ def generated(root: Path) -> dict[Path, str]:
     """Every generated file of the repository at `root`, with the text it should have."""
     specs = registrar_specs()
     readme, node = root / "README.md", root / "docs" / "NODE.md"
-    return {readme: with_block(readme.read_text(), "results", results_table(root / "docs" / "data")),
-            node: with_block(node.read_text(), "parameters", markdown_table(specs)),
-            root / "config" / "registrar.yaml": params_yaml(specs)}
+    return {
+        readme: with_block(readme.read_text(), "results", results_table(root / "docs" / "data")),
+        node: with_block(node.read_text(), "parameters", markdown_table(specs)),
+        root / "config" / "registrar.yaml": params_yaml(specs),
+    }
 
 
 def stale(root: Path) -> list[Path]:
@@ -51,7 +54,9 @@ def stale(root: Path) -> list[Path]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="predator-ros docs", description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true", help="list stale files and exit 1 if any, change nothing")
-    parser.add_argument("--root", type=Path, default=Path.cwd(), help="repository root (default: the current directory)")
+    parser.add_argument(
+        "--root", type=Path, default=Path.cwd(), help="repository root (default: the current directory)"
+    )
     args = parser.parse_args(argv)
     if args.check:
         paths = stale(args.root)

@@ -26,44 +26,70 @@ class NodeSettings(ConfigModel):
 
     model_config = ConfigDict(validate_by_name=True)
 
-    reliability: Literal[RELIABILITY] = Field("best_effort", description=(
-        "QoS reliability of the points and odometry subscriptions: 'best_effort' (sensor-data QoS, matches any "
-        "publisher) or 'reliable' (no drops of big clouds, needs a reliable publisher)"))
+    reliability: Literal[RELIABILITY] = Field(
+        "best_effort",
+        description=(
+            "QoS reliability of the points and odometry subscriptions: 'best_effort' (sensor-data QoS, matches any "
+            "publisher) or 'reliable' (no drops of big clouds, needs a reliable publisher)"
+        ),
+    )
     depth: int = Field(10, ge=1, le=1000, description="QoS history depth of the points subscription")
-    odometry_topic: str = Field("", description=(
-        "nav_msgs/Odometry topic with the pose of the cloud frame in odom_frame; empty: odometry from the clouds "
-        "themselves (KISS-ICP)"))
-    map_frame: str = Field("map", description=(
-        "Frame of the loop-corrected outputs (~/path, ~/keyframes, ~/loop_markers)"))
-    odom_frame: str = Field("odom", description=(
-        "Frame of the odometry; map_frame -> odom_frame is published on /tf"))
+    odometry_topic: str = Field(
+        "",
+        description=(
+            "nav_msgs/Odometry topic with the pose of the cloud frame in odom_frame; empty: odometry from the clouds "
+            "themselves (KISS-ICP)"
+        ),
+    )
+    map_frame: str = Field(
+        "map", description=("Frame of the loop-corrected outputs (~/path, ~/keyframes, ~/loop_markers)")
+    )
+    odom_frame: str = Field("odom", description=("Frame of the odometry; map_frame -> odom_frame is published on /tf"))
     base_frame: str = Field("", description="Frame of the scans; empty: the frame_id of the incoming clouds")
     publish_tf: bool = Field(True, description="Publish the map_frame -> odom_frame correction on /tf")
-    transform_tolerance: float = Field(0.2, ge=0.0, le=10.0, description=(
-        "map -> odom is stamped this long after each scan, so TF lookups succeed until the next one (s)"))
-    save_directory: str = Field("~/.ros/predator_ros/keyframes", description=(
-        "Where ~/save_keyframes writes keyframes, poses and loop edges"))
-    load_directory: str = Field("", description=(
-        "Start from a state written by ~/save_keyframes; empty: start empty"))
-    prior_map: str = Field("", description=(
-        "A saved map (~/save_keyframes, replay_bag --save-map) to load as session 0; this drive becomes a new "
-        "session in its own odometry frame, merged into it by place-recognition loops; empty: none"))
-    report_period_s: float = Field(5.0, ge=0.1, le=3600.0, description=(
-        "Seconds between progress lines in the log and ~/stats messages"))
-    publish_period_s: float = Field(1.0, ge=0.05, le=3600.0, description=(
-        "Seconds between ~/path and ~/keyframes updates (when changed)"))
-    method: Literal[tuple(METHODS)] = Field("predator", alias="verification.method", description=(
-        "Loop verification: 'predator', 'fpfh_ransac', or 'icp' / 'gicp' alone from the odometry guess"))
-    weights: str = Field("", alias="verification.weights", description=(
-        "PREDATOR checkpoint; empty: the shipped predator_ros/weights file"))
-    device: str = Field("cpu", alias="verification.device", description=(
-        "Torch device of the PREDATOR network, e.g. 'cpu' or 'cuda'"))
+    transform_tolerance: float = Field(
+        0.2,
+        ge=0.0,
+        le=10.0,
+        description=("map -> odom is stamped this long after each scan, so TF lookups succeed until the next one (s)"),
+    )
+    save_directory: str = Field(
+        "~/.ros/predator_ros/keyframes", description=("Where ~/save_keyframes writes keyframes, poses and loop edges")
+    )
+    load_directory: str = Field("", description=("Start from a state written by ~/save_keyframes; empty: start empty"))
+    prior_map: str = Field(
+        "",
+        description=(
+            "A saved map (~/save_keyframes, replay_bag --save-map) to load as session 0; this drive becomes a new "
+            "session in its own odometry frame, merged into it by place-recognition loops; empty: none"
+        ),
+    )
+    report_period_s: float = Field(
+        5.0, ge=0.1, le=3600.0, description=("Seconds between progress lines in the log and ~/stats messages")
+    )
+    publish_period_s: float = Field(
+        1.0, ge=0.05, le=3600.0, description=("Seconds between ~/path and ~/keyframes updates (when changed)")
+    )
+    method: Literal[tuple(METHODS)] = Field(
+        "predator",
+        alias="verification.method",
+        description=("Loop verification: 'predator', 'fpfh_ransac', or 'icp' / 'gicp' alone from the odometry guess"),
+    )
+    weights: str = Field(
+        "",
+        alias="verification.weights",
+        description=("PREDATOR checkpoint; empty: the shipped predator_ros/weights file"),
+    )
+    device: str = Field(
+        "cpu", alias="verification.device", description=("Torch device of the PREDATOR network, e.g. 'cpu' or 'cuda'")
+    )
 
     @model_validator(mode="after")
     def _one_start_map(self) -> Self:
         if self.load_directory and self.prior_map:
-            raise ValueError("load_directory (continue a saved map) and prior_map (add a session to one) exclude "
-                             "each other")
+            raise ValueError(
+                "load_directory (continue a saved map) and prior_map (add a session to one) exclude each other"
+            )
         return self
 
 
@@ -99,10 +125,11 @@ def mapping_config(values: dict) -> MappingConfig:
 
 
 def problems(values: dict) -> str | None:
-    """Why these values cannot run, or None."""
+    """Why these values cannot run, on one line ("parameter reliability: 'x' is not one of ..."), or None."""
     try:
         settings_of(values)
         mapping_config(values)
     except ConfigError as error:
-        return str(error)
+        lines = str(error).splitlines()
+        return "; ".join(f"parameter {line.strip()}" for line in lines[1:]) if len(lines) > 1 else str(error)
     return None

@@ -87,12 +87,27 @@ def unique_topic():
 #   weights  loads the shipped PREDATOR weights
 #   slow     tens of seconds or more; `make test-fast` runs -m "not slow"
 ROS_FIXTURES = {"ros_context", "ros_executor", "make_node", "spin_until"}
-WEIGHTS_FILES = {"test_registration_shipped_weights.py", "test_mapping_false_loops.py", "test_ros_node_predator.py",
-                 "test_mapping_place_recognition.py", "test_replay_evaluation.py"}
-SLOW_FILES = {"test_foundation_colcon.py", "test_ros_node_benchmark.py", "test_replay_realtime.py",
-              "test_reliability_fuzz.py", "test_reliability_node.py", "test_registration_shipped_weights.py",
-              "test_mapping_false_loops.py", "test_ros_node_predator.py", "test_training_trainer.py",
-              "test_evaluation_registration_benchmark.py", "test_batch_ray.py", "test_mapping_multi_session.py"}
+WEIGHTS_FILES = {
+    "test_registration_shipped_weights.py",
+    "test_mapping_false_loops.py",
+    "test_ros_node_predator.py",
+    "test_mapping_place_recognition.py",
+    "test_replay_evaluation.py",
+}
+SLOW_FILES = {
+    "test_foundation_colcon.py",
+    "test_ros_node_benchmark.py",
+    "test_replay_realtime.py",
+    "test_reliability_fuzz.py",
+    "test_reliability_node.py",
+    "test_registration_shipped_weights.py",
+    "test_mapping_false_loops.py",
+    "test_ros_node_predator.py",
+    "test_training_trainer.py",
+    "test_evaluation_registration_benchmark.py",
+    "test_batch_ray.py",
+    "test_mapping_multi_session.py",
+}
 
 
 def pytest_collection_modifyitems(config, items):

@@ -13,17 +13,23 @@ from predator_ros.geometry.transforms import from_xyz_rpy, invert, transform_poi
 
 def _surface(rng, corner, u, v, spacing):
     """Points on the parallelogram corner + a*u + b*v, about one per spacing^2."""
-    count = max(1, int(np.linalg.norm(u) * np.linalg.norm(v) / spacing ** 2))
+    count = max(1, int(np.linalg.norm(u) * np.linalg.norm(v) / spacing**2))
     a, b = rng.random((2, count, 1))
     return corner + a * u + b * v
 
 
-def street_scene(seed: int = 0, half_extent: float = 45.0, buildings: int = 40, poles: int = 40,
-                 spacing: float = 0.4) -> np.ndarray:
+def street_scene(
+    seed: int = 0, half_extent: float = 45.0, buildings: int = 40, poles: int = 40, spacing: float = 0.4
+) -> np.ndarray:
     rng = np.random.default_rng(seed)
     parts = []
-    ground = _surface(rng, np.array([-half_extent, -half_extent, 0.0]), np.array([2 * half_extent, 0, 0]),
-                      np.array([0, 2 * half_extent, 0]), spacing * 1.3)
+    ground = _surface(
+        rng,
+        np.array([-half_extent, -half_extent, 0.0]),
+        np.array([2 * half_extent, 0, 0]),
+        np.array([0, 2 * half_extent, 0]),
+        spacing * 1.3,
+    )
     ground[:, 2] = 0.3 * np.sin(ground[:, 0] / 9.0) * np.cos(ground[:, 1] / 13.0)
     parts.append(ground)
     for _ in range(buildings):
@@ -41,14 +47,15 @@ def street_scene(seed: int = 0, half_extent: float = 45.0, buildings: int = 40, 
     for _ in range(poles):
         x, y = rng.uniform(-half_extent, half_extent, 2)
         height = rng.uniform(3.0, 7.0)
-        count = int(height * 2 * np.pi * 0.15 / spacing ** 2) + 20
+        count = int(height * 2 * np.pi * 0.15 / spacing**2) + 20
         angle, z = rng.uniform(0, 2 * np.pi, count), rng.uniform(0, height, count)
         parts.append(np.stack([x + 0.15 * np.cos(angle), y + 0.15 * np.sin(angle), z], axis=1))
     return np.concatenate(parts)
 
 
-def scan(world: np.ndarray, T_world_sensor: np.ndarray, max_range: float, noise: float = 0.02,
-         seed: int = 0) -> np.ndarray:
+def scan(
+    world: np.ndarray, T_world_sensor: np.ndarray, max_range: float, noise: float = 0.02, seed: int = 0
+) -> np.ndarray:
     """Points within max_range of the sensor, in the sensor frame, with Gaussian noise."""
     local = transform_points(invert(T_world_sensor), world)
     local = local[np.linalg.norm(local[:, :2], axis=1) < max_range]

@@ -12,7 +12,7 @@ import atexit
 import shutil
 import tempfile
 from dataclasses import replace
-from functools import lru_cache
+from functools import cache, lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -41,8 +41,9 @@ def kitti_sequence() -> Path:
     from predator_ros.data.kitti import write_sequence
     from predator_ros.data.synthetic import KITTI_TR, STYLES, plan_drive
 
-    drive = plan_drive(5, 125, replace(STYLES["grid"], cells=(2, 2), block=(60.0, 75.0)), 16, scan_spacing=1.0,
-                       min_revisits=1)
+    drive = plan_drive(
+        5, 125, replace(STYLES["grid"], cells=(2, 2), block=(60.0, 75.0)), 16, scan_spacing=1.0, min_revisits=1
+    )
     keep = np.arange(0, 125, EVERY)
     root = _root() / "kitti"
     poses = np.asarray(drive.poses)[keep]
@@ -57,16 +58,18 @@ def invert_first(poses: np.ndarray) -> np.ndarray:
     return np.stack([invert(poses[0]) @ T for T in poses])
 
 
-@lru_cache(maxsize=None)
+@cache
 def revisit_bag(storage: str = "mcap") -> Path:
     out = _root() / f"revisit_{storage}"
-    code = kitti_to_bag.main([str(kitti_sequence()), "00", str(out), "--voxel", "0.3", "--storage", storage,
-                              "--no-progress"])
+    code = kitti_to_bag.main(
+        [str(kitti_sequence()), "00", str(out), "--voxel", "0.3", "--storage", storage, "--no-progress"]
+    )
     assert code == 0
     return out
 
 
 # ---- hand-made bags ------------------------------------------------------------------------------------
+
 
 def write_bag(path: Path, messages, storage: str = "mcap", typestore=None) -> Path:
     """A rosbag2 of (topic, msgtype, stamp_ns, message or raw CDR bytes) in the given order."""
@@ -75,8 +78,9 @@ def write_bag(path: Path, messages, storage: str = "mcap", typestore=None) -> Pa
     from predator_ros.bags.typestore import kilted_typestore
 
     typestore = typestore or kilted_typestore()
-    writer = Writer(path, version=9, storage_plugin={"mcap": StoragePlugin.MCAP,
-                                                     "sqlite3": StoragePlugin.SQLITE3}[storage])
+    writer = Writer(
+        path, version=9, storage_plugin={"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}[storage]
+    )
     writer.open()
     connections = {}
     for topic, msgtype, stamp, msg in messages:
@@ -90,15 +94,26 @@ def write_bag(path: Path, messages, storage: str = "mcap", typestore=None) -> Pa
 
 def straight_drive(count: int = 10, points: int = 1500, seed: int = 0):
     """(topic, msgtype, stamp_ns, message) of `count` random clouds 1 m apart with ground truth."""
-    from predator_ros.geometry.transforms import make_transform
     from predator_ros.bags.typestore import BAG_MESSAGES
+    from predator_ros.geometry.transforms import make_transform
 
     rng = np.random.default_rng(seed)
     start = 1_600_000_000 * 10**9
     for i in range(count):
         stamp = start + i * 100_000_000
-        xyzi = np.column_stack([rng.uniform(-30, 30, (points, 2)), rng.uniform(-2, 5, points),
-                                rng.uniform(0, 1, points)])
-        yield "/velodyne_points", "sensor_msgs/msg/PointCloud2", stamp, BAG_MESSAGES.pointcloud2(xyzi, ("x", "y", "z", "intensity"), stamp, "velodyne")
+        xyzi = np.column_stack(
+            [rng.uniform(-30, 30, (points, 2)), rng.uniform(-2, 5, points), rng.uniform(0, 1, points)]
+        )
+        yield (
+            "/velodyne_points",
+            "sensor_msgs/msg/PointCloud2",
+            stamp,
+            BAG_MESSAGES.pointcloud2(xyzi, ("x", "y", "z", "intensity"), stamp, "velodyne"),
+        )
         pose = make_transform(None, [float(i), 0.0, 0.0])
-        yield "/kitti/ground_truth", "nav_msgs/msg/Odometry", stamp, BAG_MESSAGES.odometry(pose, stamp, "world", "velodyne")
+        yield (
+            "/kitti/ground_truth",
+            "nav_msgs/msg/Odometry",
+            stamp,
+            BAG_MESSAGES.odometry(pose, stamp, "world", "velodyne"),
+        )

@@ -15,8 +15,6 @@ from dataclasses import replace
 import numpy as np
 from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Odometry, Path
-from predator_ros_interfaces.msg import LoopClosure
-from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -30,12 +28,19 @@ from visualization_msgs.msg import MarkerArray
 from predator_ros.geometry.transforms import from_xyz_rpy, invert
 from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_pose, seconds_to_time
 from predator_ros.ros.registrar_node import RegistrarNode
+from predator_ros_interfaces.msg import LoopClosure
+from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
 
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-OUTPUTS = {"loop_closures": (LoopClosure, RELIABLE), "overlap_cloud": (PointCloud2, RELIABLE),
-           "loop_markers": (MarkerArray, LATCHED), "keyframes": (PoseArray, LATCHED), "path": (Path, LATCHED),
-           "stats": (String, RELIABLE)}
+OUTPUTS = {
+    "loop_closures": (LoopClosure, RELIABLE),
+    "overlap_cloud": (PointCloud2, RELIABLE),
+    "loop_markers": (MarkerArray, LATCHED),
+    "keyframes": (PoseArray, LATCHED),
+    "path": (Path, LATCHED),
+    "stats": (String, RELIABLE),
+}
 START_STAMP = 100.0  # s, scan i is stamped START_STAMP + times[i]
 
 
@@ -63,8 +68,13 @@ class Harness:
     def connected(self, timeout_s: float = 20.0) -> bool:
         """True once DDS discovery matched the inputs, and the odometry when the node listens to it."""
         wants_odometry = bool(self.node.parameters.settings.odometry_topic)
-        return wait_for(lambda: self.points.get_subscription_count() >= 1 and
-                        (self.odometry.get_subscription_count() >= 1 or not wants_odometry), timeout_s)
+        return wait_for(
+            lambda: (
+                self.points.get_subscription_count() >= 1
+                and (self.odometry.get_subscription_count() >= 1 or not wants_odometry)
+            ),
+            timeout_s,
+        )
 
     def call(self, client, request, timeout_s: float = 60.0):
         assert client.wait_for_service(timeout_sec=20.0), f"service {client.srv_name} not available"
@@ -72,8 +82,14 @@ class Harness:
         assert wait_for(future.done, timeout_s), f"no answer from {client.srv_name}"
         return future.result()
 
-    def send_scan(self, points: np.ndarray, stamp: float, frame_id: str = "velodyne",
-                  T_odom_base: np.ndarray | None = None, timeout_s: float = 20.0) -> None:
+    def send_scan(
+        self,
+        points: np.ndarray,
+        stamp: float,
+        frame_id: str = "velodyne",
+        T_odom_base: np.ndarray | None = None,
+        timeout_s: float = 20.0,
+    ) -> None:
         """Publish odometry (if given) and the cloud, then wait until the node has taken the cloud in."""
         handled = self.node.clouds_received + self.node.clouds_rejected
         if T_odom_base is not None:
@@ -82,8 +98,9 @@ class Harness:
             odometry.pose.pose = matrix_to_pose(T_odom_base)
             self.odometry.publish(odometry)
         self.points.publish(array_to_pointcloud2(points, frame_id=frame_id, stamp=seconds_to_time(stamp)))
-        assert wait_for(lambda: self.node.clouds_received + self.node.clouds_rejected > handled, timeout_s), \
+        assert wait_for(lambda: self.node.clouds_received + self.node.clouds_rejected > handled, timeout_s), (
             f"the node did not take in the cloud at {stamp} s"
+        )
 
 
 @contextmanager
@@ -111,6 +128,7 @@ def running_registrar(context, parameters: dict | None = None):
 
 # ---- a generated drive with a low-overlap revisit ------------------------------------------------------
 
+
 def revisit_drive(count: int | None = None):
     """(scans (N, 3) list, truth T_scan0_scan_i (N, 4, 4), drifting odometry (N, 4, 4), times (N,)),
     of the first `count` scans (default all).
@@ -121,8 +139,9 @@ def revisit_drive(count: int | None = None):
     """
     from predator_ros.data.synthetic import STYLES, plan_drive
 
-    drive = plan_drive(5, 125, replace(STYLES["grid"], cells=(2, 2), block=(60.0, 75.0)), 16, scan_spacing=1.0,
-                       min_revisits=1)
+    drive = plan_drive(
+        5, 125, replace(STYLES["grid"], cells=(2, 2), block=(60.0, 75.0)), 16, scan_spacing=1.0, min_revisits=1
+    )
     truth = drive.poses[:count]
     bias = from_xyz_rpy(0.005, 0.0, 0.0, 0.0, 0.0, np.radians(0.02))  # per scan, about 1 m
     odometry = [truth[0]]

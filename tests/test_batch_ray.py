@@ -7,8 +7,8 @@ import json
 
 import numpy as np
 import pytest
-
 from replay_fixtures import revisit_bag
+
 from predator_ros.batch import BatchSettings, run_batch
 from predator_ros.benchmarks.batch import split_bag
 from predator_ros.mapping import MappingConfig, with_updates
@@ -36,7 +36,9 @@ def test_ray_batch_gives_the_loops_of_the_serial_run(sessions, tmp_path):
     assert parallel.T_map_odom[1] is not None
     np.testing.assert_allclose(parallel.trajectories[1], serial.trajectories[1], atol=1e-6)
     summary = json.loads((tmp_path / "ray" / "summary.json").read_text())
-    assert [(loop["source_bag"], loop["source_id"], loop["target_bag"], loop["target_id"], loop["accepted"])
-            for loop in summary["loops"]] == parallel.loop_table()
+    assert [
+        (loop["source_bag"], loop["source_id"], loop["target_bag"], loop["target_id"], loop["accepted"])
+        for loop in summary["loops"]
+    ] == parallel.loop_table()
     assert set(summary["timings"]) == {"sessions", "retrieval", "encode", "verify", "pose_graph"}
     assert summary["timings"]["verify"]["tasks"] == len(cross)

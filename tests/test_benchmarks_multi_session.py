@@ -27,8 +27,9 @@ def never_verified(source, target, init):
 def merged(tmp_path_factory):
     """A drive past its start again after 100 m the other way (scans 106-124 revisit 0-14), split at SPLIT
     into two sessions of one saved map; and the ground truth by stamp."""
-    drive = plan_drive(5, 125, replace(STYLES["grid"], cells=(2, 2), block=(60.0, 75.0)), 16, scan_spacing=1.0,
-                       min_revisits=1)
+    drive = plan_drive(
+        5, 125, replace(STYLES["grid"], cells=(2, 2), block=(60.0, 75.0)), 16, scan_spacing=1.0, min_revisits=1
+    )
     pipeline = LoopClosurePipeline(MappingConfig(), never_verified)
     for i in range(0, 125, 4):
         if i >= SPLIT and pipeline.session_starts == [0]:
@@ -66,12 +67,18 @@ def test_a_correct_loop_closes_its_event_and_a_wrong_one_is_false(merged):
     (source, target), other = revisits.events[0][0], revisits.events[-1][-1]
     T_true = invert(T_world_base[target]) @ T_world_base[source]
     wrong = from_xyz_rpy(5.0, 0.0, 0.0, 0.0, 0.0, 0.0) @ invert(T_world_base[other[1]]) @ T_world_base[other[0]]
-    summary = {"prior_map": {
-        "sessions": [0, start], "merged_map": str(directory),
-        "inter_session_loops": {"accepted": [loop(source, target, T_true, True), loop(*other, wrong, True)],
-                                "rejected": [loop(*other, T_true, False)]},
-        "T_map_odom": (NEW_ODOM @ from_xyz_rpy(0.3, 0.0, 0.0, 0.0, 0.0, 0.0)).tolist(),
-        "T_ground_truth_odom": NEW_ODOM.tolist()}}
+    summary = {
+        "prior_map": {
+            "sessions": [0, start],
+            "merged_map": str(directory),
+            "inter_session_loops": {
+                "accepted": [loop(source, target, T_true, True), loop(*other, wrong, True)],
+                "rejected": [loop(*other, T_true, False)],
+            },
+            "T_map_odom": (NEW_ODOM @ from_xyz_rpy(0.3, 0.0, 0.0, 0.0, 0.0, 0.0)).tolist(),
+            "T_ground_truth_odom": NEW_ODOM.tolist(),
+        }
+    }
     result = evaluate(summary, truth)
     assert result["events"] == len(revisits.events) and result["closed"] == 1
     assert result["accepted"] == 2 and result["rejected"] == 1 and result["correct"] == 1 and result["false"] == 1

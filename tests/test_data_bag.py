@@ -8,17 +8,18 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import QosDurability
 
+from predator_ros.bags import kitti_to_bag
+from predator_ros.bags.typestore import kilted_typestore
 from predator_ros.data.kitti import KittiSequence, write_sequence
 from predator_ros.data.pair_io import load_pairs
 from predator_ros.geometry.transforms import from_xyz_rpy, invert
-from predator_ros.bags import kitti_to_bag
-from predator_ros.bags.typestore import kilted_typestore
 from predator_ros.messages.decode import pointcloud2_to_array, pose_to_matrix, transform_to_matrix
 from predator_ros.messages.stamps import stamp_nanoseconds
 
 
 def xyzi(cloud) -> np.ndarray:
     return pointcloud2_to_array(cloud, ("x", "y", "z", "intensity"), np.float32, drop_nonfinite=False)
+
 
 REPO = Path(__file__).resolve().parents[1]
 START_NS = 1_700_000_000_123_456_789
@@ -30,8 +31,10 @@ TR = from_xyz_rpy(-0.0119, -0.0540, -0.2921, -np.pi / 2, 0.0, -np.pi / 2)
 def sequence(tmp_path_factory):
     rng = np.random.default_rng(7)
     n = 6
-    scans = [np.column_stack([rng.uniform(-50, 50, (m, 3)), rng.uniform(0, 1, m)]).astype(np.float32)
-             for m in rng.integers(800, 1500, n)]
+    scans = [
+        np.column_stack([rng.uniform(-50, 50, (m, 3)), rng.uniform(0, 1, m)]).astype(np.float32)
+        for m in rng.integers(800, 1500, n)
+    ]
     poses = np.stack([from_xyz_rpy(3.1 * i, 0.7 * i, 0.05 * i, 0.01 * i, -0.02 * i, 0.4 * i) for i in range(n)])
     times = np.cumsum(rng.uniform(0.09, 0.11, n)) - 0.1
     root = tmp_path_factory.mktemp("kitti")
@@ -51,8 +54,9 @@ def _read(bag):
 
 def _convert(sequence, out, *args):
     start = f"{START_NS / 1e9:.9f}"
-    return kitti_to_bag.main([str(sequence.root), sequence.sequence, str(out), "--start-time", start,
-                              "--no-progress", *args])
+    return kitti_to_bag.main(
+        [str(sequence.root), sequence.sequence, str(out), "--start-time", start, "--no-progress", *args]
+    )
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
@@ -66,7 +70,13 @@ def test_bag_reads_back_identical_points_and_poses(sequence, tmp_path, storage):
     start_us = round(START_NS / 1000) * 1000
     for i, ((t_cloud, cloud), (t_odom, odom), (_, tf_msg)) in enumerate(zip(clouds, odometry, tf)):
         expected_ns = start_us + round(sequence.times[i] * 1e9)
-        assert t_cloud == t_odom == stamp_nanoseconds(cloud.header.stamp) == stamp_nanoseconds(odom.header.stamp) == expected_ns
+        assert (
+            t_cloud
+            == t_odom
+            == stamp_nanoseconds(cloud.header.stamp)
+            == stamp_nanoseconds(odom.header.stamp)
+            == expected_ns
+        )
         assert cloud.header.frame_id == "velodyne"
         assert [f.name for f in cloud.fields] == ["x", "y", "z", "intensity"]
         np.testing.assert_array_equal(xyzi(cloud), sequence.scan(i))
@@ -84,8 +94,23 @@ def test_bag_reads_back_identical_points_and_poses(sequence, tmp_path, storage):
 
 
 def test_range_subsampling_and_voxel_options(sequence, tmp_path):
-    assert _convert(sequence, tmp_path / "sub", "--first", "1", "--last", "4", "--every", "2",
-                    "--voxel", "10", "--topic", "/points") == 0
+    assert (
+        _convert(
+            sequence,
+            tmp_path / "sub",
+            "--first",
+            "1",
+            "--last",
+            "4",
+            "--every",
+            "2",
+            "--voxel",
+            "10",
+            "--topic",
+            "/points",
+        )
+        == 0
+    )
     messages, _ = _read(tmp_path / "sub")
     clouds = messages["/points"]
     assert len(clouds) == 2 and len(messages["/kitti/ground_truth"]) == 2
@@ -129,8 +154,9 @@ def test_truncated_scan_fails_cleanly_and_keeps_the_old_bag(sequence, tmp_path, 
 
 def test_sequence_without_poses_gets_clouds_only(sequence, tmp_path):
     root = tmp_path / "noposes"
-    write_sequence(root, "11", [sequence.scan(0), sequence.scan(1)], sequence.poses[:2], sequence.times[:2],
-                   sequence.Tr)
+    write_sequence(
+        root, "11", [sequence.scan(0), sequence.scan(1)], sequence.poses[:2], sequence.times[:2], sequence.Tr
+    )
     (root / "poses" / "11.txt").unlink()
     assert kitti_to_bag.main([str(root), "11", str(tmp_path / "bag"), "--no-progress"]) == 0
     messages, _ = _read(tmp_path / "bag")
@@ -138,8 +164,13 @@ def test_sequence_without_poses_gets_clouds_only(sequence, tmp_path):
 
 
 def test_the_installed_command_runs_without_a_terminal(sequence, tmp_path):
-    result = subprocess.run(["predator-ros", "kitti-to-bag", str(sequence.root), "04", str(tmp_path / "bag")],
-                            capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=120)
+    result = subprocess.run(
+        ["predator-ros", "kitti-to-bag", str(sequence.root), "04", str(tmp_path / "bag")],
+        capture_output=True,
+        text=True,
+        stdin=subprocess.DEVNULL,
+        timeout=120,
+    )
     assert result.returncode == 0, result.stderr
     assert "wrote" in result.stdout and "/velodyne_points: 6" in result.stdout
     assert "Traceback" not in result.stderr

@@ -5,20 +5,32 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from predator_ros.data.kitti import (KittiFormatError, KittiSequence, read_calib, read_poses, read_times,
-                                     read_velodyne_bin, write_sequence, write_velodyne_bin)
+from predator_ros.data.kitti import (
+    KittiFormatError,
+    KittiSequence,
+    read_calib,
+    read_poses,
+    read_times,
+    read_velodyne_bin,
+    write_sequence,
+    write_velodyne_bin,
+)
 from predator_ros.geometry.transforms import from_xyz_rpy
 
 # Tr of KITTI odometry sequence 00 (velodyne -> camera-0), not exactly orthonormal like the real one.
-TR_00 = np.array([[4.276802385584e-04, -9.999672484946e-01, -8.084491683471e-03, -1.198459927713e-02],
-                  [-7.210626507497e-03, 8.081198471645e-03, -9.999413164504e-01, -5.403984729748e-02],
-                  [9.999738645903e-01, 4.859485810390e-04, -7.206933692422e-03, -2.921968648686e-01],
-                  [0, 0, 0, 1]])
+TR_00 = np.array(
+    [
+        [4.276802385584e-04, -9.999672484946e-01, -8.084491683471e-03, -1.198459927713e-02],
+        [-7.210626507497e-03, 8.081198471645e-03, -9.999413164504e-01, -5.403984729748e-02],
+        [9.999738645903e-01, 4.859485810390e-04, -7.206933692422e-03, -2.921968648686e-01],
+        [0, 0, 0, 1],
+    ]
+)
 
 
 def velodyne_drive(n: int) -> np.ndarray:
     """Poses of a car turning left while climbing, T_0 = I."""
-    return np.array([from_xyz_rpy(2.0 * i, 0.1 * i ** 2, 0.05 * i, 0.01 * i, -0.02 * i, 0.1 * i) for i in range(n)])
+    return np.array([from_xyz_rpy(2.0 * i, 0.1 * i**2, 0.05 * i, 0.01 * i, -0.02 * i, 0.1 * i) for i in range(n)])
 
 
 def random_scans(n: int, rng: np.random.Generator) -> list[np.ndarray]:
@@ -81,12 +93,15 @@ def test_sequence_without_poses_file_has_no_poses(tmp_path):
     assert sequence.poses is None and len(sequence) == 2
 
 
-@pytest.mark.parametrize("name, text, message", [
-    ("calib.txt", "P0: 1 2 3\n", r"calib.txt:1: expected 12 numbers, got 3"),
-    ("calib.txt", "P0: " + "1 " * 12 + "\nTr 1 2 3\n", r"calib.txt:2: expected 'KEY: v1"),
-    ("poses.txt", "1 0 0 0 0 1 0 0 0 0 1 0\n\n1 0 0 0 0 1 0 0 0 0 1 x\n", r"poses.txt:3: expected numbers"),
-    ("times.txt", "0.0\n0.1 0.2\n", r"times.txt:2: expected 1 numbers, got 2"),
-])
+@pytest.mark.parametrize(
+    "name, text, message",
+    [
+        ("calib.txt", "P0: 1 2 3\n", r"calib.txt:1: expected 12 numbers, got 3"),
+        ("calib.txt", "P0: " + "1 " * 12 + "\nTr 1 2 3\n", r"calib.txt:2: expected 'KEY: v1"),
+        ("poses.txt", "1 0 0 0 0 1 0 0 0 0 1 0\n\n1 0 0 0 0 1 0 0 0 0 1 x\n", r"poses.txt:3: expected numbers"),
+        ("times.txt", "0.0\n0.1 0.2\n", r"times.txt:2: expected 1 numbers, got 2"),
+    ],
+)
 def test_malformed_lines_name_file_and_line(tmp_path, name, text, message):
     (tmp_path / name).write_text(text)
     reader = {"calib.txt": read_calib, "poses.txt": read_poses, "times.txt": read_times}[name]

@@ -10,8 +10,17 @@ from predator_ros.data.kitti import write_sequence
 from predator_ros.data.pair_io import load_pairs, save_pairs
 from predator_ros.data.pair_mining import PairMiningConfig, bucket_counts, mine_pairs
 from predator_ros.data.pairs import (
-    ScanPair, VoxelizedScans, kitti_pairs, label_pairs, loop_pairs, mutual_overlap, overlap_bucket,
-    overlap_ratio, refine_ground_truth, relative_transform)
+    ScanPair,
+    VoxelizedScans,
+    kitti_pairs,
+    label_pairs,
+    loop_pairs,
+    mutual_overlap,
+    overlap_bucket,
+    overlap_ratio,
+    refine_ground_truth,
+    relative_transform,
+)
 from predator_ros.geometry.metrics import relative_rotation_error_deg
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, make_transform, transform_points
 
@@ -27,11 +36,13 @@ def _patch(x0, y0, size_x, size_y, spacing=0.05):
 def _box_surfaces(rng, center, size, yaw, density=12.0):
     """Points sampled uniformly on the four walls and the roof of a yawed box standing on z = 0."""
     sx, sy, sz = size
-    faces = [((sx, sz), lambda u, v: np.column_stack([u - sx / 2, np.full_like(u, -sy / 2), v])),
-             ((sx, sz), lambda u, v: np.column_stack([u - sx / 2, np.full_like(u, sy / 2), v])),
-             ((sy, sz), lambda u, v: np.column_stack([np.full_like(u, -sx / 2), u - sy / 2, v])),
-             ((sy, sz), lambda u, v: np.column_stack([np.full_like(u, sx / 2), u - sy / 2, v])),
-             ((sx, sy), lambda u, v: np.column_stack([u - sx / 2, v - sy / 2, np.full_like(u, sz)]))]
+    faces = [
+        ((sx, sz), lambda u, v: np.column_stack([u - sx / 2, np.full_like(u, -sy / 2), v])),
+        ((sx, sz), lambda u, v: np.column_stack([u - sx / 2, np.full_like(u, sy / 2), v])),
+        ((sy, sz), lambda u, v: np.column_stack([np.full_like(u, -sx / 2), u - sy / 2, v])),
+        ((sy, sz), lambda u, v: np.column_stack([np.full_like(u, sx / 2), u - sy / 2, v])),
+        ((sx, sy), lambda u, v: np.column_stack([u - sx / 2, v - sy / 2, np.full_like(u, sz)])),
+    ]
     points = []
     for (a, b), face in faces:
         n = int(a * b * density)
@@ -44,8 +55,10 @@ def _town(seed):
     rng = np.random.default_rng(seed)
     ground = np.column_stack([rng.uniform(-40, 40, 40000), rng.uniform(-40, 40, 40000), np.zeros(40000)])
     layout = np.random.default_rng(0)  # the same buildings for every sampling seed
-    boxes = [_box_surfaces(rng, (*layout.uniform(-35, 35, 2), 0.0), layout.uniform(2, 9, 3),
-                           layout.uniform(-np.pi, np.pi)) for _ in range(30)]
+    boxes = [
+        _box_surfaces(rng, (*layout.uniform(-35, 35, 2), 0.0), layout.uniform(2, 9, 3), layout.uniform(-np.pi, np.pi))
+        for _ in range(30)
+    ]
     return np.concatenate([ground, *boxes])
 
 
@@ -55,9 +68,9 @@ def _scan(world_points, T_world_sensor, max_range=25.0):
 
 
 def test_overlap_ratio_of_patches_with_known_shared_part():
-    shared = _patch(0, 0, 3.0, 3.0)          # 10 x 10 voxels of 0.3 m
-    source_only = _patch(0, 6.0, 3.0, 9.0)   # 10 x 30 voxels, > 2 m from any target point
-    target_only = _patch(9.0, 0, 3.0, 3.0)   # 10 x 10 voxels
+    shared = _patch(0, 0, 3.0, 3.0)  # 10 x 10 voxels of 0.3 m
+    source_only = _patch(0, 6.0, 3.0, 9.0)  # 10 x 30 voxels, > 2 m from any target point
+    target_only = _patch(9.0, 0, 3.0, 3.0)  # 10 x 10 voxels
     source, target = np.concatenate([shared, source_only]), np.concatenate([shared, target_only])
     assert overlap_ratio(source, target, np.eye(4)) == pytest.approx(100 / 400)
     assert mutual_overlap(source, target, np.eye(4)) == pytest.approx((0.25, 0.5))
@@ -71,8 +84,16 @@ def test_overlap_ratio_of_patches_with_known_shared_part():
 
 
 def test_buckets_follow_the_paper_regimes():
-    assert [overlap_bucket(v) for v in (0.0, 0.099, 0.1, 0.29, 0.3, 0.59, 0.6, 1.0)] == \
-        ["<10", "<10", "10-30", "10-30", "30-60", "30-60", ">60", ">60"]
+    assert [overlap_bucket(v) for v in (0.0, 0.099, 0.1, 0.29, 0.3, 0.59, 0.6, 1.0)] == [
+        "<10",
+        "<10",
+        "10-30",
+        "10-30",
+        "30-60",
+        "30-60",
+        ">60",
+        ">60",
+    ]
     with pytest.raises(ValueError):
         overlap_bucket(float("nan"))
 
@@ -157,8 +178,9 @@ def test_label_pairs_attaches_overlap_and_drops_low_overlap():
     poses = _line_poses(np.arange(0.0, 60.0, 2.0), y=0.0)
     poses[:, 2, 3] = 1.7
     scans = VoxelizedScans(lambda i: _scan(world, poses[i]), voxel_size=0.3, cache_size=64)
-    candidates = kitti_pairs(poses, stride=1, min_distance=10.0) + \
-        [ScanPair(0, 29, relative_transform(poses, 0, 29), kind="loop")]  # 58 m apart: no overlap
+    candidates = kitti_pairs(poses, stride=1, min_distance=10.0) + [
+        ScanPair(0, 29, relative_transform(poses, 0, 29), kind="loop")
+    ]  # 58 m apart: no overlap
     kept = label_pairs(candidates, scans, progress=False)
     everything = label_pairs(candidates, scans, min_overlap=None, progress=False)
     assert len(everything) == len(candidates) and len(kept) < len(everything)
@@ -171,9 +193,11 @@ def test_label_pairs_attaches_overlap_and_drops_low_overlap():
 
 
 def test_pair_files_round_trip_and_reject_garbage(tmp_path):
-    pairs = [ScanPair(3, 17, from_xyz_rpy(1.25, -3.5, 0.1, 0.01, 0.02, 2.9), 0.4321, "kitti10m", "30-60"),
-             ScanPair(250, 12, from_xyz_rpy(-2, 1, 0, 0, 0, np.pi), 0.15, "loop", "10-30"),
-             ScanPair(1, 2, make_transform(), float("nan"), "kitti10m", "")]
+    pairs = [
+        ScanPair(3, 17, from_xyz_rpy(1.25, -3.5, 0.1, 0.01, 0.02, 2.9), 0.4321, "kitti10m", "30-60"),
+        ScanPair(250, 12, from_xyz_rpy(-2, 1, 0, 0, 0, np.pi), 0.15, "loop", "10-30"),
+        ScanPair(1, 2, make_transform(), float("nan"), "kitti10m", ""),
+    ]
     for name in ("pairs.csv", "sub/pairs.json"):
         save_pairs(tmp_path / name, pairs)
         loaded = load_pairs(tmp_path / name)
@@ -232,8 +256,9 @@ def test_overlap_histogram_script_writes_png_and_table(tmp_path, capsys):
     write_sequence(tmp_path / "kitti", "03", scans, poses, np.arange(len(poses)) * 0.1, np.eye(4))
     module = plot_pair_overlaps
     png, csv_path = tmp_path / "hist.png", tmp_path / "pairs.csv"
-    assert module.main([str(tmp_path / "kitti"), "03", str(png), "--kitti-stride", "1",
-                        "--pairs-out", str(csv_path)]) == 0
+    assert (
+        module.main([str(tmp_path / "kitti"), "03", str(png), "--kitti-stride", "1", "--pairs-out", str(csv_path)]) == 0
+    )
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     table = capsys.readouterr().out
     assert "| kitti10m |" in table

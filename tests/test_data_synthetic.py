@@ -11,8 +11,15 @@ import pytest
 import yaml
 
 from predator_ros.data.kitti import KittiSequence
-from predator_ros.data.synthetic import (STYLES, Lidar, build_world, count_revisit_events, generate_sequence,
-                                         lidar_preset, plan_drive)
+from predator_ros.data.synthetic import (
+    STYLES,
+    Lidar,
+    build_world,
+    count_revisit_events,
+    generate_sequence,
+    lidar_preset,
+    plan_drive,
+)
 from predator_ros.data.synthetic import make_synthetic_kitti as script
 from predator_ros.data.synthetic.materials import MATERIAL_ID
 from predator_ros.geometry.transforms import from_xyz_rpy, transform_points, yaw_of
@@ -66,7 +73,10 @@ def test_points_lie_on_the_world_surfaces_in_the_pose_frame(drive):
     assert np.median(distance) < 0.03 and np.percentile(distance, 95) < 0.15
     wrong = drive.poses_world[60] @ from_xyz_rpy(0, 0, 0, 0, 0, np.pi / 2)  # a frame mix-up
     shifted = transform_points(wrong, points[:, :3].astype(np.float64))
-    assert np.percentile(drive.world.scene().compute_distance(o3d.core.Tensor(shifted.astype(np.float32))).numpy(), 80) > 0.3
+    assert (
+        np.percentile(drive.world.scene().compute_distance(o3d.core.Tensor(shifted.astype(np.float32))).numpy(), 80)
+        > 0.3
+    )
 
 
 def test_foliage_and_glass_let_some_rays_through(drive):
@@ -76,8 +86,10 @@ def test_foliage_and_glass_let_some_rays_through(drive):
     directions = lidar.directions(0.5) @ pose[:3, :3].T
     rays = np.hstack([np.tile(pose[:3, 3], (len(directions), 1)), directions]).astype(np.float32)
     first = world.scene().cast_rays(o3d.core.Tensor(rays))
-    porous = np.isin(world.material[first["primitive_ids"].numpy() % len(world.material)],
-                     [MATERIAL_ID["foliage"], MATERIAL_ID["glass"], MATERIAL_ID["fence_mesh"]])
+    porous = np.isin(
+        world.material[first["primitive_ids"].numpy() % len(world.material)],
+        [MATERIAL_ID["foliage"], MATERIAL_ID["glass"], MATERIAL_ID["fence_mesh"]],
+    )
     assert np.isfinite(first["t_hit"].numpy()[porous]).sum() > 100
 
 
@@ -127,9 +139,13 @@ def test_written_sequence_reads_back_end_to_end(tmp_path):
 
 def test_styles_differ_in_content(drive):
     rural = build_world(11, replace(STYLES["rural"], cells=(1, 1), block=(150.0, 160.0)))
+
     def share(world, name):
         return np.mean(world.material == MATERIAL_ID[name])
-    assert share(drive.world, "plaster") + share(drive.world, "brick") > 3 * (share(rural, "plaster") + share(rural, "brick"))
+
+    assert share(drive.world, "plaster") + share(drive.world, "brick") > 3 * (
+        share(rural, "plaster") + share(rural, "brick")
+    )
     assert share(rural, "dirt") > share(drive.world, "dirt")
 
 
@@ -143,8 +159,25 @@ def test_bad_arguments_raise_clear_errors():
 
 
 def test_command_line_writes_a_sequence(tmp_path, capsys):
-    assert script.main(["--seed", "2", "--scans", "2", "--out", str(tmp_path), "--sequence", "09", "--beams", "16",
-                        "--style", "rural"]) == 0
+    assert (
+        script.main(
+            [
+                "--seed",
+                "2",
+                "--scans",
+                "2",
+                "--out",
+                str(tmp_path),
+                "--sequence",
+                "09",
+                "--beams",
+                "16",
+                "--style",
+                "rural",
+            ]
+        )
+        == 0
+    )
     assert "wrote 2 scans" in capsys.readouterr().out
     sequence = KittiSequence(tmp_path, "09")
     assert len(sequence) == 2 and sequence.scan(0).shape[1] == 4

@@ -17,8 +17,12 @@ def test_generated_docs_are_current():
 
 
 def test_a_stale_block_is_found_and_rewritten(tmp_path):
-    for name in ("README.md", "docs/NODE.md", "config/registrar.yaml", *[
-            str(p.relative_to(ROOT)) for p in (ROOT / "docs" / "data").glob("*.json")]):
+    for name in (
+        "README.md",
+        "docs/NODE.md",
+        "config/registrar.yaml",
+        *[str(p.relative_to(ROOT)) for p in (ROOT / "docs" / "data").glob("*.json")],
+    ):
         (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / name).write_text((ROOT / name).read_text())
     readme = tmp_path / "README.md"

@@ -10,6 +10,7 @@ from pathlib import Path
 from predator_ros.benchmarks.acceptance_calibration import GRID, RECORDS, calibrate, load_records, score
 from predator_ros.mapping.config import AcceptanceConfig
 
+
 def _records():
     return load_records(Path(__file__).resolve().parents[1] / RECORDS)
 

@@ -5,16 +5,27 @@ import json
 import numpy as np
 import pytest
 import torch
+from training_helpers import make_tiny_data
 
 from predator_ros.benchmarks import registration_command as benchmark
-from predator_ros.data.pairs import ScanPair
-from predator_ros.benchmarks.registration import (BenchmarkPair, Clouds, back_end_grid, build_method, group_order,
-                                                   pair_groups, run_methods, run_sweep, select_pairs, summarize,
-                                                   summarize_sweep, sweep_table)
+from predator_ros.benchmarks.registration import (
+    BenchmarkPair,
+    Clouds,
+    back_end_grid,
+    build_method,
+    group_order,
+    pair_groups,
+    run_methods,
+    run_sweep,
+    select_pairs,
+    summarize,
+    summarize_sweep,
+    sweep_table,
+)
 from predator_ros.benchmarks.results import replace_section
+from predator_ros.data.pairs import ScanPair
 from predator_ros.geometry.transforms import make_transform
 from predator_ros.model import ModelConfig, PredatorModel, save_checkpoint
-from training_helpers import make_tiny_data
 
 
 @pytest.fixture(scope="module")
@@ -57,10 +68,35 @@ def test_cli_with_untrained_predator_writes_json_and_markdown(data_root, tmp_pat
     doc = tmp_path / "BENCHMARKS.md"
     doc.write_text("# Benchmarks\n\n## Model\n\nkeep me\n\n## Registration\n\nold numbers\n\n## Node\n\nkeep too\n")
     out = tmp_path / "results.json"
-    assert benchmark.main(["--weights", str(weights), "--data-root", str(data_root), "--sequences", "00",
-                           "--max-pairs-per-bucket", "1", "--cached-clouds", "--threads", "1", "--no-progress",
-                           "--methods", "predator", "fpfh_ransac", "gicp", "--out", str(out),
-                           "--write-markdown", str(doc), "--note", "plumbing test"]) == 0
+    assert (
+        benchmark.main(
+            [
+                "--weights",
+                str(weights),
+                "--data-root",
+                str(data_root),
+                "--sequences",
+                "00",
+                "--max-pairs-per-bucket",
+                "1",
+                "--cached-clouds",
+                "--threads",
+                "1",
+                "--no-progress",
+                "--methods",
+                "predator",
+                "fpfh_ransac",
+                "gicp",
+                "--out",
+                str(out),
+                "--write-markdown",
+                str(doc),
+                "--note",
+                "plumbing test",
+            ]
+        )
+        == 0
+    )
     result = json.loads(out.read_text())
     groups = {row["group"] for row in result["rows"]}
     assert "kitti10m" in groups and any(g.startswith("overlap ") for g in groups)
@@ -83,20 +119,24 @@ def test_clear_errors_for_missing_data_or_weights(data_root, tmp_path):
 
 
 def test_replace_section_appends_when_missing():
-    assert replace_section("# B\n\n## Model\n\nx\n", "## Registration", "table").endswith("## Registration\n\ntable\n\n")
+    assert replace_section("# B\n\n## Model\n\nx\n", "## Registration", "table").endswith(
+        "## Registration\n\ntable\n\n"
+    )
 
 
 def test_sweep_solves_one_network_output_with_every_back_end(data_root):
     torch.manual_seed(0)
     easy = BenchmarkPair("00", ScanPair(5, 5, np.eye(4), 1.0, "kitti10m", ">60"), ("kitti10m",))
     grid = back_end_grid(mutual=(True,), samples=(300, 100), sampling=("prob_om",))
-    records = run_sweep([easy], Clouds(data_root, cached=True), {"random": PredatorModel(ModelConfig.cpu_lean())},
-                        grid, progress=False)
+    records = run_sweep(
+        [easy], Clouds(data_root, cached=True), {"random": PredatorModel(ModelConfig.cpu_lean())}, grid, progress=False
+    )
     rows = summarize_sweep(records)
     settings = [("random", "mutual", n, "prob_om", e) for n in (300, 100) for e in ("ransac", "robin_gnc")]
     assert list(dict.fromkeys(r["setting"] for r in rows)) == settings
-    assert all(0.0 <= r["recall_ransac"] <= 1.0 and 0 < r["time_backend"] < r["time_encoded"] < r["time_oneshot"]
-               for r in rows)
+    assert all(
+        0.0 <= r["recall_ransac"] <= 1.0 and 0 < r["time_backend"] < r["time_encoded"] < r["time_oneshot"] for r in rows
+    )
     table = sweep_table(rows)
     assert "| random | mutual | 100 | prob_om | robin_gnc |" in table and "RR kitti10m (1)" in table
 
@@ -106,7 +146,11 @@ def test_low_overlap_pairs_get_their_own_group():
     assert pair_groups(low, False) == ("overlap 10-30", "overlap <20", "loop", "loop 10-30")
     assert pair_groups(ScanPair(1, 2, np.eye(4), 0.25, "kitti10m", "10-30"), True) == ("overlap 10-30",)
     assert sorted(["loop", "overlap <20", "overlap 30-60", "overlap 10-30"], key=group_order) == [
-        "overlap 10-30", "overlap <20", "overlap 30-60", "loop"]
+        "overlap 10-30",
+        "overlap <20",
+        "overlap 30-60",
+        "loop",
+    ]
 
 
 def test_subsection_is_kept_by_its_parent_and_inserted_at_its_end():

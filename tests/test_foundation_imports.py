@@ -20,8 +20,10 @@ PACKAGE_DIR = REPO / "predator_ros"
 ROS_ADAPTER_DIR = PACKAGE_DIR / "ros"
 
 # Top-level modules that only exist in a ROS 2 environment.
-_ROS_MODULE = re.compile(r"^(rclpy|rcl_.*|rosidl_.*|rmw.*|ament_index_python|builtin_interfaces|tf2_ros|"
-                         r"sensor_msgs_py|message_filters|.*_msgs|.*_srvs|.*_interfaces)$")
+_ROS_MODULE = re.compile(
+    r"^(rclpy|rcl_.*|rosidl_.*|rmw.*|ament_index_python|builtin_interfaces|tf2_ros|"
+    r"sensor_msgs_py|message_filters|.*_msgs|.*_srvs|.*_interfaces)$"
+)
 
 _BLOCKER = textwrap.dedent(r"""
     import importlib.abc, re, sys
@@ -52,8 +54,10 @@ def run_python(code: str, *args: str, python: str = sys.executable) -> subproces
 def test_every_core_module_imports_with_ros_blocked():
     modules = core_modules()
     assert "predator_ros.geometry.transforms" in modules
-    code = _BLOCKER + "\nimport importlib\nfor m in sys.argv[2:]:\n    importlib.import_module(m)\n" \
+    code = (
+        _BLOCKER + "\nimport importlib\nfor m in sys.argv[2:]:\n    importlib.import_module(m)\n"
         "assert 'rclpy' not in sys.modules\nprint('imported', len(sys.argv) - 2)"
+    )
     result = run_python(code, _ROS_MODULE.pattern, *modules)
     assert result.returncode == 0, result.stderr
     assert f"imported {len(modules)}" in result.stdout
@@ -74,12 +78,15 @@ def test_imports_in_a_venv_that_has_only_numpy_and_scipy(tmp_path):
         for path in [package, *package.parent.glob(package.name + ".libs")]:
             (site / path.name).symlink_to(path)
     env = {"PATH": os.environ["PATH"], "PYTHONNOUSERSITE": "1"}
-    code = ("import sys, predator_ros, predator_ros.geometry.transforms as t\n"
-            "import importlib.util as u\n"
-            "assert u.find_spec('rclpy') is None\n"
-            "print(t.from_xyz_rpy(1, 2, 3, 0, 0, 0)[:3, 3].tolist(), predator_ros.__version__)")
-    result = subprocess.run([str(venv / "bin" / "python"), "-c", code], cwd=REPO, env=env,
-                            capture_output=True, text=True, timeout=120)
+    code = (
+        "import sys, predator_ros, predator_ros.geometry.transforms as t\n"
+        "import importlib.util as u\n"
+        "assert u.find_spec('rclpy') is None\n"
+        "print(t.from_xyz_rpy(1, 2, 3, 0, 0, 0)[:3, 3].tolist(), predator_ros.__version__)"
+    )
+    result = subprocess.run(
+        [str(venv / "bin" / "python"), "-c", code], cwd=REPO, env=env, capture_output=True, text=True, timeout=120
+    )
     assert result.returncode == 0, result.stderr
     assert result.stdout.split() == ["[1.0,", "2.0,", "3.0]", predator_ros.__version__]
 
@@ -110,8 +117,10 @@ def test_no_module_outside_predator_ros_ros_imports_ros():
 
 
 def test_the_static_check_sees_ros_imports():
-    source = "import rclpy.node\nfrom sensor_msgs.msg import PointCloud2\nfrom . import x\nimport numpy\n" \
-             "def f():\n    from predator_ros_interfaces.msg import LoopClosure\n"
+    source = (
+        "import rclpy.node\nfrom sensor_msgs.msg import PointCloud2\nfrom . import x\nimport numpy\n"
+        "def f():\n    from predator_ros_interfaces.msg import LoopClosure\n"
+    )
     ros = {name for name in imported_modules(source) if _ROS_MODULE.match(name)}
     assert ros == {"rclpy", "sensor_msgs", "predator_ros_interfaces"}
 
@@ -124,8 +133,11 @@ def test_every_module_in_predator_ros_ros_is_a_ros_adapter():
         if path.name == "__init__.py":
             continue
         top_level = ast.parse(path.read_text()).body
-        names = imported_modules(ast.unparse(ast.Module([n for n in top_level if isinstance(
-            n, (ast.Import, ast.ImportFrom))], type_ignores=[])))
+        names = imported_modules(
+            ast.unparse(
+                ast.Module([n for n in top_level if isinstance(n, (ast.Import, ast.ImportFrom))], type_ignores=[])
+            )
+        )
         if not any(_ROS_MODULE.match(name) for name in names):
             not_ros.append(path.name)
     assert not not_ros, f"ROS-free modules in predator_ros/ros/: {not_ros}"

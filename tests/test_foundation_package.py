@@ -26,8 +26,9 @@ def test_ament_index_finds_the_share_directory_with_package_xml_and_config():
     assert installed == sorted(p.name for p in (REPO / "config").glob("*.yaml"))
     assert "registrar.yaml" in installed
     for name in installed:
-        assert (share / "config" / name).read_text() == (REPO / "config" / name).read_text(), \
+        assert (share / "config" / name).read_text() == (REPO / "config" / name).read_text(), (
             f"installed config/{name} is stale: run make setup"
+        )
 
 
 def test_interface_packages_are_indexed_with_the_package():
@@ -43,19 +44,41 @@ def test_package_xml_declares_an_ament_python_package_of_this_version():
     assert root.findtext("version") == predator_ros.__version__
     assert root.find("export/build_type").text == "ament_python"
     depends = {element.text for element in root.iter() if element.tag.endswith("depend")}
-    assert {"rclpy", "sensor_msgs", "geometry_msgs", "nav_msgs", "std_msgs", "visualization_msgs", "tf2_msgs",
-            "predator_ros_interfaces", "python3-numpy", "python3-scipy"} <= depends
+    assert {
+        "rclpy",
+        "sensor_msgs",
+        "geometry_msgs",
+        "nav_msgs",
+        "std_msgs",
+        "visualization_msgs",
+        "tf2_msgs",
+        "predator_ros_interfaces",
+        "python3-numpy",
+        "python3-scipy",
+    } <= depends
     interfaces = ET.parse(REPO / "predator_ros_interfaces" / "package.xml").getroot()
     assert interfaces.findtext("version") == predator_ros.__version__
     assert interfaces.find("export/build_type").text == "ament_cmake"
 
 
 # Import name -> rosdep key, for what is not a ROS package of the same name; optional imports are None.
-ROSDEP_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "torch": "python3-torch", "open3d": "python3-open3d",
-               "gtsam": "python3-gtsam", "rosbags": "python3-rosbags", "pydantic": "python3-pydantic",
-               "yaml": "python3-yaml", "tqdm": "python3-tqdm", "matplotlib": "python3-matplotlib",
-               "typer": "python3-typer", "kiss_icp": "python3-kiss-icp-pip", "kiss_matcher": "python3-kiss-matcher-pip",
-               "ray": "python3-ray-pip", "map_closures": None}
+ROSDEP_KEYS = {
+    "numpy": "python3-numpy",
+    "scipy": "python3-scipy",
+    "torch": "python3-torch",
+    "open3d": "python3-open3d",
+    "gtsam": "python3-gtsam",
+    "rosbags": "python3-rosbags",
+    "pydantic": "python3-pydantic",
+    "yaml": "python3-yaml",
+    "tqdm": "python3-tqdm",
+    "matplotlib": "python3-matplotlib",
+    "typer": "python3-typer",
+    "kiss_icp": "python3-kiss-icp-pip",
+    "kiss_matcher": "python3-kiss-matcher-pip",
+    "ray": "python3-ray-pip",
+    "map_closures": None,
+}
 
 
 def imported_top_level_modules() -> set[str]:
@@ -91,8 +114,9 @@ def test_shipped_registrar_config_sets_exactly_the_node_parameters(make_node):
     # A classical method lets the node start whether or not trained weights are installed; the
     # command-line override wins over the file, so that one key is compared against the override.
     override = {"verification.method": "fpfh_ransac"}
-    node = make_node(RegistrarNode, cli_args=["--ros-args", "--params-file", str(path),
-                                              "-p", "verification.method:=fpfh_ransac"])
+    node = make_node(
+        RegistrarNode, cli_args=["--ros-args", "--params-file", str(path), "-p", "verification.method:=fpfh_ransac"]
+    )
     declared = set(node.list_parameters([], 0).names) - ROS_DEFAULT_PARAMETERS
     assert declared == set(values), "config/registrar.yaml and the node's parameters differ"
     for name, value in {**values, **override}.items():

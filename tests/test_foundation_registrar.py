@@ -31,8 +31,9 @@ class OutputLines:
 
     def __init__(self, process: subprocess.Popen):
         self.lines: list[str] = []
-        self._thread = threading.Thread(target=lambda: self.lines.extend(iter(process.stdout.readline, "")),
-                                        daemon=True)
+        self._thread = threading.Thread(
+            target=lambda: self.lines.extend(iter(process.stdout.readline, "")), daemon=True
+        )
         self._thread.start()
 
     def text(self) -> str:
@@ -51,16 +52,19 @@ def wait_for(predicate, timeout_s: float = 20.0) -> bool:
 
 
 def start_registrar(*ros_args: str) -> tuple[subprocess.Popen, OutputLines]:
-    process = subprocess.Popen([REGISTRAR, "--ros-args", *ros_args], stdout=subprocess.PIPE,
-                               stderr=subprocess.STDOUT, text=True)
+    process = subprocess.Popen(
+        [REGISTRAR, "--ros-args", *ros_args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     return process, OutputLines(process)
 
 
 @pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM])
 def test_installed_registrar_takes_clouds_from_another_process_and_stops_on_signal(
-        stop_signal, make_node, spin_until, unique_topic):
-    process, output = start_registrar(*FPFH, "-p", "report_period_s:=0.2", "-p", "reliability:=reliable",
-                                      "-r", f"points:={unique_topic}")
+    stop_signal, make_node, spin_until, unique_topic
+):
+    process, output = start_registrar(
+        *FPFH, "-p", "report_period_s:=0.2", "-p", "reliability:=reliable", "-r", f"points:={unique_topic}"
+    )
     try:
         publisher = make_node("lidar").create_publisher(PointCloud2, unique_topic, RELIABLE)
         assert spin_until(lambda: publisher.get_subscription_count() == 1, timeout_s=30), output.text()
@@ -69,8 +73,10 @@ def test_installed_registrar_takes_clouds_from_another_process_and_stops_on_sign
         for _ in range(2):
             publisher.publish(array_to_pointcloud2(points, frame_id="lidar"))
         assert wait_for(lambda: "received 2 clouds (238000 finite points)" in output.text()), output.text()
-        assert f"listening on {unique_topic} (reliable, depth 10), odometry from /odom, verification fpfh_ransac" \
+        assert (
+            f"listening on {unique_topic} (reliable, depth 10), odometry from /odom, verification fpfh_ransac"
             in output.text()
+        )
     finally:
         process.send_signal(stop_signal)
         process.wait(timeout=30)
@@ -80,13 +86,20 @@ def test_installed_registrar_takes_clouds_from_another_process_and_stops_on_sign
     assert "Traceback" not in text and "Failed to publish" not in text, text
 
 
-@pytest.mark.parametrize("arguments, message", [
-    (("-p", "reliability:=sometimes"), "registrar: parameter reliability must be one of best_effort, reliable, "
-                                       "got 'sometimes'"),
-    (("-p", "loop.search_radius:=-3.0"), "registrar: parameter loop.search_radius (Candidates lie within"),
-    (("-p", "verification.weights:=/nonexistent/weights.pt"), "registrar: PREDATOR weights not found at "
-                                                              "/nonexistent/weights.pt"),
-])
+@pytest.mark.parametrize(
+    "arguments, message",
+    [
+        (
+            ("-p", "reliability:=sometimes"),
+            "registrar: parameter reliability: 'sometimes' is not one of best_effort, reliable",
+        ),
+        (("-p", "loop.search_radius:=-3.0"), "registrar: parameter loop.search_radius (Candidates lie within"),
+        (
+            ("-p", "verification.weights:=/nonexistent/weights.pt"),
+            "registrar: PREDATOR weights not found at /nonexistent/weights.pt",
+        ),
+    ],
+)
 def test_bad_start_exits_with_a_one_line_reason(arguments, message):
     process, output = start_registrar(*arguments)
     assert process.wait(timeout=30) != 0
@@ -123,8 +136,9 @@ def test_incompatible_publisher_qos_is_reported(make_node, spin_until, unique_to
         best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
         quiet = PublisherEventCallbacks(incompatible_qos=lambda event: None)  # only the registrar's report matters
         make_node("lidar").create_publisher(PointCloud2, unique_topic, best_effort, event_callbacks=quiet)
-        assert spin_until(lambda: "incompatible QoS (policy RELIABILITY); try reliability:=best_effort"
-                          in output.text(), timeout_s=30), output.text()
+        assert spin_until(
+            lambda: "incompatible QoS (policy RELIABILITY); try reliability:=best_effort" in output.text(), timeout_s=30
+        ), output.text()
     finally:
         process.send_signal(signal.SIGINT)
         process.wait(timeout=30)

@@ -4,9 +4,17 @@ import numpy as np
 import pytest
 
 from predator_ros.geometry.metrics import (
-    feature_match_recall, filtered_overlap_ratio, inlier_ratio, overlap_fraction,
-    registration_recall, registration_success, relative_overlap_ecdf, relative_rotation_error_deg,
-    relative_translation_error, summarize_registrations)
+    feature_match_recall,
+    filtered_overlap_ratio,
+    inlier_ratio,
+    overlap_fraction,
+    registration_recall,
+    registration_success,
+    relative_overlap_ecdf,
+    relative_rotation_error_deg,
+    relative_translation_error,
+    summarize_registrations,
+)
 from predator_ros.geometry.transforms import from_xyz_rpy, make_transform
 
 
@@ -35,8 +43,12 @@ def test_kitti_success_thresholds_are_strict():
 
 def test_recall_and_mean_errors_over_successes_only():
     T_gt = [np.eye(4)] * 4
-    T_est = [make_transform(translation=[0.1, 0, 0]), make_transform(translation=[0.3, 0, 0]),
-             make_transform(translation=[5.0, 0, 0]), from_xyz_rpy(0, 0, 0, 0, 0, np.radians(90))]
+    T_est = [
+        make_transform(translation=[0.1, 0, 0]),
+        make_transform(translation=[0.3, 0, 0]),
+        make_transform(translation=[5.0, 0, 0]),
+        from_xyz_rpy(0, 0, 0, 0, 0, np.radians(90)),
+    ]
     summary = summarize_registrations(T_est, T_gt)
     assert summary.recall == pytest.approx(0.5)
     assert summary.num_successful == 2 and summary.num_pairs == 4

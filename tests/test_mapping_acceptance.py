@@ -11,10 +11,21 @@ from predator_ros.mapping.acceptance import FROM_PRIOR, PRIOR_FREE, Hypotheses, 
 from predator_ros.mapping.config import AcceptanceConfig
 from predator_ros.registration.result import RegistrationResult
 
-CONFIG = AcceptanceConfig(min_overlap=0.1, min_inliers=30, min_inlier_ratio=0.05, min_overlap_agreement=0.3,
-                          agreement_distance=0.6, min_fitness=0.05, max_rmse=0.5, translation_drift=0.05,
-                          rotation_drift_deg=0.05, min_translation_tolerance=1.0, min_rotation_tolerance_deg=5.0,
-                          max_translation_tolerance=20.0, max_rotation_tolerance_deg=45.0)
+CONFIG = AcceptanceConfig(
+    min_overlap=0.1,
+    min_inliers=30,
+    min_inlier_ratio=0.05,
+    min_overlap_agreement=0.3,
+    agreement_distance=0.6,
+    min_fitness=0.05,
+    max_rmse=0.5,
+    translation_drift=0.05,
+    rotation_drift_deg=0.05,
+    min_translation_tolerance=1.0,
+    min_rotation_tolerance_deg=5.0,
+    max_translation_tolerance=20.0,
+    max_rotation_tolerance_deg=45.0,
+)
 T_TRUE = from_xyz_rpy(4.0, -2.0, 0.1, 0.0, 0.0, np.radians(170))
 RNG = np.random.default_rng(0)
 SOURCE = RNG.uniform(-20, 20, (400, 3))
@@ -26,17 +37,36 @@ CORRESPONDENCES = np.stack([np.arange(400), np.arange(400)], axis=1)  # 200 righ
 
 
 def _result(**changes) -> RegistrationResult:
-    good = RegistrationResult(T_target_source=T_TRUE, source_points=SOURCE, target_points=TARGET,
-                              correspondences=CORRESPONDENCES, num_inliers=200, inlier_ratio=0.5, fitness=0.4,
-                              rmse=0.12, method="predator", source_overlap=PREDICTED, target_overlap=PREDICTED)
+    good = RegistrationResult(
+        T_target_source=T_TRUE,
+        source_points=SOURCE,
+        target_points=TARGET,
+        correspondences=CORRESPONDENCES,
+        num_inliers=200,
+        inlier_ratio=0.5,
+        fitness=0.4,
+        rmse=0.12,
+        method="predator",
+        source_overlap=PREDICTED,
+        target_overlap=PREDICTED,
+    )
     return dataclasses.replace(good, **changes)
 
 
 def _icp(T: np.ndarray, **changes) -> RegistrationResult:
     """A local result (no correspondences), as ICP started at the prior returns it."""
-    return dataclasses.replace(_result(T_target_source=T, correspondences=np.zeros((0, 2), np.int64), num_inliers=0,
-                                       inlier_ratio=0.0, method="icp", source_overlap=None,
-                                       target_overlap=None), **changes)
+    return dataclasses.replace(
+        _result(
+            T_target_source=T,
+            correspondences=np.zeros((0, 2), np.int64),
+            num_inliers=0,
+            inlier_ratio=0.0,
+            method="icp",
+            source_overlap=None,
+            target_overlap=None,
+        ),
+        **changes,
+    )
 
 
 def test_good_loop_accepted_with_reason_and_signals():
@@ -47,14 +77,17 @@ def test_good_loop_accepted_with_reason_and_signals():
     assert decision.signals["allowed_translation"] == pytest.approx(4.0)  # 5 % of 80 m
 
 
-@pytest.mark.parametrize("changes, failed, reason", [
-    ({"source_overlap": np.full(400, 0.05)}, "source_overlap", "source_overlap 0.05 < 0.10"),
-    ({"target_overlap": np.full(400, 0.02)}, "target_overlap", "target_overlap 0.02 < 0.10"),
-    ({"num_inliers": 25}, "num_inliers", "num_inliers 25 < 30"),
-    ({"fitness": 0.01}, "fitness", "fitness 0.010 < 0.050"),
-    ({"rmse": 0.9}, "rmse", "rmse 0.900 m > 0.500 m"),
-    ({"rmse": float("nan")}, "rmse", "rmse nan m"),
-])
+@pytest.mark.parametrize(
+    "changes, failed, reason",
+    [
+        ({"source_overlap": np.full(400, 0.05)}, "source_overlap", "source_overlap 0.05 < 0.10"),
+        ({"target_overlap": np.full(400, 0.02)}, "target_overlap", "target_overlap 0.02 < 0.10"),
+        ({"num_inliers": 25}, "num_inliers", "num_inliers 25 < 30"),
+        ({"fitness": 0.01}, "fitness", "fitness 0.010 < 0.050"),
+        ({"rmse": 0.9}, "rmse", "rmse 0.900 m > 0.500 m"),
+        ({"rmse": float("nan")}, "rmse", "rmse nan m"),
+    ],
+)
 def test_each_signal_rejects_alone(changes, failed, reason):
     decision = decide(_result(**changes), T_TRUE, path_length=80.0, config=CONFIG)
     assert not decision.accepted and decision.failed == (failed,)
@@ -104,7 +137,9 @@ def test_icp_from_the_prior_is_the_fallback_within_the_drift_tolerance():
     assert decision.accepted and decision.hypothesis == FROM_PRIOR
     assert decision.reason.startswith("accepted: from_prior estimate")
     # Its evidence is counted with the global estimate's correspondences and overlap scores.
-    assert decision.signals["num_inliers"] == 200 and decision.signals["overlap_agreement"] == pytest.approx(180 / 190, abs=0.01)
+    assert decision.signals["num_inliers"] == 200 and decision.signals["overlap_agreement"] == pytest.approx(
+        180 / 190, abs=0.01
+    )
     assert np.allclose(decision.result.T_target_source, T_TRUE) and decision.result.source_overlap is PREDICTED
     assert decision.signals["other_hypothesis"]["name"] == PRIOR_FREE
 
@@ -112,8 +147,9 @@ def test_icp_from_the_prior_is_the_fallback_within_the_drift_tolerance():
 def test_a_prior_free_estimate_that_passes_wins_over_icp():
     wrong = T_TRUE @ from_xyz_rpy(3.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     decision = decide(Hypotheses(_result(), _icp(wrong)), wrong, 80.0, CONFIG)
-    assert decision.accepted and decision.hypothesis == PRIOR_FREE and np.allclose(decision.result.T_target_source,
-                                                                                    T_TRUE)
+    assert (
+        decision.accepted and decision.hypothesis == PRIOR_FREE and np.allclose(decision.result.T_target_source, T_TRUE)
+    )
 
 
 def test_icp_that_left_the_drift_tolerance_is_rejected():

@@ -53,11 +53,14 @@ def test_tree_and_tail_agree_with_brute_force_over_thousands():
     rng = np.random.default_rng(0)
     count = 3000
     positions = np.cumsum(rng.normal(0, 1.0, (count, 3)) * [1, 1, 0.05], axis=0)
-    stamps, travelled = np.arange(count, dtype=float), np.r_[0, np.cumsum(np.linalg.norm(np.diff(positions, axis=0),
-                                                                                           axis=1))]
+    stamps, travelled = (
+        np.arange(count, dtype=float),
+        np.r_[0, np.cumsum(np.linalg.norm(np.diff(positions, axis=0), axis=1))],
+    )
     verifiable = rng.random(count) > 0.1
-    config = LoopConfig(search_radius=8.0, search_radius_growth=0.0, min_travel=30.0, min_time_gap=10.0,
-                        max_candidates=100)
+    config = LoopConfig(
+        search_radius=8.0, search_radius_growth=0.0, min_travel=30.0, min_time_gap=10.0, max_candidates=100
+    )
     search = CandidateSearch(config)
     for query in range(1, count, 7):  # the tree is rebuilt along the way as the tail grows
         if query == 1500:
@@ -65,8 +68,12 @@ def test_tree_and_tail_agree_with_brute_force_over_thousands():
             search.positions_changed()
         found = [c.target_id for c in search.find(query, positions, stamps, travelled, verifiable)]
         distance = np.linalg.norm(positions[:query] - positions[query], axis=1)
-        ids = np.flatnonzero((distance <= 8.0) & (travelled[query] - travelled[:query] >= 30.0) &
-                             (stamps[query] - stamps[:query] >= 10.0) & verifiable[:query])
+        ids = np.flatnonzero(
+            (distance <= 8.0)
+            & (travelled[query] - travelled[:query] >= 30.0)
+            & (stamps[query] - stamps[:query] >= 10.0)
+            & verifiable[:query]
+        )
         assert len(found) == min(len(ids), 100) and set(found) <= set(ids.tolist())  # capped, all eligible
         if len(ids) <= 100:
             assert sorted(found) == ids.tolist()
@@ -77,16 +84,20 @@ def test_radius_grows_with_the_unanchored_path_for_drift():
     positions, stamps, travelled = _out_and_back()
     positions[30:, 1] += 17.0
     verifiable = np.ones(len(positions), dtype=bool)
-    fixed = CandidateSearch(LoopConfig(search_radius=10.0, search_radius_growth=0.0, min_travel=20.0,
-                                       min_time_gap=5.0))
+    fixed = CandidateSearch(LoopConfig(search_radius=10.0, search_radius_growth=0.0, min_travel=20.0, min_time_gap=5.0))
     assert fixed.find(45, positions, stamps, travelled, verifiable) == []
-    growing = CandidateSearch(LoopConfig(search_radius=10.0, search_radius_growth=0.2, max_search_radius=30.0,
-                                         min_travel=20.0, min_time_gap=5.0))
+    growing = CandidateSearch(
+        LoopConfig(
+            search_radius=10.0, search_radius_growth=0.2, max_search_radius=30.0, min_travel=20.0, min_time_gap=5.0
+        )
+    )
     assert growing.radii(45, travelled)[14] == pytest.approx(22.4)  # 10 m + 0.2 x 62 m
     assert [c.target_id for c in growing.find(45, positions, stamps, travelled, verifiable)][0] == 14
     growing.loop_accepted(44, 15)  # a loop just re-anchored the estimate: 2 m since, 10.4 m
-    assert growing.radii(45, travelled)[14] == pytest.approx(10.4) and growing.find(45, positions, stamps, travelled,
-                                                                      verifiable) == []
+    assert (
+        growing.radii(45, travelled)[14] == pytest.approx(10.4)
+        and growing.find(45, positions, stamps, travelled, verifiable) == []
+    )
 
 
 def test_min_interval_suppression():

@@ -8,8 +8,14 @@ from predator_ros.mapping.config import ConfigError, KeyframeConfig, MappingConf
 def test_defaults_are_valid_and_every_field_is_described():
     specs = parameter_specs()
     names = {spec.name for spec in specs}
-    assert {"keyframe.distance", "loop.search_radius", "acceptance.min_inlier_ratio", "pose_graph.robust_kernel",
-            "odometry.source", "queue.drop_policy"} <= names
+    assert {
+        "keyframe.distance",
+        "loop.search_radius",
+        "acceptance.min_inlier_ratio",
+        "pose_graph.robust_kernel",
+        "odometry.source",
+        "queue.drop_policy",
+    } <= names
     for spec in specs:
         assert spec.description, spec.name
         assert isinstance(spec.default, spec.type), spec.name
@@ -17,17 +23,20 @@ def test_defaults_are_valid_and_every_field_is_described():
             assert spec.range is not None and spec.range[0] <= spec.default <= spec.range[1], spec.name
 
 
-@pytest.mark.parametrize("updates, message", [
-    ({"keyframe.distance": 0.0}, "keyframe.distance: 0.0 is outside [0.05, 100.0]"),
-    ({"loop.max_candidates": 0}, "loop.max_candidates: 0 is outside [1, 100]"),
-    ({"acceptance.min_inlier_ratio": 1.5}, "acceptance.min_inlier_ratio: 1.5 is outside"),
-    ({"loop.max_candidates": 2.5}, "loop.max_candidates: expected int, got 2.5"),
-    ({"pose_graph.enabled": "yes"}, "pose_graph.enabled: expected bool"),
-    ({"odometry.source": "gps"}, "odometry.source: 'gps' is not one of topic, kiss_icp"),
-    ({"keyframe.max_encodings": 3000}, "max_encodings (3000) <= max_clouds (2000)"),
-    ({"loop.radius": 3.0}, "unknown key loop.radius"),
-    ({"frames.map": "map"}, "unknown config section 'frames'"),
-])
+@pytest.mark.parametrize(
+    "updates, message",
+    [
+        ({"keyframe.distance": 0.0}, "keyframe.distance: 0.0 is outside [0.05, 100.0]"),
+        ({"loop.max_candidates": 0}, "loop.max_candidates: 0 is outside [1, 100]"),
+        ({"acceptance.min_inlier_ratio": 1.5}, "acceptance.min_inlier_ratio: 1.5 is outside"),
+        ({"loop.max_candidates": 2.5}, "loop.max_candidates: expected int, got 2.5"),
+        ({"pose_graph.enabled": "yes"}, "pose_graph.enabled: expected bool"),
+        ({"odometry.source": "gps"}, "odometry.source: 'gps' is not one of topic, kiss_icp"),
+        ({"keyframe.max_encodings": 3000}, "max_encodings (3000) <= max_clouds (2000)"),
+        ({"loop.radius": 3.0}, "unknown key loop.radius"),
+        ({"frames.map": "map"}, "unknown config section 'frames'"),
+    ],
+)
 def test_bad_values_are_rejected_with_the_field_named(updates, message):
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("(", r"\(").replace(")", r"\)")):
         with_updates(MappingConfig(), updates)

@@ -25,7 +25,9 @@ def test_two_places_of_a_repetitive_street_are_rejected(two_streets, scan):
     assert DEFAULT_WEIGHTS.is_file(), f"the shipped weights are missing: {DEFAULT_WEIGHTS}"
     first, second = (drive.scan(scan)[:, :3] for drive in two_streets)
     prior = np.eye(4)  # odometry says: the same place
-    hypotheses = Hypotheses(PredatorRegistration().register(first, second), IcpPointToPlane().register(first, second, prior))
+    hypotheses = Hypotheses(
+        PredatorRegistration().register(first, second), IcpPointToPlane().register(first, second, prior)
+    )
     config = AcceptanceConfig()
     assert hypotheses.from_prior.fitness > config.min_fitness  # ICP found something to fit
 

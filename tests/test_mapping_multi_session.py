@@ -30,9 +30,11 @@ def _two_session_graph():
     return graph, map_poses, odom1
 
 
-def _loop(graph, map_poses, odom1, source: int, target: int, T_error=np.eye(4)):
+def _loop(graph, map_poses, odom1, source: int, target: int, T_error=None):
     """Loop from session-1 keyframe `source` (its index in session 1) to map keyframe `target`."""
-    T_target_source = invert(map_poses[target]) @ T_MAP_ODOM1 @ odom1[source] @ T_error
+    T_target_source = (
+        invert(map_poses[target]) @ T_MAP_ODOM1 @ odom1[source] @ (np.eye(4) if T_error is None else T_error)
+    )
     return graph.add_loop(len(map_poses) + source, target, T_target_source)
 
 

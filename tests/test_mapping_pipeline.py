@@ -15,20 +15,39 @@ from predator_ros.mapping import ConfigError, LoopClosurePipeline, MappingConfig
 from predator_ros.registration import IcpPointToPlane, RegistrationConfig
 
 STEP, SCAN_PERIOD, RANGE = 2.0, 0.2, 30.0  # 10 m/s
-CONFIG = with_updates(MappingConfig(), {
-    "keyframe.distance": 1.9, "keyframe.voxel_size": 0.4, "loop.search_radius": 10.0, "loop.min_travel": 40.0,
-    "loop.min_time_gap": 5.0, "loop.max_candidates": 2, "loop.min_interval": 3,
-    # ICP has no RANSAC stage: it reports no inliers, so those two checks are off for it.
-    "acceptance.min_inliers": 0, "acceptance.min_inlier_ratio": 0.0, "acceptance.min_fitness": 0.5,
-    "acceptance.max_rmse": 0.2})
+CONFIG = with_updates(
+    MappingConfig(),
+    {
+        "keyframe.distance": 1.9,
+        "keyframe.voxel_size": 0.4,
+        "loop.search_radius": 10.0,
+        "loop.min_travel": 40.0,
+        "loop.min_time_gap": 5.0,
+        "loop.max_candidates": 2,
+        "loop.min_interval": 3,
+        # ICP has no RANSAC stage: it reports no inliers, so those two checks are off for it.
+        "acceptance.min_inliers": 0,
+        "acceptance.min_inlier_ratio": 0.0,
+        "acceptance.min_fitness": 0.5,
+        "acceptance.max_rmse": 0.2,
+    },
+)
 
 
 def _rectangle_drive():
     """Ground truth around a 30 x 20 m block and 10 m further past the start, and drifting odometry."""
-    legs = [((-15, -10), 0.0, 30), ((15, -10), np.pi / 2, 20), ((15, 10), np.pi, 30), ((-15, 10), -np.pi / 2, 20),
-            ((-15, -10), 0.0, 10)]
-    truth = [from_xyz_rpy(x0 + d * np.cos(yaw), y0 + d * np.sin(yaw), 1.7, 0, 0, yaw)
-             for (x0, y0), yaw, length in legs for d in np.arange(0, length, STEP)]
+    legs = [
+        ((-15, -10), 0.0, 30),
+        ((15, -10), np.pi / 2, 20),
+        ((15, 10), np.pi, 30),
+        ((-15, 10), -np.pi / 2, 20),
+        ((-15, -10), 0.0, 10),
+    ]
+    truth = [
+        from_xyz_rpy(x0 + d * np.cos(yaw), y0 + d * np.sin(yaw), 1.7, 0, 0, yaw)
+        for (x0, y0), yaw, length in legs
+        for d in np.arange(0, length, STEP)
+    ]
     bias = from_xyz_rpy(0.02, 0, 0, 0, 0, np.radians(0.1))  # 1 % scale, 0.05 deg/m heading drift
     odometry = [np.eye(4)]
     for a, b in zip(truth[:-1], truth[1:]):
@@ -78,14 +97,24 @@ def drive():
 
     thread = threading.Thread(target=worker)
     thread.start()
-    scan_events = [pipeline.process_scan(i * SCAN_PERIOD, scan(world, T, RANGE, seed=i), T_odom)
-                   for i, (T, T_odom) in enumerate(zip(truth, odometry))]
+    scan_events = [
+        pipeline.process_scan(i * SCAN_PERIOD, scan(world, T, RANGE, seed=i), T_odom)
+        for i, (T, T_odom) in enumerate(zip(truth, odometry))
+    ]
     done.set()
     thread.join(timeout=120)
     assert not thread.is_alive()
     T_first_truth = [invert(truth[0]) @ T for T in truth]  # truth in the odometry frame
-    return SimpleNamespace(pipeline=pipeline, truth=T_first_truth, odometry=odometry, loops=loop_events,
-                           scans=scan_events, encoded=encoded, verifier=verifier, world=world)
+    return SimpleNamespace(
+        pipeline=pipeline,
+        truth=T_first_truth,
+        odometry=odometry,
+        loops=loop_events,
+        scans=scan_events,
+        encoded=encoded,
+        verifier=verifier,
+        world=world,
+    )
 
 
 def _truth_of(drive, keyframe_id):
@@ -103,8 +132,10 @@ def test_revisit_gives_accepted_loops_close_to_the_truth(drive):
         assert event.source.points is not None and event.covariance.shape == (6, 6)
         assert np.all(np.diag(event.covariance) > 0)
         # Loops close the start of the drive: at least min_travel back along the path.
-        assert drive.pipeline.keyframes.travelled[event.source_id] - \
-            drive.pipeline.keyframes.travelled[event.target_id] >= 40.0
+        assert (
+            drive.pipeline.keyframes.travelled[event.source_id] - drive.pipeline.keyframes.travelled[event.target_id]
+            >= 40.0
+        )
 
 
 def test_pose_graph_correction_beats_odometry_at_the_end(drive):
@@ -131,8 +162,11 @@ def test_events_and_counters_agree(drive):
     # Keyframes right after an accepted loop search nothing, or their queued candidates are skipped.
     assert stats["counts"].get("suppressed", 0) + stats["dropped"].get("suppressed_after_loop", 0) >= 1
     # Every candidate is verified or dropped for a counted reason (a slow worker may also overflow the queue).
-    dropped = sum(v for k, v in stats["dropped"].items()
-                  if k.startswith(("suppressed_after_loop", "queue_full", "evicted_before_verification")))
+    dropped = sum(
+        v
+        for k, v in stats["dropped"].items()
+        if k.startswith(("suppressed_after_loop", "queue_full", "evicted_before_verification"))
+    )
     assert stats["counts"]["candidates"] == stats["counts"]["verified"] + dropped
     assert {"voxelise", "candidates", "verify", "encode"} <= set(stats["timings"])
 
@@ -157,7 +191,9 @@ def test_save_load_round_trip(drive, reloaded):
     assert np.allclose(loaded.keyframes.stamps, original.keyframes.stamps)
     for a, b in zip(loaded.keyframes.stored(), original.keyframes.stored(), strict=True):
         assert a.id == b.id and np.allclose(a.points, b.points, atol=1e-5)
-    assert [(l.source_id, l.target_id) for l in loaded.loops] == [(l.source_id, l.target_id) for l in original.loops]
+    assert [(loop.source_id, loop.target_id) for loop in loaded.loops] == [
+        (loop.source_id, loop.target_id) for loop in original.loops
+    ]
     assert np.allclose(loaded.loops[0].T_target_source, original.loops[0].T_target_source)
     assert np.allclose(loaded.positions(), original.positions(), atol=1e-3)
     assert np.allclose(loaded.T_map_odom(), original.T_map_odom(), atol=1e-3)
@@ -169,8 +205,11 @@ def test_pair_requests_are_verified_or_explained(reloaded):
     assert outcome.success and outcome.event.external and outcome.event.accepted, outcome.message
     assert np.allclose(outcome.event.T_target_source, loop.T_target_source, atol=0.05)
     assert reloaded.loops[-1] is outcome.event  # an accepted external loop joins the graph too
-    for source, target, message in [(3, 3, "same keyframe 3"), (3, 999, "unknown keyframe id 999"),
-                                    (-1, 3, "unknown keyframe id -1")]:
+    for source, target, message in [
+        (3, 3, "same keyframe 3"),
+        (3, 999, "unknown keyframe id 999"),
+        (-1, 3, "unknown keyframe id -1"),
+    ]:
         outcome = reloaded.verify_pair(source, target)
         assert not outcome.success and message in outcome.message and outcome.event is None
 
@@ -223,19 +262,31 @@ def test_stamped_odometry_stream_is_interpolated_and_drops_counted():
 
 def test_kiss_icp_source_needs_no_odometry():
     world = street_scene(seed=3)
-    config = with_updates(CONFIG, {"odometry.source": "kiss_icp", "odometry.kiss_icp_voxel_size": 0.5,
-                                   "odometry.kiss_icp_max_range": RANGE})
+    config = with_updates(
+        CONFIG,
+        {"odometry.source": "kiss_icp", "odometry.kiss_icp_voxel_size": 0.5, "odometry.kiss_icp_max_range": RANGE},
+    )
     pipeline = LoopClosurePipeline(config, CoarseToFineIcp())
     truth = [from_xyz_rpy(-10 + 0.5 * i, 0, 1.7, 0, 0, 0) for i in range(21)]  # 10 m at 0.5 m per scan
-    keyframes = [k for i, T in enumerate(truth) for k in pipeline.process_scan(0.1 * i, scan(world, T, RANGE,
-                                                                                                seed=i)).keyframes]
+    keyframes = [
+        k for i, T in enumerate(truth) for k in pipeline.process_scan(0.1 * i, scan(world, T, RANGE, seed=i)).keyframes
+    ]
     assert [k.id for k in keyframes] == [0, 1, 2, 3, 4, 5]  # every 2 m (keyframe.distance 1.9 m)
     assert np.allclose(keyframes[-1].T_odom_base[:3, 3], [10.0, 0, 0], atol=0.1)
 
 
 def test_full_queue_drops_by_policy_and_counts():
-    config = with_updates(CONFIG, {"queue.size": 2, "loop.min_travel": 0.0, "loop.min_time_gap": 0.0,
-                                   "loop.max_candidates": 3, "loop.min_interval": 0, "keyframe.distance": 0.5})
+    config = with_updates(
+        CONFIG,
+        {
+            "queue.size": 2,
+            "loop.min_travel": 0.0,
+            "loop.min_time_gap": 0.0,
+            "loop.max_candidates": 3,
+            "loop.min_interval": 0,
+            "keyframe.distance": 0.5,
+        },
+    )
     cloud = np.random.default_rng(0).uniform(-5, 5, (300, 3))
     for policy, kept in (("drop_oldest", [(4, 2), (4, 1)]), ("drop_newest", [(1, 0), (2, 1)])):
         pipeline = LoopClosurePipeline(with_updates(config, {"queue.drop_policy": policy}), CoarseToFineIcp())

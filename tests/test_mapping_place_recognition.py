@@ -43,11 +43,22 @@ def street():
 
 
 def _config(**loop):
-    return with_updates(MappingConfig(), {
-        "keyframe.distance": 1.9, "keyframe.voxel_size": 0.4, "loop.search_radius": 10.0, "loop.min_travel": 30.0,
-        "loop.min_time_gap": 0.0, "loop.min_interval": 0, "loop.max_candidates": 2, "loop.place_recognition_top_k": 3,
-        "loop.place_recognition_local_map": 3,
-        "loop.place_recognition_max_distance": 0.5, **{f"loop.{k}": v for k, v in loop.items()}})
+    return with_updates(
+        MappingConfig(),
+        {
+            "keyframe.distance": 1.9,
+            "keyframe.voxel_size": 0.4,
+            "loop.search_radius": 10.0,
+            "loop.min_travel": 30.0,
+            "loop.min_time_gap": 0.0,
+            "loop.min_interval": 0,
+            "loop.max_candidates": 2,
+            "loop.place_recognition_top_k": 3,
+            "loop.place_recognition_local_map": 3,
+            "loop.place_recognition_max_distance": 0.5,
+            **{f"loop.{k}": v for k, v in loop.items()},
+        },
+    )
 
 
 def test_scan_context_distance_ignores_yaw_and_tells_places_apart(street):
@@ -82,8 +93,10 @@ def test_top_k_retrieval_finds_the_opposite_direction_revisit(street):
 
 def test_retrieval_candidates_merge_with_radius_candidates_without_duplicates():
     radius = [Candidate(50, 10, 1.0), Candidate(50, 11, 2.0)]
-    retrieved = [Candidate(50, 11, 2.0, origin="place_recognition"), Candidate(50, 30, 80.0,
-                                                                              origin="place_recognition")]
+    retrieved = [
+        Candidate(50, 11, 2.0, origin="place_recognition"),
+        Candidate(50, 30, 80.0, origin="place_recognition"),
+    ]
     merged = merge(radius, retrieved)
     assert [(c.target_id, c.origin) for c in merged] == [(10, "radius"), (11, "radius"), (30, "place_recognition")]
 
@@ -93,8 +106,10 @@ def test_pipeline_proposes_both_sources_once_each_and_retrieval_survives_drift(s
     truth, scans = street
     odometry = _drifting(truth, drift_deg)
     icp = IcpPointToPlane()
-    pipeline = LoopClosurePipeline(_config(place_recognition="scan_context"),
-                                   lambda source, target, init: icp.register(source.points, target.points, init))
+    pipeline = LoopClosurePipeline(
+        _config(place_recognition="scan_context"),
+        lambda source, target, init: icp.register(source.points, target.points, init),
+    )
     candidates = []
     for i, (T, points) in enumerate(zip(odometry, scans)):
         candidates += pipeline.process_scan(i * 0.1, points, T).candidates
@@ -121,14 +136,22 @@ def test_descriptors_stay_within_capacity_on_a_long_stream():
         index.add(i, index.describe(i, rng.uniform(-30, 30, (50, 3))))
     assert len(index) == 7 and sorted(index._ids.tolist()) == list(range(493, 500))
     allowed = np.ones(500, dtype=bool)
-    assert {m.target_id for m in index.query(index.describe(0, rng.uniform(-30, 30, (50, 3))), allowed, 10, 1.0)} \
-        <= set(range(493, 500))
+    assert {
+        m.target_id for m in index.query(index.describe(0, rng.uniform(-30, 30, (50, 3))), allowed, 10, 1.0)
+    } <= set(range(493, 500))
 
 
 def test_pipeline_caps_hold_on_a_long_stream():
-    config = with_updates(_config(place_recognition="scan_context"), {
-        "keyframe.max_count": 30, "keyframe.max_clouds": 20, "keyframe.max_encodings": 5,
-        "keyframe.distance": 0.05, "pose_graph.enabled": False})
+    config = with_updates(
+        _config(place_recognition="scan_context"),
+        {
+            "keyframe.max_count": 30,
+            "keyframe.max_clouds": 20,
+            "keyframe.max_encodings": 5,
+            "keyframe.distance": 0.05,
+            "pose_graph.enabled": False,
+        },
+    )
     pipeline = LoopClosurePipeline(config, lambda source, target, init: None, lambda keyframe: keyframe.id)
     rng = np.random.default_rng(1)
     for i in range(1500):
@@ -143,6 +166,7 @@ def test_pipeline_caps_hold_on_a_long_stream():
 
 
 # ---- relocalization with the shipped PREDATOR weights ---------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def mapped_drive():

@@ -36,7 +36,9 @@ def test_round_trip_is_bit_exact(model, saved):
 
 def test_file_loads_with_weights_only(saved):
     data = torch.load(saved, weights_only=True)
-    assert data["config"]["neighbor_limits"] == [21, 22, 23, 24] and "encoder.levels.0.0.conv.weight" in data["state_dict"]
+    assert (
+        data["config"]["neighbor_limits"] == [21, 22, 23, 24] and "encoder.levels.0.0.conv.weight" in data["state_dict"]
+    )
 
 
 def test_corrupted_files_raise(saved, tmp_path):

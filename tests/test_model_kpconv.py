@@ -5,7 +5,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-
 from typer.testing import CliRunner
 
 from predator_ros.cli import app

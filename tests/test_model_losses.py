@@ -1,6 +1,5 @@
 """Losses of Sec. 3.5 on constructed cases, the matchability switch, gradients to every weight."""
 
-
 import numpy as np
 import pytest
 import torch
@@ -17,11 +16,17 @@ T_TARGET_SOURCE = from_xyz_rpy(3.0, -1.0, 0.2, 0.0, 0.0, 1.1)
 
 def side(points, descriptors, overlap_logits, match_logits):
     zeros = torch.zeros(1)
-    return SideOutput(points=torch.as_tensor(points), descriptors=descriptors,
-                      overlap=torch.sigmoid(overlap_logits), matchability=torch.sigmoid(match_logits),
-                      overlap_logits=overlap_logits, matchability_logits=match_logits,
-                      coarse_points=torch.zeros(1, 3, dtype=torch.float64), coarse_overlap=zeros,
-                      coarse_cross_overlap=zeros)
+    return SideOutput(
+        points=torch.as_tensor(points),
+        descriptors=descriptors,
+        overlap=torch.sigmoid(overlap_logits),
+        matchability=torch.sigmoid(match_logits),
+        overlap_logits=overlap_logits,
+        matchability_logits=match_logits,
+        coarse_points=torch.zeros(1, 3, dtype=torch.float64),
+        coarse_overlap=zeros,
+        coarse_cross_overlap=zeros,
+    )
 
 
 def constructed_pair(swap=False, flip_scores=False):
@@ -30,16 +35,22 @@ def constructed_pair(swap=False, flip_scores=False):
     sqrt(2) > Delta_n apart), shared by the twins, or given to the wrong twin when swapped."""
     grid = np.stack(np.meshgrid(np.arange(8), np.arange(6), [0.0]), -1).reshape(-1, 3) * 1.5
     target = grid[:TWINS]
-    source = np.concatenate([transform_points(invert(T_TARGET_SOURCE), target),
-                             transform_points(invert(T_TARGET_SOURCE), grid[TWINS:] + [0, 0, 30.0])])
+    source = np.concatenate(
+        [
+            transform_points(invert(T_TARGET_SOURCE), target),
+            transform_points(invert(T_TARGET_SOURCE), grid[TWINS:] + [0, 0, 30.0]),
+        ]
+    )
     basis = torch.cat([torch.eye(32), -torch.eye(32)])
-    source_desc = basis[:TWINS + EXTRAS]
+    source_desc = basis[: TWINS + EXTRAS]
     target_desc = basis[:TWINS].roll(1, dims=0) if swap else basis[:TWINS]
     sign = -1.0 if flip_scores else 1.0
     source_logits = sign * torch.cat([torch.full((TWINS,), 9.0), torch.full((EXTRAS,), -9.0)])
     target_logits = sign * torch.full((TWINS,), 9.0)
-    return PairOutput(side(source, source_desc.requires_grad_(), source_logits, source_logits),
-                      side(target, target_desc.requires_grad_(), target_logits, target_logits))
+    return PairOutput(
+        side(source, source_desc.requires_grad_(), source_logits, source_logits),
+        side(target, target_desc.requires_grad_(), target_logits, target_logits),
+    )
 
 
 def test_circle_loss_reaches_its_minimum_on_separated_descriptors():
@@ -83,8 +94,7 @@ def test_pair_loss_perfect_versus_swapped():
 def test_matchability_switch_and_weights():
     pair = constructed_pair(swap=True)
     off = PredatorLoss(CFG, seed=0)(pair, T_TARGET_SOURCE)
-    on = PredatorLoss(CFG.replace(matchability_weight=2.0), matchability_enabled=True, seed=0)(
-        pair, T_TARGET_SOURCE)
+    on = PredatorLoss(CFG.replace(matchability_weight=2.0), matchability_enabled=True, seed=0)(pair, T_TARGET_SOURCE)
     assert torch.allclose(off["total"], off["circle"] + off["overlap"])
     assert torch.allclose(on["total"], on["circle"] + on["overlap"] + 2.0 * on["matchability"])
 

@@ -1,6 +1,5 @@
 """The assembled network: shapes, ranges, invariances, the cached encode/match split, devices."""
 
-
 import numpy as np
 import pytest
 import torch
@@ -9,8 +8,15 @@ from scipy.spatial import cKDTree
 
 from predator_ros.model import Encoded, ModelConfig, PairOutput, PredatorModel
 
-FIELDS = ("descriptors", "overlap", "matchability", "overlap_logits", "matchability_logits",
-          "coarse_overlap", "coarse_cross_overlap")
+FIELDS = (
+    "descriptors",
+    "overlap",
+    "matchability",
+    "overlap_logits",
+    "matchability_logits",
+    "coarse_overlap",
+    "coarse_cross_overlap",
+)
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +90,9 @@ def test_outputs_invariant_to_translation_by_coarsest_cell(model, clouds, output
         moved = model(source + shift, target - 2 * shift)
     assert_same(moved, output)
     assert torch.allclose(moved.source.points, output.source.points + torch.as_tensor(shift), atol=1e-9)
-    assert torch.allclose(moved.target.coarse_points, output.target.coarse_points - torch.as_tensor(2 * shift), atol=1e-9)
+    assert torch.allclose(
+        moved.target.coarse_points, output.target.coarse_points - torch.as_tensor(2 * shift), atol=1e-9
+    )
 
 
 def test_outputs_independent_of_input_order(model, clouds, output):
@@ -127,4 +135,6 @@ def test_cuda_matches_cpu(model, clouds, output):
     assert out.source.descriptors.is_cuda
     for side in ("source", "target"):
         for name in FIELDS:
-            assert torch.allclose(getattr(getattr(out, side), name).cpu(), getattr(getattr(output, side), name), atol=1e-3)
+            assert torch.allclose(
+                getattr(getattr(out, side), name).cpu(), getattr(getattr(output, side), name), atol=1e-3
+            )

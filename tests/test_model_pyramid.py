@@ -31,7 +31,7 @@ def test_levels_are_nested_barycentres(pyramid):
     assert np.allclose(cells, np.round(cells), atol=1e-9)
     for level in range(1, LEVELS):
         fine, coarse, parent = pyramid.points[level - 1], pyramid.points[level], pyramid.parents[level - 1]
-        cell = V * 2 ** level
+        cell = V * 2**level
         assert np.array_equal(np.floor(fine / cell), np.floor(coarse[parent] / cell))
         sums = np.zeros_like(coarse)
         np.add.at(sums, parent, fine)

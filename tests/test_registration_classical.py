@@ -7,8 +7,7 @@ from registration_scene import scan_pair
 from predator_ros.data.synthetic import plan_drive
 from predator_ros.geometry.metrics import registration_success, relative_rotation_error_deg
 from predator_ros.geometry.transforms import from_xyz_rpy, invert
-from predator_ros.registration import (STAGES, FpfhRansac, Gicp, IcpPointToPlane, RegistrationConfig,
-                                       register)
+from predator_ros.registration import STAGES, FpfhRansac, Gicp, IcpPointToPlane, RegistrationConfig, register
 from predator_ros.registration.preprocess import as_open3d, voxelise
 from predator_ros.registration.refine import evaluate, refine
 

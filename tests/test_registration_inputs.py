@@ -53,20 +53,23 @@ def bad_clouds(good_cloud):
 @pytest.mark.parametrize("method", METHODS)
 def test_bad_clouds_raise_clear_errors(good, method):
     source, target = good
-    for case, (cloud, message) in bad_clouds(source).items():
+    for cloud, message in bad_clouds(source).values():
         with pytest.raises(RegistrationInputError, match=message):
             method().register(cloud, target)
         with pytest.raises(RegistrationInputError, match="target"):
             method().register(source, cloud)
 
 
-@pytest.mark.parametrize("init, message", [
-    (np.eye(3), "4x4"),
-    (np.full((4, 4), np.nan), "NaN"),
-    (np.diag([2.0, 2.0, 2.0, 1.0]), "rigid"),
-    (np.diag([1.0, 1.0, -1.0, 1.0]), "rigid"),  # a reflection
-    ("identity", "real numbers"),
-])
+@pytest.mark.parametrize(
+    "init, message",
+    [
+        (np.eye(3), "4x4"),
+        (np.full((4, 4), np.nan), "NaN"),
+        (np.diag([2.0, 2.0, 2.0, 1.0]), "rigid"),
+        (np.diag([1.0, 1.0, -1.0, 1.0]), "rigid"),  # a reflection
+        ("identity", "real numbers"),
+    ],
+)
 def test_bad_init_raises(good, init, message):
     source, target = good
     for method in METHODS:
@@ -131,11 +134,20 @@ def test_unknown_method_in_convenience_register(good):
         register(*good, method="teaser")
 
 
-@pytest.mark.parametrize("field, value", [
-    ("sampling", "best"), ("refinement", "icp"), ("num_samples", 2), ("ransac_n", 2),
-    ("ransac_confidence", 1.0), ("ransac_distance", 0.0), ("edge_length_check", 1.5),
-    ("voxel_size", -0.3), ("min_points", 2),
-])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("sampling", "best"),
+        ("refinement", "icp"),
+        ("num_samples", 2),
+        ("ransac_n", 2),
+        ("ransac_confidence", 1.0),
+        ("ransac_distance", 0.0),
+        ("edge_length_check", 1.5),
+        ("voxel_size", -0.3),
+        ("min_points", 2),
+    ],
+)
 def test_config_rejects_out_of_range_values(field, value):
     with pytest.raises(ValueError, match=field):
         RegistrationConfig(**{field: value})

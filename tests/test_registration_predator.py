@@ -3,15 +3,13 @@
 Accuracy needs trained weights; the test with the shipped weights belongs with them (issue 5).
 """
 
-
 import numpy as np
 import pytest
 import torch
 from registration_scene import scan_pair
 
 from predator_ros.model import ModelConfig, PredatorModel, save_checkpoint
-from predator_ros.registration import (STAGES, PredatorRegistration, RegistrationConfig, RegistrationInputError,
-                                       register)
+from predator_ros.registration import STAGES, PredatorRegistration, RegistrationConfig, RegistrationInputError, register
 
 
 @pytest.fixture(scope="module")
@@ -47,8 +45,9 @@ def test_result_shapes_and_ranges(result):
     assert np.allclose(T[:3, :3].T @ T[:3, :3], np.eye(3), atol=1e-6) and np.allclose(T[3], [0, 0, 0, 1])
     assert result.method == "predator/prob_om"
     for points, overlap, matchability in (
-            (result.source_points, result.source_overlap, result.source_matchability),
-            (result.target_points, result.target_overlap, result.target_matchability)):
+        (result.source_points, result.source_overlap, result.source_matchability),
+        (result.target_points, result.target_overlap, result.target_matchability),
+    ):
         assert points.ndim == 2 and points.shape[1] == 3 and len(points) >= 100
         assert overlap.shape == matchability.shape == (len(points),)
         assert overlap.min() >= 0 and overlap.max() <= 1 and matchability.min() >= 0 and matchability.max() <= 1
@@ -80,8 +79,9 @@ def test_cached_tier_equals_one_shot(registrar, pair, result, encoded):
     assert np.array_equal(again.correspondences, result.correspondences)
     assert np.allclose(again.T_target_source, result.T_target_source, rtol=0, atol=1e-9)
     unrefined = RegistrationConfig(num_samples=300, refinement="none")
-    first, second = (PredatorRegistration(model=registrar.model, config=unrefined).register_encoded(*encoded)
-                     for _ in range(2))
+    first, second = (
+        PredatorRegistration(model=registrar.model, config=unrefined).register_encoded(*encoded) for _ in range(2)
+    )
     assert np.array_equal(first.T_target_source, second.T_target_source)  # RANSAC is exactly repeatable
 
 
@@ -98,15 +98,21 @@ def test_match_then_solve_is_register_encoded(registrar, encoded, result):
 
 
 def test_sampling_modes_use_the_scores(model, encoded, result):
-    topk = PredatorRegistration(model=model, config=RegistrationConfig(num_samples=50, sampling="topk",
-                                                            refinement="none")).register_encoded(*encoded)
+    topk = PredatorRegistration(
+        model=model, config=RegistrationConfig(num_samples=50, sampling="topk", refinement="none")
+    ).register_encoded(*encoded)
     scores = result.source_overlap * result.source_matchability  # same model and clouds
     assert set(np.unique(topk.correspondences[:, 0])) <= set(np.argsort(-scores)[:50])
-    rand = PredatorRegistration(model=model, config=RegistrationConfig(num_samples=50, sampling="rand",
-                                                            seed=1)).register_encoded(*encoded)
+    rand = PredatorRegistration(
+        model=model, config=RegistrationConfig(num_samples=50, sampling="rand", seed=1)
+    ).register_encoded(*encoded)
     assert rand.method == "predator/rand" and len(np.unique(rand.correspondences[:, 0])) <= 50
-    mutual, union = (PredatorRegistration(model=model, config=RegistrationConfig(num_samples=300, mutual=mutual)).register_encoded(
-        *encoded) for mutual in (True, False))
+    mutual, union = (
+        PredatorRegistration(model=model, config=RegistrationConfig(num_samples=300, mutual=mutual)).register_encoded(
+            *encoded
+        )
+        for mutual in (True, False)
+    )
     assert 0 < len(mutual.correspondences) < len(union.correspondences)
 
 
@@ -130,7 +136,6 @@ def test_too_few_voxels_after_the_model_voxelises(registrar, pair):
 def test_weights_file_and_convenience_function(model, pair, result, tmp_path):
     path = tmp_path / "random.pt"
     save_checkpoint(path, model)
-    loaded = register(*pair, method="predator", weights=path, device="cpu",
-                      config=RegistrationConfig(num_samples=300))
+    loaded = register(*pair, method="predator", weights=path, device="cpu", config=RegistrationConfig(num_samples=300))
     assert np.array_equal(loaded.correspondences, result.correspondences)
     assert np.allclose(loaded.T_target_source, result.T_target_source, rtol=0, atol=1e-9)

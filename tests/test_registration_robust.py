@@ -63,8 +63,9 @@ def test_both_estimators_report_inliers_the_same_way(pair):
     results = {}
     for estimator in ("ransac", "robin_gnc"):
         config = RegistrationConfig(estimator=estimator, refinement="none")
-        result = solve_correspondences(as_open3d(source), as_open3d(target), correspondences, config,
-                                       empty_timings(), "test")
+        result = solve_correspondences(
+            as_open3d(source), as_open3d(target), correspondences, config, empty_timings(), "test"
+        )
         assert max(_errors(result.T_target_source, T_gt)) < 0.5, estimator
         assert result.inlier_ratio == pytest.approx(result.num_inliers / len(correspondences))
         results[estimator] = result.num_inliers

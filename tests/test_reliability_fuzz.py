@@ -8,7 +8,6 @@ import time
 
 import numpy as np
 from nav_msgs.msg import Odometry
-from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
 from rclpy.parameter import Parameter
 from ros_node_harness import running_registrar, wait_for
 from sensor_msgs.msg import PointCloud2, PointField
@@ -16,6 +15,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 from predator_ros.mapping import LoopClosurePipeline, MappingConfig, with_updates
 from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_pose
 from predator_ros.ros.registrar_node import STAMP_RANGE, RegistrarNode
+from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
 
 MESSAGES = 1000
 PARAMETERS = {"verification.method": "fpfh_ransac", "odometry_topic": "odom", "reliability": "reliable"}
@@ -24,7 +24,7 @@ SPECIAL = (0.0, -0.0, 1e38, -1e38, 1e308, float("nan"), float("inf"), -float("in
 
 
 def random_stamp(rng, header) -> None:
-    header.stamp.sec = int(rng.choice([0, -5, 1, 100, 2**31 - 1, -2**31, int(rng.integers(-2**31, 2**31))]))
+    header.stamp.sec = int(rng.choice([0, -5, 1, 100, 2**31 - 1, -(2**31), int(rng.integers(-(2**31), 2**31))]))
     header.stamp.nanosec = int(rng.choice([0, 999_999_999, 2**32 - 1, int(rng.integers(0, 2**32))]))
     header.frame_id = rng.choice(["velodyne", "", "odom", "\u00e9\u0000x" if rng.random() < 0.1 else "lidar"])
 
@@ -32,14 +32,23 @@ def random_stamp(rng, header) -> None:
 def random_cloud(rng) -> PointCloud2:
     """A PointCloud2 of any layout: a good one with damage, or random fields over random bytes."""
     if rng.random() < 0.4:
-        points = rng.choice(SPECIAL, (int(rng.integers(0, 60)), 3)) if rng.random() < 0.3 else \
-            rng.uniform(-50, 50, (int(rng.integers(0, 400)), 3))
+        points = (
+            rng.choice(SPECIAL, (int(rng.integers(0, 60)), 3))
+            if rng.random() < 0.3
+            else rng.uniform(-50, 50, (int(rng.integers(0, 400)), 3))
+        )
         msg = array_to_pointcloud2(points)
     else:
         msg = PointCloud2()
-        msg.fields = [PointField(name=str(rng.choice(NAMES)), offset=int(rng.choice([0, 4, 8, 12, 2**32 - 1])),
-                                 datatype=int(rng.integers(0, 12)), count=int(rng.choice([0, 1, 1, 1, 3])))
-                      for _ in range(int(rng.integers(0, 6)))]
+        msg.fields = [
+            PointField(
+                name=str(rng.choice(NAMES)),
+                offset=int(rng.choice([0, 4, 8, 12, 2**32 - 1])),
+                datatype=int(rng.integers(0, 12)),
+                count=int(rng.choice([0, 1, 1, 1, 3])),
+            )
+            for _ in range(int(rng.integers(0, 6)))
+        ]
         msg.height, msg.width = int(rng.choice([0, 1, 1, 2, 2**32 - 1])), int(rng.integers(0, 300))
         msg.point_step = int(rng.choice([0, 1, 12, 16, 32, 2**32 - 1]))
         msg.row_step = int(rng.choice([0, msg.point_step * msg.width % 2**32, 2**32 - 1]))
@@ -62,8 +71,10 @@ def random_odometry(rng) -> Odometry:
 
 
 def random_keyframes_request(rng) -> RegisterKeyframes.Request:
-    request = RegisterKeyframes.Request(source_id=int(rng.integers(-2**63, 2**63)) if rng.random() < 0.5
-                                        else int(rng.integers(-2, 5)), target_id=int(rng.integers(-2, 5)))
+    request = RegisterKeyframes.Request(
+        source_id=int(rng.integers(-(2**63), 2**63)) if rng.random() < 0.5 else int(rng.integers(-2, 5)),
+        target_id=int(rng.integers(-2, 5)),
+    )
     request.use_initial_guess = bool(rng.random() < 0.5)
     q = rng.choice(SPECIAL + (1.0,), 4)
     rotation = request.initial_guess.rotation
@@ -80,11 +91,12 @@ def process(node: RegistrarNode, cloud: PointCloud2) -> None:
 
 def test_a_thousand_random_inputs_never_stop_the_node(ros_context):
     rng = np.random.default_rng(12)
-    node = RegistrarNode(context=ros_context, parameter_overrides=[Parameter(k, value=v) for k, v in
-                                                                   PARAMETERS.items()])
+    node = RegistrarNode(
+        context=ros_context, parameter_overrides=[Parameter(k, value=v) for k, v in PARAMETERS.items()]
+    )
     try:
         services = node._service_handlers
-        for i in range(MESSAGES):
+        for _ in range(MESSAGES):
             kind = rng.random()
             if kind < 0.6:
                 process(node, random_cloud(rng))
@@ -122,8 +134,9 @@ def test_random_scans_and_odometry_never_stop_the_pipeline():
         stamp = float(rng.choice(stamps)) if rng.random() < 0.3 else float(rng.uniform(0, 100))
         if rng.random() < 0.5:
             shape = (int(rng.integers(0, 50)), int(rng.choice([3, 3, 3, 2, 4])))
-            pipeline.process_scan(stamp, rng.choice(SPECIAL + (1.0, -7.5), shape) if rng.random() < 0.5
-                                  else rng.uniform(-30, 30, shape))
+            pipeline.process_scan(
+                stamp, rng.choice(SPECIAL + (1.0, -7.5), shape) if rng.random() < 0.5 else rng.uniform(-30, 30, shape)
+            )
         else:
             T = np.eye(4)
             T[:3, 3] = rng.choice(SPECIAL + (1.0,), 3)

@@ -17,8 +17,8 @@ from predator_ros.geometry.transforms import from_xyz_rpy, invert
 from predator_ros.mapping import LoopClosurePipeline, MappingConfig, with_updates
 from predator_ros.mapping.config import ScanConfig
 from predator_ros.mapping.scan_checks import checked_points
-from predator_ros.model import CheckpointError, load_checkpoint
 from predator_ros.messages.decode import ConversionError, pointcloud2_to_array
+from predator_ros.model import CheckpointError, load_checkpoint
 from predator_ros.ros.conversions import array_to_pointcloud2
 
 REPO = Path(__file__).resolve().parents[1]
@@ -30,8 +30,15 @@ def never_verified(source, target, init):
 
 
 def kiss_pipeline() -> LoopClosurePipeline:
-    config = with_updates(MappingConfig(), {**NO_LOOPS, "odometry.source": "kiss_icp", "odometry.kiss_icp_max_range":
-                                            30.0, "odometry.kiss_icp_voxel_size": 0.5})
+    config = with_updates(
+        MappingConfig(),
+        {
+            **NO_LOOPS,
+            "odometry.source": "kiss_icp",
+            "odometry.kiss_icp_max_range": 30.0,
+            "odometry.kiss_icp_voxel_size": 0.5,
+        },
+    )
     return LoopClosurePipeline(config, never_verified)
 
 
@@ -39,9 +46,12 @@ def test_degenerate_clouds_are_refused_with_a_reason_before_odometry():
     pipeline = kiss_pipeline()
     rng = np.random.default_rng(0)
     absurd = rng.uniform(-1, 1, (3000, 3)) * 1e38
-    cases = [("empty_scan", absurd), ("too_few_points", np.array([[1.0, 2.0, 3.0]])),
-             ("degenerate_extent", np.tile([[4.0, 5.0, 6.0]], (5000, 1))),
-             ("empty_scan", np.full((100, 3), np.inf))]
+    cases = [
+        ("empty_scan", absurd),
+        ("too_few_points", np.array([[1.0, 2.0, 3.0]])),
+        ("degenerate_extent", np.tile([[4.0, 5.0, 6.0]], (5000, 1))),
+        ("empty_scan", np.full((100, 3), np.inf)),
+    ]
     for i, (reason, points) in enumerate(cases):
         assert pipeline.process_scan(float(i), points).dropped == [(float(i), reason)]
     assert pipeline.stats.dropped == {"empty_scan": 2, "too_few_points": 1, "degenerate_extent": 1}
@@ -99,8 +109,9 @@ class _Touches:
 def test_damaged_weights_give_one_line_naming_the_file(tmp_path, content):
     path, sentinel = tmp_path / f"{content}.pt", tmp_path / "code_ran"
     shipped = (REPO / "predator_ros" / "weights" / "predator_cpu_lean.pt").read_bytes()
-    path.write_bytes({"empty": b"", "pickle": pickle.dumps(_Touches(sentinel)),
-                      "truncated": shipped[: len(shipped) // 3]}[content])
+    path.write_bytes(
+        {"empty": b"", "pickle": pickle.dumps(_Touches(sentinel)), "truncated": shipped[: len(shipped) // 3]}[content]
+    )
     with pytest.raises(CheckpointError) as error:
         load_checkpoint(path)
     text = str(error.value)
@@ -113,9 +124,20 @@ def test_damaged_weights_give_one_line_naming_the_file(tmp_path, content):
 def test_the_node_refuses_damaged_weights_with_one_line(tmp_path):
     weights = tmp_path / "broken.pt"
     weights.write_bytes(pickle.dumps({"not": "a checkpoint"}, protocol=4))
-    result = subprocess.run([sys.executable, "-m", "predator_ros.ros.registrar_node", "--ros-args", "-p",
-                             f"verification.weights:={weights}"], cwd=REPO, capture_output=True, text=True,
-                            timeout=120)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "predator_ros.ros.registrar_node",
+            "--ros-args",
+            "-p",
+            f"verification.weights:={weights}",
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     lines = (result.stdout + result.stderr).strip().splitlines()
     assert result.returncode != 0 and len(lines) == 1, lines
     assert lines[0].startswith("registrar: ") and str(weights) in lines[0] and "weights_only" not in lines[0]

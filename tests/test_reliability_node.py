@@ -8,13 +8,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from nav_msgs.msg import Odometry
-from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
 from registration_scene import scan, street_scene
 from ros_node_harness import START_STAMP, running_registrar, wait_for
 
 from predator_ros.geometry.transforms import from_xyz_rpy
-from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_pose
 from predator_ros.mapping.scan_intake import StreamGaps
+from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_pose
+from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
 
 FPFH = {"verification.method": "fpfh_ransac", "reliability": "reliable"}
 BAD_STAMPS = [(-5, 0), (2147483647, 999999999), (2147483640, 0)]  # the last: + transform_tolerance overflows
@@ -29,8 +29,9 @@ def stamped_cloud(points: np.ndarray, sec: int, nanosec: int):
 @pytest.mark.parametrize("publish_tf", [True, False])
 def test_stamps_outputs_cannot_carry_are_refused_and_the_node_goes_on(ros_context, publish_tf):
     points = np.random.default_rng(0).uniform(-20, 20, (3000, 3))
-    with running_registrar(ros_context, {**FPFH, "odometry_topic": "odom", "publish_tf": publish_tf,
-                                         "publish_period_s": 0.05}) as harness:
+    with running_registrar(
+        ros_context, {**FPFH, "odometry_topic": "odom", "publish_tf": publish_tf, "publish_period_s": 0.05}
+    ) as harness:
         for sec, nanosec in BAD_STAMPS:
             odometry = Odometry(child_frame_id="velodyne")
             odometry.header.frame_id, odometry.pose.pose = "odom", matrix_to_pose(np.eye(4))
@@ -39,8 +40,9 @@ def test_stamps_outputs_cannot_carry_are_refused_and_the_node_goes_on(ros_contex
             handled = harness.node.clouds_rejected
             harness.points.publish(stamped_cloud(points, sec, nanosec))
             assert wait_for(lambda: harness.node.clouds_rejected > handled, 10)
-        assert wait_for(lambda: harness.node.rejected["bad_stamp"] == harness.node.rejected["bad_odometry"] ==
-                        len(BAD_STAMPS))
+        assert wait_for(
+            lambda: harness.node.rejected["bad_stamp"] == harness.node.rejected["bad_odometry"] == len(BAD_STAMPS)
+        )
         for i in range(3):  # still alive: good clouds become keyframes, and the trajectory timer publishes
             harness.send_scan(points, START_STAMP + i, T_odom_base=from_xyz_rpy(2.0 * i, 0, 0, 0, 0, 0))
         assert wait_for(lambda: harness.node.pipeline.keyframes.next_id == 3)
@@ -66,8 +68,10 @@ def test_a_burst_faster_than_odometry_is_shed_oldest_first_and_accounted(ros_con
 
 def test_cheap_requests_answer_while_a_registration_runs_and_excess_heavy_ones_are_busy(ros_context):
     rng = np.random.default_rng(1)
-    heavy = RegisterClouds.Request(source=array_to_pointcloud2(rng.uniform(-30, 30, (15000, 3))),
-                                   target=array_to_pointcloud2(rng.uniform(-30, 30, (15000, 3))))
+    heavy = RegisterClouds.Request(
+        source=array_to_pointcloud2(rng.uniform(-30, 30, (15000, 3))),
+        target=array_to_pointcloud2(rng.uniform(-30, 30, (15000, 3))),
+    )
     with running_registrar(ros_context, {**FPFH, "odometry_topic": "odom"}) as harness:
         assert harness.register_clouds.wait_for_service(timeout_sec=20)
         services = harness.node._service_handlers
@@ -79,8 +83,12 @@ def test_cheap_requests_answer_while_a_registration_runs_and_excess_heavy_ones_a
         assert wait_for(lambda: all(call.done() for call in heavy_calls), 180)
         messages = [call.result().message for call in heavy_calls]
         assert sum(message.startswith("busy:") for message in messages) >= 1, messages
-        assert sum(call.result().success or not message.startswith("busy:")
-                   for call, message in zip(heavy_calls, messages)) >= 1, messages
+        assert (
+            sum(
+                call.result().success or not message.startswith("busy:") for call, message in zip(heavy_calls, messages)
+            )
+            >= 1
+        ), messages
 
 
 def test_stamp_gaps_count_missing_clouds_but_not_wild_stamps():

@@ -59,14 +59,17 @@ def state(count: int) -> LoopClosurePipeline:
     for i in range(3, count, 3):
         T = np.eye(4)
         T[0, 3] = 6.0
-        pipeline.add_loop(LoopEvent(i, i - 3, float(i), float(i - 3), T, np.eye(6), 0.5, 0.5, 100, 0.5, 0.9, 0.1,
-                                    True, "accepted: test"))
+        pipeline.add_loop(
+            LoopEvent(
+                i, i - 3, float(i), float(i - 3), T, np.eye(6), 0.5, 0.5, 100, 0.5, 0.9, 0.1, True, "accepted: test"
+            )
+        )
     return pipeline
 
 
 def summary(pipeline: LoopClosurePipeline) -> tuple:
     clouds = tuple(float(np.round(k.points.sum(), 2)) for k in pipeline.keyframes.stored())
-    return pipeline.keyframes.next_id, [(l.source_id, l.target_id) for l in pipeline.loops], clouds
+    return pipeline.keyframes.next_id, [(loop.source_id, loop.target_id) for loop in pipeline.loops], clouds
 
 
 def load(directory: Path) -> LoopClosurePipeline:
@@ -74,8 +77,13 @@ def load(directory: Path) -> LoopClosurePipeline:
 
 
 def run_child(directory: Path, count: int, kill_at: int = 0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", CHILD, str(directory), str(count), str(kill_at),
-                           str(Path(__file__).parent)], cwd=REPO, capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-c", CHILD, str(directory), str(count), str(kill_at), str(Path(__file__).parent)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def test_sigkill_at_any_point_of_a_save_leaves_the_old_or_the_new_state(tmp_path):
@@ -111,8 +119,13 @@ def test_a_save_writes_only_what_changed(tmp_path):
     pipeline.save(tmp_path)
     assert {path: path.stat().st_mtime_ns for path in (tmp_path / "clouds").iterdir()} == written
     manifest = json.loads((tmp_path / "manifest.json").read_text())
-    assert manifest["generation"] == 2 and sorted(p.name for p in tmp_path.iterdir()) == \
-        ["clouds", "config.2.yaml", "keyframes.2.json", "loops.2.json", "manifest.json"]
+    assert manifest["generation"] == 2 and sorted(p.name for p in tmp_path.iterdir()) == [
+        "clouds",
+        "config.2.yaml",
+        "keyframes.2.json",
+        "loops.2.json",
+        "manifest.json",
+    ]
     assert summary(load(tmp_path)) == summary(pipeline)
 
 

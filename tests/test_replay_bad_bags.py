@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rosbags.highlevel import AnyReader
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
-
 from replay_fixtures import straight_drive, write_bag
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
 from predator_ros.bags.typestore import kilted_typestore
 from predator_ros.replay.command import EXIT_BAD_BAG, EXIT_USAGE, main
 
@@ -46,13 +46,19 @@ def good_messages():
 
 
 def test_a_missing_bag_is_one_line_and_exit_3_from_the_installed_command(tmp_path):
-    result = subprocess.run(["predator-ros", "replay", str(tmp_path / "nope"), "--out", str(tmp_path / "out"),
-                             "--method", "icp"],
-                            capture_output=True, text=True, timeout=120)
+    result = subprocess.run(
+        ["predator-ros", "replay", str(tmp_path / "nope"), "--out", str(tmp_path / "out"), "--method", "icp"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == EXIT_BAD_BAG
     assert result.stderr.strip() == f"replay_bag: error: bag {tmp_path / 'nope'} does not exist"
-    assert summary(tmp_path / "out")["status"] == {"ok": False, "complete": False,
-                                                    "error": f"bag {tmp_path / 'nope'} does not exist"}
+    assert summary(tmp_path / "out")["status"] == {
+        "ok": False,
+        "complete": False,
+        "error": f"bag {tmp_path / 'nope'} does not exist",
+    }
 
 
 def test_an_empty_bag(tmp_path, capsys):
@@ -83,8 +89,9 @@ def test_an_unknown_message_type_on_the_cloud_topic_is_refused_and_elsewhere_ign
     assert replay(bag, tmp_path / "out1", "--topic", "/lidar/blob") == EXIT_BAD_BAG
     assert "topic /lidar/blob has type acme_msgs/msg/Blob, expected sensor_msgs/msg/PointCloud2" in error_line(capsys)
     # The same unknown type next to usable topics is simply not read.
-    mixed = write_bag(tmp_path / "mixed", [("/lidar/blob", "acme_msgs/msg/Blob", stamp, blob), *good_messages],
-                      typestore=typestore)
+    mixed = write_bag(
+        tmp_path / "mixed", [("/lidar/blob", "acme_msgs/msg/Blob", stamp, blob), *good_messages], typestore=typestore
+    )
     assert replay(mixed, tmp_path / "out2") == 0
     assert summary(tmp_path / "out2")["counts"]["scans_read"] == 10
 
@@ -159,8 +166,18 @@ def test_clouds_without_the_named_fields_leave_nothing_to_replay(tmp_path, capsy
 
 def test_missing_predator_weights_is_a_usage_error(tmp_path, capsys, good_messages):
     bag = write_bag(tmp_path / "good", good_messages)
-    code = main([str(bag), "--out", str(tmp_path / "out"), "--method", "predator", "--weights",
-                 str(tmp_path / "none.pt"), "--no-progress"])
+    code = main(
+        [
+            str(bag),
+            "--out",
+            str(tmp_path / "out"),
+            "--method",
+            "predator",
+            "--weights",
+            str(tmp_path / "none.pt"),
+            "--no-progress",
+        ]
+    )
     assert code == EXIT_USAGE
     assert "PREDATOR weights not found" in error_line(capsys)
 
@@ -171,7 +188,11 @@ def test_configuration_errors_are_usage_errors_and_the_node_file_is_understood(t
     assert "unknown key loop.nope" in error_line(capsys)
     assert replay(bag, tmp_path / "out", "--set", "loop.search_radius=-3") == EXIT_USAGE
     assert "loop.search_radius: -3.0 is outside" in error_line(capsys)
-    assert replay(bag, tmp_path / "out", "--config", str(REPO / "config" / "registrar.yaml"),
-                  "--set", "keyframe.distance=2.5") == 0
+    assert (
+        replay(
+            bag, tmp_path / "out", "--config", str(REPO / "config" / "registrar.yaml"), "--set", "keyframe.distance=2.5"
+        )
+        == 0
+    )
     config = summary(tmp_path / "out")["config"]
     assert config["keyframe"]["distance"] == 2.5 and config["loop"]["min_time_gap"] == 2.0  # as in the file

@@ -7,17 +7,25 @@ import json
 
 import numpy as np
 import pytest
+from replay_fixtures import LOOP_SETTINGS, revisit_bag
 from rosbags.highlevel import AnyReader
 
-from replay_fixtures import LOOP_SETTINGS, revisit_bag
+from predator_ros.bags.typestore import kilted_typestore
 from predator_ros.data.pairs import VoxelizedScans, loop_pairs
 from predator_ros.evaluation import Drift, DriftingOdometry, LoopRecord, ate_rmse
-from predator_ros.evaluation.loops import (REVISIT_MAX_DISTANCE, REVISIT_MIN_PATH_RATIO, REVISIT_MIN_TRAVEL, Revisits,
-                                           check_loops, ground_truth_revisits, group_events, method_metrics)
+from predator_ros.evaluation.loops import (
+    REVISIT_MAX_DISTANCE,
+    REVISIT_MIN_PATH_RATIO,
+    REVISIT_MIN_TRAVEL,
+    Revisits,
+    check_loops,
+    ground_truth_revisits,
+    group_events,
+    method_metrics,
+)
 from predator_ros.evaluation.records import KeyframeSet
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, transform_points, yaw_of
 from predator_ros.mapping.config import LoopConfig
-from predator_ros.bags.typestore import kilted_typestore
 from predator_ros.messages.decode import pointcloud2_to_array, pose_to_matrix
 from predator_ros.messages.stamps import time_to_seconds
 from predator_ros.replay.command import main
@@ -71,8 +79,22 @@ def test_precision_recall_and_revisit_events_on_constructed_loops():
 
 def replay(tmp_path, *args) -> dict:
     out = tmp_path / "out"
-    assert main([str(revisit_bag()), "--out", str(out), "--method", "icp", "--no-progress", "--no-plots",
-                 *LOOP_SETTINGS, *args]) == 0
+    assert (
+        main(
+            [
+                str(revisit_bag()),
+                "--out",
+                str(out),
+                "--method",
+                "icp",
+                "--no-progress",
+                "--no-plots",
+                *LOOP_SETTINGS,
+                *args,
+            ]
+        )
+        == 0
+    )
     return json.loads((out / "summary.json").read_text())
 
 
@@ -107,16 +129,22 @@ def test_revisits_precision_and_ate_of_a_drifting_replay(tmp_path):
     # Ground-truth revisits, recomputed with predator_ros.data.pairs on the keyframes of the run (whole clouds;
     # the evaluation estimates each overlap on a sample of the source, so borderline pairs may differ).
     clouds, truth = bag_scans_and_truth()
-    stamps = sorted({round(l["source_stamp"], 6) for l in summary["loops"]} |
-                    {round(l["target_stamp"], 6) for l in summary["loops"]})
+    stamps = sorted(
+        {round(loop["source_stamp"], 6) for loop in summary["loops"]}
+        | {round(loop["target_stamp"], 6) for loop in summary["loops"]}
+    )
     assert stamps, "the replay verified no candidate"
     keyframe_stamps = [round(s, 6) for s in _keyframe_stamps(tmp_path / "out")]
     poses = np.stack([truth[s] for s in keyframe_stamps])
     travelled = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1))])
-    candidates = [p for p in loop_pairs(poses, np.array(keyframe_stamps), REVISIT_MAX_DISTANCE, 0.0,
-                                        REVISIT_MIN_TRAVEL, max_per_scan=len(poses))
-                  if travelled[p.source] - travelled[p.target] >= REVISIT_MIN_PATH_RATIO * np.linalg.norm(
-                      poses[p.source, :3, 3] - poses[p.target, :3, 3])]
+    candidates = [
+        p
+        for p in loop_pairs(
+            poses, np.array(keyframe_stamps), REVISIT_MAX_DISTANCE, 0.0, REVISIT_MIN_TRAVEL, max_per_scan=len(poses)
+        )
+        if travelled[p.source] - travelled[p.target]
+        >= REVISIT_MIN_PATH_RATIO * np.linalg.norm(poses[p.source, :3, 3] - poses[p.target, :3, 3])
+    ]
     scans = VoxelizedScans(lambda k: clouds[keyframe_stamps[k]], voxel_size=summary["config"]["keyframe"]["voxel_size"])
     expected = sum(scans.overlap(p.source, p.target, p.T_target_source) >= 0.1 for p in candidates)
     assert expected > 0 and abs(evaluation["revisit_pairs"] - expected) <= max(2, 0.05 * expected)
@@ -131,15 +159,15 @@ def test_two_keyframes_of_one_pass_along_a_straight_road_are_no_revisit():
     """50 m apart along the path and in space, with most of the view shared: the same pass, not a revisit;
     the same two places reached again after a U-turn are one."""
     rng = np.random.default_rng(4)
-    world = np.column_stack([rng.uniform(-20, 260, 40000), rng.choice([-12.0, 12.0], 40000),
-                             rng.uniform(0, 8, 40000)])  # two long walls beside the road
+    world = np.column_stack(
+        [rng.uniform(-20, 260, 40000), rng.choice([-12.0, 12.0], 40000), rng.uniform(0, 8, 40000)]
+    )  # two long walls beside the road
     out = [from_xyz_rpy(x, 0, 0, 0, 0, 0) for x in np.arange(0.0, 101.0, 5.0)]
     back = [from_xyz_rpy(x, 0, 0, 0, 0, np.pi) for x in np.arange(100.0, -1.0, -5.0)]
 
     def revisits(poses):
         T = np.stack(poses)
-        clouds = [transform_points(invert(pose), world[np.linalg.norm(world - pose[:3, 3], axis=1) < 60])
-                  for pose in T]
+        clouds = [transform_points(invert(pose), world[np.linalg.norm(world - pose[:3, 3], axis=1) < 60]) for pose in T]
         return ground_truth_revisits(KeyframeSet(np.arange(len(T), dtype=float), T, T, clouds, 0.3), T)
 
     assert revisits(out).overlaps == {}

@@ -23,11 +23,32 @@ SETTINGS = ["--config", str(ROOT / "config" / "replay_sample.yaml"), "--no-progr
 def merged(tmp: Path) -> tuple[Path, dict]:
     """Session 0: ground-truth poses, no loop search (a map); session 1 merged into it with exact odometry,
     so the true T_map_odom is the second bag's first ground-truth pose (it shares the first bag's frame)."""
-    assert command.main([str(FIRST), "--drift", "0,0", "--set", "loop.min_travel=1000000", "--set",
-                         "loop.place_recognition=none", "--save-map", str(tmp / "map"), "--out", str(tmp / "first"),
-                         "--no-plots", *SETTINGS]) == 0
-    assert command.main([str(SECOND), "--drift", "0,0", "--prior-map", str(tmp / "map"), "--out",
-                         str(tmp / "second"), *SETTINGS]) == 0
+    assert (
+        command.main(
+            [
+                str(FIRST),
+                "--drift",
+                "0,0",
+                "--set",
+                "loop.min_travel=1000000",
+                "--set",
+                "loop.place_recognition=none",
+                "--save-map",
+                str(tmp / "map"),
+                "--out",
+                str(tmp / "first"),
+                "--no-plots",
+                *SETTINGS,
+            ]
+        )
+        == 0
+    )
+    assert (
+        command.main(
+            [str(SECOND), "--drift", "0,0", "--prior-map", str(tmp / "map"), "--out", str(tmp / "second"), *SETTINGS]
+        )
+        == 0
+    )
     return tmp / "second", json.loads((tmp / "second" / "summary.json").read_text())
 
 
@@ -66,5 +87,18 @@ def test_merged_map_loads_again_with_both_sessions_in_the_common_frame(run):
 
 
 def test_missing_prior_map_is_a_usage_error(tmp_path):
-    assert command.main([str(SECOND), "--prior-map", str(tmp_path / "nothing"), "--out", str(tmp_path / "out"),
-                         "--method", "icp", *SETTINGS]) == 2
+    assert (
+        command.main(
+            [
+                str(SECOND),
+                "--prior-map",
+                str(tmp_path / "nothing"),
+                "--out",
+                str(tmp_path / "out"),
+                "--method",
+                "icp",
+                *SETTINGS,
+            ]
+        )
+        == 2
+    )

@@ -8,19 +8,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from replay_fixtures import LOOP_SETTINGS, revisit_bag
 from rosbags.convert import convert
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from replay_fixtures import LOOP_SETTINGS, revisit_bag
 from predator_ros.bags.typestore import kilted_typestore
-from predator_ros.messages.display import OVERLAP_FIELDS
 from predator_ros.messages.decode import pointcloud2_to_array, pose_to_matrix, transform_to_matrix
+from predator_ros.messages.display import OVERLAP_FIELDS
 from predator_ros.messages.stamps import time_to_seconds
 from predator_ros.replay.command import main
 
-NODE_TOPICS = {f"/registrar/{name}" for name in
-               ("loop_closures", "overlap_cloud", "loop_markers", "keyframes", "path", "stats")} | {"/tf"}
+NODE_TOPICS = {
+    f"/registrar/{name}" for name in ("loop_closures", "overlap_cloud", "loop_markers", "keyframes", "path", "stats")
+} | {"/tf"}
 
 
 def replay(bag: Path, out: Path, *args) -> dict:
@@ -90,8 +91,23 @@ def test_path_keyframes_markers_and_tf_show_the_loop_corrected_state(run):
 
 def test_summary_has_counts_timings_loops_and_the_comparison(run):
     _, summary, _ = run
-    assert {"bag", "mode", "method", "input", "config", "status", "counts", "timings", "loops", "methods",
-            "comparison", "evaluation", "outputs", "wall_time_s", "scans_per_s"} <= set(summary)
+    assert {
+        "bag",
+        "mode",
+        "method",
+        "input",
+        "config",
+        "status",
+        "counts",
+        "timings",
+        "loops",
+        "methods",
+        "comparison",
+        "evaluation",
+        "outputs",
+        "wall_time_s",
+        "scans_per_s",
+    } <= set(summary)
     assert summary["status"] == {"ok": True, "complete": True, "error": None}
     assert summary["input"]["odometry"]["source"] == "ground_truth_with_drift"
     assert {"odometry", "voxelise", "candidates", "verify", "pose_graph"} <= set(summary["timings"]["pipeline"])
@@ -115,11 +131,23 @@ def test_the_pngs_are_real_plots(run):
 
 def test_sqlite3_and_ros1_bags_replay_to_the_same_loops(run, tmp_path):
     _, summary, _ = run
-    expected = [(l["source_id"], l["target_id"], l["accepted"]) for l in summary["loops"]]
+    expected = [(loop["source_id"], loop["target_id"], loop["accepted"]) for loop in summary["loops"]]
     sqlite3 = revisit_bag("sqlite3")
     ros1 = tmp_path / "revisit.bag"
-    convert([revisit_bag()], ros1, "mcap", 9, None, "file", kilted_typestore(), get_typestore(Stores.ROS1_NOETIC),
-            [], [], [], [])
+    convert(
+        [revisit_bag()],
+        ros1,
+        "mcap",
+        9,
+        None,
+        "file",
+        kilted_typestore(),
+        get_typestore(Stores.ROS1_NOETIC),
+        [],
+        [],
+        [],
+        [],
+    )
     for bag in (sqlite3, ros1):
         result = replay(bag, tmp_path / bag.stem, "--no-plots")
-        assert [(l["source_id"], l["target_id"], l["accepted"]) for l in result["loops"]] == expected, bag
+        assert [(loop["source_id"], loop["target_id"], loop["accepted"]) for loop in result["loops"]] == expected, bag

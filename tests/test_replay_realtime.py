@@ -9,8 +9,8 @@ import uuid
 
 import numpy as np
 import pytest
-
 from replay_fixtures import LOOP_SETTINGS, revisit_bag
+
 from predator_ros.replay.command import EXIT_USAGE, main
 
 RATE = 0.5  # bag speed; the node must verify each revisit's candidates before the next keyframe comes
@@ -25,10 +25,20 @@ def registrar(ros_context):
     from predator_ros.ros.registrar_node import RegistrarNode
 
     namespace = f"/r_{uuid.uuid4().hex[:8]}"
-    parameters = {"verification.method": "icp", "odometry_topic": "odom", "reliability": "reliable",
-                  "use_sim_time": True, "loop.min_time_gap": 5.0, "report_period_s": 0.3, "publish_period_s": 0.2}
-    node = RegistrarNode(context=ros_context, namespace=namespace,
-                         parameter_overrides=[Parameter(k, value=v) for k, v in parameters.items()])
+    parameters = {
+        "verification.method": "icp",
+        "odometry_topic": "odom",
+        "reliability": "reliable",
+        "use_sim_time": True,
+        "loop.min_time_gap": 5.0,
+        "report_period_s": 0.3,
+        "publish_period_s": 0.2,
+    }
+    node = RegistrarNode(
+        context=ros_context,
+        namespace=namespace,
+        parameter_overrides=[Parameter(k, value=v) for k, v in parameters.items()],
+    )
     executor = MultiThreadedExecutor(num_threads=3, context=ros_context)
     executor.add_node(node)
     thread = threading.Thread(target=executor.spin, daemon=True)
@@ -47,17 +57,37 @@ def test_fast_reproduces_the_loops_of_the_node_fed_in_realtime(registrar, tmp_pa
     bag = revisit_bag()
     common = ["--no-progress", "--no-plots", *LOOP_SETTINGS]
     assert main([str(bag), "--out", str(tmp_path / "fast"), "--method", "icp", *common]) == 0
-    assert main([str(bag), "--out", str(tmp_path / "realtime"), "--realtime", "--rate", str(RATE),
-                 "--node-name", f"{registrar}/registrar", "--points-topic", f"{registrar}/points",
-                 "--odom-topic", f"{registrar}/odom", "--drain-timeout", "30", *common]) == 0
+    assert (
+        main(
+            [
+                str(bag),
+                "--out",
+                str(tmp_path / "realtime"),
+                "--realtime",
+                "--rate",
+                str(RATE),
+                "--node-name",
+                f"{registrar}/registrar",
+                "--points-topic",
+                f"{registrar}/points",
+                "--odom-topic",
+                f"{registrar}/odom",
+                "--drain-timeout",
+                "30",
+                *common,
+            ]
+        )
+        == 0
+    )
     fast, realtime = (json.loads((tmp_path / name / "summary.json").read_text()) for name in ("fast", "realtime"))
     assert realtime["mode"] == "realtime" and realtime["method"] == "icp"  # read from the node's parameters
     assert realtime["node"]["parameters"]["loop.min_time_gap"] == 5.0
     assert any(accepted for *_, accepted in loops(fast))
     # The same loops; a target may be the neighbouring keyframe of the same place when the node's (GNC) pose-graph
     # update lands after the next search, which the fast replay always runs first.
-    assert [(source, accepted) for source, _, accepted in loops(realtime)] == \
-        [(source, accepted) for source, _, accepted in loops(fast)]
+    assert [(source, accepted) for source, _, accepted in loops(realtime)] == [
+        (source, accepted) for source, _, accepted in loops(fast)
+    ]
     assert all(abs(a - b) <= 2 for (_, a, _), (_, b, _) in zip(loops(realtime), loops(fast)))
     for a, b in zip(fast["loops"], realtime["loops"]):
         np.testing.assert_allclose(a["T_target_source"], b["T_target_source"], atol=1e-4)
@@ -73,6 +103,10 @@ def test_realtime_without_a_node_says_how_to_start_one(tmp_path, capsys, monkeyp
 
     monkeypatch.setattr(replay_player, "DISCOVERY_TIMEOUT_S", 1.0)
     topic = f"/nobody_{uuid.uuid4().hex[:8]}/points"
-    assert main([str(revisit_bag()), "--out", str(tmp_path / "out"), "--realtime", "--points-topic", topic,
-                 "--no-progress"]) == EXIT_USAGE
+    assert (
+        main(
+            [str(revisit_bag()), "--out", str(tmp_path / "out"), "--realtime", "--points-topic", topic, "--no-progress"]
+        )
+        == EXIT_USAGE
+    )
     assert f"no registrar listens on {topic}" in capsys.readouterr().err

@@ -15,9 +15,16 @@ from predator_ros.messages.decode import ConversionError, pointcloud2_to_array, 
 from predator_ros.messages.stamps import time_to_seconds
 from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_pose, matrix_to_transform, seconds_to_time
 
-_NUMPY_TO_POINTFIELD = {"i1": PointField.INT8, "u1": PointField.UINT8, "i2": PointField.INT16,
-                        "u2": PointField.UINT16, "i4": PointField.INT32, "u4": PointField.UINT32,
-                        "f4": PointField.FLOAT32, "f8": PointField.FLOAT64}
+_NUMPY_TO_POINTFIELD = {
+    "i1": PointField.INT8,
+    "u1": PointField.UINT8,
+    "i2": PointField.INT16,
+    "u2": PointField.UINT16,
+    "i4": PointField.INT32,
+    "u4": PointField.UINT32,
+    "f4": PointField.FLOAT32,
+    "f8": PointField.FLOAT64,
+}
 
 
 def foreign_cloud(records: np.ndarray, height: int = 1, row_padding: int = 0) -> PointCloud2:
@@ -25,11 +32,18 @@ def foreign_cloud(records: np.ndarray, height: int = 1, row_padding: int = 0) ->
     way a driver other than ours would publish it."""
     dtype = records.dtype
     big_endian = dtype[0].byteorder == ">"
-    msg = PointCloud2(height=height, width=records.size // height, is_bigendian=big_endian,
-                      point_step=dtype.itemsize, is_dense=False)
-    msg.fields = [PointField(name=name, offset=dtype.fields[name][1], count=1,
-                             datatype=_NUMPY_TO_POINTFIELD[dtype.fields[name][0].str[1:]])
-                  for name in dtype.names]
+    msg = PointCloud2(
+        height=height, width=records.size // height, is_bigendian=big_endian, point_step=dtype.itemsize, is_dense=False
+    )
+    msg.fields = [
+        PointField(
+            name=name,
+            offset=dtype.fields[name][1],
+            count=1,
+            datatype=_NUMPY_TO_POINTFIELD[dtype.fields[name][0].str[1:]],
+        )
+        for name in dtype.names
+    ]
     rows = records.reshape(height, -1).view(np.uint8).reshape(height, -1)
     rows = np.concatenate([rows, np.full((height, row_padding), 0xAB, np.uint8)], axis=1)
     msg.row_step = rows.shape[1]
@@ -37,13 +51,16 @@ def foreign_cloud(records: np.ndarray, height: int = 1, row_padding: int = 0) ->
     return msg
 
 
-def ouster_like_records(n: int, rng: np.random.Generator, byte_order: str = "<",
-                        xyz_type: str = "f4") -> np.ndarray:
+def ouster_like_records(n: int, rng: np.random.Generator, byte_order: str = "<", xyz_type: str = "f4") -> np.ndarray:
     """x, y, z with padding between them and after, plus intensity, ring and time fields."""
-    dtype = np.dtype({"names": ["x", "y", "z", "intensity", "ring", "time"],
-                      "formats": [byte_order + xyz_type] * 3 + [byte_order + "f4", byte_order + "u2",
-                                                                 byte_order + "u4"],
-                      "offsets": [0, 8, 16, 24, 28, 32], "itemsize": 48})
+    dtype = np.dtype(
+        {
+            "names": ["x", "y", "z", "intensity", "ring", "time"],
+            "formats": [byte_order + xyz_type] * 3 + [byte_order + "f4", byte_order + "u2", byte_order + "u4"],
+            "offsets": [0, 8, 16, 24, 28, 32],
+            "itemsize": 48,
+        }
+    )
     records = np.zeros(n, dtype=dtype)
     for name in ("x", "y", "z"):
         records[name] = rng.uniform(-50, 50, n)
@@ -58,6 +75,7 @@ def xyz_of(records: np.ndarray) -> np.ndarray:
 
 
 # --- PointCloud2 round trips and foreign layouts -------------------------------------------------
+
 
 def test_xyz_round_trip_keeps_points_frame_and_stamp():
     rng = np.random.default_rng(0)
@@ -94,7 +112,7 @@ def test_foreign_layouts_with_padding_extra_fields_and_either_byte_order(byte_or
 def test_organised_cloud_with_row_padding_drops_only_nonfinite_points():
     rng = np.random.default_rng(2)
     records = ouster_like_records(16 * 64, rng)
-    records["x"][::7] = np.nan       # missing returns, as organised drivers publish them
+    records["x"][::7] = np.nan  # missing returns, as organised drivers publish them
     records["z"][3] = np.inf
     msg = foreign_cloud(records, height=16, row_padding=24)
     assert msg.row_step == 64 * 48 + 24
@@ -123,6 +141,7 @@ def test_decoder_reads_rosbags_messages_from_the_same_bytes():
 
 # --- malformed clouds ---------------------------------------------------------------------------
 
+
 def _valid_cloud() -> PointCloud2:
     return foreign_cloud(ouster_like_records(10, np.random.default_rng(4)))
 
@@ -134,8 +153,9 @@ def test_missing_field_names_the_field_and_what_exists():
         pointcloud2_to_array(msg)
 
 
-@pytest.mark.parametrize("point_step, message", [(0, "point_step must be positive"),
-                                                 (18, "ends at byte 20 but point_step is 18")])
+@pytest.mark.parametrize(
+    "point_step, message", [(0, "point_step must be positive"), (18, "ends at byte 20 but point_step is 18")]
+)
 def test_wrong_point_step(point_step, message):
     msg = _valid_cloud()
     msg.point_step = point_step
@@ -176,12 +196,15 @@ def test_unknown_datatype_and_array_fields_are_refused():
         pointcloud2_to_array(msg)
 
 
-@pytest.mark.parametrize("points, names, message", [
-    (np.zeros((4, 2)), None, r"shape \(N, 3\)"),
-    (np.zeros(3), None, r"shape \(N, 3\)"),
-    (np.zeros((4, 4)), ("x", "y", "z"), r"shape \(N, 3\)"),
-    (np.zeros((4, 2)), ("x", "x"), "unique"),
-])
+@pytest.mark.parametrize(
+    "points, names, message",
+    [
+        (np.zeros((4, 2)), None, r"shape \(N, 3\)"),
+        (np.zeros(3), None, r"shape \(N, 3\)"),
+        (np.zeros((4, 4)), ("x", "y", "z"), r"shape \(N, 3\)"),
+        (np.zeros((4, 2)), ("x", "x"), "unique"),
+    ],
+)
 def test_encoder_refuses_mismatched_arrays(points, names, message):
     with pytest.raises(ConversionError, match=message):
         array_to_pointcloud2(points, field_names=names)
@@ -192,6 +215,7 @@ def test_encoder_marks_nonfinite_clouds_not_dense():
 
 
 # --- transforms, poses and time -----------------------------------------------------------------
+
 
 def test_transform_and_pose_round_trips():
     rng = np.random.default_rng(5)
@@ -225,13 +249,16 @@ def test_invalid_messages_raise():
         pose_to_matrix(pose)
 
 
-@pytest.mark.parametrize("T, message", [
-    (np.eye(3), "4x4"),
-    (np.full((4, 4), np.nan), "finite 4x4"),
-    (np.diag([2.0, 2.0, 2.0, 1.0]), "not a rigid transform"),
-    (np.diag([1.0, 1.0, -1.0, 1.0]), "not a rigid transform"),   # a reflection
-    (np.vstack([np.eye(4)[:3], [0.0, 0.0, 1.0, 1.0]]), "not a rigid transform"),
-])
+@pytest.mark.parametrize(
+    "T, message",
+    [
+        (np.eye(3), "4x4"),
+        (np.full((4, 4), np.nan), "finite 4x4"),
+        (np.diag([2.0, 2.0, 2.0, 1.0]), "not a rigid transform"),
+        (np.diag([1.0, 1.0, -1.0, 1.0]), "not a rigid transform"),  # a reflection
+        (np.vstack([np.eye(4)[:3], [0.0, 0.0, 1.0, 1.0]]), "not a rigid transform"),
+    ],
+)
 def test_non_rigid_matrices_are_refused(T, message):
     for convert in (matrix_to_transform, matrix_to_pose):
         with pytest.raises(ConversionError, match=message):
@@ -240,7 +267,7 @@ def test_non_rigid_matrices_are_refused(T, message):
 
 def test_time_conversions():
     assert seconds_to_time(1.5) == Time(sec=1, nanosec=500_000_000)
-    assert seconds_to_time(2.9999999999) == Time(sec=3, nanosec=0)   # rounding carries into sec
+    assert seconds_to_time(2.9999999999) == Time(sec=3, nanosec=0)  # rounding carries into sec
     assert time_to_seconds(Time(sec=7, nanosec=250_000_000)) == 7.25
     stamp = Time(sec=1_700_000_000, nanosec=123_456_789)
     back = seconds_to_time(time_to_seconds(stamp))

@@ -24,8 +24,14 @@ def malformed_clouds():
     row.row_step = 11
     nan = array_to_pointcloud2(np.full((50, 3), np.nan), frame_id="velodyne")
     empty = array_to_pointcloud2(np.zeros((0, 3)), frame_id="velodyne")
-    return [("missing z", no_z, "malformed"), ("point_step", step, "malformed"), ("truncated", truncated, "malformed"),
-            ("row_step", row, "malformed"), ("all NaN", nan, "no_finite_points"), ("empty", empty, "no_finite_points")]
+    return [
+        ("missing z", no_z, "malformed"),
+        ("point_step", step, "malformed"),
+        ("truncated", truncated, "malformed"),
+        ("row_step", row, "malformed"),
+        ("all NaN", nan, "no_finite_points"),
+        ("empty", empty, "no_finite_points"),
+    ]
 
 
 def test_malformed_clouds_are_counted_and_the_node_goes_on(ros_context):
@@ -47,8 +53,9 @@ def test_foreign_layouts_are_decoded(ros_context):
     """float64 coordinates, an intensity field, big-endian bytes, organised with NaN returns."""
     points = np.random.default_rng(1).uniform(-20, 20, (4, 25, 3))
     points[0, :5] = np.nan
-    cloud = array_to_pointcloud2(np.concatenate([points.reshape(-1, 3), np.ones((100, 1))], axis=1),
-                                 field_names=("x", "y", "z", "intensity"))
+    cloud = array_to_pointcloud2(
+        np.concatenate([points.reshape(-1, 3), np.ones((100, 1))], axis=1), field_names=("x", "y", "z", "intensity")
+    )
     values = np.column_stack([points.reshape(-1, 3), np.ones(100)]).astype(">f8")
     cloud.height, cloud.width, cloud.is_bigendian = 4, 25, True
     for k, field in enumerate(cloud.fields):
@@ -74,8 +81,12 @@ def test_without_an_odometry_topic_kiss_icp_tracks_the_drive(ros_context):
     with running_registrar(ros_context, {**FPFH, "odometry.kiss_icp_max_range": 60.0}) as harness:
         for points, t in zip(scans, times):
             harness.send_scan(points, START_STAMP + t)
-        assert wait_for(lambda: harness.node.pipeline.keyframes.stamps.size and
-                        harness.node.pipeline.keyframes.stamps[-1] > START_STAMP + times[-2])
+        assert wait_for(
+            lambda: (
+                harness.node.pipeline.keyframes.stamps.size
+                and harness.node.pipeline.keyframes.stamps[-1] > START_STAMP + times[-2]
+            )
+        )
         keyframes = harness.node.pipeline.keyframes
         last = int(np.argmin(np.abs(times + START_STAMP - keyframes.stamps[-1])))
         assert keyframes.next_id > 10
@@ -84,15 +95,20 @@ def test_without_an_odometry_topic_kiss_icp_tracks_the_drive(ros_context):
 
 def test_frames_and_tf_follow_the_parameters(ros_context):
     world = street_scene(seed=1)
-    parameters = {**FPFH, "odometry_topic": "odom", "map_frame": "world", "odom_frame": "odom",
-                  "transform_tolerance": 0.5}
+    parameters = {
+        **FPFH,
+        "odometry_topic": "odom",
+        "map_frame": "world",
+        "odom_frame": "odom",
+        "transform_tolerance": 0.5,
+    }
     with running_registrar(ros_context, parameters) as harness:
         harness.send_scan(scan(world, from_xyz_rpy(0, 0, 1.7, 0, 0, 0), 30.0), START_STAMP, T_odom_base=np.eye(4))
         assert wait_for(lambda: harness.received["tf"])
         transform = harness.received["tf"][0].transforms[0]
         assert (transform.header.frame_id, transform.child_frame_id) == ("world", "odom")
         assert transform.header.stamp.sec == int(START_STAMP) and transform.header.stamp.nanosec == 500_000_000
-        result, = harness.node.set_parameters([Parameter("publish_tf", value=False)])
+        (result,) = harness.node.set_parameters([Parameter("publish_tf", value=False)])
         assert result.successful
         count = len(harness.received["tf"])
         harness.send_scan(np.random.default_rng(3).uniform(-20, 20, (3000, 3)), START_STAMP + 1, T_odom_base=np.eye(4))
@@ -102,8 +118,9 @@ def test_frames_and_tf_follow_the_parameters(ros_context):
 def test_use_sim_time_stamps_the_outputs_with_the_bag_clock(ros_context):
     from rosgraph_msgs.msg import Clock
 
-    with running_registrar(ros_context, {**FPFH, "odometry_topic": "odom", "use_sim_time": True,
-                                         "publish_period_s": 0.1}) as harness:
+    with running_registrar(
+        ros_context, {**FPFH, "odometry_topic": "odom", "use_sim_time": True, "publish_period_s": 0.1}
+    ) as harness:
         clock = harness.probe.create_publisher(Clock, "/clock", 10)
         assert wait_for(lambda: clock.get_subscription_count() >= 1)
         clock.publish(Clock(clock=seconds_to_time(500.25)))

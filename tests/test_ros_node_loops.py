@@ -9,10 +9,10 @@ import pytest
 from ros_node_harness import START_STAMP, revisit_drive, running_registrar, scan_index, wait_for
 
 from predator_ros.geometry.transforms import invert, rotation_angle_deg
-from predator_ros.registration import DEFAULT_WEIGHTS
 from predator_ros.messages.decode import pointcloud2_to_array, transform_to_matrix
-from predator_ros.messages.stamps import time_to_seconds
 from predator_ros.messages.display import OVERLAP_FIELDS
+from predator_ros.messages.stamps import time_to_seconds
+from predator_ros.registration import DEFAULT_WEIGHTS
 
 KITTI_RTE_M, KITTI_RRE_DEG = 2.0, 5.0  # a registration counts as successful within these
 
@@ -26,8 +26,13 @@ def run_drive(ros_context, drive, method: str, timeout_s: float):
     """Feed the whole drive with odometry; return the harness's messages once the start was closed and
     a map -> odom correction after it was published (the node is gone by then)."""
     scans, truth, odometry, times = drive
-    parameters = {"verification.method": method, "odometry_topic": "odom", "reliability": "reliable",
-                  "loop.min_time_gap": 5.0, "publish_period_s": 0.1}
+    parameters = {
+        "verification.method": method,
+        "odometry_topic": "odom",
+        "reliability": "reliable",
+        "loop.min_time_gap": 5.0,
+        "publish_period_s": 0.1,
+    }
     with running_registrar(ros_context, parameters) as harness:
         for points, T_odom_base, t in zip(scans, odometry, times):
             harness.send_scan(points, START_STAMP + t, T_odom_base=T_odom_base)

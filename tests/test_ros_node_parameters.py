@@ -19,26 +19,36 @@ ROOT = Path(__file__).resolve().parents[1]
 FPFH = {"verification.method": "fpfh_ransac", "reliability": "reliable"}
 
 
-@pytest.mark.parametrize("overrides, message", [
-    ({"keyframe.distance": -1.0}, "parameter keyframe.distance (New keyframe when the base moved"),
-    ({"keyframe.distance": 2}, "parameter keyframe.distance"),  # an integer for a float
-    ({"loop.max_candidates": 1000}, "out of range"),
-    ({"queue.drop_policy": "drop_random"}, "queue.drop_policy: 'drop_random' is not one of drop_oldest, drop_newest"),
-    ({"reliability": "sometimes"}, "reliability: 'sometimes' is not one of best_effort, reliable"),
-    ({"verification.method": "magic"}, "verification.method: 'magic' is not one of predator, fpfh_ransac"),
-    ({"keyframe.max_encodings": 3000}, "need max_encodings (3000) <= max_clouds (2000)"),
-])
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        ({"keyframe.distance": -1.0}, "parameter keyframe.distance (New keyframe when the base moved"),
+        ({"keyframe.distance": 2}, "parameter keyframe.distance"),  # an integer for a float
+        ({"loop.max_candidates": 1000}, "out of range"),
+        (
+            {"queue.drop_policy": "drop_random"},
+            "queue.drop_policy: 'drop_random' is not one of drop_oldest, drop_newest",
+        ),
+        ({"reliability": "sometimes"}, "reliability: 'sometimes' is not one of best_effort, reliable"),
+        ({"verification.method": "magic"}, "verification.method: 'magic' is not one of predator, fpfh_ransac"),
+        ({"keyframe.max_encodings": 3000}, "need max_encodings (3000) <= max_clouds (2000)"),
+    ],
+)
 def test_invalid_parameters_stop_the_start_with_the_reason(ros_context, overrides, message):
     with pytest.raises(ValueError) as error:
-        RegistrarNode(context=ros_context, parameter_overrides=[
-            Parameter(name, value=value) for name, value in {**FPFH, **overrides}.items()])
+        RegistrarNode(
+            context=ros_context,
+            parameter_overrides=[Parameter(name, value=value) for name, value in {**FPFH, **overrides}.items()],
+        )
     assert message in str(error.value)
 
 
 def test_missing_predator_weights_stop_the_start_with_a_hint(ros_context, tmp_path):
     with pytest.raises(ValueError) as error:
-        RegistrarNode(context=ros_context, parameter_overrides=[
-            Parameter("verification.weights", value=str(tmp_path / "none.pt"))])
+        RegistrarNode(
+            context=ros_context,
+            parameter_overrides=[Parameter("verification.weights", value=str(tmp_path / "none.pt"))],
+        )
     assert "PREDATOR weights not found" in str(error.value)
     assert "-p verification.method:=fpfh_ransac" in str(error.value)
 
@@ -46,17 +56,20 @@ def test_missing_predator_weights_stop_the_start_with_a_hint(ros_context, tmp_pa
 def test_runtime_changes_are_validated_and_applied(ros_context):
     with running_registrar(ros_context, FPFH) as harness:
         node = harness.node
-        rejected = {"loop.search_radius": (2000.0, "out of range"),
-                    "queue.drop_policy": ("sometimes", "is not one of drop_oldest, drop_newest"),
-                    "keyframe.max_clouds": (100, "need max_encodings (200) <= max_clouds (100)"),
-                    "pose_graph.enabled": (False, "read-only"),
-                    "verification.method": ("icp", "read-only")}
+        rejected = {
+            "loop.search_radius": (2000.0, "out of range"),
+            "queue.drop_policy": ("sometimes", "is not one of drop_oldest, drop_newest"),
+            "keyframe.max_clouds": (100, "need max_encodings (200) <= max_clouds (100)"),
+            "pose_graph.enabled": (False, "read-only"),
+            "verification.method": ("icp", "read-only"),
+        }
         for name, (value, reason) in rejected.items():
-            result, = node.set_parameters([Parameter(name, value=value)])
+            (result,) = node.set_parameters([Parameter(name, value=value)])
             assert not result.successful and reason in result.reason, (name, result.reason)
         assert node.pipeline.config.loop.search_radius == 25.0
-        results = node.set_parameters([Parameter("loop.search_radius", value=40.0),
-                                       Parameter("acceptance.min_inliers", value=50)])
+        results = node.set_parameters(
+            [Parameter("loop.search_radius", value=40.0), Parameter("acceptance.min_inliers", value=50)]
+        )
         assert all(r.successful for r in results)
         assert node.pipeline.config.loop.search_radius == 40.0 and node.pipeline.config.acceptance.min_inliers == 50
         assert node.get_parameter("loop.search_radius").value == 40.0
@@ -74,8 +87,10 @@ def test_params_file_holds_every_parameter_at_its_default_and_loads(ros_context)
     path = ROOT / "config" / "registrar.yaml"
     values = yaml.safe_load(path.read_text())["registrar"]["ros__parameters"]
     assert values == {spec.name: spec.default for spec in registrar_specs()}
-    node = RegistrarNode(context=ros_context, cli_args=["--ros-args", "--params-file", str(path),
-                                                        "-p", "verification.method:=fpfh_ransac"])
+    node = RegistrarNode(
+        context=ros_context,
+        cli_args=["--ros-args", "--params-file", str(path), "-p", "verification.method:=fpfh_ransac"],
+    )
     try:
         assert node.get_parameter("keyframe.distance").value == 1.5
         assert node.get_parameter("verification.method").value == "fpfh_ransac"
@@ -84,8 +99,9 @@ def test_params_file_holds_every_parameter_at_its_default_and_loads(ros_context)
 
 
 def test_every_parameter_is_declared_with_a_description_and_its_range(ros_context):
-    node = RegistrarNode(context=ros_context, parameter_overrides=[Parameter("verification.method",
-                                                                             value="fpfh_ransac")])
+    node = RegistrarNode(
+        context=ros_context, parameter_overrides=[Parameter("verification.method", value="fpfh_ransac")]
+    )
     try:
         for spec in registrar_specs():
             descriptor = node.describe_parameter(spec.name)

@@ -8,15 +8,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
 from registration_scene import scan, scan_pair, street_scene
 from ros_node_harness import running_registrar, wait_for
 
 from predator_ros.geometry.transforms import from_xyz_rpy
-from predator_ros.model import ModelConfig, PredatorModel, save_checkpoint
 from predator_ros.messages.decode import pointcloud2_to_array
-from predator_ros.ros.conversions import array_to_pointcloud2
 from predator_ros.messages.display import OVERLAP_FIELDS
+from predator_ros.model import ModelConfig, PredatorModel, save_checkpoint
+from predator_ros.ros.conversions import array_to_pointcloud2
+from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
 
 
 @pytest.fixture(scope="module")
@@ -36,8 +36,9 @@ def test_predator_verifies_stored_pairs_with_cached_encodings(ros_context, weigh
             harness.send_scan(scan(world, T, 15.0, seed=i), 10.0 + i, T_odom_base=T)
         assert wait_for(lambda: harness.node.pipeline.keyframes.next_id == 3), harness.node.summary()
         for source, target in ((2, 0), (2, 1)):
-            response = harness.call(harness.register_keyframes, RegisterKeyframes.Request(source_id=source,
-                                                                                          target_id=target))
+            response = harness.call(
+                harness.register_keyframes, RegisterKeyframes.Request(source_id=source, target_id=target)
+            )
             assert response.success, response.message
             loop = response.loop_closure
             assert 0 <= loop.source_overlap <= 1 and 0 <= loop.target_overlap <= 1
@@ -50,7 +51,9 @@ def test_predator_verifies_stored_pairs_with_cached_encodings(ros_context, weigh
         assert np.isfinite(scores).all() and scores.min() >= 0 and scores.max() <= 1 and scores.std() > 0
 
         source, target, _ = scan_pair(seed=4, max_range=15.0)
-        response = harness.call(harness.register_clouds, RegisterClouds.Request(
-            source=array_to_pointcloud2(source), target=array_to_pointcloud2(target)))
+        response = harness.call(
+            harness.register_clouds,
+            RegisterClouds.Request(source=array_to_pointcloud2(source), target=array_to_pointcloud2(target)),
+        )
         assert response.success and response.message.startswith("predator/prob_om: "), response.message
         assert 0 <= response.source_overlap <= 1 and response.inlier_count > 0

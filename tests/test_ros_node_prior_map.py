@@ -54,8 +54,13 @@ def test_a_node_with_prior_map_drives_a_new_session_and_reports_the_sessions(ros
 def test_load_directory_and_prior_map_together_stop_the_start(ros_context, saved_map):
     directory, _ = saved_map
     with pytest.raises(ValueError) as error:
-        RegistrarNode(context=ros_context, parameter_overrides=[
-            Parameter(name, value=value) for name, value in
-            {**FPFH, "prior_map": str(directory), "load_directory": str(directory)}.items()])
-    assert "load_directory (continue a saved map) and prior_map (add a session to one) exclude each other" \
-        in str(error.value)
+        RegistrarNode(
+            context=ros_context,
+            parameter_overrides=[
+                Parameter(name, value=value)
+                for name, value in {**FPFH, "prior_map": str(directory), "load_directory": str(directory)}.items()
+            ],
+        )
+    assert "load_directory (continue a saved map) and prior_map (add a session to one) exclude each other" in str(
+        error.value
+    )

@@ -9,7 +9,6 @@ import json
 
 import numpy as np
 import pytest
-from predator_ros_interfaces.srv import Relocalize
 from ros_node_harness import running_registrar, wait_for
 
 from predator_ros.data.synthetic import plan_drive
@@ -17,6 +16,7 @@ from predator_ros.geometry.transforms import from_xyz_rpy, invert, rotation_angl
 from predator_ros.mapping import LoopClosurePipeline, MappingConfig
 from predator_ros.messages.decode import transform_to_matrix
 from predator_ros.ros.conversions import array_to_pointcloud2
+from predator_ros_interfaces.srv import Relocalize
 
 MAPPED = range(0, 70, 2)  # scans offered to the saved map (true poses); later scans revisit it the other way
 FIRST, NEXT, QUERY = 99, 102, 110  # after the restart: its first two scans; a service query
@@ -53,18 +53,25 @@ def restarted(drive, elsewhere, tmp_path_factory):
     saved = pipeline.save(tmp_path_factory.mktemp("map"))
     context = rclpy.Context()
     rclpy.init(context=context)
-    parameters = {"load_directory": str(saved), "relocalization.on_start": True, "odometry_topic": "odom",
-                  "reliability": "reliable", "report_period_s": 0.2}
+    parameters = {
+        "load_directory": str(saved),
+        "relocalization.on_start": True,
+        "odometry_topic": "odom",
+        "reliability": "reliable",
+        "report_period_s": 0.2,
+    }
     try:
         with running_registrar(context, parameters) as harness:
-            harness.relocalize = harness.probe.create_client(Relocalize,
-                                                             f"{harness.node.get_fully_qualified_name()}/relocalize")
+            harness.relocalize = harness.probe.create_client(
+                Relocalize, f"{harness.node.get_fully_qualified_name()}/relocalize"
+            )
             harness.send_scan(elsewhere, 500.0, T_odom_base=np.eye(4), timeout_s=60)
             for stamp, i in ((501.0, FIRST), (502.0, NEXT)):
                 harness.send_scan(drive.scan(i)[:, :3], stamp, T_odom_base=NEW_ODOM @ drive.poses[i], timeout_s=60)
             harness.mapped = pipeline.keyframes.next_id  # keyframes of the saved map (ids 0..mapped - 1)
-            assert wait_for(lambda: harness.node.pipeline.keyframes.next_id == harness.mapped + 2, 30), \
+            assert wait_for(lambda: harness.node.pipeline.keyframes.next_id == harness.mapped + 2, 30), (
                 harness.node.summary()
+            )
             yield harness
     finally:
         rclpy.try_shutdown(context=context)

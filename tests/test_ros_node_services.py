@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
 from rclpy.parameter import Parameter
 from registration_scene import scan, scan_pair, street_scene
 from ros_node_harness import running_registrar, wait_for
@@ -15,11 +14,17 @@ from predator_ros.geometry.transforms import from_xyz_rpy, invert, rotation_angl
 from predator_ros.messages.decode import transform_to_matrix
 from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_transform
 from predator_ros.ros.registrar_node import RegistrarNode
+from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
 
 STEP = 2.0  # m between the scans of the straight drive
-PARAMETERS = {"verification.method": "fpfh_ransac", "odometry_topic": "odom", "reliability": "reliable",
-              # Keep clouds of the newest 4 keyframes only, so evicted ones can be asked for.
-              "keyframe.max_clouds": 4, "keyframe.max_encodings": 2}
+PARAMETERS = {
+    "verification.method": "fpfh_ransac",
+    "odometry_topic": "odom",
+    "reliability": "reliable",
+    # Keep clouds of the newest 4 keyframes only, so evicted ones can be asked for.
+    "keyframe.max_clouds": 4,
+    "keyframe.max_encodings": 2,
+}
 
 
 def truth(i: int) -> np.ndarray:
@@ -61,9 +66,11 @@ def test_register_keyframes_verifies_a_stored_pair_and_publishes_it(registrar):
 
 
 def test_register_keyframes_errors_are_answers(registrar):
-    for request, message in [(keyframes_request(5, 5), "source and target are the same keyframe 5"),
-                             (keyframes_request(6, 999), "unknown keyframe id 999 (known: 0..7)"),
-                             (keyframes_request(7, 1), "the cloud of keyframe 1 was evicted (keyframe.max_clouds=4)")]:
+    for request, message in [
+        (keyframes_request(5, 5), "source and target are the same keyframe 5"),
+        (keyframes_request(6, 999), "unknown keyframe id 999 (known: 0..7)"),
+        (keyframes_request(7, 1), "the cloud of keyframe 1 was evicted (keyframe.max_clouds=4)"),
+    ]:
         response = registrar.call(registrar.register_keyframes, request)
         assert not response.success and response.message == message
     bad_guess = keyframes_request(7, 6)
@@ -92,10 +99,12 @@ def test_register_clouds_errors_are_answers(registrar):
     no_z.fields = no_z.fields[:2]
     truncated = array_to_pointcloud2(np.ones((100, 3)))
     truncated.data = truncated.data[:-5]
-    cases = [(no_z, good, "source: PointCloud2 has no field 'z'"),
-             (good, truncated, "target: PointCloud2 data is truncated"),
-             (good, array_to_pointcloud2(np.ones((10, 3))), "target"),  # too few points
-             (good, array_to_pointcloud2(np.zeros((0, 3))), "target")]
+    cases = [
+        (no_z, good, "source: PointCloud2 has no field 'z'"),
+        (good, truncated, "target: PointCloud2 data is truncated"),
+        (good, array_to_pointcloud2(np.ones((10, 3))), "target"),  # too few points
+        (good, array_to_pointcloud2(np.zeros((0, 3))), "target"),
+    ]
     for source, target, message in cases:
         response = registrar.call(registrar.register_clouds, RegisterClouds.Request(source=source, target=target))
         assert not response.success and response.message.startswith(message), response.message
@@ -109,7 +118,9 @@ def test_saved_keyframes_load_into_a_new_node(registrar, ros_context, tmp_path):
     assert (saved / "manifest.json").is_file() and len(list((saved / "clouds").glob("*.npy"))) == 4
     with running_registrar(ros_context, {**PARAMETERS, "load_directory": str(saved)}) as loaded:
         pipeline = loaded.node.pipeline
-        assert pipeline.keyframes.next_id == 8 and [(l.source_id, l.target_id) for l in pipeline.loops] == [(7, 6)]
+        assert pipeline.keyframes.next_id == 8 and [(loop.source_id, loop.target_id) for loop in pipeline.loops] == [
+            (7, 6)
+        ]
         assert np.allclose(pipeline.keyframes.poses, registrar.node.pipeline.keyframes.poses)
         again = loaded.call(loaded.register_keyframes, keyframes_request(6, 4))
         assert again.success and again.loop_closure.accepted, again.message
@@ -118,7 +129,7 @@ def test_saved_keyframes_load_into_a_new_node(registrar, ros_context, tmp_path):
 def test_save_errors_are_answers(registrar, tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("not a directory")
-    result, = registrar.node.set_parameters([Parameter("save_directory", value=str(blocker / "state"))])
+    (result,) = registrar.node.set_parameters([Parameter("save_directory", value=str(blocker / "state"))])
     assert result.successful
     response = registrar.call(registrar.save_keyframes, Trigger.Request())
     assert not response.success and response.message.startswith(f"could not save to {blocker / 'state'}")
@@ -126,8 +137,12 @@ def test_save_errors_are_answers(registrar, tmp_path):
 
 def test_a_missing_saved_state_is_a_startup_error(ros_context, tmp_path):
     with pytest.raises(FileNotFoundError, match="is not a saved mapping state: manifest.json is missing"):
-        RegistrarNode(context=ros_context, parameter_overrides=[
-            Parameter(name, value=value) for name, value in {**PARAMETERS, "load_directory": str(tmp_path)}.items()])
+        RegistrarNode(
+            context=ros_context,
+            parameter_overrides=[
+                Parameter(name, value=value) for name, value in {**PARAMETERS, "load_directory": str(tmp_path)}.items()
+            ],
+        )
 
 
 def test_a_pair_that_cannot_be_registered_is_a_published_rejection(ros_context):

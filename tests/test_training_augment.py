@@ -45,8 +45,13 @@ def test_rotations_are_upright_and_scale_shared():
 def test_jitter_subsample_and_disabled():
     rng = np.random.default_rng(2)
     source, target, T = _pair(rng)
-    s2, t2, T2 = augment_pair(source, target, T, AugmentConfig(max_yaw_deg=0, max_tilt_deg=0, scale_min=1,
-                                                              scale_max=1, jitter_sigma=0.02, max_points=500), rng)
+    s2, t2, T2 = augment_pair(
+        source,
+        target,
+        T,
+        AugmentConfig(max_yaw_deg=0, max_tilt_deg=0, scale_min=1, scale_max=1, jitter_sigma=0.02, max_points=500),
+        rng,
+    )
     assert len(s2) == len(t2) == 500 and s2.dtype == np.float32
     np.testing.assert_allclose(T2, T, atol=1e-12)
     s3, t3, T3 = augment_pair(source, target, T, AugmentConfig(enabled=False), rng)

@@ -56,8 +56,9 @@ def test_max_minutes_stop_writes_a_checkpoint_and_exports_best(spec_path, tmp_pa
 
 
 def test_matchability_switch_turns_on_and_is_saved(spec_path, tmp_path):
-    cfg = tiny_train_config(spec_path, tmp_path, model_overrides={"loss": {"matchability_switch": -1.0}},
-                            switch_window=3)
+    cfg = tiny_train_config(
+        spec_path, tmp_path, model_overrides={"loss": {"matchability_switch": -1.0}}, switch_window=3
+    )
     trainer = Trainer(cfg, device="cpu", progress_bar=False)
     trainer.fit(max_steps=2)
     assert not trainer.progress.matchability_enabled  # needs a full window of steps

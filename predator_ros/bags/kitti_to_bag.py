@@ -22,15 +22,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from rosbags.rosbag2 import StoragePlugin, Writer
 from tqdm import tqdm
 
-from rosbags.rosbag2 import StoragePlugin, Writer
-
+from predator_ros.bags.typestore import BAG_MESSAGES, kilted_typestore
+from predator_ros.bags.writer import LATCHED_QOS
 from predator_ros.data.kitti import KittiFormatError, KittiSequence
 from predator_ros.geometry.transforms import invert
 from predator_ros.geometry.voxel import voxel_downsample
-from predator_ros.bags.typestore import BAG_MESSAGES, kilted_typestore
-from predator_ros.bags.writer import LATCHED_QOS
 from predator_ros.messages.stamps import NANOSECONDS
 
 XYZI_FIELDS = ("x", "y", "z", "intensity")  # little-endian float32, point_step 16
@@ -57,8 +56,10 @@ class BagOptions:
 def scan_indices(length: int, options: BagOptions) -> range:
     last = length - 1 if options.last is None else options.last
     if not 0 <= options.first <= last < length or options.every < 1:
-        raise ValueError(f"scan range --first {options.first} --last {last} --every {options.every} "
-                         f"is not valid for a sequence of {length} scans (indices 0..{length - 1})")
+        raise ValueError(
+            f"scan range --first {options.first} --last {last} --every {options.every} "
+            f"is not valid for a sequence of {length} scans (indices 0..{length - 1})"
+        )
     return range(options.first, last + 1, options.every)
 
 
@@ -94,15 +95,28 @@ def write_bag(sequence: KittiSequence, output: Path, options: BagOptions) -> dic
     try:  # close (not abort) on errors too, so the scans written so far stay readable
         start = options.start_time_ns + int(round(sequence.times[indices[0]] * NANOSECONDS))
         clouds = connect(options.topic, "sensor_msgs/msg/PointCloud2")
-        tf_static = connect("/tf_static", "tf2_msgs/msg/TFMessage", offered_qos_profiles=[LATCHED_QOS])  # as robot_state_publisher
-        write(tf_static, start, BAG_MESSAGES.tf([
-            BAG_MESSAGES.transform_stamped(np.eye(4), start, options.base_frame, options.lidar_frame),
-            BAG_MESSAGES.transform_stamped(invert(sequence.Tr), start, options.lidar_frame, "camera_0")]))
+        tf_static = connect(
+            "/tf_static", "tf2_msgs/msg/TFMessage", offered_qos_profiles=[LATCHED_QOS]
+        )  # as robot_state_publisher
+        write(
+            tf_static,
+            start,
+            BAG_MESSAGES.tf(
+                [
+                    BAG_MESSAGES.transform_stamped(np.eye(4), start, options.base_frame, options.lidar_frame),
+                    BAG_MESSAGES.transform_stamped(invert(sequence.Tr), start, options.lidar_frame, "camera_0"),
+                ]
+            ),
+        )
         if sequence.poses is not None:
             odometry = connect(options.odometry_topic, "nav_msgs/msg/Odometry")
             tf = connect("/tf", "tf2_msgs/msg/TFMessage")
-        for i in tqdm(indices, desc=f"sequence {sequence.sequence} -> {output.name}", unit="scan",
-                      disable=None if options.progress else True):
+        for i in tqdm(
+            indices,
+            desc=f"sequence {sequence.sequence} -> {output.name}",
+            unit="scan",
+            disable=None if options.progress else True,
+        ):
             stamp = options.start_time_ns + int(round(sequence.times[i] * NANOSECONDS))
             points = sequence.scan(i)
             if options.voxel > 0:
@@ -110,10 +124,18 @@ def write_bag(sequence: KittiSequence, output: Path, options: BagOptions) -> dic
             write(clouds, stamp, BAG_MESSAGES.pointcloud2(points, XYZI_FIELDS, stamp, options.lidar_frame))
             if sequence.poses is not None:
                 T_world_lidar = sequence.poses[i]
-                write(odometry, stamp, BAG_MESSAGES.odometry(T_world_lidar, stamp, options.world_frame,
-                                                            options.lidar_frame))
-                write(tf, stamp, BAG_MESSAGES.tf([BAG_MESSAGES.transform_stamped(
-                    T_world_lidar, stamp, options.world_frame, options.base_frame)]))
+                write(
+                    odometry,
+                    stamp,
+                    BAG_MESSAGES.odometry(T_world_lidar, stamp, options.world_frame, options.lidar_frame),
+                )
+                write(
+                    tf,
+                    stamp,
+                    BAG_MESSAGES.tf(
+                        [BAG_MESSAGES.transform_stamped(T_world_lidar, stamp, options.world_frame, options.base_frame)]
+                    ),
+                )
     finally:
         writer.close()
     if output.exists():
@@ -136,20 +158,33 @@ def parse_args(argv=None) -> tuple[argparse.Namespace, BagOptions]:
     parser.add_argument("--first", type=int, default=0, help="first scan index (default 0)")
     parser.add_argument("--last", type=int, default=None, help="last scan index, inclusive (default: last scan)")
     parser.add_argument("--every", type=int, default=1, help="keep every k-th scan (default 1)")
-    parser.add_argument("--voxel", type=float, default=0.0,
-                        help="voxel size in m to downsample each scan (default 0: keep all points)")
+    parser.add_argument(
+        "--voxel", type=float, default=0.0, help="voxel size in m to downsample each scan (default 0: keep all points)"
+    )
     parser.add_argument("--topic", default="/velodyne_points", help="PointCloud2 topic")
     parser.add_argument("--odometry-topic", default="/kitti/ground_truth", help="ground-truth Odometry topic")
-    parser.add_argument("--start-time", type=float, default=1_600_000_000.0,
-                        help="epoch seconds of times.txt's zero (default 1600000000)")
+    parser.add_argument(
+        "--start-time",
+        type=float,
+        default=1_600_000_000.0,
+        help="epoch seconds of times.txt's zero (default 1600000000)",
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     if args.voxel < 0 or args.start_time < 0:
         parser.error("--voxel and --start-time must not be negative")
-    options = BagOptions(storage=args.storage, first=args.first, last=args.last, every=args.every,
-                         voxel=args.voxel, topic=args.topic, odometry_topic=args.odometry_topic,
-                         start_time_ns=int(round(args.start_time * 1e6)) * 1000, progress=not args.no_progress)
+    options = BagOptions(
+        storage=args.storage,
+        first=args.first,
+        last=args.last,
+        every=args.every,
+        voxel=args.voxel,
+        topic=args.topic,
+        odometry_topic=args.odometry_topic,
+        start_time_ns=int(round(args.start_time * 1e6)) * 1000,
+        progress=not args.no_progress,
+    )
     return args, options
 
 
@@ -162,8 +197,11 @@ def main(argv=None) -> int:
         sequence = KittiSequence(args.root, args.sequence)
         counts = write_bag(sequence, args.output, options)
     except (KittiFormatError, ValueError) as error:
-        kept = f" (the scans written so far are in {partial_path(args.output)})" \
-            if partial_path(args.output).exists() else ""
+        kept = (
+            f" (the scans written so far are in {partial_path(args.output)})"
+            if partial_path(args.output).exists()
+            else ""
+        )
         print(f"error: {error}{kept}", file=sys.stderr)
         return 2
     if sequence.poses is None:

@@ -26,7 +26,6 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
 from predator_ros.bags.kitti_to_bag import BagOptions, bag_size_bytes, write_bag
-
 from predator_ros.data.kitti import KittiSequence
 from predator_ros.data.pair_io import save_pairs
 from predator_ros.data.pairs import ScanPair, VoxelizedScans, label_pairs, loop_pairs
@@ -62,8 +61,9 @@ def group_revisits(pairs: list[ScanPair], poses: np.ndarray, max_gap: int = 10) 
     revisits = []
     for label in np.unique(labels):
         group = sorted((p for p, k in zip(pairs, labels) if k == label), key=lambda p: (p.source, p.target))
-        change = [abs(np.degrees(np.angle(np.exp(1j * (yaw_of(poses[p.source]) - yaw_of(poses[p.target]))))))
-                  for p in group]
+        change = [
+            abs(np.degrees(np.angle(np.exp(1j * (yaw_of(poses[p.source]) - yaw_of(poses[p.target])))))) for p in group
+        ]
         revisits.append(Revisit(group, float(np.median(change))))
     return sorted(revisits, key=lambda r: r.pairs[0].source)
 
@@ -71,16 +71,22 @@ def group_revisits(pairs: list[ScanPair], poses: np.ndarray, max_gap: int = 10) 
 def summary(out: Path, counts: dict, revisits: list[Revisit], every: int) -> str:
     lines = [f"bag: {out} ({bag_size_bytes(out) / 1e6:.1f} MB)", "", "| topic | messages |", "|---|---|"]
     lines += [f"| {topic} | {n} |" for topic, n in counts.items()]
-    lines += ["", "| revisit | query messages | earlier messages | heading change | pairs | overlap min / median / max "
-              "| pairs at 10-60 % | lowest-overlap pair (query -> earlier: overlap) |", "|---" * 8 + "|"]
+    lines += [
+        "",
+        "| revisit | query messages | earlier messages | heading change | pairs | overlap min / median / max "
+        "| pairs at 10-60 % | lowest-overlap pair (query -> earlier: overlap) |",
+        "|---" * 8 + "|",
+    ]
     for n, r in enumerate(revisits, start=1):
         sources, targets = [p.source for p in r.pairs], [p.target for p in r.pairs]
         overlap = [p.overlap for p in r.pairs]
         lowest = min(r.pairs, key=lambda p: p.overlap)
-        lines.append(f"| {n} | {min(sources)}-{max(sources)} | {min(targets)}-{max(targets)} | "
-                     f"{r.heading_change_deg:.0f} deg{' (opposite)' if r.opposite else ''} | {len(r.pairs)} | "
-                     f"{min(overlap):.2f} / {np.median(overlap):.2f} / {max(overlap):.2f} | {len(r.low_overlap)} | "
-                     f"{lowest.source} -> {lowest.target}: {lowest.overlap:.2f} |")
+        lines.append(
+            f"| {n} | {min(sources)}-{max(sources)} | {min(targets)}-{max(targets)} | "
+            f"{r.heading_change_deg:.0f} deg{' (opposite)' if r.opposite else ''} | {len(r.pairs)} | "
+            f"{min(overlap):.2f} / {np.median(overlap):.2f} / {max(overlap):.2f} | {len(r.low_overlap)} | "
+            f"{lowest.source} -> {lowest.target}: {lowest.overlap:.2f} |"
+        )
     lines.append(f"\nMessage k of the bag is scan {every} k of the generated sequence.")
     return "\n".join(lines)
 
@@ -107,20 +113,32 @@ def main(argv=None) -> int:
 
     with tempfile.TemporaryDirectory() as tmp:
         root = args.kitti_dir or Path(tmp) / "kitti"
-        generate_sequence(root, "00", seed=args.seed, num_scans=args.scans, style=args.style, lidar=args.beams,
-                          min_revisits=args.min_revisits, progress=sys.stderr.isatty())
+        generate_sequence(
+            root,
+            "00",
+            seed=args.seed,
+            num_scans=args.scans,
+            style=args.style,
+            lidar=args.beams,
+            min_revisits=args.min_revisits,
+            progress=sys.stderr.isatty(),
+        )
         sequence = KittiSequence(root, "00")
         kept = np.arange(0, len(sequence), args.every)
         poses, times = sequence.poses[kept], sequence.times[kept]
         # Every partner within the radius, not just the nearest: the farther ones have the low overlap.
-        candidates = loop_pairs(poses, times, args.loop_radius, args.loop_min_time_gap, args.loop_min_travel,
-                                max_per_scan=len(kept))
+        candidates = loop_pairs(
+            poses, times, args.loop_radius, args.loop_min_time_gap, args.loop_min_travel, max_per_scan=len(kept)
+        )
         scans = VoxelizedScans(lambda k: sequence.scan(int(kept[k]))[:, :3], voxel_size=0.3)
         revisits = group_revisits(label_pairs(candidates, scans, progress=sys.stderr.isatty()), poses)
         useful = [r for r in revisits if r.low_overlap]
         if len(useful) < args.min_revisits or not any(r.opposite for r in useful):
-            print(f"error: seed {args.seed} gives {len(useful)} revisits with 10-60 % overlap "
-                  f"({sum(r.opposite for r in useful)} opposite); try another --seed or more --scans", file=sys.stderr)
+            print(
+                f"error: seed {args.seed} gives {len(useful)} revisits with 10-60 % overlap "
+                f"({sum(r.opposite for r in useful)} opposite); try another --seed or more --scans",
+                file=sys.stderr,
+            )
             return 1
         options = BagOptions(every=args.every, voxel=args.voxel)
         counts = write_bag(sequence, args.out, options)

@@ -36,7 +36,7 @@ SAMPLE_EVERY = 3  # the first bag keeps every 3rd scan
 def reversed_drive(drive, first: int, last: int, lane_shift: float, seed: int) -> np.ndarray:
     """Poses T_world_velodyne (N, 4, 4) along the first drive's path from scan `first` back to `last`,
     `lane_shift` m to the right of the new direction, 1 m apart at 10 Hz."""
-    path = resample_polyline(drive.poses_world[first:last - 1:-1, :2, 3], 0.25)
+    path = resample_polyline(drive.poses_world[first : last - 1 : -1, :2, 3], 0.25)
     _, _, left = polyline_frames(path)
     path = resample_polyline(path - lane_shift * left, 0.25)
     length = np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
@@ -56,8 +56,10 @@ def summary(out: Path, counts: dict, poses: np.ndarray, first_poses: np.ndarray)
         turn = abs(np.degrees(np.angle(np.exp(1j * (yaw_of(T) - yaw_of(first_poses[near]))))))
         lines.append(f"| {k} | {near} | {distance[near]:.1f} | {turn:.0f} |")
     T0 = poses[0]
-    lines.append(f"\ntrue T_map_odom (first ground-truth pose): {T0[:3, 3].round(2).tolist()} m, "
-                 f"yaw {np.degrees(yaw_of(T0)):.1f} deg")
+    lines.append(
+        f"\ntrue T_map_odom (first ground-truth pose): {T0[:3, 3].round(2).tolist()} m, "
+        f"yaw {np.degrees(yaw_of(T0)):.1f} deg"
+    )
     return "\n".join(lines)
 
 
@@ -75,8 +77,9 @@ def main(argv=None) -> int:
     if args.out.exists() and not args.overwrite:
         print(f"error: {args.out} exists; pass --overwrite to replace it", file=sys.stderr)
         return 2
-    drive = plan_drive(SAMPLE["seed"], SAMPLE["num_scans"], SAMPLE["style"], SAMPLE["lidar"],
-                       min_revisits=SAMPLE["min_revisits"])
+    drive = plan_drive(
+        SAMPLE["seed"], SAMPLE["num_scans"], SAMPLE["style"], SAMPLE["lidar"], min_revisits=SAMPLE["min_revisits"]
+    )
     T_world_map = drive.poses_world[0]  # the first bag's world: its first scan
     poses_world = reversed_drive(drive, args.first, args.last, args.lane_shift, SAMPLE["seed"])
     kept = np.arange(0, len(poses_world), args.every)

@@ -14,14 +14,14 @@ from __future__ import annotations
 import re
 import shutil
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
-from predator_ros.bags.typestore import kilted_typestore
 from predator_ros.bags.recovery import mcap_files, recover_mcap
+from predator_ros.bags.typestore import kilted_typestore
 from predator_ros.messages.decode import ConversionError, pointcloud2_to_array, pose_to_matrix
 from predator_ros.messages.stamps import time_to_seconds
 
@@ -91,9 +91,15 @@ def _pick(wanted: str | None, types: dict[str, str], msgtype: str, what: str, op
 class BagInput:
     """An open bag with its topics resolved; iterate `messages()` once."""
 
-    def __init__(self, path: Path, points: str | None = None, odometry: str | None = None,
-                 ground_truth: str | None = None, fields: tuple[str, str, str] = ("x", "y", "z"),
-                 use_odometry: bool = True):
+    def __init__(
+        self,
+        path: Path,
+        points: str | None = None,
+        odometry: str | None = None,
+        ground_truth: str | None = None,
+        fields: tuple[str, str, str] = ("x", "y", "z"),
+        use_odometry: bool = True,
+    ):
         from rosbags.highlevel import AnyReaderError
 
         self.path = Path(path)
@@ -142,8 +148,10 @@ class BagInput:
         except (AnyReaderError, OSError, ValueError, KeyError):
             self.close()
             raise ReplayError(problem) from None
-        self.truncated = (f"bag {self.path} is truncated (recording interrupted?): replayed its first {kept / 1e6:.1f} "
-                          f"of {total / 1e6:.1f} MB, up to the last complete record")
+        self.truncated = (
+            f"bag {self.path} is truncated (recording interrupted?): replayed its first {kept / 1e6:.1f} "
+            f"of {total / 1e6:.1f} MB, up to the last complete record"
+        )
         return reader
 
     def _resolve(self, points, odometry, ground_truth, fields, use_odometry) -> Topics:
@@ -153,8 +161,11 @@ class BagInput:
         for c in connections:
             counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
         if not connections or sum(counts.values()) == 0:
-            raise ReplayError(f"{self.truncated}, and no message is complete before the cut" if self.truncated
-                              else f"bag {self.path} is empty: it has no messages")
+            raise ReplayError(
+                f"{self.truncated}, and no message is complete before the cut"
+                if self.truncated
+                else f"bag {self.path} is empty: it has no messages"
+            )
         points = _pick(points, types, POINTCLOUD2, "point cloud", "--topic")
         if counts[points] == 0:
             raise ReplayError(f"point cloud topic {points} has no messages")
@@ -167,8 +178,9 @@ class BagInput:
         if use_odometry and odometry is None:
             others = [t for t in odometry_topics if t != ground_truth]
             if len(others) > 1:
-                raise ReplayError(f"the bag has several odometry topics ({', '.join(others)}); choose one with "
-                                  "--odometry-topic")
+                raise ReplayError(
+                    f"the bag has several odometry topics ({', '.join(others)}); choose one with --odometry-topic"
+                )
             odometry = others[0] if others else None
         elif use_odometry and odometry:
             odometry = _pick(odometry, types, ODOMETRY, "odometry", "--odometry-topic")
@@ -194,18 +206,20 @@ class BagInput:
                     raise ReplayError(self.truncated) from None
                 return
             except Exception as error:  # noqa: BLE001 - rosbags raises many types on corrupt data
-                raise ReplayError(f"bag {self.path} is corrupt after {read} messages ({where}): "
-                                  f"{_first_line(error)}") from None
+                raise ReplayError(
+                    f"bag {self.path} is corrupt after {read} messages ({where}): {_first_line(error)}"
+                ) from None
             connection, _, raw = item
             kind = kinds[connection.topic]
             try:
                 msg = self.reader.deserialize(raw, connection.msgtype)
                 stamp = time_to_seconds(msg.header.stamp)
             except Exception as error:  # noqa: BLE001
-                raise ReplayError(f"cannot decode message {indices[connection.topic]} of {connection.topic} "
-                                  f"({connection.msgtype}): {_first_line(error)}") from None
-            message = Message(kind, stamp, indices[connection.topic], bytes(raw), self.reader.is2,
-                              msg.header.frame_id)
+                raise ReplayError(
+                    f"cannot decode message {indices[connection.topic]} of {connection.topic} "
+                    f"({connection.msgtype}): {_first_line(error)}"
+                ) from None
+            message = Message(kind, stamp, indices[connection.topic], bytes(raw), self.reader.is2, msg.header.frame_id)
             indices[connection.topic] += 1
             read += 1
             where = f"last good message at t={stamp:.3f} s on {connection.topic}"

@@ -18,9 +18,21 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from predator_ros.messages.build import LOOP_CLOSURE, MessageBuilder
 
-_NUMPY_TYPES = {"float32": np.float32, "float64": np.float64, "int8": np.int8, "uint8": np.uint8, "byte": np.uint8,
-                "char": np.uint8, "int16": np.int16, "uint16": np.uint16, "int32": np.int32, "uint32": np.uint32,
-                "int64": np.int64, "uint64": np.uint64, "bool": np.bool_}
+_NUMPY_TYPES = {
+    "float32": np.float32,
+    "float64": np.float64,
+    "int8": np.int8,
+    "uint8": np.uint8,
+    "byte": np.uint8,
+    "char": np.uint8,
+    "int16": np.int16,
+    "uint16": np.uint16,
+    "int32": np.int32,
+    "uint32": np.uint32,
+    "int64": np.int64,
+    "uint64": np.uint64,
+    "bool": np.bool_,
+}
 
 
 def interface_definition(name: str) -> str:
@@ -48,8 +60,9 @@ class TypestoreTypes:
 
     def new(self, msgtype: str, **values):
         _, fields = kilted_typestore().fielddefs[msgtype]
-        return self.type(msgtype)(**{name: values[name] if name in values else self._default(*desc)
-                                     for name, desc in fields})
+        return self.type(msgtype)(
+            **{name: values[name] if name in values else self._default(*desc) for name, desc in fields}
+        )
 
     def _default(self, nodetype, detail):
         if nodetype == Nodetype.BASE:

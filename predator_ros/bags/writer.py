@@ -17,8 +17,17 @@ from predator_ros.bags.typestore import kilted_typestore
 from predator_ros.messages.topics import LATCHED, OUTPUT_TYPES, topic_name
 
 _NO_TIME = QosTime(sec=0, nsec=0)
-LATCHED_QOS = Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL, _NO_TIME,
-                  _NO_TIME, QosLiveliness.AUTOMATIC, _NO_TIME, False)
+LATCHED_QOS = Qos(
+    QosHistory.KEEP_LAST,
+    1,
+    QosReliability.RELIABLE,
+    QosDurability.TRANSIENT_LOCAL,
+    _NO_TIME,
+    _NO_TIME,
+    QosLiveliness.AUTOMATIC,
+    _NO_TIME,
+    False,
+)
 
 
 class OutputBag:
@@ -41,8 +50,9 @@ class OutputBag:
         if topic not in self._connections:
             msgtype = msgtype or OUTPUT_TYPES[name]
             qos = [LATCHED_QOS] if name in LATCHED else []
-            self._connections[topic] = self.writer.add_connection(topic, msgtype, typestore=self.typestore,
-                                                                  offered_qos_profiles=qos)
+            self._connections[topic] = self.writer.add_connection(
+                topic, msgtype, typestore=self.typestore, offered_qos_profiles=qos
+            )
             self.counts[topic] = 0
         self.writer.write(self._connections[topic], int(stamp_ns), data)
         self.counts[topic] += 1

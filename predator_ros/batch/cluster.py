@@ -12,9 +12,9 @@ shut down on leaving; one already running in this process (ray.init by the calle
 from __future__ import annotations
 
 import os
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Iterator
 
 import predator_ros
 
@@ -74,10 +74,16 @@ def task_runner(workers: int, use_ray: bool = True) -> Iterator[InProcess | RayT
         ray.init(log_to_driver=False)  # the cluster's resources; it must have predator_ros installed
     elif started:
         # Local workers import predator_ros from where this process did (a checkout or the installed package).
-        path = os.pathsep.join(p for p in (str(Path(predator_ros.__file__).parents[1]), os.environ.get("PYTHONPATH"))
-                               if p)
-        ray.init(num_cpus=workers, object_store_memory=OBJECT_STORE_BYTES, include_dashboard=False,
-                 log_to_driver=False, runtime_env={"env_vars": {"PYTHONPATH": path}})
+        path = os.pathsep.join(
+            p for p in (str(Path(predator_ros.__file__).parents[1]), os.environ.get("PYTHONPATH")) if p
+        )
+        ray.init(
+            num_cpus=workers,
+            object_store_memory=OBJECT_STORE_BYTES,
+            include_dashboard=False,
+            log_to_driver=False,
+            runtime_env={"env_vars": {"PYTHONPATH": path}},
+        )
     try:
         yield RayTasks(ray)
     finally:

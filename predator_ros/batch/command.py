@@ -18,8 +18,9 @@ from predator_ros.evaluation import Drift
 def parse_args(argv=None) -> argparse.Namespace:
     from predator_ros.mapping.verifiers import METHODS
 
-    parser = argparse.ArgumentParser(prog="predator-ros batch", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="predator-ros batch", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("bags", nargs="+", type=Path, help="rosbag2 directories or files, one drive each")
     parser.add_argument("--out", type=Path, default=Path("runs/batch"), help="output directory (default runs/batch)")
     parser.add_argument("--workers", type=int, default=2, help="CPUs of the local Ray (default 2)")
@@ -28,12 +29,24 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--weights", help="PREDATOR checkpoint (default: the shipped one)")
     parser.add_argument("--device", default="cpu", help="torch device for PREDATOR (default cpu)")
     parser.add_argument("--config", type=Path, help="mapping config YAML, as replay_bag --config")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override a mapping parameter, as replay_bag --set (repeatable)")
-    parser.add_argument("--drift", default="0.02,0.02", help="simulated odometry drift of bags with ground truth "
-                                                             "only: SCALE,YAW_DEG_PER_M (default 0.02,0.02)")
-    parser.add_argument("--query-every", type=int, default=5, help="a later bag's keyframes query the earlier "
-                                                                   "bags every this many (default 5)")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a mapping parameter, as replay_bag --set (repeatable)",
+    )
+    parser.add_argument(
+        "--drift",
+        default="0.02,0.02",
+        help="simulated odometry drift of bags with ground truth only: SCALE,YAW_DEG_PER_M (default 0.02,0.02)",
+    )
+    parser.add_argument(
+        "--query-every",
+        type=int,
+        default=5,
+        help="a later bag's keyframes query the earlier bags every this many (default 5)",
+    )
     args = parser.parse_args(argv)
     if args.workers < 1 or args.query_every < 1:
         parser.error("--workers and --query-every must be at least 1")
@@ -48,8 +61,9 @@ def settings_from(args: argparse.Namespace):
     from predator_ros.batch.settings import BatchSettings
     from predator_ros.replay.command import load_mapping_config
 
-    return BatchSettings(args.method, load_mapping_config(args.config, args.set), args.drift, args.weights,
-                         args.device, args.query_every)
+    return BatchSettings(
+        args.method, load_mapping_config(args.config, args.set), args.drift, args.weights, args.device, args.query_every
+    )
 
 
 def main(argv=None) -> int:
@@ -62,12 +76,15 @@ def main(argv=None) -> int:
     except (ConfigError, OSError) as error:
         print(f"predator-ros batch: error: {error}", file=sys.stderr)
         return 2
-    result = run_batch(args.bags, args.out, 1 if args.serial else args.workers, settings=settings,
-                       use_ray=not args.serial)
+    result = run_batch(
+        args.bags, args.out, 1 if args.serial else args.workers, settings=settings, use_ray=not args.serial
+    )
     table = result.loop_table()
-    print(f"{len(args.bags)} bags in {result.wall_s:.1f} s ({'serial' if args.serial else f'{args.workers} workers'}):"
-          f" {sum(a for *_, a in table)} of {len(table)} loops accepted, "
-          f"{sum(a and s != t for s, _, t, _, a in table)} between bags; outputs in {args.out}")
+    print(
+        f"{len(args.bags)} bags in {result.wall_s:.1f} s ({'serial' if args.serial else f'{args.workers} workers'}):"
+        f" {sum(a for *_, a in table)} of {len(table)} loops accepted, "
+        f"{sum(a and s != t for s, _, t, _, a in table)} between bags; outputs in {args.out}"
+    )
     for name, timing in result.timings.items():
         print(f"  {name:<10} {timing.wall_s:7.1f} s wall, {timing.task_s:7.1f} s in {timing.tasks} tasks")
     return 0 if not any(s["fault"] for s in result.sessions) else 3

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from predator_ros.batch.sessions import Session
 from predator_ros.evaluation import LoopRecord
 from predator_ros.mapping.config import PoseGraphConfig
 from predator_ros.mapping.pose_graph import PoseGraph
-from predator_ros.batch.sessions import Session
 
 
 @dataclass
@@ -48,13 +48,18 @@ def merge(sessions: list[Session], cross: list[tuple[int, int, LoopRecord]], con
             graph.start_session()
         for keyframe_id, T_odom_base in enumerate(session.poses):
             graph.add_keyframe(int(offset) + keyframe_id, T_odom_base)
-    loops = [BatchLoop(s.index, s.index, record, record.accepted and record.pair in s.kept)
-             for s in sessions for record in s.loops]
+    loops = [
+        BatchLoop(s.index, s.index, record, record.accepted and record.pair in s.kept)
+        for s in sessions
+        for record in s.loops
+    ]
     loops += [BatchLoop(source, target, record, record.accepted) for source, target, record in cross]
     edges: dict[tuple[int, int], list[BatchLoop]] = {}
     for loop in (loop for loop in loops if loop.accepted):
-        ids = (int(offsets[loop.source_bag]) + loop.record.source_id, int(offsets[loop.target_bag]) +
-               loop.record.target_id)
+        ids = (
+            int(offsets[loop.source_bag]) + loop.record.source_id,
+            int(offsets[loop.target_bag]) + loop.record.target_id,
+        )
         edges.setdefault(ids, []).append(loop)
         graph.add_loop(*ids, loop.record.T_target_source, optimize=False)
     if graph.loop_count:
@@ -62,5 +67,8 @@ def merge(sessions: list[Session], cross: list[tuple[int, int, LoopRecord]], con
             for loop in edges[edge.source_id, edge.target_id]:
                 loop.accepted = False
     poses = graph.poses()
-    return MergedMap(loops, [poses[offsets[i]:offsets[i + 1]] for i in range(len(sessions))],
-                     [graph.session_T_map_odom(i) for i in range(len(sessions))])
+    return MergedMap(
+        loops,
+        [poses[offsets[i] : offsets[i + 1]] for i in range(len(sessions))],
+        [graph.session_T_map_odom(i) for i in range(len(sessions))],
+    )

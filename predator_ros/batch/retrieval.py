@@ -13,10 +13,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+from predator_ros.batch.sessions import Session
 from predator_ros.mapping import Candidate
 from predator_ros.mapping.config import LoopConfig
 from predator_ros.mapping.place_recognition import ScanContextIndex
-from predator_ros.batch.sessions import Session
 
 
 class CrossCandidate(NamedTuple):
@@ -45,12 +45,20 @@ def cross_bag_candidates(sessions: list[Session], config: LoopConfig, query_ever
     for session, offset in zip(sessions, offsets):
         verifiable[[int(offset) + k.id for k in session.keyframes]] = True
     found = []
-    for session, offset in zip(sessions[1:], offsets[1:]):
+    for session in sessions[1:]:
         allowed = verifiable & (owner < session.index)  # the earlier bags' keyframes
         for keyframe_id in sorted(session.handles)[::query_every]:
-            for match in index.query(session.handles[keyframe_id], allowed, config.place_recognition_top_k,
-                                     config.place_recognition_max_distance):
-                found.append(CrossCandidate(session.index, int(owner[match.target_id]),
-                                            Candidate(keyframe_id, int(local[match.target_id]), float("nan"),
-                                                      origin="place_recognition")))
+            for match in index.query(
+                session.handles[keyframe_id],
+                allowed,
+                config.place_recognition_top_k,
+                config.place_recognition_max_distance,
+            ):
+                found.append(
+                    CrossCandidate(
+                        session.index,
+                        int(owner[match.target_id]),
+                        Candidate(keyframe_id, int(local[match.target_id]), float("nan"), origin="place_recognition"),
+                    )
+                )
     return found

@@ -20,13 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
-from predator_ros.evaluation import write_json
 from predator_ros.batch.cluster import task_runner
 from predator_ros.batch.merge import BatchLoop, merge
 from predator_ros.batch.retrieval import cross_bag_candidates
 from predator_ros.batch.sessions import Session, replay_session
 from predator_ros.batch.settings import BatchSettings
 from predator_ros.batch.verification import encode, verify
+from predator_ros.evaluation import write_json
 
 STAGES = ("sessions", "retrieval", "encode", "verify", "pose_graph")
 
@@ -55,20 +55,41 @@ class BatchResult:
         return [(*loop.key, loop.accepted) for loop in self.loops]
 
     def summary(self) -> dict:
-        loops = [{**dataclasses.asdict(loop.record), "source_bag": loop.source_bag, "target_bag": loop.target_bag,
-                  "accepted_when_verified": loop.record.accepted, "accepted": loop.accepted} for loop in self.loops]
-        return {"bags": self.bags, "workers": self.workers, "ray": self.ray, "wall_time_s": self.wall_s,
-                "bags_per_hour": 3600 * len(self.bags) / self.wall_s if self.wall_s > 0 else None,
-                "counts": {"loops": len(loops), "accepted": sum(loop.accepted for loop in self.loops),
-                           "cross_bag_accepted": sum(loop.accepted and loop.source_bag != loop.target_bag
-                                                     for loop in self.loops)},
-                "sessions": [{**s, "T_map_odom": T} for s, T in zip(self.sessions, self.T_map_odom)],
-                "timings": {name: dataclasses.asdict(timing) for name, timing in self.timings.items()},
-                "loops": loops}
+        loops = [
+            {
+                **dataclasses.asdict(loop.record),
+                "source_bag": loop.source_bag,
+                "target_bag": loop.target_bag,
+                "accepted_when_verified": loop.record.accepted,
+                "accepted": loop.accepted,
+            }
+            for loop in self.loops
+        ]
+        return {
+            "bags": self.bags,
+            "workers": self.workers,
+            "ray": self.ray,
+            "wall_time_s": self.wall_s,
+            "bags_per_hour": 3600 * len(self.bags) / self.wall_s if self.wall_s > 0 else None,
+            "counts": {
+                "loops": len(loops),
+                "accepted": sum(loop.accepted for loop in self.loops),
+                "cross_bag_accepted": sum(loop.accepted and loop.source_bag != loop.target_bag for loop in self.loops),
+            },
+            "sessions": [{**s, "T_map_odom": T} for s, T in zip(self.sessions, self.T_map_odom)],
+            "timings": {name: dataclasses.asdict(timing) for name, timing in self.timings.items()},
+            "loops": loops,
+        }
 
 
-def run_batch(bags: list[str | Path], out_dir: str | Path, workers: int = 1, *,
-              settings: BatchSettings | None = None, use_ray: bool = True) -> BatchResult:
+def run_batch(
+    bags: list[str | Path],
+    out_dir: str | Path,
+    workers: int = 1,
+    *,
+    settings: BatchSettings | None = None,
+    use_ray: bool = True,
+) -> BatchResult:
     """Process `bags` with `workers` CPUs; write summary.json and trajectories.npz to `out_dir`.
 
     use_ray=False runs every task here, one after the other: the serial run the Ray run must equal."""
@@ -85,8 +106,9 @@ def run_batch(bags: list[str | Path], out_dir: str | Path, workers: int = 1, *,
     with task_runner(workers, use_ray) as tasks:
         shared = tasks.put(settings)
         with stage("sessions") as timing:
-            sessions: list[Session] = tasks.get([tasks.submit(replay_session, i, str(bag), shared)
-                                                 for i, bag in enumerate(bags)])
+            sessions: list[Session] = tasks.get(
+                [tasks.submit(replay_session, i, str(bag), shared) for i, bag in enumerate(bags)]
+            )
             timing.task_s, timing.tasks = sum(s.seconds for s in sessions), len(sessions)
         with stage("retrieval") as timing:
             candidates = cross_bag_candidates(sessions, settings.config.loop, settings.query_every)
@@ -98,18 +120,48 @@ def run_batch(bags: list[str | Path], out_dir: str | Path, workers: int = 1, *,
             seconds = tasks.get(seconds for _, seconds in encoded.values())
             timing.task_s, timing.tasks = sum(seconds), len(seconds)
         with stage("verify") as timing:
-            verified = tasks.get([tasks.submit(verify, c.candidate, keyframes[c.source_key], keyframes[c.target_key],
-                                               encoded[c.source_key][0], encoded[c.target_key][0], shared)
-                                  for c in candidates])
+            verified = tasks.get(
+                [
+                    tasks.submit(
+                        verify,
+                        c.candidate,
+                        keyframes[c.source_key],
+                        keyframes[c.target_key],
+                        encoded[c.source_key][0],
+                        encoded[c.target_key][0],
+                        shared,
+                    )
+                    for c in candidates
+                ]
+            )
             timing.task_s, timing.tasks = sum(s for _, s in verified), len(verified)
     with stage("pose_graph"):
-        merged = merge(sessions, [(c.source_bag, c.target_bag, record) for c, (record, _) in zip(candidates, verified)],
-                       settings.config.pose_graph)
-    result = BatchResult([str(b) for b in bags], workers, use_ray, merged.loops, merged.trajectories,
-                         merged.T_map_odom, [{"bag": s.bag, "keyframes": s.keyframe_count, "scans": s.scans,
-                                              "clouds_skipped": s.skipped, "fault": s.fault, "seconds": s.seconds}
-                                             for s in sessions],
-                         timings, time.perf_counter() - started)
+        merged = merge(
+            sessions,
+            [(c.source_bag, c.target_bag, record) for c, (record, _) in zip(candidates, verified)],
+            settings.config.pose_graph,
+        )
+    result = BatchResult(
+        [str(b) for b in bags],
+        workers,
+        use_ray,
+        merged.loops,
+        merged.trajectories,
+        merged.T_map_odom,
+        [
+            {
+                "bag": s.bag,
+                "keyframes": s.keyframe_count,
+                "scans": s.scans,
+                "clouds_skipped": s.skipped,
+                "fault": s.fault,
+                "seconds": s.seconds,
+            }
+            for s in sessions
+        ],
+        timings,
+        time.perf_counter() - started,
+    )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "summary.json", result.summary())

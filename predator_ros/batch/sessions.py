@@ -17,11 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
+from predator_ros.batch.settings import BatchSettings
 from predator_ros.evaluation import LoopRecord
 from predator_ros.mapping import Keyframe, LoopClosurePipeline
 from predator_ros.mapping.config import LoopConfig
 from predator_ros.mapping.place_recognition import PlaceRecognition
-from predator_ros.batch.settings import BatchSettings
 
 
 @dataclass
@@ -47,9 +47,9 @@ class Session:
 def replay_session(index: int, bag: str | Path, settings: BatchSettings) -> Session:
     """Replay one bag in this process (a Ray task, or a plain call in the serial run)."""
     from predator_ros.bags.reader import ReplayError
+    from predator_ros.batch.verification import for_settings
     from predator_ros.replay.in_process import FastReplay
     from predator_ros.replay.session import prepare
-    from predator_ros.batch.verification import for_settings
 
     started = time.perf_counter()
     prepared = prepare(settings.replay_args(Path(bag)), settings.config)
@@ -65,10 +65,20 @@ def replay_session(index: int, bag: str | Path, settings: BatchSettings) -> Sess
     finally:
         prepared.bag.close()
     keyframes = [dataclasses.replace(k, encoding=None) for k in pipeline.keyframes.stored() if k.points is not None]
-    return Session(index, str(bag), pipeline.keyframes.poses.copy(), pipeline.keyframes.stamps.copy(), keyframes,
-                   query_handles(keyframes, prepared.config.loop), replay.loops,
-                   {(loop.source_id, loop.target_id) for loop in pipeline.loops},
-                   replay.scans_read, dict(replay.skipped), fault, time.perf_counter() - started)
+    return Session(
+        index,
+        str(bag),
+        pipeline.keyframes.poses.copy(),
+        pipeline.keyframes.stamps.copy(),
+        keyframes,
+        query_handles(keyframes, prepared.config.loop),
+        replay.loops,
+        {(loop.source_id, loop.target_id) for loop in pipeline.loops},
+        replay.scans_read,
+        dict(replay.skipped),
+        fault,
+        time.perf_counter() - started,
+    )
 
 
 def query_handles(keyframes: list[Keyframe], loop: LoopConfig) -> dict[int, np.ndarray]:

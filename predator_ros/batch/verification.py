@@ -12,12 +12,12 @@ from functools import lru_cache
 
 import numpy as np
 
+from predator_ros.batch.settings import BatchSettings
 from predator_ros.evaluation import LoopRecord
 from predator_ros.geometry.transforms import invert
 from predator_ros.mapping import Candidate, Keyframe
 from predator_ros.mapping.acceptance import verify_and_decide
 from predator_ros.mapping.events import loop_event
-from predator_ros.batch.settings import BatchSettings
 
 
 @lru_cache(maxsize=2)
@@ -38,8 +38,9 @@ def encode(keyframe: Keyframe, settings: BatchSettings):
     return (None if encoder is None else encoder(keyframe)), time.perf_counter() - started
 
 
-def verify(candidate: Candidate, source: Keyframe, target: Keyframe, source_encoding, target_encoding,
-           settings: BatchSettings) -> tuple[LoopRecord, float]:
+def verify(
+    candidate: Candidate, source: Keyframe, target: Keyframe, source_encoding, target_encoding, settings: BatchSettings
+) -> tuple[LoopRecord, float]:
     """(record, seconds) of one cross-bag pair, judged as the pipeline judges a place-recognition candidate:
     the global estimate only (no odometry links two bags, so no from-prior hypothesis), the same acceptance.
 
@@ -50,7 +51,8 @@ def verify(candidate: Candidate, source: Keyframe, target: Keyframe, source_enco
     target = dataclasses.replace(target, encoding=target_encoding)
     T_predicted = invert(target.T_odom_base) @ source.T_odom_base
     config = settings.config
-    result, decision = verify_and_decide(for_settings(settings).verifier, source, target, T_predicted, T_predicted,
-                                         np.inf, config.acceptance)
+    result, decision = verify_and_decide(
+        for_settings(settings).verifier, source, target, T_predicted, T_predicted, np.inf, config.acceptance
+    )
     event = loop_event(candidate, source, target, result, decision, config.keyframe.voxel_size, np.eye(4))
     return LoopRecord.from_event(event, settings.method), time.perf_counter() - started

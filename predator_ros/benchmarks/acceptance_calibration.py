@@ -21,25 +21,38 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from predator_ros.benchmarks.registration import Clouds, select_pairs
 from predator_ros.data.kitti import KittiSequence
 from predator_ros.data.pairs import VoxelizedScans
-from predator_ros.benchmarks.registration import Clouds, select_pairs
 from predator_ros.geometry.metrics import registration_success
 from predator_ros.geometry.transforms import from_xyz_rpy, invert
 from predator_ros.mapping.acceptance import FROM_PRIOR, PRIOR_FREE, judge_hypothesis
 from predator_ros.mapping.config import AcceptanceConfig
 
-PERMISSIVE = AcceptanceConfig(min_overlap=0.0, min_inliers=0, min_inlier_ratio=0.0, min_overlap_agreement=0.0,
-                              min_prior_support=0, min_prior_agreement=0.0, min_fitness=0.0, max_rmse=100.0, max_translation_tolerance=10000.0,
-                              max_rotation_tolerance_deg=180.0, translation_drift=1.0, rotation_drift_deg=10.0)
+PERMISSIVE = AcceptanceConfig(
+    min_overlap=0.0,
+    min_inliers=0,
+    min_inlier_ratio=0.0,
+    min_overlap_agreement=0.0,
+    min_prior_support=0,
+    min_prior_agreement=0.0,
+    min_fitness=0.0,
+    max_rmse=100.0,
+    max_translation_tolerance=10000.0,
+    max_rotation_tolerance_deg=180.0,
+    translation_drift=1.0,
+    rotation_drift_deg=10.0,
+)
 RECORDS = Path("docs/data/acceptance_calibration.json")  # the signals behind the shipped defaults
 RECALL_SLACK = 0.03  # correct loops given up for margin
 PATH_LENGTH = 200.0  # m between the keyframes: the default drift tolerance then allows 10 m / 10 deg
-GRID = {"min_inliers": (15, 20, 25, 30, 35, 40, 50, 60),
-        "min_inlier_ratio": (0.0, 0.01, 0.02, 0.03),
-        "min_overlap_agreement": (0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55),
-        "min_prior_support": (0, 10, 15, 20, 25, 30),
-        "min_prior_agreement": (0.2, 0.25, 0.3, 0.35, 0.4, 0.45)}
+GRID = {
+    "min_inliers": (15, 20, 25, 30, 35, 40, 50, 60),
+    "min_inlier_ratio": (0.0, 0.01, 0.02, 0.03),
+    "min_overlap_agreement": (0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55),
+    "min_prior_support": (0, 10, 15, 20, 25, 30),
+    "min_prior_agreement": (0.2, 0.25, 0.3, 0.35, 0.4, 0.45),
+}
 
 
 def hard_negatives(root: str | Path, sequences, count: int, seed: int) -> list[tuple[str, int, str, int]]:
@@ -68,25 +81,38 @@ def hard_negatives(root: str | Path, sequences, count: int, seed: int) -> list[t
 def _prior(T_gt: np.ndarray, rng: np.random.Generator, bad: bool) -> np.ndarray:
     distance, angle = (rng.uniform(3.0, 15.0), rng.uniform(5.0, 25.0)) if bad else (0.3, 1.0)
     heading = rng.uniform(0, 2 * np.pi)
-    error = from_xyz_rpy(distance * np.cos(heading), distance * np.sin(heading), 0.0, 0.0, 0.0,
-                         np.radians(angle) * rng.choice([-1, 1]))
+    error = from_xyz_rpy(
+        distance * np.cos(heading), distance * np.sin(heading), 0.0, 0.0, 0.0, np.radians(angle) * rng.choice([-1, 1])
+    )
     return T_gt @ error
 
 
-def collect(root: str | Path, sequences, pairs_per_pool: int, negatives: int, seed: int = 0,
-            weights=None, progress: bool = True) -> list[dict]:
+def collect(
+    root: str | Path, sequences, pairs_per_pool: int, negatives: int, seed: int = 0, weights=None, progress: bool = True
+) -> list[dict]:
     """Signals of every hypothesis of every calibration pair, with its label."""
     from predator_ros.registration import IcpPointToPlane, PredatorRegistration
 
     registrar, icp = PredatorRegistration(weights=weights), IcpPointToPlane()
     clouds, rng = Clouds(root, cached=True), np.random.default_rng(seed)
-    items = [("positive", item.sequence, item.pair.source, item.sequence, item.pair.target, item.pair.T_target_source,
-              item.groups[0]) for item in select_pairs(root, sequences, pairs_per_pool, seed)]
+    items = [
+        (
+            "positive",
+            item.sequence,
+            item.pair.source,
+            item.sequence,
+            item.pair.target,
+            item.pair.T_target_source,
+            item.groups[0],
+        )
+        for item in select_pairs(root, sequences, pairs_per_pool, seed)
+    ]
     for a, i, b, j in hard_negatives(root, sequences, negatives, seed):
         items.append(("negative", a, i, b, j, None, "same drive, no overlap" if a == b else "another world"))
     records = []
-    for kind, sequence_s, source_id, sequence_t, target_id, T_gt, group in tqdm(items, disable=not progress,
-                                                                               desc="calibration pairs"):
+    for kind, sequence_s, source_id, sequence_t, target_id, T_gt, group in tqdm(
+        items, disable=not progress, desc="calibration pairs"
+    ):
         source, target = clouds(sequence_s, source_id), clouds(sequence_t, target_id)
         global_result = registrar.register(source, target)
         truth = T_gt if T_gt is not None else np.eye(4)
@@ -98,11 +124,29 @@ def collect(root: str | Path, sequences, pairs_per_pool: int, negatives: int, se
             init = result.init if result.init is not None else truth
             decision = judge_hypothesis(name, result, global_result, init, PATH_LENGTH, PERMISSIVE)
             correct = T_gt is not None and bool(registration_success(result.T_target_source, T_gt))
-            records.append({"kind": kind, "group": group, "hypothesis": name, "prior": prior, "correct": correct,
-                            **{k: decision.signals[k] for k in ("num_inliers", "inlier_ratio", "overlap_agreement",
-                                                                 "source_overlap", "target_overlap", "fitness",
-                                                                 "rmse", "translation_deviation",
-                                                                 "rotation_deviation_deg")}})
+            records.append(
+                {
+                    "kind": kind,
+                    "group": group,
+                    "hypothesis": name,
+                    "prior": prior,
+                    "correct": correct,
+                    **{
+                        k: decision.signals[k]
+                        for k in (
+                            "num_inliers",
+                            "inlier_ratio",
+                            "overlap_agreement",
+                            "source_overlap",
+                            "target_overlap",
+                            "fitness",
+                            "rmse",
+                            "translation_deviation",
+                            "rotation_deviation_deg",
+                        )
+                    },
+                }
+            )
     return records
 
 
@@ -118,10 +162,13 @@ def _passes(record: dict, config: AcceptanceConfig) -> bool:
     """Whether a record's hypothesis passes `config` (odometry bounds not applied: PATH_LENGTH allows them)."""
     prior_free = record["hypothesis"] == PRIOR_FREE
     agreement = config.min_overlap_agreement if prior_free else config.min_prior_agreement
-    checks = [record["source_overlap"] >= config.min_overlap or np.isnan(record["source_overlap"]),
-              record["target_overlap"] >= config.min_overlap or np.isnan(record["target_overlap"]),
-              record["overlap_agreement"] >= agreement or np.isnan(record["overlap_agreement"]),
-              record["fitness"] >= config.min_fitness, record["rmse"] <= config.max_rmse]
+    checks = [
+        record["source_overlap"] >= config.min_overlap or np.isnan(record["source_overlap"]),
+        record["target_overlap"] >= config.min_overlap or np.isnan(record["target_overlap"]),
+        record["overlap_agreement"] >= agreement or np.isnan(record["overlap_agreement"]),
+        record["fitness"] >= config.min_fitness,
+        record["rmse"] <= config.max_rmse,
+    ]
     if prior_free:
         checks += [record["num_inliers"] >= config.min_inliers, record["inlier_ratio"] >= config.min_inlier_ratio]
     else:
@@ -137,10 +184,15 @@ def score(records: list[dict], config: AcceptanceConfig) -> dict:
         accepted = [r for r in mine if _passes(r, config)]
         correct = [r for r in accepted if r["correct"]]
         possible = [r for r in mine if r["correct"]]
-        result[name] = {"accepted": len(accepted), "correct": len(correct), "false": len(accepted) - len(correct),
-                        "precision": len(correct) / len(accepted) if accepted else float("nan"),
-                        "recall": len(correct) / len(possible) if possible else float("nan"),
-                        "registered": len(possible), "pairs": len(mine)}
+        result[name] = {
+            "accepted": len(accepted),
+            "correct": len(correct),
+            "false": len(accepted) - len(correct),
+            "precision": len(correct) / len(accepted) if accepted else float("nan"),
+            "recall": len(correct) / len(possible) if possible else float("nan"),
+            "registered": len(possible),
+            "pairs": len(mine),
+        }
     return result
 
 

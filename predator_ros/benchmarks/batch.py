@@ -13,6 +13,7 @@ import heapq
 import os
 import shutil
 import sys
+from datetime import UTC
 from pathlib import Path
 
 from predator_ros.batch import BatchSettings, run_batch
@@ -44,8 +45,9 @@ def split_bag(bag: Path, out_dir: Path, parts: int, points_topic: str = "/velody
             if bisect.bisect_right(cuts, stamp) == part or stamp < scans[0]:
                 if cid not in written:
                     c = connections[cid]
-                    written[cid] = writer.add_connection(c.topic, c.msgtype, typestore=typestore,
-                                                         offered_qos_profiles=c.ext.offered_qos_profiles)
+                    written[cid] = writer.add_connection(
+                        c.topic, c.msgtype, typestore=typestore, offered_qos_profiles=c.ext.offered_qos_profiles
+                    )
                 writer.write(written[cid], stamp, raw)
         writer.close()
         paths.append(path)
@@ -53,12 +55,14 @@ def split_bag(bag: Path, out_dir: Path, parts: int, points_topic: str = "/velody
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="predator-ros benchmark batch", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="predator-ros benchmark batch", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--bag", type=Path, default=Path("bags/sample_drive"), help="the drive to cut into sessions")
     parser.add_argument("--parts", type=int, default=4, help="sessions cut from it (default 4)")
-    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2],
-                        help="Ray worker counts (default 1 2; the model needs 1)")
+    parser.add_argument(
+        "--workers", type=int, nargs="+", default=[1, 2], help="Ray worker counts (default 1 2; the model needs 1)"
+    )
     parser.add_argument("--method", default="predator", help="loop verification (default predator)")
     parser.add_argument("--out", type=Path, default=Path("runs/benchmark_batch"), help="outputs of every run")
     parser.add_argument("--write", type=Path, help=f"replace the '## {SECTION}' section of this Markdown file")
@@ -71,7 +75,7 @@ def stage_columns(result) -> str:
 
 def report(args, bags: list[Path], runs: list[tuple[str, object, tuple]], model: str) -> str:
     import platform
-    from datetime import datetime, timezone
+    from datetime import datetime
 
     serial = runs[0][1]
     first = serial.timings
@@ -86,7 +90,7 @@ def report(args, bags: list[Path], runs: list[tuple[str, object, tuple]], model:
         f"docs/BENCHMARKS.md`  ",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, shared with "
         f"other engineers' jobs (load average before each run below)  ",
-        f"Run: {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC",
+        f"Run: {datetime.now(UTC):%Y-%m-%d %H:%M} UTC",
         "",
         f"{sum(s['keyframes'] for s in serial.sessions)} keyframes in {len(bags)} bags; "
         f"{first['verify'].tasks} cross-bag candidates, {first['encode'].tasks} keyframes encoded for them; "
@@ -99,20 +103,33 @@ def report(args, bags: list[Path], runs: list[tuple[str, object, tuple]], model:
         "|---|---|---|---|" + "---|" * len(first),
     ]
     for name, result, load in runs:
-        lines.append(f"| {name} | {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} | {result.wall_s:.1f} | "
-                     f"{3600 * len(bags) / result.wall_s:.0f} | {stage_columns(result)} |")
+        lines.append(
+            f"| {name} | {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} | {result.wall_s:.1f} | "
+            f"{3600 * len(bags) / result.wall_s:.0f} | {stage_columns(result)} |"
+        )
     by_workers = {result.workers: result for name, result, _ in runs if result.ray}
     if {1, 2} <= set(by_workers):
         load = next(load for _, result, load in runs if result is by_workers[2])[0]
-        lines += ["", f"Speed-up with 2 workers: {by_workers[1].wall_s / by_workers[2].wall_s:.2f}x the 1-worker "
-                      f"Ray run. The serial run is the same tasks in this process, torch on one thread."]
+        lines += [
+            "",
+            f"Speed-up with 2 workers: {by_workers[1].wall_s / by_workers[2].wall_s:.2f}x the 1-worker "
+            f"Ray run. The serial run is the same tasks in this process, torch on one thread.",
+        ]
         if load >= os.cpu_count():
-            lines[-1] += (f" The load average before the 2-worker run was {load:.1f} on {os.cpu_count()} cores: "
-                          f"other jobs held the cores, so a second worker found no idle one and only split the "
-                          f"share of CPU the first had, while paying for a second process (its start and its own "
-                          f"copy of the weights, in sessions). The model below is what idle cores give.")
-    lines += ["", "Work per stage (the tasks' own seconds, serial run): " + ", ".join(
-        f"{name} {t.task_s:.1f} s in {t.tasks} tasks" for name, t in first.items() if t.tasks) + ".", "", model]
+            lines[-1] += (
+                f" The load average before the 2-worker run was {load:.1f} on {os.cpu_count()} cores: "
+                f"other jobs held the cores, so a second worker found no idle one and only split the "
+                f"share of CPU the first had, while paying for a second process (its start and its own "
+                f"copy of the weights, in sessions). The model below is what idle cores give."
+            )
+    lines += [
+        "",
+        "Work per stage (the tasks' own seconds, serial run): "
+        + ", ".join(f"{name} {t.task_s:.1f} s in {t.tasks} tasks" for name, t in first.items() if t.tasks)
+        + ".",
+        "",
+        model,
+    ]
     return "\n".join(lines)
 
 
@@ -123,8 +140,13 @@ def predicted_wall(base, workers: int, overhead_s: float) -> float:
     for seconds in (s["seconds"] for s in base.sessions):
         heapq.heapreplace(free, free[0] + seconds)
     t = base.timings
-    return (max(free) + t["retrieval"].wall_s + (t["encode"].task_s + t["verify"].task_s) / workers +
-            t["pose_graph"].wall_s + overhead_s)
+    return (
+        max(free)
+        + t["retrieval"].wall_s
+        + (t["encode"].task_s + t["verify"].task_s) / workers
+        + t["pose_graph"].wall_s
+        + overhead_s
+    )
 
 
 def scaling_model(ray_runs: dict[int, object]) -> str:
@@ -175,10 +197,24 @@ def main(argv=None) -> int:
         from predator_ros.benchmarks.results import store, write_section
 
         write_section(args.write, f"## {SECTION}", body)
-        store("batch", {"bags": len(bags), "identical": all(r.loop_table() == runs[0][1].loop_table()
-                                                             for _, r, _ in runs),
-                        "runs": [{"run": name, "ray": result.ray, "workers": result.workers, "wall_s": result.wall_s,
-                                  "load": load[0]} for name, result, load in runs]}, args.write)
+        store(
+            "batch",
+            {
+                "bags": len(bags),
+                "identical": all(r.loop_table() == runs[0][1].loop_table() for _, r, _ in runs),
+                "runs": [
+                    {
+                        "run": name,
+                        "ray": result.ray,
+                        "workers": result.workers,
+                        "wall_s": result.wall_s,
+                        "load": load[0],
+                    }
+                    for name, result, load in runs
+                ],
+            },
+            args.write,
+        )
     return 0 if all(r.loop_table() == runs[0][1].loop_table() for _, r, _ in runs) else 1
 
 

@@ -14,8 +14,15 @@ import platform
 import sys
 from pathlib import Path
 
-from predator_ros.benchmarks.acceptance_calibration import (GRID, RECALL_SLACK, RECORDS, calibrate, collect,
-                                                           load_records, score)
+from predator_ros.benchmarks.acceptance_calibration import (
+    GRID,
+    RECALL_SLACK,
+    RECORDS,
+    calibrate,
+    collect,
+    load_records,
+    score,
+)
 from predator_ros.benchmarks.results import write_section
 from predator_ros.evaluation.summary import jsonable
 from predator_ros.mapping.acceptance import FROM_PRIOR, PRIOR_FREE
@@ -24,27 +31,40 @@ from predator_ros.mapping.acceptance import FROM_PRIOR, PRIOR_FREE
 def markdown(command: str, records: list[dict], chosen, curve: list[dict], plot: Path | None) -> str:
     scores = score(records, chosen)
     groups = sorted({(r["kind"], r["group"]) for r in records})
-    lines = [f"Command: `{command}` (`--records runs/acceptance_calibration.json` re-scores the stored signals "
-             "without registering again)", "",
-             f"Machine: {platform.machine()}, {os.cpu_count()} cores, shared (timings are not part of this).", "",
-             f"{sum(r['hypothesis'] == PRIOR_FREE for r in records)} pairs: "
-             + ", ".join(f"{sum(1 for r in records if (r['kind'], r['group']) == g and r['hypothesis'] == PRIOR_FREE)}"
-                         f" {g[0]} ({g[1]})" for g in groups)
-             + ". Each is verified prior-free (PREDATOR) and from a good and a bad prior (ICP).", "",
-             f"Chosen thresholds (no false acceptance; within {RECALL_SLACK:.0%} of the most correct loops, the "
-             "strictest, for a margin to the negatives): "
-             + ", ".join(f"`{name}` {getattr(chosen, name)}" for name in GRID) + ".", "",
-             "| hypothesis | pairs | correctly registered | accepted | correct | false | precision | recall |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"Command: `{command}` (`--records runs/acceptance_calibration.json` re-scores the stored signals "
+        "without registering again)",
+        "",
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores, shared (timings are not part of this).",
+        "",
+        f"{sum(r['hypothesis'] == PRIOR_FREE for r in records)} pairs: "
+        + ", ".join(
+            f"{sum(1 for r in records if (r['kind'], r['group']) == g and r['hypothesis'] == PRIOR_FREE)}"
+            f" {g[0]} ({g[1]})"
+            for g in groups
+        )
+        + ". Each is verified prior-free (PREDATOR) and from a good and a bad prior (ICP).",
+        "",
+        f"Chosen thresholds (no false acceptance; within {RECALL_SLACK:.0%} of the most correct loops, the "
+        "strictest, for a margin to the negatives): "
+        + ", ".join(f"`{name}` {getattr(chosen, name)}" for name in GRID)
+        + ".",
+        "",
+        "| hypothesis | pairs | correctly registered | accepted | correct | false | precision | recall |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for name in (PRIOR_FREE, FROM_PRIOR):
         s = scores[name]
-        lines.append(f"| {name} | {s['pairs']} | {s['registered']} | {s['accepted']} | {s['correct']} | {s['false']} "
-                     f"| {s['precision']:.2f} | {s['recall']:.2f} |")
+        lines.append(
+            f"| {name} | {s['pairs']} | {s['registered']} | {s['accepted']} | {s['correct']} | {s['false']} "
+            f"| {s['precision']:.2f} | {s['recall']:.2f} |"
+        )
     prior = [r for r in records if r["hypothesis"] == FROM_PRIOR and r["kind"] == "positive"]
     for label in ("good prior", "bad prior"):
         mine = [r for r in prior if r["prior"] == label]
-        lines.append(f"\nICP from a {label}: {sum(r['correct'] for r in mine)} of {len(mine)} positives registered "
-                     "correctly.")
+        lines.append(
+            f"\nICP from a {label}: {sum(r['correct'] for r in mine)} of {len(mine)} positives registered correctly."
+        )
     if plot is not None:
         lines += ["", f"![precision/recall over the threshold grid]({plot.as_posix().removeprefix('docs/')})"]
     return "\n".join(lines) + "\n"
@@ -62,10 +82,20 @@ def plot_curve(path: Path, curve: list[dict], chosen) -> Path:
         precision = [c[f"{name}_precision"] for c in curve]
         axes.scatter(recall, precision, s=12, marker=marker, alpha=0.5, label=f"{name} (grid points)")
         best = next(c for c in curve if all(c[k] == getattr(chosen, k) for k in GRID))
-        axes.scatter([best[f"{name}_recall"]], [best[f"{name}_precision"]], s=120, marker="*", edgecolor="k",
-                     label=f"{name}: chosen")
-    axes.set(xlabel="recall (correct estimates accepted)", ylabel="precision", ylim=(0, 1.05),
-             title="Loop acceptance thresholds on held-out pairs")
+        axes.scatter(
+            [best[f"{name}_recall"]],
+            [best[f"{name}_precision"]],
+            s=120,
+            marker="*",
+            edgecolor="k",
+            label=f"{name}: chosen",
+        )
+    axes.set(
+        xlabel="recall (correct estimates accepted)",
+        ylabel="precision",
+        ylim=(0, 1.05),
+        title="Loop acceptance thresholds on held-out pairs",
+    )
     axes.legend(fontsize=8, loc="lower left")
     figure.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -85,8 +115,12 @@ def main(argv=None) -> int:
     parser.add_argument("--records", type=Path, default=None, help="reuse the records of an earlier --out")
     parser.add_argument("--write-markdown", type=Path, default=None)
     parser.add_argument("--plot", type=Path, default=Path("docs/img/acceptance_pr.png"))
-    parser.add_argument("--records-out", type=Path, default=RECORDS,
-                        help="with --write-markdown: the signals, for tests/test_evaluation_acceptance_calibration.py")
+    parser.add_argument(
+        "--records-out",
+        type=Path,
+        default=RECORDS,
+        help="with --write-markdown: the signals, for tests/test_evaluation_acceptance_calibration.py",
+    )
     args = parser.parse_args(argv)
     if args.records is not None:
         records = load_records(args.records)
@@ -94,10 +128,24 @@ def main(argv=None) -> int:
         records = collect(args.root, args.sequences, args.pairs_per_pool, args.negatives, args.seed, args.weights)
     chosen, curve = calibrate(records)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(jsonable({"records": records, "chosen": {k: getattr(chosen, k) for k in GRID},
-                                             "scores": score(records, chosen), "curve": curve}), indent=1))
-    print(json.dumps(jsonable({"chosen": {k: getattr(chosen, k) for k in GRID}, "scores": score(records, chosen)}),
-                     indent=1))
+    args.out.write_text(
+        json.dumps(
+            jsonable(
+                {
+                    "records": records,
+                    "chosen": {k: getattr(chosen, k) for k in GRID},
+                    "scores": score(records, chosen),
+                    "curve": curve,
+                }
+            ),
+            indent=1,
+        )
+    )
+    print(
+        json.dumps(
+            jsonable({"chosen": {k: getattr(chosen, k) for k in GRID}, "scores": score(records, chosen)}), indent=1
+        )
+    )
     if args.write_markdown is not None:
         plot = plot_curve(args.plot, curve, chosen)
         # The records' own command: --records only re-scores them.

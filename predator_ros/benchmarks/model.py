@@ -69,8 +69,6 @@ def best_time(function, repeats: int):
 
 def measure(args) -> dict:
     """One (config, size) in this process; returns the numbers as a dict."""
-    import dataclasses
-
     import torch
 
     from predator_ros.data.kitti import KittiSequence
@@ -88,15 +86,25 @@ def measure(args) -> dict:
     baseline = peak_rss_mb()
     with torch.inference_mode():
         model(source, target)  # warm-up
-        pyramids, pyramid_s = best_time(lambda: (model.build_pyramid(source), model.build_pyramid(target)), args.repeats)
+        pyramids, pyramid_s = best_time(
+            lambda: (model.build_pyramid(source), model.build_pyramid(target)), args.repeats
+        )
         encoded, encode_s = best_time(lambda: [model.encode(p) for p in pyramids], args.repeats)
         _, match_s = best_time(lambda: model.match(*encoded), args.repeats)
     inference_peak = peak_rss_mb()
-    row = {"config": args.config, "params": model.num_parameters(), "size": args.size,
-           "raw": [len(source), len(target)], "voxels": [len(p.points[0]) for p in pyramids],
-           "superpoints": [len(p.points[-1]) for p in pyramids],
-           "pyramid_s": pyramid_s / 2, "encode_s": encode_s / 2, "match_s": match_s,
-           "baseline_mb": baseline, "inference_peak_mb": inference_peak}
+    row = {
+        "config": args.config,
+        "params": model.num_parameters(),
+        "size": args.size,
+        "raw": [len(source), len(target)],
+        "voxels": [len(p.points[0]) for p in pyramids],
+        "superpoints": [len(p.points[-1]) for p in pyramids],
+        "pyramid_s": pyramid_s / 2,
+        "encode_s": encode_s / 2,
+        "match_s": match_s,
+        "baseline_mb": baseline,
+        "inference_peak_mb": inference_peak,
+    }
     if args.train:
         loss = PredatorLoss(cfg.loss, matchability_enabled=True, seed=0)
 
@@ -112,16 +120,20 @@ def measure(args) -> dict:
 
 
 def markdown(rows: list[dict]) -> str:
-    lines = ["| config | params | raw points | voxels/cloud | superpoints | pyramid s/cloud | encoder s/cloud | "
-             "pyramid+encoder s/cloud | attention+decoder s/pair | train step s/pair | peak RSS MB infer (train) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| config | params | raw points | voxels/cloud | superpoints | pyramid s/cloud | encoder s/cloud | "
+        "pyramid+encoder s/cloud | attention+decoder s/pair | train step s/pair | peak RSS MB infer (train) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         train = f"{r['train_step_s']:.2f}" if "train_step_s" in r else "-"
         peak = f"{r['inference_peak_mb']:.0f}" + (f" ({r['train_peak_mb']:.0f})" if "train_peak_mb" in r else "")
-        lines.append(f"| {r['config']} | {r['params'] / 1e6:.2f} M | {r['raw'][0] // 1000} k / {r['raw'][1] // 1000} k | "
-                     f"{r['voxels'][0]} / {r['voxels'][1]} | "
-                     f"{r['superpoints'][0]} / {r['superpoints'][1]} | {r['pyramid_s']:.3f} | {r['encode_s']:.3f} | "
-                     f"{r['pyramid_s'] + r['encode_s']:.3f} | {r['match_s']:.3f} | {train} | {peak} |")
+        lines.append(
+            f"| {r['config']} | {r['params'] / 1e6:.2f} M | {r['raw'][0] // 1000} k / {r['raw'][1] // 1000} k | "
+            f"{r['voxels'][0]} / {r['voxels'][1]} | "
+            f"{r['superpoints'][0]} / {r['superpoints'][1]} | {r['pyramid_s']:.3f} | {r['encode_s']:.3f} | "
+            f"{r['pyramid_s'] + r['encode_s']:.3f} | {r['match_s']:.3f} | {train} | {peak} |"
+        )
     return "\n".join(lines)
 
 
@@ -129,7 +141,9 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--configs", nargs="+", default=["cpu_lean", "kitti_paper"])
     parser.add_argument("--sizes", nargs="+", type=int, default=[5000, 10000, 20000, 40000], help="voxels per cloud")
-    parser.add_argument("--train-sizes", nargs="*", type=int, default=[20000], help="sizes that also time a training step")
+    parser.add_argument(
+        "--train-sizes", nargs="*", type=int, default=[20000], help="sizes that also time a training step"
+    )
     parser.add_argument("--threads", type=int, default=2, help="torch threads (KD-trees use all cores)")
     parser.add_argument("--repeats", type=int, default=3, help="best of this many runs")
     parser.add_argument("--kitti-root", type=Path, help="KITTI-format dataset root (default: generate a synthetic one)")
@@ -149,9 +163,28 @@ def main(argv: list[str] | None = None) -> None:
         rows = []
         for config in args.configs:
             for size in args.sizes:
-                command = [sys.executable, "-m", __name__, "--worker", "--config", config, "--size", str(size),
-                           "--threads", str(args.threads), "--repeats", str(args.repeats), "--kitti-root", str(root),
-                           "--sequence", args.sequence, "--first", str(args.first), "--gap", str(args.gap)]
+                command = [
+                    sys.executable,
+                    "-m",
+                    __name__,
+                    "--worker",
+                    "--config",
+                    config,
+                    "--size",
+                    str(size),
+                    "--threads",
+                    str(args.threads),
+                    "--repeats",
+                    str(args.repeats),
+                    "--kitti-root",
+                    str(root),
+                    "--sequence",
+                    args.sequence,
+                    "--first",
+                    str(args.first),
+                    "--gap",
+                    str(args.gap),
+                ]
                 if size in args.train_sizes:
                     command.append("--train")
                 done = subprocess.run(command, capture_output=True, text=True)
@@ -161,8 +194,10 @@ def main(argv: list[str] | None = None) -> None:
                 rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
                 print(markdown(rows[-1:]).splitlines()[-1], flush=True)
     load = os.getloadavg()
-    print(f"\n{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch threads {args.threads}, "
-          f"load average at end {load[0]:.1f}; data: {args.kitti_root or f'synthetic {SYNTHETIC}'}\n")
+    print(
+        f"\n{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch threads {args.threads}, "
+        f"load average at end {load[0]:.1f}; data: {args.kitti_root or f'synthetic {SYNTHETIC}'}\n"
+    )
     print(markdown(rows))
 
 

@@ -46,8 +46,11 @@ def ground_truth(sequence: KittiSequence, stamps: np.ndarray) -> np.ndarray:
 
 def inter_session_revisits(keyframes: KeyframeSet, T_world_base: np.ndarray, start: int) -> Revisits:
     """The ground-truth revisits from a session-1 keyframe (id >= start) to a session-0 one, as events."""
-    overlaps = {pair: overlap for pair, overlap in ground_truth_revisits(keyframes, T_world_base).overlaps.items()
-                if pair[0] >= start > pair[1]}
+    overlaps = {
+        pair: overlap
+        for pair, overlap in ground_truth_revisits(keyframes, T_world_base).overlaps.items()
+        if pair[0] >= start > pair[1]
+    }
     return Revisits(overlaps, group_events(list(overlaps)))
 
 
@@ -58,8 +61,7 @@ def loop_record(loop: dict) -> LoopRecord:
 
 def event_extent(event: list[tuple[int, int]]) -> dict:
     sources, targets = zip(*event)
-    return {"source_ids": [min(sources), max(sources)], "target_ids": [min(targets), max(targets)],
-            "pairs": len(event)}
+    return {"source_ids": [min(sources), max(sources)], "target_ids": [min(targets), max(targets)], "pairs": len(event)}
 
 
 def evaluate(summary: dict, truth: Callable[[np.ndarray], np.ndarray]) -> dict:
@@ -70,19 +72,27 @@ def evaluate(summary: dict, truth: Callable[[np.ndarray], np.ndarray]) -> dict:
     T_world_base = truth(keyframes.stamps)
     revisits = inter_session_revisits(keyframes, T_world_base, start)
     loops = prior["inter_session_loops"]
-    checks = check_loops([loop_record(loop) for loop in loops["accepted"] + loops["rejected"]], T_world_base,
-                         revisits)
+    checks = check_loops([loop_record(loop) for loop in loops["accepted"] + loops["rejected"]], T_world_base, revisits)
     metrics = method_metrics(checks, revisits)
     closed = {revisits.event_of(c.record.pair) for c in checks if c.revisit and c.record.accepted and c.correct}
     # an open event either had candidates PREDATOR rejected (verified) or none from place recognition
     verified = {revisits.event_of(c.record.pair) for c in checks if c.revisit}
-    result = {"keyframes": [start, len(keyframes) - start], "revisit_pairs": len(revisits.overlaps),
-              "events": metrics["revisit_events"], "closed": metrics["revisit_events_found"],
-              "accepted": metrics["accepted"], "rejected": metrics["verified"] - metrics["accepted"],
-              "correct": metrics["correct"], "false": metrics["false_positives"],
-              "open_events": [event_extent(event) | {"verified": index in verified}
-                              for index, event in enumerate(revisits.events) if index not in closed],
-              "T_map_odom_error": None}
+    result = {
+        "keyframes": [start, len(keyframes) - start],
+        "revisit_pairs": len(revisits.overlaps),
+        "events": metrics["revisit_events"],
+        "closed": metrics["revisit_events_found"],
+        "accepted": metrics["accepted"],
+        "rejected": metrics["verified"] - metrics["accepted"],
+        "correct": metrics["correct"],
+        "false": metrics["false_positives"],
+        "open_events": [
+            event_extent(event) | {"verified": index in verified}
+            for index, event in enumerate(revisits.events)
+            if index not in closed
+        ],
+        "T_map_odom_error": None,
+    }
     if prior["T_map_odom"] is not None:
         error = invert(np.array(prior["T_ground_truth_odom"])) @ np.array(prior["T_map_odom"])
         result["T_map_odom_error"] = [float(np.linalg.norm(error[:3, 3])), rotation_angle_deg(error[:3, :3])]
@@ -100,48 +110,78 @@ def replay(arguments: list[str], out: Path, reuse: bool) -> dict:
 
 def run(root: Path, drive: str, bags: Path, out: Path, reuse: bool) -> dict:
     map_dir = out / f"test{drive}_map"
-    first = replay([str(bags / f"test{drive}_a"), "--drift", "0,0", "--set", "loop.place_recognition=none",
-                    "--set", "loop.min_travel=1000000", "--save-map", str(map_dir)], out / f"test{drive}_a", reuse)
+    first = replay(
+        [
+            str(bags / f"test{drive}_a"),
+            "--drift",
+            "0,0",
+            "--set",
+            "loop.place_recognition=none",
+            "--set",
+            "loop.min_travel=1000000",
+            "--save-map",
+            str(map_dir),
+        ],
+        out / f"test{drive}_a",
+        reuse,
+    )
     second = replay([str(bags / f"test{drive}_b"), "--prior-map", str(map_dir)], out / f"test{drive}_b", reuse)
     sequence = KittiSequence(root, drive)
-    return {"drive": drive, **evaluate(second, lambda stamps: ground_truth(sequence, stamps)),
-            "wall_s": [first["wall_time_s"], second["wall_time_s"]]}
+    return {
+        "drive": drive,
+        **evaluate(second, lambda stamps: ground_truth(sequence, stamps)),
+        "wall_s": [first["wall_time_s"], second["wall_time_s"]],
+    }
 
 
 def markdown(results: list[dict], argv: list[str]) -> str:
     load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
-    lines = ["Each held-out drive split in half (`kitti_to_bag.py ... --last N/2-1` and `--first N/2`, `--voxel 0.1`): "
-             "the first half is replayed with ground-truth odometry and saved (`--save-map`), the second is merged "
-             "into it (`--prior-map`) with no prior at all: its odometry (2 % scale, 0.02 deg/m simulated drift) is "
-             "re-based to identity, candidates between the sessions come from Scan Context only and are verified "
-             "prior-free. True revisits are the ground-truth revisits of the other sections (>= 10 % overlap, "
-             ">= 50 m apart along the drive) between a session-1 and a session-0 keyframe, grouped into events; "
-             "closed: a correct accepted inter-session loop on one of its pairs (RTE < 2 m, RRE < 5 deg); false: "
-             "an accepted inter-session loop that is not correct. `keyframe.distance` 5 m, the node's defaults "
-             "otherwise. T_map_odom error: the estimated second odometry frame against the truth.", "",
-             f"Command: `python -m predator_ros.benchmarks.multi_session {' '.join(argv)}`  ",
-             f"Machine: {platform.machine()}, 2 cores, Python {platform.python_version()}, load average {load} "
-             "at the end; shared with other jobs", "",
-             "| drive | keyframes (session 0 / 1) | revisit pairs | events closed | inter-session loops accepted "
-             "| rejected | false | T_map_odom error (m / deg) | wall s (session 0 / 1) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "Each held-out drive split in half (`kitti_to_bag.py ... --last N/2-1` and `--first N/2`, `--voxel 0.1`): "
+        "the first half is replayed with ground-truth odometry and saved (`--save-map`), the second is merged "
+        "into it (`--prior-map`) with no prior at all: its odometry (2 % scale, 0.02 deg/m simulated drift) is "
+        "re-based to identity, candidates between the sessions come from Scan Context only and are verified "
+        "prior-free. True revisits are the ground-truth revisits of the other sections (>= 10 % overlap, "
+        ">= 50 m apart along the drive) between a session-1 and a session-0 keyframe, grouped into events; "
+        "closed: a correct accepted inter-session loop on one of its pairs (RTE < 2 m, RRE < 5 deg); false: "
+        "an accepted inter-session loop that is not correct. `keyframe.distance` 5 m, the node's defaults "
+        "otherwise. T_map_odom error: the estimated second odometry frame against the truth.",
+        "",
+        f"Command: `python -m predator_ros.benchmarks.multi_session {' '.join(argv)}`  ",
+        f"Machine: {platform.machine()}, 2 cores, Python {platform.python_version()}, load average {load} "
+        "at the end; shared with other jobs",
+        "",
+        "| drive | keyframes (session 0 / 1) | revisit pairs | events closed | inter-session loops accepted "
+        "| rejected | false | T_map_odom error (m / deg) | wall s (session 0 / 1) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in results:
         error = r["T_map_odom_error"]
-        lines.append(f"| test{r['drive']} | {r['keyframes'][0]} / {r['keyframes'][1]} | {r['revisit_pairs']} | "
-                     f"{r['closed']}/{r['events']} | {r['accepted']} | {r['rejected']} | {r['false']} | "
-                     f"{f'{error[0]:.2f} / {error[1]:.2f}' if error else 'not found'} | "
-                     f"{r['wall_s'][0]:.0f} / {r['wall_s'][1]:.0f} |")
+        lines.append(
+            f"| test{r['drive']} | {r['keyframes'][0]} / {r['keyframes'][1]} | {r['revisit_pairs']} | "
+            f"{r['closed']}/{r['events']} | {r['accepted']} | {r['rejected']} | {r['false']} | "
+            f"{f'{error[0]:.2f} / {error[1]:.2f}' if error else 'not found'} | "
+            f"{r['wall_s'][0]:.0f} / {r['wall_s'][1]:.0f} |"
+        )
     events, closed = sum(r["events"] for r in results), sum(r["closed"] for r in results)
-    lines += ["", f"In all: {closed}/{events} inter-session revisit events closed "
-              f"({closed / max(events, 1):.0%}; target >= 90 %), {sum(r['false'] for r in results)} false loops "
-              "(target 0)."]
+    lines += [
+        "",
+        f"In all: {closed}/{events} inter-session revisit events closed "
+        f"({closed / max(events, 1):.0%}; target >= 90 %), {sum(r['false'] for r in results)} false loops "
+        "(target 0).",
+    ]
     for r in results:
         for event in r["open_events"]:
-            cause = "its candidates were rejected by PREDATOR" if event["verified"] else \
-                "place recognition proposed no candidate of it"
-            lines.append(f"Open in test{r['drive']}: keyframes {event['source_ids'][0]}-"
-                         f"{event['source_ids'][1]} against {event['target_ids'][0]}-{event['target_ids'][1]} "
-                         f"({event['pairs']} pairs): {cause}.")
+            cause = (
+                "its candidates were rejected by PREDATOR"
+                if event["verified"]
+                else "place recognition proposed no candidate of it"
+            )
+            lines.append(
+                f"Open in test{r['drive']}: keyframes {event['source_ids'][0]}-"
+                f"{event['source_ids'][1]} against {event['target_ids'][0]}-{event['target_ids'][1]} "
+                f"({event['pairs']} pairs): {cause}."
+            )
     return "\n".join(lines)
 
 

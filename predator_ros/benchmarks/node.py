@@ -69,8 +69,20 @@ def generate(seed: int, scans: int, beams: int, revisits: int):
 
 
 def start_node(namespace: str, method: str, kiss_icp: bool, extra: list[str], log) -> subprocess.Popen:
-    arguments = ["-p", f"verification.method:={method}", "-p", "reliability:=reliable", "-p", f"report_period_s:={STATS_PERIOD_S}",
-                 "-p", "transform_tolerance:=0.0", "-p", "loop.min_time_gap:=10.0", "-r", f"__ns:={namespace}"]
+    arguments = [
+        "-p",
+        f"verification.method:={method}",
+        "-p",
+        "reliability:=reliable",
+        "-p",
+        f"report_period_s:={STATS_PERIOD_S}",
+        "-p",
+        "transform_tolerance:=0.0",
+        "-p",
+        "loop.min_time_gap:=10.0",
+        "-r",
+        f"__ns:={namespace}",
+    ]
     if not kiss_icp:
         # A sample lost on the transport stalls a reliable stream until Fast DDS resends it (~2 s here,
         # seen with 600 kB clouds alongside): let scans wait that long for their odometry.
@@ -78,15 +90,22 @@ def start_node(namespace: str, method: str, kiss_icp: bool, extra: list[str], lo
     for parameter in extra:
         arguments += ["-p", parameter]
     env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
-    return subprocess.Popen([sys.executable, "-m", "predator_ros.ros.registrar_node", "--ros-args", *arguments],
-                            env=env, stdout=log, stderr=subprocess.STDOUT)  # a file: a full pipe would block it
+    return subprocess.Popen(
+        [sys.executable, "-m", "predator_ros.ros.registrar_node", "--ros-args", *arguments],
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )  # a file: a full pipe would block it
 
 
 def settled(stats: dict) -> bool:
     """Every candidate so far verified or dropped for a counted reason, and none waiting."""
     counts, dropped = stats.get("counts", {}), stats.get("dropped", {})
-    done = counts.get("verified", 0) + sum(v for k, v in dropped.items() if k.startswith(
-        ("queue_full", "suppressed_after_loop", "evicted_before_verification")))
+    done = counts.get("verified", 0) + sum(
+        v
+        for k, v in dropped.items()
+        if k.startswith(("queue_full", "suppressed_after_loop", "evicted_before_verification"))
+    )
     return done >= counts.get("candidates", 0) and stats.get("node", {}).get("queue_length", 1) == 0
 
 
@@ -95,16 +114,19 @@ def run_node_benchmark(config: NodeBenchmarkConfig) -> NodeBenchmarkRun:
 
     clouds, odometry, stamps, revisits = generate(config.seed, config.scans, config.beams, config.revisits)
     # Messages built up front, so the replay loop only publishes.
-    built = [(NodeProbe.cloud(points, stamp), NodeProbe.odometry_message(T, output_nanoseconds(stamp)))
-             for points, T, stamp in zip(clouds, odometry, stamps)]
+    built = [
+        (NodeProbe.cloud(points, stamp), NodeProbe.odometry_message(T, output_nanoseconds(stamp)))
+        for points, T, stamp in zip(clouds, odometry, stamps)
+    ]
     namespace = f"/bench_{uuid.uuid4().hex[:8]}"
     log = tempfile.NamedTemporaryFile("w+", prefix="registrar_", suffix=".log")
     process = start_node(namespace, config.method, config.kiss_icp, config.params, log)
     probe = NodeProbe(namespace)
     try:
         deadline = time.monotonic() + 60
-        while probe.points.get_subscription_count() == 0 or (not config.kiss_icp and
-                                                            probe.odometry.get_subscription_count() == 0):
+        while probe.points.get_subscription_count() == 0 or (
+            not config.kiss_icp and probe.odometry.get_subscription_count() == 0
+        ):
             if time.monotonic() > deadline or process.poll() is not None:
                 raise RuntimeError(f"the registrar did not come up:\n{Path(log.name).read_text()}")
             time.sleep(0.1)
@@ -129,8 +151,9 @@ def run_node_benchmark(config: NodeBenchmarkConfig) -> NodeBenchmarkRun:
         drain_s = time.perf_counter() - end  # to within the two stats periods of the check
         time.sleep(1.0)  # one more stats message with the final counts
         latencies = np.array([probe.tf_arrival[ns] - sent for ns, sent in published if ns in probe.tf_arrival])
-        return NodeBenchmarkRun(probe.stats, latencies, len(published), drain_s, revisits,
-                                int(np.mean([len(c) for c in clouds])))
+        return NodeBenchmarkRun(
+            probe.stats, latencies, len(published), drain_s, revisits, int(np.mean([len(c) for c in clouds]))
+        )
     finally:
         probe.close()
         process.terminate()

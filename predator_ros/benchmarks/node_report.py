@@ -17,9 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
+from predator_ros.benchmarks.node import (
+    ODOMETRY_HOLD_S,
+    PERIOD_S,
+    NodeBenchmarkConfig,
+    NodeBenchmarkRun,
+    run_node_benchmark,
+)
 from predator_ros.benchmarks.results import write_section
-from predator_ros.benchmarks.node import (ODOMETRY_HOLD_S, PERIOD_S, NodeBenchmarkConfig,
-                                             NodeBenchmarkRun, run_node_benchmark)
 
 
 def _ms(stats: dict, stage: str) -> str:
@@ -34,14 +39,20 @@ def report(args, run: NodeBenchmarkRun) -> str:
     counts, dropped = stats.get("counts", {}), stats.get("dropped", {})
     scan_p95 = stats.get("timings", {}).get("scan_callback", {}).get("p95_s", np.inf)
     lost = {k: v for k, v in dropped.items() if k.startswith(("queue_full", "no_odometry", "odometry_gap"))}
-    behind = [text for failed, text in (
-        (node.get("clouds_received") != published, f"{node.get('clouds_received')} of {published} "
-                                                        "scans reached the node"),
-        (len(latencies) != published, f"{len(latencies)} of {published} scans answered on /tf"),
-        (scan_p95 >= PERIOD_S, f"scan callback p95 {1e3 * scan_p95:.0f} ms >= the 100 ms scan period"),
-        (bool(lost), f"dropped {lost}")) if failed]
-    odometry = "KISS-ICP in the node" if args.kiss_icp else \
-        f"odometry topic (odometry.hold_time {ODOMETRY_HOLD_S} s)"
+    behind = [
+        text
+        for failed, text in (
+            (
+                node.get("clouds_received") != published,
+                f"{node.get('clouds_received')} of {published} scans reached the node",
+            ),
+            (len(latencies) != published, f"{len(latencies)} of {published} scans answered on /tf"),
+            (scan_p95 >= PERIOD_S, f"scan callback p95 {1e3 * scan_p95:.0f} ms >= the 100 ms scan period"),
+            (bool(lost), f"dropped {lost}"),
+        )
+        if failed
+    ]
+    odometry = "KISS-ICP in the node" if args.kiss_icp else f"odometry topic (odometry.hold_time {ODOMETRY_HOLD_S} s)"
     lines = [
         f"- Command: `predator-ros benchmark node {' '.join(args.argv)}`",
         f"- Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load average "
@@ -53,7 +64,9 @@ def report(args, run: NodeBenchmarkRun) -> str:
         "| --- | --- |",
         f"| scan callback (decode, odometry, keyframe, candidates) | {_ms(stats, 'scan_callback')} |",
         f"| scan published -> its map -> odom on /tf | {1e3 * np.median(latencies):.0f} / "
-        f"{1e3 * np.percentile(latencies, 95):.0f} ms (n={len(latencies)}) |" if len(latencies) else "| /tf | none |",
+        f"{1e3 * np.percentile(latencies, 95):.0f} ms (n={len(latencies)}) |"
+        if len(latencies)
+        else "| /tf | none |",
         f"| verification per candidate (`{args.method}`) | {_ms(stats, 'verify')} |",
         f"| PREDATOR encoding per keyframe | {_ms(stats, 'encode')} |" if args.method == "predator" else None,
         f"| candidate latency (queue wait + verification) | {_ms(stats, 'candidate_latency')} |",
@@ -64,7 +77,9 @@ def report(args, run: NodeBenchmarkRun) -> str:
         f"{counts.get('accepted', 0)} accepted; dropped {dropped or 'nothing'}; queue drained {run.drain_s:.1f} s "
         f"after the last scan.",
         "**Kept up: yes** (every scan reached the node and was processed within the scan period; no scan or "
-        "candidate dropped)" if not behind else f"**Kept up: no**: {'; '.join(behind)}.",
+        "candidate dropped)"
+        if not behind
+        else f"**Kept up: no**: {'; '.join(behind)}.",
     ]
     return "\n".join(line for line in lines if line is not None) + "\n"
 
@@ -80,14 +95,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--revisits", type=int, default=2, help="revisit events the drive must have (default 2)")
     parser.add_argument("--method", default="fpfh_ransac", choices=["predator", "fpfh_ransac", "icp", "gicp"])
     parser.add_argument("--kiss-icp", action="store_true", help="no odometry topic: the node runs KISS-ICP")
-    parser.add_argument("--param", action="append", default=[], metavar="NAME:=VALUE",
-                        help="another registrar parameter, e.g. loop.max_candidates:=1 (repeatable)")
+    parser.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME:=VALUE",
+        help="another registrar parameter, e.g. loop.max_candidates:=1 (repeatable)",
+    )
     parser.add_argument("--drain-timeout", type=float, default=120.0, help="max wait for the queue after the drive")
     parser.add_argument("--write", type=Path, help="write the result as the 'Node' section of this Markdown file")
     args = parser.parse_args(argv)
     args.argv = sys.argv[1:] if argv is None else argv
-    run = run_node_benchmark(NodeBenchmarkConfig(args.scans, args.beams, args.seed, args.revisits, args.method,
-                                                 args.kiss_icp, args.param, args.drain_timeout))
+    run = run_node_benchmark(
+        NodeBenchmarkConfig(
+            args.scans, args.beams, args.seed, args.revisits, args.method, args.kiss_icp, args.param, args.drain_timeout
+        )
+    )
     body = report(args, run)
     print(body)
     if args.write:

@@ -80,8 +80,10 @@ def percentiles(values: list[float]) -> str:
     if not values:
         return "none answered"
     ms = 1e3 * np.asarray(values)
-    return (f"p50 {np.percentile(ms, 50):.1f} / p95 {np.percentile(ms, 95):.1f} / p99 {np.percentile(ms, 99):.1f}"
-            f" / max {ms.max():.1f} ms (n={len(ms)})")
+    return (
+        f"p50 {np.percentile(ms, 50):.1f} / p95 {np.percentile(ms, 95):.1f} / p99 {np.percentile(ms, 99):.1f}"
+        f" / max {ms.max():.1f} ms (n={len(ms)})"
+    )
 
 
 def run(args) -> dict:
@@ -92,13 +94,25 @@ def run(args) -> dict:
     bad, cube = bad_clouds(), NodeProbe.cloud(np.random.default_rng(1).uniform(-50, 50, (2_000_000, 3)))
     namespace = f"/stress_{uuid.uuid4().hex[:8]}"
     log = tempfile.NamedTemporaryFile("w+", prefix="registrar_", suffix=".log")
-    ros_args = ["-p", "verification.method:=fpfh_ransac", "-p", f"reliability:={args.reliability}",
-                "-p", f"report_period_s:={STATS_PERIOD_S}", "-r", f"__ns:={namespace}"]
+    ros_args = [
+        "-p",
+        "verification.method:=fpfh_ransac",
+        "-p",
+        f"reliability:={args.reliability}",
+        "-p",
+        f"report_period_s:={STATS_PERIOD_S}",
+        "-r",
+        f"__ns:={namespace}",
+    ]
     if args.odometry:
         ros_args += ["-p", "odometry_topic:=odom"]
     env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
-    process = subprocess.Popen([sys.executable, "-m", "predator_ros.ros.registrar_node", "--ros-args", *ros_args],
-                               env=env, stdout=log, stderr=subprocess.STDOUT)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "predator_ros.ros.registrar_node", "--ros-args", *ros_args],
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
     probe = NodeProbe(namespace, args.reliability, depth=10)
     result: dict = {"kinds": {}, "rss_mb": []}
     try:
@@ -112,12 +126,28 @@ def run(args) -> dict:
         stop = threading.Event()
         cheap_latency, cheap_answers, heavy_latency, heavy_answers = [], [], [], []
         heavy_request = probe.clouds_request(clouds[0], clouds[1])
-        callers = [threading.Thread(target=call_repeatedly, daemon=True, args=(
-            probe.cheap, probe.unknown_keyframes_request(), args.cheap_period, stop,
-            cheap_latency, cheap_answers))]
+        callers = [
+            threading.Thread(
+                target=call_repeatedly,
+                daemon=True,
+                args=(
+                    probe.cheap,
+                    probe.unknown_keyframes_request(),
+                    args.cheap_period,
+                    stop,
+                    cheap_latency,
+                    cheap_answers,
+                ),
+            )
+        ]
         if args.heavy_period > 0:
-            callers.append(threading.Thread(target=call_repeatedly, daemon=True, args=(
-                probe.heavy, heavy_request, args.heavy_period, stop, heavy_latency, heavy_answers)))
+            callers.append(
+                threading.Thread(
+                    target=call_repeatedly,
+                    daemon=True,
+                    args=(probe.heavy, heavy_request, args.heavy_period, stop, heavy_latency, heavy_answers),
+                )
+            )
         for caller in callers:
             caller.start()
         result["load_at_start"] = os.getloadavg()[0]
@@ -136,8 +166,9 @@ def run(args) -> dict:
             sec, nanosec = fixed or (int(stamp), int(round((stamp % 1) * 1e9)) % 1_000_000_000)
             msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
             if args.odometry:
-                probe.odometry.publish(probe.odometry_message(from_xyz_rpy(good * 1.0, 0, 0, 0, 0, 0),
-                                                              sec * 10**9 + nanosec))
+                probe.odometry.publish(
+                    probe.odometry_message(from_xyz_rpy(good * 1.0, 0, 0, 0, 0, 0), sec * 10**9 + nanosec)
+                )
             probe.points.publish(msg)
             published += 1
             if i % max(int(args.rate), 1) == 0:
@@ -147,9 +178,15 @@ def run(args) -> dict:
         time.sleep(5.0)  # the backlog drains (at most scan.backlog clouds) and a last ~/stats comes
         stop.set()
         result["rss_mb"].append((time.perf_counter() - start, rss_mb(process.pid)))
-        result.update(published=published, flood_s=flood_s, stats=probe.stats, cheap=cheap_latency,
-                      heavy=heavy_latency, heavy_busy=sum(a.startswith("busy") for a in heavy_answers),
-                      cheap_ok=all(a.startswith("unknown keyframe id") for a in cheap_answers))
+        result.update(
+            published=published,
+            flood_s=flood_s,
+            stats=probe.stats,
+            cheap=cheap_latency,
+            heavy=heavy_latency,
+            heavy_busy=sum(a.startswith("busy") for a in heavy_answers),
+            cheap_ok=all(a.startswith("unknown keyframe id") for a in cheap_answers),
+        )
         stopping = time.perf_counter()
         process.send_signal(signal.SIGINT)
         process.wait(timeout=60)
@@ -176,28 +213,51 @@ def report(args, result: dict) -> str:
     accounted = taken == shed + scans + refused + node.get("backlog_length", 0)
     rss = [mb for _, mb in result["rss_mb"]]
     cheap_p99 = np.percentile(result["cheap"], 99) if result["cheap"] else np.inf
-    pathological = {k: v for k, v in dropped.items() if k in ("odometry_no_fit", "too_few_points", "empty_scan",
-                                                                "degenerate_extent", "stamp_not_increasing")}
+    pathological = {
+        k: v
+        for k, v in dropped.items()
+        if k in ("odometry_no_fit", "too_few_points", "empty_scan", "degenerate_extent", "stamp_not_increasing")
+    }
     verdict = lambda ok: "pass" if ok else "FAIL"  # noqa: E731
     rows = [
-        ("1. stamps sec=-5 / sec=2^31-1 never stop the node", rejected.get("bad_stamp", 0) > 0 and
-         result["returncode"] == 0 and not result["traceback"], f"{rejected.get('bad_stamp', 0)} refused as "
-         "bad_stamp, node alive to the end"),
-        ("4. cheap service call under the flood: p99 < 50 ms", cheap_p99 < 0.05 and result["cheap_ok"],
-         percentiles(result["cheap"])),
-        ("4. register_clouds during the flood answers (or says busy)", bool(result["heavy"]) or not args.heavy_period,
-         f"{percentiles(result['heavy'])}, {result['heavy_busy']} busy" if args.heavy_period else "not called"),
-        ("4. every cloud accounted for: processed, shed, refused or lost", accounted,
-         f"published {published}: never arrived {never} (middleware reported {node.get('clouds_lost_reported', 0)}"
-         f", stamp gaps {node.get('clouds_missing_by_stamp', 0)}), shed {shed}, refused on arrival {refused}, "
-         f"scans {scans} (processed {processed}, dropped {dict(dropped)})"),
-        ("4. RSS bounded", max(rss) < 2 * rss[1] + 200, f"{rss[0]:.0f} MB at the start, max {max(rss):.0f} MB, "
-         f"{rss[-1]:.0f} MB at the end"),
+        (
+            "1. stamps sec=-5 / sec=2^31-1 never stop the node",
+            rejected.get("bad_stamp", 0) > 0 and result["returncode"] == 0 and not result["traceback"],
+            f"{rejected.get('bad_stamp', 0)} refused as bad_stamp, node alive to the end",
+        ),
+        (
+            "4. cheap service call under the flood: p99 < 50 ms",
+            cheap_p99 < 0.05 and result["cheap_ok"],
+            percentiles(result["cheap"]),
+        ),
+        (
+            "4. register_clouds during the flood answers (or says busy)",
+            bool(result["heavy"]) or not args.heavy_period,
+            f"{percentiles(result['heavy'])}, {result['heavy_busy']} busy" if args.heavy_period else "not called",
+        ),
+        (
+            "4. every cloud accounted for: processed, shed, refused or lost",
+            accounted,
+            f"published {published}: never arrived {never} (middleware reported {node.get('clouds_lost_reported', 0)}"
+            f", stamp gaps {node.get('clouds_missing_by_stamp', 0)}), shed {shed}, refused on arrival {refused}, "
+            f"scans {scans} (processed {processed}, dropped {dict(dropped)})",
+        ),
+        (
+            "4. RSS bounded",
+            max(rss) < 2 * rss[1] + 200,
+            f"{rss[0]:.0f} MB at the start, max {max(rss):.0f} MB, {rss[-1]:.0f} MB at the end",
+        ),
         ("5. pathological clouds refused before KISS-ICP", bool(pathological), str(pathological)),
-        ("5. SIGINT stops the node within a few seconds", result["sigint_s"] < 5 and result["returncode"] == 0,
-         f"{result['sigint_s']:.1f} s, exit {result['returncode']}"),
-        ("8. duplicate PointField names refused", rejected.get("malformed", 0) > 0,
-         f"{rejected.get('malformed', 0)} malformed"),
+        (
+            "5. SIGINT stops the node within a few seconds",
+            result["sigint_s"] < 5 and result["returncode"] == 0,
+            f"{result['sigint_s']:.1f} s, exit {result['returncode']}",
+        ),
+        (
+            "8. duplicate PointField names refused",
+            rejected.get("malformed", 0) > 0,
+            f"{rejected.get('malformed', 0)} malformed",
+        ),
     ]
     lines = [
         f"- Command: `predator-ros benchmark stress {' '.join(args.argv)}`",

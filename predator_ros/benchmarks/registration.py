@@ -21,17 +21,27 @@ from tqdm import tqdm
 from predator_ros.data.kitti import KittiSequence
 from predator_ros.data.pair_io import load_pairs
 from predator_ros.data.pairs import BUCKETS, ScanPair
-from predator_ros.geometry.metrics import (feature_match_recall, inlier_ratio, registration_success,
-                                           relative_rotation_error_deg, relative_translation_error)
-from predator_ros.registration import (LOCAL_METHODS, METHODS, FpfhRansac, IcpPointToPlane, PredatorRegistration,
-                                       RegistrationConfig)
+from predator_ros.geometry.metrics import (
+    feature_match_recall,
+    inlier_ratio,
+    registration_success,
+    relative_rotation_error_deg,
+    relative_translation_error,
+)
+from predator_ros.registration import (
+    LOCAL_METHODS,
+    METHODS,
+    FpfhRansac,
+    IcpPointToPlane,
+    PredatorRegistration,
+    RegistrationConfig,
+)
 from predator_ros.registration.config import ESTIMATORS
 
 SWEEP_SAMPLES = (1000, 2500, 5000, 10000)
 REPORTED_BUCKETS = BUCKETS[1:]  # pairs below 10 % overlap are not mined
 LOW_OVERLAP = 0.2  # the 'overlap <20' group (issue 11 target: >= 40 % recall below 20 % overlap)
-GENERATE_HINT = ("generate it with: predator-ros make-data "
-                 "--spec config/training_data.yaml --splits test")
+GENERATE_HINT = "generate it with: predator-ros make-data --spec config/training_data.yaml --splits test"
 
 
 @dataclass(frozen=True)
@@ -49,8 +59,9 @@ def pair_groups(pair: ScanPair, from_drive_list: bool) -> tuple[str, ...]:
     return (f"overlap {pair.bucket}", *low) if from_drive_list else ("kitti10m",)
 
 
-def select_pairs(root: str | Path, sequences, max_per_pool: int | None, seed: int,
-                 only_pools: Iterable[str] | None = None) -> list[BenchmarkPair]:
+def select_pairs(
+    root: str | Path, sequences, max_per_pool: int | None, seed: int, only_pools: Iterable[str] | None = None
+) -> list[BenchmarkPair]:
     """Pairs of `sequences`, at most `max_per_pool` drawn (seeded) from each pool: KITTI 10 m
     pairs ('kitti10m'), loop pairs of each bucket ('loop 10-30', ...) and each overlap bucket of the
     drive pairs ('overlap 10-30', ...), over all sequences together; `only_pools` keeps those named,
@@ -61,8 +72,10 @@ def select_pairs(root: str | Path, sequences, max_per_pool: int | None, seed: in
         raise FileNotFoundError(f"data root {root} has no pairs/ folder; {GENERATE_HINT}")
     pools: dict[str, list[BenchmarkPair]] = {}
     for sequence in sequences:
-        for path, from_drive in ((root / "pairs" / f"{sequence}.csv", False),
-                                 (root / "pairs" / f"{sequence}_drive.csv", True)):
+        for path, from_drive in (
+            (root / "pairs" / f"{sequence}.csv", False),
+            (root / "pairs" / f"{sequence}_drive.csv", True),
+        ):
             if not path.is_file():
                 raise FileNotFoundError(f"pair list {path} is missing; {GENERATE_HINT}")
             for pair in load_pairs(path):
@@ -99,7 +112,9 @@ class Clouds:
             from predator_ros.training.data_spec import cache_dir
             from predator_ros.training.prepare import load_cached
 
-            return load_cached(cache_dir(self.root, sequence, self.voxel_size, self.max_range), index).astype(np.float64)
+            return load_cached(cache_dir(self.root, sequence, self.voxel_size, self.max_range), index).astype(
+                np.float64
+            )
         if sequence not in self._sequences:
             self._sequences[sequence] = KittiSequence(self.root, sequence)
         return self._sequences[sequence].scan(index)[:, :3].astype(np.float64)
@@ -112,8 +127,11 @@ def build_method(name: str, weights=None, model=None, num_samples: int | None = 
     if num_samples is not None:
         config = config.replace(num_samples=num_samples)
     if name == "predator":
-        return PredatorRegistration(model=model, config=config) if model is not None else \
-            PredatorRegistration(weights=weights, config=config)
+        return (
+            PredatorRegistration(model=model, config=config)
+            if model is not None
+            else PredatorRegistration(weights=weights, config=config)
+        )
     if name == "fpfh_ransac":  # the classical baseline as named: all voxels, mutual matches, RANSAC
         return FpfhRansac(config.replace(mutual=True, estimator="ransac"))
     if name in LOCAL_METHODS:
@@ -122,8 +140,11 @@ def build_method(name: str, weights=None, model=None, num_samples: int | None = 
 
 
 def _errors(T: np.ndarray, T_gt: np.ndarray) -> dict:
-    return {"rte": relative_translation_error(T[:3, 3], T_gt[:3, 3]), "rre": relative_rotation_error_deg(T, T_gt),
-            "success": bool(registration_success(T, T_gt))}
+    return {
+        "rte": relative_translation_error(T[:3, 3], T_gt[:3, 3]),
+        "rre": relative_rotation_error_deg(T, T_gt),
+        "success": bool(registration_success(T, T_gt)),
+    }
 
 
 def _inlier_ratio(result, T_gt: np.ndarray) -> float:
@@ -137,12 +158,16 @@ def evaluate_pair(name: str, method, source: np.ndarray, target: np.ndarray, T_g
     record = {"time_oneshot": result.timings["total"]}
     if name in LOCAL_METHODS:
         return {**record, "refined": _errors(result.T_target_source, T_gt), "time_refined": result.timings["total"]}
-    record.update(ransac=_errors(result.T_target_source, T_gt), inlier_ratio=_inlier_ratio(result, T_gt),
-                  correspondences=len(result.correspondences))
+    record.update(
+        ransac=_errors(result.T_target_source, T_gt),
+        inlier_ratio=_inlier_ratio(result, T_gt),
+        correspondences=len(result.correspondences),
+    )
     refiner = IcpPointToPlane(method.config.replace(refinement="point_to_plane"))
     refined = refiner.register(result.source_points, result.target_points, init=result.T_target_source)
-    record.update(refined=_errors(refined.T_target_source, T_gt),
-                  time_refined=record["time_oneshot"] + refined.timings["refine"])
+    record.update(
+        refined=_errors(refined.T_target_source, T_gt), time_refined=record["time_oneshot"] + refined.timings["refine"]
+    )
     if isinstance(method, PredatorRegistration):
         encoded = method.encode(source, "source"), method.encode(target, "target")
         start = time.perf_counter()
@@ -161,8 +186,18 @@ def run_methods(pairs: list[BenchmarkPair], clouds: Clouds, methods: dict, progr
         source, target = clouds(item.sequence, p.source), clouds(item.sequence, p.target)
         for name, method in methods.items():
             record = evaluate_pair(name, method, source, target, p.T_target_source)
-            records.append({"method": name, "sequence": item.sequence, "source": p.source, "target": p.target,
-                            "kind": p.kind, "overlap": p.overlap, "groups": list(item.groups), **record})
+            records.append(
+                {
+                    "method": name,
+                    "sequence": item.sequence,
+                    "source": p.source,
+                    "target": p.target,
+                    "kind": p.kind,
+                    "overlap": p.overlap,
+                    "groups": list(item.groups),
+                    **record,
+                }
+            )
     return records
 
 
@@ -180,22 +215,40 @@ class BackEnd:
         return ("mutual" if self.mutual else "union", self.num_samples, self.sampling, self.estimator)
 
 
-def back_end_grid(mutual=(True, False), samples=SWEEP_SAMPLES, sampling=("prob_om", "rand"),
-                  estimators=ESTIMATORS) -> list[BackEnd]:
+def back_end_grid(
+    mutual=(True, False), samples=SWEEP_SAMPLES, sampling=("prob_om", "rand"), estimators=ESTIMATORS
+) -> list[BackEnd]:
     return [BackEnd(m, n, mode, e) for m in mutual for n in samples for mode in sampling for e in estimators]
 
 
-def run_sweep(pairs: list[BenchmarkPair], clouds: Clouds, models: dict, back_ends: list[BackEnd], seed: int = 0,
-              progress: bool = True) -> list[dict]:
+def run_sweep(
+    pairs: list[BenchmarkPair],
+    clouds: Clouds,
+    models: dict,
+    back_ends: list[BackEnd],
+    seed: int = 0,
+    progress: bool = True,
+) -> list[dict]:
     """Back-end sweep without refinement. For each model (label -> PredatorModel) every cloud is encoded
     once and every pair matched once by the network; each back end then solves the same network output.
     Times per pair: 'time_backend' (sample + correspond + robust estimate), 'time_encoded' (+ the network
     match, = register_encoded) and 'time_oneshot' (+ encoding both clouds, = register)."""
     records = []
     for weights, model in models.items():
-        registrars = {b: PredatorRegistration(model=model, config=RegistrationConfig(
-            sampling=b.sampling, num_samples=b.num_samples, mutual=b.mutual, estimator=b.estimator,
-            refinement="none", seed=seed)) for b in back_ends}
+        registrars = {
+            b: PredatorRegistration(
+                model=model,
+                config=RegistrationConfig(
+                    sampling=b.sampling,
+                    num_samples=b.num_samples,
+                    mutual=b.mutual,
+                    estimator=b.estimator,
+                    refinement="none",
+                    seed=seed,
+                ),
+            )
+            for b in back_ends
+        }
         encoder = next(iter(registrars.values()))
         encoded: dict[tuple, tuple] = {}  # (sequence, scan) -> (Encoded, seconds)
 
@@ -215,13 +268,23 @@ def run_sweep(pairs: list[BenchmarkPair], clouds: Clouds, models: dict, back_end
             for back_end, registrar in registrars.items():
                 result = registrar.solve(matched)
                 backend_s = sum(result.timings[stage] for stage in ("sample", "correspond", "ransac"))
-                records.append({"setting": (weights, *back_end.label), "groups": list(item.groups),
-                                "sequence": item.sequence, "source": p.source, "target": p.target,
-                                "overlap": p.overlap, "ransac": _errors(result.T_target_source, p.T_target_source),
-                                "inlier_ratio": _inlier_ratio(result, p.T_target_source),
-                                "correspondences": len(result.correspondences), "num_inliers": result.num_inliers,
-                                "time_backend": backend_s, "time_encoded": match_s + backend_s,
-                                "time_oneshot": source_s + target_s + match_s + backend_s})
+                records.append(
+                    {
+                        "setting": (weights, *back_end.label),
+                        "groups": list(item.groups),
+                        "sequence": item.sequence,
+                        "source": p.source,
+                        "target": p.target,
+                        "overlap": p.overlap,
+                        "ransac": _errors(result.T_target_source, p.T_target_source),
+                        "inlier_ratio": _inlier_ratio(result, p.T_target_source),
+                        "correspondences": len(result.correspondences),
+                        "num_inliers": result.num_inliers,
+                        "time_backend": backend_s,
+                        "time_encoded": match_s + backend_s,
+                        "time_oneshot": source_s + target_s + match_s + backend_s,
+                    }
+                )
     return records
 
 
@@ -267,14 +330,18 @@ def _cell(value, scale: float = 1.0, digits: int = 2) -> str:
 
 
 def markdown_table(rows: list[dict]) -> str:
-    head = ("| method | group | pairs | RR | RTE cm | RRE deg | RR +ICP | RTE cm +ICP | RRE deg +ICP | IR | FMR "
-            "| median s one-shot | +ICP | median s encoded | +ICP |\n" + "|---" * 15 + "|\n")
+    head = (
+        "| method | group | pairs | RR | RTE cm | RRE deg | RR +ICP | RTE cm +ICP | RRE deg +ICP | IR | FMR "
+        "| median s one-shot | +ICP | median s encoded | +ICP |\n" + "|---" * 15 + "|\n"
+    )
     return head + "".join(
         f"| {r['method']} | {r['group']} | {r['pairs']} | {_cell(r['recall_ransac'])} | {_cell(r['rte_ransac'], 100, 1)} "
         f"| {_cell(r['rre_ransac'])} | {_cell(r['recall_refined'])} | {_cell(r['rte_refined'], 100, 1)} "
         f"| {_cell(r['rre_refined'])} | {_cell(r['inlier_ratio'], 1, 3)} | {_cell(r['feature_match_recall'])} "
         f"| {_cell(r['time_oneshot'], 1, 3)} | {_cell(r['time_refined'], 1, 3)} | {_cell(r['time_encoded'], 1, 3)} "
-        f"| {_cell(r['time_encoded_refined'], 1, 3)} |\n" for r in rows)
+        f"| {_cell(r['time_encoded_refined'], 1, 3)} |\n"
+        for r in rows
+    )
 
 
 def sweep_table(rows: list[dict]) -> str:
@@ -283,17 +350,26 @@ def sweep_table(rows: list[dict]) -> str:
     pairs = {r["group"]: r["pairs"] for r in rows}
     settings = list(dict.fromkeys(r["setting"] for r in rows))
     cells = {(r["setting"], r["group"]): r for r in rows}
-    head = ("| weights | NN | samples | sampling | estimator | "
-            + " | ".join(f"RR {g.removeprefix('overlap ')} ({pairs[g]})" for g in groups)
-            + " | IR 10-30 | median s back end | cached | one-shot |\n" + "|---" * (len(groups) + 9) + "|\n")
+    head = (
+        "| weights | NN | samples | sampling | estimator | "
+        + " | ".join(f"RR {g.removeprefix('overlap ')} ({pairs[g]})" for g in groups)
+        + " | IR 10-30 | median s back end | cached | one-shot |\n"
+        + "|---" * (len(groups) + 9)
+        + "|\n"
+    )
     lines = []
     for setting in settings:
         recall = [_cell(cells[setting, g]["recall_ransac"]) if (setting, g) in cells else "-" for g in groups]
         low = cells.get((setting, "overlap 10-30"), {})
         total = cells[setting, "all"]
-        lines.append("| " + " | ".join(str(v) for v in setting) + " | " + " | ".join(recall)
-                     + f" | {_cell(low.get('inlier_ratio'), 1, 3)} | {_cell(total['time_backend'], 1, 3)} "
-                     f"| {_cell(total['time_encoded'], 1, 3)} | {_cell(total['time_oneshot'], 1, 3)} |\n")
+        lines.append(
+            "| "
+            + " | ".join(str(v) for v in setting)
+            + " | "
+            + " | ".join(recall)
+            + f" | {_cell(low.get('inlier_ratio'), 1, 3)} | {_cell(total['time_backend'], 1, 3)} "
+            f"| {_cell(total['time_encoded'], 1, 3)} | {_cell(total['time_oneshot'], 1, 3)} |\n"
+        )
     return head + "".join(lines)
 
 

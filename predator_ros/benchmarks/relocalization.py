@@ -55,8 +55,15 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def build_map(root: Path, sequences: list[str], query_every: int, verification) -> tuple:
     """(pipeline holding the map, in-map queries [(sequence, scan index, T_map_base)])."""
-    config = with_updates(MappingConfig(), {"keyframe.distance": 0.05, "pose_graph.enabled": False,
-                                            "loop.place_recognition": "none", "loop.min_travel": 1e6})
+    config = with_updates(
+        MappingConfig(),
+        {
+            "keyframe.distance": 0.05,
+            "pose_graph.enabled": False,
+            "loop.place_recognition": "none",
+            "loop.min_travel": 1e6,
+        },
+    )
     pipeline = LoopClosurePipeline(config, **verification.pipeline_arguments())
     queries, stamp = [], 0.0
     for region, name in enumerate(sequences):
@@ -79,8 +86,14 @@ def evenly(items: list, count: int) -> list:
 def query(relocalizer: Relocalizer, points: np.ndarray, truth: np.ndarray | None, args) -> dict:
     wall, cpu = time.perf_counter(), time.process_time()
     found = relocalizer(points)
-    record = {"wall_s": time.perf_counter() - wall, "cpu_s": time.process_time() - cpu, "found": found.found,
-              "reason": found.reason, "tried": len(found.tried), "keyframe_id": found.keyframe_id}
+    record = {
+        "wall_s": time.perf_counter() - wall,
+        "cpu_s": time.process_time() - cpu,
+        "found": found.found,
+        "reason": found.reason,
+        "tried": len(found.tried),
+        "keyframe_id": found.keyframe_id,
+    }
     if found.found and truth is not None:
         error = invert(truth) @ found.T_map_base
         record["error_m"], record["error_deg"] = float(np.linalg.norm(error[:3, 3])), rotation_angle_deg(error[:3, :3])
@@ -107,19 +120,27 @@ def run(args: argparse.Namespace) -> dict:
     other = KittiSequence(args.data_root, args.outside_sequence)
     outside = []
     for i in evenly(list(range(len(other))), args.outside):
-        outside.append({"sequence": args.outside_sequence, "scan": i,
-                        **query(relocalizer, other.scan(i)[:, :3], None, args)})
+        outside.append(
+            {"sequence": args.outside_sequence, "scan": i, **query(relocalizer, other.scan(i)[:, :3], None, args)}
+        )
         print(json.dumps(outside[-1]), flush=True)
     walls = np.array([r["wall_s"] for r in inside + outside])
     cpus = np.array([r["cpu_s"] for r in inside + outside])
     summary = {
-        "keyframes": int(pipeline.keyframes.next_id), "map_sequences": args.map_sequences,
-        "outside_sequence": args.outside_sequence, "build_s": built_s, "index_s": index_s,
-        "inside": len(inside), "success": sum(bool(r.get("correct")) for r in inside),
+        "keyframes": int(pipeline.keyframes.next_id),
+        "map_sequences": args.map_sequences,
+        "outside_sequence": args.outside_sequence,
+        "build_s": built_s,
+        "index_s": index_s,
+        "inside": len(inside),
+        "success": sum(bool(r.get("correct")) for r in inside),
         "inside_wrong": sum(r["found"] and not r.get("correct") for r in inside),
-        "outside": len(outside), "not_found": sum(not r["found"] for r in outside),
-        "wall_s": {name: float(f(walls)) for name, f in (("median", np.median), ("p95", lambda a: np.percentile(a, 95)),
-                                                         ("max", np.max))},
+        "outside": len(outside),
+        "not_found": sum(not r["found"] for r in outside),
+        "wall_s": {
+            name: float(f(walls))
+            for name, f in (("median", np.median), ("p95", lambda a: np.percentile(a, 95)), ("max", np.max))
+        },
         "cpu_s_median": float(np.median(cpus)),
         "inside_wall_s_median": float(np.median([r["wall_s"] for r in inside])),
         "outside_wall_s_median": float(np.median([r["wall_s"] for r in outside])),
@@ -140,34 +161,36 @@ def markdown(result: dict, argv: list[str]) -> str:
     inside_cpu = float(np.median([r["cpu_s"] for r in result["inside"]]))
     command = " ".join([COMMAND, *(shlex.quote(a) for a in argv)])
     wall = s["wall_s"]
-    return "\n".join([
-        f"Command:\n\n```\n{command}\n```\n",
-        f"Machine: shared {s['machine']}; load average {s['load_average']['start']:.1f} at the start and "
-        f"{s['load_average']['end']:.1f} at the end (other engineers' jobs ran meanwhile: timings are upper bounds).\n",
-        f"Map: {s['keyframes']} keyframes of the held-out drives {', '.join(s['map_sequences'])} (every scan but "
-        "every 4th, true poses, each drive in a region of its own), Scan Context top-5 (descriptor distance <= "
-        "0.5), PREDATOR with the shipped weights, prior-free acceptance. Built in "
-        f"{s['build_s']:.0f} s; indexing it for relocalization (once, before the first query) {s['index_s']:.1f} s.\n",
-        "| queries | count | result |",
-        "| --- | --- | --- |",
-        f"| in the map (left-out scans, 1-2 m from a keyframe) | {s['inside']} | success {s['success']} "
-        f"({s['success'] / max(s['inside'], 1):.0%}) within 0.5 m / 2 deg; found at a wrong pose "
-        f"{s['inside_wrong']} |",
-        f"| outside (drive {s['outside_sequence']}, another world) | {s['outside']} | \"not found\" "
-        f"{s['not_found']} ({s['not_found'] / max(s['outside'], 1):.0%}) |",
-        "",
-        f"Seconds per query (wall): median {wall['median']:.2f}, p95 {wall['p95']:.2f}, max {wall['max']:.2f} "
-        f"(in-map median {s['inside_wall_s_median']:.2f}, outside median {s['outside_wall_s_median']:.2f}); "
-        f"CPU time median {s['cpu_s_median']:.2f} s (both torch threads).\n",
-        "Against the targets (issue 14): success >= 90 % "
-        f"{'met' if s['success'] >= 0.9 * s['inside'] else 'missed'}; \"not found\" outside "
-        f"{'met' if s['not_found'] == s['outside'] else 'missed'}; <= 2 s per query on 2 cores for a 1000-keyframe "
-        f"map {'met' if wall['median'] <= 2.0 else 'missed'}. An in-map query runs the PREDATOR encoder on the scan "
-        "and on the keyframe it matches (whose encoding is then cached, up to keyframe.max_encodings) and one "
-        f"registration: {inside_cpu:.1f} s of CPU time (median), so at least {inside_cpu / 2:.1f} s on 2 cores even "
-        "unloaded. A query outside the map costs 0.05 s when no keyframe looks alike, and a registration per "
-        "look-alike keyframe otherwise (up to top-5).",
-    ])
+    return "\n".join(
+        [
+            f"Command:\n\n```\n{command}\n```\n",
+            f"Machine: shared {s['machine']}; load average {s['load_average']['start']:.1f} at the start and "
+            f"{s['load_average']['end']:.1f} at the end (other engineers' jobs ran meanwhile: timings are upper bounds).\n",
+            f"Map: {s['keyframes']} keyframes of the held-out drives {', '.join(s['map_sequences'])} (every scan but "
+            "every 4th, true poses, each drive in a region of its own), Scan Context top-5 (descriptor distance <= "
+            "0.5), PREDATOR with the shipped weights, prior-free acceptance. Built in "
+            f"{s['build_s']:.0f} s; indexing it for relocalization (once, before the first query) {s['index_s']:.1f} s.\n",
+            "| queries | count | result |",
+            "| --- | --- | --- |",
+            f"| in the map (left-out scans, 1-2 m from a keyframe) | {s['inside']} | success {s['success']} "
+            f"({s['success'] / max(s['inside'], 1):.0%}) within 0.5 m / 2 deg; found at a wrong pose "
+            f"{s['inside_wrong']} |",
+            f'| outside (drive {s["outside_sequence"]}, another world) | {s["outside"]} | "not found" '
+            f"{s['not_found']} ({s['not_found'] / max(s['outside'], 1):.0%}) |",
+            "",
+            f"Seconds per query (wall): median {wall['median']:.2f}, p95 {wall['p95']:.2f}, max {wall['max']:.2f} "
+            f"(in-map median {s['inside_wall_s_median']:.2f}, outside median {s['outside_wall_s_median']:.2f}); "
+            f"CPU time median {s['cpu_s_median']:.2f} s (both torch threads).\n",
+            "Against the targets (issue 14): success >= 90 % "
+            f'{"met" if s["success"] >= 0.9 * s["inside"] else "missed"}; "not found" outside '
+            f"{'met' if s['not_found'] == s['outside'] else 'missed'}; <= 2 s per query on 2 cores for a 1000-keyframe "
+            f"map {'met' if wall['median'] <= 2.0 else 'missed'}. An in-map query runs the PREDATOR encoder on the scan "
+            "and on the keyframe it matches (whose encoding is then cached, up to keyframe.max_encodings) and one "
+            f"registration: {inside_cpu:.1f} s of CPU time (median), so at least {inside_cpu / 2:.1f} s on 2 cores even "
+            "unloaded. A query outside the map costs 0.05 s when no keyframe looks alike, and a registration per "
+            "look-alike keyframe otherwise (up to top-5).",
+        ]
+    )
 
 
 def main(argv=None) -> int:

@@ -28,8 +28,10 @@ from predator_ros.share import SAMPLE_BAG, SAMPLE_CONFIG
 
 def machine() -> str:
     load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
-    return (f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, load average "
-            f"{load} (1/5/15 min) at the end; shared with other jobs unless the load says otherwise")
+    return (
+        f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, load average "
+        f"{load} (1/5/15 min) at the end; shared with other jobs unless the load says otherwise"
+    )
 
 
 def section(command: str, summary: dict, wall_s: float) -> str:
@@ -40,7 +42,8 @@ def section(command: str, summary: dict, wall_s: float) -> str:
     stage_text = ", ".join(f"{name} {seconds:.1f} s" for name, seconds in stages.items())
     compared = ", ".join(f"{name} {seconds:.1f} s" for name, seconds in timings["comparison_total_s"].items())
     lines = [
-        "## Replay", "",
+        "## Replay",
+        "",
         "The sample bag replayed with `replay_bag --fast --compare`: the primary method (*) drives the pose "
         "graph (PREDATOR with ICP from the prior as its second hypothesis), the others verify the same "
         "candidates alone with the same acceptance (ICP judged as started at the prior). Ground truth from "
@@ -48,15 +51,26 @@ def section(command: str, summary: dict, wall_s: float) -> str:
         f"drift {summary['input']['odometry'].get('scale', 0):.0%} scale, "
         f"{summary['input']['odometry'].get('yaw_deg_per_m', 0)} deg/m heading. Revisit = keyframe pair >= 50 m "
         "apart along the path with >= 10 % ground-truth overlap (whatever the loop parameters); correct = "
-        "KITTI criteria (RTE < 2 m, RRE < 5 deg); recall over the verified revisit pairs.", "",
-        f"Command: `{command}`  ", f"Machine: {machine()}  ", f"Run: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
-        f"{wall_s:.0f} s wall", "",
+        "KITTI criteria (RTE < 2 m, RRE < 5 deg); recall over the verified revisit pairs.",
+        "",
+        f"Command: `{command}`  ",
+        f"Machine: {machine()}  ",
+        f"Run: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {wall_s:.0f} s wall",
+        "",
         f"{counts['scans']} scans, {counts['keyframes']} keyframes, {counts['candidates']} candidates, "
         f"{counts['verified']} verified; {evaluation.get('revisit_pairs', 0)} revisit pairs in {len(events)} revisits "
-        "(" + "; ".join(f"{e['source_ids'][0]}-{e['source_ids'][1]} -> {e['target_ids'][0]}-{e['target_ids'][1]}: "
-                        f"{e['pairs']} pairs, overlap {e['overlap_min']:.2f}-{e['overlap_max']:.2f}" for e in events)
-        + ")", "",
-        "```", table(summary["methods"], summary["method"], evaluation.get("ate")), "```", "",
+        "("
+        + "; ".join(
+            f"{e['source_ids'][0]}-{e['source_ids'][1]} -> {e['target_ids'][0]}-{e['target_ids'][1]}: "
+            f"{e['pairs']} pairs, overlap {e['overlap_min']:.2f}-{e['overlap_max']:.2f}"
+            for e in events
+        )
+        + ")",
+        "",
+        "```",
+        table(summary["methods"], summary["method"], evaluation.get("ate")),
+        "```",
+        "",
         f"Time: {stage_text}; registration by {summary['method']} "
         f"{timings['registration_total_s'].get('total', 0.0):.1f} s, by the compared methods {compared}.",
     ]
@@ -78,31 +92,60 @@ def sweep(bags: list[Path], drifts, methods, out: Path, resume: bool = False, re
         for drift in drifts:
             for method in methods:
                 run = out / f"{bag.name}_{drift:.2f}_{method}"
-                options = [str(bag), "--method", method, "--drift", f"{drift},{drift * DRIFT_YAW_PER_SCALE:.4f}",
-                           "--out", str(run), "--no-progress", "--no-plots"]
-                done = resume and (run / "summary.json").is_file() and \
-                    json.loads((run / "summary.json").read_text()).get("status", {}).get("complete")
-                if not done and replay(options) != 0:
-                    raise SystemExit(f"replay failed: {' '.join(options)}")
+                options = [
+                    str(bag),
+                    "--method",
+                    method,
+                    "--drift",
+                    f"{drift},{drift * DRIFT_YAW_PER_SCALE:.4f}",
+                    "--out",
+                    str(run),
+                    "--no-progress",
+                    "--no-plots",
+                ]
+                done = (
+                    resume
+                    and (run / "summary.json").is_file()
+                    and json.loads((run / "summary.json").read_text()).get("status", {}).get("complete")
+                )
                 if done and reevaluate:
                     from predator_ros.replay.reevaluate import reevaluate as judge_again
 
-                    judge_again(run, bag)
+                    try:
+                        judge_again(run, bag)
+                    except Exception as error:  # e.g. an output bag cut short: replay that run again
+                        print(f"{run}: cannot re-evaluate ({error!r}); replaying it", flush=True)
+                        done = False
+                if not done and replay(options) != 0:
+                    raise SystemExit(f"replay failed: {' '.join(options)}")
                 summary = json.loads((run / "summary.json").read_text())
                 metrics = summary["evaluation"]["methods"][method]
                 near = sum(e["closest_m"] <= NEAR_EVENT_M for e in summary["evaluation"]["revisit_events"])
-                rows.append({"bag": bag.name, "drift": drift, "method": method, **metrics, "near_events": near,
-                             "candidates": summary["counts"]["candidates"], "wall_s": summary["wall_time_s"],
-                             **{f"ate_{k}": v for k, v in summary["evaluation"]["ate"].items()}})
-                print(f"{bag.name} drift {drift:.0%} {method}: {metrics['correct']}/{metrics['accepted']} correct, "
-                      f"{metrics['revisit_events_found']}/{metrics['revisit_events']} revisits, ATE "
-                      f"{rows[-1]['ate_odometry_rmse_m']:.2f} -> {rows[-1]['ate_corrected_rmse_m']:.2f} m", flush=True)
+                rows.append(
+                    {
+                        "bag": bag.name,
+                        "drift": drift,
+                        "method": method,
+                        **metrics,
+                        "near_events": near,
+                        "candidates": summary["counts"]["candidates"],
+                        "wall_s": summary["wall_time_s"],
+                        **{f"ate_{k}": v for k, v in summary["evaluation"]["ate"].items()},
+                    }
+                )
+                print(
+                    f"{bag.name} drift {drift:.0%} {method}: {metrics['correct']}/{metrics['accepted']} correct, "
+                    f"{metrics['revisit_events_found']}/{metrics['revisit_events']} revisits, ATE "
+                    f"{rows[-1]['ate_odometry_rmse_m']:.2f} -> {rows[-1]['ate_corrected_rmse_m']:.2f} m",
+                    flush=True,
+                )
     return rows
 
 
 def sweep_section(command: str, rows: list[dict]) -> str:
     lines = [
-        "## Drift sweep", "",
+        "## Drift sweep",
+        "",
         "Held-out drives of this repository's generator (07: rural, an unseen style; 09: industrial), converted "
         "with `kitti_to_bag.py` and replayed with `replay_bag --fast --drift SCALE,YAW` at the node's defaults; "
         f"the heading drift matches the scale error ({DRIFT_YAW_PER_SCALE:.2f} deg/m per unit: 3 % comes with "
@@ -111,19 +154,25 @@ def sweep_section(command: str, rows: list[dict]) -> str:
         "the keyframes (whatever the loop parameters); closed = at least one correct loop accepted in it; "
         "correct = RTE < 2 m and RRE < 5 deg. Events that never come within "
         f"{NEAR_EVENT_M:.0f} m (the default loop.search_radius) are counted as missed; their number is given "
-        "apart.", "",
-        f"Command: `{command}`  ", f"Machine: {machine()}  ",
+        "apart.",
+        "",
+        f"Command: `{command}`  ",
+        f"Machine: {machine()}  ",
         f"Run: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, replays {sum(r['wall_s'] for r in rows):.0f} s "
-        "wall in all", "",
+        "wall in all",
+        "",
         "| drive | drift | method | candidates | verified | accepted | correct | false | revisit events closed "
         f"| of them within {NEAR_EVENT_M:.0f} m | ATE before m | ATE after m |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
-        lines.append(f"| {r['bag']} | {r['drift']:.0%} | {r['method']} | {r['candidates']} | {r['verified']} | "
-                     f"{r['accepted']} | {r['correct']} | {r['false_positives']} | "
-                     f"{r['revisit_events_found']}/{r['revisit_events']} | {r['near_events']} | "
-                     f"{r['ate_odometry_rmse_m']:.2f} | "
-                     f"{r['ate_corrected_rmse_m']:.2f} |")
+        lines.append(
+            f"| {r['bag']} | {r['drift']:.0%} | {r['method']} | {r['candidates']} | {r['verified']} | "
+            f"{r['accepted']} | {r['correct']} | {r['false_positives']} | "
+            f"{r['revisit_events_found']}/{r['revisit_events']} | {r['near_events']} | "
+            f"{r['ate_odometry_rmse_m']:.2f} | "
+            f"{r['ate_corrected_rmse_m']:.2f} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -138,8 +187,11 @@ def main(argv=None) -> int:
     parser.add_argument("--drifts", type=float, nargs="+", default=list(SWEEP_DRIFTS))
     parser.add_argument("--methods", nargs="+", default=list(SWEEP_METHODS))
     parser.add_argument("--resume", action="store_true", help="sweep: keep the runs already complete in --out")
-    parser.add_argument("--reevaluate", action="store_true",
-                        help="sweep with --resume: judge the kept runs again against ground truth (no replay)")
+    parser.add_argument(
+        "--reevaluate",
+        action="store_true",
+        help="sweep with --resume: judge the kept runs again against ground truth (no replay)",
+    )
     parser.add_argument("--write", type=Path, help="write the result as a section of this Markdown file")
     args = parser.parse_args(argv)
     command = "predator-ros benchmark replay " + " ".join(argv or sys.argv[1:])
@@ -153,8 +205,19 @@ def main(argv=None) -> int:
             store("drift_sweep", rows, args.write)
         print(body)
         return 0
-    options = [str(args.bag), "--method", args.method, "--compare", "--config", str(args.config), "--out",
-               str(args.out), "--no-progress", "--drift", args.drift]
+    options = [
+        str(args.bag),
+        "--method",
+        args.method,
+        "--compare",
+        "--config",
+        str(args.config),
+        "--out",
+        str(args.out),
+        "--no-progress",
+        "--drift",
+        args.drift,
+    ]
     code = replay(options)
     if code != 0:
         return code

@@ -8,8 +8,8 @@ measurements. A row whose result file is missing is left out.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 BENCHMARKS = "docs/BENCHMARKS.md"
 
@@ -25,7 +25,7 @@ def store(name: str, result, markdown: Path) -> Path:
 
 def _heading_level(line: str) -> int:
     marks = len(line) - len(line.lstrip("#"))
-    return marks if marks and line[marks:marks + 1] == " " else 0
+    return marks if marks and line[marks : marks + 1] == " " else 0
 
 
 def _heading_lines(lines: list[str]) -> dict[int, int]:
@@ -73,16 +73,26 @@ def _registration(data: dict) -> list[tuple[str, str, str]]:
 
     def recall(method: str, group: str) -> str:
         row = rows.get((method, group))
-        return "n/a" if row is None else f"{row['recall_ransac']:.2f} ({round(row['recall_ransac'] * row['pairs'])}/" \
-                                          f"{row['pairs']})"
+        return (
+            "n/a"
+            if row is None
+            else f"{row['recall_ransac']:.2f} ({round(row['recall_ransac'] * row['pairs'])}/{row['pairs']})"
+        )
 
     method = "predator"
-    return [("registration recall at 10-30 % overlap (RTE < 2 m, RRE < 5 deg, no ICP)",
-             recall(method, "overlap 10-30"), _link("Registration")),
-            ("below 20 % overlap", recall(method, "overlap <20"), _link("Registration")),
-            ("30-60 % / > 60 % / KITTI 10 m", " / ".join(recall(method, group).split(" ")[0] for group in
-                                                      ("overlap 30-60", "overlap >60", "kitti10m")),
-             _link("Registration"))]
+    return [
+        (
+            "registration recall at 10-30 % overlap (RTE < 2 m, RRE < 5 deg, no ICP)",
+            recall(method, "overlap 10-30"),
+            _link("Registration"),
+        ),
+        ("below 20 % overlap", recall(method, "overlap <20"), _link("Registration")),
+        (
+            "30-60 % / > 60 % / KITTI 10 m",
+            " / ".join(recall(method, group).split(" ")[0] for group in ("overlap 30-60", "overlap >60", "kitti10m")),
+            _link("Registration"),
+        ),
+    ]
 
 
 def _acceptance(data: dict) -> list[tuple[str, str, str]]:
@@ -97,17 +107,28 @@ def _acceptance(data: dict) -> list[tuple[str, str, str]]:
     accepted = sum(s["accepted"] for s in scores.values())
     precision = sum(s["correct"] for s in scores.values()) / accepted
     kinds = [r["kind"] for r in records if r["hypothesis"] == "prior_free"]
-    return [(f"acceptance on {kinds.count('positive')} positives and {len(kinds) - kinds.count('positive')} hard "
-             f"negatives", f"precision {precision:.2f}, recall {scores['prior_free']['recall']:.2f} (prior-free), "
-             f"{scores['from_prior']['recall']:.2f} (from-prior)", _link("Acceptance"))]
+    return [
+        (
+            f"acceptance on {kinds.count('positive')} positives and {len(kinds) - kinds.count('positive')} hard "
+            f"negatives",
+            f"precision {precision:.2f}, recall {scores['prior_free']['recall']:.2f} (prior-free), "
+            f"{scores['from_prior']['recall']:.2f} (from-prior)",
+            _link("Acceptance"),
+        )
+    ]
 
 
 def _place_recognition(data: dict) -> list[tuple[str, str, str]]:
     scan_context = [row for row in data["rows"] if row["method"] == "scan_context"]
     worst = min(row["all"][1] for row in scan_context)  # recall@5 at the worst drift level, no prior included
     cost_ms = data["costs"]["scan_context"][4][0]  # total CPU time, median
-    return [("place recognition: a true revisit in the top 5", f"{worst:.2f} of revisit keyframes at any drift "
-             f"(no prior included), {cost_ms:.0f} ms CPU per keyframe", _link("Place recognition"))]
+    return [
+        (
+            "place recognition: a true revisit in the top 5",
+            f"{worst:.2f} of revisit keyframes at any drift (no prior included), {cost_ms:.0f} ms CPU per keyframe",
+            _link("Place recognition"),
+        )
+    ]
 
 
 def _drift_sweep(rows: list[dict]) -> list[tuple[str, str, str]]:
@@ -117,15 +138,22 @@ def _drift_sweep(rows: list[dict]) -> list[tuple[str, str, str]]:
     at_3 = [row for row in predator if row["drift"] == 0.03]
     ate = " and ".join(f"{row['ate_odometry_rmse_m']:.1f} -> {row['ate_corrected_rmse_m']:.1f} m" for row in at_3)
     events = sum(row["revisit_events_found"] for row in at_3), sum(row["revisit_events"] for row in at_3)
-    text = (f"PREDATOR: {sum(r['false_positives'] for r in predator)} false loops in "
-            f"{sum(r['accepted'] for r in predator)} accepted; at 3 %: revisit events closed {events[0]}/{events[1]},"
-            f" ATE {ate}")
+    text = (
+        f"PREDATOR: {sum(r['false_positives'] for r in predator)} false loops in "
+        f"{sum(r['accepted'] for r in predator)} accepted; at 3 %: revisit events closed {events[0]}/{events[1]},"
+        f" ATE {ate}"
+    )
     if icp:
         false = [row["false_positives"] for row in icp]
         text += f". ICP from the prior: {min(false)}-{max(false)} false loops per run from 3 % on"
     levels = "/".join(f"{100 * d:g}" for d in drifts)
-    return [(f"drift sweep, {len(bags)} drives, {levels} % drift, each method its own pose graph", text,
-             _link("Drift sweep"))]
+    return [
+        (
+            f"drift sweep, {len(bags)} drives, {levels} % drift, each method its own pose graph",
+            text,
+            _link("Drift sweep"),
+        )
+    ]
 
 
 def _replay(runs: dict) -> list[tuple[str, str, str]]:
@@ -133,45 +161,65 @@ def _replay(runs: dict) -> list[tuple[str, str, str]]:
     for drift, run in sorted(runs.items()):  # "SCALE,YAW_DEG_PER_M": the drift the sample bag was replayed with
         methods, ate = run["methods"], run["ate"]
         ours, icp = methods["predator"], methods.get("icp")
-        text = (f"PREDATOR {ours['correct']}/{ours['verified']} correct, {ours['revisit_events_found']}/"
-                f"{ours['revisit_events']} revisits, ATE {ate['odometry_rmse_m']:.2f} -> {ate['corrected_rmse_m']:.2f} m")
+        text = (
+            f"PREDATOR {ours['correct']}/{ours['verified']} correct, {ours['revisit_events_found']}/"
+            f"{ours['revisit_events']} revisits, ATE {ate['odometry_rmse_m']:.2f} -> {ate['corrected_rmse_m']:.2f} m"
+        )
         if icp is not None:
             text += f"; ICP from the prior {icp['correct']}/{icp['verified']}"
         scale, yaw = (float(v) for v in drift.split(","))
-        rows.append((f"sample bag (`make demo`), odometry drift {100 * scale:g} % and {yaw:g} deg/m", text,
-                     _link("Replay")))
+        rows.append(
+            (f"sample bag (`make demo`), odometry drift {100 * scale:g} % and {yaw:g} deg/m", text, _link("Replay"))
+        )
     return rows
 
 
 def _relocalization(data: dict) -> list[tuple[str, str, str]]:
     summary = data["summary"]
-    return [(f"relocalization in a {summary['keyframes']}-keyframe map, no prior",
-             f"{summary['success']}/{summary['inside']} in-map scans found within 0.5 m / 2 deg "
-             f"({summary['inside_wrong']} at a wrong pose), {summary['not_found']}/{summary['outside']} scans of "
-             f"another world not found; {summary['cpu_s_median']:.1f} s CPU per query (target 2 s)",
-             _link("Relocalization"))]
+    return [
+        (
+            f"relocalization in a {summary['keyframes']}-keyframe map, no prior",
+            f"{summary['success']}/{summary['inside']} in-map scans found within 0.5 m / 2 deg "
+            f"({summary['inside_wrong']} at a wrong pose), {summary['not_found']}/{summary['outside']} scans of "
+            f"another world not found; {summary['cpu_s_median']:.1f} s CPU per query (target 2 s)",
+            _link("Relocalization"),
+        )
+    ]
 
 
 def _multi_session(drives: list[dict]) -> list[tuple[str, str, str]]:
     events, closed = sum(d["events"] for d in drives), sum(d["closed"] for d in drives)
     false = sum(d["false"] for d in drives)
-    return [(f"second session with no prior, {len(drives)} held-out drives",
-             f"inter-session revisit events closed {closed}/{events}, {false} false loops", _link("Multi-session"))]
+    return [
+        (
+            f"second session with no prior, {len(drives)} held-out drives",
+            f"inter-session revisit events closed {closed}/{events}, {false} false loops",
+            _link("Multi-session"),
+        )
+    ]
 
 
 def _batch(data: dict) -> list[tuple[str, str, str]]:
     ray = {run["workers"]: run for run in data["runs"] if run["ray"]}
     text = f"loops identical to the serial run: {'yes' if data['identical'] else 'NO'}"
     if {1, 2} <= set(ray):
-        text += (f"; 2 workers {ray[1]['wall_s'] / ray[2]['wall_s']:.2f}x the 1-worker run "
-                 f"(load {ray[2]['load']:.1f} on 2 cores)")
+        text += (
+            f"; 2 workers {ray[1]['wall_s'] / ray[2]['wall_s']:.2f}x the 1-worker run "
+            f"(load {ray[2]['load']:.1f} on 2 cores)"
+        )
     return [(f"batch on Ray, {data['bags']} bags", text, _link("Batch on Ray"))]
 
 
-FORMATTERS: dict[str, Callable] = {"registration": _registration, "acceptance_calibration": _acceptance,
-                                   "place_recognition": _place_recognition, "drift_sweep": _drift_sweep,
-                                   "replay": _replay, "relocalization": _relocalization,
-                                   "multi_session": _multi_session, "batch": _batch}
+FORMATTERS: dict[str, Callable] = {
+    "registration": _registration,
+    "acceptance_calibration": _acceptance,
+    "place_recognition": _place_recognition,
+    "drift_sweep": _drift_sweep,
+    "replay": _replay,
+    "relocalization": _relocalization,
+    "multi_session": _multi_session,
+    "batch": _batch,
+}
 
 
 def results_table(data_dir: Path) -> str:
@@ -179,6 +227,8 @@ def results_table(data_dir: Path) -> str:
     for name, formatter in FORMATTERS.items():
         path = Path(data_dir) / f"{name}.json"
         if path.is_file():
-            lines += [f"| {what} | {result} | {section} |" for what, result, section in
-                      formatter(json.loads(path.read_text()))]
+            lines += [
+                f"| {what} | {result} | {section} |"
+                for what, result, section in formatter(json.loads(path.read_text()))
+            ]
     return "\n".join(lines)

@@ -14,8 +14,8 @@ T_velo0_veloi = inv(Tr) @ P_i @ Tr. Real test sequences (11-21) have no poses fi
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Iterable, Iterator
 
 import numpy as np
 from tqdm import tqdm
@@ -44,8 +44,10 @@ def read_velodyne_bin(path: str | os.PathLike) -> np.ndarray:
         raise KittiFormatError(f"{path}: velodyne scan not found")
     size = path.stat().st_size
     if size % POINT_BYTES:
-        raise KittiFormatError(f"{path}: size {size} bytes is not a multiple of {POINT_BYTES} "
-                               "(x, y, z, reflectance float32); the file is truncated or not a KITTI scan")
+        raise KittiFormatError(
+            f"{path}: size {size} bytes is not a multiple of {POINT_BYTES} "
+            "(x, y, z, reflectance float32); the file is truncated or not a KITTI scan"
+        )
     return np.fromfile(path, dtype="<f4").reshape(-1, POINT_FIELDS)
 
 
@@ -110,8 +112,7 @@ def read_poses(path: str | os.PathLike) -> np.ndarray:
 def read_times(path: str | os.PathLike) -> np.ndarray:
     """Scan timestamps (N,) float64 in seconds."""
     path = Path(path)
-    return np.array([_parse_floats(path, number, line, 1)[0] for number, line in _lines(path)],
-                    dtype=np.float64)
+    return np.array([_parse_floats(path, number, line, 1)[0] for number, line in _lines(path)], dtype=np.float64)
 
 
 def velodyne_poses(camera_poses: np.ndarray, Tr: np.ndarray) -> np.ndarray:
@@ -169,15 +170,25 @@ class KittiSequence:
         return (self.scan(i) for i in range(len(self)))
 
     def __repr__(self) -> str:
-        return f"KittiSequence({str(self.root)!r}, {self.sequence!r}, scans={len(self)}, poses={self.poses is not None})"
+        return (
+            f"KittiSequence({str(self.root)!r}, {self.sequence!r}, scans={len(self)}, poses={self.poses is not None})"
+        )
 
 
 def _format_row(values: np.ndarray) -> str:
     return " ".join(f"{v:.12e}" for v in np.ravel(values))
 
 
-def write_sequence(root: str | os.PathLike, sequence: str, scans: Iterable[np.ndarray], poses_velodyne: np.ndarray,
-                   times: np.ndarray, Tr: np.ndarray, *, progress: bool = False) -> Path:
+def write_sequence(
+    root: str | os.PathLike,
+    sequence: str,
+    scans: Iterable[np.ndarray],
+    poses_velodyne: np.ndarray,
+    times: np.ndarray,
+    Tr: np.ndarray,
+    *,
+    progress: bool = False,
+) -> Path:
     """Write a complete KITTI odometry sequence; returns the sequence directory.
 
     `poses_velodyne` (N, 4, 4) are T_world_velodyne_i; the poses file gets the camera-0 poses
@@ -199,8 +210,9 @@ def write_sequence(root: str | os.PathLike, sequence: str, scans: Iterable[np.nd
     (root / "poses").mkdir(parents=True, exist_ok=True)
 
     count = 0
-    for count, points in enumerate(tqdm(scans, total=len(poses_velodyne), desc=f"sequence {sequence}",
-                                        unit="scan", disable=not progress), start=1):
+    for count, points in enumerate(
+        tqdm(scans, total=len(poses_velodyne), desc=f"sequence {sequence}", unit="scan", disable=not progress), start=1
+    ):
         if count > len(poses_velodyne):
             raise ValueError(f"more scans than the {len(poses_velodyne)} poses given")
         write_velodyne_bin(directory / "velodyne" / f"{count - 1:06d}.bin", points)

@@ -10,8 +10,8 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -34,9 +34,17 @@ def save_pairs(path: str | Path, pairs: Sequence[ScanPair]) -> None:
                 matrix = [f"{v:.17g}" for v in np.asarray(p.T_target_source)[:3].ravel()]
                 writer.writerow([p.source, p.target, p.kind, f"{p.overlap:.17g}", p.bucket, *matrix])
     elif path.suffix == ".json":
-        records = [{"source": p.source, "target": p.target, "kind": p.kind,
-                    "overlap": None if math.isnan(p.overlap) else p.overlap, "bucket": p.bucket,
-                    "T_target_source": np.asarray(p.T_target_source).tolist()} for p in pairs]
+        records = [
+            {
+                "source": p.source,
+                "target": p.target,
+                "kind": p.kind,
+                "overlap": None if math.isnan(p.overlap) else p.overlap,
+                "bucket": p.bucket,
+                "T_target_source": np.asarray(p.T_target_source).tolist(),
+            }
+            for p in pairs
+        ]
         path.write_text(json.dumps({"format": _JSON_FORMAT, "version": 1, "pairs": records}, indent=1))
     else:
         raise ValueError(f"{path}: pair lists are saved as .csv or .json, not {path.suffix!r}")
@@ -74,8 +82,9 @@ def _pair_from_record(where: str, record: dict, matrix) -> ScanPair:
         else:
             T = np.array(matrix, dtype=float).reshape(4, 4)
         overlap = float("nan") if record["overlap"] in (None, "") else float(record["overlap"])
-        pair = ScanPair(int(record["source"]), int(record["target"]), T, overlap,
-                        str(record["kind"]), str(record["bucket"] or ""))
+        pair = ScanPair(
+            int(record["source"]), int(record["target"]), T, overlap, str(record["kind"]), str(record["bucket"] or "")
+        )
     except (KeyError, TypeError, ValueError) as error:
         raise ValueError(f"{where}: malformed pair record ({error!r})") from error
     if pair.kind not in PAIR_KINDS or pair.bucket not in ("", *BUCKETS):

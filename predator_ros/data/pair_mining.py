@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections import Counter
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 from pydantic import Field
@@ -18,8 +18,9 @@ class PairMiningConfig(ConfigModel):
     voxel_size: float = Field(0.3, gt=0.0, le=2.0, description="Voxel of the overlap computation (m)")
     tolerance: float | None = Field(None, gt=0.0, description="Overlap distance v (m); None = 1.5 * voxel_size")
     min_distance: float = Field(10.0, gt=0.0, description="KITTI protocol: partner at least this far (m)")
-    kitti_stride: int | None = Field(None, ge=1, description=(
-        "None = disjoint evaluation pairs; k = a pair every k scans"))
+    kitti_stride: int | None = Field(
+        None, ge=1, description=("None = disjoint evaluation pairs; k = a pair every k scans")
+    )
     max_lookahead: int = Field(100, ge=1, description="Scans searched for the 10 m partner")
     loop_radius: float = Field(30.0, gt=0.0, description="Revisit: positions within this (m)")
     loop_min_time_gap: float = Field(30.0, ge=0.0, description="... and at least this far apart in time (s)")
@@ -29,12 +30,18 @@ class PairMiningConfig(ConfigModel):
     refine: bool = Field(False, description="ICP-refine ground truth (real KITTI; synthetic GT is exact)")
 
 
-def mine_pairs(poses: np.ndarray, times: np.ndarray, load_xyz: Callable[[int], np.ndarray],
-               config: PairMiningConfig = PairMiningConfig(), progress: bool = True) -> list[ScanPair]:
+def mine_pairs(
+    poses: np.ndarray,
+    times: np.ndarray,
+    load_xyz: Callable[[int], np.ndarray],
+    config: PairMiningConfig = PairMiningConfig(),
+    progress: bool = True,
+) -> list[ScanPair]:
     """KITTI-protocol pairs followed by loop pairs, each labelled with overlap and bucket."""
     c = config
     candidates = kitti_pairs(poses, c.min_distance, c.max_lookahead, c.kitti_stride) + loop_pairs(
-        poses, times, c.loop_radius, c.loop_min_time_gap, c.loop_min_travel, c.loop_max_per_scan)
+        poses, times, c.loop_radius, c.loop_min_time_gap, c.loop_min_travel, c.loop_max_per_scan
+    )
     scans = VoxelizedScans(load_xyz, c.voxel_size)
     return label_pairs(candidates, scans, c.min_overlap, c.refine, c.tolerance, progress)
 

@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import warnings
 from collections import OrderedDict
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Callable, Iterable
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -50,7 +50,7 @@ class ScanPair:
     kind: str = "kitti10m"
     bucket: str = ""  # empty until the pair is labelled with its overlap
 
-    def labelled(self, overlap: float, T_target_source: np.ndarray | None = None) -> "ScanPair":
+    def labelled(self, overlap: float, T_target_source: np.ndarray | None = None) -> ScanPair:
         T = self.T_target_source if T_target_source is None else T_target_source
         return ScanPair(self.source, self.target, T, float(overlap), self.kind, overlap_bucket(overlap))
 
@@ -59,8 +59,13 @@ def default_tolerance(voxel_size: float) -> float:
     return OVERLAP_TOLERANCE_IN_VOXELS * voxel_size
 
 
-def overlap_ratio(source_xyz: np.ndarray, target_xyz: np.ndarray, T_target_source: np.ndarray,
-                  voxel_size: float = 0.3, tolerance: float | None = None) -> float:
+def overlap_ratio(
+    source_xyz: np.ndarray,
+    target_xyz: np.ndarray,
+    T_target_source: np.ndarray,
+    voxel_size: float = 0.3,
+    tolerance: float | None = None,
+) -> float:
     """Eq. 1 on voxelised clouds: share of source points within v of the target (v = 1.5 V default)."""
     tolerance = default_tolerance(voxel_size) if tolerance is None else tolerance
     source = voxel_downsample(np.asarray(source_xyz, dtype=float)[:, :3], voxel_size)
@@ -68,8 +73,13 @@ def overlap_ratio(source_xyz: np.ndarray, target_xyz: np.ndarray, T_target_sourc
     return overlap_fraction(source, target, T_target_source, tolerance)
 
 
-def mutual_overlap(source_xyz: np.ndarray, target_xyz: np.ndarray, T_target_source: np.ndarray,
-                   voxel_size: float = 0.3, tolerance: float | None = None) -> tuple[float, float]:
+def mutual_overlap(
+    source_xyz: np.ndarray,
+    target_xyz: np.ndarray,
+    T_target_source: np.ndarray,
+    voxel_size: float = 0.3,
+    tolerance: float | None = None,
+) -> tuple[float, float]:
     """Overlap in both directions: (relative to the source, relative to the target)."""
     forward = overlap_ratio(source_xyz, target_xyz, T_target_source, voxel_size, tolerance)
     backward = overlap_ratio(target_xyz, source_xyz, invert(T_target_source), voxel_size, tolerance)
@@ -102,12 +112,10 @@ class VoxelizedScans:
     def points(self, index: int) -> np.ndarray:
         return self._entry(index)[0]
 
-    def overlap(self, source: int, target: int, T_target_source: np.ndarray,
-                tolerance: float | None = None) -> float:
+    def overlap(self, source: int, target: int, T_target_source: np.ndarray, tolerance: float | None = None) -> float:
         tolerance = default_tolerance(self.voxel_size) if tolerance is None else tolerance
         target_points, target_tree = self._entry(target)
-        return overlap_fraction(self.points(source), target_points, T_target_source, tolerance,
-                                target_tree=target_tree)
+        return overlap_fraction(self.points(source), target_points, T_target_source, tolerance, target_tree=target_tree)
 
 
 def relative_transform(poses: np.ndarray, source: int, target: int) -> np.ndarray:
@@ -115,8 +123,9 @@ def relative_transform(poses: np.ndarray, source: int, target: int) -> np.ndarra
     return invert(poses[target]) @ poses[source]
 
 
-def kitti_pairs(poses: np.ndarray, min_distance: float = 10.0, max_lookahead: int = 100,
-                stride: int | None = None) -> list[ScanPair]:
+def kitti_pairs(
+    poses: np.ndarray, min_distance: float = 10.0, max_lookahead: int = 100, stride: int | None = None
+) -> list[ScanPair]:
     """The FCGF/D3Feat KITTI protocol: scan i with the first later scan >= min_distance away.
 
     With `stride=None` the walk continues after the paired scan (disjoint pairs, the evaluation
@@ -126,7 +135,7 @@ def kitti_pairs(poses: np.ndarray, min_distance: float = 10.0, max_lookahead: in
     positions = np.asarray(poses)[:, :3, 3]
     pairs, i = [], 0
     while i < len(positions) - 1:
-        window = positions[i + 1:i + 1 + max_lookahead]
+        window = positions[i + 1 : i + 1 + max_lookahead]
         far = np.flatnonzero(np.linalg.norm(window - positions[i], axis=1) >= min_distance)
         if len(far) == 0:
             i += 1
@@ -137,8 +146,14 @@ def kitti_pairs(poses: np.ndarray, min_distance: float = 10.0, max_lookahead: in
     return pairs
 
 
-def loop_pairs(poses: np.ndarray, times: np.ndarray, radius: float = 30.0, min_time_gap: float = 30.0,
-               min_travel: float = 50.0, max_per_scan: int = 3) -> list[ScanPair]:
+def loop_pairs(
+    poses: np.ndarray,
+    times: np.ndarray,
+    radius: float = 30.0,
+    min_time_gap: float = 30.0,
+    min_travel: float = 50.0,
+    max_per_scan: int = 3,
+) -> list[ScanPair]:
     """Revisits: scans near in space (within radius) but far apart in time and in distance travelled.
 
     Both limits must hold, so a vehicle parked for a minute does not make loops. Each later scan j
@@ -171,10 +186,16 @@ def loop_pairs(poses: np.ndarray, times: np.ndarray, radius: float = 30.0, min_t
     return pairs
 
 
-def refine_ground_truth(source_xyz: np.ndarray, target_xyz: np.ndarray, T_init: np.ndarray,
-                        max_distance: float = 0.6, method: str = "point_to_plane",
-                        normal_radius: float = 1.0, max_iterations: int = 60,
-                        min_fitness: float = 0.05) -> np.ndarray:
+def refine_ground_truth(
+    source_xyz: np.ndarray,
+    target_xyz: np.ndarray,
+    T_init: np.ndarray,
+    max_distance: float = 0.6,
+    method: str = "point_to_plane",
+    normal_radius: float = 1.0,
+    max_iterations: int = 60,
+    min_fitness: float = 0.05,
+) -> np.ndarray:
     """Refine a ground-truth T_target_source with Open3D ICP started at T_init (tight threshold).
 
     The paper (after FCGF/D3Feat) refines KITTI's GPS/IMU poses this way. If ICP ends with fewer
@@ -197,14 +218,23 @@ def refine_ground_truth(source_xyz: np.ndarray, target_xyz: np.ndarray, T_init: 
     criteria = reg.ICPConvergenceCriteria(relative_fitness=1e-7, relative_rmse=1e-7, max_iteration=max_iterations)
     result = reg.registration_icp(source, target, max_distance, np.asarray(T_init, dtype=float), estimation, criteria)
     if result.fitness < min_fitness:
-        warnings.warn(f"ICP refinement matched only {result.fitness:.1%} of the source points; "
-                      "keeping the initial ground truth", RuntimeWarning, stacklevel=2)
+        warnings.warn(
+            f"ICP refinement matched only {result.fitness:.1%} of the source points; keeping the initial ground truth",
+            RuntimeWarning,
+            stacklevel=2,
+        )
         return np.array(T_init, dtype=float)
     return np.array(result.transformation)
 
 
-def label_pairs(pairs: Iterable[ScanPair], scans: VoxelizedScans, min_overlap: float | None = 0.1,
-                refine: bool = False, tolerance: float | None = None, progress: bool = True) -> list[ScanPair]:
+def label_pairs(
+    pairs: Iterable[ScanPair],
+    scans: VoxelizedScans,
+    min_overlap: float | None = 0.1,
+    refine: bool = False,
+    tolerance: float | None = None,
+    progress: bool = True,
+) -> list[ScanPair]:
     """Attach overlap and bucket to each pair; ICP-refine first if asked; drop pairs < min_overlap.
 
     `min_overlap=None` keeps every pair (those below 10% get the bucket '<10').
@@ -214,8 +244,9 @@ def label_pairs(pairs: Iterable[ScanPair], scans: VoxelizedScans, min_overlap: f
     for pair in tqdm(pairs, desc="labelling pairs", unit="pair", disable=None if progress else True):
         T = pair.T_target_source
         if refine:
-            T = refine_ground_truth(scans.points(pair.source), scans.points(pair.target), T,
-                                    max_distance=2 * scans.voxel_size)
+            T = refine_ground_truth(
+                scans.points(pair.source), scans.points(pair.target), T, max_distance=2 * scans.voxel_size
+            )
         overlap = scans.overlap(pair.source, pair.target, T, tolerance)
         if min_overlap is None or overlap >= min_overlap:
             labelled.append(pair.labelled(overlap, T))

@@ -36,10 +36,13 @@ def plot_overlaps(pairs, path: Path, title: str) -> None:
     fig, ax = plt.subplots(figsize=(8, 4.5))
     bins = np.linspace(0.0, 1.0, 41)
     kinds = list(counts)
-    ax.hist([[p.overlap for p in pairs if p.kind == k] for k in kinds], bins=bins, stacked=True,
-            color=[KIND_COLORS.get(k, "gray") for k in kinds],
-            label=[f"{KIND_LABELS.get(k, k)}: " + ", ".join(f"{b} {n}" for b, n in counts[k].items())
-                   for k in kinds])
+    ax.hist(
+        [[p.overlap for p in pairs if p.kind == k] for k in kinds],
+        bins=bins,
+        stacked=True,
+        color=[KIND_COLORS.get(k, "gray") for k in kinds],
+        label=[f"{KIND_LABELS.get(k, k)}: " + ", ".join(f"{b} {n}" for b, n in counts[k].items()) for k in kinds],
+    )
     top = ax.get_ylim()[1]
     for edge, name in zip((0.0, 0.1, 0.3, 0.6), BUCKETS):
         ax.axvline(edge, color="k", linestyle="--", linewidth=0.8)
@@ -74,8 +77,13 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     config = PairMiningConfig.from_yaml(args.config) if args.config else PairMiningConfig(min_overlap=None)
-    overrides = {"voxel_size": args.voxel, "kitti_stride": args.kitti_stride, "loop_radius": args.loop_radius,
-                 "loop_max_per_scan": args.loop_max_per_scan, "min_overlap": args.min_overlap}
+    overrides = {
+        "voxel_size": args.voxel,
+        "kitti_stride": args.kitti_stride,
+        "loop_radius": args.loop_radius,
+        "loop_max_per_scan": args.loop_max_per_scan,
+        "min_overlap": args.min_overlap,
+    }
     config = config.replace(**{k: v for k, v in overrides.items() if v is not None})
     try:
         sequence = KittiSequence(args.root, args.sequence)
@@ -89,8 +97,11 @@ def main(argv=None) -> int:
     if not pairs:
         print("error: no pairs found (is the sequence shorter than min_distance?)", file=sys.stderr)
         return 2
-    plot_overlaps(pairs, args.output, f"Pair overlaps, sequence {args.sequence} ({len(sequence)} scans, "
-                                      f"V = {config.voxel_size} m)")
+    plot_overlaps(
+        pairs,
+        args.output,
+        f"Pair overlaps, sequence {args.sequence} ({len(sequence)} scans, V = {config.voxel_size} m)",
+    )
     if args.pairs_out:
         save_pairs(args.pairs_out, pairs)
     print(markdown_table(pairs))

@@ -11,6 +11,23 @@ from predator_ros.evaluation.records import KeyframeSet, LoopRecord, edge_score
 from predator_ros.evaluation.summary import Evaluation, evaluate, jsonable, table, write_json
 from predator_ros.evaluation.trajectory import Drift, DriftingOdometry, Trajectory, align_rigid, ate_rmse
 
-__all__ = ["ComparedMethod", "Comparison", "Drift", "DriftingOdometry", "Evaluation", "KeyframeSet", "LoopRecord",
-           "MIN_REVISIT_OVERLAP", "Trajectory", "align_rigid", "ate_rmse", "edge_score", "evaluate",
-           "ground_truth_revisits", "jsonable", "method_metrics", "table", "write_json"]
+__all__ = [
+    "ComparedMethod",
+    "Comparison",
+    "Drift",
+    "DriftingOdometry",
+    "Evaluation",
+    "KeyframeSet",
+    "LoopRecord",
+    "MIN_REVISIT_OVERLAP",
+    "Trajectory",
+    "align_rigid",
+    "ate_rmse",
+    "edge_score",
+    "evaluate",
+    "ground_truth_revisits",
+    "jsonable",
+    "method_metrics",
+    "table",
+    "write_json",
+]

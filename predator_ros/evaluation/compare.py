@@ -12,16 +12,16 @@ for it (ICP and GICP report no RANSAC inliers; predator_ros.mapping.verifiers.ma
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
+from predator_ros.evaluation.records import LoopRecord
 from predator_ros.geometry.transforms import invert
 from predator_ros.mapping import Candidate, Keyframe, LoopDecision, Verifier, decide
 from predator_ros.mapping.config import AcceptanceConfig
 from predator_ros.mapping.events import loop_event
-from predator_ros.evaluation.records import LoopRecord
 
 # register(source points, target points, init T_target_source) -> RegistrationResult
 Register = Callable[[np.ndarray, np.ndarray, np.ndarray], object]
@@ -59,11 +59,14 @@ class Comparison:
             result = method.register(source.points, target.points, init)
             decision = decide(result, T_odometry, path_length, method.acceptance)
         except Exception as error:  # one failing pair must not stop the comparison (as in the pipeline)
-            result, decision = None, LoopDecision(False, f"rejected: verification failed: {error!r}", {},
-                                                  ("verification_error",))
+            result, decision = (
+                None,
+                LoopDecision(False, f"rejected: verification failed: {error!r}", {}, ("verification_error",)),
+            )
         elapsed = time.perf_counter() - start
-        event = loop_event(Candidate(source.id, target.id, float("nan")), source, target, result, decision,
-                           self.voxel_size, np.eye(4))
+        event = loop_event(
+            Candidate(source.id, target.id, float("nan")), source, target, result, decision, self.voxel_size, np.eye(4)
+        )
         record = LoopRecord.from_event(event, method.name)
         record.time_s = elapsed
         return record

@@ -27,10 +27,15 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from predator_ros.data.pairs import default_tolerance
-from predator_ros.geometry.metrics import (KITTI_MAX_RRE_DEG, KITTI_MAX_RTE_M, overlap_fraction,
-                                           relative_rotation_error_deg, relative_translation_error)
-from predator_ros.geometry.transforms import invert
 from predator_ros.evaluation.records import KeyframeSet, LoopRecord
+from predator_ros.geometry.metrics import (
+    KITTI_MAX_RRE_DEG,
+    KITTI_MAX_RTE_M,
+    overlap_fraction,
+    relative_rotation_error_deg,
+    relative_translation_error,
+)
+from predator_ros.geometry.transforms import invert
 
 MIN_REVISIT_OVERLAP = 0.1
 REVISIT_MIN_TRAVEL = 50.0  # m along the ground-truth path
@@ -69,13 +74,16 @@ def ground_truth_revisits(keyframes: KeyframeSet, T_world_base: np.ndarray) -> R
         for source, target in pairs.tolist():
             path = travelled[source] - travelled[target]
             distance = np.linalg.norm(positions[source] - positions[target])
-            if (path < max(REVISIT_MIN_TRAVEL, REVISIT_MIN_PATH_RATIO * distance) or
-                    keyframes.clouds[source] is None or keyframes.clouds[target] is None):
+            if (
+                path < max(REVISIT_MIN_TRAVEL, REVISIT_MIN_PATH_RATIO * distance)
+                or keyframes.clouds[source] is None
+                or keyframes.clouds[target] is None
+            ):
                 continue
             if target not in trees:
                 trees[target] = cKDTree(keyframes.clouds[target])
             cloud = keyframes.clouds[source]
-            sample = cloud[::max(1, len(cloud) // OVERLAP_SAMPLE)]
+            sample = cloud[:: max(1, len(cloud) // OVERLAP_SAMPLE)]
             T_gt = invert(T_world_base[target]) @ T_world_base[source]
             overlap = overlap_fraction(sample, keyframes.clouds[target], T_gt, tolerance, target_tree=trees[target])
             if overlap >= MIN_REVISIT_OVERLAP:
@@ -119,8 +127,13 @@ class LoopCheck:
         return bool(self.rte < KITTI_MAX_RTE_M and self.rre_deg < KITTI_MAX_RRE_DEG)
 
     def as_dict(self) -> dict:
-        return {"gt_overlap": self.overlap, "revisit": self.revisit, "rte_m": self.rte, "rre_deg": self.rre_deg,
-                "correct": self.correct}
+        return {
+            "gt_overlap": self.overlap,
+            "revisit": self.revisit,
+            "rte_m": self.rte,
+            "rre_deg": self.rre_deg,
+            "correct": self.correct,
+        }
 
 
 def check_loops(records: list[LoopRecord], T_world_base: np.ndarray, revisits: Revisits) -> list[LoopCheck]:
@@ -154,16 +167,20 @@ def method_metrics(checks: list[LoopCheck], revisits: Revisits) -> dict:
     found_overlaps = [c.overlap for c in correct if c.revisit]
     times = [c.record.time_s for c in checks if np.isfinite(c.record.time_s)]
     return {
-        "verified": len(checks), "accepted": len(accepted), "correct": len(correct),
+        "verified": len(checks),
+        "accepted": len(accepted),
+        "correct": len(correct),
         "false_positives": len(accepted) - len(correct),
         "precision": _ratio(len(correct), len(accepted)),
         "verified_revisits": len(verified_revisits),
         "recall": _ratio(sum(c.correct for c in accepted if c.revisit), len(verified_revisits)),
         "revisit_pairs_found": len(found_overlaps),
-        "revisit_events_found": len(found - {None}), "revisit_events_verified": len(verified_events - {None}),
+        "revisit_events_found": len(found - {None}),
+        "revisit_events_verified": len(verified_events - {None}),
         "revisit_events": len(revisits.events),
         "lowest_overlap_found": min(found_overlaps) if found_overlaps else float("nan"),
         "median_rte_m": _median([c.rte for c in correct]),
         "median_rre_deg": _median([c.rre_deg for c in correct]),
-        "median_time_s": _median(times), "total_time_s": float(np.sum(times)) if times else 0.0,
+        "median_time_s": _median(times),
+        "total_time_s": float(np.sum(times)) if times else 0.0,
     }

@@ -27,8 +27,9 @@ def edge_label(loops: list[LoopRecord]) -> str:
     return "predicted overlap (mean of both clouds)" if predicted else "fitness (method predicts no overlap)"
 
 
-def plot_trajectory(path: Path, keyframes: KeyframeSet, loops: list[LoopRecord],
-                    T_world_base: np.ndarray | None = None, title: str = "") -> Path:
+def plot_trajectory(
+    path: Path, keyframes: KeyframeSet, loops: list[LoopRecord], T_world_base: np.ndarray | None = None, title: str = ""
+) -> Path:
     """Two top views, odometry and loop-corrected keyframe positions, with accepted loop edges coloured
     by edge score (rejected ones thin grey) and the ground truth (aligned to each) where known."""
     plt = _pyplot()
@@ -37,8 +38,9 @@ def plot_trajectory(path: Path, keyframes: KeyframeSet, loops: list[LoopRecord],
 
     fig, axes = plt.subplots(1, 2, figsize=(13, 6.2), sharex=True, sharey=True, layout="constrained")
     norm, accepted = Normalize(0.0, 1.0), [loop for loop in loops if loop.accepted]
-    for ax, (name, T) in zip(axes, (("before: odometry", keyframes.T_odom_base),
-                                    ("after: loop-corrected", keyframes.T_map_base))):
+    for ax, (name, T) in zip(
+        axes, (("before: odometry", keyframes.T_odom_base), ("after: loop-corrected", keyframes.T_map_base))
+    ):
         xy = T[:, :3, 3]
         if T_world_base is not None:
             truth = T_world_base[:, :3, 3]
@@ -50,8 +52,10 @@ def plot_trajectory(path: Path, keyframes: KeyframeSet, loops: list[LoopRecord],
         ax.plot(xy[:, 0], xy[:, 1], color="tab:blue", lw=1.2, label=name.split(": ")[1])
         ax.plot(xy[:1, 0], xy[:1, 1], "ko", ms=5, label="start")
         rejected = [loop for loop in loops if not loop.accepted]
-        for edges, style in ((rejected, {"colors": "0.75", "linewidths": 0.5}),
-                             (accepted, {"cmap": CMAP, "norm": norm, "linewidths": 3.0})):
+        for edges, style in (
+            (rejected, {"colors": "0.75", "linewidths": 0.5}),
+            (accepted, {"cmap": CMAP, "norm": norm, "linewidths": 3.0}),
+        ):
             if not edges:
                 continue
             segments = [xy[[loop.source_id, loop.target_id], :2] for loop in edges]
@@ -81,19 +85,30 @@ def point_overlap(points: np.ndarray, other: np.ndarray, tolerance: float) -> np
     return (distance <= tolerance).astype(float)
 
 
-def plot_overlap_pair(path: Path, target_xyz: np.ndarray, target_scores: np.ndarray, source_xyz: np.ndarray,
-                      source_scores: np.ndarray, score_label: str, title: str = "") -> Path:
+def plot_overlap_pair(
+    path: Path,
+    target_xyz: np.ndarray,
+    target_scores: np.ndarray,
+    source_xyz: np.ndarray,
+    source_scores: np.ndarray,
+    score_label: str,
+    title: str = "",
+) -> Path:
     """Top views of a registered pair (source already aligned into the target frame): the target, the
     source, and both together, each point coloured by its overlap score."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(16, 5.6), sharex=True, sharey=True, layout="constrained")
-    panels = (("target keyframe", [(target_xyz, target_scores)]), ("source keyframe (aligned)",
-              [(source_xyz, source_scores)]), ("both", [(target_xyz, target_scores), (source_xyz, source_scores)]))
+    panels = (
+        ("target keyframe", [(target_xyz, target_scores)]),
+        ("source keyframe (aligned)", [(source_xyz, source_scores)]),
+        ("both", [(target_xyz, target_scores), (source_xyz, source_scores)]),
+    )
     for ax, (name, clouds) in zip(axes, panels):
         for xyz, scores in clouds:
             order = np.argsort(scores)  # high scores drawn last, on top
-            scatter = ax.scatter(xyz[order, 0], xyz[order, 1], c=scores[order], s=0.6, cmap=CMAP, vmin=0.0,
-                                 vmax=1.0, linewidths=0)
+            scatter = ax.scatter(
+                xyz[order, 0], xyz[order, 1], c=scores[order], s=0.6, cmap=CMAP, vmin=0.0, vmax=1.0, linewidths=0
+            )
         ax.set_title(name)
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")

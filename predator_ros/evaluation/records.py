@@ -12,8 +12,22 @@ import numpy as np
 
 from predator_ros.mapping import LoopEvent, edge_score
 
-LOOP_FIELDS = ("source_id", "target_id", "source_stamp", "target_stamp", "accepted", "reason", "source_overlap",
-               "target_overlap", "num_inliers", "inlier_ratio", "fitness", "rmse", "time_s", "hypothesis")
+LOOP_FIELDS = (
+    "source_id",
+    "target_id",
+    "source_stamp",
+    "target_stamp",
+    "accepted",
+    "reason",
+    "source_overlap",
+    "target_overlap",
+    "num_inliers",
+    "inlier_ratio",
+    "fitness",
+    "rmse",
+    "time_s",
+    "hypothesis",
+)
 
 
 @dataclass
@@ -38,12 +52,25 @@ class LoopRecord:
     hypothesis: str = ""  # prior_free or from_prior (fast replays only)
 
     @classmethod
-    def from_event(cls, event: LoopEvent, method: str) -> "LoopRecord":
-        return cls(method, event.source_id, event.target_id, event.source_stamp, event.target_stamp,
-                   np.asarray(event.T_target_source, dtype=float), bool(event.accepted), event.reason,
-                   float(event.source_overlap), float(event.target_overlap), int(event.num_inliers),
-                   float(event.inlier_ratio), float(event.fitness), float(event.rmse),
-                   float(event.timings.get("total", np.nan)), event.hypothesis)
+    def from_event(cls, event: LoopEvent, method: str) -> LoopRecord:
+        return cls(
+            method,
+            event.source_id,
+            event.target_id,
+            event.source_stamp,
+            event.target_stamp,
+            np.asarray(event.T_target_source, dtype=float),
+            bool(event.accepted),
+            event.reason,
+            float(event.source_overlap),
+            float(event.target_overlap),
+            int(event.num_inliers),
+            float(event.inlier_ratio),
+            float(event.fitness),
+            float(event.rmse),
+            float(event.timings.get("total", np.nan)),
+            event.hypothesis,
+        )
 
     @property
     def pair(self) -> tuple[int, int]:
@@ -74,7 +101,7 @@ class KeyframeSet:
         return len(self.stamps)
 
     @classmethod
-    def from_pipeline(cls, pipeline) -> "KeyframeSet":
+    def from_pipeline(cls, pipeline) -> KeyframeSet:
         stamps, T_map_base = pipeline.path()
         clouds = [None] * len(stamps)
         for keyframe in pipeline.keyframes.stored():

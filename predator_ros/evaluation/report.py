@@ -30,24 +30,30 @@ from predator_ros.evaluation.trajectory import Trajectory
 
 def basic_metrics(records: list[LoopRecord]) -> dict:
     times = [r.time_s for r in records if np.isfinite(r.time_s)]
-    return {"verified": len(records), "accepted": sum(r.accepted for r in records),
-            "median_time_s": float(np.median(times)) if times else float("nan"),
-            "total_time_s": float(np.sum(times)) if times else 0.0}
+    return {
+        "verified": len(records),
+        "accepted": sum(r.accepted for r in records),
+        "median_time_s": float(np.median(times)) if times else float("nan"),
+        "total_time_s": float(np.sum(times)) if times else 0.0,
+    }
 
 
 def _loops(records: list[LoopRecord], evaluation: Evaluation | None, method: str) -> list[dict]:
     checks = evaluation.checks[method] if evaluation is not None else [None] * len(records)
-    return [{**record.as_dict(), **(check.as_dict() if check is not None else {})}
-            for record, check in zip(records, checks)]
+    return [
+        {**record.as_dict(), **(check.as_dict() if check is not None else {})} for record, check in zip(records, checks)
+    ]
 
 
-def _overlap_pair(pairs: dict[tuple[int, int], np.ndarray], records: list[LoopRecord],
-                  evaluation: Evaluation | None):
+def _overlap_pair(pairs: dict[tuple[int, int], np.ndarray], records: list[LoopRecord], evaluation: Evaluation | None):
     """The accepted pair to plot: the correct revisit of lowest ground-truth overlap, else lowest score."""
     by_pair = {record.pair: record for record in records if record.accepted and record.pair in pairs}
     if evaluation is not None:
-        correct = {c.record.pair: c.overlap for c in evaluation.checks[records[0].method]
-                   if c.correct and c.record.pair in by_pair and np.isfinite(c.overlap)}
+        correct = {
+            c.record.pair: c.overlap
+            for c in evaluation.checks[records[0].method]
+            if c.correct and c.record.pair in by_pair and np.isfinite(c.overlap)
+        }
         if correct:
             pair = min(correct, key=correct.get)
             return by_pair[pair], pairs[pair], correct[pair]
@@ -67,15 +73,25 @@ def plot_pair(path: Path, record: LoopRecord, columns: np.ndarray, gt_overlap: f
         source_scores = plots.point_overlap(source[:, :3], target[:, :3], tolerance)
         label = f"overlap after alignment (neighbour within {tolerance:.2f} m)"
     truth = f", ground-truth overlap {gt_overlap:.0%}" if np.isfinite(gt_overlap) else ""
-    title = (f"{record.method}: keyframe {record.source_id} -> {record.target_id} accepted, {record.num_inliers} "
-             f"inliers, fitness {record.fitness:.2f}{truth}")
+    title = (
+        f"{record.method}: keyframe {record.source_id} -> {record.target_id} accepted, {record.num_inliers} "
+        f"inliers, fitness {record.fitness:.2f}{truth}"
+    )
     return plots.plot_overlap_pair(path, target[:, :3], target_scores, source[:, :3], source_scores, label, title)
 
 
-def write_report(out: Path, header: dict, keyframes: KeyframeSet, loops: list[LoopRecord],
-                 comparison: dict[str, list[LoopRecord]], ground_truth: Trajectory | None,
-                 counts: dict, timings: dict, pairs: dict[tuple[int, int], np.ndarray], make_plots: bool = True
-                 ) -> tuple[dict, str]:
+def write_report(
+    out: Path,
+    header: dict,
+    keyframes: KeyframeSet,
+    loops: list[LoopRecord],
+    comparison: dict[str, list[LoopRecord]],
+    ground_truth: Trajectory | None,
+    counts: dict,
+    timings: dict,
+    pairs: dict[tuple[int, int], np.ndarray],
+    make_plots: bool = True,
+) -> tuple[dict, str]:
     """Evaluate (when ground truth covers the keyframes), plot, and write summary.json; returns the
     summary and the printed table."""
     method = header["method"]
@@ -87,16 +103,27 @@ def write_report(out: Path, header: dict, keyframes: KeyframeSet, loops: list[Lo
     written = []
     if make_plots and len(keyframes) >= 2:
         truth = evaluation.T_world_base if evaluation is not None else None
-        written.append(plots.plot_trajectory(out / "trajectory.png", keyframes, loops, truth,
-                                             f"{Path(header['bag']).name}: {method}"))
+        written.append(
+            plots.plot_trajectory(
+                out / "trajectory.png", keyframes, loops, truth, f"{Path(header['bag']).name}: {method}"
+            )
+        )
         chosen = _overlap_pair(pairs, loops, evaluation) if loops else None
         if chosen is not None:
             written.append(plot_pair(out / "overlap_pair.png", *chosen, keyframes.voxel_size))
-    summary = {**header, "counts": counts, "timings": timings, "loops": _loops(loops, evaluation, method),
-               "methods": methods,
-               "comparison": {name: _loops(r, evaluation, name) for name, r in comparison.items()} or None,
-               "evaluation": evaluation.as_dict() if evaluation is not None else None}
-    summary["outputs"] = {**summary.get("outputs", {}), "summary": str(out / "summary.json"),
-                          "plots": [str(p) for p in written]}
+    summary = {
+        **header,
+        "counts": counts,
+        "timings": timings,
+        "loops": _loops(loops, evaluation, method),
+        "methods": methods,
+        "comparison": {name: _loops(r, evaluation, name) for name, r in comparison.items()} or None,
+        "evaluation": evaluation.as_dict() if evaluation is not None else None,
+    }
+    summary["outputs"] = {
+        **summary.get("outputs", {}),
+        "summary": str(out / "summary.json"),
+        "plots": [str(p) for p in written],
+    }
     write_json(out / "summary.json", summary)
     return summary, table(methods, method, evaluation.ate if evaluation is not None else None)

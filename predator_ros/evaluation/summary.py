@@ -9,8 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from predator_ros.evaluation.loops import (LoopCheck, Revisits, check_loops, ground_truth_revisits,
-                                           method_metrics)
+from predator_ros.evaluation.loops import LoopCheck, Revisits, check_loops, ground_truth_revisits, method_metrics
 from predator_ros.evaluation.records import KeyframeSet, LoopRecord
 from predator_ros.evaluation.trajectory import Trajectory, ate_rmse
 
@@ -28,14 +27,27 @@ class Evaluation:
         for event in self.revisits.events:
             overlaps = [self.revisits.overlaps[pair] for pair in event]
             sources, targets = [s for s, _ in event], [t for _, t in event]
-            closest = min(float(np.linalg.norm(self.T_world_base[a, :3, 3] - self.T_world_base[b, :3, 3]))
-                          for a, b in event)
-            events.append({"source_ids": [min(sources), max(sources)], "target_ids": [min(targets), max(targets)],
-                           "pairs": len(event), "closest_m": closest, "overlap_min": min(overlaps),
-                           "overlap_median": float(np.median(overlaps)), "overlap_max": max(overlaps)})
-        return {"keyframes_with_ground_truth": int(np.isfinite(self.T_world_base[:, 0, 3]).sum()),
-                "revisit_pairs": len(self.revisits.overlaps), "revisit_events": events,
-                "methods": self.metrics, "ate": self.ate}
+            closest = min(
+                float(np.linalg.norm(self.T_world_base[a, :3, 3] - self.T_world_base[b, :3, 3])) for a, b in event
+            )
+            events.append(
+                {
+                    "source_ids": [min(sources), max(sources)],
+                    "target_ids": [min(targets), max(targets)],
+                    "pairs": len(event),
+                    "closest_m": closest,
+                    "overlap_min": min(overlaps),
+                    "overlap_median": float(np.median(overlaps)),
+                    "overlap_max": max(overlaps),
+                }
+            )
+        return {
+            "keyframes_with_ground_truth": int(np.isfinite(self.T_world_base[:, 0, 3]).sum()),
+            "revisit_pairs": len(self.revisits.overlaps),
+            "revisit_events": events,
+            "methods": self.metrics,
+            "ate": self.ate,
+        }
 
 
 def evaluate(keyframes: KeyframeSet, runs: dict[str, list[LoopRecord]], ground_truth: Trajectory) -> Evaluation:
@@ -45,8 +57,11 @@ def evaluate(keyframes: KeyframeSet, runs: dict[str, list[LoopRecord]], ground_t
     checks = {name: check_loops(records, T_world_base, revisits) for name, records in runs.items()}
     metrics = {name: method_metrics(method_checks, revisits) for name, method_checks in checks.items()}
     truth = T_world_base[:, :3, 3]
-    ate = {"odometry_rmse_m": ate_rmse(keyframes.T_odom_base[:, :3, 3], truth),
-           "corrected_rmse_m": ate_rmse(keyframes.T_map_base[:, :3, 3], truth), "keyframes": len(keyframes)}
+    ate = {
+        "odometry_rmse_m": ate_rmse(keyframes.T_odom_base[:, :3, 3], truth),
+        "corrected_rmse_m": ate_rmse(keyframes.T_map_base[:, :3, 3], truth),
+        "keyframes": len(keyframes),
+    }
     return Evaluation(T_world_base, revisits, checks, metrics, ate)
 
 
@@ -81,11 +96,23 @@ def table(methods: dict[str, dict], primary: str, ate: dict | None = None) -> st
     with_truth = any("precision" in m for m in methods.values())
     columns = [("verified", "d"), ("accepted", "d")]
     if with_truth:
-        columns += [("correct", "d"), ("precision", ".2f"), ("recall", ".2f"), ("revisits", ""),
-                    ("lowest_overlap_found", ".2f"), ("median_rte_m", ".2f"), ("median_rre_deg", ".2f")]
+        columns += [
+            ("correct", "d"),
+            ("precision", ".2f"),
+            ("recall", ".2f"),
+            ("revisits", ""),
+            ("lowest_overlap_found", ".2f"),
+            ("median_rte_m", ".2f"),
+            ("median_rre_deg", ".2f"),
+        ]
     columns += [("median_time_s", ".2f")]
-    headers = {"revisits": "revisits found", "lowest_overlap_found": "lowest overlap", "median_rte_m": "RTE m",
-               "median_rre_deg": "RRE deg", "median_time_s": "s/pair"}
+    headers = {
+        "revisits": "revisits found",
+        "lowest_overlap_found": "lowest overlap",
+        "median_rte_m": "RTE m",
+        "median_rre_deg": "RRE deg",
+        "median_time_s": "s/pair",
+    }
     rows = [["method"] + [headers.get(name, name) for name, _ in columns]]
     for name, metrics in methods.items():
         cells = [f"{name}{' *' if name == primary else ''}"]
@@ -96,11 +123,15 @@ def table(methods: dict[str, dict], primary: str, ate: dict | None = None) -> st
                 cells.append(_cell(metrics.get(column), spec))
         rows.append(cells)
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
-    lines = ["  ".join(cell.ljust(w) if i == 0 else cell.rjust(w) for i, (cell, w) in enumerate(zip(row, widths)))
-             for row in rows]
+    lines = [
+        "  ".join(cell.ljust(w) if i == 0 else cell.rjust(w) for i, (cell, w) in enumerate(zip(row, widths)))
+        for row in rows
+    ]
     lines.insert(1, "-" * len(lines[0]))
     lines.append("* drives the pose graph; the others verify the same candidates")
     if ate is not None:
-        lines.append(f"ATE RMSE over {ate['keyframes']} keyframes: odometry {_cell(ate['odometry_rmse_m'], '.2f')} m "
-                     f"-> loop-corrected {_cell(ate['corrected_rmse_m'], '.2f')} m")
+        lines.append(
+            f"ATE RMSE over {ate['keyframes']} keyframes: odometry {_cell(ate['odometry_rmse_m'], '.2f')} m "
+            f"-> loop-corrected {_cell(ate['corrected_rmse_m'], '.2f')} m"
+        )
     return "\n".join(lines)

@@ -11,9 +11,9 @@ import bisect
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from predator_ros.geometry.transforms import interpolate_transform, invert, make_transform
-from scipy.spatial.transform import Rotation
 
 
 class Trajectory:

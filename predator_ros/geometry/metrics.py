@@ -13,8 +13,8 @@ voxel samplings of the same surface still count as a match. Every threshold is a
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -39,8 +39,9 @@ def relative_translation_error(t_est: np.ndarray, t_gt: np.ndarray) -> float:
     return float(np.linalg.norm(np.asarray(t_est, dtype=float) - np.asarray(t_gt, dtype=float)))
 
 
-def registration_success(T_est: np.ndarray, T_gt: np.ndarray, max_rte: float = KITTI_MAX_RTE_M,
-                         max_rre_deg: float = KITTI_MAX_RRE_DEG) -> bool:
+def registration_success(
+    T_est: np.ndarray, T_gt: np.ndarray, max_rte: float = KITTI_MAX_RTE_M, max_rre_deg: float = KITTI_MAX_RRE_DEG
+) -> bool:
     """KITTI protocol: an estimate is correct when RTE < max_rte and RRE < max_rre_deg."""
     rte = relative_translation_error(T_est[:3, 3], T_gt[:3, 3])
     rre = relative_rotation_error_deg(T_est, T_gt)
@@ -58,9 +59,12 @@ class RegistrationSummary:
     num_successful: int
 
 
-def summarize_registrations(T_ests: Sequence[np.ndarray], T_gts: Sequence[np.ndarray],
-                            max_rte: float = KITTI_MAX_RTE_M,
-                            max_rre_deg: float = KITTI_MAX_RRE_DEG) -> RegistrationSummary:
+def summarize_registrations(
+    T_ests: Sequence[np.ndarray],
+    T_gts: Sequence[np.ndarray],
+    max_rte: float = KITTI_MAX_RTE_M,
+    max_rre_deg: float = KITTI_MAX_RRE_DEG,
+) -> RegistrationSummary:
     """Registration recall plus RTE/RRE averaged over successes (NaN when none succeeded)."""
     if len(T_ests) != len(T_gts):
         raise ValueError(f"got {len(T_ests)} estimates but {len(T_gts)} ground-truth transforms")
@@ -72,17 +76,24 @@ def summarize_registrations(T_ests: Sequence[np.ndarray], T_gts: Sequence[np.nda
         recall=n_ok / len(ok) if len(ok) else 0.0,
         mean_rte=float(rte[ok].mean()) if n_ok else float("nan"),
         mean_rre_deg=float(rre[ok].mean()) if n_ok else float("nan"),
-        num_pairs=len(ok), num_successful=n_ok)
+        num_pairs=len(ok),
+        num_successful=n_ok,
+    )
 
 
-def registration_recall(T_ests: Sequence[np.ndarray], T_gts: Sequence[np.ndarray],
-                        max_rte: float = KITTI_MAX_RTE_M, max_rre_deg: float = KITTI_MAX_RRE_DEG) -> float:
+def registration_recall(
+    T_ests: Sequence[np.ndarray],
+    T_gts: Sequence[np.ndarray],
+    max_rte: float = KITTI_MAX_RTE_M,
+    max_rre_deg: float = KITTI_MAX_RRE_DEG,
+) -> float:
     """Fraction of pairs registered correctly under the KITTI thresholds (0 for no pairs)."""
     return summarize_registrations(T_ests, T_gts, max_rte, max_rre_deg).recall
 
 
-def inlier_ratio(src_corr_xyz: np.ndarray, tgt_corr_xyz: np.ndarray, T_gt: np.ndarray,
-                 tau1: float = LIDAR_INLIER_THRESHOLD_M) -> float:
+def inlier_ratio(
+    src_corr_xyz: np.ndarray, tgt_corr_xyz: np.ndarray, T_gt: np.ndarray, tau1: float = LIDAR_INLIER_THRESHOLD_M
+) -> float:
     """IR: fraction of putative correspondences (p_k, q_k) with ||T_gt(p_k) - q_k|| < tau1.
 
     An empty correspondence set has IR 0: a matcher that found nothing cannot have found inliers.
@@ -102,8 +113,13 @@ def feature_match_recall(inlier_ratios: Sequence[float], tau2: float = FMR_INLIE
     return float(np.mean(ratios > tau2)) if len(ratios) else 0.0
 
 
-def overlap_fraction(source_xyz: np.ndarray, target_xyz: np.ndarray, T_target_source: np.ndarray,
-                     tolerance: float, target_tree: cKDTree | None = None) -> float:
+def overlap_fraction(
+    source_xyz: np.ndarray,
+    target_xyz: np.ndarray,
+    T_target_source: np.ndarray,
+    tolerance: float,
+    target_tree: cKDTree | None = None,
+) -> float:
     """Eq. 1 on the given points: share of source points within `tolerance` of their target NN.
 
     Callers pass clouds that are already voxelised (see predator_ros.data.pairs.overlap_ratio) and
@@ -117,9 +133,15 @@ def overlap_fraction(source_xyz: np.ndarray, target_xyz: np.ndarray, T_target_so
     return float(np.mean(distance <= tolerance))
 
 
-def filtered_overlap_ratio(source_xyz: np.ndarray, target_xyz: np.ndarray, T_target_source: np.ndarray,
-                           source_scores: np.ndarray, target_scores: np.ndarray, tolerance: float,
-                           score_threshold: float = OVERLAP_SCORE_THRESHOLD) -> float:
+def filtered_overlap_ratio(
+    source_xyz: np.ndarray,
+    target_xyz: np.ndarray,
+    T_target_source: np.ndarray,
+    source_scores: np.ndarray,
+    target_scores: np.ndarray,
+    tolerance: float,
+    score_threshold: float = OVERLAP_SCORE_THRESHOLD,
+) -> float:
     """Overlap ratio after discarding points whose predicted overlap score is below the threshold.
 
     This is the paper's "relative overlap ratio" experiment: a model that focuses on the overlap
@@ -130,12 +152,12 @@ def filtered_overlap_ratio(source_xyz: np.ndarray, target_xyz: np.ndarray, T_tar
     keep_tgt = np.asarray(target_scores) >= score_threshold
     if len(keep_src) != len(source_xyz) or len(keep_tgt) != len(target_xyz):
         raise ValueError("need one overlap score per point in both clouds")
-    return overlap_fraction(np.asarray(source_xyz)[keep_src], np.asarray(target_xyz)[keep_tgt],
-                            T_target_source, tolerance)
+    return overlap_fraction(
+        np.asarray(source_xyz)[keep_src], np.asarray(target_xyz)[keep_tgt], T_target_source, tolerance
+    )
 
 
-def relative_overlap_ecdf(values: Sequence[float],
-                          at: Sequence[float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+def relative_overlap_ecdf(values: Sequence[float], at: Sequence[float] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """ECDF(x) = |{o_i < x}| / |O| evaluated at `at` (default: the sorted distinct values).
 
     Returns (x, ecdf). 1 - ecdf is the fraction of pairs with overlap >= x, the curve of the

@@ -16,8 +16,8 @@ Coordinates are kept local to the anchor so that float32 features never see larg
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -60,7 +60,7 @@ def clean_cloud(xyz, max_range: float | None = None) -> np.ndarray:
         raise ValueError(f"point cloud must have shape (N, 3), got {xyz.shape}")
     keep = np.isfinite(xyz).all(axis=1)
     if max_range is not None:
-        keep &= np.einsum("ij,ij->i", xyz, xyz) <= max_range ** 2
+        keep &= np.einsum("ij,ij->i", xyz, xyz) <= max_range**2
     return np.round(xyz[keep] * UNITS_PER_METRE) / UNITS_PER_METRE
 
 
@@ -84,13 +84,13 @@ def grid_subsample(points: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndar
     extent = keys.max(axis=0) + 1
     flat = (keys[:, 0] * extent[1] + keys[:, 1]) * extent[2] + keys[:, 2]
     _, inverse, counts = np.unique(flat, return_inverse=True, return_counts=True)
-    sums = np.stack([np.bincount(inverse, weights=points[:, axis], minlength=len(counts))
-                     for axis in range(3)], axis=1)
+    sums = np.stack([np.bincount(inverse, weights=points[:, axis], minlength=len(counts)) for axis in range(3)], axis=1)
     return sums / counts[:, None], inverse.reshape(-1)
 
 
-def radius_neighbors(queries: np.ndarray, support: np.ndarray, radius: float, limit: int,
-                     tree: cKDTree | None = None) -> np.ndarray:
+def radius_neighbors(
+    queries: np.ndarray, support: np.ndarray, radius: float, limit: int, tree: cKDTree | None = None
+) -> np.ndarray:
     """(Nq, min(limit, Ns)) indices of the nearest support points within radius, nearest first,
     padded with the shadow index Ns."""
     tree = tree if tree is not None else cKDTree(support)
@@ -101,7 +101,7 @@ def radius_neighbors(queries: np.ndarray, support: np.ndarray, radius: float, li
 
 def level_radius(voxel_size: float, conv_radius: float, level: int) -> float:
     """Convolution radius at a level: conv_radius voxels at level 0, doubling per level."""
-    return conv_radius * voxel_size * 2.0 ** level
+    return conv_radius * voxel_size * 2.0**level
 
 
 def subsample_levels(xyz: np.ndarray, voxel_size: float, num_levels: int):
@@ -118,15 +118,21 @@ def subsample_levels(xyz: np.ndarray, voxel_size: float, num_levels: int):
     local = local_units[canonical_order(local_units)] / UNITS_PER_METRE
     points, parents = [voxel_downsample(local, voxel_size)], []
     for level in range(1, num_levels):
-        barycentres, parent = grid_subsample(points[-1], voxel_size * 2.0 ** level)
+        barycentres, parent = grid_subsample(points[-1], voxel_size * 2.0**level)
         points.append(barycentres)
         parents.append(parent)
     return anchor, points, parents
 
 
-def build_pyramid(xyz, voxel_size: float, num_levels: int, conv_radius: float,
-                  neighbor_limits: Sequence[int], superpoint_knn: int,
-                  max_range: float | None = None) -> Pyramid:
+def build_pyramid(
+    xyz,
+    voxel_size: float,
+    num_levels: int,
+    conv_radius: float,
+    neighbor_limits: Sequence[int],
+    superpoint_knn: int,
+    max_range: float | None = None,
+) -> Pyramid:
     """The full pyramid of one raw cloud (any order, may contain NaNs), in the input frame.
 
     neighbor_limits[l] truncates the neighbours of level l and the pooling neighbours of the
@@ -139,11 +145,13 @@ def build_pyramid(xyz, voxel_size: float, num_levels: int, conv_radius: float,
     trees = [cKDTree(level_points) for level_points in points]
     for level in range(num_levels):
         radius = level_radius(voxel_size, conv_radius, level)
-        pyramid.neighbors.append(radius_neighbors(points[level], points[level], radius,
-                                                  neighbor_limits[level], trees[level]))
+        pyramid.neighbors.append(
+            radius_neighbors(points[level], points[level], radius, neighbor_limits[level], trees[level])
+        )
         if level + 1 < num_levels:
-            pyramid.pools.append(radius_neighbors(points[level + 1], points[level], radius,
-                                                  neighbor_limits[level], trees[level]))
+            pyramid.pools.append(
+                radius_neighbors(points[level + 1], points[level], radius, neighbor_limits[level], trees[level])
+            )
             _, nearest = trees[level + 1].query(points[level], k=1, workers=-1)
             pyramid.upsamples.append(nearest.astype(np.int64))
     coarse = points[-1]
@@ -152,10 +160,12 @@ def build_pyramid(xyz, voxel_size: float, num_levels: int, conv_radius: float,
     return pyramid
 
 
-def neighbor_counts(xyz, voxel_size: float, num_levels: int, conv_radius: float,
-                    max_range: float | None = None) -> list[np.ndarray]:
+def neighbor_counts(
+    xyz, voxel_size: float, num_levels: int, conv_radius: float, max_range: float | None = None
+) -> list[np.ndarray]:
     """Untruncated neighbour counts per level (for calibrating the neighbour limits)."""
     _, points, _ = subsample_levels(clean_cloud(xyz, max_range), voxel_size, num_levels)
-    return [cKDTree(p).query_ball_point(p, level_radius(voxel_size, conv_radius, level),
-                                        return_length=True, workers=-1)
-            for level, p in enumerate(points)]
+    return [
+        cKDTree(p).query_ball_point(p, level_radius(voxel_size, conv_radius, level), return_length=True, workers=-1)
+        for level, p in enumerate(points)
+    ]

@@ -81,8 +81,9 @@ def interpolate_transform(T_a: np.ndarray, T_b: np.ndarray, alpha: float) -> np.
     return make_transform(slerp(alpha).as_matrix(), (1.0 - alpha) * T_a[:3, 3] + alpha * T_b[:3, 3])
 
 
-def random_yaw_transform(rng: np.random.Generator, max_yaw: float = np.pi, max_tilt: float = 0.0,
-                         max_translation: float = 0.0) -> np.ndarray:
+def random_yaw_transform(
+    rng: np.random.Generator, max_yaw: float = np.pi, max_tilt: float = 0.0, max_translation: float = 0.0
+) -> np.ndarray:
     """A random ground-vehicle transform: any yaw up to max_yaw, small roll/pitch, planar offset."""
     yaw = rng.uniform(-max_yaw, max_yaw)
     roll, pitch = rng.uniform(-max_tilt, max_tilt, size=2)

@@ -11,6 +11,23 @@ from predator_ros.mapping.events import LoopEvent, PairOutcome, ScanEvents, Veri
 from predator_ros.mapping.keyframes import Keyframe, KeyframeBuffer
 from predator_ros.mapping.pipeline import Encoder, LoopClosurePipeline, Verifier
 
-__all__ = ["Candidate", "ConfigError", "Encoder", "Keyframe", "KeyframeBuffer", "LoopClosurePipeline",
-           "LoopDecision", "LoopEvent", "MappingConfig", "PairOutcome", "ParameterSpec", "ScanEvents",
-           "VerificationResult", "Verifier", "decide", "edge_score", "parameter_specs", "with_updates"]
+__all__ = [
+    "Candidate",
+    "ConfigError",
+    "Encoder",
+    "Keyframe",
+    "KeyframeBuffer",
+    "LoopClosurePipeline",
+    "LoopDecision",
+    "LoopEvent",
+    "MappingConfig",
+    "PairOutcome",
+    "ParameterSpec",
+    "ScanEvents",
+    "VerificationResult",
+    "Verifier",
+    "decide",
+    "edge_score",
+    "parameter_specs",
+    "with_updates",
+]

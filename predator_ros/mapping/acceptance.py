@@ -48,7 +48,7 @@ class Hypotheses:
         return total
 
     @classmethod
-    def of(cls, verification) -> "Hypotheses":
+    def of(cls, verification) -> Hypotheses:
         """`verification` as Hypotheses: a single result without correspondences came from a local
         method started at the prior (ICP, GICP); one with correspondences is prior-free."""
         if isinstance(verification, cls):
@@ -77,10 +77,12 @@ def mean_overlap(scores) -> float:
 
 def odometry_tolerance(path_length: float, config: AcceptanceConfig) -> tuple[float, float]:
     """Allowed (translation m, rotation deg) deviation from odometry after `path_length` metres."""
-    translation = np.clip(config.translation_drift * path_length, config.min_translation_tolerance,
-                          config.max_translation_tolerance)
-    rotation = np.clip(config.rotation_drift_deg * path_length, config.min_rotation_tolerance_deg,
-                       config.max_rotation_tolerance_deg)
+    translation = np.clip(
+        config.translation_drift * path_length, config.min_translation_tolerance, config.max_translation_tolerance
+    )
+    rotation = np.clip(
+        config.rotation_drift_deg * path_length, config.min_rotation_tolerance_deg, config.max_rotation_tolerance_deg
+    )
     return float(translation), float(rotation)
 
 
@@ -97,9 +99,12 @@ def overlap_agreement(T_target_source: np.ndarray, reference, distance: float) -
         return float("nan"), float("nan")
     source = transform_points(T_target_source, reference.source_points)
     target = reference.target_points
-    scores = [predicted if predicted is not None and np.ndim(predicted) == 1 and len(predicted) == len(points)
-              else np.ones(len(points))
-              for predicted, points in ((reference.source_overlap, source), (reference.target_overlap, target))]
+    scores = [
+        predicted
+        if predicted is not None and np.ndim(predicted) == 1 and len(predicted) == len(points)
+        else np.ones(len(points))
+        for predicted, points in ((reference.source_overlap, source), (reference.target_overlap, target))
+    ]
     agreements = []
     for points, others, weights in ((source, target, scores[0]), (target, source, scores[1])):
         near = cKDTree(others).query(points, distance_upper_bound=distance)[0] < distance
@@ -143,22 +148,38 @@ def decide(verification, T_predicted: np.ndarray, path_length: float, config: Ac
         decision = accepted[0]  # prior-free first: its evidence does not lean on odometry
         if len(judged) == 2:
             other = judged[1] if decision is judged[0] else judged[0]
-            decision.signals["other_hypothesis"] = {"name": other.hypothesis, "accepted": other.accepted,
-                                                    "reason": other.reason}
+            decision.signals["other_hypothesis"] = {
+                "name": other.hypothesis,
+                "accepted": other.accepted,
+                "reason": other.reason,
+            }
         return decision
     primary = judged[0]
-    reason = primary.reason if len(judged) == 1 else \
-        "rejected: " + "; ".join(f"{d.hypothesis}: {d.reason.removeprefix('rejected: ')}" for d in judged)
+    reason = (
+        primary.reason
+        if len(judged) == 1
+        else "rejected: " + "; ".join(f"{d.hypothesis}: {d.reason.removeprefix('rejected: ')}" for d in judged)
+    )
     failed = tuple(dict.fromkeys(name for d in judged for name in d.failed))
     if len(judged) == 2:
-        primary.signals["other_hypothesis"] = {"name": judged[1].hypothesis, "accepted": False,
-                                               "reason": judged[1].reason}
+        primary.signals["other_hypothesis"] = {
+            "name": judged[1].hypothesis,
+            "accepted": False,
+            "reason": judged[1].reason,
+        }
     return primary._replace(reason=reason, failed=failed)
 
 
-def verify_and_decide(verifier, source, target, init: np.ndarray | None, T_predicted: np.ndarray,
-                      path_length: float, config: AcceptanceConfig,
-                      prior_verifier=None) -> tuple[Hypotheses | None, LoopDecision]:
+def verify_and_decide(
+    verifier,
+    source,
+    target,
+    init: np.ndarray | None,
+    T_predicted: np.ndarray,
+    path_length: float,
+    config: AcceptanceConfig,
+    prior_verifier=None,
+) -> tuple[Hypotheses | None, LoopDecision]:
     """Register a keyframe pair (the global estimate from `verifier`, plus ICP from the prior `init` when
     `prior_verifier` is given) and decide on it. A registration that fails (e.g. too few points) is a
     rejection, not an exception: one failing pair must not stop the mapping."""
@@ -176,14 +197,16 @@ def verification_failed(error: Exception) -> LoopDecision:
     return LoopDecision(False, f"rejected: verification failed: {error!r}", {}, ("verification_error",))
 
 
-def judge_hypothesis(name: str, result, reference, T_predicted: np.ndarray, path_length: float,
-                     config: AcceptanceConfig) -> LoopDecision:
+def judge_hypothesis(
+    name: str, result, reference, T_predicted: np.ndarray, path_length: float, config: AcceptanceConfig
+) -> LoopDecision:
     """One hypothesis against its checks; evidence from features and scores comes from `reference`, the
     prior-free result of the pair (None when there is none, e.g. ICP verifying alone)."""
     T = np.asarray(result.T_target_source, dtype=float)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        return LoopDecision(False, "rejected: transform is not a finite 4x4 matrix", {"hypothesis": name},
-                            ("transform",), name, result)
+        return LoopDecision(
+            False, "rejected: transform is not a finite 4x4 matrix", {"hypothesis": name}, ("transform",), name, result
+        )
     deviation = invert(T_predicted) @ T
     allowed_translation, allowed_rotation = odometry_tolerance(path_length, config)
     source_agreement, target_agreement = overlap_agreement(T, reference, config.agreement_distance)
@@ -199,7 +222,8 @@ def judge_hypothesis(name: str, result, reference, T_predicted: np.ndarray, path
         "num_inliers": num_inliers,
         "inlier_ratio": num_inliers / correspondences if correspondences else 0.0,
         "overlap_agreement": float(np.mean([source_agreement, target_agreement])),
-        "source_agreement": source_agreement, "target_agreement": target_agreement,
+        "source_agreement": source_agreement,
+        "target_agreement": target_agreement,
         "fitness": float(result.fitness),
         "rmse": float(result.rmse),
         "path_length": float(path_length),
@@ -213,47 +237,88 @@ def judge_hypothesis(name: str, result, reference, T_predicted: np.ndarray, path
     prior_free = name == PRIOR_FREE
     min_agreement = c.min_overlap_agreement if prior_free else c.min_prior_agreement
     checks = [
-        ("source_overlap", np.isnan(s["source_overlap"]) or s["source_overlap"] >= c.min_overlap,
-         f"source_overlap {s['source_overlap']:.2f} < {c.min_overlap:.2f}"),
-        ("target_overlap", np.isnan(s["target_overlap"]) or s["target_overlap"] >= c.min_overlap,
-         f"target_overlap {s['target_overlap']:.2f} < {c.min_overlap:.2f}"),
-        ("overlap_agreement", np.isnan(s["overlap_agreement"]) or s["overlap_agreement"] >= min_agreement,
-         f"overlap_agreement {s['overlap_agreement']:.2f} < {min_agreement:.2f}"),
+        (
+            "source_overlap",
+            np.isnan(s["source_overlap"]) or s["source_overlap"] >= c.min_overlap,
+            f"source_overlap {s['source_overlap']:.2f} < {c.min_overlap:.2f}",
+        ),
+        (
+            "target_overlap",
+            np.isnan(s["target_overlap"]) or s["target_overlap"] >= c.min_overlap,
+            f"target_overlap {s['target_overlap']:.2f} < {c.min_overlap:.2f}",
+        ),
+        (
+            "overlap_agreement",
+            np.isnan(s["overlap_agreement"]) or s["overlap_agreement"] >= min_agreement,
+            f"overlap_agreement {s['overlap_agreement']:.2f} < {min_agreement:.2f}",
+        ),
         ("fitness", s["fitness"] >= c.min_fitness, f"fitness {s['fitness']:.3f} < {c.min_fitness:.3f}"),
         ("rmse", s["rmse"] <= c.max_rmse, f"rmse {s['rmse']:.3f} m > {c.max_rmse:.3f} m"),
     ]
     if prior_free:
         checks[2:2] = [
             ("num_inliers", s["num_inliers"] >= c.min_inliers, f"num_inliers {s['num_inliers']} < {c.min_inliers}"),
-            ("inlier_ratio", s["inlier_ratio"] >= c.min_inlier_ratio,
-             f"inlier_ratio {s['inlier_ratio']:.3f} < {c.min_inlier_ratio:.3f}"),
+            (
+                "inlier_ratio",
+                s["inlier_ratio"] >= c.min_inlier_ratio,
+                f"inlier_ratio {s['inlier_ratio']:.3f} < {c.min_inlier_ratio:.3f}",
+            ),
         ]
     else:  # ICP ends near where it starts: only a start within the drift tolerance makes it evidence
         if reference is not None:  # and the features must not contradict it
-            checks.insert(2, ("prior_support", s["num_inliers"] >= c.min_prior_support,
-                              f"support {s['num_inliers']} < {c.min_prior_support}"))
+            checks.insert(
+                2,
+                (
+                    "prior_support",
+                    s["num_inliers"] >= c.min_prior_support,
+                    f"support {s['num_inliers']} < {c.min_prior_support}",
+                ),
+            )
         checks += [
-            ("odometry_translation", s["translation_deviation"] <= allowed_translation,
-             f"{s['translation_deviation']:.2f} m from odometry > {allowed_translation:.2f} m allowed "
-             f"after {path_length:.0f} m"),
-            ("odometry_rotation", s["rotation_deviation_deg"] <= allowed_rotation,
-             f"{s['rotation_deviation_deg']:.1f} deg from odometry > {allowed_rotation:.1f} deg allowed "
-             f"after {path_length:.0f} m"),
+            (
+                "odometry_translation",
+                s["translation_deviation"] <= allowed_translation,
+                f"{s['translation_deviation']:.2f} m from odometry > {allowed_translation:.2f} m allowed "
+                f"after {path_length:.0f} m",
+            ),
+            (
+                "odometry_rotation",
+                s["rotation_deviation_deg"] <= allowed_rotation,
+                f"{s['rotation_deviation_deg']:.1f} deg from odometry > {allowed_rotation:.1f} deg allowed "
+                f"after {path_length:.0f} m",
+            ),
         ]
     failed = [(check, text) for check, passed, text in checks if not passed]
-    reported = result if name == PRIOR_FREE or reference is None else \
-        dataclasses.replace(reference, T_target_source=T, fitness=result.fitness, rmse=result.rmse,
-                            num_inliers=num_inliers, inlier_ratio=s["inlier_ratio"], method=result.method)
+    reported = (
+        result
+        if name == PRIOR_FREE or reference is None
+        else dataclasses.replace(
+            reference,
+            T_target_source=T,
+            fitness=result.fitness,
+            rmse=result.rmse,
+            num_inliers=num_inliers,
+            inlier_ratio=s["inlier_ratio"],
+            method=result.method,
+        )
+    )
     if failed:
-        return LoopDecision(False, "rejected: " + "; ".join(text for _, text in failed), signals,
-                            tuple(check for check, _ in failed), name, reported)
+        return LoopDecision(
+            False,
+            "rejected: " + "; ".join(text for _, text in failed),
+            signals,
+            tuple(check for check, _ in failed),
+            name,
+            reported,
+        )
     return LoopDecision(True, _accepted_reason(s), signals, (), name, reported)
 
 
 def _accepted_reason(s: dict) -> str:
-    overlap = "" if np.isnan(s["source_overlap"]) else \
-        f"overlap {s['source_overlap']:.2f}/{s['target_overlap']:.2f}, "
+    overlap = "" if np.isnan(s["source_overlap"]) else f"overlap {s['source_overlap']:.2f}/{s['target_overlap']:.2f}, "
     agreement = "" if np.isnan(s["overlap_agreement"]) else f"agreement {s['overlap_agreement']:.2f}, "
-    return (f"accepted: {s['hypothesis']} estimate, {overlap}{agreement}{s['num_inliers']} inliers "
-            f"(ratio {s['inlier_ratio']:.2f}), fitness {s['fitness']:.2f}, rmse {s['rmse']:.3f} m, "
-            f"{s['translation_deviation']:.2f} m / {s['rotation_deviation_deg']:.1f} deg from odometry")
+    return (
+        f"accepted: {s['hypothesis']} estimate, {overlap}{agreement}{s['num_inliers']} inliers "
+        f"(ratio {s['inlier_ratio']:.2f}), fitness {s['fitness']:.2f}, rmse {s['rmse']:.3f} m, "
+        f"{s['translation_deviation']:.2f} m / {s['rotation_deviation_deg']:.1f} deg from odometry"
+    )

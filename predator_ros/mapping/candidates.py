@@ -32,8 +32,9 @@ class Candidate(NamedTuple):
 
 def far_back(query_id: int, stamps: np.ndarray, travelled: np.ndarray, config: LoopConfig) -> np.ndarray:
     """Boolean mask over ids 0..query_id-1: at least `min_travel` back along the path AND `min_time_gap` older."""
-    return ((travelled[query_id] - travelled[:query_id] >= config.min_travel) &
-            (stamps[query_id] - stamps[:query_id] >= config.min_time_gap))
+    return (travelled[query_id] - travelled[:query_id] >= config.min_travel) & (
+        stamps[query_id] - stamps[:query_id] >= config.min_time_gap
+    )
 
 
 def merge(radius: list[Candidate], retrieved: list[Candidate]) -> list[Candidate]:
@@ -78,8 +79,9 @@ class CandidateSearch:
             return any(abs(target_id - target) < self.config.min_interval for target in self._loop_targets)
         return query_id - self._loop_source < self.config.min_interval
 
-    def find(self, query_id: int, positions: np.ndarray, stamps: np.ndarray, travelled: np.ndarray,
-             verifiable: np.ndarray) -> list[Candidate]:
+    def find(
+        self, query_id: int, positions: np.ndarray, stamps: np.ndarray, travelled: np.ndarray, verifiable: np.ndarray
+    ) -> list[Candidate]:
         """Candidates for keyframe `query_id` among ids 0..query_id-1: closest of each pass, then closest.
 
         positions (N, 3), stamps (N,), travelled (N,) and verifiable (N,) bool are indexed by keyframe id.
@@ -87,15 +89,17 @@ class CandidateSearch:
         c = self.config
         radii = self.radii(query_id, travelled)
         ids = self._within_radius(positions[:query_id], positions[query_id], float(radii.max(initial=0.0)))
-        ids = ids[far_back(query_id, stamps, travelled, c)[ids] &
-                  (np.linalg.norm(positions[ids] - positions[query_id], axis=1) <= radii[ids])]
+        ids = ids[
+            far_back(query_id, stamps, travelled, c)[ids]
+            & (np.linalg.norm(positions[ids] - positions[query_id], axis=1) <= radii[ids])
+        ]
         passes = np.cumsum(np.r_[0, np.diff(ids) > 1])  # a gap in the ids ends a pass through the place
         ids, passes = ids[verifiable[ids]], passes[verifiable[ids]]
         distances = np.linalg.norm(positions[ids] - positions[query_id], axis=1)
         order = np.argsort(distances, kind="stable")
         closest_of_pass = np.zeros(len(order), dtype=bool)
         closest_of_pass[np.unique(passes[order], return_index=True)[1]] = True
-        chosen = np.r_[order[closest_of_pass], order[~closest_of_pass]][:c.max_candidates]
+        chosen = np.r_[order[closest_of_pass], order[~closest_of_pass]][: c.max_candidates]
         return [Candidate(query_id, int(ids[i]), float(distances[i])) for i in chosen]
 
     def radii(self, query_id: int, travelled: np.ndarray) -> np.ndarray:
@@ -103,11 +107,15 @@ class CandidateSearch:
         gathered on the path between the two since the newest accepted loop re-anchored the estimate
         (`search_radius_growth` per metre), at most `max_search_radius`."""
         c = self.config
-        since_loop = travelled[query_id] - (travelled[self._loop_source] if self._loop_source is not None and
-                                            self._loop_source < query_id else travelled[0])
+        since_loop = travelled[query_id] - (
+            travelled[self._loop_source]
+            if self._loop_source is not None and self._loop_source < query_id
+            else travelled[0]
+        )
         unanchored = np.minimum(travelled[query_id] - travelled[:query_id], since_loop)
-        return np.minimum(c.search_radius + c.search_radius_growth * unanchored,
-                          max(c.max_search_radius, c.search_radius))
+        return np.minimum(
+            c.search_radius + c.search_radius_growth * unanchored, max(c.max_search_radius, c.search_radius)
+        )
 
     def _within_radius(self, positions: np.ndarray, query: np.ndarray, radius: float) -> np.ndarray:
         count = len(positions)
@@ -115,9 +123,9 @@ class CandidateSearch:
             self.positions_changed()
         if count - self._indexed > max(64, self._indexed // 4):
             self._tree, self._indexed = cKDTree(positions), count
-        in_tree = np.asarray(self._tree.query_ball_point(query, radius)
-                             if self._tree is not None
-                             else [], dtype=np.int64)
-        tail = positions[self._indexed:]
+        in_tree = np.asarray(
+            self._tree.query_ball_point(query, radius) if self._tree is not None else [], dtype=np.int64
+        )
+        tail = positions[self._indexed :]
         in_tail = self._indexed + np.flatnonzero(np.linalg.norm(tail - query, axis=1) <= radius)
         return np.sort(np.concatenate([in_tree, in_tail]))

@@ -18,169 +18,312 @@ from predator_ros.config import parameter_specs as _specs
 
 
 class KeyframeConfig(ConfigModel):
-    distance: float = Field(1.5, ge=0.05, le=100.0, description=(
-        "New keyframe when the base moved this far since the last one (m)"))
-    angle_deg: float = Field(15.0, ge=0.5, le=180.0, description=(
-        "New keyframe when the base turned this much since the last one (deg)"))
+    distance: float = Field(
+        1.5, ge=0.05, le=100.0, description=("New keyframe when the base moved this far since the last one (m)")
+    )
+    angle_deg: float = Field(
+        15.0, ge=0.5, le=180.0, description=("New keyframe when the base turned this much since the last one (deg)")
+    )
     voxel_size: float = Field(0.3, ge=0.01, le=5.0, description="Voxel size of the stored keyframe cloud (m)")
-    max_count: int = Field(5000, ge=2, le=10_000_000, description=(
-        "Keyframes kept at all; the oldest are dropped beyond (poses stay in the graph)"))
-    max_clouds: int = Field(2000, ge=2, le=10_000_000, description=(
-        "Keyframes keeping their cloud; the oldest clouds are dropped beyond"))
-    max_encodings: int = Field(200, ge=1, le=10_000_000, description=(
-        "Keyframes keeping a cached PREDATOR encoding; the oldest are dropped beyond"))
+    max_count: int = Field(
+        5000,
+        ge=2,
+        le=10_000_000,
+        description=("Keyframes kept at all; the oldest are dropped beyond (poses stay in the graph)"),
+    )
+    max_clouds: int = Field(
+        2000, ge=2, le=10_000_000, description=("Keyframes keeping their cloud; the oldest clouds are dropped beyond")
+    )
+    max_encodings: int = Field(
+        200,
+        ge=1,
+        le=10_000_000,
+        description=("Keyframes keeping a cached PREDATOR encoding; the oldest are dropped beyond"),
+    )
 
     @model_validator(mode="after")
     def _eviction_order(self) -> Self:
         if not self.max_encodings <= self.max_clouds <= self.max_count:
-            raise ValueError(f"need max_encodings ({self.max_encodings}) <= max_clouds ({self.max_clouds}) <= "
-                             f"max_count ({self.max_count}), since encodings are evicted before clouds before "
-                             "keyframes")
+            raise ValueError(
+                f"need max_encodings ({self.max_encodings}) <= max_clouds ({self.max_clouds}) <= "
+                f"max_count ({self.max_count}), since encodings are evicted before clouds before "
+                "keyframes"
+            )
         return self
 
 
 class LoopConfig(ConfigModel):
-    search_radius: float = Field(25.0, ge=0.5, le=1000.0, description=(
-        "Candidates lie within this distance of the new keyframe (m); wider than ICP tools use since PREDATOR "
-        "registers low-overlap pairs"))
-    search_radius_growth: float = Field(0.05, ge=0.0, le=1.0, description=(
-        "The radius grows by this per metre driven between the two keyframes since the last accepted loop: room for "
-        "odometry drift (m/m)"))
+    search_radius: float = Field(
+        25.0,
+        ge=0.5,
+        le=1000.0,
+        description=(
+            "Candidates lie within this distance of the new keyframe (m); wider than ICP tools use since PREDATOR "
+            "registers low-overlap pairs"
+        ),
+    )
+    search_radius_growth: float = Field(
+        0.05,
+        ge=0.0,
+        le=1.0,
+        description=(
+            "The radius grows by this per metre driven between the two keyframes since the last accepted loop: room for "
+            "odometry drift (m/m)"
+        ),
+    )
     max_search_radius: float = Field(75.0, ge=0.5, le=1000.0, description="Cap on the grown search radius (m)")
-    min_travel: float = Field(50.0, ge=0.0, le=1e6, description=(
-        "Candidates are at least this far back along the path (m)"))
-    min_time_gap: float = Field(2.0, ge=0.0, le=1e7, description=(
-        "Candidates are at least this much older than the new keyframe (s); min_travel does the gating, this only "
-        "guards against standing still"))
-    max_candidates: int = Field(3, ge=1, le=100, description=(
-        "Candidates per keyframe: the closest of each earlier pass, then the next closest"))
-    min_interval: int = Field(5, ge=0, le=100_000, description=(
-        "No new loop search for this many keyframes after an accepted loop"))
-    place_recognition: Literal["none", "scan_context", "map_closures"] = Field("scan_context", description=(
-        "Second candidate source, by appearance and with no position prior: 'scan_context' (numpy), 'map_closures' "
-        "(needs the map-closures package) or 'none' (radius search only)"))
-    place_recognition_top_k: int = Field(3, ge=1, le=100, description=(
-        "Candidates per keyframe from place recognition, besides the radius search's"))
-    place_recognition_max_distance: float = Field(0.3, ge=0.0, le=1.0, description=(
-        "Place-recognition candidates need a descriptor distance at most this (scan_context: 1 - column cosine; "
-        "map_closures: 1 / ORB inliers)"))
-    place_recognition_local_map: int = Field(3, ge=1, le=100, description=(
-        "Keyframes stacked (by odometry) into each descriptor; a few fill the grid of a sparse 16-beam scan"))
+    min_travel: float = Field(
+        50.0, ge=0.0, le=1e6, description=("Candidates are at least this far back along the path (m)")
+    )
+    min_time_gap: float = Field(
+        2.0,
+        ge=0.0,
+        le=1e7,
+        description=(
+            "Candidates are at least this much older than the new keyframe (s); min_travel does the gating, this only "
+            "guards against standing still"
+        ),
+    )
+    max_candidates: int = Field(
+        3,
+        ge=1,
+        le=100,
+        description=("Candidates per keyframe: the closest of each earlier pass, then the next closest"),
+    )
+    min_interval: int = Field(
+        5, ge=0, le=100_000, description=("No new loop search for this many keyframes after an accepted loop")
+    )
+    place_recognition: Literal["none", "scan_context", "map_closures"] = Field(
+        "scan_context",
+        description=(
+            "Second candidate source, by appearance and with no position prior: 'scan_context' (numpy), 'map_closures' "
+            "(needs the map-closures package) or 'none' (radius search only)"
+        ),
+    )
+    place_recognition_top_k: int = Field(
+        3, ge=1, le=100, description=("Candidates per keyframe from place recognition, besides the radius search's")
+    )
+    place_recognition_max_distance: float = Field(
+        0.3,
+        ge=0.0,
+        le=1.0,
+        description=(
+            "Place-recognition candidates need a descriptor distance at most this (scan_context: 1 - column cosine; "
+            "map_closures: 1 / ORB inliers)"
+        ),
+    )
+    place_recognition_local_map: int = Field(
+        3,
+        ge=1,
+        le=100,
+        description=(
+            "Keyframes stacked (by odometry) into each descriptor; a few fill the grid of a sparse 16-beam scan"
+        ),
+    )
 
 
 class AcceptanceConfig(ConfigModel):
     """Evidence a loop needs (mapping/acceptance.py). Defaults calibrated on held-out pairs with hard
     negatives: `python launchless_scripts/calibrate_acceptance.py` (docs/BENCHMARKS.md#acceptance)."""
 
-    min_overlap: float = Field(0.1, ge=0.0, le=1.0, description=(
-        "Min mean predicted overlap of each cloud (skipped when not predicted)"))
-    min_inliers: int = Field(25, ge=0, le=10_000_000, description=(
-        "Prior-free estimate: min feature correspondences within agreement_distance of the pose"))
-    min_inlier_ratio: float = Field(0.03, ge=0.0, le=1.0, description=(
-        "Prior-free estimate: min share of the correspondences that are inliers"))
-    min_overlap_agreement: float = Field(0.3, ge=0.0, le=1.0, description=(
-        "Prior-free estimate: min overlap-weighted share of each cloud's structure points (not ground) with a "
-        "partner under the pose (skipped when overlap is not predicted)"))
-    min_prior_support: int = Field(25, ge=0, le=10_000_000, description=(
-        "From-prior estimate: min feature correspondences of the prior-free estimate within agreement_distance of "
-        "its pose"))
-    min_prior_agreement: float = Field(0.35, ge=0.0, le=1.0, description=(
-        "From-prior estimate: min overlap agreement, as min_overlap_agreement"))
-    agreement_distance: float = Field(0.6, ge=0.01, le=10.0, description=(
-        "Distance for inliers and overlap agreement (m)"))
-    min_fitness: float = Field(0.05, ge=0.0, le=1.0, description=(
-        "Min share of source points with a target neighbour after refinement"))
+    min_overlap: float = Field(
+        0.1, ge=0.0, le=1.0, description=("Min mean predicted overlap of each cloud (skipped when not predicted)")
+    )
+    min_inliers: int = Field(
+        25,
+        ge=0,
+        le=10_000_000,
+        description=("Prior-free estimate: min feature correspondences within agreement_distance of the pose"),
+    )
+    min_inlier_ratio: float = Field(
+        0.03, ge=0.0, le=1.0, description=("Prior-free estimate: min share of the correspondences that are inliers")
+    )
+    min_overlap_agreement: float = Field(
+        0.3,
+        ge=0.0,
+        le=1.0,
+        description=(
+            "Prior-free estimate: min overlap-weighted share of each cloud's structure points (not ground) with a "
+            "partner under the pose (skipped when overlap is not predicted)"
+        ),
+    )
+    min_prior_support: int = Field(
+        25,
+        ge=0,
+        le=10_000_000,
+        description=(
+            "From-prior estimate: min feature correspondences of the prior-free estimate within agreement_distance of "
+            "its pose"
+        ),
+    )
+    min_prior_agreement: float = Field(
+        0.35, ge=0.0, le=1.0, description=("From-prior estimate: min overlap agreement, as min_overlap_agreement")
+    )
+    agreement_distance: float = Field(
+        0.6, ge=0.01, le=10.0, description=("Distance for inliers and overlap agreement (m)")
+    )
+    min_fitness: float = Field(
+        0.05, ge=0.0, le=1.0, description=("Min share of source points with a target neighbour after refinement")
+    )
     max_rmse: float = Field(0.5, ge=0.001, le=100.0, description="Max refinement RMSE of the neighbour distances (m)")
-    prior_hypothesis: bool = Field(True, description=(
-        "Also run ICP from the loop-corrected odometry prior; taken when the prior-free estimate fails and ICP stays "
-        "within the drift tolerance"))
-    translation_drift: float = Field(0.05, ge=0.0, le=1.0, description=(
-        "From-prior estimate: odometry translation drift per metre travelled (m/m)"))
-    rotation_drift_deg: float = Field(0.05, ge=0.0, le=10.0, description=(
-        "From-prior estimate: odometry heading drift per metre travelled (deg/m)"))
-    min_translation_tolerance: float = Field(1.0, ge=0.0, le=1000.0, description=(
-        "From-prior estimate: allowed deviation from odometry on short paths (m)"))
-    min_rotation_tolerance_deg: float = Field(5.0, ge=0.0, le=180.0, description=(
-        "From-prior estimate: allowed rotation deviation on short paths (deg)"))
-    max_translation_tolerance: float = Field(20.0, ge=0.0, le=10000.0, description=(
-        "From-prior estimate: cap on the allowed translation deviation (m)"))
-    max_rotation_tolerance_deg: float = Field(45.0, ge=0.0, le=180.0, description=(
-        "From-prior estimate: cap on the allowed rotation deviation (deg)"))
+    prior_hypothesis: bool = Field(
+        True,
+        description=(
+            "Also run ICP from the loop-corrected odometry prior; taken when the prior-free estimate fails and ICP stays "
+            "within the drift tolerance"
+        ),
+    )
+    translation_drift: float = Field(
+        0.05, ge=0.0, le=1.0, description=("From-prior estimate: odometry translation drift per metre travelled (m/m)")
+    )
+    rotation_drift_deg: float = Field(
+        0.05, ge=0.0, le=10.0, description=("From-prior estimate: odometry heading drift per metre travelled (deg/m)")
+    )
+    min_translation_tolerance: float = Field(
+        1.0, ge=0.0, le=1000.0, description=("From-prior estimate: allowed deviation from odometry on short paths (m)")
+    )
+    min_rotation_tolerance_deg: float = Field(
+        5.0, ge=0.0, le=180.0, description=("From-prior estimate: allowed rotation deviation on short paths (deg)")
+    )
+    max_translation_tolerance: float = Field(
+        20.0, ge=0.0, le=10000.0, description=("From-prior estimate: cap on the allowed translation deviation (m)")
+    )
+    max_rotation_tolerance_deg: float = Field(
+        45.0, ge=0.0, le=180.0, description=("From-prior estimate: cap on the allowed rotation deviation (deg)")
+    )
 
     @model_validator(mode="after")
     def _tolerances_ordered(self) -> Self:
-        if self.min_translation_tolerance > self.max_translation_tolerance or \
-                self.min_rotation_tolerance_deg > self.max_rotation_tolerance_deg:
+        if (
+            self.min_translation_tolerance > self.max_translation_tolerance
+            or self.min_rotation_tolerance_deg > self.max_rotation_tolerance_deg
+        ):
             raise ValueError("min_*_tolerance must not exceed max_*_tolerance")
         return self
 
 
 class PoseGraphConfig(ConfigModel):
     enabled: bool = Field(True, description="Optimise a pose graph over odometry and loop edges (needs gtsam)")
-    odometry_sigma_translation: float = Field(0.05, ge=1e-6, le=100.0, description=(
-        "Std dev of an odometry edge translation (m)"))
-    odometry_sigma_rotation_deg: float = Field(0.5, ge=1e-6, le=180.0, description=(
-        "Std dev of an odometry edge rotation (deg)"))
+    odometry_sigma_translation: float = Field(
+        0.05, ge=1e-6, le=100.0, description=("Std dev of an odometry edge translation (m)")
+    )
+    odometry_sigma_rotation_deg: float = Field(
+        0.5, ge=1e-6, le=180.0, description=("Std dev of an odometry edge rotation (deg)")
+    )
     loop_sigma_translation: float = Field(0.2, ge=1e-6, le=100.0, description="Std dev of a loop edge translation (m)")
     loop_sigma_rotation_deg: float = Field(2.0, ge=1e-6, le=180.0, description="Std dev of a loop edge rotation (deg)")
-    robust_kernel: Literal["gnc", "cauchy", "huber", "none"] = Field("gnc", description=(
-        "Loop-edge robustness: 'gnc' rejects loops inconsistent with odometry and the other loops (reported as "
-        "rejected); 'cauchy'/'huber' only bound their pull; 'none' only for diagnosis"))
-    gnc_inlier_probability: float = Field(0.9999, ge=0.5, le=0.999999, description=(
-        "GNC keeps a loop edge whose residual is below this chi-square quantile (6 dof) of the loop noise"))
-    kernel_width: float = Field(3.0, ge=0.1, le=100.0, description=(
-        "Cauchy/Huber kernel width in loop-noise standard deviations"))
+    robust_kernel: Literal["gnc", "cauchy", "huber", "none"] = Field(
+        "gnc",
+        description=(
+            "Loop-edge robustness: 'gnc' rejects loops inconsistent with odometry and the other loops (reported as "
+            "rejected); 'cauchy'/'huber' only bound their pull; 'none' only for diagnosis"
+        ),
+    )
+    gnc_inlier_probability: float = Field(
+        0.9999,
+        ge=0.5,
+        le=0.999999,
+        description=(
+            "GNC keeps a loop edge whose residual is below this chi-square quantile (6 dof) of the loop noise"
+        ),
+    )
+    kernel_width: float = Field(
+        3.0, ge=0.1, le=100.0, description=("Cauchy/Huber kernel width in loop-noise standard deviations")
+    )
     optimize_every: int = Field(1, ge=1, le=100_000, description="Optimise after this many accepted loops")
     max_iterations: int = Field(100, ge=1, le=10000, description="Levenberg-Marquardt iterations per optimisation")
 
 
 class OdometryConfig(ConfigModel):
-    source: Literal["topic", "kiss_icp"] = Field("topic", description=(
-        "'topic': poses given with each scan or by add_odometry; 'kiss_icp': internal LiDAR odometry"))
-    max_stamp_gap: float = Field(0.5, ge=0.001, le=60.0, description=(
-        "Max time between the two odometry poses a scan is interpolated from (s)"))
-    hold_time: float = Field(2.0, ge=0.0, le=60.0, description=(
-        "How long a scan waits for odometry before it is dropped (s); 2 s rides out a Fast DDS resend of a lost "
-        "reliable sample"))
+    source: Literal["topic", "kiss_icp"] = Field(
+        "topic",
+        description=("'topic': poses given with each scan or by add_odometry; 'kiss_icp': internal LiDAR odometry"),
+    )
+    max_stamp_gap: float = Field(
+        0.5, ge=0.001, le=60.0, description=("Max time between the two odometry poses a scan is interpolated from (s)")
+    )
+    hold_time: float = Field(
+        2.0,
+        ge=0.0,
+        le=60.0,
+        description=(
+            "How long a scan waits for odometry before it is dropped (s); 2 s rides out a Fast DDS resend of a lost "
+            "reliable sample"
+        ),
+    )
     history: float = Field(30.0, ge=0.1, le=3600.0, description="Odometry history kept for matching (s)")
-    kiss_icp_max_range: float = Field(100.0, ge=1.0, le=1000.0, description=(
-        "KISS-ICP: ignore points farther than this (m)"))
-    kiss_icp_min_range: float = Field(1.0, ge=0.0, le=100.0, description=(
-        "KISS-ICP: ignore points closer than this, e.g. the vehicle (m)"))
+    kiss_icp_max_range: float = Field(
+        100.0, ge=1.0, le=1000.0, description=("KISS-ICP: ignore points farther than this (m)")
+    )
+    kiss_icp_min_range: float = Field(
+        1.0, ge=0.0, le=100.0, description=("KISS-ICP: ignore points closer than this, e.g. the vehicle (m)")
+    )
     kiss_icp_voxel_size: float = Field(1.0, ge=0.01, le=10.0, description="KISS-ICP: voxel size of its local map (m)")
-    kiss_icp_process: bool = Field(False, description=(
-        "KISS-ICP in a child process, so its long calls (which hold Python's lock) never stall the other threads; "
-        "the node always does this"))
+    kiss_icp_process: bool = Field(
+        False,
+        description=(
+            "KISS-ICP in a child process, so its long calls (which hold Python's lock) never stall the other threads; "
+            "the node always does this"
+        ),
+    )
 
 
 class QueueConfig(ConfigModel):
     size: int = Field(16, ge=1, le=100_000, description="Candidates waiting for verification at most")
-    drop_policy: Literal["drop_oldest", "drop_newest"] = Field("drop_oldest", description=(
-        "When full: 'drop_oldest' keeps the newest candidates (the robot is there now), 'drop_newest' refuses new "
-        "ones"))
+    drop_policy: Literal["drop_oldest", "drop_newest"] = Field(
+        "drop_oldest",
+        description=(
+            "When full: 'drop_oldest' keeps the newest candidates (the robot is there now), 'drop_newest' refuses new "
+            "ones"
+        ),
+    )
 
 
 class ScanConfig(ConfigModel):
-    max_points: int = Field(300_000, ge=1000, le=100_000_000, description=(
-        "Point budget of a scan: bigger clouds are thinned evenly to this many points before odometry (a 64-beam "
-        "scan has about 120k)"))
+    max_points: int = Field(
+        300_000,
+        ge=1000,
+        le=100_000_000,
+        description=(
+            "Point budget of a scan: bigger clouds are thinned evenly to this many points before odometry (a 64-beam "
+            "scan has about 120k)"
+        ),
+    )
     min_points: int = Field(10, ge=1, le=1_000_000, description="Scans with fewer usable points are rejected")
-    min_extent: float = Field(1.0, ge=0.0, le=1000.0, description=(
-        "Scans whose points all fit in a box this small (longest side, m) are rejected as degenerate, e.g. all "
-        "points identical"))
-    max_range: float = Field(1000.0, ge=1.0, le=1e7, description=(
-        "Points farther than this from the sensor are dropped as garbage (m)"))
-    backlog: int = Field(2, ge=1, le=1000, description=(
-        "Node: received scans waiting to be processed, at most; beyond, the oldest waiting scan is shed (counted): "
-        "under overload the newest are processed"))
+    min_extent: float = Field(
+        1.0,
+        ge=0.0,
+        le=1000.0,
+        description=(
+            "Scans whose points all fit in a box this small (longest side, m) are rejected as degenerate, e.g. all "
+            "points identical"
+        ),
+    )
+    max_range: float = Field(
+        1000.0, ge=1.0, le=1e7, description=("Points farther than this from the sensor are dropped as garbage (m)")
+    )
+    backlog: int = Field(
+        2,
+        ge=1,
+        le=1000,
+        description=(
+            "Node: received scans waiting to be processed, at most; beyond, the oldest waiting scan is shed (counted): "
+            "under overload the newest are processed"
+        ),
+    )
 
 
 class RelocalizationConfig(ConfigModel):
-    on_start: bool = Field(False, description=(
-        "With load_directory: find the first scans in the loaded map (no prior) before mapping on, so a restarted "
-        "robot continues in the saved map frame"))
-    start_attempts: int = Field(5, ge=1, le=1000, description=(
-        "Scans tried at start-up before giving up (then mapping goes on unrelocalized)"))
+    on_start: bool = Field(
+        False,
+        description=(
+            "With load_directory: find the first scans in the loaded map (no prior) before mapping on, so a restarted "
+            "robot continues in the saved map frame"
+        ),
+    )
+    start_attempts: int = Field(
+        5, ge=1, le=1000, description=("Scans tried at start-up before giving up (then mapping goes on unrelocalized)")
+    )
 
 
 class MappingConfig(ConfigModel):
@@ -199,6 +342,18 @@ def parameter_specs(config: MappingConfig | None = None) -> list[ParameterSpec]:
     return _specs(config or MappingConfig())
 
 
-__all__ = ["AcceptanceConfig", "ConfigError", "KeyframeConfig", "LoopConfig", "MappingConfig", "OdometryConfig",
-           "ParameterSpec", "PoseGraphConfig", "QueueConfig", "RelocalizationConfig", "ScanConfig", "parameter_specs",
-           "with_updates"]
+__all__ = [
+    "AcceptanceConfig",
+    "ConfigError",
+    "KeyframeConfig",
+    "LoopConfig",
+    "MappingConfig",
+    "OdometryConfig",
+    "ParameterSpec",
+    "PoseGraphConfig",
+    "QueueConfig",
+    "RelocalizationConfig",
+    "ScanConfig",
+    "parameter_specs",
+    "with_updates",
+]

@@ -39,13 +39,14 @@ def loop_covariance(rmse: float, num_inliers: int, points_source: np.ndarray | N
     near-zero RMSE on voxelised clouds is luck, not precision. It is optimistic (residuals are
     correlated) and meant for relative weighting, not as a calibrated uncertainty.
     """
-    sigma_t = max(float(rmse) if np.isfinite(rmse) else np.inf, voxel_size / np.sqrt(12.0)) / \
-        np.sqrt(max(int(num_inliers), 1))
+    sigma_t = max(float(rmse) if np.isfinite(rmse) else np.inf, voxel_size / np.sqrt(12.0)) / np.sqrt(
+        max(int(num_inliers), 1)
+    )
     radius = 1.0
     if points_source is not None and len(points_source):
         centred = points_source - points_source.mean(axis=0)
-        radius = max(float(np.sqrt((centred ** 2).sum(axis=1).mean())), 1.0)
-    return np.diag(np.r_[np.full(3, sigma_t ** 2), np.full(3, (sigma_t / radius) ** 2)])
+        radius = max(float(np.sqrt((centred**2).sum(axis=1).mean())), 1.0)
+    return np.diag(np.r_[np.full(3, sigma_t**2), np.full(3, (sigma_t / radius) ** 2)])
 
 
 def edge_score(source_overlap: float, target_overlap: float, fitness: float) -> float:
@@ -93,18 +94,44 @@ class LoopEvent:
         self.reason = f"rejected: {when} found it inconsistent with odometry and the other loops (GNC outlier)"
 
 
-def loop_event(candidate: Candidate, source: Keyframe, target: Keyframe, verification, decision: LoopDecision,
-               voxel_size: float, T_map_odom: np.ndarray) -> LoopEvent:
+def loop_event(
+    candidate: Candidate,
+    source: Keyframe,
+    target: Keyframe,
+    verification,
+    decision: LoopDecision,
+    voxel_size: float,
+    T_map_odom: np.ndarray,
+) -> LoopEvent:
     """The event of one verified pair; `verification` (the verifier's output) is None when it failed."""
     s, result = decision.signals, decision.result
     T = np.full((4, 4), np.nan) if result is None else np.asarray(result.T_target_source, dtype=float)
     covariance = loop_covariance(s.get("rmse", np.nan), s.get("num_inliers", 0), source.points, voxel_size)
     return LoopEvent(
-        source.id, target.id, source.stamp, target.stamp, T, covariance, s.get("source_overlap", np.nan),
-        s.get("target_overlap", np.nan), s.get("num_inliers", 0), s.get("inlier_ratio", np.nan),
-        s.get("fitness", np.nan), s.get("rmse", np.nan), decision.accepted, decision.reason, candidate.external,
-        s, dict(getattr(verification, "timings", None) or {}), failed=decision.failed,
-        hypothesis=decision.hypothesis, T_map_odom=T_map_odom, result=result, source=source, target=target)
+        source.id,
+        target.id,
+        source.stamp,
+        target.stamp,
+        T,
+        covariance,
+        s.get("source_overlap", np.nan),
+        s.get("target_overlap", np.nan),
+        s.get("num_inliers", 0),
+        s.get("inlier_ratio", np.nan),
+        s.get("fitness", np.nan),
+        s.get("rmse", np.nan),
+        decision.accepted,
+        decision.reason,
+        candidate.external,
+        s,
+        dict(getattr(verification, "timings", None) or {}),
+        failed=decision.failed,
+        hypothesis=decision.hypothesis,
+        T_map_odom=T_map_odom,
+        result=result,
+        source=source,
+        target=target,
+    )
 
 
 @dataclass

@@ -66,27 +66,36 @@ class KeyframeBuffer:
 
     @property
     def stamps(self) -> np.ndarray:
-        return self._stamps[:self._count]
+        return self._stamps[: self._count]
 
     @property
     def poses(self) -> np.ndarray:
         """T_odom_base of every keyframe, (N, 4, 4)."""
-        return self._poses[:self._count]
+        return self._poses[: self._count]
 
     @property
     def travelled(self) -> np.ndarray:
-        return self._travelled[:self._count]
+        return self._travelled[: self._count]
 
     def should_add(self, T_odom_base: np.ndarray) -> bool:
         """True for the first scan and whenever the motion since the last keyframe exceeds a threshold."""
         if self.next_id == 0:
             return True
         motion = invert(self.poses[-1]) @ T_odom_base
-        return bool(np.linalg.norm(motion[:3, 3]) >= self.config.distance or
-                    rotation_angle_deg(motion[:3, :3]) >= self.config.angle_deg)
+        return bool(
+            np.linalg.norm(motion[:3, 3]) >= self.config.distance
+            or rotation_angle_deg(motion[:3, :3]) >= self.config.angle_deg
+        )
 
-    def add(self, stamp: float, T_odom_base: np.ndarray, points: np.ndarray, metadata: dict | None = None,
-            *, voxelise: bool = True) -> tuple[Keyframe, list[Eviction]]:
+    def add(
+        self,
+        stamp: float,
+        T_odom_base: np.ndarray,
+        points: np.ndarray,
+        metadata: dict | None = None,
+        *,
+        voxelise: bool = True,
+    ) -> tuple[Keyframe, list[Eviction]]:
         """Store a keyframe (voxelising its cloud unless told it already is); return it and what was evicted."""
         T_odom_base = np.asarray(T_odom_base, dtype=float)
         step = 0.0 if self.next_id == 0 else float(np.linalg.norm(T_odom_base[:3, 3] - self.poses[-1][:3, 3]))
@@ -94,10 +103,14 @@ class KeyframeBuffer:
         cloud = voxel_downsample(points, self.config.voxel_size) if voxelise and points is not None else points
         keyframe = Keyframe(self.next_id, float(stamp), T_odom_base, travelled, cloud, metadata=metadata or {})
         if self._count == len(self._stamps):
-            self._stamps, self._poses, self._travelled = (np.concatenate([a, np.zeros_like(a)]) for a in
-                                                          (self._stamps, self._poses, self._travelled))
-        self._stamps[self._count], self._poses[self._count], self._travelled[self._count] = \
-            keyframe.stamp, T_odom_base, travelled
+            self._stamps, self._poses, self._travelled = (
+                np.concatenate([a, np.zeros_like(a)]) for a in (self._stamps, self._poses, self._travelled)
+            )
+        self._stamps[self._count], self._poses[self._count], self._travelled[self._count] = (
+            keyframe.stamp,
+            T_odom_base,
+            travelled,
+        )
         self._count += 1
         self._keyframes[keyframe.id] = keyframe
         if cloud is not None:
@@ -119,8 +132,9 @@ class KeyframeBuffer:
         if keyframe is None:
             return Lookup(None, f"keyframe {keyframe_id} was evicted (keyframe.max_count={self.config.max_count})")
         if need_cloud and keyframe.points is None:
-            return Lookup(None, f"the cloud of keyframe {keyframe_id} was evicted "
-                                f"(keyframe.max_clouds={self.config.max_clouds})")
+            return Lookup(
+                None, f"the cloud of keyframe {keyframe_id} was evicted (keyframe.max_clouds={self.config.max_clouds})"
+            )
         return Lookup(keyframe, "")
 
     def has_cloud(self) -> np.ndarray:

@@ -131,8 +131,9 @@ class KissIcpOdometry:
             from kiss_icp.kiss_icp import KissICP
             from kiss_icp.registration import get_registration
         except ImportError as error:
-            raise ImportError("odometry.source 'kiss_icp' needs the kiss-icp library: pip install 'kiss-icp>=1.3'"
-                              ) from error
+            raise ImportError(
+                "odometry.source 'kiss_icp' needs the kiss-icp library: pip install 'kiss-icp>=1.3'"
+            ) from error
         kiss_config = KISSConfig()
         kiss_config.data.deskew = False
         kiss_config.data.max_range = config.kiss_icp_max_range
@@ -170,14 +171,16 @@ class KissIcpOdometry:
         kiss = self._kiss
         source, _ = kiss.voxelize(kiss.preprocessor.preprocess(points, self._no_times, kiss.last_delta))
         size = len(source)
-        source = source[::-(-size // self.FIT_POINTS) or 1]  # evenly thinned to at most FIT_POINTS
+        source = source[:: -(-size // self.FIT_POINTS) or 1]  # evenly thinned to at most FIT_POINTS
         sigma = kiss.adaptive_threshold.get_threshold()
 
         def fit(delta: np.ndarray) -> float:
             T = self._ranking.align_points_to_map(source, kiss.local_map, kiss.last_pose @ delta, 3 * sigma, sigma)
             tree, T_odom_previous = self._previous
-            distances, _ = tree.query(transform_points(invert(T_odom_previous) @ T, source),
-                                      distance_upper_bound=kiss.config.mapping.voxel_size)
+            distances, _ = tree.query(
+                transform_points(invert(T_odom_previous) @ T, source),
+                distance_upper_bound=kiss.config.mapping.voxel_size,
+            )
             return float(np.mean(np.isfinite(distances)))
 
         predicted = kiss.last_delta

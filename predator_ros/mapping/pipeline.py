@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import dataclasses
 import threading
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -44,8 +45,13 @@ Encoder = Callable[[Keyframe], Any]
 
 
 class LoopClosurePipeline:
-    def __init__(self, config: MappingConfig, verifier: Verifier, encoder: Encoder | None = None,
-                 prior_verifier: Verifier | None = None):
+    def __init__(
+        self,
+        config: MappingConfig,
+        verifier: Verifier,
+        encoder: Encoder | None = None,
+        prior_verifier: Verifier | None = None,
+    ):
         """`verifier` registers candidate pairs; `prior_verifier`, a local method, adds the from-prior
         hypothesis next to a global verifier's (acceptance.prior_hypothesis)."""
         self.config = config  # validated when built, immutable
@@ -131,8 +137,12 @@ class LoopClosurePipeline:
                 self.stats.add("counts", "suppressed")
                 return
             with self.stats.time("candidates"):
-                positions, stamps, travelled, has_cloud = (self.positions(), self.keyframes.stamps,
-                                                           self.keyframes.travelled, self.keyframes.has_cloud())
+                positions, stamps, travelled, has_cloud = (
+                    self.positions(),
+                    self.keyframes.stamps,
+                    self.keyframes.travelled,
+                    self.keyframes.has_cloud(),
+                )
                 earlier_session = np.arange(len(has_cloud)) < self.session_starts[-1]
                 radius_targets = has_cloud & ~earlier_session
                 if earlier_session.any() and self.session_T_map_odom(len(self.session_starts) - 1) is not None:
@@ -143,10 +153,12 @@ class LoopClosurePipeline:
                     stamps[earlier_session] = travelled[earlier_session] = -np.inf
                 candidates = self.search.find(keyframe.id, positions, stamps, travelled, radius_targets)
                 if self.places is not None:  # and keyframes that look alike, wherever drift or a load put them
-                    allowed = (far_back(keyframe.id, stamps, travelled, self.config.loop) |
-                               earlier_session[:keyframe.id]) & has_cloud[:keyframe.id]
-                    candidates = merge(candidates, self.places.find(keyframe.id, place, allowed, positions,
-                                                                    self.config.loop))
+                    allowed = (
+                        far_back(keyframe.id, stamps, travelled, self.config.loop) | earlier_session[: keyframe.id]
+                    ) & has_cloud[: keyframe.id]
+                    candidates = merge(
+                        candidates, self.places.find(keyframe.id, place, allowed, positions, self.config.loop)
+                    )
         # 4. Queue them for the verifier thread; the queue is bounded and says what it dropped.
         self.stats.add("counts", "candidates", len(candidates))
         for candidate in candidates:
@@ -182,8 +194,9 @@ class LoopClosurePipeline:
                 events += outcome
         return events
 
-    def verify_pair(self, source_id: int, target_id: int, init_T_target_source: np.ndarray | None = None
-                    ) -> PairOutcome:
+    def verify_pair(
+        self, source_id: int, target_id: int, init_T_target_source: np.ndarray | None = None
+    ) -> PairOutcome:
         """Verify two stored keyframes now (service request): skips the search, not the checks."""
         if source_id == target_id:
             return PairOutcome(False, f"source and target are the same keyframe {source_id}")
@@ -221,15 +234,27 @@ class LoopClosurePipeline:
             # 3. Register, outside the lock: the scan thread keeps running meanwhile. Both hypotheses: the
             #    global estimate, and ICP from the prior for when the global one finds too little (not for a
             #    pair retrieved by appearance, or of another session: the prior is no guide there).
-            use_prior = self.prior_verifier is not None and self.config.acceptance.prior_hypothesis and \
-                candidate.origin != "place_recognition" and self.same_session(source.id, target.id)
+            use_prior = (
+                self.prior_verifier is not None
+                and self.config.acceptance.prior_hypothesis
+                and candidate.origin != "place_recognition"
+                and self.same_session(source.id, target.id)
+            )
             with self.stats.time("verify"):
-                verification, decision = verify_and_decide(self.verifier, source, target, init, T_odometry,
-                                                           path_length, self.config.acceptance,
-                                                           self.prior_verifier if use_prior else None)
+                verification, decision = verify_and_decide(
+                    self.verifier,
+                    source,
+                    target,
+                    init,
+                    T_odometry,
+                    path_length,
+                    self.config.acceptance,
+                    self.prior_verifier if use_prior else None,
+                )
         # 4. Accepted: a loop edge in the pose graph, unless the graph finds it inconsistent.
-        event = loop_event(candidate, source, target, verification, decision, self.config.keyframe.voxel_size,
-                           self.T_map_odom())
+        event = loop_event(
+            candidate, source, target, verification, decision, self.config.keyframe.voxel_size, self.T_map_odom()
+        )
         self.stats.add("counts", "verified")
         revoked = self.add_loop(event) if decision.accepted else []
         self.stats.add("counts", "accepted" if event.accepted else "rejected")
@@ -253,8 +278,9 @@ class LoopClosurePipeline:
         rejected = []
         if self.pose_graph is not None:
             with self.stats.time("pose_graph"):
-                update = self.pose_graph.add_loop(event.source_id, event.target_id, event.T_target_source,
-                                                  optimize=optimize)
+                update = self.pose_graph.add_loop(
+                    event.source_id, event.target_id, event.T_target_source, optimize=optimize
+                )
             event.graph_optimized, event.T_map_odom = update.optimized, self.pose_graph.T_map_odom()
             rejected = update.rejected
         with self._lock:
@@ -352,8 +378,14 @@ class LoopClosurePipeline:
         return storage.write(state, Path(directory))
 
     @classmethod
-    def load(cls, directory: str | Path, verifier: Verifier, encoder: Encoder | None = None,
-             config: MappingConfig | None = None, prior_verifier: Verifier | None = None) -> "LoopClosurePipeline":
+    def load(
+        cls,
+        directory: str | Path,
+        verifier: Verifier,
+        encoder: Encoder | None = None,
+        config: MappingConfig | None = None,
+        prior_verifier: Verifier | None = None,
+    ) -> LoopClosurePipeline:
         """A pipeline holding what `save` wrote, with the saved config unless one is given."""
         from predator_ros.mapping.storage import load_pipeline
 

@@ -61,8 +61,12 @@ class LocalMap:
         self._recent.append((np.asarray(T_odom_base, dtype=float), points))
         T_base_odom = invert(self._recent[-1][0])
         # float32: a float64 (N, 3) @ (3, 3) product is an order of magnitude slower here
-        return np.concatenate([points @ (T_base_odom @ T)[:3, :3].T.astype(np.float32) +
-                               (T_base_odom @ T)[:3, 3].astype(np.float32) for T, points in self._recent])
+        return np.concatenate(
+            [
+                points @ (T_base_odom @ T)[:3, :3].T.astype(np.float32) + (T_base_odom @ T)[:3, 3].astype(np.float32)
+                for T, points in self._recent
+            ]
+        )
 
 
 def pillars(points: np.ndarray, size: float) -> np.ndarray:
@@ -89,7 +93,8 @@ class ScanContext:
         keep = (radius < self.max_range) & (radius > 0.5)
         ring = (radius[keep] * (self.rings / self.max_range)).astype(np.int64)
         sector = ((np.arctan2(points[keep, 1], points[keep, 0]) + np.pi) * (self.sectors / (2 * np.pi))).astype(
-            np.int64) % self.sectors
+            np.int64
+        ) % self.sectors
         grid = np.zeros(self.rings * self.sectors, dtype=np.float32)
         np.maximum.at(grid, ring * self.sectors + sector, np.maximum(points[keep, 2] + self.height_offset, 0.0))
         return grid.reshape(self.rings, self.sectors)
@@ -131,8 +136,13 @@ class ScanContextIndex:
     (Measured on the held-out drives: recall@5 0.85 -> 0.92, docs/BENCHMARKS.md#place-recognition.)
     """
 
-    def __init__(self, capacity: int, preselect: int = 50, descriptor: ScanContext | None = None,
-                 lateral: tuple[float, ...] = (-4.0, 4.0)):
+    def __init__(
+        self,
+        capacity: int,
+        preselect: int = 50,
+        descriptor: ScanContext | None = None,
+        lateral: tuple[float, ...] = (-4.0, 4.0),
+    ):
         self.descriptor = descriptor or ScanContext()
         self.capacity, self.preselect, self.lateral = capacity, preselect, lateral
         self._count = 0  # descriptors ever added; slot of the next one: _count % capacity
@@ -171,7 +181,7 @@ class ScanContextIndex:
         best = {}
         for grid in handle:
             key_distance = np.linalg.norm(self._keys[rows] - self.descriptor.ring_key(grid), axis=1)
-            near = rows[np.argsort(key_distance, kind="stable")[:self.preselect]]
+            near = rows[np.argsort(key_distance, kind="stable")[: self.preselect]]
             for row, value in zip(near, self.descriptor.distances(grid, self._grids[near])[0]):
                 best[row] = min(best.get(row, np.inf), value)
         rows, distance = np.array(list(best)), np.array(list(best.values()))
@@ -190,8 +200,10 @@ class MapClosuresIndex:
         try:
             from map_closures.map_closures import MapClosures
         except ImportError as error:
-            raise ImportError("loop.place_recognition 'map_closures' needs the map-closures package: "
-                              "pip install --no-deps map-closures==2.2.0") from error
+            raise ImportError(
+                "loop.place_recognition 'map_closures' needs the map-closures package: "
+                "pip install --no-deps map-closures==2.2.0"
+            ) from error
         self._closures = MapClosures()
         self.capacity, self.fetch = capacity, fetch  # capacity is not enforced: the database cannot drop entries
         self._count = 0
@@ -203,8 +215,7 @@ class MapClosuresIndex:
     def describe(self, keyframe_id: int, local_map: np.ndarray) -> int:
         """Insert the local map and keep its top matches among the earlier ones; the handle is the id."""
         found = self._closures.get_top_k_closures(keyframe_id, np.asarray(local_map, dtype=float), self.fetch)
-        self._last = (keyframe_id, [Match(int(c.source_id), 1.0 / max(int(c.number_of_inliers), 1))
-                                    for c in found])
+        self._last = (keyframe_id, [Match(int(c.source_id), 1.0 / max(int(c.number_of_inliers), 1)) for c in found])
         self._count += 1
         return keyframe_id
 
@@ -214,8 +225,11 @@ class MapClosuresIndex:
     def query(self, keyframe_id: int, allowed: np.ndarray, k: int, max_distance: float) -> list[Match]:
         if self._last is None or self._last[0] != keyframe_id:
             return []
-        matches = [m for m in self._last[1] if m.target_id < len(allowed) and allowed[m.target_id]
-                   and m.distance <= max_distance]
+        matches = [
+            m
+            for m in self._last[1]
+            if m.target_id < len(allowed) and allowed[m.target_id] and m.distance <= max_distance
+        ]
         return sorted(matches, key=lambda m: m.distance)[:k]
 
 
@@ -256,14 +270,23 @@ class PlaceRecognition:
         self.catch_up(keyframes, first_id)
         self.local_map.clear()
 
-    def find(self, query_id: int, handle, allowed: np.ndarray, positions: np.ndarray,
-             config: LoopConfig) -> list[Candidate]:
+    def find(
+        self, query_id: int, handle, allowed: np.ndarray, positions: np.ndarray, config: LoopConfig
+    ) -> list[Candidate]:
         """Up to `place_recognition_top_k` candidates among `allowed` ids (bool mask), most alike first.
         `distance` is between the estimated positions, for logs only: retrieval never reads them."""
-        matches = self.index.query(handle, allowed, config.place_recognition_top_k,
-                                   config.place_recognition_max_distance)
-        return [Candidate(query_id, m.target_id, float(np.linalg.norm(positions[m.target_id] - positions[query_id])),
-                          origin="place_recognition") for m in matches]
+        matches = self.index.query(
+            handle, allowed, config.place_recognition_top_k, config.place_recognition_max_distance
+        )
+        return [
+            Candidate(
+                query_id,
+                m.target_id,
+                float(np.linalg.norm(positions[m.target_id] - positions[query_id])),
+                origin="place_recognition",
+            )
+            for m in matches
+        ]
 
 
 def place_recognition(config: LoopConfig, capacity: int) -> PlaceRecognition | None:

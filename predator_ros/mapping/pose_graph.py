@@ -40,8 +40,9 @@ def _import_gtsam():
     try:
         import gtsam
     except ImportError as error:
-        raise ImportError("pose_graph.enabled needs GTSAM: pip install 'gtsam>=4.3' "
-                          "(or set pose_graph.enabled: false)") from error
+        raise ImportError(
+            "pose_graph.enabled needs GTSAM: pip install 'gtsam>=4.3' (or set pose_graph.enabled: false)"
+        ) from error
     return gtsam
 
 
@@ -114,8 +115,9 @@ class PoseGraph:
             self._T_odom_base.append(np.array(T_odom_base, dtype=float))
             self._T_map_base.append(self._T_map_odom @ T_odom_base)
 
-    def add_loop(self, source_id: int, target_id: int, T_target_source: np.ndarray, *,
-                 optimize: bool = True) -> GraphUpdate:
+    def add_loop(
+        self, source_id: int, target_id: int, T_target_source: np.ndarray, *, optimize: bool = True
+    ) -> GraphUpdate:
         """Add a loop edge; optimise when `optimize_every` loops have gathered."""
         with self._lock:
             if not (0 <= min(source_id, target_id) and max(source_id, target_id) < len(self._T_odom_base)):
@@ -143,8 +145,10 @@ class PoseGraph:
         with self._lock:
             latest = result.atPose3(count - 1).matrix()
             self._T_map_odom = latest @ invert(self._T_odom_base[count - 1])
-            self._T_map_base = [result.atPose3(key).matrix() if key < count else self._T_map_odom @ T_odom_base
-                                for key, T_odom_base in enumerate(self._T_odom_base)]
+            self._T_map_base = [
+                result.atPose3(key).matrix() if key < count else self._T_map_odom @ T_odom_base
+                for key, T_odom_base in enumerate(self._T_odom_base)
+            ]
             rejected_ids = {id(loop) for loop in rejected}
             self._loops = [loop for loop in self._loops if id(loop) not in rejected_ids]
             self.rejected += rejected
@@ -182,11 +186,15 @@ class PoseGraph:
             return
         moved = max(source, target)
         if moved == source:  # T_map_source should be T_map_target @ T_target_source
-            correction = self._T_map_base[edge.target_id] @ edge.T_target_source @ invert(
-                self._T_map_base[edge.source_id])
+            correction = (
+                self._T_map_base[edge.target_id] @ edge.T_target_source @ invert(self._T_map_base[edge.source_id])
+            )
         else:
-            correction = self._T_map_base[edge.source_id] @ invert(edge.T_target_source) @ invert(
-                self._T_map_base[edge.target_id])
+            correction = (
+                self._T_map_base[edge.source_id]
+                @ invert(edge.T_target_source)
+                @ invert(self._T_map_base[edge.target_id])
+            )
         for key in range(len(self._T_map_base)):
             if components[self.session_of(key)] == moved:
                 self._T_map_base[key] = correction @ self._T_map_base[key]
@@ -212,8 +220,9 @@ class PoseGraph:
         loop_noise = self._loop_noise if self.config.robust_kernel in ("gnc", "none") else self._m_estimator()
         for loop in loops:
             # Between(target, source) measures inv(T_map_target) @ T_map_source = T_target_source.
-            graph.add(gtsam.BetweenFactorPose3(loop.target_id, loop.source_id, gtsam.Pose3(loop.T_target_source),
-                                               loop_noise))
+            graph.add(
+                gtsam.BetweenFactorPose3(loop.target_id, loop.source_id, gtsam.Pose3(loop.T_target_source), loop_noise)
+            )
         return graph, known_inliers
 
     def _solve(self, graph, estimate, known_inliers: int, loop_count: int):

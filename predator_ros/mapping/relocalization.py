@@ -50,11 +50,13 @@ class Relocalizer:
         with pipeline._lock:
             self.places.catch_up(pipeline.keyframes, pipeline.keyframes.next_id)
             has_cloud, T_map_base = pipeline.keyframes.has_cloud(), pipeline.positions(full=True)
-            matches = self.places.index.query(self.places.index.describe(-1, cloud), has_cloud, self.top_k,
-                                              self.max_distance)
+            matches = self.places.index.query(
+                self.places.index.describe(-1, cloud), has_cloud, self.top_k, self.max_distance
+            )
         if not matches:
-            return Relocalization(False, f"not found: no stored keyframe looks alike (of {int(has_cloud.sum())})",
-                                  None, None, {}, [])
+            return Relocalization(
+                False, f"not found: no stored keyframe looks alike (of {int(has_cloud.sum())})", None, None, {}, []
+            )
         query = Keyframe(-1, float("nan"), np.eye(4), 0.0, cloud)
         if pipeline.encoder is not None:
             query.encoding = pipeline.encoder(query)
@@ -71,15 +73,29 @@ class Relocalizer:
             except Exception as error:  # a failing keyframe is one candidate less
                 decision = verification_failed(error)
             else:
-                _, decision = verify_and_decide(pipeline.verifier, query, target, None, np.eye(4), 0.0,  # no prior
-                                                pipeline.config.acceptance)
+                _, decision = verify_and_decide(
+                    pipeline.verifier,
+                    query,
+                    target,
+                    None,
+                    np.eye(4),
+                    0.0,  # no prior
+                    pipeline.config.acceptance,
+                )
             tried.append((match.target_id, match.distance, decision.reason))
             if decision.accepted:
                 evidence = {**decision.signals, "descriptor_distance": match.distance}
-                return Relocalization(True, decision.reason, T_map_base[target.id] @ decision.result.T_target_source,
-                                      target.id, evidence, tried)
-        return Relocalization(False, f"not found: none of {len(tried)} look-alike keyframes verified", None, None,
-                              {}, tried)
+                return Relocalization(
+                    True,
+                    decision.reason,
+                    T_map_base[target.id] @ decision.result.T_target_source,
+                    target.id,
+                    evidence,
+                    tried,
+                )
+        return Relocalization(
+            False, f"not found: none of {len(tried)} look-alike keyframes verified", None, None, {}, tried
+        )
 
 
 class ContinuedOdometry:

@@ -19,7 +19,7 @@ def checked_points(points: np.ndarray, config: ScanConfig) -> tuple[np.ndarray, 
     """(the usable points, "") or (the rest, why the scan is refused); `points` is (N, 3) float."""
     with np.errstate(over="ignore", invalid="ignore"):  # inf for absurd coordinates, NaN for non-finite ones
         squared = np.einsum("ij,ij->i", points, points)
-    points = points[squared <= config.max_range ** 2]
+    points = points[squared <= config.max_range**2]
     if len(points) == 0:
         return points, "empty_scan"
     if len(points) < config.min_points:

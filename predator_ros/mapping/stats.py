@@ -55,17 +55,26 @@ class MappingStats:
             summary = {}
             for stage, samples in self._timing_recent.items():
                 recent = np.asarray(samples)
-                summary[stage] = {"count": self._timing_count[stage], "total_s": self._timing_total[stage],
-                                  "median_s": float(np.median(recent)), "p95_s": float(np.percentile(recent, 95)),
-                                  "max_s": float(recent.max())}
+                summary[stage] = {
+                    "count": self._timing_count[stage],
+                    "total_s": self._timing_total[stage],
+                    "median_s": float(np.median(recent)),
+                    "p95_s": float(np.percentile(recent, 95)),
+                    "max_s": float(recent.max()),
+                }
             return summary
 
     def as_dict(self) -> dict:
         """Plain JSON-ready snapshot."""
         timings = self.timings()
         with self._lock:
-            return {"counts": dict(self.counts), "rejected": dict(self.rejected), "dropped": dict(self.dropped),
-                    "evictions": dict(self.evictions), "timings": timings}
+            return {
+                "counts": dict(self.counts),
+                "rejected": dict(self.rejected),
+                "dropped": dict(self.dropped),
+                "evictions": dict(self.evictions),
+                "timings": timings,
+            }
 
     def progress(self) -> dict[str, int]:
         """The few numbers a progress bar shows."""

@@ -39,8 +39,21 @@ from predator_ros.mapping.events import LoopEvent
 FORMAT = "predator_ros.mapping"
 FORMAT_VERSION = 2
 MANIFEST = "manifest.json"
-_LOOP_FIELDS = ("source_id", "target_id", "source_stamp", "target_stamp", "source_overlap", "target_overlap",
-                "num_inliers", "inlier_ratio", "fitness", "rmse", "accepted", "reason", "external")
+_LOOP_FIELDS = (
+    "source_id",
+    "target_id",
+    "source_stamp",
+    "target_stamp",
+    "source_overlap",
+    "target_overlap",
+    "num_inliers",
+    "inlier_ratio",
+    "fitness",
+    "rmse",
+    "accepted",
+    "reason",
+    "external",
+)
 
 
 class StateError(ValueError):
@@ -54,15 +67,33 @@ def snapshot(pipeline) -> dict:
     records = []
     for i in range(buffer.next_id):
         keyframe = stored.get(i)
-        records.append({"id": i, "stamp": float(buffer.stamps[i]), "travelled": float(buffer.travelled[i]),
-                        "T_odom_base": buffer.poses[i].tolist(), "T_map_base": T_map_base[i].tolist(),
-                        "cloud": keyframe.points if keyframe is not None else None, "stored": keyframe is not None,
-                        "metadata": keyframe.metadata if keyframe is not None else {}})
-    loops = [{**{name: _plain(getattr(loop, name)) for name in _LOOP_FIELDS},
-              "T_target_source": loop.T_target_source.tolist(), "covariance": loop.covariance.tolist()}
-             for loop in pipeline.loops]
-    return {"config": pipeline.config, "keyframes": records, "loops": loops,
-            "T_map_odom": pipeline.T_map_odom().tolist(), "sessions": list(pipeline.session_starts)}
+        records.append(
+            {
+                "id": i,
+                "stamp": float(buffer.stamps[i]),
+                "travelled": float(buffer.travelled[i]),
+                "T_odom_base": buffer.poses[i].tolist(),
+                "T_map_base": T_map_base[i].tolist(),
+                "cloud": keyframe.points if keyframe is not None else None,
+                "stored": keyframe is not None,
+                "metadata": keyframe.metadata if keyframe is not None else {},
+            }
+        )
+    loops = [
+        {
+            **{name: _plain(getattr(loop, name)) for name in _LOOP_FIELDS},
+            "T_target_source": loop.T_target_source.tolist(),
+            "covariance": loop.covariance.tolist(),
+        }
+        for loop in pipeline.loops
+    ]
+    return {
+        "config": pipeline.config,
+        "keyframes": records,
+        "loops": loops,
+        "T_map_odom": pipeline.T_map_odom().tolist(),
+        "sessions": list(pipeline.session_starts),
+    }
 
 
 def write(state: dict, directory: Path) -> Path:
@@ -85,12 +116,18 @@ def write(state: dict, directory: Path) -> Path:
                 _write_durably(directory / cloud, data)
             files[cloud] = digest
         records.append({**record, "cloud": cloud})
-    names = {"config": f"config.{generation}.yaml", "keyframes": f"keyframes.{generation}.json",
-             "loops": f"loops.{generation}.json"}
-    contents = {"config": yaml.safe_dump(state["config"].to_dict(), sort_keys=False).encode(),
-                "keyframes": _json({"keyframes": records, "T_map_odom": state["T_map_odom"],
-                                    "sessions": state.get("sessions", [0])}),
-                "loops": _json({"loops": state["loops"]})}
+    names = {
+        "config": f"config.{generation}.yaml",
+        "keyframes": f"keyframes.{generation}.json",
+        "loops": f"loops.{generation}.json",
+    }
+    contents = {
+        "config": yaml.safe_dump(state["config"].to_dict(), sort_keys=False).encode(),
+        "keyframes": _json(
+            {"keyframes": records, "T_map_odom": state["T_map_odom"], "sessions": state.get("sessions", [0])}
+        ),
+        "loops": _json({"loops": state["loops"]}),
+    }
     for part, name in names.items():
         files[name] = _write_durably(directory / name, contents[part])
     _fsync_directory(directory / "clouds")
@@ -119,15 +156,20 @@ def load_pipeline(cls, directory: Path, verifier, encoder, config):
         if record["id"] in sessions:  # a merged map: this keyframe begins another drive
             pipeline.start_session()
         points = _cloud(directory, manifest, record["cloud"]) if record["cloud"] else None
-        keyframe, _ = pipeline.keyframes.add(record["stamp"], np.array(record["T_odom_base"]), points,
-                                             record["metadata"], voxelise=False)
+        keyframe, _ = pipeline.keyframes.add(
+            record["stamp"], np.array(record["T_odom_base"]), points, record["metadata"], voxelise=False
+        )
         if pipeline.pose_graph is not None:
             pipeline.pose_graph.add_keyframe(keyframe.id, keyframe.T_odom_base)
     pipeline.keyframes.evictions.clear()  # evictions replayed while loading are not news
     for loop in _parsed(directory, manifest, manifest["loops"], "loops"):
         fields = {name: float("nan") if loop[name] is None else loop[name] for name in _LOOP_FIELDS}
-        pipeline.add_loop(LoopEvent(**fields, T_target_source=np.array(loop["T_target_source"]),
-                                    covariance=np.array(loop["covariance"])), optimize=False)
+        pipeline.add_loop(
+            LoopEvent(
+                **fields, T_target_source=np.array(loop["T_target_source"]), covariance=np.array(loop["covariance"])
+            ),
+            optimize=False,
+        )
     pipeline.optimize()
     return pipeline
 
@@ -141,10 +183,14 @@ def _read_manifest(directory: Path) -> dict:
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise StateError(f"{path} is not a {FORMAT} manifest")
     if manifest.get("version") != FORMAT_VERSION:
-        raise StateError(f"{path}: format version {manifest.get('version')!r} is not supported (this version reads "
-                         f"{FORMAT_VERSION})")
-    if not all(isinstance(manifest.get(key), str) for key in ("config", "keyframes", "loops")) or \
-            not isinstance(manifest.get("files"), dict) or not isinstance(manifest.get("generation"), int):
+        raise StateError(
+            f"{path}: format version {manifest.get('version')!r} is not supported (this version reads {FORMAT_VERSION})"
+        )
+    if (
+        not all(isinstance(manifest.get(key), str) for key in ("config", "keyframes", "loops"))
+        or not isinstance(manifest.get("files"), dict)
+        or not isinstance(manifest.get("generation"), int)
+    ):
         raise StateError(f"{path} is incomplete: it must name config, keyframes, loops, generation and files")
     return manifest
 

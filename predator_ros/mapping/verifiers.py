@@ -43,10 +43,13 @@ def build_verification(method: str, weights: str | Path | None = None, device: s
     prior_verifier = None if method in LOCAL_METHODS else _keyframe_verifier(METHODS["icp"]())
     if method == "predator":
         predator = METHODS["predator"](weights=weights or None, device=device or None)
-        return Verification(method, predator,
-                            lambda source, target, init: predator.register_encoded(source.encoding, target.encoding,
-                                                                                   init),
-                            lambda keyframe: predator.encode(keyframe.points), prior_verifier)
+        return Verification(
+            method,
+            predator,
+            lambda source, target, init: predator.register_encoded(source.encoding, target.encoding, init),
+            lambda keyframe: predator.encode(keyframe.points),
+            prior_verifier,
+        )
     registration = METHODS[method]()
     return Verification(method, registration, _keyframe_verifier(registration), None, prior_verifier)
 

@@ -21,8 +21,9 @@ POINTFIELD_KINDS = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4
 FLOAT32 = 7
 
 
-def pointcloud2_to_array(msg, field_names: tuple[str, ...] = ("x", "y", "z"), dtype=np.float64,
-                         drop_nonfinite: bool = True) -> np.ndarray:
+def pointcloud2_to_array(
+    msg, field_names: tuple[str, ...] = ("x", "y", "z"), dtype=np.float64, drop_nonfinite: bool = True
+) -> np.ndarray:
     """Decode the named fields of any PointCloud2 layout into an (M, len(field_names)) array.
 
     Handles padding, extra fields, organised clouds (row padding too), every PointField type and
@@ -65,23 +66,32 @@ def _field_layout(msg, field_names: tuple[str, ...]) -> np.dtype:
         if end > msg.point_step:
             raise ConversionError(f"field '{name}' ends at byte {end} but point_step is {msg.point_step}")
         formats.append(byte_order + kind)
-    return np.dtype({"names": list(field_names), "formats": formats,
-                     "offsets": [available[name].offset for name in field_names],
-                     "itemsize": msg.point_step})
+    return np.dtype(
+        {
+            "names": list(field_names),
+            "formats": formats,
+            "offsets": [available[name].offset for name in field_names],
+            "itemsize": msg.point_step,
+        }
+    )
 
 
 def _rows_without_padding(msg) -> memoryview | np.ndarray:
     """The point bytes of all rows, back to back, after checking their size against the header."""
     packed_row = msg.width * msg.point_step
     if msg.row_step < packed_row:
-        raise ConversionError(f"row_step {msg.row_step} is smaller than width * point_step = "
-                              f"{msg.width} * {msg.point_step} = {packed_row}")
+        raise ConversionError(
+            f"row_step {msg.row_step} is smaller than width * point_step = "
+            f"{msg.width} * {msg.point_step} = {packed_row}"
+        )
     data = memoryview(msg.data).cast("B")
     expected = msg.height * msg.row_step
     if len(data) != expected:
         problem = "truncated" if len(data) < expected else "too long"
-        raise ConversionError(f"PointCloud2 data is {problem}: {len(data)} bytes, expected height * row_step = "
-                              f"{msg.height} * {msg.row_step} = {expected}")
+        raise ConversionError(
+            f"PointCloud2 data is {problem}: {len(data)} bytes, expected height * row_step = "
+            f"{msg.height} * {msg.row_step} = {expected}"
+        )
     if msg.row_step == packed_row:
         return data
     rows = np.frombuffer(data, dtype=np.uint8).reshape(msg.height, msg.row_step)
@@ -91,8 +101,9 @@ def _rows_without_padding(msg) -> memoryview | np.ndarray:
 def _rigid(rotation, translation) -> np.ndarray:
     """4x4 matrix from quaternion and vector message parts (Transform and Pose share them)."""
     try:
-        return from_quaternion_translation([rotation.x, rotation.y, rotation.z, rotation.w],
-                                           [translation.x, translation.y, translation.z])
+        return from_quaternion_translation(
+            [rotation.x, rotation.y, rotation.z, rotation.w], [translation.x, translation.y, translation.z]
+        )
     except ValueError as error:
         raise ConversionError(str(error)) from None
 
@@ -113,7 +124,8 @@ def check_rigid(T: np.ndarray) -> np.ndarray:
     if T.shape != (4, 4) or not np.isfinite(T).all():
         raise ConversionError(f"expected a finite 4x4 matrix, got shape {T.shape}")
     R = T[:3, :3]
-    if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0
-            and np.allclose(T[3], [0.0, 0.0, 0.0, 1.0])):
+    if not (
+        np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0 and np.allclose(T[3], [0.0, 0.0, 0.0, 1.0])
+    ):
         raise ConversionError(f"matrix is not a rigid transform:\n{T}")
     return T

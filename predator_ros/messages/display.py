@@ -29,12 +29,18 @@ def overlap_columns(event: LoopEvent) -> np.ndarray | None:
         return None
     parts = []
     for flag, points, overlap, matchability in (
-            (0.0, result.target_points, result.target_overlap, result.target_matchability),
-            (1.0, transform_points(event.T_target_source, np.asarray(result.source_points, dtype=float)),
-             result.source_overlap, result.source_matchability)):
+        (0.0, result.target_points, result.target_overlap, result.target_matchability),
+        (
+            1.0,
+            transform_points(event.T_target_source, np.asarray(result.source_points, dtype=float)),
+            result.source_overlap,
+            result.source_matchability,
+        ),
+    ):
         count = len(points)
-        parts.append(np.column_stack([points, _scores(overlap, count), _scores(matchability, count),
-                                      np.full(count, flag)]))
+        parts.append(
+            np.column_stack([points, _scores(overlap, count), _scores(matchability, count), np.full(count, flag)])
+        )
     return np.vstack(parts)
 
 

@@ -8,9 +8,15 @@ from __future__ import annotations
 
 from predator_ros.messages.build import LOOP_CLOSURE
 
-OUTPUT_TYPES = {"loop_closures": LOOP_CLOSURE, "overlap_cloud": "sensor_msgs/msg/PointCloud2",
-                "loop_markers": "visualization_msgs/msg/MarkerArray", "keyframes": "geometry_msgs/msg/PoseArray",
-                "path": "nav_msgs/msg/Path", "stats": "std_msgs/msg/String", "tf": "tf2_msgs/msg/TFMessage"}
+OUTPUT_TYPES = {
+    "loop_closures": LOOP_CLOSURE,
+    "overlap_cloud": "sensor_msgs/msg/PointCloud2",
+    "loop_markers": "visualization_msgs/msg/MarkerArray",
+    "keyframes": "geometry_msgs/msg/PoseArray",
+    "path": "nav_msgs/msg/Path",
+    "stats": "std_msgs/msg/String",
+    "tf": "tf2_msgs/msg/TFMessage",
+}
 LATCHED = ("loop_markers", "keyframes", "path")
 DEPTHS = {"loop_closures": 100, "overlap_cloud": 5, "stats": 10, "tf": 100}  # latched topics: 1
 

@@ -7,7 +7,16 @@ from predator_ros.model.losses import PredatorLoss
 from predator_ros.model.predator import Encoded, PairOutput, PredatorModel, SideOutput
 
 __all__ = [
-    "CheckpointError", "Encoded", "LossConfig", "ModelConfig", "PairOutput", "PredatorLoss",
-    "PredatorModel", "SideOutput", "calibrate_neighbor_limits", "load_checkpoint", "save_checkpoint",
+    "CheckpointError",
+    "Encoded",
+    "LossConfig",
+    "ModelConfig",
+    "PairOutput",
+    "PredatorLoss",
+    "PredatorModel",
+    "SideOutput",
+    "calibrate_neighbor_limits",
+    "load_checkpoint",
+    "save_checkpoint",
     "with_neighbor_limits",
 ]

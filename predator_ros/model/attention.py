@@ -66,9 +66,15 @@ class CrossAttention(nn.Module):
         super().__init__()
         self.heads = heads
         self.query, self.key, self.value = (nn.Linear(dim, dim) for _ in range(3))
-        self.mlp = nn.Sequential(nn.Linear(2 * dim, 2 * dim), InstanceNorm(2 * dim), nn.ReLU(),
-                                 nn.Linear(2 * dim, 2 * dim), InstanceNorm(2 * dim), nn.ReLU(),
-                                 nn.Linear(2 * dim, dim))
+        self.mlp = nn.Sequential(
+            nn.Linear(2 * dim, 2 * dim),
+            InstanceNorm(2 * dim),
+            nn.ReLU(),
+            nn.Linear(2 * dim, 2 * dim),
+            InstanceNorm(2 * dim),
+            nn.ReLU(),
+            nn.Linear(2 * dim, dim),
+        )
         nn.init.zeros_(self.mlp[-1].bias)
 
     def forward(self, x: torch.Tensor, other: torch.Tensor) -> torch.Tensor:

@@ -7,7 +7,7 @@ change the outputs, which is why a checkpoint stores them with the weights.
 
 from __future__ import annotations
 
-from typing import Iterable
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -23,8 +23,9 @@ def calibrate_neighbor_limits(clouds_xyz: Iterable, cfg: ModelConfig, quantile: 
     quantile = cfg.neighbor_quantile if quantile is None else quantile
     counts = [[] for _ in range(cfg.num_levels)]
     for xyz in clouds_xyz:
-        for level, level_counts in enumerate(neighbor_counts(xyz, cfg.voxel_size, cfg.num_levels,
-                                                             cfg.conv_radius, cfg.max_range)):
+        for level, level_counts in enumerate(
+            neighbor_counts(xyz, cfg.voxel_size, cfg.num_levels, cfg.conv_radius, cfg.max_range)
+        ):
             counts[level].append(level_counts)
     if not counts[0]:
         raise ValueError("calibrate_neighbor_limits needs at least one cloud")

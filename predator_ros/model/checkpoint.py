@@ -53,7 +53,7 @@ def _check_plain(value, where: str = "extra") -> None:
 def _one_line(error: Exception, limit: int = 300) -> str:
     """An error's text on one line, at most `limit` characters, or its type when it has none."""
     text = " ".join(str(error).split()) or type(error).__name__
-    return text if len(text) <= limit else text[:limit - 3] + "..."
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _first_sentence(error: Exception) -> str:
@@ -76,8 +76,10 @@ def save_checkpoint(path: str | Path, model: PredatorModel, extra: dict | None =
     state = {name: tensor.detach().cpu() for name, tensor in model.state_dict().items()}
     path = Path(path)
     temporary = path.with_name(path.name + ".partial")
-    torch.save({"format": FORMAT, "config": config, "state_dict": state, "extra": extra,
-                "digest": _digest(config, state)}, temporary)
+    torch.save(
+        {"format": FORMAT, "config": config, "state_dict": state, "extra": extra, "digest": _digest(config, state)},
+        temporary,
+    )
     temporary.replace(path)  # never leave a half-written file under the real name
 
 
@@ -93,9 +95,10 @@ def load_checkpoint(path: str | Path, map_location="cpu") -> tuple[PredatorModel
             warnings.simplefilter("ignore")
             data = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as error:
-        raise CheckpointError(f"{path} is not a {FORMAT} checkpoint: it holds pickled objects other than tensors "
-                              f"and plain values ({_unpickler_reason(error)}); they were refused, none of it ran"
-                              ) from None
+        raise CheckpointError(
+            f"{path} is not a {FORMAT} checkpoint: it holds pickled objects other than tensors "
+            f"and plain values ({_unpickler_reason(error)}); they were refused, none of it ran"
+        ) from None
     except Exception as error:  # torch raises many types for damaged archives
         raise CheckpointError(f"{path} is corrupted or not a torch file: {_first_sentence(error)}") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:

@@ -37,5 +37,5 @@ class Decoder(nn.Module):
         layers = [*self.unaries, self.head]
         for level, layer in zip(range(len(skips) - 1, -1, -1), layers):
             x = layer(torch.cat([x[upsamples[level]], skips[level]], dim=1))
-        descriptors = F.normalize(x[:, :self.final_dim], dim=1)
+        descriptors = F.normalize(x[:, : self.final_dim], dim=1)
         return descriptors, x[:, self.final_dim], x[:, self.final_dim + 1]

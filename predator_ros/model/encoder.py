@@ -25,14 +25,15 @@ def build_neighborhoods(pyramid: Pyramid, cfg: ModelConfig, kernel: np.ndarray, 
     The kernel (unit shell) is scaled per level; a strided convolution into level l uses the
     radius and kernel of level l-1, whose points it reads.
     """
+
     def hood(queries, level, support, neighbors):
         shell = cfg.kernel_shell * level_radius(cfg.voxel_size, cfg.conv_radius, level)
-        sigma = cfg.kernel_extent * cfg.voxel_size * 2.0 ** level
+        sigma = cfg.kernel_extent * cfg.voxel_size * 2.0**level
         return Neighborhood(queries, support, neighbors, kernel * shell, sigma, device)
 
     points = pyramid.points
-    convs = [hood(points[l], l, points[l], pyramid.neighbors[l]) for l in range(pyramid.num_levels)]
-    strided = [hood(points[l + 1], l, points[l], pyramid.pools[l]) for l in range(pyramid.num_levels - 1)]
+    convs = [hood(points[k], k, points[k], pyramid.neighbors[k]) for k in range(pyramid.num_levels)]
+    strided = [hood(points[k + 1], k, points[k], pyramid.pools[k]) for k in range(pyramid.num_levels - 1)]
     parents = [torch.as_tensor(p, device=device) for p in pyramid.parents]
     return convs, strided, parents
 
@@ -52,8 +53,9 @@ class Encoder(nn.Module):
                 in_dim = dims[level]
             self.levels.append(nn.ModuleList(blocks))
 
-    def forward(self, convs: list[Neighborhood], strided: list[Neighborhood],
-                parents: list[torch.Tensor]) -> list[torch.Tensor]:
+    def forward(
+        self, convs: list[Neighborhood], strided: list[Neighborhood], parents: list[torch.Tensor]
+    ) -> list[torch.Tensor]:
         """Per-level output features; the input feature is a constant 1 per level-0 point."""
         x = convs[0].values.new_ones(convs[0].num_queries, 1)
         outputs = []

@@ -36,8 +36,10 @@ def load_kernel_points(path: Path = KERNEL_POINTS_FILE) -> np.ndarray:
 
 def csr(crow: np.ndarray, columns: np.ndarray, values: np.ndarray, shape, device) -> torch.Tensor:
     """torch CSR tensor on `device` from numpy parts (int32 indices)."""
-    parts = [torch.from_numpy(np.ascontiguousarray(a)).to(device) for a in (crow.astype(np.int32),
-                                                                            columns.astype(np.int32), values)]
+    parts = [
+        torch.from_numpy(np.ascontiguousarray(a)).to(device)
+        for a in (crow.astype(np.int32), columns.astype(np.int32), values)
+    ]
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
         return torch.sparse_csr_tensor(*parts, size=shape, check_invariants=False)
@@ -50,8 +52,16 @@ class Neighborhood:
     is numpy anyway); the matrices then live on `device`.
     """
 
-    def __init__(self, queries: np.ndarray, support: np.ndarray, neighbors: np.ndarray,
-                 kernel: np.ndarray, sigma: float, device="cpu", dtype=np.float32):
+    def __init__(
+        self,
+        queries: np.ndarray,
+        support: np.ndarray,
+        neighbors: np.ndarray,
+        kernel: np.ndarray,
+        sigma: float,
+        device="cpu",
+        dtype=np.float32,
+    ):
         num_queries, num_support, num_kernel = len(queries), len(support), len(kernel)
         queries, support, sigma = queries.astype(dtype), support.astype(dtype), dtype(sigma)
         # Real neighbours form a prefix of each row (shadow padding trails).
@@ -93,8 +103,9 @@ class Neighborhood:
         if self._transposed is None:
             crow, columns, values = self._parts
             transposed = scipy.sparse.csr_matrix((values, columns, crow), shape=self.shape).tocsc()
-            self._transposed = csr(transposed.indptr, transposed.indices, transposed.data,
-                                   self.shape[::-1], self.device)
+            self._transposed = csr(
+                transposed.indptr, transposed.indices, transposed.data, self.shape[::-1], self.device
+            )
         return self._transposed
 
 
@@ -121,7 +132,7 @@ class KPConv(nn.Module):
         bound = 1.0 / math.sqrt(num_kernel * in_dim)
         nn.init.uniform_(self.weight, -bound, bound)
 
-    def forward(self, features: torch.Tensor, hood: "Neighborhood") -> torch.Tensor:
+    def forward(self, features: torch.Tensor, hood: Neighborhood) -> torch.Tensor:
         if self.in_dim == 1:
             # One input channel (the first layer): sum the weighted inputs per (query, kernel
             # point) first, then apply W, instead of expanding the input to K * Cout channels.

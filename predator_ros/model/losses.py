@@ -27,8 +27,9 @@ def balanced_bce(logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
     return torch.stack(means).mean()
 
 
-def circle_loss_rows(distance: torch.Tensor, positive: torch.Tensor, negative: torch.Tensor,
-                     cfg: LossConfig) -> torch.Tensor:
+def circle_loss_rows(
+    distance: torch.Tensor, positive: torch.Tensor, negative: torch.Tensor, cfg: LossConfig
+) -> torch.Tensor:
     """Mean over rows with >= 1 positive and >= 1 negative of
 
         log(1 + sum_pos exp(b_p (d - D_p)) * sum_neg exp(b_n (D_n - d))),
@@ -82,16 +83,25 @@ class PredatorLoss(nn.Module):
 
         pairs = tree_p.sparse_distance_matrix(tree_q, cfg.positive_radius, output_type="ndarray")
         circle, matched = self._circle(src.descriptors, tgt.descriptors, p, q, pairs)
-        matchability = 0.5 * (self._matchability(src, tgt.descriptors, p, q, device)
-                              + self._matchability(tgt, src.descriptors, q, p, device))
+        matchability = 0.5 * (
+            self._matchability(src, tgt.descriptors, p, q, device)
+            + self._matchability(tgt, src.descriptors, q, p, device)
+        )
 
         total = cfg.circle_weight * circle + cfg.overlap_weight * overlap
         if self.matchability_enabled:
             total = total + cfg.matchability_weight * matchability
         correct = torch.cat([(src.overlap_logits > 0) == overlap_p, (tgt.overlap_logits > 0) == overlap_q])
-        return {"circle": circle, "overlap": overlap, "matchability": matchability, "total": total,
-                "matched_fraction": matched, "num_correspondences": int(len(pairs)),
-                "overlap_ratio": float(overlap_p.float().mean()), "overlap_accuracy": float(correct.float().mean())}
+        return {
+            "circle": circle,
+            "overlap": overlap,
+            "matchability": matchability,
+            "total": total,
+            "matched_fraction": matched,
+            "num_correspondences": int(len(pairs)),
+            "overlap_ratio": float(overlap_p.float().mean()),
+            "overlap_accuracy": float(correct.float().mean()),
+        }
 
     def _circle(self, f_p, f_q, p, q, pairs):
         """Circle loss on n_p sampled correspondences, both directions; and the fraction of the
@@ -106,8 +116,10 @@ class PredatorLoss(nn.Module):
         negative = torch.as_tensor(geometric > cfg.safe_radius, device=f_p.device)
         fi, fj = f_p[torch.as_tensor(i, device=f_p.device)], f_q[torch.as_tensor(j, device=f_q.device)]
         distance = torch.sqrt(torch.clamp(2.0 - 2.0 * fi @ fj.T, min=1e-12))
-        circle = 0.5 * (circle_loss_rows(distance, positive, negative, cfg)
-                        + circle_loss_rows(distance.T, positive.T, negative.T, cfg))
+        circle = 0.5 * (
+            circle_loss_rows(distance, positive, negative, cfg)
+            + circle_loss_rows(distance.T, positive.T, negative.T, cfg)
+        )
         hits_p = self._correct(fi, f_q, p[i], q)
         hits_q = self._correct(fj, f_p, q[j], p)
         return circle, float(np.concatenate([hits_p, hits_q]).mean())

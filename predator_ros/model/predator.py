@@ -34,21 +34,25 @@ class Encoded:
     superpoint_features: torch.Tensor  # (N', b): bottleneck features after the first GNN
     pyramid: Pyramid | None = None  # neighbour and pooling indices (numpy); None once compacted
 
-    def _map(self, fn, keep_pyramid: bool = True) -> "Encoded":
-        return Encoded(points=[fn(p) for p in self.points], upsamples=[fn(u) for u in self.upsamples],
-                       superpoint_knn=fn(self.superpoint_knn), skips=[fn(s) for s in self.skips],
-                       superpoint_features=fn(self.superpoint_features),
-                       pyramid=self.pyramid if keep_pyramid else None)
+    def _map(self, fn, keep_pyramid: bool = True) -> Encoded:
+        return Encoded(
+            points=[fn(p) for p in self.points],
+            upsamples=[fn(u) for u in self.upsamples],
+            superpoint_knn=fn(self.superpoint_knn),
+            skips=[fn(s) for s in self.skips],
+            superpoint_features=fn(self.superpoint_features),
+            pyramid=self.pyramid if keep_pyramid else None,
+        )
 
-    def detach(self) -> "Encoded":
+    def detach(self) -> Encoded:
         """A copy cut from the autograd graph (what a cache should hold)."""
         return self._map(torch.Tensor.detach)
 
-    def compact(self) -> "Encoded":
+    def compact(self) -> Encoded:
         """Detached, without the pyramid's neighbour lists: all that `match` needs."""
         return self._map(torch.Tensor.detach, keep_pyramid=False)
 
-    def to(self, device) -> "Encoded":
+    def to(self, device) -> Encoded:
         return self._map(lambda t: t.to(device))
 
     @property
@@ -85,8 +89,9 @@ class PredatorModel(nn.Module):
         self.encoder = Encoder(self.cfg)
         self.bottle = nn.Linear(self.cfg.level_dims[-1], self.cfg.gnn_dim)
         self.gnn = GNN(self.cfg.gnn_dim, self.cfg.leaky_slope)
-        self.attention = OverlapAttention(self.cfg.gnn_dim, self.cfg.num_heads, self.cfg.leaky_slope,
-                                          self.cfg.initial_temperature)
+        self.attention = OverlapAttention(
+            self.cfg.gnn_dim, self.cfg.num_heads, self.cfg.leaky_slope, self.cfg.initial_temperature
+        )
         self.decoder = Decoder(self.cfg)
 
     @property
@@ -98,8 +103,9 @@ class PredatorModel(nn.Module):
         if isinstance(xyz, torch.Tensor):
             xyz = xyz.detach().cpu().numpy()
         cfg = self.cfg
-        return build_pyramid(xyz, cfg.voxel_size, cfg.num_levels, cfg.conv_radius, cfg.neighbor_limits,
-                             cfg.gnn_k, cfg.max_range)
+        return build_pyramid(
+            xyz, cfg.voxel_size, cfg.num_levels, cfg.conv_radius, cfg.neighbor_limits, cfg.gnn_k, cfg.max_range
+        )
 
     def encode(self, xyz) -> Encoded:
         """Per-cloud half: raw (N, 3) points -> pyramid, encoder features, first-GNN features."""
@@ -111,13 +117,17 @@ class PredatorModel(nn.Module):
         return Encoded(
             points=[torch.as_tensor(p + pyramid.anchor, device=device) for p in pyramid.points],
             upsamples=[torch.as_tensor(u, device=device) for u in pyramid.upsamples],
-            superpoint_knn=knn, skips=levels[:-1],
-            superpoint_features=self.gnn(self.bottle(levels[-1]), knn), pyramid=pyramid)
+            superpoint_knn=knn,
+            skips=levels[:-1],
+            superpoint_features=self.gnn(self.bottle(levels[-1]), knn),
+            pyramid=pyramid,
+        )
 
     def match(self, source: Encoded, target: Encoded) -> PairOutput:
         """Pair half: overlap attention and decoder for two encoded clouds."""
-        coarse_p, coarse_q = self.attention(source.superpoint_features, source.superpoint_knn,
-                                            target.superpoint_features, target.superpoint_knn)
+        coarse_p, coarse_q = self.attention(
+            source.superpoint_features, source.superpoint_knn, target.superpoint_features, target.superpoint_knn
+        )
         return PairOutput(self._decode(source, *coarse_p), self._decode(target, *coarse_q))
 
     def forward(self, xyz_source, xyz_target) -> PairOutput:
@@ -126,12 +136,17 @@ class PredatorModel(nn.Module):
     def _decode(self, encoded: Encoded, features, overlap, cross_overlap) -> SideOutput:
         x = torch.cat([features, overlap[:, None], cross_overlap[:, None]], dim=1)
         descriptors, overlap_logits, match_logits = self.decoder(x, encoded.skips, encoded.upsamples)
-        return SideOutput(points=encoded.points[0], descriptors=descriptors,
-                          overlap=torch.sigmoid(overlap_logits), matchability=torch.sigmoid(match_logits),
-                          overlap_logits=overlap_logits, matchability_logits=match_logits,
-                          coarse_points=encoded.points[-1], coarse_overlap=overlap,
-                          coarse_cross_overlap=cross_overlap)
+        return SideOutput(
+            points=encoded.points[0],
+            descriptors=descriptors,
+            overlap=torch.sigmoid(overlap_logits),
+            matchability=torch.sigmoid(match_logits),
+            overlap_logits=overlap_logits,
+            matchability_logits=match_logits,
+            coarse_points=encoded.points[-1],
+            coarse_overlap=overlap,
+            coarse_cross_overlap=cross_overlap,
+        )
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
-

@@ -28,6 +28,20 @@ def register(source, target, method: str = "predator", init=None, **options) -> 
     return METHODS[method](**options).register(source, target, init=init)
 
 
-__all__ = ["DEFAULT_WEIGHTS", "LOCAL_METHODS", "METHODS", "REFINEMENTS", "SAMPLING_MODES", "STAGES", "FpfhRansac",
-           "Gicp", "IcpPointToPlane", "PredatorRegistration", "RegistrationConfig", "RegistrationInputError",
-           "RegistrationResult", "WeightsNotFoundError", "register"]
+__all__ = [
+    "DEFAULT_WEIGHTS",
+    "LOCAL_METHODS",
+    "METHODS",
+    "REFINEMENTS",
+    "SAMPLING_MODES",
+    "STAGES",
+    "FpfhRansac",
+    "Gicp",
+    "IcpPointToPlane",
+    "PredatorRegistration",
+    "RegistrationConfig",
+    "RegistrationInputError",
+    "RegistrationResult",
+    "WeightsNotFoundError",
+    "register",
+]

@@ -51,8 +51,7 @@ class FpfhRansac:
     def features(self, cloud: o3d.geometry.PointCloud) -> np.ndarray:
         """(N, 33) FPFH descriptors of a voxelised cloud (normals estimated if missing)."""
         ensure_normals(cloud, self.config)
-        search = o3d.geometry.KDTreeSearchParamHybrid(radius=self.config.fpfh_radius,
-                                                      max_nn=self.config.fpfh_max_nn)
+        search = o3d.geometry.KDTreeSearchParamHybrid(radius=self.config.fpfh_radius, max_nn=self.config.fpfh_max_nn)
         return np.asarray(o3d.pipelines.registration.compute_fpfh_feature(cloud, search).data).T
 
     def register(self, source, target, init=None) -> RegistrationResult:
@@ -63,8 +62,9 @@ class FpfhRansac:
                 source_features, target_features = self.features(source_cloud), self.features(target_cloud)
             with timed(timings, "correspond"):
                 correspondences = match_features(source_features, target_features, self.config.mutual)
-            return solve_correspondences(source_cloud, target_cloud, correspondences, self.config,
-                                         timings, "fpfh_ransac", init=init)
+            return solve_correspondences(
+                source_cloud, target_cloud, correspondences, self.config, timings, "fpfh_ransac", init=init
+            )
 
 
 class _LocalMethod:
@@ -82,8 +82,9 @@ class _LocalMethod:
         with timed(timings, "total"):
             init, source_cloud, target_cloud = _prepare(source, target, init, self.config, timings)
             start = np.eye(4) if init is None else init
-            return finish(source_cloud, target_cloud, start, self.refinement, self.config, timings,
-                          self.method, init=init)
+            return finish(
+                source_cloud, target_cloud, start, self.refinement, self.config, timings, self.method, init=init
+            )
 
 
 class IcpPointToPlane(_LocalMethod):

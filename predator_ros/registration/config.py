@@ -29,39 +29,67 @@ class RegistrationConfig(ConfigModel):
     """
 
     # Sampling and matching (PREDATOR Sec. 4, 'Interest point sampling')
-    sampling: Literal[SAMPLING_MODES] = Field("prob_om", description=(
-        "Interest points: 'prob_om' draws points with probability proportional to overlap x matchability (the "
-        "paper's default), 'rand' uniformly, 'topk' the highest scores (they cluster, see Fig. 6)"))
+    sampling: Literal[SAMPLING_MODES] = Field(
+        "prob_om",
+        description=(
+            "Interest points: 'prob_om' draws points with probability proportional to overlap x matchability (the "
+            "paper's default), 'rand' uniformly, 'topk' the highest scores (they cluster, see Fig. 6)"
+        ),
+    )
     num_samples: int = Field(2500, ge=3, description="Points drawn from each cloud")
-    mutual: bool = Field(True, description=(
-        "Keep only mutual nearest neighbours in descriptor space; otherwise the union of both directions' "
-        "nearest neighbours (more correspondences, more outliers)"))
-    seed: int | None = Field(0, description=(
-        "Seeds the sampler and Open3D's RANSAC so a call is reproducible; None: a fresh random draw each call"))
+    mutual: bool = Field(
+        True,
+        description=(
+            "Keep only mutual nearest neighbours in descriptor space; otherwise the union of both directions' "
+            "nearest neighbours (more correspondences, more outliers)"
+        ),
+    )
+    seed: int | None = Field(
+        0,
+        description=(
+            "Seeds the sampler and Open3D's RANSAC so a call is reproducible; None: a fresh random draw each call"
+        ),
+    )
     # Robust estimate from the correspondences
-    estimator: Literal[ESTIMATORS] = Field("robin_gnc", description=(
-        "'ransac' (Open3D RANSAC, the ransac_* settings) or 'robin_gnc' (KISS-Matcher's ROBIN max-clique "
-        "pruning + GNC-TLS solver, deterministic, pip kiss-matcher)"))
-    robin_noise_bound: float = Field(0.3, gt=0.0, description=(
-        "Max-clique consistency and GNC noise bound of 'robin_gnc' (m); KISS-Matcher's own default is 1 V"))
+    estimator: Literal[ESTIMATORS] = Field(
+        "robin_gnc",
+        description=(
+            "'ransac' (Open3D RANSAC, the ransac_* settings) or 'robin_gnc' (KISS-Matcher's ROBIN max-clique "
+            "pruning + GNC-TLS solver, deterministic, pip kiss-matcher)"
+        ),
+    )
+    robin_noise_bound: float = Field(
+        0.3,
+        gt=0.0,
+        description=(
+            "Max-clique consistency and GNC noise bound of 'robin_gnc' (m); KISS-Matcher's own default is 1 V"
+        ),
+    )
     ransac_distance: float = Field(0.6, gt=0.0, description="Inlier threshold (m), 2 V")
     ransac_n: int = Field(3, ge=3, description="Correspondences per RANSAC hypothesis")
     ransac_max_iterations: int = Field(50_000, ge=1, description="RANSAC iterations at most (bounds the time)")
-    ransac_confidence: float = Field(0.999, gt=0.0, lt=1.0, description=(
-        "Open3D >= 0.12 stops RANSAC early once this confidence is reached"))
-    edge_length_check: float = Field(0.9, ge=0.0, le=1.0, description=(
-        "Prune hypotheses whose edge lengths disagree by more than this similarity; 0 disables"))
+    ransac_confidence: float = Field(
+        0.999, gt=0.0, lt=1.0, description=("Open3D >= 0.12 stops RANSAC early once this confidence is reached")
+    )
+    edge_length_check: float = Field(
+        0.9,
+        ge=0.0,
+        le=1.0,
+        description=("Prune hypotheses whose edge lengths disagree by more than this similarity; 0 disables"),
+    )
     # Refinement from the estimate (or from init for ICP/GICP)
-    refinement: Literal[REFINEMENTS] = Field("point_to_plane", description=(
-        "'none', 'point_to_plane' (ICP) or 'gicp' (generalized ICP)"))
+    refinement: Literal[REFINEMENTS] = Field(
+        "point_to_plane", description=("'none', 'point_to_plane' (ICP) or 'gicp' (generalized ICP)")
+    )
     refine_distance: float = Field(0.6, gt=0.0, description="Refinement correspondence distance (m)")
     refine_max_iterations: int = Field(30, ge=1, description="Refinement iterations at most")
     # Preprocessing (classical methods voxelise with voxel_size; PREDATOR uses its model's V)
     voxel_size: float = Field(0.3, gt=0.0, description="Voxel size of the classical methods (m)")
     normal_radius: float = Field(0.75, gt=0.0, description="Radius of normals and GICP covariances (m), 2.5 V")
     normal_max_nn: int = Field(30, ge=3, description="Neighbours of a normal at most")
-    fpfh_radius: float = Field(3.0, gt=0.0, description=(
-        "FPFH support radius (m), 10 V (tuning in classical.FpfhRansac)"))
+    fpfh_radius: float = Field(
+        3.0, gt=0.0, description=("FPFH support radius (m), 10 V (tuning in classical.FpfhRansac)")
+    )
     fpfh_max_nn: int = Field(100, ge=10, description="Neighbours of an FPFH feature at most")
     min_points: int = Field(100, description="Fewest points a cloud may have, in the input and after voxelisation")
 

@@ -28,13 +28,13 @@ def nearest_neighbours_both_ways(source: np.ndarray, target: np.ndarray) -> tupl
     columns = np.arange(len(target))
     buffer = np.empty((min(_BLOCK, len(source)), len(target)), dtype=np.float32)
     for start in range(0, len(source), _BLOCK):
-        block = source[start:start + _BLOCK]
-        distance = buffer[:len(block)]
+        block = source[start : start + _BLOCK]
+        distance = buffer[: len(block)]
         np.matmul(block, target.T, out=distance)
         distance *= -2.0
         distance += target_sq
-        distance += source_sq[start:start + len(block), None]
-        source_to_target[start:start + len(block)] = np.argmin(distance, axis=1)
+        distance += source_sq[start : start + len(block), None]
+        source_to_target[start : start + len(block)] = np.argmin(distance, axis=1)
         rows = np.argmin(distance, axis=0)
         column_best = distance[rows, columns]
         better = column_best < best
@@ -43,8 +43,7 @@ def nearest_neighbours_both_ways(source: np.ndarray, target: np.ndarray) -> tupl
     return source_to_target, target_to_source
 
 
-def match_features(source_descriptors: np.ndarray, target_descriptors: np.ndarray,
-                   mutual: bool) -> np.ndarray:
+def match_features(source_descriptors: np.ndarray, target_descriptors: np.ndarray, mutual: bool) -> np.ndarray:
     """(K, 2) [source, target] index pairs: mutual nearest neighbours, or the union of both
     directions (deduplicated, sorted) when `mutual` is False. Symmetric in source and target."""
     if len(source_descriptors) == 0 or len(target_descriptors) == 0:

@@ -10,16 +10,26 @@ import numpy as np
 import open3d as o3d
 
 from predator_ros.registration.config import RegistrationConfig
-from predator_ros.registration.robust import estimate
 from predator_ros.registration.refine import evaluate, refine
 from predator_ros.registration.result import RegistrationResult
+from predator_ros.registration.robust import estimate
 from predator_ros.registration.timing import timed
 
 
-def finish(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, T: np.ndarray,
-           refinement: str, config: RegistrationConfig, timings: dict, method: str, *,
-           correspondences: np.ndarray | None = None, inliers: np.ndarray | None = None,
-           init: np.ndarray | None = None, **scores) -> RegistrationResult:
+def finish(
+    source: o3d.geometry.PointCloud,
+    target: o3d.geometry.PointCloud,
+    T: np.ndarray,
+    refinement: str,
+    config: RegistrationConfig,
+    timings: dict,
+    method: str,
+    *,
+    correspondences: np.ndarray | None = None,
+    inliers: np.ndarray | None = None,
+    init: np.ndarray | None = None,
+    **scores,
+) -> RegistrationResult:
     """Refine T with `refinement`, score the final pose and pack the result.
 
     `scores` are the optional per-point arrays of RegistrationResult (source_overlap, ...).
@@ -31,17 +41,44 @@ def finish(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud, T: 
         distance = config.ransac_distance if refinement == "none" else config.refine_distance
         fitness, rmse = evaluate(source, target, T, distance)
     return RegistrationResult(
-        T_target_source=T, source_points=np.array(source.points), target_points=np.array(target.points),
-        correspondences=correspondences, num_inliers=num_inliers,
+        T_target_source=T,
+        source_points=np.array(source.points),
+        target_points=np.array(target.points),
+        correspondences=correspondences,
+        num_inliers=num_inliers,
         inlier_ratio=num_inliers / len(correspondences) if len(correspondences) else 0.0,
-        fitness=fitness, rmse=rmse, method=method, timings=timings, init=init, **scores)
+        fitness=fitness,
+        rmse=rmse,
+        method=method,
+        timings=timings,
+        init=init,
+        **scores,
+    )
 
 
-def solve_correspondences(source: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud,
-                          correspondences: np.ndarray, config: RegistrationConfig, timings: dict,
-                          method: str, init: np.ndarray | None = None, **scores) -> RegistrationResult:
+def solve_correspondences(
+    source: o3d.geometry.PointCloud,
+    target: o3d.geometry.PointCloud,
+    correspondences: np.ndarray,
+    config: RegistrationConfig,
+    timings: dict,
+    method: str,
+    init: np.ndarray | None = None,
+    **scores,
+) -> RegistrationResult:
     """config.estimator (RANSAC or ROBIN + GNC) on (K, 2) [source, target] index pairs, then config.refinement."""
     with timed(timings, "ransac"):
         T, inliers = estimate(np.asarray(source.points), np.asarray(target.points), correspondences, config)
-    return finish(source, target, T, config.refinement, config, timings, method,
-                  correspondences=correspondences, inliers=inliers, init=init, **scores)
+    return finish(
+        source,
+        target,
+        T,
+        config.refinement,
+        config,
+        timings,
+        method,
+        correspondences=correspondences,
+        inliers=inliers,
+        init=init,
+        **scores,
+    )

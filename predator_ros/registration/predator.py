@@ -43,7 +43,8 @@ def load_model(weights: str | Path | None = None, device=None):
         raise WeightsNotFoundError(
             f"PREDATOR weights not found at {path}. The shipped weights live at {DEFAULT_WEIGHTS}; "
             "train some with predator-ros train, pass weights=<checkpoint.pt>, "
-            "or pass model=PredatorModel(...) to use an untrained model")
+            "or pass model=PredatorModel(...) to use an untrained model"
+        )
     from predator_ros.model import load_checkpoint
 
     model, _ = load_checkpoint(path, map_location=device or "cpu")
@@ -65,8 +66,9 @@ class PredatorRegistration:
     ('cpu', 'cuda'); default: the model's own / CPU.
     """
 
-    def __init__(self, model=None, config: RegistrationConfig | None = None,
-                 weights: str | Path | None = None, device=None):
+    def __init__(
+        self, model=None, config: RegistrationConfig | None = None, weights: str | Path | None = None, device=None
+    ):
         if model is not None and weights is not None:
             raise ValueError("pass either model or weights, not both")
         if model is None:
@@ -122,37 +124,61 @@ class PredatorRegistration:
             matched = self.match(encoded_source, encoded_target)
         return self.solve(matched, init, timings)
 
-    def match(self, encoded_source, encoded_target) -> "Matched":
+    def match(self, encoded_source, encoded_target) -> Matched:
         """The network half of register_encoded: overlap attention and decoder on two Encoded."""
         import torch
 
         with torch.inference_mode():
             output = self.model.match(encoded_source, encoded_target)
         source, target = output.source, output.target
-        return Matched(_numpy(source.points), _numpy(target.points), _numpy(source.descriptors),
-                       _numpy(target.descriptors),
-                       {f"{cloud}_{score}": _numpy(getattr(side, score)).astype(np.float64)
-                        for cloud, side in (("source", source), ("target", target))
-                        for score in ("overlap", "matchability")})
+        return Matched(
+            _numpy(source.points),
+            _numpy(target.points),
+            _numpy(source.descriptors),
+            _numpy(target.descriptors),
+            {
+                f"{cloud}_{score}": _numpy(getattr(side, score)).astype(np.float64)
+                for cloud, side in (("source", source), ("target", target))
+                for score in ("overlap", "matchability")
+            },
+        )
 
-    def solve(self, matched: "Matched", init=None, timings: dict | None = None) -> RegistrationResult:
+    def solve(self, matched: Matched, init=None, timings: dict | None = None) -> RegistrationResult:
         """The back-end half of register_encoded: sampling, descriptor matching, robust estimate and
         refinement with this PredatorRegistration's config. One Matched can be solved with several configs."""
         config, scores = self.config, matched.scores
         timings = empty_timings() if timings is None else timings
         rng = np.random.default_rng(config.seed)
         with timed(timings, "sample"):
-            source_keep = sample_indices(len(matched.source_points), config.num_samples, config.sampling, rng,
-                                         scores["source_overlap"] * scores["source_matchability"])
-            target_keep = sample_indices(len(matched.target_points), config.num_samples, config.sampling, rng,
-                                         scores["target_overlap"] * scores["target_matchability"])
+            source_keep = sample_indices(
+                len(matched.source_points),
+                config.num_samples,
+                config.sampling,
+                rng,
+                scores["source_overlap"] * scores["source_matchability"],
+            )
+            target_keep = sample_indices(
+                len(matched.target_points),
+                config.num_samples,
+                config.sampling,
+                rng,
+                scores["target_overlap"] * scores["target_matchability"],
+            )
         with timed(timings, "correspond"):
-            pairs = match_features(matched.source_descriptors[source_keep],
-                                   matched.target_descriptors[target_keep], config.mutual)
+            pairs = match_features(
+                matched.source_descriptors[source_keep], matched.target_descriptors[target_keep], config.mutual
+            )
             correspondences = np.stack([source_keep[pairs[:, 0]], target_keep[pairs[:, 1]]], axis=1)
-        return solve_correspondences(as_open3d(matched.source_points), as_open3d(matched.target_points),
-                                     correspondences, config, timings, self.method,
-                                     init=validate_init(init), **scores)
+        return solve_correspondences(
+            as_open3d(matched.source_points),
+            as_open3d(matched.target_points),
+            correspondences,
+            config,
+            timings,
+            self.method,
+            init=validate_init(init),
+            **scores,
+        )
 
 
 @dataclass(frozen=True)

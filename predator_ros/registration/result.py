@@ -70,11 +70,13 @@ class RegistrationResult:
 
     def __repr__(self) -> str:
         x, y, z = self.translation
-        return (f"RegistrationResult({self.method})\n"
-                f"  translation    : [{x:.3f}, {y:.3f}, {z:.3f}] m\n"
-                f"  rotation angle : {self.rotation_deg:.3f} deg\n"
-                f"  inliers        : {self.num_inliers} / {len(self.correspondences)} "
-                f"correspondences (ratio {self.inlier_ratio:.3f})\n"
-                f"  fitness / rmse : {self.fitness:.3f} / {self.rmse:.4f} m\n"
-                f"  points         : {len(self.source_points)} source, {len(self.target_points)} target\n"
-                f"  time total     : {self.timings.get('total', 0.0) * 1e3:.1f} ms")
+        return (
+            f"RegistrationResult({self.method})\n"
+            f"  translation    : [{x:.3f}, {y:.3f}, {z:.3f}] m\n"
+            f"  rotation angle : {self.rotation_deg:.3f} deg\n"
+            f"  inliers        : {self.num_inliers} / {len(self.correspondences)} "
+            f"correspondences (ratio {self.inlier_ratio:.3f})\n"
+            f"  fitness / rmse : {self.fitness:.3f} / {self.rmse:.4f} m\n"
+            f"  points         : {len(self.source_points)} source, {len(self.target_points)} target\n"
+            f"  time total     : {self.timings.get('total', 0.0) * 1e3:.1f} ms"
+        )

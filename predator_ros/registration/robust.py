@@ -32,8 +32,15 @@ def _ransac(source: np.ndarray, target: np.ndarray, config: RegistrationConfig) 
     # Open3D >= 0.12: the second criterion is a confidence, not a validation budget.
     criteria = _registration.RANSACConvergenceCriteria(config.ransac_max_iterations, config.ransac_confidence)
     ransac = _registration.registration_ransac_based_on_correspondence(
-        as_open3d(source), as_open3d(target), o3d.utility.Vector2iVector(pairs), config.ransac_distance,
-        _registration.TransformationEstimationPointToPoint(False), config.ransac_n, checkers, criteria)
+        as_open3d(source),
+        as_open3d(target),
+        o3d.utility.Vector2iVector(pairs),
+        config.ransac_distance,
+        _registration.TransformationEstimationPointToPoint(False),
+        config.ransac_n,
+        checkers,
+        criteria,
+    )
     return np.array(ransac.transformation)
 
 
@@ -46,9 +53,14 @@ def _robin_gnc(source: np.ndarray, target: np.ndarray, config: RegistrationConfi
         raise ImportError(KISS_MATCHER_HINT) from error
     # Gains times voxel_size 1 m give the bounds in metres; no clamping, so the configured bound is used.
     bound = config.robin_noise_bound
-    matcher = kiss_matcher.KISSMatcher(kiss_matcher.KISSMatcherConfig(
-        voxel_size=1.0, robin_noise_bound_gain=bound, solver_noise_bound_gain=bound,
-        enable_noise_bound_clamping=False))
+    matcher = kiss_matcher.KISSMatcher(
+        kiss_matcher.KISSMatcherConfig(
+            voxel_size=1.0,
+            robin_noise_bound_gain=bound,
+            solver_noise_bound_gain=bound,
+            enable_noise_bound_clamping=False,
+        )
+    )
     solution = matcher.prune_and_solve(source.astype(np.float32), target.astype(np.float32))
     T = np.eye(4)
     if solution.valid:
@@ -59,8 +71,9 @@ def _robin_gnc(source: np.ndarray, target: np.ndarray, config: RegistrationConfi
 _ESTIMATORS = {"ransac": _ransac, "robin_gnc": _robin_gnc}
 
 
-def estimate(source_points: np.ndarray, target_points: np.ndarray, correspondences: np.ndarray,
-             config: RegistrationConfig) -> tuple[np.ndarray, np.ndarray]:
+def estimate(
+    source_points: np.ndarray, target_points: np.ndarray, correspondences: np.ndarray, config: RegistrationConfig
+) -> tuple[np.ndarray, np.ndarray]:
     """(T_target_source, inlier mask over correspondences) from (K, 2) index pairs, by config.estimator.
 
     Open3D's RANSAC scores the final hypothesis against nearest neighbours of the whole clouds, not
@@ -77,7 +90,8 @@ def estimate(source_points: np.ndarray, target_points: np.ndarray, correspondenc
     if inliers.sum() >= config.ransac_n:
         pairs = np.repeat(np.flatnonzero(inliers)[:, None], 2, axis=1)
         T_refit = _registration.TransformationEstimationPointToPoint(False).compute_transformation(
-            as_open3d(source), as_open3d(target), o3d.utility.Vector2iVector(pairs))
+            as_open3d(source), as_open3d(target), o3d.utility.Vector2iVector(pairs)
+        )
         refit_inliers = _inliers(T_refit, source, target, config.ransac_distance)
         if refit_inliers.sum() >= inliers.sum():
             T, inliers = np.array(T_refit), refit_inliers

@@ -9,8 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 
-def sample_indices(num_points: int, k: int, mode: str, rng: np.random.Generator,
-                   scores: np.ndarray | None = None) -> np.ndarray:
+def sample_indices(
+    num_points: int, k: int, mode: str, rng: np.random.Generator, scores: np.ndarray | None = None
+) -> np.ndarray:
     """Indices of up to `k` distinct points chosen from `num_points` by `mode`.
 
     All points are returned (in order) when k >= num_points. 'prob_om' never draws a point of

@@ -35,7 +35,8 @@ def validate_cloud(points, name: str, min_points: int = 0) -> np.ndarray:
     if not finite.all():
         raise RegistrationInputError(
             f"{name}: {int((~finite).sum())} of {len(array)} points contain NaN or inf; "
-            "drop invalid returns before registering")
+            "drop invalid returns before registering"
+        )
     require_points(len(array), min_points, name, "in the input")
     return array.astype(np.float64, copy=False)
 
@@ -45,7 +46,8 @@ def require_points(count: int, min_points: int, name: str, stage: str) -> None:
     if count < min_points:
         raise RegistrationInputError(
             f"{name}: {count} points {stage}, need at least {min_points}; the cloud is empty or "
-            "too sparse to register (lower min_points only if you know it is enough)")
+            "too sparse to register (lower min_points only if you know it is enough)"
+        )
 
 
 def validate_init(init) -> np.ndarray | None:
@@ -58,9 +60,11 @@ def validate_init(init) -> np.ndarray | None:
     if not np.isfinite(T).all():
         raise RegistrationInputError("init: contains NaN or inf")
     R = T[:3, :3]
-    rigid = (np.allclose(T[3], [0.0, 0.0, 0.0, 1.0]) and np.allclose(R.T @ R, np.eye(3), atol=1e-5)
-             and np.linalg.det(R) > 0)
+    rigid = (
+        np.allclose(T[3], [0.0, 0.0, 0.0, 1.0]) and np.allclose(R.T @ R, np.eye(3), atol=1e-5) and np.linalg.det(R) > 0
+    )
     if not rigid:
-        raise RegistrationInputError("init: not a rigid transform (rotation must be orthonormal "
-                                     "with det +1, last row [0, 0, 0, 1])")
+        raise RegistrationInputError(
+            "init: not a rigid transform (rotation must be orthonormal with det +1, last row [0, 0, 0, 1])"
+        )
     return T

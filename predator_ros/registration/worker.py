@@ -32,16 +32,18 @@ class RegistrationWorker:
         """The child's process id, once the first request started it."""
         return self._process.pid if self._process is not None else None
 
-    def register(self, source: np.ndarray, target: np.ndarray, init: np.ndarray | None = None,
-                 method: str | None = None):
+    def register(
+        self, source: np.ndarray, target: np.ndarray, init: np.ndarray | None = None, method: str | None = None
+    ):
         """RegistrationResult of `method` (default: the worker's); raises what the registration raised
         (e.g. ValueError)."""
         with self._lock:
             if self._process is None:
                 context = multiprocessing.get_context("spawn")  # no fork of a process with middleware threads
                 self._pipe, child = context.Pipe()
-                self._process = context.Process(target=_serve, args=(*self._arguments, child), daemon=True,
-                                                 name=self.name)
+                self._process = context.Process(
+                    target=_serve, args=(*self._arguments, child), daemon=True, name=self.name
+                )
                 self._process.start()
                 child.close()
             self._pipe.send((method or self.method, source, target, init))
@@ -81,6 +83,9 @@ def _serve(weights: str, device: str, pipe) -> None:
             outcome = registrations[method].register(source, target, init=init)
         except Exception as error:  # noqa: BLE001 - handed to the parent, which answers with it
             # Plain types: any exception class may not survive the pipe, these two always do.
-            outcome = ValueError(str(error)) if isinstance(error, ValueError) else \
-                RuntimeError(f"{type(error).__name__}: {error}")
+            outcome = (
+                ValueError(str(error))
+                if isinstance(error, ValueError)
+                else RuntimeError(f"{type(error).__name__}: {error}")
+            )
         pipe.send(outcome)

@@ -27,9 +27,9 @@ from pathlib import Path
 
 import yaml
 
+from predator_ros.bags.reader import ReplayError, UsageError
 from predator_ros.evaluation import Drift
 from predator_ros.mapping import ConfigError, MappingConfig, with_updates
-from predator_ros.bags.reader import ReplayError, UsageError
 
 EXIT_USAGE, EXIT_BAD_BAG, EXIT_INTERRUPTED = 2, 3, 130
 
@@ -37,40 +37,66 @@ EXIT_USAGE, EXIT_BAD_BAG, EXIT_INTERRUPTED = 2, 3, 130
 def parse_args(argv=None) -> argparse.Namespace:
     from predator_ros.mapping.verifiers import METHODS
 
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("bag", type=Path, help="rosbag2 directory, .mcap / .db3 file, or ROS 1 .bag")
     parser.add_argument("--out", type=Path, help="output directory (default: runs/replay_<bag name>)")
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--fast", action="store_true", help="drive the mapping core directly (default)")
     mode.add_argument("--realtime", action="store_true", help="publish into a running registrar over DDS")
     parser.add_argument("--method", choices=METHODS, default="predator", help="loop verification (default predator)")
-    parser.add_argument("--compare", nargs="*", choices=METHODS, metavar="METHOD",
-                        help="also verify every candidate with these methods (default: icp fpfh_ransac, "
-                             "without --method's own)")
+    parser.add_argument(
+        "--compare",
+        nargs="*",
+        choices=METHODS,
+        metavar="METHOD",
+        help="also verify every candidate with these methods (default: icp fpfh_ransac, without --method's own)",
+    )
     parser.add_argument("--weights", help="PREDATOR checkpoint (default: the shipped predator_ros/weights file)")
     parser.add_argument("--device", default="cpu", help="torch device for PREDATOR (default cpu)")
-    parser.add_argument("--config", type=Path, help="mapping config YAML: MappingConfig sections, or the node's "
-                                                    "parameter file (config/registrar.yaml)")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override a mapping parameter, e.g. --set loop.search_radius=30 (repeatable)")
+    parser.add_argument(
+        "--config",
+        type=Path,
+        help="mapping config YAML: MappingConfig sections, or the node's parameter file (config/registrar.yaml)",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a mapping parameter, e.g. --set loop.search_radius=30 (repeatable)",
+    )
     parser.add_argument("--topic", help="PointCloud2 topic (default: auto)")
     parser.add_argument("--fields", default="x,y,z", help="names of the x, y, z fields (default x,y,z)")
     parser.add_argument("--odometry-topic", help="nav_msgs/Odometry topic (default: auto)")
     parser.add_argument("--ground-truth-topic", help="nav_msgs/Odometry ground truth (default: auto; '' for none)")
     parser.add_argument("--kiss-icp", action="store_true", help="odometry from the clouds with KISS-ICP")
-    parser.add_argument("--drift", default="0.02,0.02", help="simulated odometry drift from ground truth: "
-                                                             "SCALE,YAW_DEG_PER_M (default 0.02,0.02)")
-    parser.add_argument("--save-map", type=Path, metavar="DIR",
-                        help="write the map (with --prior-map: the merged map) to DIR, as the node's load_directory reads")
-    parser.add_argument("--prior-map", type=Path, metavar="DIR",
-                        help="load the map saved in DIR as session 0; this bag becomes a new session merged into it")
+    parser.add_argument(
+        "--drift",
+        default="0.02,0.02",
+        help="simulated odometry drift from ground truth: SCALE,YAW_DEG_PER_M (default 0.02,0.02)",
+    )
+    parser.add_argument(
+        "--save-map",
+        type=Path,
+        metavar="DIR",
+        help="write the map (with --prior-map: the merged map) to DIR, as the node's load_directory reads",
+    )
+    parser.add_argument(
+        "--prior-map",
+        type=Path,
+        metavar="DIR",
+        help="load the map saved in DIR as session 0; this bag becomes a new session merged into it",
+    )
     parser.add_argument("--rate", type=float, default=1.0, help="--realtime: playback speed (default 1.0)")
     parser.add_argument("--node-name", default="/registrar", help="--realtime: the node's name (default /registrar)")
     parser.add_argument("--points-topic", default="/points", help="--realtime: topic the node listens on for clouds")
     parser.add_argument("--odom-topic", default="/odom", help="--realtime: topic to publish odometry on")
-    parser.add_argument("--drain-timeout", type=float, default=60.0,
-                        help="--realtime: seconds to wait for the node to finish verifying after the bag")
+    parser.add_argument(
+        "--drain-timeout",
+        type=float,
+        default=60.0,
+        help="--realtime: seconds to wait for the node to finish verifying after the bag",
+    )
     parser.add_argument("--no-plots", action="store_true", help="skip the PNGs")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
@@ -98,8 +124,9 @@ def load_mapping_config(path: Path | None, overrides: list[str]) -> MappingConfi
         data = yaml.safe_load(path.read_text()) or {}
         nodes = [v["ros__parameters"] for v in data.values() if isinstance(v, dict) and "ros__parameters" in v]
         if nodes:  # the node's file: take the mapping parameters (dotted, outside verification.*)
-            config = with_updates(config, {k: v for k, v in nodes[0].items()
-                                           if "." in k and not k.startswith("verification.")})
+            config = with_updates(
+                config, {k: v for k, v in nodes[0].items() if "." in k and not k.startswith("verification.")}
+            )
         else:
             config = MappingConfig.from_dict(data)
     updates = {}

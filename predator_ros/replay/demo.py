@@ -29,47 +29,88 @@ from predator_ros.replay import command
 from predator_ros.share import SAMPLE_BAG, SAMPLE_CONFIG, SAMPLE_REVERSE_BAG
 
 OUT = Path("runs") / "demo"
-RUNS = (("good_odometry", "0.02,0.02", "simulated odometry with 2 % scale error and 0.02 deg/m heading drift"),
-        ("bad_odometry", "0.03,0.1", "bad odometry: 3 % scale error and 0.1 deg/m heading drift"))
+RUNS = (
+    ("good_odometry", "0.02,0.02", "simulated odometry with 2 % scale error and 0.02 deg/m heading drift"),
+    ("bad_odometry", "0.03,0.1", "bad odometry: 3 % scale error and 0.1 deg/m heading drift"),
+)
 MAP = OUT / "good_odometry" / "map"  # the first run's map: session 0 of the multi-session run
 
 
 def main() -> int:
     for bag in (SAMPLE_BAG, SAMPLE_REVERSE_BAG):
         if not bag.is_dir():
-            print(f"demo: the sample bag is not at {bag}; install the package (make setup) to put it there",
-                  file=sys.stderr)
+            print(
+                f"demo: the sample bag is not at {bag}; install the package (make setup) to put it there",
+                file=sys.stderr,
+            )
             return 2
     method = "predator"
     if not DEFAULT_WEIGHTS.is_file():
         method = "fpfh_ransac"
-        print(f"demo: the PREDATOR weights {DEFAULT_WEIGHTS} are missing, so this run verifies "
-              "loops with FPFH + RANSAC to show the full flow; with the weights in place it uses PREDATOR.", flush=True)
+        print(
+            f"demo: the PREDATOR weights {DEFAULT_WEIGHTS} are missing, so this run verifies "
+            "loops with FPFH + RANSAC to show the full flow; with the weights in place it uses PREDATOR.",
+            flush=True,
+        )
     for number, (name, drift, description) in enumerate(RUNS, 1):
         out = OUT / name
-        print(f"\ndemo {number}/{len(RUNS)}: replaying {SAMPLE_BAG.name} (150 scans, 376 m, three "
-              f"revisits) with {description}; --method {method} --compare", flush=True)
+        print(
+            f"\ndemo {number}/{len(RUNS)}: replaying {SAMPLE_BAG.name} (150 scans, 376 m, three "
+            f"revisits) with {description}; --method {method} --compare",
+            flush=True,
+        )
         save = ["--save-map", str(MAP)] if out == MAP.parent else []
-        code = command.main([str(SAMPLE_BAG), "--method", method, "--compare", "--config", str(SAMPLE_CONFIG),
-                            "--drift", drift, "--out", str(out), *save])
+        code = command.main(
+            [
+                str(SAMPLE_BAG),
+                "--method",
+                method,
+                "--compare",
+                "--config",
+                str(SAMPLE_CONFIG),
+                "--drift",
+                drift,
+                "--out",
+                str(out),
+                *save,
+            ]
+        )
         if code != 0:
             return code
-        print(f"demo: plots {out / 'trajectory.png'} and {out / 'overlap_pair.png'}; summary {out / 'summary.json'}; "
-              f"output bag {out / 'replay'}")
+        print(
+            f"demo: plots {out / 'trajectory.png'} and {out / 'overlap_pair.png'}; summary {out / 'summary.json'}; "
+            f"output bag {out / 'replay'}"
+        )
     return second_session(method)
 
 
 def second_session(method: str) -> int:
     """Merge bags/sample_drive_reverse into the good-odometry run's map, with no prior between them."""
     out = OUT / "second_session"
-    print(f"\ndemo: a second session, {SAMPLE_REVERSE_BAG.name} (the same area the other way round, another start, "
-          f"its own odometry frame), merged into {MAP} with --prior-map; --method {method}", flush=True)
-    code = command.main([str(SAMPLE_REVERSE_BAG), "--method", method, "--config", str(SAMPLE_CONFIG),
-                        "--prior-map", str(MAP), "--out", str(out)])
+    print(
+        f"\ndemo: a second session, {SAMPLE_REVERSE_BAG.name} (the same area the other way round, another start, "
+        f"its own odometry frame), merged into {MAP} with --prior-map; --method {method}",
+        flush=True,
+    )
+    code = command.main(
+        [
+            str(SAMPLE_REVERSE_BAG),
+            "--method",
+            method,
+            "--config",
+            str(SAMPLE_CONFIG),
+            "--prior-map",
+            str(MAP),
+            "--out",
+            str(out),
+        ]
+    )
     if code != 0:
         return code
-    print(f"demo: second session: {merge_line(json.loads((out / 'summary.json').read_text())['prior_map'])}; "
-          f"plot {out / 'sessions.png'}")
+    print(
+        f"demo: second session: {merge_line(json.loads((out / 'summary.json').read_text())['prior_map'])}; "
+        f"plot {out / 'sessions.png'}"
+    )
     return 0
 
 
@@ -80,8 +121,9 @@ def merge_line(prior: dict) -> str:
     if prior["T_map_odom"] is None:
         return text + "T_map_odom not found (no inter-session loop accepted)"
     error = invert(np.array(prior["T_ground_truth_odom"])) @ np.array(prior["T_map_odom"])
-    return text + (f"T_map_odom {np.linalg.norm(error[:3, 3]):.2f} m / {rotation_angle_deg(error[:3, :3]):.2f} deg "
-                   "from the truth")
+    return text + (
+        f"T_map_odom {np.linalg.norm(error[:3, 3]):.2f} m / {rotation_angle_deg(error[:3, :3]):.2f} deg from the truth"
+    )
 
 
 if __name__ == "__main__":

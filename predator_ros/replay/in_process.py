@@ -17,11 +17,11 @@ from collections import Counter, deque
 
 import numpy as np
 
-from predator_ros.evaluation import DriftingOdometry, LoopRecord, Trajectory
-from predator_ros.mapping import LoopClosurePipeline, LoopEvent, ScanEvents
 from predator_ros.bags.reader import BagInput, Message
 from predator_ros.bags.typestore import BAG_MESSAGES as messages
 from predator_ros.bags.writer import OutputBag
+from predator_ros.evaluation import DriftingOdometry, LoopRecord, Trajectory
+from predator_ros.mapping import LoopClosurePipeline, LoopEvent, ScanEvents
 from predator_ros.messages.decode import pose_to_matrix
 from predator_ros.messages.display import REJECTED_EDGES_SHOWN, overlap_columns
 from predator_ros.messages.stamps import output_nanoseconds as ns
@@ -37,9 +37,16 @@ def as_published(T: np.ndarray) -> np.ndarray:
 
 
 class FastReplay:
-    def __init__(self, bag: BagInput, pipeline: LoopClosurePipeline, method: str, outputs: OutputBag | None,
-                 drift: DriftingOdometry | None = None, frames: tuple[str, str] = ("map", "odom"),
-                 own_frame: bool = False):
+    def __init__(
+        self,
+        bag: BagInput,
+        pipeline: LoopClosurePipeline,
+        method: str,
+        outputs: OutputBag | None,
+        drift: DriftingOdometry | None = None,
+        frames: tuple[str, str] = ("map", "odom"),
+        own_frame: bool = False,
+    ):
         """`own_frame`: odometry derived from ground truth starts at identity (a new session of a
         multi-session map must not inherit the ground-truth frame); `T_ground_truth_odom` then says where."""
         self.bag, self.pipeline, self.method, self.outputs, self.drift = bag, pipeline, method, outputs, drift
@@ -93,8 +100,16 @@ class FastReplay:
         self.base_frame = self.base_frame or message.frame_id
         self._handle(self.pipeline.process_scan(message.stamp, message.points))
         if self.outputs is not None:
-            self.outputs.write("tf", ns(message.stamp), messages.map_to_odom(
-                self.pipeline.T_map_odom(), ns(message.stamp + NODE_DEFAULTS.transform_tolerance), self.map_frame, self.odom_frame))
+            self.outputs.write(
+                "tf",
+                ns(message.stamp),
+                messages.map_to_odom(
+                    self.pipeline.T_map_odom(),
+                    ns(message.stamp + NODE_DEFAULTS.transform_tolerance),
+                    self.map_frame,
+                    self.odom_frame,
+                ),
+            )
 
     def _handle(self, events: ScanEvents) -> None:
         self._changed |= bool(events.keyframes)
@@ -141,8 +156,11 @@ class FastReplay:
 
     def _markers(self, stamp: int) -> None:
         accepted = [(loop.source_id, loop.target_id, loop.edge_score) for loop in self.pipeline.loops]
-        self.outputs.write("loop_markers", stamp, messages.loop_markers(accepted, list(self._rejected),
-                                                                   self.pipeline.positions(), stamp, self.map_frame))
+        self.outputs.write(
+            "loop_markers",
+            stamp,
+            messages.loop_markers(accepted, list(self._rejected), self.pipeline.positions(), stamp, self.map_frame),
+        )
 
     def _publish_periodic(self, force: bool = False) -> None:
         if self.outputs is None:
@@ -156,5 +174,8 @@ class FastReplay:
             self._markers(stamp)
         if force or self._now - self._last_report >= NODE_DEFAULTS.report_period_s:
             self._last_report = self._now
-            self.outputs.write("stats", stamp, messages.stats({**self.pipeline.stats.as_dict(),
-                                                          "replay": {"clouds_skipped": dict(self.skipped)}}))
+            self.outputs.write(
+                "stats",
+                stamp,
+                messages.stats({**self.pipeline.stats.as_dict(), "replay": {"clouds_skipped": dict(self.skipped)}}),
+            )

@@ -31,7 +31,9 @@ from predator_ros.mapping.storage import StateError
 SESSION_COLOURS = ("tab:blue", "tab:orange", "tab:purple", "tab:brown")
 
 
-def load_prior_map(directory: Path, config, verifier, encoder, prior_verifier) -> tuple[LoopClosurePipeline, np.ndarray]:
+def load_prior_map(
+    directory: Path, config, verifier, encoder, prior_verifier
+) -> tuple[LoopClosurePipeline, np.ndarray]:
     """The saved map as session 0 with a new session begun; and the map's keyframe poses as loaded (the
     "before" view of session 0). The replay's config applies, not the saved one."""
     try:
@@ -59,15 +61,19 @@ def write_trajectories(out: Path, pipeline: LoopClosurePipeline) -> list[Path]:
     paths = []
     for session, (start, end) in enumerate(zip(bounds[:-1], bounds[1:])):
         T = T_map_base[start:end]
-        rows = np.column_stack([stamps[start:end], T[:, :3, 3], Rotation.from_matrix(T[:, :3, :3]).as_quat()]) \
-            if end > start else np.zeros((0, 8))
+        rows = (
+            np.column_stack([stamps[start:end], T[:, :3, 3], Rotation.from_matrix(T[:, :3, :3]).as_quat()])
+            if end > start
+            else np.zeros((0, 8))
+        )
         paths.append(out / f"trajectory_session{session}.txt")
         np.savetxt(paths[-1], rows, fmt="%.9f", header="stamp x y z qx qy qz qw (T_map_base, TUM)")
     return paths
 
 
-def plot_sessions(path: Path, pipeline: LoopClosurePipeline, before: np.ndarray, loops: list[LoopRecord],
-                  title: str) -> Path:
+def plot_sessions(
+    path: Path, pipeline: LoopClosurePipeline, before: np.ndarray, loops: list[LoopRecord], title: str
+) -> Path:
     """Two top views: each session in its own frame (session 0 as loaded, the new one in its odometry), and
     the merged map; accepted inter-session loops coloured by edge score, rejected ones thin grey."""
     plt = plots._pyplot()
@@ -80,38 +86,52 @@ def plot_sessions(path: Path, pipeline: LoopClosurePipeline, before: np.ndarray,
     accepted = [loop for loop in between if loop.accepted]
     fig, axes = plt.subplots(1, 2, figsize=(13, 6.2), layout="constrained")
     norm = Normalize(0.0, 1.0)
-    for ax, (name, T) in zip(axes, (("before: each session in its own frame", before),
-                                    ("after: merged into session 0's frame", after))):
+    for ax, (name, T) in zip(
+        axes, (("before: each session in its own frame", before), ("after: merged into session 0's frame", after))
+    ):
         xy = T[:, :3, 3]
         for session, (start, end) in enumerate(zip(bounds[:-1], bounds[1:])):
             colour = SESSION_COLOURS[session % len(SESSION_COLOURS)]
             ax.plot(xy[start:end, 0], xy[start:end, 1], color=colour, lw=1.2, label=f"session {session}")
-            ax.plot(xy[start:start + 1, 0], xy[start:start + 1, 1], "o", color=colour, ms=5)
-        for edges, style in (([loop for loop in between if not loop.accepted], {"colors": "0.75", "linewidths": 0.5}),
-                             (accepted, {"cmap": plots.CMAP, "norm": norm, "linewidths": 2.0})):
+            ax.plot(xy[start : start + 1, 0], xy[start : start + 1, 1], "o", color=colour, ms=5)
+        for edges, style in (
+            ([loop for loop in between if not loop.accepted], {"colors": "0.75", "linewidths": 0.5}),
+            (accepted, {"cmap": plots.CMAP, "norm": norm, "linewidths": 2.0}),
+        ):
             if not edges:
                 continue
             collection = LineCollection([xy[[loop.source_id, loop.target_id], :2] for loop in edges], **style)
             if edges is accepted:
                 collection.set_array(np.array([loop.edge_score for loop in edges]))
             ax.add_collection(collection)
-        ax.set_title(f"{name} ({len(accepted)} inter-session loops accepted, {len(between) - len(accepted)} rejected)",
-                     fontsize=10)
+        ax.set_title(
+            f"{name} ({len(accepted)} inter-session loops accepted, {len(between) - len(accepted)} rejected)",
+            fontsize=10,
+        )
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("y (m)")
     axes[0].legend(loc="best", fontsize=8)
-    fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap=plots.CMAP), ax=axes, shrink=0.8,
-                 label="accepted inter-session loop: " + plots.edge_label(loops))
+    fig.colorbar(
+        plt.cm.ScalarMappable(norm=norm, cmap=plots.CMAP),
+        ax=axes,
+        shrink=0.8,
+        label="accepted inter-session loop: " + plots.edge_label(loops),
+    )
     fig.suptitle(title)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
-def prior_map_outputs(args, pipeline: LoopClosurePipeline, before: np.ndarray, loops: list[LoopRecord],
-                      T_ground_truth_odom: np.ndarray | None) -> dict:
+def prior_map_outputs(
+    args,
+    pipeline: LoopClosurePipeline,
+    before: np.ndarray,
+    loops: list[LoopRecord],
+    T_ground_truth_odom: np.ndarray | None,
+) -> dict:
     """Write the merged map, the per-session trajectories and the plot; return summary.json's `prior_map`."""
     session = len(pipeline.session_starts) - 1
     T_map_odom = pipeline.session_T_map_odom(session) if session > 0 else None
@@ -121,12 +141,26 @@ def prior_map_outputs(args, pipeline: LoopClosurePipeline, before: np.ndarray, l
     between = inter_session(pipeline, loops)
     written = None
     if not args.no_plots and len(before):
-        before = np.concatenate([before, pipeline.keyframes.poses[len(before):]])  # the new session: odometry
-        written = str(plot_sessions(args.out / "sessions.png", pipeline, before, loops,
-                                    f"{Path(args.bag).name} merged into {Path(args.prior_map).name}"))
-    return {"directory": str(args.prior_map), "sessions": list(pipeline.session_starts),
-            "T_map_odom": None if T_map_odom is None else T_map_odom.tolist(),
-            "T_ground_truth_odom": None if T_ground_truth_odom is None else T_ground_truth_odom.tolist(),
-            "inter_session_loops": {"accepted": [loop.as_dict() for loop in between if loop.accepted],
-                                    "rejected": [loop.as_dict() for loop in between if not loop.accepted]},
-            "merged_map": str(merged), "trajectories": [str(p) for p in trajectories], "plot": written}
+        before = np.concatenate([before, pipeline.keyframes.poses[len(before) :]])  # the new session: odometry
+        written = str(
+            plot_sessions(
+                args.out / "sessions.png",
+                pipeline,
+                before,
+                loops,
+                f"{Path(args.bag).name} merged into {Path(args.prior_map).name}",
+            )
+        )
+    return {
+        "directory": str(args.prior_map),
+        "sessions": list(pipeline.session_starts),
+        "T_map_odom": None if T_map_odom is None else T_map_odom.tolist(),
+        "T_ground_truth_odom": None if T_ground_truth_odom is None else T_ground_truth_odom.tolist(),
+        "inter_session_loops": {
+            "accepted": [loop.as_dict() for loop in between if loop.accepted],
+            "rejected": [loop.as_dict() for loop in between if not loop.accepted],
+        },
+        "merged_map": str(merged),
+        "trajectories": [str(p) for p in trajectories],
+        "plot": written,
+    }

@@ -18,12 +18,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from predator_ros.bags.reader import UsageError
 from predator_ros.evaluation import KeyframeSet, LoopRecord, Trajectory
+from predator_ros.mapping import MappingConfig
 from predator_ros.messages.decode import pointcloud2_to_array, pose_to_matrix, transform_to_matrix
 from predator_ros.messages.display import OVERLAP_FIELDS
 from predator_ros.messages.stamps import time_to_seconds
-from predator_ros.mapping import MappingConfig
-from predator_ros.bags.reader import UsageError
 from predator_ros.messages.topics import OUTPUT_TYPES
 from predator_ros.replay.session import RunResult, finish, header, output_bag, prepare, progress_bar
 
@@ -64,8 +64,10 @@ def run_realtime(args, config: MappingConfig) -> RunResult:
         while not player.caught_up(played.scans) and time.monotonic() < deadline:
             time.sleep(0.1)
         if not player.caught_up(played.scans) and played.fault is None:
-            played.fault = (f"the node did not catch up within --drain-timeout {args.drain_timeout:g} s (its "
-                            "~/stats say clouds or candidates are pending): the outputs are incomplete")
+            played.fault = (
+                f"the node did not catch up within --drain-timeout {args.drain_timeout:g} s (its "
+                "~/stats say clouds or candidates are pending): the outputs are incomplete"
+            )
         time.sleep(SETTLE_S)
         outputs = output_bag(args)
         with player.recorder.lock:
@@ -79,12 +81,20 @@ def run_realtime(args, config: MappingConfig) -> RunResult:
             player.close()
         prepared.bag.close()
     records = [loop_record(msg, args.method) for msg in decoded["loop_closures"]]
-    stats = json.loads(decoded["stats"][-1].data) if decoded["stats"] else \
-        {"counts": {}, "rejected": {}, "dropped": {}, "evictions": {}, "timings": {}}
-    inputs = {"keyframes": keyframe_set(decoded["path"][-1] if decoded["path"] else None, played.odometry,
-                                      played.clouds, voxel),
-              "loops": records, "comparison": {}, "ground_truth": played.truth,
-              "pairs": overlap_pairs(decoded["loop_closures"], decoded["overlap_cloud"], records)}
+    stats = (
+        json.loads(decoded["stats"][-1].data)
+        if decoded["stats"]
+        else {"counts": {}, "rejected": {}, "dropped": {}, "evictions": {}, "timings": {}}
+    )
+    inputs = {
+        "keyframes": keyframe_set(
+            decoded["path"][-1] if decoded["path"] else None, played.odometry, played.clouds, voxel
+        ),
+        "loops": records,
+        "comparison": {},
+        "ground_truth": played.truth,
+        "pairs": overlap_pairs(decoded["overlap_cloud"], records),
+    }
     head = header(args, prepared, "realtime")
     head["node"] = {"name": args.node_name, "parameters": settings, "rate": args.rate}
     missing = played.scans - len(played.clouds)
@@ -94,18 +104,29 @@ def run_realtime(args, config: MappingConfig) -> RunResult:
 
 def loop_record(msg, method: str) -> LoopRecord:
 
-    return LoopRecord(method, msg.source_id, msg.target_id, time_to_seconds(msg.source_stamp),
-                      time_to_seconds(msg.target_stamp), transform_to_matrix(msg.t_target_source), msg.accepted,
-                      msg.reason or "accepted", msg.source_overlap, msg.target_overlap, msg.inlier_count,
-                      msg.inlier_ratio, msg.fitness, msg.rmse)
+    return LoopRecord(
+        method,
+        msg.source_id,
+        msg.target_id,
+        time_to_seconds(msg.source_stamp),
+        time_to_seconds(msg.target_stamp),
+        transform_to_matrix(msg.t_target_source),
+        msg.accepted,
+        msg.reason or "accepted",
+        msg.source_overlap,
+        msg.target_overlap,
+        msg.inlier_count,
+        msg.inlier_ratio,
+        msg.fitness,
+        msg.rmse,
+    )
 
 
-def overlap_pairs(closures: list, clouds: list, records: list[LoopRecord]) -> dict:
-    """Overlap clouds of the accepted loops: the node publishes one per closure that has a result,
-    in the same order, stamped with the target keyframe's stamp."""
-
+def overlap_pairs(clouds: list, records: list[LoopRecord]) -> dict:
+    """Overlap clouds of the accepted loops: the node publishes one per loop closure (records, in order)
+    that has a result, stamped with the target keyframe's stamp."""
     pairs, queue = {}, list(clouds)
-    for msg, record in zip(closures, records):
+    for record in records:
         if "verification failed" in record.reason or "not a finite" in record.reason or not queue:
             continue
         cloud = queue.pop(0)
@@ -119,5 +140,10 @@ def keyframe_set(path_msg, odometry: Trajectory, clouds: dict, voxel_size: float
     poses = path_msg.poses if path_msg is not None else []
     stamps = np.array([time_to_seconds(p.header.stamp) for p in poses])
     T_map_base = np.array([pose_to_matrix(p.pose) for p in poses]).reshape(-1, 4, 4)
-    return KeyframeSet(stamps, odometry.poses_at(stamps).reshape(-1, 4, 4), T_map_base,
-                       [clouds.get(round(s, 6)) for s in stamps], voxel_size)
+    return KeyframeSet(
+        stamps,
+        odometry.poses_at(stamps).reshape(-1, 4, 4),
+        T_map_base,
+        [clouds.get(round(s, 6)) for s in stamps],
+        voxel_size,
+    )

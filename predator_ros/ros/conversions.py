@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import array
 import importlib
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -24,7 +24,7 @@ class RclpyTypes:
     """MessageTypes of the rclpy message packages ("pkg/msg/Name" -> pkg.msg.Name)."""
 
     @staticmethod
-    @lru_cache(maxsize=None)
+    @cache
     def type(msgtype: str) -> type:
         package, kind, name = msgtype.split("/")
         return getattr(importlib.import_module(f"{package}.{kind}"), name)
@@ -47,8 +47,9 @@ def seconds_to_time(seconds: float) -> Time:
         raise ConversionError(str(error)) from None
 
 
-def array_to_pointcloud2(points: np.ndarray, frame_id: str = "", stamp: Time | None = None,
-                         field_names: tuple[str, ...] | None = None) -> PointCloud2:
+def array_to_pointcloud2(
+    points: np.ndarray, frame_id: str = "", stamp: Time | None = None, field_names: tuple[str, ...] | None = None
+) -> PointCloud2:
     """Unorganised PointCloud2 with one float32 field per column of an (N, k) array.
 
     field_names defaults to ("x", "y", "z") and must be given when k != 3, e.g. ("x", "y", "z", "intensity").
@@ -56,8 +57,9 @@ def array_to_pointcloud2(points: np.ndarray, frame_id: str = "", stamp: Time | N
     points = np.asarray(points)
     field_names = ("x", "y", "z") if field_names is None else tuple(field_names)
     if points.ndim != 2 or points.shape[1] != len(field_names):
-        raise ConversionError(f"points must have shape (N, {len(field_names)}) for fields {field_names}, "
-                              f"got {points.shape}")
+        raise ConversionError(
+            f"points must have shape (N, {len(field_names)}) for fields {field_names}, got {points.shape}"
+        )
     if len(set(field_names)) != len(field_names):
         raise ConversionError(f"field names must be unique, got {field_names}")
     stamp_ns = 0 if stamp is None else stamp.sec * 1_000_000_000 + stamp.nanosec

@@ -11,8 +11,6 @@ import time
 import numpy as np
 import rclpy
 from nav_msgs.msg import Odometry
-from predator_ros_interfaces.msg import LoopClosure
-from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
@@ -22,6 +20,8 @@ from tf2_msgs.msg import TFMessage
 from predator_ros.messages.stamps import output_nanoseconds
 from predator_ros.ros.conversions import ROS_MESSAGES
 from predator_ros.ros.parameters import RELIABILITY_POLICIES
+from predator_ros_interfaces.msg import LoopClosure
+from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
 
 
 class NodeProbe:
@@ -33,8 +33,13 @@ class NodeProbe:
         qos = QoSProfile(depth=depth, reliability=RELIABILITY_POLICIES[reliability])
         reliable = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
         self.points = self.node.create_publisher(PointCloud2, "points", qos)
-        self.odometry = self.node.create_publisher(Odometry, "odom", QoSProfile(  # small, never the bottleneck
-            depth=max(depth, 100), reliability=RELIABILITY_POLICIES[reliability]))
+        self.odometry = self.node.create_publisher(
+            Odometry,
+            "odom",
+            QoSProfile(  # small, never the bottleneck
+                depth=max(depth, 100), reliability=RELIABILITY_POLICIES[reliability]
+            ),
+        )
         # The service clients have a DDS participant of their own, as a caller in another process has: in the
         # flood publisher's, a request waited up to seconds behind its clouds (measured for issue 12).
         self._clients_context = rclpy.Context()
@@ -80,8 +85,10 @@ class NodeProbe:
         return RegisterClouds.Request(source=source, target=target)
 
     def close(self) -> None:
-        for executor, node, context in ((self._clients_executor, self._clients, self._clients_context),
-                                        (self.executor, self.node, None)):
+        for executor, node, context in (
+            (self._clients_executor, self._clients, self._clients_context),
+            (self.executor, self.node, None),
+        ):
             executor.shutdown()
             node.destroy_node()
             rclpy.try_shutdown(context=context)
@@ -92,11 +99,17 @@ def bad_clouds() -> list[tuple[str, PointCloud2, tuple[int, int] | None]]:
     rng = np.random.default_rng(0)
     cloud = NodeProbe.cloud
     duplicate = cloud(rng.uniform(-20, 20, (3000, 3)))
-    duplicate.fields = [*duplicate.fields, ROS_MESSAGES.new("sensor_msgs/msg/PointField", name="x", offset=8,
-                                                            datatype=duplicate.fields[0].datatype, count=1)]
-    return [("stamp sec=-5", cloud(rng.uniform(-20, 20, (3000, 3))), (-5, 0)),
-            ("stamp sec=2^31-1", cloud(rng.uniform(-20, 20, (3000, 3))), (2**31 - 1, 999999999)),
-            ("1e38 coordinates", cloud(rng.uniform(-1, 1, (3000, 3)) * 1e38), None),
-            ("one point", cloud(np.array([[1.0, 2.0, 3.0]])), None),
-            ("5000 identical points", cloud(np.tile([[4.0, 5.0, 6.0]], (5000, 1))), None),
-            ("duplicate x field", duplicate, None)]
+    duplicate.fields = [
+        *duplicate.fields,
+        ROS_MESSAGES.new(
+            "sensor_msgs/msg/PointField", name="x", offset=8, datatype=duplicate.fields[0].datatype, count=1
+        ),
+    ]
+    return [
+        ("stamp sec=-5", cloud(rng.uniform(-20, 20, (3000, 3))), (-5, 0)),
+        ("stamp sec=2^31-1", cloud(rng.uniform(-20, 20, (3000, 3))), (2**31 - 1, 999999999)),
+        ("1e38 coordinates", cloud(rng.uniform(-1, 1, (3000, 3)) * 1e38), None),
+        ("one point", cloud(np.array([[1.0, 2.0, 3.0]])), None),
+        ("5000 identical points", cloud(np.tile([[4.0, 5.0, 6.0]], (5000, 1))), None),
+        ("duplicate x field", duplicate, None),
+    ]

@@ -18,13 +18,15 @@ from predator_ros.node_settings import mapping_config, problems, read_only, regi
 
 RELIABILITY_POLICIES = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
 
+
 def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
     result = ParameterDescriptor(description=spec.description, read_only=read_only(spec.name))
     if spec.range is not None and spec.type is int:
         result.integer_range = [IntegerRange(from_value=spec.range[0], to_value=spec.range[1], step=1)]
     elif spec.range is not None:
-        result.floating_point_range = [FloatingPointRange(from_value=float(spec.range[0]),
-                                                          to_value=float(spec.range[1]), step=0.0)]
+        result.floating_point_range = [
+            FloatingPointRange(from_value=float(spec.range[0]), to_value=float(spec.range[1]), step=0.0)
+        ]
     if spec.choices is not None:
         result.additional_constraints = "one of: " + ", ".join(spec.choices)
     return result

@@ -27,16 +27,20 @@ from predator_ros.ros.conversions import ROS_MESSAGES, RclpyTypes
 
 def _qos(name: str) -> QoSProfile:
     latched = name in LATCHED
-    return QoSProfile(depth=1 if latched else DEPTHS[name], reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+    return QoSProfile(
+        depth=1 if latched else DEPTHS[name],
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
 
 
 class RegistrarPublishers:
     def __init__(self, node, pipeline: LoopClosurePipeline):
         self.node, self.pipeline = node, pipeline
-        self._publishers = {name: node.create_publisher(RclpyTypes.type(msgtype),
-                                                        "/tf" if name == "tf" else f"~/{name}", _qos(name))
-                            for name, msgtype in OUTPUT_TYPES.items()}
+        self._publishers = {
+            name: node.create_publisher(RclpyTypes.type(msgtype), "/tf" if name == "tf" else f"~/{name}", _qos(name))
+            for name, msgtype in OUTPUT_TYPES.items()
+        }
         self._rejected = deque(maxlen=REJECTED_EDGES_SHOWN)
         self._lock = threading.Lock()  # events arrive from the worker and from service calls
 
@@ -61,8 +65,11 @@ class RegistrarPublishers:
         with self._lock:
             rejected = list(self._rejected)
         accepted = [(loop.source_id, loop.target_id, loop.edge_score) for loop in self.pipeline.loops]
-        self._publishers["loop_markers"].publish(ROS_MESSAGES.loop_markers(
-            accepted, rejected, self.pipeline.positions(), self._now_ns(), self.node.parameters.settings.map_frame))
+        self._publishers["loop_markers"].publish(
+            ROS_MESSAGES.loop_markers(
+                accepted, rejected, self.pipeline.positions(), self._now_ns(), self.node.parameters.settings.map_frame
+            )
+        )
 
     def trajectory(self) -> None:
         """~/keyframes and ~/path from the current loop-corrected keyframe poses."""
@@ -75,8 +82,9 @@ class RegistrarPublishers:
         settings = self.node.parameters.settings
         if settings.publish_tf:
             stamp = output_nanoseconds(scan_stamp + settings.transform_tolerance)
-            self._publishers["tf"].publish(ROS_MESSAGES.map_to_odom(self.node.T_map_odom(), stamp,
-                                                                    settings.map_frame, settings.odom_frame))
+            self._publishers["tf"].publish(
+                ROS_MESSAGES.map_to_odom(self.node.T_map_odom(), stamp, settings.map_frame, settings.odom_frame)
+            )
 
     def statistics(self, node_counts: dict) -> None:
         self._publishers["stats"].publish(ROS_MESSAGES.stats({**self.pipeline.stats.as_dict(), "node": node_counts}))

@@ -43,16 +43,16 @@ from sensor_msgs.msg import PointCloud2
 from predator_ros.geometry.transforms import invert
 from predator_ros.mapping import LoopClosurePipeline, LoopEvent, ScanEvents
 from predator_ros.mapping.relocalization import ContinuedOdometry, Relocalization, Relocalizer
-from predator_ros.registration import DEFAULT_WEIGHTS, WeightsNotFoundError
+from predator_ros.mapping.scan_intake import ScanBacklog, StreamGaps
+from predator_ros.mapping.verifiers import build_verification
 from predator_ros.messages.decode import ConversionError, pointcloud2_to_array, pose_to_matrix
 from predator_ros.messages.stamps import time_to_seconds
 from predator_ros.node_settings import NODE_NAMES
+from predator_ros.registration import DEFAULT_WEIGHTS, WeightsNotFoundError
+from predator_ros.registration.worker import RegistrationWorker
 from predator_ros.ros.parameters import RELIABILITY_POLICIES, RegistrarParameters
 from predator_ros.ros.publishers import RegistrarPublishers
-from predator_ros.registration.worker import RegistrationWorker
-from predator_ros.mapping.scan_intake import ScanBacklog, StreamGaps
 from predator_ros.ros.services import RegistrarServices
-from predator_ros.mapping.verifiers import build_verification
 
 ODOMETRY_DEPTH = 100  # odometry comes faster than clouds, and waits while a cloud is processed
 WARN_EVERY_S = 5.0  # throttle of repeated warnings (bad clouds, drops)
@@ -60,10 +60,14 @@ WARN_EVERY_S = 5.0  # throttle of repeated warnings (bad clouds, drops)
 STAMP_RANGE = (0.0, 2.0**31 - 11.0)
 STOP_TIMEOUT_S = 1.5  # shutdown waits this long for the executor, then as long for the node's threads
 EXECUTOR_THREADS = 8  # points, odometry, timers, one registration running, RegistrarServices.WAITING, cheap ones
-_DROP_HINTS = {"no_odometry": " (see odometry.hold_time)", "odometry_gap": " (see odometry.max_stamp_gap)",
-               "stamp_not_increasing": ": its stamp is not after the previous scan's",
-               "odometry_no_fit": ": it fits the previous scans nowhere (not a LiDAR scan of this place?)",
-               "too_few_points": " (see scan.min_points)", "degenerate_extent": " (see scan.min_extent)"}
+_DROP_HINTS = {
+    "no_odometry": " (see odometry.hold_time)",
+    "odometry_gap": " (see odometry.max_stamp_gap)",
+    "stamp_not_increasing": ": its stamp is not after the previous scan's",
+    "odometry_no_fit": ": it fits the previous scans nowhere (not a LiDAR scan of this place?)",
+    "too_few_points": " (see scan.min_points)",
+    "degenerate_extent": " (see scan.min_extent)",
+}
 
 
 class RegistrarNode(Node):
@@ -81,16 +85,18 @@ class RegistrarNode(Node):
         try:
             self.verification = build_verification(s.method, s.weights, s.device)
         except WeightsNotFoundError:
-            raise ValueError(f"PREDATOR weights not found at {s.weights or DEFAULT_WEIGHTS}: pass a checkpoint with "
-                             "-p verification.weights:=<file.pt> (launchless_scripts/train.py makes one) or run "
-                             "another method: -p verification.method:=fpfh_ransac") from None
+            raise ValueError(
+                f"PREDATOR weights not found at {s.weights or DEFAULT_WEIGHTS}: pass a checkpoint with "
+                "-p verification.weights:=<file.pt> (launchless_scripts/train.py makes one) or run "
+                "another method: -p verification.method:=fpfh_ransac"
+            ) from None
         except ValueError as error:  # e.g. damaged weights (model.CheckpointError): the file and why, one line
             raise ValueError(f"verification.method {s.method}: {error}") from None
         self.verification_worker = RegistrationWorker(s.method, s.weights, s.device, "registrar-verify")
         if s.load_directory or s.prior_map:
-            self.pipeline = LoopClosurePipeline.load(s.load_directory or s.prior_map,
-                                                     config=self.parameters.mapping_config(),
-                                                     **self._pipeline_arguments())
+            self.pipeline = LoopClosurePipeline.load(
+                s.load_directory or s.prior_map, config=self.parameters.mapping_config(), **self._pipeline_arguments()
+            )
         else:
             self.pipeline = LoopClosurePipeline(self.parameters.mapping_config(), **self._pipeline_arguments())
         if s.prior_map:  # the saved map is session 0; this drive starts in an odometry frame of its own
@@ -109,18 +115,32 @@ class RegistrarNode(Node):
         self.relocalizer = Relocalizer(self.pipeline)  # ~/relocalize and start-up; indexes the map on first use
         self.latest_scan = None  # points of the newest usable scan, for ~/relocalize use_latest_scan
         self._relocalizing = bool(s.load_directory) and self.pipeline.config.relocalization.on_start
-        self.relocalization = {"on_start": "pending" if self._relocalizing else "off", "start_attempts": 0,
-                               "start_keyframe_id": None, "start_T_map_base": None, "requests": 0, "found": 0}
+        self.relocalization = {
+            "on_start": "pending" if self._relocalizing else "off",
+            "start_attempts": 0,
+            "start_keyframe_id": None,
+            "start_T_map_base": None,
+            "requests": 0,
+            "found": 0,
+        }
 
         qos = QoSProfile(depth=s.depth, reliability=RELIABILITY_POLICIES[s.reliability])
-        self.create_subscription(PointCloud2, "points", self._on_points, qos,
-                                 callback_group=MutuallyExclusiveCallbackGroup(),
-                                 event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self._on_bad_qos,
-                                                                            message_lost=self._on_lost))
+        self.create_subscription(
+            PointCloud2,
+            "points",
+            self._on_points,
+            qos,
+            callback_group=MutuallyExclusiveCallbackGroup(),
+            event_callbacks=SubscriptionEventCallbacks(incompatible_qos=self._on_bad_qos, message_lost=self._on_lost),
+        )
         if s.odometry_topic:
-            self.create_subscription(Odometry, s.odometry_topic, self._on_odometry,
-                                     QoSProfile(depth=ODOMETRY_DEPTH, reliability=RELIABILITY_POLICIES[s.reliability]),
-                                     callback_group=MutuallyExclusiveCallbackGroup())
+            self.create_subscription(
+                Odometry,
+                s.odometry_topic,
+                self._on_odometry,
+                QoSProfile(depth=ODOMETRY_DEPTH, reliability=RELIABILITY_POLICIES[s.reliability]),
+                callback_group=MutuallyExclusiveCallbackGroup(),
+            )
         self._service_handlers = RegistrarServices(self, ReentrantCallbackGroup())
         steady, timers = Clock(clock_type=ClockType.STEADY_TIME), MutuallyExclusiveCallbackGroup()
         self.create_timer(s.report_period_s, self.report, callback_group=timers, clock=steady)
@@ -131,13 +151,20 @@ class RegistrarNode(Node):
         self._scans = threading.Thread(target=self._process_scans, name="registrar-scans", daemon=True)
         self._worker.start()
         self._scans.start()
-        odometry = f"odometry from {self.resolve_topic_name(s.odometry_topic)}" if s.odometry_topic else \
-            "odometry from KISS-ICP"
+        odometry = (
+            f"odometry from {self.resolve_topic_name(s.odometry_topic)}"
+            if s.odometry_topic
+            else "odometry from KISS-ICP"
+        )
         self.get_logger().info(
             f"listening on {self.resolve_topic_name('points')} ({s.reliability}, depth {s.depth}), {odometry}, "
             f"verification {s.method}, {self.pipeline.keyframes.next_id} keyframes loaded"
-            + (f" from prior_map as session 0, this drive session {len(self.pipeline.session_starts) - 1}"
-               if s.prior_map else ""))
+            + (
+                f" from prior_map as session 0, this drive session {len(self.pipeline.session_starts) - 1}"
+                if s.prior_map
+                else ""
+            )
+        )
 
     def _pipeline_arguments(self) -> dict:
         """The verification's, with every registration of keyframe points in verification_worker's process,
@@ -163,8 +190,11 @@ class RegistrarNode(Node):
         if info.total_count >= 2**31:  # Fast DDS (Kilted wheels) was seen reporting 2^64 - 2^31 and the like
             return
         self.messages_lost = max(self.messages_lost, int(info.total_count))
-        self._warn_once("lost", f"the middleware lost clouds on the way ({info.total_count} so far, counted in "
-                                "~/stats); reliability:=reliable avoids that")
+        self._warn_once(
+            "lost",
+            f"the middleware lost clouds on the way ({info.total_count} so far, counted in "
+            "~/stats); reliability:=reliable avoids that",
+        )
 
     def _process_scans(self) -> None:
         while not self._stopping.is_set():
@@ -180,8 +210,11 @@ class RegistrarNode(Node):
         stamp = time_to_seconds(header.stamp)
         if STAMP_RANGE[0] <= stamp < STAMP_RANGE[1]:
             return stamp
-        self._reject(reason, f"skipped {what} from frame '{header.frame_id}' stamped {header.stamp.sec} s "
-                                  f"{header.stamp.nanosec} ns: stamps must lie in [0, {STAMP_RANGE[1]:.0f}) s")
+        self._reject(
+            reason,
+            f"skipped {what} from frame '{header.frame_id}' stamped {header.stamp.sec} s "
+            f"{header.stamp.nanosec} ns: stamps must lie in [0, {STAMP_RANGE[1]:.0f}) s",
+        )
         return None
 
     def _process_cloud(self, msg: PointCloud2, stamp: float, received: float) -> None:
@@ -191,8 +224,11 @@ class RegistrarNode(Node):
             self._reject("malformed", f"skipped a malformed cloud from frame '{msg.header.frame_id}': {error}")
             return
         if len(xyz) == 0:
-            self._reject("no_finite_points", f"skipped a cloud from frame '{msg.header.frame_id}' without a finite "
-                                             f"point ({msg.width * msg.height} points)")
+            self._reject(
+                "no_finite_points",
+                f"skipped a cloud from frame '{msg.header.frame_id}' without a finite "
+                f"point ({msg.width * msg.height} points)",
+            )
             return
         self.clouds_received += 1
         self.points_received += len(xyz)
@@ -200,8 +236,11 @@ class RegistrarNode(Node):
         if not self.base_frame:
             self.base_frame = msg.header.frame_id
         elif msg.header.frame_id != self.base_frame:
-            self._warn_once(f"frame:{msg.header.frame_id}", f"clouds arrive in frame '{msg.header.frame_id}' but "
-                            f"base_frame is '{self.base_frame}'; they are used as if in base_frame (no TF lookup)")
+            self._warn_once(
+                f"frame:{msg.header.frame_id}",
+                f"clouds arrive in frame '{msg.header.frame_id}' but "
+                f"base_frame is '{self.base_frame}'; they are used as if in base_frame (no TF lookup)",
+            )
         self._relocalize_again_if_lost()
         if self._relocalizing and not self._relocalized_at_start(stamp, xyz):
             return
@@ -227,21 +266,31 @@ class RegistrarNode(Node):
             with self.pipeline._scan_lock:  # odometry must not be released half-carried
                 self.pipeline.odometry = ContinuedOdometry(self.pipeline.odometry, stamp, T_saved_odom_base)
             self._relocalizing = False
-            report.update(on_start="found", start_keyframe_id=found.keyframe_id,
-                          start_T_map_base=np.round(found.T_map_base, 4).tolist())
+            report.update(
+                on_start="found",
+                start_keyframe_id=found.keyframe_id,
+                start_T_map_base=np.round(found.T_map_base, 4).tolist(),
+            )
             x, y, z = found.T_map_base[:3, 3]
-            log.info(f"relocalized the scan at {stamp:.3f} s in the loaded map at ({x:.2f}, {y:.2f}, {z:.2f}) m, "
-                     f"at keyframe {found.keyframe_id} (attempt {report['start_attempts']}): {found.reason}; "
-                     "mapping continues in the saved map frame")
+            log.info(
+                f"relocalized the scan at {stamp:.3f} s in the loaded map at ({x:.2f}, {y:.2f}, {z:.2f}) m, "
+                f"at keyframe {found.keyframe_id} (attempt {report['start_attempts']}): {found.reason}; "
+                "mapping continues in the saved map frame"
+            )
             return True
         if report["start_attempts"] >= attempts:
             self._relocalizing = False
             report["on_start"] = "not_found"
-            log.warning(f"start-up relocalization gave up after {attempts} scans ({found.reason}); mapping goes "
-                        "on unrelocalized, in the saved odometry frame")
+            log.warning(
+                f"start-up relocalization gave up after {attempts} scans ({found.reason}); mapping goes "
+                "on unrelocalized, in the saved odometry frame"
+            )
             return True
-        self._reject("not_relocalized", f"the scan at {stamp:.3f} s is not mapped: {found.reason} "
-                                        f"(start-up relocalization, attempt {report['start_attempts']} of {attempts})")
+        self._reject(
+            "not_relocalized",
+            f"the scan at {stamp:.3f} s is not mapped: {found.reason} "
+            f"(start-up relocalization, attempt {report['start_attempts']} of {attempts})",
+        )
         return False
 
     def _relocalize_again_if_lost(self) -> None:
@@ -269,8 +318,11 @@ class RegistrarNode(Node):
         self.odometry_received += 1
         odom_frame = self.parameters.settings.odom_frame
         if msg.header.frame_id != odom_frame:
-            self._warn_once("odom_frame", f"odometry is in frame '{msg.header.frame_id}' but odom_frame is "
-                                          f"'{odom_frame}'; /tf and LoopClosure use '{odom_frame}'")
+            self._warn_once(
+                "odom_frame",
+                f"odometry is in frame '{msg.header.frame_id}' but odom_frame is "
+                f"'{odom_frame}'; /tf and LoopClosure use '{odom_frame}'",
+            )
         self._guarded(self.pipeline.add_odometry, stamp, T_odom_base)
 
     def _guarded(self, step, *args) -> None:
@@ -284,8 +336,11 @@ class RegistrarNode(Node):
         """Log and count what a scan (or an odometry message releasing held scans) did."""
         log = self.get_logger()
         for stamp, reason in events.dropped:
-            self._warn_once(f"drop:{reason}", f"dropped the scan at {stamp:.3f} s: {reason}"
-                                              f"{_DROP_HINTS.get(reason, '')}; more are counted in ~/stats")
+            self._warn_once(
+                f"drop:{reason}",
+                f"dropped the scan at {stamp:.3f} s: {reason}"
+                f"{_DROP_HINTS.get(reason, '')}; more are counted in ~/stats",
+            )
         self._trajectory_changed |= bool(events.keyframes)
         now = time.perf_counter()
         with self._queued_lock:
@@ -297,17 +352,23 @@ class RegistrarNode(Node):
                 self._queued_at.popitem(last=False)
         if events.queue_dropped:
             queue = self.pipeline.config.queue
-            log.warning(f"verification is behind: the queue (queue.size={queue.size}) dropped "
-                        f"{len(events.queue_dropped)} candidates ({queue.drop_policy})",
-                        throttle_duration_sec=WARN_EVERY_S)
+            log.warning(
+                f"verification is behind: the queue (queue.size={queue.size}) dropped "
+                f"{len(events.queue_dropped)} candidates ({queue.drop_policy})",
+                throttle_duration_sec=WARN_EVERY_S,
+            )
         for eviction in events.evictions:
-            self._warn_once(f"evict:{eviction.what}", f"memory bound reached: from now on the {eviction.what} of the "
-                            f"oldest keyframes is dropped (first: keyframe {eviction.keyframe_id}; see keyframe.max_*)")
+            self._warn_once(
+                f"evict:{eviction.what}",
+                f"memory bound reached: from now on the {eviction.what} of the "
+                f"oldest keyframes is dropped (first: keyframe {eviction.keyframe_id}; see keyframe.max_*)",
+            )
 
     def _reject(self, reason: str, message: str) -> None:
         self.rejected[reason] += 1
-        self.get_logger().warning(f"{message} [{self.rejected[reason]} {reason} so far]",
-                                  throttle_duration_sec=WARN_EVERY_S)
+        self.get_logger().warning(
+            f"{message} [{self.rejected[reason]} {reason} so far]", throttle_duration_sec=WARN_EVERY_S
+        )
 
     def _warn_once(self, key: str, message: str) -> None:
         if key not in self._warned:
@@ -318,7 +379,8 @@ class RegistrarNode(Node):
         policy = event.last_policy_kind.name.removeprefix("RMW_QOS_POLICY_")
         hint = "; try reliability:=best_effort" if policy == "RELIABILITY" else ""
         self.get_logger().warning(
-            f"a publisher on {self.resolve_topic_name('points')} has incompatible QoS (policy {policy}){hint}")
+            f"a publisher on {self.resolve_topic_name('points')} has incompatible QoS (policy {policy}){hint}"
+        )
 
     # ---- verification (worker thread) and its outputs ---------------------------------------------------
 
@@ -364,12 +426,20 @@ class RegistrarNode(Node):
             self.get_logger().info(f"applied {', '.join(sorted(names))}")
 
     def counts(self) -> dict:
-        return {"clouds_taken": self.clouds_taken, "clouds_shed": self.backlog.shed,
-                "clouds_lost_reported": self.messages_lost, "clouds_missing_by_stamp": self.stream_gaps.missing,
-                "clouds_received": self.clouds_received, "points_received": self.points_received,
-                "odometry_received": self.odometry_received, "rejected_inputs": dict(self.rejected),
-                "backlog_length": len(self.backlog), "queue_length": len(self.pipeline.queue),
-                "relocalization": self.relocalization, "sessions": list(self.pipeline.session_starts)}
+        return {
+            "clouds_taken": self.clouds_taken,
+            "clouds_shed": self.backlog.shed,
+            "clouds_lost_reported": self.messages_lost,
+            "clouds_missing_by_stamp": self.stream_gaps.missing,
+            "clouds_received": self.clouds_received,
+            "points_received": self.points_received,
+            "odometry_received": self.odometry_received,
+            "rejected_inputs": dict(self.rejected),
+            "backlog_length": len(self.backlog),
+            "queue_length": len(self.pipeline.queue),
+            "relocalization": self.relocalization,
+            "sessions": list(self.pipeline.session_starts),
+        }
 
     @property
     def clouds_rejected(self) -> int:
@@ -378,10 +448,12 @@ class RegistrarNode(Node):
     def summary(self) -> str:
         progress = self.pipeline.stats.progress()
         dropped = self.pipeline.stats.as_dict()["dropped"]
-        text = (f"received {self.clouds_received} clouds ({self.points_received} finite points), skipped "
-                f"{self.clouds_rejected} unusable, shed {self.backlog.shed}; {progress['keyframes']} keyframes, "
-                f"{progress['candidates']} "
-                f"candidates, {progress['verified']} verified, {progress['accepted']} accepted")
+        text = (
+            f"received {self.clouds_received} clouds ({self.points_received} finite points), skipped "
+            f"{self.clouds_rejected} unusable, shed {self.backlog.shed}; {progress['keyframes']} keyframes, "
+            f"{progress['candidates']} "
+            f"candidates, {progress['verified']} verified, {progress['accepted']} accepted"
+        )
         return text + (f"; dropped {dict(dropped)}" if dropped else "")
 
     def report(self) -> None:

@@ -23,10 +23,10 @@ from predator_ros.bags.reader import ReplayError, UsageError
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.messages.stamps import output_nanoseconds
 from predator_ros.messages.topics import LATCHED, OUTPUT_TYPES, topic_name
+from predator_ros.node_settings import registrar_specs
 from predator_ros.replay.in_process import as_published
 from predator_ros.replay.realtime import Played
 from predator_ros.ros.conversions import ROS_MESSAGES, RclpyTypes
-from predator_ros.node_settings import registrar_specs
 
 DISCOVERY_TIMEOUT_S = 30.0
 
@@ -41,8 +41,9 @@ class RealtimePlayer:
         self.node = rclpy.create_node("replay_bag", context=self.context)
         reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self.clock = self.node.create_publisher(Clock, "/clock", QoSProfile(depth=10))
-        self.points = self.node.create_publisher(PointCloud2, args.points_topic, QoSProfile(
-            depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self.points = self.node.create_publisher(
+            PointCloud2, args.points_topic, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        )
         self.odometry = self.node.create_publisher(Odometry, args.odom_topic, reliable)
         self.recorder = Recorder(self.node, args.node_name)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -55,9 +56,11 @@ class RealtimePlayer:
         while self.points.get_subscription_count() == 0 and time.monotonic() < deadline:
             time.sleep(0.05)
         if self.points.get_subscription_count() == 0:
-            raise UsageError(f"no registrar listens on {self.args.points_topic} (waited {DISCOVERY_TIMEOUT_S:.0f} s); "
-                             f"start it with: registrar --ros-args -p use_sim_time:=true -p odometry_topic:="
-                             f"{self.args.odom_topic} -r points:={self.args.points_topic}")
+            raise UsageError(
+                f"no registrar listens on {self.args.points_topic} (waited {DISCOVERY_TIMEOUT_S:.0f} s); "
+                f"start it with: registrar --ros-args -p use_sim_time:=true -p odometry_topic:="
+                f"{self.args.odom_topic} -r points:={self.args.points_topic}"
+            )
         return node_settings(self.node, "/" + self.args.node_name.strip("/"))
 
     def send_clock(self, stamp: float) -> None:
@@ -72,8 +75,11 @@ class RealtimePlayer:
         if message.cdr:
             self.points.publish(message.raw)
         else:
-            self.points.publish(ROS_MESSAGES.pointcloud2(message.points, ("x", "y", "z"),
-                                                         output_nanoseconds(message.stamp), message.frame_id))
+            self.points.publish(
+                ROS_MESSAGES.pointcloud2(
+                    message.points, ("x", "y", "z"), output_nanoseconds(message.stamp), message.frame_id
+                )
+            )
 
     def play(self, prepared, voxel_size: float, progress) -> Played:
         """Publish the bag at --rate, /clock before each message; a faulty bag ends it early."""
@@ -91,8 +97,11 @@ class RealtimePlayer:
                         self.send_cloud(message)
                         played.clouds[round(message.stamp, 6)] = voxel_downsample(message.points, voxel_size)
                     progress.update(1)
-                    progress.set_postfix(keyframes=len(getattr(self.recorder.latest("keyframes"), "poses", [])),
-                                         verified=self.recorder.count("loop_closures"), refresh=False)
+                    progress.set_postfix(
+                        keyframes=len(getattr(self.recorder.latest("keyframes"), "poses", [])),
+                        verified=self.recorder.count("loop_closures"),
+                        refresh=False,
+                    )
                 elif message.kind == "odometry":
                     played.odometry.add(message.stamp, message.T)
                     if message.cdr:
@@ -118,9 +127,12 @@ class RealtimePlayer:
         values = json.loads(stats.data)
         node = values.get("node", {})
         # Every cloud taken in (processed, refused or shed by the node's backlog), none waiting.
-        return (node.get("clouds_taken", 0) >= scans_sent and node.get("backlog_length", 1) == 0 and
-                node.get("queue_length", 1) == 0 and
-                values["counts"].get("verified", 0) == self.recorder.count("loop_closures"))
+        return (
+            node.get("clouds_taken", 0) >= scans_sent
+            and node.get("backlog_length", 1) == 0
+            and node.get("queue_length", 1) == 0
+            and values["counts"].get("verified", 0) == self.recorder.count("loop_closures")
+        )
 
     def close(self) -> None:
         self.executor.shutdown()
@@ -136,14 +148,19 @@ class Recorder:
         self.lock = threading.Lock()
         self.now_ns = 0  # sim time of the latest /clock sent: the record stamp
         self.raw: list[tuple[str, int, bytes]] = []
-        self.decoded: dict[str, list] = {name: [] for name in ("loop_closures", "overlap_cloud", "path", "stats",
-                                                               "keyframes")}
+        self.decoded: dict[str, list] = {
+            name: [] for name in ("loop_closures", "overlap_cloud", "path", "stats", "keyframes")
+        }
         for name, msgtype in OUTPUT_TYPES.items():
             latched, cls = name in LATCHED, RclpyTypes.type(msgtype)
-            qos = QoSProfile(depth=1 if latched else 100, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-            node.create_subscription(cls, topic_name(name, node_name), lambda data, n=name, c=cls: self._on(n, c, data),
-                                     qos, raw=True)
+            qos = QoSProfile(
+                depth=1 if latched else 100,
+                reliability=ReliabilityPolicy.RELIABLE,
+                durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+            )
+            node.create_subscription(
+                cls, topic_name(name, node_name), lambda data, n=name, c=cls: self._on(n, c, data), qos, raw=True
+            )
 
     def _on(self, name: str, cls, data: bytes) -> None:
         with self.lock:

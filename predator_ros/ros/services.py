@@ -23,12 +23,12 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes, Relocalize
 from std_srvs.srv import Trigger
 
 from predator_ros.mapping.acceptance import mean_overlap
 from predator_ros.messages.decode import ConversionError, pointcloud2_to_array, transform_to_matrix
 from predator_ros.ros.conversions import matrix_to_transform
+from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes, Relocalize
 
 
 def _initial_guess(request):
@@ -47,8 +47,9 @@ class RegistrarServices:
         self.node = node
         self._running = threading.Lock()
         self._admitted = threading.BoundedSemaphore(1 + self.WAITING)
-        node.create_service(RegisterKeyframes, "~/register_keyframes", self.register_keyframes,
-                            callback_group=callback_group)
+        node.create_service(
+            RegisterKeyframes, "~/register_keyframes", self.register_keyframes, callback_group=callback_group
+        )
         node.create_service(RegisterClouds, "~/register_clouds", self.register_clouds, callback_group=callback_group)
         node.create_service(Trigger, "~/save_keyframes", self.save_keyframes, callback_group=callback_group)
         node.create_service(Relocalize, "~/relocalize", self.relocalize, callback_group=callback_group)
@@ -66,8 +67,11 @@ class RegistrarServices:
             self._admitted.release()
 
     def _busy(self, response):
-        return _fail(response, f"busy: {1 + self.WAITING} registration, relocalization or save requests are in "
-                               "progress or waiting; try again later")
+        return _fail(
+            response,
+            f"busy: {1 + self.WAITING} registration, relocalization or save requests are in "
+            "progress or waiting; try again later",
+        )
 
     def _unknown_pair(self, source_id: int, target_id: int) -> str:
         """Why the pair cannot be verified, found without waiting (verify_pair checks again under its lock)."""
@@ -118,8 +122,10 @@ class RegistrarServices:
         response.target_overlap = mean_overlap(result.target_overlap)
         response.inlier_count, response.inlier_ratio = int(result.num_inliers), float(result.inlier_ratio)
         response.elapsed_s = time.perf_counter() - start
-        response.message = (f"{result.method}: {len(clouds[0])} source / {len(clouds[1])} target points, "
-                            f"fitness {result.fitness:.3f}, rmse {result.rmse:.3f} m, {result.num_inliers} inliers")
+        response.message = (
+            f"{result.method}: {len(clouds[0])} source / {len(clouds[1])} target points, "
+            f"fitness {result.fitness:.3f}, rmse {result.rmse:.3f} m, {result.num_inliers} inliers"
+        )
         return response
 
     def save_keyframes(self, request, response):
@@ -133,8 +139,10 @@ class RegistrarServices:
             return _fail(response, f"could not save to {directory}: {error}")
         keyframes = self.node.pipeline.keyframes
         response.success = True
-        response.message = (f"saved {keyframes.next_id} keyframes ({len(keyframes.stored())} stored) and "
-                            f"{len(self.node.pipeline.loops)} loops to {directory}")
+        response.message = (
+            f"saved {keyframes.next_id} keyframes ({len(keyframes.stored())} stored) and "
+            f"{len(self.node.pipeline.loops)} loops to {directory}"
+        )
         return response
 
     def relocalize(self, request, response):

@@ -22,12 +22,14 @@ class AugmentConfig(ConfigModel):
     jitter_sigma: float = Field(0.015, ge=0.0, description="Gaussian per coordinate, clipped at 3 sigma (m)")
     scale_min: float = Field(0.95, gt=0.0, description="One scale for both clouds, uniform in [min, max]")
     scale_max: float = Field(1.05, gt=0.0, description="See scale_min")
-    max_points: int = Field(0, ge=0, description=(
-        "Random subsample of each cloud to at most this many points; 0 = keep all"))
+    max_points: int = Field(
+        0, ge=0, description=("Random subsample of each cloud to at most this many points; 0 = keep all")
+    )
 
 
-def augment_pair(source: np.ndarray, target: np.ndarray, T_target_source: np.ndarray, cfg: AugmentConfig,
-                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def augment_pair(
+    source: np.ndarray, target: np.ndarray, T_target_source: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(source', target', T') with T' mapping source' into the frame of target'."""
     T = np.asarray(T_target_source, dtype=np.float64)
     if not cfg.enabled:
@@ -39,8 +41,11 @@ def augment_pair(source: np.ndarray, target: np.ndarray, T_target_source: np.nda
     scale = rng.uniform(cfg.scale_min, cfg.scale_max)
     T_new = R_t @ T @ invert(R_s)
     T_new[:3, 3] *= scale
-    return (jitter(scale * source @ R_s[:3, :3].T, cfg.jitter_sigma, rng),
-            jitter(scale * target @ R_t[:3, :3].T, cfg.jitter_sigma, rng), T_new)
+    return (
+        jitter(scale * source @ R_s[:3, :3].T, cfg.jitter_sigma, rng),
+        jitter(scale * target @ R_t[:3, :3].T, cfg.jitter_sigma, rng),
+        T_new,
+    )
 
 
 def subsample(points: np.ndarray, max_points: int, rng: np.random.Generator) -> np.ndarray:

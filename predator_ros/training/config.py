@@ -22,8 +22,9 @@ class OptimizerConfig(ConfigModel):
     momentum: float = Field(0.98, ge=0.0, le=1.0, description="SGD momentum; Adam uses beta1 = momentum if < 1")
     weight_decay: float = Field(1e-6, ge=0.0, description="L2 weight decay")
     lr_decay_per_epoch: float = Field(0.95, gt=0.0, le=1.0, description="lr x this after every epoch (paper: 0.95)")
-    warmup_steps: int = Field(0, ge=0, description=(
-        "Linear warm-up from 0 over this many steps (batch size 1 is noisy)"))
+    warmup_steps: int = Field(
+        0, ge=0, description=("Linear warm-up from 0 over this many steps (batch size 1 is noisy)")
+    )
     grad_clip: float = Field(0.0, ge=0.0, description="Clip the gradient norm at this; 0 = off")
 
 
@@ -31,32 +32,42 @@ class ValidationConfig(ConfigModel):
     """Registration uses the RegistrationConfig defaults (what ships), not settings of its own."""
 
     pairs: int = Field(40, ge=0, description="Fixed, bucket-stratified subset of the val split; 0 = no validation")
-    every_minutes: float = Field(50.0, ge=0.0, description=(
-        "Also validate mid-epoch after this much training time; 0 = epoch ends only"))
+    every_minutes: float = Field(
+        50.0, ge=0.0, description=("Also validate mid-epoch after this much training time; 0 = epoch ends only")
+    )
 
 
 class TrainConfig(ConfigModel):
     name: str = Field("cpu_lean", description="Name of the run")
     model_preset: Literal[MODEL_PRESETS] = Field("cpu_lean", description="ModelConfig.<preset>()")
-    model_overrides: dict[str, Any] = Field({}, description=(
-        "ModelConfig fields merged into the preset, e.g. {loss: {num_samples: 256}}"))
-    calibrate_scans: int = Field(24, ge=0, description=(
-        "Fresh run: calibrate neighbour limits on this many training scans; 0 = the preset's"))
+    model_overrides: dict[str, Any] = Field(
+        {}, description=("ModelConfig fields merged into the preset, e.g. {loss: {num_samples: 256}}")
+    )
+    calibrate_scans: int = Field(
+        24, ge=0, description=("Fresh run: calibrate neighbour limits on this many training scans; 0 = the preset's")
+    )
     data_spec: str = Field("config/training_data.yaml", description="The DataSpec file")
     data_root: str | None = Field(None, description="Root of the generated data; None: the spec's root")
     train_split: str = Field("train", description="Split trained on")
     val_split: str = Field("val", description="Split validated on")
     include_drive_pairs: bool = Field(True, description="Also the low-overlap pairs along the drive")
-    bucket_weights: dict[str, float] = Field({}, description=(
-        'Sampling weight per overlap bucket, e.g. {"10-30": 0.4, "30-60": 0.35, ">60": 0.25}'))
+    bucket_weights: dict[str, float] = Field(
+        {}, description=('Sampling weight per overlap bucket, e.g. {"10-30": 0.4, "30-60": 0.35, ">60": 0.25}')
+    )
     augment: AugmentConfig = AugmentConfig()
     optimizer: OptimizerConfig = OptimizerConfig()
     validation: ValidationConfig = ValidationConfig()
-    switch_window: int = Field(20, ge=1, description=(
-        "Matchability loss on once the mean matched fraction of this many steps > loss.matchability_switch"))
+    switch_window: int = Field(
+        20,
+        ge=1,
+        description=(
+            "Matchability loss on once the mean matched fraction of this many steps > loss.matchability_switch"
+        ),
+    )
     epochs: int = Field(150, ge=1, description="Epochs to train")
-    pairs_per_epoch: int = Field(500, ge=1, description=(
-        "An 'epoch' is this many sampled pairs (decay and validation cadence)"))
+    pairs_per_epoch: int = Field(
+        500, ge=1, description=("An 'epoch' is this many sampled pairs (decay and validation cadence)")
+    )
     checkpoint_minutes: float = Field(10.0, gt=0.0, description="Minutes between resumable checkpoints")
     run_dir: str = Field("runs/cpu_lean", description="Checkpoints and CSV logs go here")
     export_path: str = Field("runs/cpu_lean/best_model.pt", description="Best-so-far model-only checkpoint")

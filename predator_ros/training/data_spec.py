@@ -18,7 +18,7 @@ SPLITS = ("train", "val", "test")
 
 
 class SequenceSpec(ConfigModel):
-    sequence: str = Field(description="KITTI sequence name under <root>/sequences/ (quote it in YAML: \"00\")")
+    sequence: str = Field(description='KITTI sequence name under <root>/sequences/ (quote it in YAML: "00")')
     seed: int = Field(description="Seed of the world and the drive; unique across all splits")
     style: str = Field("grid", description="Layout style (predator_ros.data.synthetic.STYLES)")
     beams: int = Field(64, ge=1, description="LiDAR beams: 64, 32 or 16")
@@ -26,8 +26,9 @@ class SequenceSpec(ConfigModel):
     revisits: int = Field(3, ge=0, description="Guaranteed revisit events (loop pairs)")
     scan_spacing: float = Field(1.0, gt=0.0, description="Distance driven between scans (m)")
     # YAML writes the pair as a list
-    cells: tuple[int, int] | None = Field(None, strict=False, description=(
-        "Override the style's road-grid size (small worlds for tests)"))
+    cells: tuple[int, int] | None = Field(
+        None, strict=False, description=("Override the style's road-grid size (small worlds for tests)")
+    )
 
     def style_config(self):
         from predator_ros.data.synthetic import STYLES
@@ -52,8 +53,9 @@ class DataSpec(ConfigModel):
     voxel_size: float = Field(0.3, gt=0.0, description="Cache voxel (m), = model V")
     max_range: float = Field(60.0, gt=0.0, description="Cache crop (m), = model range crop")
     min_overlap: float = Field(0.1, ge=0.0, le=1.0, description="Pairs below this overlap are dropped")
-    train_kitti_stride: int = Field(2, ge=1, description=(
-        "Training: a 10 m pair every k scans (val/test: the disjoint protocol)"))
+    train_kitti_stride: int = Field(
+        2, ge=1, description=("Training: a 10 m pair every k scans (val/test: the disjoint protocol)")
+    )
     refine_ground_truth: bool = Field(False, description="ICP-refine GT poses (real KITTI only; synthetic GT is exact)")
     drive: DriveSpec = DriveSpec()
     splits: dict[Literal[SPLITS], list[SequenceSpec]] = Field({}, description="Sequences of each split")

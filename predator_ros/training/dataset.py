@@ -41,9 +41,12 @@ class PairDataset:
         for seq in spec.sequences(split):
             mined = pairs_path(self.root, seq.sequence)
             if not mined.is_file():
-                raise FileNotFoundError(f"pair list {mined} missing: run launchless_scripts/make_training_data.py "
-                                        f"--splits {split}")
-            files = [(mined, "mined")] + ([(mined.with_name(f"{seq.sequence}_drive.csv"), "drive")] if include_drive else [])
+                raise FileNotFoundError(
+                    f"pair list {mined} missing: run launchless_scripts/make_training_data.py --splits {split}"
+                )
+            files = [(mined, "mined")] + (
+                [(mined.with_name(f"{seq.sequence}_drive.csv"), "drive")] if include_drive else []
+            )
             for path, origin in files:
                 self.refs += [PairRef(seq.sequence, p, origin) for p in load_pairs(path)]
         if not self.refs:
@@ -73,7 +76,9 @@ class PairDataset:
         folder = cache_dir(self.root, sequence, self.spec.voxel_size, self.spec.max_range)
         return np.load(folder / f"{index:06d}.npy")
 
-    def sample(self, index: int, augment: AugmentConfig | None = None, rng: np.random.Generator | None = None) -> Sample:
+    def sample(
+        self, index: int, augment: AugmentConfig | None = None, rng: np.random.Generator | None = None
+    ) -> Sample:
         ref = self.refs[index]
         source, target = self.scan(ref.sequence, ref.pair.source), self.scan(ref.sequence, ref.pair.target)
         T = np.asarray(ref.pair.T_target_source, dtype=np.float64)

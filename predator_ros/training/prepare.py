@@ -36,8 +36,9 @@ def cache_scans(root: Path, spec: DataSpec, seq: SequenceSpec, progress: bool = 
     folder = cache_dir(root, seq.sequence, spec.voxel_size, spec.max_range)
     folder.mkdir(parents=True, exist_ok=True)
     kitti = KittiSequence(root, seq.sequence)
-    for i in tqdm(range(len(kitti)), desc=f"cache {seq.sequence}", unit="scan", mininterval=10,
-                  disable=None if progress else True):
+    for i in tqdm(
+        range(len(kitti)), desc=f"cache {seq.sequence}", unit="scan", mininterval=10, disable=None if progress else True
+    ):
         path = folder / f"{i:06d}.npy"
         if not path.is_file():
             xyz = voxel_downsample(clean_cloud(kitti.scan(i)[:, :3], spec.max_range), spec.voxel_size)
@@ -57,7 +58,7 @@ def drive_pairs(poses: np.ndarray, spec: DataSpec, seed: int, lookahead: int = 2
     positions = poses[:, :3, 3]
     pairs = []
     for i in range(0, len(poses) - 1, d.every):
-        window = positions[i + 1:i + 1 + lookahead]
+        window = positions[i + 1 : i + 1 + lookahead]
         distance = np.linalg.norm(window - positions[i], axis=1)
         far = np.flatnonzero((distance >= d.min_distance) & (distance <= d.max_distance))
         for k in rng.choice(far, size=min(d.per_scan, len(far)), replace=False) if len(far) else []:
@@ -75,14 +76,19 @@ def mine_sequence(root: Path, spec: DataSpec, seq: SequenceSpec, split: str, pro
         return 0
     kitti = KittiSequence(root, seq.sequence)
     folder = cache_dir(root, seq.sequence, spec.voxel_size, spec.max_range)
-    config = PairMiningConfig(voxel_size=spec.voxel_size, min_overlap=spec.min_overlap, refine=spec.refine_ground_truth,
-                              kitti_stride=spec.train_kitti_stride if split == "train" else None)
+    config = PairMiningConfig(
+        voxel_size=spec.voxel_size,
+        min_overlap=spec.min_overlap,
+        refine=spec.refine_ground_truth,
+        kitti_stride=spec.train_kitti_stride if split == "train" else None,
+    )
     load = lambda i: load_cached(folder, i)  # noqa: E731
     pairs = mine_pairs(kitti.poses, kitti.times, load, config, progress=progress)
     save_pairs(out, pairs)
     scans = VoxelizedScans(load, spec.voxel_size)
-    extra = label_pairs(drive_pairs(kitti.poses, spec, seq.seed), scans, spec.min_overlap, spec.refine_ground_truth,
-                        progress=progress)
+    extra = label_pairs(
+        drive_pairs(kitti.poses, spec, seq.seed), scans, spec.min_overlap, spec.refine_ground_truth, progress=progress
+    )
     save_pairs(drive_out, extra)
     return len(pairs) + len(extra)
 
@@ -91,12 +97,30 @@ def prepare_sequence(root: Path, spec: DataSpec, seq: SequenceSpec, progress: bo
     split = spec.split_of(seq.sequence)
     if not generated(root, seq):
         try:
-            generate_sequence(root, seq.sequence, seq.seed, seq.scans, seq.style_config(), seq.beams, seq.scan_spacing,
-                              seq.revisits, progress=progress)
+            generate_sequence(
+                root,
+                seq.sequence,
+                seq.seed,
+                seq.scans,
+                seq.style_config(),
+                seq.beams,
+                seq.scan_spacing,
+                seq.revisits,
+                progress=progress,
+            )
         except RuntimeError as error:  # no route with that many revisits: keep the seed, drop the guarantee
             print(f"warning: sequence {seq.sequence}: {error}; generating without guaranteed revisits", flush=True)
-            generate_sequence(root, seq.sequence, seq.seed, seq.scans, seq.style_config(), seq.beams, seq.scan_spacing,
-                              0, progress=progress)
+            generate_sequence(
+                root,
+                seq.sequence,
+                seq.seed,
+                seq.scans,
+                seq.style_config(),
+                seq.beams,
+                seq.scan_spacing,
+                0,
+                progress=progress,
+            )
     cache_scans(root, spec, seq, progress)
     count = mine_sequence(root, spec, seq, split, progress)
     return f"{split} {seq.sequence}: {seq.style} {seq.beams}-beam {seq.scans} scans, {count} new pairs"

@@ -33,11 +33,16 @@ class Progress:
 def save_state(path: str | Path, model: PredatorModel, optimizer, progress: Progress, train_config: dict) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    state = {"format": FORMAT, "model_config": model.cfg.to_dict(),
-             "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-             "optimizer": optimizer.state_dict(), "progress": vars(progress).copy(), "train_config": train_config,
-             "torch_rng": torch.get_rng_state(),
-             "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else []}
+    state = {
+        "format": FORMAT,
+        "model_config": model.cfg.to_dict(),
+        "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+        "optimizer": optimizer.state_dict(),
+        "progress": vars(progress).copy(),
+        "train_config": train_config,
+        "torch_rng": torch.get_rng_state(),
+        "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+    }
     tmp = path.with_name(path.name + ".partial")
     torch.save(state, tmp)
     tmp.replace(path)

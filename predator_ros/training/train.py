@@ -33,8 +33,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 1
     p = trainer.progress
-    print(f"run {cfg.name} on {trainer.device}: {len(trainer.train_set)} train pairs, {len(trainer.val_indices)} val pairs, "
-          f"{trainer.model.num_parameters() / 1e6:.2f} M parameters, starting at step {p.step} (epoch {p.epoch}), "
-          f"matchability {'on' if p.matchability_enabled else 'off'}", flush=True)
+    print(
+        f"run {cfg.name} on {trainer.device}: {len(trainer.train_set)} train pairs, {len(trainer.val_indices)} val pairs, "
+        f"{trainer.model.num_parameters() / 1e6:.2f} M parameters, starting at step {p.step} (epoch {p.epoch}), "
+        f"matchability {'on' if p.matchability_enabled else 'off'}",
+        flush=True,
+    )
     trainer.fit(max_minutes=args.max_minutes, max_steps=args.max_steps)
     return 0

@@ -18,13 +18,20 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from predator_ros.model import PredatorLoss, PredatorModel, calibrate_neighbor_limits, save_checkpoint, with_neighbor_limits
+from predator_ros.model import (
+    PredatorLoss,
+    PredatorModel,
+    calibrate_neighbor_limits,
+    save_checkpoint,
+    with_neighbor_limits,
+)
 from predator_ros.training.config import TrainConfig
 from predator_ros.training.curves import append_row, plot_curves, truncate_after
 from predator_ros.training.data_spec import DataSpec
 from predator_ros.training.dataset import PairDataset, fixed_subset, step_rng
 from predator_ros.training.state import Progress, load_state, save_state
 from predator_ros.training.validation import validate
+
 
 def pick_device(name: str | None) -> torch.device:
     if name in (None, "auto"):
@@ -34,10 +41,18 @@ def pick_device(name: str | None) -> torch.device:
 
 def make_optimizer(model: PredatorModel, cfg) -> torch.optim.Optimizer:
     if cfg.optimizer.name == "adam":
-        return torch.optim.Adam(model.parameters(), lr=cfg.optimizer.learning_rate,
-                                betas=(min(cfg.optimizer.momentum, 0.999), 0.999), weight_decay=cfg.optimizer.weight_decay)
-    return torch.optim.SGD(model.parameters(), lr=cfg.optimizer.learning_rate, momentum=cfg.optimizer.momentum,
-                           weight_decay=cfg.optimizer.weight_decay)
+        return torch.optim.Adam(
+            model.parameters(),
+            lr=cfg.optimizer.learning_rate,
+            betas=(min(cfg.optimizer.momentum, 0.999), 0.999),
+            weight_decay=cfg.optimizer.weight_decay,
+        )
+    return torch.optim.SGD(
+        model.parameters(),
+        lr=cfg.optimizer.learning_rate,
+        momentum=cfg.optimizer.momentum,
+        weight_decay=cfg.optimizer.weight_decay,
+    )
 
 
 def learning_rate(cfg: TrainConfig, step: int) -> float:
@@ -53,7 +68,9 @@ class Trainer:
             torch.set_num_threads(cfg.threads)
         spec = DataSpec.from_yaml(cfg.data_spec)
         self.train_set = PairDataset(spec, cfg.train_split, cfg.data_root, cfg.include_drive_pairs)
-        self.val_set = PairDataset(spec, cfg.val_split, cfg.data_root, cfg.include_drive_pairs) if cfg.validation.pairs else None
+        self.val_set = (
+            PairDataset(spec, cfg.val_split, cfg.data_root, cfg.include_drive_pairs) if cfg.validation.pairs else None
+        )
         self.val_indices = fixed_subset(self.val_set, cfg.validation.pairs, cfg.seed) if self.val_set else []
         self.weights = self.train_set.weights(cfg.bucket_weights)
         self.run_dir = Path(cfg.run_dir)
@@ -83,8 +100,11 @@ class Trainer:
         picks = np.linspace(0, len(refs) - 1, self.cfg.calibrate_scans).astype(int)
         clouds = [self.train_set.scan(refs[i].sequence, refs[i].pair.source) for i in picks]
         limits = calibrate_neighbor_limits(clouds, model_cfg)
-        print(f"neighbour limits calibrated on {len(clouds)} training scans: {limits} "
-              f"(preset {model_cfg.neighbor_limits})", flush=True)
+        print(
+            f"neighbour limits calibrated on {len(clouds)} training scans: {limits} "
+            f"(preset {model_cfg.neighbor_limits})",
+            flush=True,
+        )
         return with_neighbor_limits(model_cfg, limits)
 
     # -- one step -------------------------------------------------------------------------------
@@ -109,20 +129,32 @@ class Trainer:
                 self.optimizer.step()
         self._update_switch(losses["matched_fraction"])
         self.progress.step += 1
-        return {"total": total.item(), "circle": losses["circle"].item(), "overlap": losses["overlap"].item(),
-                "matchability": losses["matchability"].item(), "matched": losses["matched_fraction"],
-                "grad_norm": grad_norm, "points": len(sample.source) + len(sample.target),
-                "skipped": float(not finite or not math.isfinite(grad_norm))}
+        return {
+            "total": total.item(),
+            "circle": losses["circle"].item(),
+            "overlap": losses["overlap"].item(),
+            "matchability": losses["matchability"].item(),
+            "matched": losses["matched_fraction"],
+            "grad_norm": grad_norm,
+            "points": len(sample.source) + len(sample.target),
+            "skipped": float(not finite or not math.isfinite(grad_norm)),
+        }
 
     def _update_switch(self, matched: float) -> None:
         p = self.progress
         window = self.cfg.switch_window
         p.matched_history = (p.matched_history + [float(matched)])[-window:]
-        if (not p.matchability_enabled and len(p.matched_history) == window
-                and np.mean(p.matched_history) > self.model.cfg.loss.matchability_switch):
+        if (
+            not p.matchability_enabled
+            and len(p.matched_history) == window
+            and np.mean(p.matched_history) > self.model.cfg.loss.matchability_switch
+        ):
             p.matchability_enabled, p.matchability_step = True, p.step
-            print(f"\nstep {p.step}: matched fraction {np.mean(p.matched_history):.2f} > "
-                  f"{self.model.cfg.loss.matchability_switch}: matchability loss switched on", flush=True)
+            print(
+                f"\nstep {p.step}: matched fraction {np.mean(p.matched_history):.2f} > "
+                f"{self.model.cfg.loss.matchability_switch}: matchability loss switched on",
+                flush=True,
+            )
 
     # -- bookkeeping ----------------------------------------------------------------------------
     def save(self) -> Path:
@@ -134,8 +166,9 @@ class Trainer:
         if not self.val_indices:
             return None
         start = time.perf_counter()
-        metrics = validate(self.model, self.val_set, self.val_indices, self.progress.matchability_enabled,
-                           self.progress_bar)
+        metrics = validate(
+            self.model, self.val_set, self.val_indices, self.progress.matchability_enabled, self.progress_bar
+        )
         p = self.progress
         p.train_seconds += time.perf_counter() - start
         p.last_validation_seconds = p.train_seconds
@@ -146,12 +179,23 @@ class Trainer:
             p.best_metric, p.best_loss, p.best_step = metrics["registration_recall"], metrics["loss"], p.step
             export = Path(self.cfg.export_path)
             export.parent.mkdir(parents=True, exist_ok=True)
-            save_checkpoint(export, self.model, {"step": p.step, "epoch": p.epoch, "train_hours": p.train_seconds / 3600,
-                                                 "validation": {k: float(v) for k, v in metrics.items()},
-                                                 "run": self.cfg.name})
-        print(f"\nvalidation at step {p.step}: recall {metrics['registration_recall']:.3f} "
-              f"FMR {metrics['feature_match_recall']:.3f} IR {metrics['inlier_ratio']:.3f} loss {metrics['loss']:.3f}"
-              f"{' (best, exported)' if better else ''}", flush=True)
+            save_checkpoint(
+                export,
+                self.model,
+                {
+                    "step": p.step,
+                    "epoch": p.epoch,
+                    "train_hours": p.train_seconds / 3600,
+                    "validation": {k: float(v) for k, v in metrics.items()},
+                    "run": self.cfg.name,
+                },
+            )
+        print(
+            f"\nvalidation at step {p.step}: recall {metrics['registration_recall']:.3f} "
+            f"FMR {metrics['feature_match_recall']:.3f} IR {metrics['inlier_ratio']:.3f} loss {metrics['loss']:.3f}"
+            f"{' (best, exported)' if better else ''}",
+            flush=True,
+        )
         self._plot()
         return metrics
 
@@ -176,8 +220,14 @@ class Trainer:
         last_step = p.step + max_steps if max_steps is not None else total_steps
         window: list[dict] = []
         self.model.train()
-        bar = tqdm(total=total_steps, initial=p.step, desc=f"train {cfg.name}", unit="pair", mininterval=30,
-                   disable=None if self.progress_bar else True)
+        bar = tqdm(
+            total=total_steps,
+            initial=p.step,
+            desc=f"train {cfg.name}",
+            unit="pair",
+            mininterval=30,
+            disable=None if self.progress_bar else True,
+        )
         try:
             while p.step < min(total_steps, last_step) and time.perf_counter() < stop_at and not self._stop_signal:
                 tick = time.perf_counter()
@@ -188,8 +238,10 @@ class Trainer:
                 bar.update(1)
                 if len(window) >= cfg.log_every:
                     self._log(window)
-                    bar.set_postfix(loss=f"{np.mean([w['total'] for w in window]):.3f}",
-                                    matched=f"{np.mean([w['matched'] for w in window]):.2f}")
+                    bar.set_postfix(
+                        loss=f"{np.mean([w['total'] for w in window]):.3f}",
+                        matched=f"{np.mean([w['matched'] for w in window]):.2f}",
+                    )
                     window = []
                 if p.step % cfg.pairs_per_epoch == 0:
                     p.epoch = p.step // cfg.pairs_per_epoch
@@ -209,13 +261,20 @@ class Trainer:
                 self._log(window)
             path = self.save()
             self._plot()
-            print(f"checkpoint {path} at step {p.step} (epoch {p.epoch}, {p.train_seconds / 3600:.2f} h trained)",
-                  flush=True)
+            print(
+                f"checkpoint {path} at step {p.step} (epoch {p.epoch}, {p.train_seconds / 3600:.2f} h trained)",
+                flush=True,
+            )
         return p
 
     def _log(self, window: list[dict]) -> None:
         p = self.progress
-        row = {"step": p.step, "epoch": p.step / self.cfg.pairs_per_epoch, "lr": learning_rate(self.cfg, p.step - 1),
-               "train_hours": p.train_seconds / 3600, "matchability_on": int(p.matchability_enabled),
-               **{k: float(np.mean([w[k] for w in window])) for k in window[0]}}
+        row = {
+            "step": p.step,
+            "epoch": p.step / self.cfg.pairs_per_epoch,
+            "lr": learning_rate(self.cfg, p.step - 1),
+            "train_hours": p.train_seconds / 3600,
+            "matchability_on": int(p.matchability_enabled),
+            **{k: float(np.mean([w[k] for w in window])) for k in window[0]},
+        }
         append_row(self.run_dir / "train.csv", row)

@@ -13,15 +13,22 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from predator_ros.geometry.metrics import (KITTI_MAX_RRE_DEG, KITTI_MAX_RTE_M, feature_match_recall, inlier_ratio,
-                                           relative_rotation_error_deg, relative_translation_error)
+from predator_ros.geometry.metrics import (
+    KITTI_MAX_RRE_DEG,
+    KITTI_MAX_RTE_M,
+    feature_match_recall,
+    inlier_ratio,
+    relative_rotation_error_deg,
+    relative_translation_error,
+)
 from predator_ros.model import PredatorLoss, PredatorModel
 from predator_ros.registration import PredatorRegistration, RegistrationConfig
 from predator_ros.training.dataset import PairDataset
 
 
-def validate(model: PredatorModel, dataset: PairDataset, indices: list[int], matchability_enabled: bool,
-             progress: bool = True) -> dict:
+def validate(
+    model: PredatorModel, dataset: PairDataset, indices: list[int], matchability_enabled: bool, progress: bool = True
+) -> dict:
     """Mean metrics over the subset (also per overlap bucket: recall_<bucket>)."""
     registrar = PredatorRegistration(model=model, config=RegistrationConfig(refinement="none", seed=0))
     loss_fn = PredatorLoss(model.cfg.loss, matchability_enabled=matchability_enabled, seed=0)
@@ -37,20 +44,28 @@ def validate(model: PredatorModel, dataset: PairDataset, indices: list[int], mat
             corr = result.correspondences
             rte = relative_translation_error(result.T_target_source[:3, 3], T[:3, 3])
             rre = relative_rotation_error_deg(result.T_target_source, T)
-            rows.append({"bucket": sample.ref.pair.bucket, "loss": float(losses["total"]),
-                         "circle": float(losses["circle"]), "overlap": float(losses["overlap"]),
-                         "matchability": float(losses["matchability"]), "matched": losses["matched_fraction"],
-                         "inlier_ratio": inlier_ratio(result.source_points[corr[:, 0]],
-                                                      result.target_points[corr[:, 1]], T),
-                         "success": float(rte < KITTI_MAX_RTE_M and rre < KITTI_MAX_RRE_DEG)})
+            rows.append(
+                {
+                    "bucket": sample.ref.pair.bucket,
+                    "loss": float(losses["total"]),
+                    "circle": float(losses["circle"]),
+                    "overlap": float(losses["overlap"]),
+                    "matchability": float(losses["matchability"]),
+                    "matched": losses["matched_fraction"],
+                    "inlier_ratio": inlier_ratio(result.source_points[corr[:, 0]], result.target_points[corr[:, 1]], T),
+                    "success": float(rte < KITTI_MAX_RTE_M and rre < KITTI_MAX_RRE_DEG),
+                }
+            )
     finally:
         model.train()  # PredatorRegistration put the shared model in eval mode
     return summarize(rows)
 
 
 def summarize(rows: list[dict]) -> dict:
-    metrics = {key: float(np.mean([r[key] for r in rows])) for key in
-               ("loss", "circle", "overlap", "matchability", "matched", "inlier_ratio")}
+    metrics = {
+        key: float(np.mean([r[key] for r in rows]))
+        for key in ("loss", "circle", "overlap", "matchability", "matched", "inlier_ratio")
+    }
     metrics["feature_match_recall"] = feature_match_recall([r["inlier_ratio"] for r in rows])
     metrics["registration_recall"] = float(np.mean([r["success"] for r in rows]))
     for bucket in ("10-30", "30-60", ">60"):
@@ -58,5 +73,3 @@ def summarize(rows: list[dict]) -> dict:
         metrics[f"recall_{bucket}"] = float(np.mean(members)) if members else float("nan")
     metrics["pairs"] = len(rows)
     return metrics
-
-

@@ -15,5 +15,19 @@ from predator_ros.data.synthetic.styles import STYLES, StyleConfig
 from predator_ros.data.synthetic.trajectory import count_revisit_events, find_revisits
 from predator_ros.data.synthetic.world import World, build_world
 
-__all__ = ["LIDAR_PRESETS", "Lidar", "LidarConfig", "lidar_preset", "KITTI_TR", "SyntheticDrive", "generate_sequence",
-           "plan_drive", "STYLES", "StyleConfig", "count_revisit_events", "find_revisits", "World", "build_world"]
+__all__ = [
+    "LIDAR_PRESETS",
+    "Lidar",
+    "LidarConfig",
+    "lidar_preset",
+    "KITTI_TR",
+    "SyntheticDrive",
+    "generate_sequence",
+    "plan_drive",
+    "STYLES",
+    "StyleConfig",
+    "count_revisit_events",
+    "find_revisits",
+    "World",
+    "build_world",
+]

@@ -67,10 +67,18 @@ def _place_buildings(builder, rng, style: StyleConfig, terrain: Terrain, street:
                 local = np.array([[-1, -1], [-1, 1], [1, -1], [1, 1]]) * [length / 2, depth / 2]
                 corners = centre + local @ np.array([[c, s_], [-s_, c]])
                 z = float(terrain.height(corners).min())
-                building(builder, rng, _pose(terrain, centre, yaw, z), length, depth,
-                         int(rng.integers(style.floors[0], style.floors[1] + 1)),
-                         rng.random() < style.gable_probability, rng.random() < style.storefront_probability,
-                         style.balcony_probability, rng.random() < style.window_probability)
+                building(
+                    builder,
+                    rng,
+                    _pose(terrain, centre, yaw, z),
+                    length,
+                    depth,
+                    int(rng.integers(style.floors[0], style.floors[1] + 1)),
+                    rng.random() < style.gable_probability,
+                    rng.random() < style.storefront_probability,
+                    style.balcony_probability,
+                    rng.random() < style.window_probability,
+                )
                 if style.yards:
                     _yard(builder, rng, terrain, street, side, s, length, edge, setback, depth)
                 gap = 0.0 if rng.random() < style.zero_gap_probability else rng.uniform(*style.gap)
@@ -79,8 +87,18 @@ def _place_buildings(builder, rng, style: StyleConfig, terrain: Terrain, street:
                 s += rng.uniform(2, 6)
 
 
-def _yard(builder, rng, terrain: Terrain, street: Street, side: int, s: float, length: float, edge: float,
-          setback: float, depth: float) -> None:
+def _yard(
+    builder,
+    rng,
+    terrain: Terrain,
+    street: Street,
+    side: int,
+    s: float,
+    length: float,
+    edge: float,
+    setback: float,
+    depth: float,
+) -> None:
     """Front fence or hedge with a driveway gap, a paved driveway with maybe a car, a side fence."""
     drive_s = s + (length - 2.0 if rng.random() < 0.5 else 2.0)
     front = edge + 0.5
@@ -106,7 +124,9 @@ def _yard(builder, rng, terrain: Terrain, street: Street, side: int, s: float, l
             objects.boundary(builder, rng, terrain, start, end, str(kind))
     if rng.random() < 0.5:  # side fence to the neighbour
         start, end = street.point(s - 2.0, side * front), street.point(s - 2.0, side * (edge + setback + depth))
-        if terrain.claim((start + end) / 2, float(np.arctan2(*(end - start)[::-1])), float(np.linalg.norm(end - start)), 0.4):
+        if terrain.claim(
+            (start + end) / 2, float(np.arctan2(*(end - start)[::-1])), float(np.linalg.norm(end - start)), 0.4
+        ):
             objects.boundary(builder, rng, terrain, start, end, "wooden" if kind == "hedge" else str(kind))
 
 
@@ -120,7 +140,14 @@ def _parking_lot(builder, rng, terrain: Terrain, centre: np.ndarray, yaw: float,
     paint = []
     for y in np.arange(-depth / 2 + 2.6, depth / 2 - 2.5, 7.5):
         for x in np.arange(-length / 2 + 1.5, length / 2 - 1.5, 2.6):
-            paint.append([[x - 1.3, y - 2.5, 0.02], [x - 1.24, y - 2.5, 0.02], [x - 1.24, y + 2.5, 0.02], [x - 1.3, y + 2.5, 0.02]])
+            paint.append(
+                [
+                    [x - 1.3, y - 2.5, 0.02],
+                    [x - 1.24, y - 2.5, 0.02],
+                    [x - 1.24, y + 2.5, 0.02],
+                    [x - 1.3, y + 2.5, 0.02],
+                ]
+            )
             if rng.random() < fill:
                 car_yaw = np.pi / 2 + rng.choice([0, np.pi]) + rng.normal(0, 0.04)
                 objects.vehicle(builder, rng, T_lot @ pose(x + rng.normal(0, 0.15), y, 0, car_yaw))
@@ -145,15 +172,17 @@ def _furniture(builder, rng, style: StyleConfig, terrain: Terrain, street: Stree
 
     on_walk = SIDEWALK
     for s in along(style.streetlight_spacing):
-        if (spot := put(s, hw + 0.5, 0.6, on_walk)):
+        if spot := put(s, hw + 0.5, 0.6, on_walk):
             objects.streetlight(builder, rng, _pose(terrain, *spot) @ pose(0, 0, 0, np.pi))
     tree_offset = hw + walk * 0.65 if walk >= 2.5 else hw + walk + rng.uniform(1.0, 6.0)
     for s in along(style.street_tree_spacing):
         if rng.random() < style.street_tree_probability:
-            if (spot := put(s, tree_offset, 1.0, on_walk if walk >= 2.5 else FREE)):
+            if spot := put(s, tree_offset, 1.0, on_walk if walk >= 2.5 else FREE):
                 objects.tree(builder, rng, _pose(terrain, *spot), rng.uniform(0.7, 1.1), clearance=3.2)
     for _ in range(rng.poisson(style.clutter_per_100m * street.length / 100)):
-        if walk >= 1.5 and (spot := put(rng.uniform(0, street.length), hw + rng.uniform(0.6, walk - 0.4), 1.2, on_walk)):
+        if walk >= 1.5 and (
+            spot := put(rng.uniform(0, street.length), hw + rng.uniform(0.6, walk - 0.4), 1.2, on_walk)
+        ):
             objects.clutter(builder, rng, _pose(terrain, *spot))
     for s in (rng.uniform(8, 18), street.length - rng.uniform(8, 18)):
         if rng.random() < 0.5 and (spot := put(s, hw + 0.4, 0.5, on_walk)):
@@ -162,7 +191,7 @@ def _furniture(builder, rng, style: StyleConfig, terrain: Terrain, street: Stree
         objects.traffic_light(builder, rng, _pose(terrain, spot[0], spot[1] + np.pi))
     if style.utility_poles and side < 0:
         for s in along((35.0, 55.0)):
-            if (spot := put(s, hw + rng.uniform(3.5, 5.0), 0.6, FREE)):
+            if spot := put(s, hw + rng.uniform(3.5, 5.0), 0.6, FREE):
                 objects.utility_pole(builder, rng, _pose(terrain, *spot))
     if style.field_fences:
         offset = hw + walk + (rng.uniform(4, 12) if style.name == "rural" else 0.6)
@@ -192,8 +221,10 @@ def _paint_strip(terrain: Terrain, street: Street, s0: float, s1: float, offset:
     left = np.array([street.point(t, offset + width / 2) for t in s])
     right = np.array([street.point(t, offset - width / 2) for t in s])
     zl, zr = terrain.height(left) + 0.02, terrain.height(right) + 0.02
-    return [[[*left[k], zl[k]], [*left[k + 1], zl[k + 1]], [*right[k + 1], zr[k + 1]], [*right[k], zr[k]]]
-            for k in range(len(s) - 1)]
+    return [
+        [[*left[k], zl[k]], [*left[k + 1], zl[k + 1]], [*right[k + 1], zr[k + 1]], [*right[k], zr[k]]]
+        for k in range(len(s) - 1)
+    ]
 
 
 def _lane_paint(builder, rng, style: StyleConfig, terrain: Terrain, street: Street) -> None:
@@ -209,15 +240,19 @@ def _lane_paint(builder, rng, style: StyleConfig, terrain: Terrain, street: Stre
         strips += [_paint_strip(terrain, street, a, b, 0.0, 0.12) for a, b in dashes]
     if road.lanes == 4:
         strips += [_paint_strip(terrain, street, s0, s1, o, 0.12) for o in (-0.15, 0.15)]
-        strips += [_paint_strip(terrain, street, a, b, o, 0.12) for a, b in dashes for o in (-road.lane_width, road.lane_width)]
+        strips += [
+            _paint_strip(terrain, street, a, b, o, 0.12) for a, b in dashes for o in (-road.lane_width, road.lane_width)
+        ]
     if rng.random() < 0.6:
         edge = road.lanes * road.lane_width / 2 - 0.15
         strips += [_paint_strip(terrain, street, s0, s1, o, 0.15) for o in (-edge, edge)]
     if style.name in ("grid", "campus"):
         for s in (c - 4.0, street.length - c + 1.0):
             if rng.random() < 0.5:
-                strips += [_paint_strip(terrain, street, s, s + 3.0, o, 0.5)
-                           for o in np.arange(-road.half_width + 0.5, road.half_width - 0.4, 1.0)]
+                strips += [
+                    _paint_strip(terrain, street, s, s + 3.0, o, 0.5)
+                    for o in np.arange(-road.half_width + 0.5, road.half_width - 0.4, 1.0)
+                ]
     if strips:
         builder.add(*quads([q for strip in strips for q in strip]), "paint")
 
@@ -249,8 +284,9 @@ def _fill(builder, rng, style: StyleConfig, terrain: Terrain) -> None:
             objects.tree(builder, rng, T, rng.uniform(0.7, 1.3))
 
 
-def populate(builder: MeshBuilder, rng: np.random.Generator, style: StyleConfig, network: RoadNetwork,
-             terrain: Terrain) -> None:
+def populate(
+    builder: MeshBuilder, rng: np.random.Generator, style: StyleConfig, network: RoadNetwork, terrain: Terrain
+) -> None:
     streets = [Street(road) for road in network.roads]
     for street in streets:
         for side in (1, -1):

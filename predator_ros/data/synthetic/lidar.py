@@ -41,7 +41,9 @@ class LidarConfig:
 
 PRESETS = {
     # HDL-64E as on KITTI: upper block of 32 lasers +2..-8.33 deg, lower block -8.83..-24.8 deg.
-    "hdl64": LidarConfig("hdl64", tuple(np.concatenate([np.linspace(2.0, -8.33, 32), np.linspace(-8.83, -24.8, 32)]).round(3))),
+    "hdl64": LidarConfig(
+        "hdl64", tuple(np.concatenate([np.linspace(2.0, -8.33, 32), np.linspace(-8.83, -24.8, 32)]).round(3))
+    ),
     "hdl32": LidarConfig("hdl32", tuple(np.linspace(10.67, -30.67, 32).round(3)), max_range=100.0),
     "vlp16": LidarConfig("vlp16", tuple(np.linspace(15.0, -15.0, 16).round(3)), max_range=100.0),
 }
@@ -52,7 +54,9 @@ def lidar_preset(name_or_beams: str | int) -> LidarConfig:
     """A preset by name ('hdl64', 'hdl32', 'vlp16') or beam count (64, 32, 16)."""
     key = BEAMS_TO_PRESET.get(int(name_or_beams), "") if str(name_or_beams).isdigit() else str(name_or_beams)
     if key not in PRESETS:
-        raise ValueError(f"unknown LiDAR {name_or_beams!r}; choose one of {sorted(PRESETS)} or beams {sorted(BEAMS_TO_PRESET)}")
+        raise ValueError(
+            f"unknown LiDAR {name_or_beams!r}; choose one of {sorted(PRESETS)} or beams {sorted(BEAMS_TO_PRESET)}"
+        )
     return PRESETS[key]
 
 
@@ -70,8 +74,14 @@ class Lidar:
         c = self.config
         elevation = np.radians(np.asarray(c.elevations_deg))[:, None]
         azimuth = np.radians((np.arange(c.columns) + phase) * c.azimuth_step_deg)[None, :]
-        return np.stack([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
-                         np.sin(elevation) * np.ones_like(azimuth)], -1).reshape(-1, 3)
+        return np.stack(
+            [
+                np.cos(elevation) * np.cos(azimuth),
+                np.cos(elevation) * np.sin(azimuth),
+                np.sin(elevation) * np.ones_like(azimuth),
+            ],
+            -1,
+        ).reshape(-1, 3)
 
     def scan(self, world, T_world_sensor: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Points (N, 4) float32 (x, y, z, reflectance) in the sensor frame."""
@@ -106,7 +116,7 @@ class Lidar:
         r, prim, n, dirs = hit_range[keep], primitive[keep], normal[keep], directions[keep]
         cosine = np.abs(np.einsum("ij,ij->i", n, world_dirs[keep]))
         base = world.reflectance[prim].astype(np.float64)
-        power = base * np.maximum(cosine, 0.02) / r ** 2
+        power = base * np.maximum(cosine, 0.02) / r**2
         detected = (rng.random(len(r)) < 1 - np.exp(-power / DETECTION_POWER)) & (rng.random(len(r)) >= c.dropout)
         material = world.material[prim]
         noisy = r + rng.normal(0, 1, len(r)) * np.hypot(c.range_noise, _EXTRA_NOISE[material])

@@ -22,23 +22,44 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="dataset root (gets sequences/NN and poses/NN.txt)")
     parser.add_argument("--sequence", default="00", help="sequence name, e.g. 00 (default 00)")
     parser.add_argument("--style", default="grid", choices=sorted(STYLES), help="layout style (default grid)")
-    parser.add_argument("--beams", type=int, default=64, choices=[64, 32, 16], help="LiDAR preset by beams (default 64)")
-    parser.add_argument("--scan-spacing", type=float, default=1.0,
-                        help="mean metres between scans, i.e. speed x 0.1 s (default 1.0 = 36 km/h)")
-    parser.add_argument("--revisits", type=int, default=0,
-                        help="guarantee at least this many revisit events (compact drive with early revisits)")
+    parser.add_argument(
+        "--beams", type=int, default=64, choices=[64, 32, 16], help="LiDAR preset by beams (default 64)"
+    )
+    parser.add_argument(
+        "--scan-spacing",
+        type=float,
+        default=1.0,
+        help="mean metres between scans, i.e. speed x 0.1 s (default 1.0 = 36 km/h)",
+    )
+    parser.add_argument(
+        "--revisits",
+        type=int,
+        default=0,
+        help="guarantee at least this many revisit events (compact drive with early revisits)",
+    )
     args = parser.parse_args(argv)
     if args.scans < 1 or args.scan_spacing <= 0:
         parser.error("--scans must be >= 1 and --scan-spacing > 0")
     start = time.perf_counter()
     try:
-        drive = generate_sequence(args.out, args.sequence, args.seed, args.scans, args.style, args.beams,
-                                  args.scan_spacing, args.revisits, progress=True)
+        drive = generate_sequence(
+            args.out,
+            args.sequence,
+            args.seed,
+            args.scans,
+            args.style,
+            args.beams,
+            args.scan_spacing,
+            args.revisits,
+            progress=True,
+        )
     except (RuntimeError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
     elapsed = time.perf_counter() - start
-    print(f"wrote {args.scans} scans to {args.out}/sequences/{args.sequence} ({drive.arc_length[-1]:.0f} m driven, "
-          f"{count_revisit_events(drive.revisits)} revisit events, {len(drive.world.triangles)} triangles, "
-          f"{elapsed:.1f} s = {elapsed / args.scans:.3f} s/scan incl. world)")
+    print(
+        f"wrote {args.scans} scans to {args.out}/sequences/{args.sequence} ({drive.arc_length[-1]:.0f} m driven, "
+        f"{count_revisit_events(drive.revisits)} revisit events, {len(drive.world.triangles)} triangles, "
+        f"{elapsed:.1f} s = {elapsed / args.scans:.3f} s/scan incl. world)"
+    )
     return 0

@@ -30,8 +30,14 @@ class MeshBuilder:
         low, high = MATERIALS[MATERIAL_ID[material]].reflectance
         return float(self.rng.uniform(low, high))
 
-    def add(self, vertices: np.ndarray, triangles: np.ndarray, material: str | np.ndarray,
-            T_world_local: np.ndarray | None = None, reflectance: float | np.ndarray | None = None) -> None:
+    def add(
+        self,
+        vertices: np.ndarray,
+        triangles: np.ndarray,
+        material: str | np.ndarray,
+        T_world_local: np.ndarray | None = None,
+        reflectance: float | np.ndarray | None = None,
+    ) -> None:
         """Add a shape of one material (a name), or of per-triangle material ids with per-triangle
         reflectance (terrain); reflectance defaults to one draw from the material's range."""
         vertices = np.asarray(vertices, dtype=np.float64)
@@ -42,8 +48,14 @@ class MeshBuilder:
         # Small per-triangle jitter: real surfaces are not uniformly bright.
         per_triangle = np.broadcast_to(reflectance, (len(triangles),)) + self.rng.normal(0, 0.015, len(triangles))
         ids = np.full(len(triangles), MATERIAL_ID[material], np.uint8) if isinstance(material, str) else material
-        self._parts.append((vertices, np.asarray(triangles) + self._vertex_count, np.asarray(ids, np.uint8),
-                            np.clip(per_triangle, 0.0, 1.0)))
+        self._parts.append(
+            (
+                vertices,
+                np.asarray(triangles) + self._vertex_count,
+                np.asarray(ids, np.uint8),
+                np.clip(per_triangle, 0.0, 1.0),
+            )
+        )
         self._vertex_count += len(vertices)
 
     @property
@@ -63,8 +75,19 @@ def hexahedron(bottom, top, z0: float, z1: float) -> tuple[np.ndarray, np.ndarra
     z1: a box when they are equal, a frustum (car cabin, tapered chimney) when the top is smaller."""
     bx0, bx1, by0, by1 = bottom
     tx0, tx1, ty0, ty1 = top
-    v = np.array([[bx0, by0, z0], [bx1, by0, z0], [bx1, by1, z0], [bx0, by1, z0],
-                  [tx0, ty0, z1], [tx1, ty0, z1], [tx1, ty1, z1], [tx0, ty1, z1]], dtype=float)
+    v = np.array(
+        [
+            [bx0, by0, z0],
+            [bx1, by0, z0],
+            [bx1, by1, z0],
+            [bx0, by1, z0],
+            [tx0, ty0, z1],
+            [tx1, ty0, z1],
+            [tx1, ty1, z1],
+            [tx0, ty1, z1],
+        ],
+        dtype=float,
+    )
     faces = np.array([[0, 1, 2, 3], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]])
     return v, np.concatenate([f[QUAD_TRIANGLES] for f in faces])
 
@@ -78,8 +101,7 @@ def box(lo, hi) -> tuple[np.ndarray, np.ndarray]:
 def merge(shapes: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
     """One mesh from several (vertices, triangles) pairs, so one builder.add places them all."""
     offsets = np.cumsum([0] + [len(v) for v, _ in shapes[:-1]])
-    return (np.concatenate([v for v, _ in shapes]),
-            np.concatenate([t + o for (_, t), o in zip(shapes, offsets)]))
+    return (np.concatenate([v for v, _ in shapes]), np.concatenate([t + o for (_, t), o in zip(shapes, offsets)]))
 
 
 def quads(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -89,8 +111,9 @@ def quads(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return corners.reshape(-1, 3), triangles.reshape(-1, 3)
 
 
-def cylinder(radius_bottom: float, radius_top: float, z0: float, z1: float, sides: int = 8,
-             capped: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def cylinder(
+    radius_bottom: float, radius_top: float, z0: float, z1: float, sides: int = 8, capped: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
     """Vertical (truncated) cone/cylinder around the z axis; radius_top 0 makes a cone."""
     angle = np.linspace(0, 2 * np.pi, sides, endpoint=False)
     ring = np.stack([np.cos(angle), np.sin(angle)], 1)
@@ -102,19 +125,58 @@ def cylinder(radius_bottom: float, radius_top: float, z0: float, z1: float, side
     j = (i + 1) % sides
     tris = [np.stack([i, j, sides + j], 1), np.stack([i, sides + j, sides + i], 1)]
     if capped:
-        tris += [np.stack([i, j, np.full(sides, 2 * sides)], 1), np.stack([sides + i, sides + j, np.full(sides, 2 * sides + 1)], 1)]
+        tris += [
+            np.stack([i, j, np.full(sides, 2 * sides)], 1),
+            np.stack([sides + i, sides + j, np.full(sides, 2 * sides + 1)], 1),
+        ]
     return v, np.concatenate(tris)
 
 
 @lru_cache(maxsize=1)
 def _unit_icosphere() -> tuple[np.ndarray, np.ndarray]:
     """Icosahedron subdivided once (42 vertices, 80 triangles) on the unit sphere."""
-    t = (1 + 5 ** 0.5) / 2
-    v = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t],
-                  [0, -1, -t], [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], dtype=float)
-    f = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
-                  [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
-                  [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]])
+    t = (1 + 5**0.5) / 2
+    v = np.array(
+        [
+            [-1, t, 0],
+            [1, t, 0],
+            [-1, -t, 0],
+            [1, -t, 0],
+            [0, -1, t],
+            [0, 1, t],
+            [0, -1, -t],
+            [0, 1, -t],
+            [t, 0, -1],
+            [t, 0, 1],
+            [-t, 0, -1],
+            [-t, 0, 1],
+        ],
+        dtype=float,
+    )
+    f = np.array(
+        [
+            [0, 11, 5],
+            [0, 5, 1],
+            [0, 1, 7],
+            [0, 7, 10],
+            [0, 10, 11],
+            [1, 5, 9],
+            [5, 11, 4],
+            [11, 10, 2],
+            [10, 7, 6],
+            [7, 1, 8],
+            [3, 9, 4],
+            [3, 4, 2],
+            [3, 2, 6],
+            [3, 6, 8],
+            [3, 8, 9],
+            [4, 9, 5],
+            [2, 4, 11],
+            [6, 2, 10],
+            [8, 6, 7],
+            [9, 8, 1],
+        ]
+    )
     vertices = list(v)
     midpoint = {}
 
@@ -146,8 +208,10 @@ def blob(rng: np.random.Generator, radii, bumpiness: float = 0.2) -> tuple[np.nd
 def gable_roof(length: float, width: float, height: float, z0: float) -> tuple[np.ndarray, np.ndarray]:
     """Pitched roof over [-l/2, l/2] x [-w/2, w/2], ridge along x at z0 + height."""
     hl, hw = length / 2, width / 2
-    v = np.array([[-hl, -hw, z0], [hl, -hw, z0], [hl, hw, z0], [-hl, hw, z0],
-                  [-hl, 0, z0 + height], [hl, 0, z0 + height]], dtype=float)
+    v = np.array(
+        [[-hl, -hw, z0], [hl, -hw, z0], [hl, hw, z0], [-hl, hw, z0], [-hl, 0, z0 + height], [hl, 0, z0 + height]],
+        dtype=float,
+    )
     f = np.array([[0, 1, 5], [0, 5, 4], [3, 2, 5], [3, 5, 4], [0, 4, 3], [1, 5, 2]])
     return v, f
 

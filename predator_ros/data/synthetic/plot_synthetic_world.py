@@ -17,12 +17,24 @@ from matplotlib.figure import Figure  # no pyplot: no global figures, no backend
 from predator_ros.data.synthetic import STYLES, count_revisit_events, plan_drive
 from predator_ros.data.synthetic.materials import MATERIALS
 
-COLOURS = {"asphalt": (0.33, 0.33, 0.36), "concrete": (0.78, 0.77, 0.74), "grass": (0.56, 0.74, 0.45),
-           "dirt": (0.72, 0.64, 0.47), "paint": (1.0, 1.0, 1.0), "plaster": (0.86, 0.66, 0.55),
-           "brick": (0.70, 0.38, 0.32), "glass": (0.45, 0.62, 0.85), "car_paint": (0.85, 0.25, 0.25),
-           "rubber": (0.1, 0.1, 0.1), "wood": (0.50, 0.36, 0.22), "foliage": (0.17, 0.45, 0.18),
-           "fence_mesh": (0.55, 0.55, 0.62), "retroreflector": (1.0, 0.9, 0.1), "roof": (0.62, 0.48, 0.47),
-           "metal": (0.40, 0.42, 0.55)}
+COLOURS = {
+    "asphalt": (0.33, 0.33, 0.36),
+    "concrete": (0.78, 0.77, 0.74),
+    "grass": (0.56, 0.74, 0.45),
+    "dirt": (0.72, 0.64, 0.47),
+    "paint": (1.0, 1.0, 1.0),
+    "plaster": (0.86, 0.66, 0.55),
+    "brick": (0.70, 0.38, 0.32),
+    "glass": (0.45, 0.62, 0.85),
+    "car_paint": (0.85, 0.25, 0.25),
+    "rubber": (0.1, 0.1, 0.1),
+    "wood": (0.50, 0.36, 0.22),
+    "foliage": (0.17, 0.45, 0.18),
+    "fence_mesh": (0.55, 0.55, 0.62),
+    "retroreflector": (1.0, 0.9, 0.1),
+    "roof": (0.62, 0.48, 0.47),
+    "metal": (0.40, 0.42, 0.55),
+}
 
 
 def render_top_view(world, resolution: float = 0.5) -> tuple[np.ndarray, tuple[float, float, float, float]]:
@@ -44,7 +56,7 @@ def render_top_view(world, resolution: float = 0.5) -> tuple[np.ndarray, tuple[f
     z = np.where(found, top - t, np.nan).reshape(X.shape)
     z = np.nan_to_num(z, nan=np.nanmin(z))
     gy, gx = np.gradient(z, resolution)
-    shade = np.clip(1.0 - 0.35 * (gx + gy) / np.sqrt(1 + gx ** 2 + gy ** 2), 0.45, 1.25)
+    shade = np.clip(1.0 - 0.35 * (gx + gy) / np.sqrt(1 + gx**2 + gy**2), 0.45, 1.25)
     return np.clip(image * shade[..., None], 0, 1), (xs[0], xs[-1], ys[0], ys[-1])
 
 
@@ -60,8 +72,10 @@ def plot_world_with_drive(drive, path: Path) -> None:
         ax.plot(*np.stack([xy[i], xy[j]]).T, color="cyan", lw=0.8, alpha=0.8, zorder=2)
     ax.plot(*xy[0], "w^", ms=10, mec="k", zorder=4)
     fig.colorbar(points, ax=ax, fraction=0.035, label="scan index")
-    ax.set_title(f"style '{drive.world.style}', seed {drive.seed}: {len(xy)} scans, {drive.arc_length[-1]:.0f} m driven, "
-                 f"{count_revisit_events(drive.revisits)} revisit events (cyan: sample of revisit pairs)")
+    ax.set_title(
+        f"style '{drive.world.style}', seed {drive.seed}: {len(xy)} scans, {drive.arc_length[-1]:.0f} m driven, "
+        f"{count_revisit_events(drive.revisits)} revisit events (cyan: sample of revisit pairs)"
+    )
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     fig.savefig(path, dpi=100, bbox_inches="tight")
@@ -72,18 +86,29 @@ def plot_scan(drive, index: int, path: Path, half_width: float = 50.0) -> None:
     near = (np.abs(points[:, 0]) < half_width) & (np.abs(points[:, 1]) < half_width)
     fig = Figure(figsize=(18, 9))
     axes = fig.subplots(1, 2)
-    for ax, values, label, cmap, limits in ((axes[0], points[:, 2], "z (m, sensor frame)", "turbo", (-2.2, 6.0)),
-                                            (axes[1], points[:, 3], "reflectance", "gray", (0.0, 0.8))):
+    for ax, values, label, cmap, limits in (
+        (axes[0], points[:, 2], "z (m, sensor frame)", "turbo", (-2.2, 6.0)),
+        (axes[1], points[:, 3], "reflectance", "gray", (0.0, 0.8)),
+    ):
         order = np.argsort(values[near])
-        shown = ax.scatter(points[near, 0][order], points[near, 1][order], c=values[near][order], s=0.3, cmap=cmap,
-                           vmin=limits[0], vmax=limits[1])
+        shown = ax.scatter(
+            points[near, 0][order],
+            points[near, 1][order],
+            c=values[near][order],
+            s=0.3,
+            cmap=cmap,
+            vmin=limits[0],
+            vmax=limits[1],
+        )
         ax.set_facecolor("black" if cmap == "gray" else "white")
         ax.set_aspect("equal")
         ax.set_xlabel("x forward (m)")
         ax.set_ylabel("y left (m)")
         fig.colorbar(shown, ax=ax, fraction=0.046, label=label)
-    fig.suptitle(f"scan {index} of style '{drive.world.style}' seed {drive.seed}, {drive.lidar.name}: "
-                 f"{len(points)} points (central {2 * half_width:.0f} m shown)")
+    fig.suptitle(
+        f"scan {index} of style '{drive.world.style}' seed {drive.seed}, {drive.lidar.name}: "
+        f"{len(points)} points (central {2 * half_width:.0f} m shown)"
+    )
     fig.savefig(path, dpi=100, bbox_inches="tight")
 
 

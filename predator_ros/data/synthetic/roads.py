@@ -85,7 +85,9 @@ def _curved(rng: np.random.Generator, p: np.ndarray, q: np.ndarray, curvature: f
     length = np.linalg.norm(q - p)
     t = np.linspace(0, 1, max(3, int(length / 2.0)))[:, None]
     normal = np.array([-(q - p)[1], (q - p)[0]]) / length
-    bend = curvature * length * (rng.uniform(-1, 1) * np.sin(np.pi * t) + 0.3 * rng.uniform(-1, 1) * np.sin(2 * np.pi * t))
+    bend = (
+        curvature * length * (rng.uniform(-1, 1) * np.sin(np.pi * t) + 0.3 * rng.uniform(-1, 1) * np.sin(2 * np.pi * t))
+    )
     return p + t * (q - p) + bend * normal
 
 
@@ -102,9 +104,17 @@ def _droppable(edges: list[tuple[int, int]], keep: np.ndarray, k: int, n_nodes: 
     return connected_components(graph, directed=False)[0] == 1
 
 
-def make_road_network(rng: np.random.Generator, cells: tuple[int, int], block: tuple[float, float],
-                      jitter: float, curvature: float, drop_fraction: float, lanes: tuple[int, ...],
-                      lane_weights: tuple[float, ...], parking_probability: float) -> RoadNetwork:
+def make_road_network(
+    rng: np.random.Generator,
+    cells: tuple[int, int],
+    block: tuple[float, float],
+    jitter: float,
+    curvature: float,
+    drop_fraction: float,
+    lanes: tuple[int, ...],
+    lane_weights: tuple[float, ...],
+    parking_probability: float,
+) -> RoadNetwork:
     """Lattice of (cells+1) intersections per axis, block sizes drawn from `block`."""
     xs = np.concatenate([[0], np.cumsum(rng.uniform(*block, cells[0]))])
     ys = np.concatenate([[0], np.cumsum(rng.uniform(*block, cells[1]))])
@@ -126,6 +136,14 @@ def make_road_network(rng: np.random.Generator, cells: tuple[int, int], block: t
     for (a, b), flag in zip(edges, keep):
         if flag:
             lanes_k = int(rng.choice(lanes, p=np.asarray(lane_weights) / np.sum(lane_weights)))
-            roads.append(Road(int(a), int(b), _curved(rng, nodes[a], nodes[b], curvature), lanes_k,
-                              bool(rng.random() < parking_probability), float(rng.uniform(3.2, 3.7))))
+            roads.append(
+                Road(
+                    int(a),
+                    int(b),
+                    _curved(rng, nodes[a], nodes[b], curvature),
+                    lanes_k,
+                    bool(rng.random() < parking_probability),
+                    float(rng.uniform(3.2, 3.7)),
+                )
+            )
     return RoadNetwork(nodes, roads)

@@ -12,16 +12,23 @@ import yaml
 
 from predator_ros.data.kitti import write_sequence
 from predator_ros.data.synthetic.lidar import Lidar, LidarConfig, lidar_preset
-from predator_ros.data.synthetic.trajectory import (SCAN_PERIOD, count_revisit_events, find_revisits, plan_route,
-                                                    route_path, sample_poses)
 from predator_ros.data.synthetic.styles import StyleConfig
+from predator_ros.data.synthetic.trajectory import (
+    SCAN_PERIOD,
+    count_revisit_events,
+    find_revisits,
+    plan_route,
+    route_path,
+    sample_poses,
+)
 from predator_ros.data.synthetic.world import World, build_world
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, make_transform
 
 # velodyne -> camera-0: axes swap (x forward -> z forward, y left -> -x, z up -> -y), a few tenths of a
 # degree of misalignment and the lever arm of the KITTI car (camera 0.27 m ahead of the LiDAR).
-KITTI_TR = make_transform(np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]]), None) @ \
-    from_xyz_rpy(0.27, 0.0, -0.08, 0.0072, -0.0081, 0.0004)
+KITTI_TR = make_transform(np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]]), None) @ from_xyz_rpy(
+    0.27, 0.0, -0.08, 0.0072, -0.0081, 0.0004
+)
 
 
 @dataclass
@@ -44,8 +51,15 @@ class SyntheticDrive:
         return Lidar(self.lidar).scan(self.world, self.poses_world[i], np.random.default_rng([self.seed, 2, i]))
 
 
-def plan_drive(seed: int, num_scans: int, style: str | StyleConfig = "grid", lidar: str | int | LidarConfig = "hdl64",
-               scan_spacing: float = 1.0, min_revisits: int = 0, world: World | None = None) -> SyntheticDrive:
+def plan_drive(
+    seed: int,
+    num_scans: int,
+    style: str | StyleConfig = "grid",
+    lidar: str | int | LidarConfig = "hdl64",
+    scan_spacing: float = 1.0,
+    min_revisits: int = 0,
+    world: World | None = None,
+) -> SyntheticDrive:
     """World and trajectory for a seed. With `min_revisits` > 0, revisits are scheduled early and
     often, and routes are redrawn (up to 20 times) until at least that many revisit events occur."""
     if num_scans < 1 or scan_spacing <= 0:
@@ -57,32 +71,54 @@ def plan_drive(seed: int, num_scans: int, style: str | StyleConfig = "grid", lid
     min_detour = 50.0 if min_revisits else 150.0
     for attempt in range(20 if min_revisits else 1):
         rng = np.random.default_rng([seed, 1, attempt])
-        route = plan_route(rng, world.network, 1.6 * length + 300.0, revisit_every, min_detour, compact=min_revisits > 0)
-        poses, arc = sample_poses(rng, world.terrain, route_path(world.network, route), num_scans, scan_spacing,
-                                  config.sensor_height)
+        route = plan_route(
+            rng, world.network, 1.6 * length + 300.0, revisit_every, min_detour, compact=min_revisits > 0
+        )
+        poses, arc = sample_poses(
+            rng, world.terrain, route_path(world.network, route), num_scans, scan_spacing, config.sensor_height
+        )
         revisits = find_revisits(poses[:, :3, 3], arc)
         if count_revisit_events(revisits) >= min_revisits:
             break
     else:
-        raise RuntimeError(f"no drive of {num_scans} scans with {min_revisits} revisits found for seed {seed}; "
-                           "use more scans or a larger --scan-spacing")
+        raise RuntimeError(
+            f"no drive of {num_scans} scans with {min_revisits} revisits found for seed {seed}; "
+            "use more scans or a larger --scan-spacing"
+        )
     times = np.arange(num_scans) * SCAN_PERIOD + np.random.default_rng([seed, 3]).normal(0, 2e-4, num_scans)
     times -= times[0]
     return SyntheticDrive(world, config, poses, arc, np.maximum.accumulate(times), revisits, seed)
 
 
-def generate_sequence(root: str | os.PathLike, sequence: str = "00", seed: int = 0, num_scans: int = 200,
-                      style: str | StyleConfig = "grid", lidar: str | int | LidarConfig = "hdl64", scan_spacing: float = 1.0,
-                      min_revisits: int = 0, progress: bool = True) -> SyntheticDrive:
+def generate_sequence(
+    root: str | os.PathLike,
+    sequence: str = "00",
+    seed: int = 0,
+    num_scans: int = 200,
+    style: str | StyleConfig = "grid",
+    lidar: str | int | LidarConfig = "hdl64",
+    scan_spacing: float = 1.0,
+    min_revisits: int = 0,
+    progress: bool = True,
+) -> SyntheticDrive:
     """Write a synthetic KITTI odometry sequence under root; returns the drive (world, poses, revisits).
 
     Besides the KITTI files, sequences/NN/synthetic.yaml records the generator settings, the
     world pose of scan 0 and the revisit count, so the sequence can be traced back to its seed."""
     drive = plan_drive(seed, num_scans, style, lidar, scan_spacing, min_revisits)
-    directory = write_sequence(root, sequence, (drive.scan(i) for i in range(num_scans)), drive.poses, drive.times,
-                               KITTI_TR, progress=progress)
-    meta = {"generator": "predator_ros.data.synthetic", "seed": int(seed), "style": drive.world.style, "lidar": drive.lidar.name,
-            "scans": int(num_scans), "scan_spacing_m": float(scan_spacing), "drive_length_m": float(drive.arc_length[-1]),
-            "revisit_events": count_revisit_events(drive.revisits), "T_world_scan0": drive.poses_world[0].tolist()}
+    directory = write_sequence(
+        root, sequence, (drive.scan(i) for i in range(num_scans)), drive.poses, drive.times, KITTI_TR, progress=progress
+    )
+    meta = {
+        "generator": "predator_ros.data.synthetic",
+        "seed": int(seed),
+        "style": drive.world.style,
+        "lidar": drive.lidar.name,
+        "scans": int(num_scans),
+        "scan_spacing_m": float(scan_spacing),
+        "drive_length_m": float(drive.arc_length[-1]),
+        "revisit_events": count_revisit_events(drive.revisits),
+        "T_world_scan0": drive.poses_world[0].tolist(),
+    }
     (Path(directory) / "synthetic.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
     return drive

@@ -18,8 +18,14 @@ FAR = 25.0  # metres from a centre line beyond which terrain is plain ground
 COARSE_BLOCK = 4  # far from roads, 4x4 cells become one quad: rough ground needs no curb-sharp grid
 
 
-def _waves(rng: np.random.Generator, x: np.ndarray, y: np.ndarray, count: int, wavelength: tuple[float, float],
-           amplitude: float) -> np.ndarray:
+def _waves(
+    rng: np.random.Generator,
+    x: np.ndarray,
+    y: np.ndarray,
+    count: int,
+    wavelength: tuple[float, float],
+    amplitude: float,
+) -> np.ndarray:
     """Sum of random plane waves: smooth noise with a controlled scale, cheap and seedable."""
     out = np.zeros_like(x)
     for _ in range(count):
@@ -57,8 +63,12 @@ class Terrain:
         i, j = np.floor(f[..., 0]).astype(int), np.floor(f[..., 1]).astype(int)
         u, v = f[..., 0] - i, f[..., 1] - j
         h = self.heights
-        return (h[i, j] * (1 - u) * (1 - v) + h[i + 1, j] * u * (1 - v) + h[i, j + 1] * (1 - u) * v
-                + h[i + 1, j + 1] * u * v)
+        return (
+            h[i, j] * (1 - u) * (1 - v)
+            + h[i + 1, j] * u * (1 - v)
+            + h[i, j + 1] * (1 - u) * v
+            + h[i + 1, j + 1] * u * v
+        )
 
     def rect_cells(self, centre: np.ndarray, yaw: float, length: float, width: float) -> tuple[np.ndarray, np.ndarray]:
         """Grid indices (i, j) of the vertices inside a rotated rectangle (length along yaw)."""
@@ -99,7 +109,7 @@ class Terrain:
         coarse = np.ones((bx, by), dtype=bool)
         for di in range(b + 1):
             for dj in range(b + 1):
-                coarse &= blocks[di: di + bx * b: b, dj: dj + by * b: b]
+                coarse &= blocks[di : di + bx * b : b, dj : dj + by * b : b]
         fine_cell = np.ones((nx - 1, ny - 1), dtype=bool)
         fine_cell[: bx * b, : by * b] = ~np.repeat(np.repeat(coarse, b, 0), b, 1)
         ci, cj = np.nonzero(fine_cell)
@@ -107,8 +117,9 @@ class Terrain:
         qi, qj = np.nonzero(coarse)
         qa = qi * b * ny + qj * b
         corners = [(a, a + ny, a + ny + 1, a + 1), (qa, qa + b * ny, qa + b * ny + b, qa + b)]
-        return np.concatenate([np.concatenate([np.stack([p, q, r], 1), np.stack([p, r, s], 1)])
-                               for p, q, r, s in corners])
+        return np.concatenate(
+            [np.concatenate([np.stack([p, q, r], 1), np.stack([p, r, s], 1)]) for p, q, r, s in corners]
+        )
 
     def add_mesh(self, builder: MeshBuilder, rng: np.random.Generator) -> None:
         nx, ny = self.heights.shape
@@ -120,8 +131,9 @@ class Terrain:
         base = np.array([rng.uniform(*m.reflectance) for m in MATERIALS])
         patches = _waves(rng, xy[..., 0], xy[..., 1], 6, (6.0, 30.0), 0.03).ravel()
         vertex_reflectance = base[self.material.ravel()] + patches
-        builder.add(vertices, triangles, self.material.ravel()[triangles[:, 0]],
-                    reflectance=vertex_reflectance[triangles[:, 0]])
+        builder.add(
+            vertices, triangles, self.material.ravel()[triangles[:, 0]], reflectance=vertex_reflectance[triangles[:, 0]]
+        )
 
 
 def make_terrain(rng: np.random.Generator, network: RoadNetwork, style: StyleConfig, margin: float) -> Terrain:

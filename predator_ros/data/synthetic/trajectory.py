@@ -57,8 +57,15 @@ def _shortest_path(network: RoadNetwork, start: int, goal: int, banned: set[int]
     return None
 
 
-def _revisit(network: RoadNetwork, target: Traversal, node: int, came_from: int, rng: np.random.Generator,
-             u_turns: bool, driven: set[tuple[int, bool]]):
+def _revisit(
+    network: RoadNetwork,
+    target: Traversal,
+    node: int,
+    came_from: int,
+    rng: np.random.Generator,
+    u_turns: bool,
+    driven: set[tuple[int, bool]],
+):
     """(steps, final traversal) that drive `target`'s street again: in the opposite direction, or
     (on a multi-lane road already driven both ways) the same direction in the other lane; None if
     unreachable. Without `u_turns` the way there never turns back onto the street just driven."""
@@ -90,8 +97,14 @@ def _explore(network: RoadNetwork, node: int, came_from: int, visits: np.ndarray
     return [options[int(rng.integers(len(options)))]]
 
 
-def plan_route(rng: np.random.Generator, network: RoadNetwork, length: float, revisit_every: tuple[float, float] = (250.0, 600.0),
-               min_detour: float = 150.0, compact: bool = False) -> list[Traversal]:
+def plan_route(
+    rng: np.random.Generator,
+    network: RoadNetwork,
+    length: float,
+    revisit_every: tuple[float, float] = (250.0, 600.0),
+    min_detour: float = 150.0,
+    compact: bool = False,
+) -> list[Traversal]:
     """Road traversals covering at least `length` metres. Explores (preferring streets not yet
     driven) and every `revisit_every` metres drives a street driven at least `min_detour` metres
     earlier again: opposite direction (70 %) or same direction in another lane where there is one."""
@@ -118,7 +131,7 @@ def plan_route(rng: np.random.Generator, network: RoadNetwork, length: float, re
         steps = None
         if total >= next_revisit and old:
             plans = []
-            for k in (old if compact else [old[int(rng.integers(len(old)))]]):
+            for k in old if compact else [old[int(rng.integers(len(old)))]]:
                 plan = _revisit(network, route[k], node, came_from, rng, compact, driven)
                 if plan is not None:
                     plans.append(plan)
@@ -149,7 +162,7 @@ def route_path(network: RoadNetwork, route: list[Traversal], turn: float = 9.0) 
         _, _, left = polyline_frames(pts)
         lane_line = resample_polyline(pts - road.lane_offsets()[t.lane] * left, 0.5)
         trim = int(min(turn, road.length / 3) / 0.5)
-        pieces.append(lane_line[trim: len(lane_line) - trim])
+        pieces.append(lane_line[trim : len(lane_line) - trim])
     path = [pieces[0]]
     for prev, nxt in zip(pieces[:-1], pieces[1:]):
         p0, p2 = prev[-1], nxt[0]
@@ -165,13 +178,14 @@ def route_path(network: RoadNetwork, route: list[Traversal], turn: float = 9.0) 
             if 0 < a * np.linalg.norm(d0) < 3 * turn:
                 control = p0 + a * d0
         u = np.linspace(0, 1, max(3, int(np.linalg.norm(p2 - p0) / 0.5)))[1:-1, None]
-        path.append((1 - u) ** 2 * p0 + 2 * u * (1 - u) * control + u ** 2 * p2)
+        path.append((1 - u) ** 2 * p0 + 2 * u * (1 - u) * control + u**2 * p2)
         path.append(nxt)
     return resample_polyline(np.concatenate(path), 0.25)
 
 
-def sample_poses(rng: np.random.Generator, terrain: Terrain, path: np.ndarray, num_scans: int, spacing: float,
-                 sensor_height: float) -> tuple[np.ndarray, np.ndarray]:
+def sample_poses(
+    rng: np.random.Generator, terrain: Terrain, path: np.ndarray, num_scans: int, spacing: float, sensor_height: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Sensor poses T_world_sensor (N, 4, 4) at 10 Hz along the path and their arc lengths (N,).
 
     Nominal speed is spacing / 0.1 s with slow random variation, capped in turns by the lateral
@@ -196,13 +210,18 @@ def sample_poses(rng: np.random.Generator, terrain: Terrain, path: np.ndarray, n
     slope_fwd = (terrain.height(xy + forward) - terrain.height(xy - forward)) / 2
     slope_left = (terrain.height(xy + 0.8 * lateral) - terrain.height(xy - 0.8 * lateral)) / 1.6
     sway = gaussian_filter1d(rng.normal(0, 0.01, (2, len(xy))), 5, axis=1)
-    poses = np.array([from_xyz_rpy(x, y, z + sensor_height, np.arctan(sl) + sw[0], -np.arctan(sf) + sw[1], h)
-                      for (x, y), z, sl, sf, h, sw in zip(xy, ground, slope_left, slope_fwd, yaw, sway.T)])
+    poses = np.array(
+        [
+            from_xyz_rpy(x, y, z + sensor_height, np.arctan(sl) + sw[0], -np.arctan(sf) + sw[1], h)
+            for (x, y), z, sl, sf, h, sw in zip(xy, ground, slope_left, slope_fwd, yaw, sway.T)
+        ]
+    )
     return poses, scan_s
 
 
-def find_revisits(positions: np.ndarray, arc_length: np.ndarray, max_distance: float = 30.0,
-                  min_separation: float = 100.0) -> np.ndarray:
+def find_revisits(
+    positions: np.ndarray, arc_length: np.ndarray, max_distance: float = 30.0, min_separation: float = 100.0
+) -> np.ndarray:
     """Pairs (i, j), i < j, of scans at most `max_distance` apart in space but driven at least
     `min_separation` metres apart along the trajectory; (M, 2) int array sorted by j."""
     tree = cKDTree(positions[:, :2])

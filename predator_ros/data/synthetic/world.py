@@ -52,8 +52,17 @@ def build_world(seed: int, style: str | StyleConfig = "grid") -> World:
     config = style_config(style)
     rng = np.random.default_rng([seed, 0x57A1])
     cells = tuple(int(rng.integers(config.cells[0], config.cells[1] + 1)) for _ in range(2))
-    network = make_road_network(rng, cells, config.block, config.jitter, config.curvature, config.drop_fraction,
-                                config.lanes, config.lane_weights, config.parking_probability)
+    network = make_road_network(
+        rng,
+        cells,
+        config.block,
+        config.jitter,
+        config.curvature,
+        config.drop_fraction,
+        config.lanes,
+        config.lane_weights,
+        config.parking_probability,
+    )
     terrain = make_terrain(rng, network, config, WORLD_MARGIN)
     builder = MeshBuilder(rng)
     populate(builder, rng, config, network, terrain)
