@@ -176,12 +176,15 @@ def _replay(runs: dict) -> list[tuple[str, str, str]]:
 
 def _relocalization(data: dict) -> list[tuple[str, str, str]]:
     summary = data["summary"]
+    inside = [query["wall_s"] for query in data["inside"]]
     return [
         (
             f"relocalization in a {summary['keyframes']}-keyframe map, no prior",
             f"{summary['success']}/{summary['inside']} in-map scans found within 0.5 m / 2 deg "
             f"({summary['inside_wrong']} at a wrong pose), {summary['not_found']}/{summary['outside']} scans of "
-            f"another world not found; {summary['cpu_s_median']:.1f} s CPU per query (target 2 s)",
+            f"another world not found; in-map queries {summary['inside_wall_s_median']:.2f} s median, "
+            f"{max(inside):.2f} s max, the slowest query {summary['wall_s']['max']:.1f} s (2 cores, load "
+            f"{summary['load_average']['start']:.1f})",
             _link("Relocalization"),
         )
     ]
