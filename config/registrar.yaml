@@ -161,3 +161,5 @@ registrar:
     relocalization.on_start: false
     # Scans tried at start-up before giving up (then mapping goes on unrelocalized) (valid: 1 .. 1000; read-only)
     relocalization.start_attempts: 5
+    # A relocalization starts no further look-alike keyframe once another could not finish within this (s); the first is always tried (valid: 0.1 .. 600.0; read-only)
+    relocalization.time_budget_s: 2.0

@@ -324,6 +324,15 @@ class RelocalizationConfig(ConfigModel):
     start_attempts: int = Field(
         5, ge=1, le=1000, description=("Scans tried at start-up before giving up (then mapping goes on unrelocalized)")
     )
+    time_budget_s: float = Field(
+        2.0,
+        ge=0.1,
+        le=600.0,
+        description=(
+            "A relocalization starts no further look-alike keyframe once another could not finish within this (s); "
+            "the first is always tried"
+        ),
+    )
 
 
 class MappingConfig(ConfigModel):

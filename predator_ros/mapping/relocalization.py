@@ -4,7 +4,8 @@ Place recognition proposes the stored keyframes that look most alike; the pipeli
 (PREDATOR, a global method) registers the scan against each, most alike first, with no prior, and
 the loop acceptance judges each prior-free estimate on its geometric evidence alone. The first
 accepted one gives T_map_base = T_map_keyframe @ T_keyframe_scan.
-A scan of a place the map does not hold finds no accepted pair: a clear "not found".
+A scan of a place the map does not hold finds no accepted pair: a clear "not found". The look-alikes
+are tried within `relocalization.time_budget_s`: one that would not finish in time is not started.
 
 The relocalizer keeps its own Scan Context index of single keyframes (a query is one scan, so no
 local maps), caught up with the store at each call; it shares nothing with the scan thread.
@@ -16,6 +17,7 @@ map's odometry frame from one relocalized scan, so new keyframes continue the sa
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import NamedTuple
 
 import numpy as np
@@ -60,8 +62,12 @@ class Relocalizer:
         query = Keyframe(-1, float("nan"), np.eye(4), 0.0, cloud)
         if pipeline.encoder is not None:
             query.encoding = pipeline.encoder(query)
-        tried = []
+        tried, started, slowest = [], time.perf_counter(), 0.0
+        budget = pipeline.config.relocalization.time_budget_s
         for match in matches:
+            if tried and time.perf_counter() - started + slowest > budget:  # the next one would not finish in time
+                break
+            began = time.perf_counter()
             with pipeline._lock:
                 lookup = pipeline.keyframes.lookup(match.target_id)
                 target = dataclasses.replace(lookup.keyframe) if lookup.ok else None
@@ -83,6 +89,7 @@ class Relocalizer:
                     pipeline.config.acceptance,
                 )
             tried.append((match.target_id, match.distance, decision.reason))
+            slowest = max(slowest, time.perf_counter() - began)
             if decision.accepted:
                 evidence = {**decision.signals, "descriptor_distance": match.distance}
                 return Relocalization(
@@ -93,8 +100,11 @@ class Relocalizer:
                     evidence,
                     tried,
                 )
+        untried = (
+            f" ({len(matches) - len(tried)} more not tried within {budget:g} s)" if len(tried) < len(matches) else ""
+        )
         return Relocalization(
-            False, f"not found: none of {len(tried)} look-alike keyframes verified", None, None, {}, tried
+            False, f"not found: none of {len(tried)} look-alike keyframes verified{untried}", None, None, {}, tried
         )
 
 
