@@ -47,6 +47,7 @@ class Relocalizer:
 
     def __call__(self, points: np.ndarray) -> Relocalization:
         """Find the scan `points` (N, 3, base frame) in the map."""
+        started = time.perf_counter()  # the time budget counts the whole query
         pipeline = self.pipeline
         cloud = voxel_downsample(np.asarray(points, dtype=float)[:, :3], pipeline.config.keyframe.voxel_size)
         with pipeline._lock:
@@ -62,7 +63,7 @@ class Relocalizer:
         query = Keyframe(-1, float("nan"), np.eye(4), 0.0, cloud)
         if pipeline.encoder is not None:
             query.encoding = pipeline.encoder(query)
-        tried, started, slowest = [], time.perf_counter(), 0.0
+        tried, slowest = [], 0.0
         budget = pipeline.config.relocalization.time_budget_s
         for match in matches:
             if tried and time.perf_counter() - started + slowest > budget:  # the next one would not finish in time
