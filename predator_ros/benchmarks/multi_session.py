@@ -1,5 +1,5 @@
 """Multi-session benchmark: a held-out drive split in two sessions, the second merged into the first with
-no prior at all (its odometry re-based to identity, candidates from place recognition only).
+no prior at all (its odometry re-based to identity; candidates from place recognition until a loop ties the sessions).
 
 Per drive: `replay_bag <drive>_a --drift 0,0 --save-map` (the map: ground-truth poses, no loop search), then
 `replay_bag <drive>_b --prior-map` (default simulated drift). The bags are halves of the KITTI-format drive
@@ -140,9 +140,10 @@ def markdown(results: list[dict], argv: list[str]) -> str:
         "Each held-out drive split in half (`kitti_to_bag.py ... --last N/2-1` and `--first N/2`, `--voxel 0.1`): "
         "the first half is replayed with ground-truth odometry and saved (`--save-map`), the second is merged "
         "into it (`--prior-map`) with no prior at all: its odometry (2 % scale, 0.02 deg/m simulated drift) is "
-        "re-based to identity, candidates between the sessions come from Scan Context only and are verified "
-        "prior-free. True revisits are the ground-truth revisits of the other sections (>= 10 % overlap, "
-        ">= 50 m apart along the drive) between a session-1 and a session-0 keyframe, grouped into events; "
+        "re-based to identity, candidates between the sessions come from Scan Context until a loop ties the "
+        "sessions, then from the radius search too, and are verified prior-free. True revisits are the "
+        "ground-truth revisits of the other sections (>= 10 % overlap, >= 50 m apart along the drive and a path "
+        "at least twice their distance) between a session-1 and a session-0 keyframe, grouped into events; "
         "closed: a correct accepted inter-session loop on one of its pairs (RTE < 2 m, RRE < 5 deg); false: "
         "an accepted inter-session loop that is not correct. `keyframe.distance` 5 m, the node's defaults "
         "otherwise. T_map_odom error: the estimated second odometry frame against the truth.",
@@ -173,9 +174,7 @@ def markdown(results: list[dict], argv: list[str]) -> str:
     for r in results:
         for event in r["open_events"]:
             cause = (
-                "its candidates were rejected by PREDATOR"
-                if event["verified"]
-                else "place recognition proposed no candidate of it"
+                "its candidates were rejected by PREDATOR" if event["verified"] else "no candidate was proposed for it"
             )
             lines.append(
                 f"Open in test{r['drive']}: keyframes {event['source_ids'][0]}-"
