@@ -114,6 +114,18 @@ def test_min_interval_suppression():
     assert search.suppressed(10) and not search.suppressed(11)
 
 
+def test_closed_recently_names_the_places_of_the_newest_loops():
+    """What a multi-session pipeline keeps right after a loop: candidates into another session's places
+    that loop did not close (the search itself is suppressed, as above)."""
+    search = CandidateSearch(LoopConfig(min_interval=5))
+    assert not search.closed_recently(3)
+    search.loop_accepted(149, 69)
+    assert search.suppressed(153) and search.closed_recently(66) and search.closed_recently(73)
+    assert not search.closed_recently(2)  # the drive's start: another place, still open
+    search.loop_accepted(160, 2)
+    assert search.closed_recently(0) and not search.closed_recently(69)  # only the newest source's loops
+
+
 def test_each_earlier_pass_gets_a_candidate_before_the_closest_pass_gets_more():
     # A place driven through twice before (ids 0-9 along x, ids 40-49 on a lane 6 m over), now a third time.
     x = np.r_[np.arange(10.0), np.zeros(30), np.arange(10.0), np.zeros(10), [4.5]]

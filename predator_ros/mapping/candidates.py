@@ -68,6 +68,10 @@ class CandidateSearch:
         elif source_id == self._loop_source:
             self._loop_targets.append(target_id)
 
+    def closed_recently(self, target_id: int) -> bool:
+        """Whether `target_id` lies within `min_interval` of a target of the newest accepted loops."""
+        return any(abs(target_id - target) < self.config.min_interval for target in self._loop_targets)
+
     def suppressed(self, query_id: int, target_id: int | None = None) -> bool:
         """Whether keyframe `query_id` (searching, or its candidate to `target_id`) comes too soon after
         the newest accepted loops. Other candidates of those loops' own source keyframe are dropped only
@@ -76,7 +80,7 @@ class CandidateSearch:
         if self._loop_source is None:
             return False
         if query_id == self._loop_source and target_id is not None:
-            return any(abs(target_id - target) < self.config.min_interval for target in self._loop_targets)
+            return self.closed_recently(target_id)
         return query_id - self._loop_source < self.config.min_interval
 
     def find(

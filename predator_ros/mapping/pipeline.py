@@ -131,11 +131,16 @@ class LoopClosurePipeline:
             # 2. Pose graph: a node with an odometry edge from the previous keyframe.
             if self.pose_graph is not None:
                 self.pose_graph.add_keyframe(keyframe.id, scan.T_odom_base)
-            # 3. Candidates: earlier keyframes nearby, far enough back, unless a loop was just closed here.
-            if self.search.suppressed(keyframe.id):
+            # 3. Candidates: earlier keyframes nearby, far enough back, unless a loop was just closed here
+            #    (then, in a session tied to the map, only earlier sessions' places that loop did not close).
+            earlier_session = np.arange(keyframe.id + 1) < self.session_starts[-1]
+            tied = earlier_session.any() and self.session_T_map_odom(len(self.session_starts) - 1) is not None
+            suppressed = self.search.suppressed(keyframe.id)
+            if suppressed:
                 events.suppressed += 1
                 self.stats.add("counts", "suppressed")
-                return
+                if not tied:
+                    return
             with self.stats.time("candidates"):
                 positions, stamps, travelled, has_cloud = (
                     self.positions(),
@@ -143,9 +148,8 @@ class LoopClosurePipeline:
                     self.keyframes.travelled,
                     self.keyframes.has_cloud(),
                 )
-                earlier_session = np.arange(len(has_cloud)) < self.session_starts[-1]
                 radius_targets = has_cloud & ~earlier_session
-                if earlier_session.any() and self.session_T_map_odom(len(self.session_starts) - 1) is not None:
+                if tied:
                     # A loop tied this session to the map: positions are comparable now, so earlier sessions'
                     # keyframes nearby are candidates too (far back in travel and time by construction).
                     radius_targets = has_cloud
@@ -159,6 +163,8 @@ class LoopClosurePipeline:
                     candidates = merge(
                         candidates, self.places.find(keyframe.id, place, allowed, positions, self.config.loop)
                     )
+                if suppressed:
+                    candidates = [c for c in candidates if self._other_session_open(c)]
         # 4. Queue them for the verifier thread; the queue is bounded and says what it dropped.
         self.stats.add("counts", "candidates", len(candidates))
         for candidate in candidates:
@@ -209,7 +215,11 @@ class LoopClosurePipeline:
         """[its LoopEvent, revoked earlier loops...], or the reason (str) why the pair could not be verified."""
         with self._lock:
             # 1. A loop accepted since this candidate was queued already closed this place.
-            if not candidate.external and self.search.suppressed(candidate.source_id, candidate.target_id):
+            if (
+                not candidate.external
+                and self.search.suppressed(candidate.source_id, candidate.target_id)
+                and not self._other_session_open(candidate)
+            ):
                 self.stats.add("dropped", "suppressed_after_loop")
                 return "suppressed after a recent loop"
             source, target = (self.keyframes.lookup(i) for i in (candidate.source_id, candidate.target_id))
@@ -320,6 +330,13 @@ class LoopClosurePipeline:
             if self.pose_graph is not None:
                 self.pose_graph.start_session()
             return len(self.session_starts) - 1
+
+    def _other_session_open(self, candidate: Candidate) -> bool:
+        """A candidate into an earlier session at a place the newest loops did not close: kept right after a
+        loop (a place of another drive is not the place just closed)."""
+        return not self.same_session(candidate.source_id, candidate.target_id) and not self.search.closed_recently(
+            candidate.target_id
+        )
 
     def session_of(self, keyframe_id: int) -> int:
         return int(np.searchsorted(self.session_starts, keyframe_id, side="right")) - 1
