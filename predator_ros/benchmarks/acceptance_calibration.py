@@ -26,7 +26,7 @@ from predator_ros.data.kitti import KittiSequence
 from predator_ros.data.pairs import VoxelizedScans
 from predator_ros.geometry.metrics import registration_success
 from predator_ros.geometry.transforms import from_xyz_rpy, invert
-from predator_ros.mapping.acceptance import FROM_PRIOR, PRIOR_FREE, judge_hypothesis
+from predator_ros.mapping.acceptance import FROM_PRIOR, PRIOR_FREE, evidence_checks, judge_hypothesis
 from predator_ros.mapping.config import AcceptanceConfig
 
 PERMISSIVE = AcceptanceConfig(
@@ -159,21 +159,9 @@ def load_records(path: str | Path) -> list[dict]:
 
 
 def _passes(record: dict, config: AcceptanceConfig) -> bool:
-    """Whether a record's hypothesis passes `config` (odometry bounds not applied: PATH_LENGTH allows them)."""
-    prior_free = record["hypothesis"] == PRIOR_FREE
-    agreement = config.min_overlap_agreement if prior_free else config.min_prior_agreement
-    checks = [
-        record["source_overlap"] >= config.min_overlap or np.isnan(record["source_overlap"]),
-        record["target_overlap"] >= config.min_overlap or np.isnan(record["target_overlap"]),
-        record["overlap_agreement"] >= agreement or np.isnan(record["overlap_agreement"]),
-        record["fitness"] >= config.min_fitness,
-        record["rmse"] <= config.max_rmse,
-    ]
-    if prior_free:
-        checks += [record["num_inliers"] >= config.min_inliers, record["inlier_ratio"] >= config.min_inlier_ratio]
-    else:
-        checks.append(record["num_inliers"] >= config.min_prior_support)
-    return all(checks)
+    """Whether a record's hypothesis passes `config`: the acceptance's own evidence checks (the odometry
+    bounds are not applied: PATH_LENGTH allows them)."""
+    return all(passed for _, passed, _ in evidence_checks(record, config, record["hypothesis"]))
 
 
 def score(records: list[dict], config: AcceptanceConfig) -> dict:

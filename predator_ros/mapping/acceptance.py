@@ -232,48 +232,9 @@ def judge_hypothesis(
         "allowed_translation": allowed_translation,
         "allowed_rotation_deg": allowed_rotation,
     }
-    # (name, passed, text when failed); nan compares False, so missing overlaps must be skipped explicitly.
-    s, c = signals, config
-    prior_free = name == PRIOR_FREE
-    min_agreement = c.min_overlap_agreement if prior_free else c.min_prior_agreement
-    checks = [
-        (
-            "source_overlap",
-            np.isnan(s["source_overlap"]) or s["source_overlap"] >= c.min_overlap,
-            f"source_overlap {s['source_overlap']:.2f} < {c.min_overlap:.2f}",
-        ),
-        (
-            "target_overlap",
-            np.isnan(s["target_overlap"]) or s["target_overlap"] >= c.min_overlap,
-            f"target_overlap {s['target_overlap']:.2f} < {c.min_overlap:.2f}",
-        ),
-        (
-            "overlap_agreement",
-            np.isnan(s["overlap_agreement"]) or s["overlap_agreement"] >= min_agreement,
-            f"overlap_agreement {s['overlap_agreement']:.2f} < {min_agreement:.2f}",
-        ),
-        ("fitness", s["fitness"] >= c.min_fitness, f"fitness {s['fitness']:.3f} < {c.min_fitness:.3f}"),
-        ("rmse", s["rmse"] <= c.max_rmse, f"rmse {s['rmse']:.3f} m > {c.max_rmse:.3f} m"),
-    ]
-    if prior_free:
-        checks[2:2] = [
-            ("num_inliers", s["num_inliers"] >= c.min_inliers, f"num_inliers {s['num_inliers']} < {c.min_inliers}"),
-            (
-                "inlier_ratio",
-                s["inlier_ratio"] >= c.min_inlier_ratio,
-                f"inlier_ratio {s['inlier_ratio']:.3f} < {c.min_inlier_ratio:.3f}",
-            ),
-        ]
-    else:  # ICP ends near where it starts: only a start within the drift tolerance makes it evidence
-        if reference is not None:  # and the features must not contradict it
-            checks.insert(
-                2,
-                (
-                    "prior_support",
-                    s["num_inliers"] >= c.min_prior_support,
-                    f"support {s['num_inliers']} < {c.min_prior_support}",
-                ),
-            )
+    s = signals
+    checks = evidence_checks(signals, config, name, has_reference=reference is not None)
+    if name != PRIOR_FREE:  # ICP ends near where it starts: only a start within the drift tolerance makes it evidence
         checks += [
             (
                 "odometry_translation",
@@ -312,6 +273,56 @@ def judge_hypothesis(
             reported,
         )
     return LoopDecision(True, _accepted_reason(s), signals, (), name, reported)
+
+
+def evidence_checks(
+    signals: dict, config: AcceptanceConfig, name: str, has_reference: bool = True
+) -> list[tuple[str, bool, str]]:
+    """(check, passed, text when failed) of a hypothesis's evidence: overlaps, agreement, inliers or prior
+    support, fitness, rmse; not the odometry tolerance. `signals` as judge_hypothesis measures them (or
+    as the acceptance calibration stored them); `has_reference`: a prior-free result of the pair exists."""
+    # nan compares False, so missing overlaps must be skipped explicitly
+    s, c = signals, config
+    prior_free = name == PRIOR_FREE
+    min_agreement = c.min_overlap_agreement if prior_free else c.min_prior_agreement
+    checks = [
+        (
+            "source_overlap",
+            np.isnan(s["source_overlap"]) or s["source_overlap"] >= c.min_overlap,
+            f"source_overlap {s['source_overlap']:.2f} < {c.min_overlap:.2f}",
+        ),
+        (
+            "target_overlap",
+            np.isnan(s["target_overlap"]) or s["target_overlap"] >= c.min_overlap,
+            f"target_overlap {s['target_overlap']:.2f} < {c.min_overlap:.2f}",
+        ),
+        (
+            "overlap_agreement",
+            np.isnan(s["overlap_agreement"]) or s["overlap_agreement"] >= min_agreement,
+            f"overlap_agreement {s['overlap_agreement']:.2f} < {min_agreement:.2f}",
+        ),
+        ("fitness", s["fitness"] >= c.min_fitness, f"fitness {s['fitness']:.3f} < {c.min_fitness:.3f}"),
+        ("rmse", s["rmse"] <= c.max_rmse, f"rmse {s['rmse']:.3f} m > {c.max_rmse:.3f} m"),
+    ]
+    if prior_free:
+        checks[2:2] = [
+            ("num_inliers", s["num_inliers"] >= c.min_inliers, f"num_inliers {s['num_inliers']} < {c.min_inliers}"),
+            (
+                "inlier_ratio",
+                s["inlier_ratio"] >= c.min_inlier_ratio,
+                f"inlier_ratio {s['inlier_ratio']:.3f} < {c.min_inlier_ratio:.3f}",
+            ),
+        ]
+    elif has_reference:  # the features must not contradict ICP's pose
+        checks.insert(
+            2,
+            (
+                "prior_support",
+                s["num_inliers"] >= c.min_prior_support,
+                f"support {s['num_inliers']} < {c.min_prior_support}",
+            ),
+        )
+    return checks
 
 
 def _accepted_reason(s: dict) -> str:
