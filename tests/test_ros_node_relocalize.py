@@ -89,9 +89,14 @@ def test_a_restarted_node_relocalizes_and_continues_in_the_old_map_frame(restart
     assert wait_for(lambda: restarted.received["tf"])
     T_map_odom = transform_to_matrix(restarted.received["tf"][-1].transforms[0].transform)
     assert close_to(T_map_odom @ NEW_ODOM @ drive.poses[NEXT], drive.poses[NEXT])
-    assert wait_for(lambda: restarted.received["stats"])
-    report = json.loads(restarted.received["stats"][-1].data)["node"]["relocalization"]
-    assert report["on_start"] == "found" and report["start_attempts"] == 2
+
+    def latest_report():  # ~/stats come every 0.2 s: the first may predate the relocalization
+        stats = restarted.received["stats"]
+        return json.loads(stats[-1].data)["node"]["relocalization"] if stats else {}
+
+    assert wait_for(lambda: latest_report().get("on_start") == "found"), latest_report()
+    report = latest_report()
+    assert report["start_attempts"] == 2
     assert close_to(np.array(report["start_T_map_base"]), drive.poses[FIRST])
 
 
