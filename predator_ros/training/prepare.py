@@ -96,7 +96,8 @@ def mine_sequence(root: Path, spec: DataSpec, seq: SequenceSpec, split: str, pro
 def prepare_sequence(root: Path, spec: DataSpec, seq: SequenceSpec, progress: bool = True) -> str:
     split = spec.split_of(seq.sequence)
     if not generated(root, seq):
-        try:
+
+        def generate(revisits: int) -> None:
             generate_sequence(
                 root,
                 seq.sequence,
@@ -105,22 +106,15 @@ def prepare_sequence(root: Path, spec: DataSpec, seq: SequenceSpec, progress: bo
                 seq.style_config(),
                 seq.beams,
                 seq.scan_spacing,
-                seq.revisits,
+                revisits,
                 progress=progress,
             )
+
+        try:
+            generate(seq.revisits)
         except RuntimeError as error:  # no route with that many revisits: keep the seed, drop the guarantee
             print(f"warning: sequence {seq.sequence}: {error}; generating without guaranteed revisits", flush=True)
-            generate_sequence(
-                root,
-                seq.sequence,
-                seq.seed,
-                seq.scans,
-                seq.style_config(),
-                seq.beams,
-                seq.scan_spacing,
-                0,
-                progress=progress,
-            )
+            generate(0)
     cache_scans(root, spec, seq, progress)
     count = mine_sequence(root, spec, seq, split, progress)
     return f"{split} {seq.sequence}: {seq.style} {seq.beams}-beam {seq.scans} scans, {count} new pairs"
