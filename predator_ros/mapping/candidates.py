@@ -84,19 +84,26 @@ class CandidateSearch:
         return query_id - self._loop_source < self.config.min_interval
 
     def find(
-        self, query_id: int, positions: np.ndarray, stamps: np.ndarray, travelled: np.ndarray, verifiable: np.ndarray
+        self,
+        query_id: int,
+        positions: np.ndarray,
+        stamps: np.ndarray,
+        travelled: np.ndarray,
+        verifiable: np.ndarray,
+        far_back_anyway: np.ndarray | None = None,
     ) -> list[Candidate]:
         """Candidates for keyframe `query_id` among ids 0..query_id-1: closest of each pass, then closest.
 
-        positions (N, 3), stamps (N,), travelled (N,) and verifiable (N,) bool are indexed by keyframe id.
+        positions (N, 3), stamps (N,), travelled (N,) and verifiable (N,) bool are indexed by keyframe id;
+        `far_back_anyway` (N,) bool marks keyframes exempt from the travel and time gap (another session's).
         """
         c = self.config
         radii = self.radii(query_id, travelled)
         ids = self._within_radius(positions[:query_id], positions[query_id], float(radii.max(initial=0.0)))
-        ids = ids[
-            far_back(query_id, stamps, travelled, c)[ids]
-            & (np.linalg.norm(positions[ids] - positions[query_id], axis=1) <= radii[ids])
-        ]
+        old_enough = far_back(query_id, stamps, travelled, c)
+        if far_back_anyway is not None:
+            old_enough |= far_back_anyway[:query_id]
+        ids = ids[old_enough[ids] & (np.linalg.norm(positions[ids] - positions[query_id], axis=1) <= radii[ids])]
         passes = np.cumsum(np.r_[0, np.diff(ids) > 1])  # a gap in the ids ends a pass through the place
         ids, passes = ids[verifiable[ids]], passes[verifiable[ids]]
         distances = np.linalg.norm(positions[ids] - positions[query_id], axis=1)

@@ -153,9 +153,9 @@ class LoopClosurePipeline:
                     # A loop tied this session to the map: positions are comparable now, so earlier sessions'
                     # keyframes nearby are candidates too (far back in travel and time by construction).
                     radius_targets = has_cloud
-                    stamps, travelled = stamps.copy(), travelled.copy()
-                    stamps[earlier_session] = travelled[earlier_session] = -np.inf
-                candidates = self.search.find(keyframe.id, positions, stamps, travelled, radius_targets)
+                candidates = self.search.find(
+                    keyframe.id, positions, stamps, travelled, radius_targets, earlier_session if tied else None
+                )
                 if self.places is not None:  # and keyframes that look alike, wherever drift or a load put them
                     allowed = (
                         far_back(keyframe.id, stamps, travelled, self.config.loop) | earlier_session[: keyframe.id]
