@@ -21,7 +21,12 @@ from pydantic.fields import FieldInfo
 
 
 class ConfigError(ValueError):
-    """A configuration value is unknown, of the wrong type or out of range; the message says which."""
+    """A configuration value is unknown, of the wrong type or out of range; the message says which.
+    `problems`: one line per bad key when the model's validation found them (else empty)."""
+
+    def __init__(self, message: str, problems: list[str] | None = None):
+        super().__init__(message)
+        self.problems = problems or []
 
 
 class ConfigModel(BaseModel):
@@ -33,7 +38,7 @@ class ConfigModel(BaseModel):
         try:
             super().__init__(**values)
         except ValidationError as error:
-            raise ConfigError(explain(error, type(self))) from None
+            raise explain(error, type(self)) from None
 
     # Marks this __init__ as pydantic's own, so nested sections are validated by pydantic-core in one pass (one
     # error listing every bad key) instead of through this __init__ (one error per section, wrapped).
@@ -53,7 +58,7 @@ class ConfigModel(BaseModel):
         try:
             return cls.model_validate(values or {})
         except ValidationError as error:
-            raise ConfigError(explain(error, cls)) from None
+            raise explain(error, cls) from None
 
     @classmethod
     def from_yaml(cls, path: str | Path, section: str | None = None) -> Self:
@@ -127,10 +132,10 @@ def parameter_specs(config: ConfigModel, prefix: str = "") -> list[ParameterSpec
     return specs
 
 
-def explain(error: ValidationError, model: type[BaseModel]) -> str:
+def explain(error: ValidationError, model: type[BaseModel]) -> ConfigError:
     """pydantic's errors as one line per bad key, e.g. 'loop.max_candidates: 0 is outside [1, 100] (...)'."""
     lines = [_explain_one(problem, model) for problem in error.errors(include_url=False)]
-    return f"invalid {model.__name__}:\n  " + "\n  ".join(lines)
+    return ConfigError(f"invalid {model.__name__}:\n  " + "\n  ".join(lines), lines)
 
 
 _EXPECTED = {

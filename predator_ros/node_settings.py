@@ -130,6 +130,5 @@ def problems(values: dict) -> str | None:
         settings_of(values)
         mapping_config(values)
     except ConfigError as error:
-        lines = str(error).splitlines()
-        return "; ".join(f"parameter {line.strip()}" for line in lines[1:]) if len(lines) > 1 else str(error)
+        return "; ".join(f"parameter {problem}" for problem in error.problems) if error.problems else str(error)
     return None
