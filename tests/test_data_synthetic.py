@@ -1,7 +1,9 @@
-"""Synthetic LiDAR world: determinism, sensor sanity, geometry consistency, revisits, KITTI output."""
+"""Synthetic LiDAR world: determinism, sensor sanity, geometry consistency, revisits, KITTI output, and the
+widening options (LiDAR presets and mounting, motion distortion, moving objects, clutter)."""
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import replace
 from pathlib import Path
 
@@ -12,6 +14,7 @@ import yaml
 
 from predator_ros.data.kitti import KittiSequence
 from predator_ros.data.synthetic import (
+    LIDAR_PRESETS,
     STYLES,
     Lidar,
     build_world,
@@ -22,7 +25,9 @@ from predator_ros.data.synthetic import (
 )
 from predator_ros.data.synthetic import make_synthetic_kitti as script
 from predator_ros.data.synthetic.materials import MATERIAL_ID
-from predator_ros.geometry.transforms import from_xyz_rpy, transform_points, yaw_of
+from predator_ros.data.synthetic.styles import with_clutter
+from predator_ros.data.synthetic.traffic import KINDS
+from predator_ros.geometry.transforms import from_xyz_rpy, invert, transform_points, yaw_of
 
 # Small worlds (2 x 2 blocks) keep each build near 2 s; the generator code paths are the same.
 SMALL_GRID = replace(STYLES["grid"], cells=(2, 2), block=(60.0, 75.0))
@@ -37,6 +42,16 @@ def bin_bytes(root: Path) -> list[bytes]:
     return [p.read_bytes() for p in sorted((root / "sequences" / "00" / "velodyne").glob("*.bin"))]
 
 
+def distance_to(scene, points: np.ndarray) -> np.ndarray:
+    return scene.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
+
+
+def mesh_scene(vertices: np.ndarray, triangles: np.ndarray):
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(vertices), o3d.core.Tensor(triangles))
+    return scene
+
+
 def test_same_seed_gives_identical_files_and_another_seed_differs(tmp_path):
     for name, seed in (("a", 5), ("b", 5), ("c", 6)):
         generate_sequence(tmp_path / name, "00", seed, 3, SMALL_GRID, 16, progress=False)
@@ -46,9 +61,10 @@ def test_same_seed_gives_identical_files_and_another_seed_differs(tmp_path):
     assert a[1] != c[1]
 
 
-@pytest.mark.parametrize("beams", [64, 32, 16])
-def test_scan_has_the_sensor_layout_ranges_ground_and_reflectance(drive, beams):
-    config = lidar_preset(beams)
+@pytest.mark.parametrize("preset", [64, 32, 16, "os128", "os64", "pandar40"])
+def test_scan_has_the_sensor_layout_ranges_ground_and_reflectance(drive, preset):
+    config = lidar_preset(preset)
+    beams = config.beams
     points = Lidar(config).scan(drive.world, drive.poses_world[40], np.random.default_rng(0))
     assert points.dtype == np.float32 and points.shape[1] == 4
     r = np.linalg.norm(points[:, :3], axis=1)
@@ -153,7 +169,13 @@ def test_bad_arguments_raise_clear_errors():
     with pytest.raises(ValueError, match="unknown style"):
         build_world(0, "moon")
     with pytest.raises(ValueError, match="unknown LiDAR"):
-        lidar_preset(128)
+        lidar_preset(100)
+    with pytest.raises(ValueError, match=r"unknown LiDAR 'hdl128'; choose one of \['hdl32', 'hdl64', 'os128'"):
+        lidar_preset("hdl128")
+    with pytest.raises(ValueError, match="dynamic_objects"):
+        plan_drive(0, 1, SMALL_GRID, dynamic_objects=-1)
+    with pytest.raises(ValueError, match="clutter scale"):
+        with_clutter(SMALL_GRID, -1.0)
     with pytest.raises(ValueError, match="num_scans"):
         plan_drive(0, 0, SMALL_GRID)
 
@@ -174,6 +196,13 @@ def test_command_line_writes_a_sequence(tmp_path, capsys):
                 "16",
                 "--style",
                 "rural",
+                "--sensor-height",
+                "1.9",
+                "--motion-distortion",
+                "--dynamic-objects",
+                "2",
+                "--clutter-scale",
+                "0.5",
             ]
         )
         == 0
@@ -181,5 +210,126 @@ def test_command_line_writes_a_sequence(tmp_path, capsys):
     assert "wrote 2 scans" in capsys.readouterr().out
     sequence = KittiSequence(tmp_path, "09")
     assert len(sequence) == 2 and sequence.scan(0).shape[1] == 4
+    meta = yaml.safe_load((tmp_path / "sequences" / "09" / "synthetic.yaml").read_text())
+    assert (meta["lidar"], meta["beams"], meta["sensor_height_m"], meta["range_noise_m"]) == ("vlp16", 16, 1.9, 0.02)
+    assert (meta["motion_distortion"], meta["dynamic_objects"], meta["clutter_scale"]) == (True, 2, 0.5)
     with pytest.raises(SystemExit):
         script.main(["--seed", "2", "--scans", "0", "--out", str(tmp_path)])
+
+
+# sha256 of the .bin files, poses and times of generate_sequence(root, "00", 5, 3, SMALL_GRID, 16), recorded with
+# the generator before the widening options existed. With every option off, the sequences of the split spec must
+# stay the files they were (their caches and trained weights depend on them). A new Open3D or CPU kind that rounds
+# ray hits differently would change it too: then compare with the generator of the commit before instead.
+DEFAULT_SEQUENCE_SHA256 = "a30b77994efe86cb33870d40f40c7fe657ba5d986317b8202c9dfd6f376513dd"
+
+
+def test_options_off_give_the_files_of_before_the_options(tmp_path):
+    generate_sequence(tmp_path, "00", 5, 3, SMALL_GRID, 16, progress=False)
+    files = [*sorted((tmp_path / "sequences" / "00" / "velodyne").glob("*.bin"))]
+    files += [tmp_path / "poses" / "00.txt", tmp_path / "sequences" / "00" / "times.txt"]
+    assert hashlib.sha256(b"".join(f.read_bytes() for f in files)).hexdigest() == DEFAULT_SEQUENCE_SHA256
+    meta = yaml.safe_load((tmp_path / "sequences" / "00" / "synthetic.yaml").read_text())
+    assert (meta["motion_distortion"], meta["dynamic_objects"], meta["clutter_scale"]) == (False, 0, 1.0)
+
+
+@pytest.mark.parametrize(("name", "beams"), [("os128", 128), ("pandar40", 40), ("os64", 64)])
+def test_new_presets_have_their_beams_and_are_found_by_beam_count(name, beams):
+    config = lidar_preset(name)
+    assert config.beams == beams == len(set(config.elevations_deg))
+    assert lidar_preset(beams) == LIDAR_PRESETS[name] or name == "os64"  # 64 stays the KITTI HDL-64E
+    gaps = -np.diff(config.elevations_deg)
+    assert np.all(gaps > 0)  # top beam first
+    if name == "pandar40":  # dense near the horizon, sparse above and below
+        elevation = np.array(config.elevations_deg[1:])
+        assert np.allclose(gaps[(elevation >= -6) & (elevation <= 1.8)], 1 / 3, atol=1e-3)
+        assert np.allclose(gaps[(elevation < -6) | (elevation > 2)], 1.0)
+    else:
+        assert np.allclose(gaps, gaps[0], atol=1e-3)
+
+
+def test_sensor_height_and_range_noise_override_the_preset(drive):
+    config = lidar_preset("pandar40", sensor_height=2.1, range_noise=0.05)
+    assert (config.name, config.sensor_height, config.range_noise) == ("pandar40", 2.1, 0.05)
+    high = plan_drive(11, 50, SMALL_GRID, config, world=drive.world)
+    heights = high.poses_world[:, 2, 3] - drive.world.terrain.height(high.poses_world[:, :2, 3])
+    np.testing.assert_allclose(heights, 2.1, atol=0.05)
+    ground = high.scan(20)[:, 2]
+    assert np.median(ground[ground < -1.0]) < -1.9  # the ground ring is seen from 2.1 m
+
+
+def sweep_fraction_of_points(lidar: Lidar, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest column (the spin phase is below half a step) and its share of the sweep, per point."""
+    azimuth = np.degrees(np.arctan2(points[:, 1], points[:, 0])) % 360.0
+    column = np.rint(azimuth / lidar.config.azimuth_step_deg).astype(int) % lidar.config.columns
+    return column, lidar.sweep_fraction(0.0)[column]
+
+
+def test_motion_distortion_sweeps_the_scan_over_the_poses_of_the_scan_period(drive):
+    swept = plan_drive(11, 1000, SMALL_GRID, "hdl64", world=drive.world, motion_distortion=True)
+    assert swept.lidar == drive.lidar and np.array_equal(swept.poses_world, drive.poses_world)
+    lidar, world = Lidar(swept.lidar), drive.world.scene()
+    for i in (30, 60, 200):  # the car drives 0.7-0.8 m a scan
+        points = swept.scan(i)[:, :3].astype(np.float64)
+        column, fraction = sweep_fraction_of_points(lidar, points)
+        columns = lidar.column_poses(swept.poses_world[i], swept.sweep_end(i), 0.0)
+        on_columns = np.einsum("nij,nj->ni", columns[column, :3, :3], points) + columns[column, :3, 3]
+        distance = distance_to(world, on_columns)
+        assert np.median(distance) < 0.03 and np.percentile(distance, 95) < 0.15  # on the world, column by column
+        # Read against the stamp pose, as a consumer of the KITTI files does, the sweep's start agrees with the
+        # world and its end is off by up to the distance driven in 0.1 s; above the ground (which the error
+        # mostly slides along), a quarter of the end's points are off by over 0.25 m. A static scan fits throughout.
+        stamped = distance_to(world, transform_points(swept.poses_world[i], points))
+        above = points[:, 2] > 0.5 - swept.lidar.sensor_height
+        assert np.percentile(stamped[above & (fraction < 0.1)], 75) < 0.1
+        assert np.percentile(stamped[above & (fraction > 0.9)], 75) > 0.25
+        static = drive.scan(i)[:, :3].astype(np.float64)
+        _, static_fraction = sweep_fraction_of_points(lidar, static)
+        static_stamped = distance_to(world, transform_points(drive.poses_world[i], static))
+        assert (
+            np.percentile(
+                static_stamped[(static[:, 2] > 0.5 - drive.lidar.sensor_height) & (static_fraction > 0.9)], 75
+            )
+            < 0.1
+        )
+    # After the last scan the sweep continues with the last step.
+    last = swept.poses_world[-1] @ invert(swept.poses_world[-2]) @ swept.poses_world[-1]
+    np.testing.assert_allclose(swept.sweep_end(999), last, atol=1e-12)
+    np.testing.assert_array_equal(swept.sweep_end(10), swept.poses_world[11])
+
+
+def test_dynamic_objects_return_points_off_the_static_world_that_move(drive):
+    moving = plan_drive(11, 200, SMALL_GRID, "hdl64", world=drive.world, dynamic_objects=12)
+    assert moving.traffic is not None and {o.kind for o in moving.traffic.objects} == set(KINDS)
+    assert len(drive.world.triangles) == len(moving.world.triangles)  # no part of the static world
+    for obj in moving.traffic.objects:  # oncoming cars and pedestrians come near the ego car at some scan
+        where = np.array([obj.pose_at(moving.world.terrain, t)[:2, 3] for t in moving.times])
+        closest = np.linalg.norm(where - moving.poses_world[:, :2, 3], axis=1).min()
+        assert obj.kind == "car" or closest < 25.0, obj.kind
+    off_world_counts = []
+    for i, j in ((40, 140), (140, 40)):
+        points = transform_points(moving.poses_world[i], moving.scan(i)[:, :3].astype(np.float64))
+        off_world = points[distance_to(drive.world.scene(), points) > 0.3]
+        off_world_counts.append(len(off_world))
+        now = mesh_scene(*moving.traffic.mesh_at(moving.times[i], moving.poses_world[i])[:2])
+        later = mesh_scene(*moving.traffic.mesh_at(moving.times[j], moving.poses_world[j])[:2])
+        assert np.percentile(distance_to(now, off_world), 95) < 0.1  # on the objects at the scan's time
+        assert np.median(distance_to(later, off_world)) > 0.5  # ... which have moved on 10 s later
+    assert min(off_world_counts) > 50
+    static = transform_points(drive.poses_world[40], drive.scan(40)[:, :3].astype(np.float64))
+    assert (distance_to(drive.world.scene(), static) > 0.3).sum() < 0.2 * off_world_counts[0]
+    # Objects are drawn per index: more of them keep the first ones as they were.
+    fewer = plan_drive(11, 200, SMALL_GRID, "hdl64", world=drive.world, dynamic_objects=3)
+    np.testing.assert_array_equal(fewer.traffic.objects[2].vertices, moving.traffic.objects[2].vertices)
+    assert fewer.traffic.objects[2].speed == moving.traffic.objects[2].speed
+
+
+def test_clutter_scale_makes_worlds_denser_or_sparser():
+    def count(world, name):
+        return int(np.sum(world.material == MATERIAL_ID[name]))
+
+    sparse, dense = (build_world(4, with_clutter(SMALL_GRID, scale)) for scale in (0.5, 2.0))
+    assert with_clutter(SMALL_GRID, 1.0) is SMALL_GRID
+    assert count(dense, "foliage") > 1.5 * count(sparse, "foliage")
+    assert count(dense, "car_paint") > count(sparse, "car_paint")  # parked cars, bins, hydrants
+    np.testing.assert_array_equal(dense.terrain.heights, sparse.terrain.heights)  # the same ground and roads

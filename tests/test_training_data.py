@@ -2,11 +2,13 @@
 
 import numpy as np
 import pytest
+import yaml
 
+from predator_ros.config import ConfigError
 from predator_ros.data.kitti import KittiSequence
 from predator_ros.data.pair_io import load_pairs
 from predator_ros.training.augment import AugmentConfig
-from predator_ros.training.data_spec import DataSpec, cache_dir, pairs_path
+from predator_ros.training.data_spec import DataSpec, SequenceSpec, cache_dir, pairs_path
 from predator_ros.training.dataset import PairDataset, fixed_subset, step_rng
 from predator_ros.training.prepare import prepare_sequence
 from tests.training_helpers import make_tiny_data
@@ -66,3 +68,42 @@ def test_dataset_sampling_is_a_function_of_the_step(tiny):
     assert not np.array_equal(a.source, c.source)
     subset = fixed_subset(data, 5)
     assert subset == fixed_subset(data, 5) and len(set(subset)) == len(subset) == 5
+
+
+def test_prepare_refuses_a_sequence_generated_with_other_options(tiny):
+    root, spec = tiny
+    meta = yaml.safe_load((root / "sequences" / "00" / "synthetic.yaml").read_text())
+    assert (meta["lidar"], meta["motion_distortion"], meta["dynamic_objects"]) == ("vlp16", False, 0)
+    changed = spec.sequences("train")[0].replace(dynamic_objects=3)
+    with pytest.raises(ValueError, match=r"generated with dynamic_objects 0 \(spec: 3\); remove sequences/00"):
+        prepare_sequence(root, spec, changed, progress=False)
+
+
+def test_sequence_spec_takes_a_lidar_by_name_and_rejects_unknown_ones():
+    spec = SequenceSpec(sequence="10", seed=1, lidar="pandar40", sensor_height=1.5, range_noise=0.03)
+    lidar = spec.lidar_config()
+    assert (lidar.name, lidar.beams, lidar.sensor_height, lidar.range_noise) == ("pandar40", 40, 1.5, 0.03)
+    assert SequenceSpec(sequence="10", seed=1, beams=128).lidar_config().name == "os128"
+    assert SequenceSpec(sequence="10", seed=1).generator_settings()["lidar"] == "hdl64"  # the default as before
+    with pytest.raises(ConfigError, match=r"lidar: unknown LiDAR 'velodyne'; choose one of \['hdl32', 'hdl64'"):
+        SequenceSpec(sequence="10", seed=1, lidar="velodyne")
+    with pytest.raises(ConfigError, match="beams: unknown LiDAR 48"):
+        SequenceSpec(sequence="10", seed=1, beams=48)
+    with pytest.raises(ConfigError, match="lidar 'os128' has 128 beams, not 32"):
+        SequenceSpec(sequence="10", seed=1, lidar="os128", beams=32)
+    with pytest.raises(ConfigError, match="dynamic_objects"):
+        SequenceSpec(sequence="10", seed=1, dynamic_objects=-1)
+
+
+def test_the_shipped_split_keeps_its_first_sequences_and_holds_out_styles_and_sensors():
+    spec = DataSpec.from_yaml("config/training_data.yaml")
+    widened = ("motion_distortion", "dynamic_objects", "clutter_scale", "lidar", "sensor_height", "range_noise")
+    for split in ("train", "val", "test"):
+        for seq in spec.sequences(split):
+            if int(seq.sequence) <= 9:  # generated before the options existed: all off
+                assert not seq.model_fields_set & set(widened), seq.sequence
+    train_styles = {s.style for split in ("train", "val") for s in spec.sequences(split)}
+    train_lidars = {s.lidar_config().name for split in ("train", "val") for s in spec.sequences(split)}
+    assert not train_styles & {"rural", "campus"} and not train_lidars & {"vlp16", "os64"}
+    shift = next(s for s in spec.sequences("test") if s.sequence == "16")
+    assert shift.style == "campus" and shift.lidar == "os64" and shift.motion_distortion and shift.dynamic_objects

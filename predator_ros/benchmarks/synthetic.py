@@ -1,5 +1,6 @@
-"""Time the synthetic generator: world build per style and per-scan generation per LiDAR preset
-(ray casting, sensor model and writing the .bin file), printed as a Markdown table.
+"""Time the synthetic generator: world build per style, per-scan generation per LiDAR preset (ray casting,
+sensor model and writing the .bin file), and per scan with the widening options on (motion distortion,
+moving objects), printed as Markdown tables.
 
 Example (the command behind the numbers in docs/DATA.md):
     predator-ros benchmark synthetic --scans 30
@@ -18,10 +19,23 @@ from predator_ros.data.kitti import write_velodyne_bin
 from predator_ros.data.synthetic import LIDAR_PRESETS, STYLES, build_world, plan_drive
 
 
+def time_scans(drive) -> tuple[int, float]:
+    """Mean points and seconds per scan of the drive's scans, each written as a .bin file (after a warm-up)."""
+    drive.scan(0)
+    with tempfile.TemporaryDirectory() as tmp:
+        start, points = time.perf_counter(), 0
+        for i in range(len(drive.poses_world)):
+            scan = drive.scan(i)
+            write_velodyne_bin(Path(tmp) / f"{i:06d}.bin", scan)
+            points += len(scan)
+    return points // len(drive.poses_world), (time.perf_counter() - start) / len(drive.poses_world)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scans", type=int, default=30, help="scans timed per preset")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--dynamic-objects", type=int, default=15, help="moving objects in the options table")
     args = parser.parse_args(argv)
     print(
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}\n"
@@ -34,15 +48,18 @@ def main(argv: list[str] | None = None) -> int:
         worlds[style].scene()
         print(f"| {style} | {time.perf_counter() - start:.1f} | {len(worlds[style].triangles) / 1e6:.2f} M |")
     print("\n| preset | beams x columns | points/scan | s/scan |\n|---|---|---|---|")
-    with tempfile.TemporaryDirectory() as tmp:
-        for name, config in LIDAR_PRESETS.items():
-            drive = plan_drive(args.seed, args.scans, "grid", name, world=worlds["grid"])
-            drive.scan(0)  # warm-up
-            start, points = time.perf_counter(), 0
-            for i in range(args.scans):
-                scan = drive.scan(i)
-                write_velodyne_bin(Path(tmp) / f"{i:06d}.bin", scan)
-                points += len(scan)
-            elapsed = (time.perf_counter() - start) / args.scans
-            print(f"| {name} | {config.beams} x {config.columns} | {points // args.scans} | {elapsed:.3f} |")
+    for name, config in LIDAR_PRESETS.items():
+        points, elapsed = time_scans(plan_drive(args.seed, args.scans, "grid", name, world=worlds["grid"]))
+        print(f"| {name} | {config.beams} x {config.columns} | {points} | {elapsed:.3f} |")
+    print("\n| hdl64, grid world | points/scan | s/scan |\n|---|---|---|")
+    for label, options in (
+        ("options off", {}),
+        ("motion distortion", {"motion_distortion": True}),
+        (f"{args.dynamic_objects} moving objects", {"dynamic_objects": args.dynamic_objects}),
+        ("both", {"motion_distortion": True, "dynamic_objects": args.dynamic_objects}),
+    ):
+        points, elapsed = time_scans(
+            plan_drive(args.seed, args.scans, "grid", "hdl64", world=worlds["grid"], **options)
+        )
+        print(f"| {label} | {points} | {elapsed:.3f} |")
     return 0

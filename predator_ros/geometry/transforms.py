@@ -74,11 +74,15 @@ def to_quaternion_translation(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return to_quaternion_xyzw(T[:3, :3]), np.array(T[:3, 3], dtype=np.float64)
 
 
-def interpolate_transform(T_a: np.ndarray, T_b: np.ndarray, alpha: float) -> np.ndarray:
+def interpolate_transform(T_a: np.ndarray, T_b: np.ndarray, alpha: float | np.ndarray) -> np.ndarray:
     """Pose a fraction `alpha` of the way from T_a (alpha=0) to T_b (alpha=1): slerp on rotation,
-    linear on translation."""
+    linear on translation. A float gives one 4x4, an array of K fractions (K, 4, 4) poses."""
     slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T_a[:3, :3], T_b[:3, :3]])))
-    return make_transform(slerp(alpha).as_matrix(), (1.0 - alpha) * T_a[:3, 3] + alpha * T_b[:3, 3])
+    alpha = np.asarray(alpha, dtype=np.float64)
+    T = np.tile(np.eye(4), (*alpha.shape, 1, 1))
+    T[..., :3, :3] = slerp(alpha).as_matrix()
+    T[..., :3, 3] = (1.0 - alpha)[..., None] * T_a[:3, 3] + alpha[..., None] * T_b[:3, 3]
+    return T
 
 
 def random_yaw_transform(

@@ -10,7 +10,7 @@ import dataclasses
 from pathlib import Path
 from typing import Literal, Self
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from predator_ros.config import ConfigModel
 
@@ -21,7 +21,21 @@ class SequenceSpec(ConfigModel):
     sequence: str = Field(description='KITTI sequence name under <root>/sequences/ (quote it in YAML: "00")')
     seed: int = Field(description="Seed of the world and the drive; unique across all splits")
     style: str = Field("grid", description="Layout style (predator_ros.data.synthetic.STYLES)")
-    beams: int = Field(64, ge=1, description="LiDAR beams: 64, 32 or 16")
+    beams: int = Field(64, ge=1, description="LiDAR preset by beam count (64, 32, 16, 128, 40) when `lidar` is unset")
+    lidar: str | None = Field(
+        None, description="LiDAR preset by name (predator_ros.data.synthetic.LIDAR_PRESETS); None: the one of `beams`"
+    )
+    sensor_height: float | None = Field(
+        None, gt=0.3, le=5.0, description="LiDAR height above the ground (m); None: the preset's (1.73)"
+    )
+    range_noise: float | None = Field(None, ge=0.0, le=0.5, description="Range noise, 1 sigma (m); None: the preset's")
+    motion_distortion: bool = Field(
+        False, description="Sweep each scan over the 0.1 s scan period while the car moves (not deskewed)"
+    )
+    dynamic_objects: int = Field(0, ge=0, le=500, description="Moving cars and pedestrians in the world; 0: none")
+    clutter_scale: float = Field(
+        1.0, ge=0.0, le=5.0, description="Street furniture, trees and parked cars relative to the style's (1 = as is)"
+    )
     scans: int = Field(500, ge=1, description="Scans in the sequence")
     revisits: int = Field(3, ge=0, description="Guaranteed revisit events (loop pairs)")
     scan_spacing: float = Field(1.0, gt=0.0, description="Distance driven between scans (m)")
@@ -30,6 +44,28 @@ class SequenceSpec(ConfigModel):
         None, strict=False, description=("Override the style's road-grid size (small worlds for tests)")
     )
 
+    @field_validator("lidar", "beams")
+    @classmethod
+    def _known_lidar(cls, value: str | int | None) -> str | int | None:
+        from predator_ros.data.synthetic import lidar_preset
+
+        if value is not None:
+            lidar_preset(value)  # raises "unknown LiDAR ...; choose one of ..."
+        return value
+
+    @model_validator(mode="after")
+    def _lidar_matches_beams(self) -> Self:
+        beams = self.lidar_config().beams
+        if self.lidar is not None and "beams" in self.model_fields_set and self.beams != beams:
+            raise ValueError(f"lidar {self.lidar!r} has {beams} beams, not {self.beams}: give lidar or beams")
+        return self
+
+    def lidar_config(self):
+        """The LiDAR preset with this sequence's mounting height and range noise."""
+        from predator_ros.data.synthetic import lidar_preset
+
+        return lidar_preset(self.lidar or self.beams, self.sensor_height, self.range_noise)
+
     def style_config(self):
         from predator_ros.data.synthetic import STYLES
 
@@ -37,6 +73,12 @@ class SequenceSpec(ConfigModel):
             raise ValueError(f"unknown style {self.style!r}; choose from {sorted(STYLES)}")
         style = STYLES[self.style]
         return style if self.cells is None else dataclasses.replace(style, cells=self.cells)
+
+    def generator_settings(self) -> dict:
+        """The options as the sequence's synthetic.yaml records them."""
+        from predator_ros.data.synthetic.sequence import generator_settings
+
+        return generator_settings(self.lidar_config(), self.motion_distortion, self.dynamic_objects, self.clutter_scale)
 
 
 class DriveSpec(ConfigModel):

@@ -18,18 +18,32 @@ from predator_ros.data.kitti import KittiSequence
 from predator_ros.data.pair_io import save_pairs
 from predator_ros.data.pair_mining import PairMiningConfig, mine_pairs
 from predator_ros.data.pairs import ScanPair, VoxelizedScans, label_pairs, relative_transform
-from predator_ros.data.synthetic import generate_sequence
+from predator_ros.data.synthetic import generate_sequence, lidar_preset
+from predator_ros.data.synthetic.sequence import generator_settings
 from predator_ros.geometry.pyramid import clean_cloud
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.training.data_spec import DataSpec, SequenceSpec, cache_dir, pairs_path
 
 
 def generated(root: Path, seq: SequenceSpec) -> bool:
+    """Whether the sequence is on disk; raises ValueError if it is, but from another seed, scan count or
+    generator options (its caches and pairs would be stale). A synthetic.yaml written before the options
+    existed has them at their defaults, with its LiDAR preset's height and noise."""
     meta = root / "sequences" / seq.sequence / "synthetic.yaml"
     if not meta.is_file():
         return False
     info = yaml.safe_load(meta.read_text())
-    return info.get("seed") == seq.seed and info.get("scans") == seq.scans
+    recorded = generator_settings(lidar_preset(info.get("lidar", "hdl64")))
+    recorded.update({key: info[key] for key in recorded if key in info})
+    recorded.update(seed=info.get("seed"), scans=info.get("scans"))
+    wanted = {**seq.generator_settings(), "seed": seq.seed, "scans": seq.scans}
+    differ = [f"{key} {recorded[key]} (spec: {wanted[key]})" for key in wanted if recorded[key] != wanted[key]]
+    if differ:
+        raise ValueError(
+            f"sequence {seq.sequence} under {root} was generated with {', '.join(differ)}; remove sequences/"
+            f"{seq.sequence}, cache/*/{seq.sequence} and pairs/{seq.sequence}*.csv to generate it anew"
+        )
+    return True
 
 
 def cache_scans(root: Path, spec: DataSpec, seq: SequenceSpec, progress: bool = True) -> Path:
@@ -104,10 +118,13 @@ def prepare_sequence(root: Path, spec: DataSpec, seq: SequenceSpec, progress: bo
                 seq.seed,
                 seq.scans,
                 seq.style_config(),
-                seq.beams,
+                seq.lidar_config(),
                 seq.scan_spacing,
                 revisits,
                 progress=progress,
+                motion_distortion=seq.motion_distortion,
+                dynamic_objects=seq.dynamic_objects,
+                clutter_scale=seq.clutter_scale,
             )
 
         try:
@@ -117,4 +134,4 @@ def prepare_sequence(root: Path, spec: DataSpec, seq: SequenceSpec, progress: bo
             generate(0)
     cache_scans(root, spec, seq, progress)
     count = mine_sequence(root, spec, seq, split, progress)
-    return f"{split} {seq.sequence}: {seq.style} {seq.beams}-beam {seq.scans} scans, {count} new pairs"
+    return f"{split} {seq.sequence}: {seq.style} {seq.lidar_config().name} {seq.scans} scans, {count} new pairs"

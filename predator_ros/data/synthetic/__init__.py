@@ -5,7 +5,7 @@
 
 Modules: styles (layout presets), roads, terrain, mesh/buildings/objects (geometry), layout
 (placement), world (one ray-cast scene), trajectory (drives with revisits), lidar (sensor model),
-sequence (glue and KITTI writing).
+traffic (moving cars and pedestrians), sequence (glue and KITTI writing).
 """
 
 from predator_ros.data.synthetic.lidar import PRESETS as LIDAR_PRESETS

@@ -4,19 +4,26 @@ glass, and reflectance from material, incidence angle and noise.
 
 A return is detected with probability 1 - exp(-P / P0) where P = reflectance * cos(incidence) / r^2
 is the received power: dark asphalt at grazing angles fades out at 30-60 m, walls reach 100 m+.
-The scan is taken at one instant (no motion distortion); points are in the sensor frame (x forward,
-y left, z up) ordered beam by beam, top beam first.
+Points are in the sensor frame (x forward, y left, z up) ordered beam by beam, top beam first.
+
+By default the scan is taken at one instant. Given the pose at the end of the sweep, it is swept
+instead: the head turns clockwise (seen from above) from behind the car once per scan period, each
+azimuth column is cast from the pose at its firing time, and its points stay in the sensor frame of
+that instant, as a real sweep that is not deskewed reports them against the one stamp pose.
+Moving objects (a per-scan `DynamicScene`) are cast as well; the nearer hit wins, and they are opaque.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from predator_ros.data.synthetic.materials import MATERIALS
+from predator_ros.geometry.transforms import interpolate_transform
 
 DETECTION_POWER = 7e-6  # P0: reflectance * cos / m^2 at which 63 % of returns are detected
+SWEEP_START_AZIMUTH_DEG = 180.0  # the sweep starts (and ends) behind the car, its seam out of the forward view
 
 
 @dataclass(frozen=True)
@@ -46,34 +53,85 @@ PRESETS = {
     ),
     "hdl32": LidarConfig("hdl32", tuple(np.linspace(10.67, -30.67, 32).round(3)), max_range=100.0),
     "vlp16": LidarConfig("vlp16", tuple(np.linspace(15.0, -15.0, 16).round(3)), max_range=100.0),
+    # Ouster OS1-128-like: 128 beams evenly over +-22.5 deg, 1024 columns (0.35 deg), noisier ranges.
+    "os128": LidarConfig(
+        "os128", tuple(np.linspace(22.5, -22.5, 128).round(3)), 360.0 / 1024, max_range=100.0, range_noise=0.03
+    ),
+    # Ouster OS1-64-like: 64 beams evenly over +-16.6 deg, 1024 columns.
+    "os64": LidarConfig(
+        "os64", tuple(np.linspace(16.6, -16.6, 64).round(3)), 360.0 / 1024, max_range=100.0, range_noise=0.03
+    ),
+    # Hesai Pandar40-like: +7..-16 deg, 1/3 deg apart between +2 and -6 deg (near the horizon), 1 deg elsewhere.
+    "pandar40": LidarConfig(
+        "pandar40",
+        tuple(
+            np.concatenate([np.arange(7.0, 2.5, -1.0), np.linspace(2.0, -6.0, 25), np.arange(-7.0, -16.5, -1.0)]).round(
+                3
+            )
+        ),
+    ),
 }
-BEAMS_TO_PRESET = {64: "hdl64", 32: "hdl32", 16: "vlp16"}
+BEAMS_TO_PRESET = {64: "hdl64", 32: "hdl32", 16: "vlp16", 128: "os128", 40: "pandar40"}
 
 
-def lidar_preset(name_or_beams: str | int) -> LidarConfig:
-    """A preset by name ('hdl64', 'hdl32', 'vlp16') or beam count (64, 32, 16)."""
+def lidar_preset(
+    name_or_beams: str | int, sensor_height: float | None = None, range_noise: float | None = None
+) -> LidarConfig:
+    """A preset by name (see `PRESETS`) or beam count (64, 32, 16, 128, 40; os64 by name only), mounted
+    `sensor_height` m above the ground and with `range_noise` m (1 sigma) where given, else the preset's."""
     key = BEAMS_TO_PRESET.get(int(name_or_beams), "") if str(name_or_beams).isdigit() else str(name_or_beams)
     if key not in PRESETS:
         raise ValueError(
             f"unknown LiDAR {name_or_beams!r}; choose one of {sorted(PRESETS)} or beams {sorted(BEAMS_TO_PRESET)}"
         )
-    return PRESETS[key]
+    overrides = {"sensor_height": sensor_height, "range_noise": range_noise}
+    return replace(PRESETS[key], **{name: value for name, value in overrides.items() if value is not None})
 
 
 _PASS_PROBABILITY = np.array([m.pass_probability for m in MATERIALS])
 _EXTRA_NOISE = np.array([m.extra_noise for m in MATERIALS])
 
 
+@dataclass(frozen=True)
+class DynamicScene:
+    """Moving objects at one scan's time: their own ray-casting scene and per-triangle material ids and
+    reflectance (like World's)."""
+
+    scene: object  # open3d.t.geometry.RaycastingScene
+    material: np.ndarray  # (T,) uint8
+    reflectance: np.ndarray  # (T,) float32
+
+
+def _cast(scene, rays: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hit distance (inf for none), primitive id and normal of each ray (origin, direction)."""
+    import open3d as o3d
+
+    result = scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))
+    return (
+        result["t_hit"].numpy().astype(np.float64),
+        result["primitive_ids"].numpy(),
+        result["primitive_normals"].numpy(),
+    )
+
+
 class Lidar:
     def __init__(self, config: LidarConfig):
         self.config = config
 
+    def azimuths_deg(self, phase: float) -> np.ndarray:
+        """Azimuth of each column (columns,), counter-clockwise from x; `phase` in [0, 1) shifts them by a
+        fraction of a step, as the spin is not synchronised to the scan."""
+        return (np.arange(self.config.columns) + phase) * self.config.azimuth_step_deg
+
+    def sweep_fraction(self, phase: float) -> np.ndarray:
+        """Share of the scan period elapsed when each column fires (columns,), in [0, 1): clockwise from behind."""
+        return np.mod(SWEEP_START_AZIMUTH_DEG - self.azimuths_deg(phase), 360.0) / 360.0
+
     def directions(self, phase: float) -> np.ndarray:
-        """Unit ray directions (beams * columns, 3) in the sensor frame, beam-major; `phase` in [0, 1)
-        shifts the azimuths by a fraction of a step, as the spin is not synchronised to the scan."""
+        """Unit ray directions (beams * columns, 3) in the sensor frame, beam-major (see `azimuths_deg`)."""
         c = self.config
         elevation = np.radians(np.asarray(c.elevations_deg))[:, None]
-        azimuth = np.radians((np.arange(c.columns) + phase) * c.azimuth_step_deg)[None, :]
+        azimuth = np.radians(self.azimuths_deg(phase))[None, :]
         return np.stack(
             [
                 np.cos(elevation) * np.cos(azimuth),
@@ -83,43 +141,72 @@ class Lidar:
             -1,
         ).reshape(-1, 3)
 
-    def scan(self, world, T_world_sensor: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Points (N, 4) float32 (x, y, z, reflectance) in the sensor frame."""
-        import open3d as o3d
+    def column_poses(self, T_world_sensor: np.ndarray, T_world_sweep_end: np.ndarray, phase: float) -> np.ndarray:
+        """T_world_sensor (columns, 4, 4) at each column's firing time during a sweep from T_world_sensor
+        (the stamp) to T_world_sweep_end (one scan period later)."""
+        return interpolate_transform(T_world_sensor, T_world_sweep_end, self.sweep_fraction(phase))
 
+    def scan(
+        self,
+        world,
+        T_world_sensor: np.ndarray,
+        rng: np.random.Generator,
+        T_world_sweep_end: np.ndarray | None = None,
+        dynamic: DynamicScene | None = None,
+    ) -> np.ndarray:
+        """Points (N, 4) float32 (x, y, z, reflectance) in the sensor frame; swept from T_world_sensor to
+        T_world_sweep_end when that is given (else one instant), with `dynamic` objects in the scene."""
         c = self.config
-        directions = self.directions(rng.random())
-        world_dirs = directions @ T_world_sensor[:3, :3].T
-        origin = T_world_sensor[:3, 3]
+        phase = rng.random()
+        directions = self.directions(phase)
+        if T_world_sweep_end is None:
+            world_dirs = directions @ T_world_sensor[:3, :3].T
+            origins = np.broadcast_to(T_world_sensor[:3, 3], directions.shape)
+        else:
+            poses = self.column_poses(T_world_sensor, T_world_sweep_end, phase)
+            column = np.arange(len(directions)) % c.columns
+            world_dirs = np.einsum("nij,nj->ni", poses[column, :3, :3], directions)
+            origins = poses[column, :3, 3]
         scene = world.scene()
         distance = np.zeros(len(directions))
         hit_range = np.full(len(directions), np.inf)
-        primitive = np.zeros(len(directions), dtype=np.int64)
+        material = np.zeros(len(directions), dtype=np.uint8)
+        base = np.zeros(len(directions), dtype=np.float32)
         normal = np.zeros((len(directions), 3))
         pending = np.arange(len(directions))
         for _ in range(3):  # first surface, then up to two pass-throughs (leaves, glass, fences)
-            rays = np.hstack([origin + distance[pending, None] * world_dirs[pending], world_dirs[pending]])
-            result = scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))
-            t = result["t_hit"].numpy().astype(np.float64)
+            rays = np.hstack([origins[pending] + distance[pending, None] * world_dirs[pending], world_dirs[pending]])
+            t, primitive, hit_normal = _cast(scene, rays)
+            static = np.ones(len(pending), dtype=bool)  # the hit is on the world, not on a moving object
+            if dynamic is not None:
+                t_moving, primitive_moving, normal_moving = _cast(dynamic.scene, rays)
+                static = ~(t_moving < t)
+                t = np.where(static, t, t_moving)
+                hit_normal = np.where(static[:, None], hit_normal, normal_moving)
             hit = np.isfinite(t) & (distance[pending] + t <= c.max_range)
-            pending, t = pending[hit], t[hit]
+            pending, t, static, primitive = pending[hit], t[hit], static[hit], primitive[hit]
             hit_range[pending] = distance[pending] + t
-            primitive[pending] = result["primitive_ids"].numpy()[hit]
-            normal[pending] = result["primitive_normals"].numpy()[hit]
-            passes = rng.random(len(pending)) < _PASS_PROBABILITY[world.material[primitive[pending]]]
+            normal[pending] = hit_normal[hit]
+            material[pending[static]] = world.material[primitive[static]]
+            base[pending[static]] = world.reflectance[primitive[static]]
+            if dynamic is not None:
+                on_object = primitive_moving[hit][~static]
+                material[pending[~static]] = dynamic.material[on_object]
+                base[pending[~static]] = dynamic.reflectance[on_object]
+            # Moving objects are opaque: a ray that reaches one ends there.
+            passes = rng.random(len(pending)) < np.where(static, _PASS_PROBABILITY[material[pending]], 0.0)
             hit_range[pending[passes]] = np.inf
             pending = pending[passes]
             distance[pending] += t[passes] + 0.05  # restart just behind the porous surface
             if len(pending) == 0:
                 break
         keep = np.isfinite(hit_range) & (hit_range >= c.min_range)
-        r, prim, n, dirs = hit_range[keep], primitive[keep], normal[keep], directions[keep]
+        r, n, dirs = hit_range[keep], normal[keep], directions[keep]
         cosine = np.abs(np.einsum("ij,ij->i", n, world_dirs[keep]))
-        base = world.reflectance[prim].astype(np.float64)
-        power = base * np.maximum(cosine, 0.02) / r**2
+        reflectance = base[keep].astype(np.float64)
+        power = reflectance * np.maximum(cosine, 0.02) / r**2
         detected = (rng.random(len(r)) < 1 - np.exp(-power / DETECTION_POWER)) & (rng.random(len(r)) >= c.dropout)
-        material = world.material[prim]
-        noisy = r + rng.normal(0, 1, len(r)) * np.hypot(c.range_noise, _EXTRA_NOISE[material])
-        reflectance = np.clip(base * (0.35 + 0.65 * cosine) + rng.normal(0, 0.02, len(r)), 0.0, 1.0)
+        noisy = r + rng.normal(0, 1, len(r)) * np.hypot(c.range_noise, _EXTRA_NOISE[material[keep]])
+        reflectance = np.clip(reflectance * (0.35 + 0.65 * cosine) + rng.normal(0, 0.02, len(r)), 0.0, 1.0)
         points = np.column_stack([dirs * noisy[:, None], reflectance])[detected]
         return points.astype(np.float32)

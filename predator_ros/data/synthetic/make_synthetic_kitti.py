@@ -3,6 +3,8 @@ poses/NN.txt), readable by predator_ros.data.kitti.KittiSequence.
 
 Example:
     predator-ros make-synthetic-kitti --seed 7 --scans 500 --out /tmp/synth --style suburb
+    predator-ros make-synthetic-kitti --seed 7 --scans 500 --out /tmp/synth --lidar os128 --sensor-height 2.0 \
+        --motion-distortion --dynamic-objects 10 --clutter-scale 1.5
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from predator_ros.data.synthetic import STYLES, count_revisit_events, generate_sequence
+from predator_ros.data.synthetic import LIDAR_PRESETS, STYLES, count_revisit_events, generate_sequence, lidar_preset
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -23,7 +25,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sequence", default="00", help="sequence name, e.g. 00 (default 00)")
     parser.add_argument("--style", default="grid", choices=sorted(STYLES), help="layout style (default grid)")
     parser.add_argument(
-        "--beams", type=int, default=64, choices=[64, 32, 16], help="LiDAR preset by beams (default 64)"
+        "--beams", type=int, default=64, choices=[64, 32, 16, 128, 40], help="LiDAR preset by beams (default 64)"
+    )
+    parser.add_argument("--lidar", choices=sorted(LIDAR_PRESETS), help="LiDAR preset by name (instead of --beams)")
+    parser.add_argument("--sensor-height", type=float, help="LiDAR height above the ground (m; default the preset's)")
+    parser.add_argument("--range-noise", type=float, help="range noise, 1 sigma (m; default the preset's)")
+    parser.add_argument(
+        "--motion-distortion", action="store_true", help="sweep each scan over 0.1 s while driving (not deskewed)"
+    )
+    parser.add_argument("--dynamic-objects", type=int, default=0, help="moving cars and pedestrians (default 0)")
+    parser.add_argument(
+        "--clutter-scale", type=float, default=1.0, help="furniture, trees, parked cars x the style's (default 1)"
     )
     parser.add_argument(
         "--scan-spacing",
@@ -40,6 +52,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.scans < 1 or args.scan_spacing <= 0:
         parser.error("--scans must be >= 1 and --scan-spacing > 0")
+    if args.dynamic_objects < 0 or args.clutter_scale < 0:
+        parser.error("--dynamic-objects and --clutter-scale must be >= 0")
     start = time.perf_counter()
     try:
         drive = generate_sequence(
@@ -48,10 +62,13 @@ def main(argv: list[str] | None = None) -> int:
             args.seed,
             args.scans,
             args.style,
-            args.beams,
+            lidar_preset(args.lidar or args.beams, args.sensor_height, args.range_noise),
             args.scan_spacing,
             args.revisits,
             progress=True,
+            motion_distortion=args.motion_distortion,
+            dynamic_objects=args.dynamic_objects,
+            clutter_scale=args.clutter_scale,
         )
     except (RuntimeError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)

@@ -308,3 +308,14 @@ def boundary(
         panels = [[p[0], p[1], [*p[1][:2], p[1][2] + 0.1], [*p[0][:2], p[0][2] + 0.1]] for p in panels]
     material = {"chainlink": "fence_mesh", "wooden": "wood", "posts": "wood"}[kind]
     builder.add(*quads(panels), material, None)
+
+
+def pedestrian(builder: MeshBuilder, rng: np.random.Generator, T: np.ndarray) -> None:
+    """Person standing at the origin, facing +x: two legs, a torso and a head. Clothing has no material
+    of its own (a new material would change the terrain's reflectance draws of every world), so it is
+    plaster with a clothing-like reflectance."""
+    height, width, depth = rng.uniform(1.55, 1.95), rng.uniform(0.40, 0.55), rng.uniform(0.22, 0.32)
+    legs = [moved(cylinder(0.08, 0.07, 0.0, 0.47 * height, sides=6), _at(0, y, 0)) for y in (-width / 4, width / 4)]
+    torso = moved(blob(rng, (depth / 2, width / 2, 0.19 * height), 0.05), _at(0, 0, 0.66 * height))
+    head = moved(blob(rng, (0.1, 0.09, 0.12), 0.05), _at(0, 0, height - 0.12))
+    builder.add(*merge([*legs, torso, head]), "plaster", T, rng.uniform(0.05, 0.5))

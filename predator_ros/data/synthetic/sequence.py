@@ -1,5 +1,10 @@
 """Seed -> KITTI sequence: a world, a drive with revisits through it, and one LiDAR scan per pose,
-written in the real KITTI odometry format (poses relative to the first scan, as in KITTI)."""
+written in the real KITTI odometry format (poses relative to the first scan, as in KITTI).
+
+Options that widen what the data varies, all off by default (the default sequences stay byte-identical:
+their randomness comes from new RNG streams): motion distortion (each scan swept over the scan period
+while the car moves), moving cars and pedestrians, a clutter scale for the world, and the LiDAR's
+mounting height and range noise (through `lidar_preset`)."""
 
 from __future__ import annotations
 
@@ -12,7 +17,8 @@ import yaml
 
 from predator_ros.data.kitti import write_sequence
 from predator_ros.data.synthetic.lidar import Lidar, LidarConfig, lidar_preset
-from predator_ros.data.synthetic.styles import StyleConfig
+from predator_ros.data.synthetic.styles import StyleConfig, with_clutter
+from predator_ros.data.synthetic.traffic import EgoDrive, Traffic, make_traffic
 from predator_ros.data.synthetic.trajectory import (
     SCAN_PERIOD,
     count_revisit_events,
@@ -21,7 +27,7 @@ from predator_ros.data.synthetic.trajectory import (
     route_path,
     sample_poses,
 )
-from predator_ros.data.synthetic.world import World, build_world
+from predator_ros.data.synthetic.world import World, build_world, style_config
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, make_transform
 
 # velodyne -> camera-0: axes swap (x forward -> z forward, y left -> -x, z up -> -y), a few tenths of a
@@ -40,15 +46,54 @@ class SyntheticDrive:
     times: np.ndarray  # (N,) seconds
     revisits: np.ndarray  # (M, 2) scan pairs near in space, far along the drive
     seed: int
+    motion_distortion: bool = False  # sweep each scan from its pose to the next one's
+    traffic: Traffic | None = None  # moving objects, placed at each scan's time
+    clutter_scale: float = 1.0  # the world's clutter relative to its style's (recorded, applied when built)
 
     @property
     def poses(self) -> np.ndarray:
         """T_scan0_velodyne_i: poses relative to the first scan, the convention of KITTI."""
         return invert(self.poses_world[0]) @ self.poses_world
 
+    def sweep_end(self, i: int) -> np.ndarray:
+        """T_world_velodyne one scan period after scan i: the next scan's pose; after the last scan its
+        step from the one before repeated (no motion for a one-scan drive)."""
+        P = self.poses_world
+        if i + 1 < len(P):
+            return P[i + 1]
+        return P[i] @ invert(P[i - 1]) @ P[i] if len(P) > 1 else P[i]
+
     def scan(self, i: int) -> np.ndarray:
         """Scan i (N, 4) float32; deterministic per (seed, i), independent of the other scans."""
-        return Lidar(self.lidar).scan(self.world, self.poses_world[i], np.random.default_rng([self.seed, 2, i]))
+        return Lidar(self.lidar).scan(
+            self.world,
+            self.poses_world[i],
+            np.random.default_rng([self.seed, 2, i]),
+            self.sweep_end(i) if self.motion_distortion else None,
+            self.traffic.scene_at(self.times[i], self.poses_world[i]) if self.traffic else None,
+        )
+
+    def settings(self) -> dict:
+        """The generator options of this drive, as synthetic.yaml records them (`generator_settings`)."""
+        return generator_settings(
+            self.lidar, self.motion_distortion, len(self.traffic.objects) if self.traffic else 0, self.clutter_scale
+        )
+
+
+def generator_settings(
+    lidar: LidarConfig, motion_distortion: bool = False, dynamic_objects: int = 0, clutter_scale: float = 1.0
+) -> dict:
+    """The options a sequence was generated with, by their synthetic.yaml keys; the defaults describe a
+    sequence whose synthetic.yaml predates them."""
+    return {
+        "lidar": lidar.name,
+        "beams": lidar.beams,
+        "sensor_height_m": float(lidar.sensor_height),
+        "range_noise_m": float(lidar.range_noise),
+        "motion_distortion": bool(motion_distortion),
+        "dynamic_objects": int(dynamic_objects),
+        "clutter_scale": float(clutter_scale),
+    }
 
 
 def plan_drive(
@@ -59,13 +104,21 @@ def plan_drive(
     scan_spacing: float = 1.0,
     min_revisits: int = 0,
     world: World | None = None,
+    *,
+    motion_distortion: bool = False,
+    dynamic_objects: int = 0,
+    clutter_scale: float = 1.0,
 ) -> SyntheticDrive:
     """World and trajectory for a seed. With `min_revisits` > 0, revisits are scheduled early and
-    often, and routes are redrawn (up to 20 times) until at least that many revisit events occur."""
+    often, and routes are redrawn (up to 20 times) until at least that many revisit events occur.
+    `clutter_scale` multiplies the style's clutter (`styles.with_clutter`) when the world is built here;
+    `dynamic_objects` moving cars and pedestrians share the roads with the drive."""
     if num_scans < 1 or scan_spacing <= 0:
         raise ValueError(f"need num_scans >= 1 and scan_spacing > 0, got {num_scans}, {scan_spacing}")
+    if dynamic_objects < 0:
+        raise ValueError(f"dynamic_objects must be >= 0, got {dynamic_objects}")
     config = lidar if isinstance(lidar, LidarConfig) else lidar_preset(lidar)
-    world = world or build_world(seed, style)
+    world = world or build_world(seed, with_clutter(style_config(style), clutter_scale))
     length = num_scans * scan_spacing
     revisit_every = (60.0, max(100.0, length / (min_revisits + 1))) if min_revisits else (250.0, 600.0)
     min_detour = 50.0 if min_revisits else 150.0
@@ -87,7 +140,14 @@ def plan_drive(
         )
     times = np.arange(num_scans) * SCAN_PERIOD + np.random.default_rng([seed, 3]).normal(0, 2e-4, num_scans)
     times -= times[0]
-    return SyntheticDrive(world, config, poses, arc, np.maximum.accumulate(times), revisits, seed)
+    times = np.maximum.accumulate(times)
+    traffic = None
+    if dynamic_objects:
+        ego = EgoDrive(route, poses[:, :2, 3], times)
+        traffic = make_traffic(seed, world, dynamic_objects, ego, times[-1] + SCAN_PERIOD)
+    return SyntheticDrive(
+        world, config, poses, arc, times, revisits, seed, motion_distortion, traffic, float(clutter_scale)
+    )
 
 
 def generate_sequence(
@@ -100,12 +160,27 @@ def generate_sequence(
     scan_spacing: float = 1.0,
     min_revisits: int = 0,
     progress: bool = True,
+    *,
+    motion_distortion: bool = False,
+    dynamic_objects: int = 0,
+    clutter_scale: float = 1.0,
 ) -> SyntheticDrive:
     """Write a synthetic KITTI odometry sequence under root; returns the drive (world, poses, revisits).
+    The options after `progress` are those of `plan_drive`.
 
-    Besides the KITTI files, sequences/NN/synthetic.yaml records the generator settings, the
-    world pose of scan 0 and the revisit count, so the sequence can be traced back to its seed."""
-    drive = plan_drive(seed, num_scans, style, lidar, scan_spacing, min_revisits)
+    Besides the KITTI files, sequences/NN/synthetic.yaml records the generator settings (options
+    included), the world pose of scan 0 and the revisit count, so the sequence can be traced back to its seed."""
+    drive = plan_drive(
+        seed,
+        num_scans,
+        style,
+        lidar,
+        scan_spacing,
+        min_revisits,
+        motion_distortion=motion_distortion,
+        dynamic_objects=dynamic_objects,
+        clutter_scale=clutter_scale,
+    )
     directory = write_sequence(
         root, sequence, (drive.scan(i) for i in range(num_scans)), drive.poses, drive.times, KITTI_TR, progress=progress
     )
@@ -113,7 +188,7 @@ def generate_sequence(
         "generator": "predator_ros.data.synthetic",
         "seed": int(seed),
         "style": drive.world.style,
-        "lidar": drive.lidar.name,
+        **drive.settings(),
         "scans": int(num_scans),
         "scan_spacing_m": float(scan_spacing),
         "drive_length_m": float(drive.arc_length[-1]),

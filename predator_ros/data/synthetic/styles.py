@@ -5,7 +5,7 @@ Each field is the range a world draws from, so two worlds of one style still dif
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 
 @dataclass(frozen=True)
@@ -204,3 +204,19 @@ STYLES = {
         containers=True,
     ),
 }
+
+
+def with_clutter(style: StyleConfig, scale: float) -> StyleConfig:
+    """The style with `scale` times its clutter: street furniture per 100 m, trees, bushes and containers
+    per area, street trees and parked cars (these two as probabilities, capped at 1); 1.0 keeps it as is."""
+    if scale < 0:
+        raise ValueError(f"clutter scale must be >= 0, got {scale}")
+    if scale == 1.0:
+        return style
+    return replace(
+        style,
+        clutter_per_100m=style.clutter_per_100m * scale,
+        tree_density=style.tree_density * scale,
+        street_tree_probability=min(1.0, style.street_tree_probability * scale),
+        parked_fill=min(1.0, style.parked_fill * scale),
+    )
