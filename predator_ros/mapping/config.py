@@ -210,6 +210,52 @@ class PoseGraphConfig(ConfigModel):
     odometry_sigma_rotation_deg: float = Field(
         0.5, ge=1e-6, le=180.0, description=("Std dev of an odometry edge rotation (deg)")
     )
+    odometry_edges: Literal["icp", "odometry"] = Field(
+        "icp",
+        description=(
+            "Edges between consecutive keyframes: 'icp' re-measures each by point-to-plane ICP of the two keyframe "
+            "clouds, started at the odometry motion (fixes odometry scale and heading drift, which loops cannot "
+            "observe); 'odometry' takes the odometry motion as it is"
+        ),
+    )
+    edge_icp_voxel_size: float = Field(
+        1.0, ge=0.05, le=5.0, description="Edge ICP: the clouds are voxelised at this size first (m); coarser is faster"
+    )
+    edge_icp_distance: float = Field(1.0, ge=0.01, le=10.0, description="Edge ICP: max correspondence distance (m)")
+    edge_icp_iterations: int = Field(30, ge=1, le=1000, description="Edge ICP: iterations at most")
+    edge_local_map_keyframes: int = Field(
+        3,
+        ge=1,
+        le=50,
+        description="Edge ICP: the new keyframe is registered to the clouds of this many keyframes before it",
+    )
+    edge_min_fitness: float = Field(
+        0.5,
+        ge=0.0,
+        le=1.0,
+        description="Edge ICP: below this fraction of the new cloud's points with a partner, keep the odometry edge",
+    )
+    edge_min_constraint: float = Field(
+        0.01,
+        ge=0.0,
+        le=0.34,
+        description=(
+            "Edge ICP: keep the odometry edge when the weakest eigenvalue of the mean n n^T of the matched normals is "
+            "below this (a direction the geometry does not constrain: tunnel, open field); 1/3 is isotropic"
+        ),
+    )
+    edge_max_deviation_translation: float = Field(
+        0.5,
+        ge=0.0,
+        le=100.0,
+        description="Edge ICP: keep the odometry edge when ICP moved further than this from it (m)",
+    )
+    edge_max_deviation_rotation_deg: float = Field(
+        5.0,
+        ge=0.0,
+        le=180.0,
+        description="Edge ICP: keep the odometry edge when ICP turned further than this from it (deg)",
+    )
     loop_sigma_translation: float = Field(0.2, ge=1e-6, le=100.0, description="Std dev of a loop edge translation (m)")
     loop_sigma_rotation_deg: float = Field(2.0, ge=1e-6, le=180.0, description="Std dev of a loop edge rotation (deg)")
     robust_kernel: Literal["gnc", "cauchy", "huber", "none"] = Field(

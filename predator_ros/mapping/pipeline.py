@@ -31,6 +31,7 @@ from predator_ros.mapping.config import ConfigError, MappingConfig
 from predator_ros.mapping.events import LoopEvent, PairOutcome, ScanEvents, VerificationResult, loop_event
 from predator_ros.mapping.keyframes import Keyframe, KeyframeBuffer
 from predator_ros.mapping.odometry import MatchedScan, OdometrySource, Released
+from predator_ros.mapping.odometry_edges import OdometryEdges
 from predator_ros.mapping.place_recognition import place_recognition
 from predator_ros.mapping.pose_graph import PoseGraph
 from predator_ros.mapping.scan_checks import checked_points
@@ -61,6 +62,8 @@ class LoopClosurePipeline:
         self.places = place_recognition(config.loop, config.keyframe.max_clouds)  # None: radius search only
         self.queue = VerificationQueue(config.queue)
         self.pose_graph = PoseGraph(config.pose_graph) if config.pose_graph.enabled else None
+        measured = self.pose_graph is not None and config.pose_graph.odometry_edges == "icp"
+        self.odometry_edges = OdometryEdges(config.pose_graph) if measured else None
         self.odometry = OdometrySource(config.odometry)
         self.stats = MappingStats()
         self.loops: list[LoopEvent] = []  # accepted loops, in acceptance order
@@ -110,11 +113,20 @@ class LoopClosurePipeline:
         events.scans_processed += 1
         # 1. Keyframe? Only when the base moved or turned enough since the last one.
         with self._lock:
-            if not (self._session_fresh or self.keyframes.should_add(scan.T_odom_base)):
+            session_start = self._session_fresh
+            if not (session_start or self.keyframes.should_add(scan.T_odom_base)):
                 return
             self._session_fresh = False
         with self.stats.time("voxelise"):
             cloud = voxel_downsample(scan.payload, self.config.keyframe.voxel_size)
+        edge = None  # 2a. Its odometry edge, measured by ICP against the previous keyframe.
+        if self.odometry_edges is not None:
+            if session_start:
+                self.odometry_edges.reset()
+            with self.stats.time("odometry_edge"):
+                edge = self.odometry_edges.measure(cloud, scan.T_odom_base)
+            if edge is not None:
+                self.stats.add("counts", f"edges_{edge.source}")
         place = None
         if self.places is not None:  # every keyframe is described, also those whose search is suppressed
             with self._lock:
@@ -130,7 +142,9 @@ class LoopClosurePipeline:
             self.stats.add("counts", "keyframes")
             # 2. Pose graph: a node with an odometry edge from the previous keyframe.
             if self.pose_graph is not None:
-                self.pose_graph.add_keyframe(keyframe.id, scan.T_odom_base)
+                self.pose_graph.add_keyframe(
+                    keyframe.id, scan.T_odom_base, None if edge is None else edge.T_previous_current
+                )
             # 3. Candidates: earlier keyframes nearby, far enough back, unless a loop was just closed here
             #    (then, in a session tied to the map, only earlier sessions' places that loop did not close).
             earlier_session = np.arange(keyframe.id + 1) < self.session_starts[-1]

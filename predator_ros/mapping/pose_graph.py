@@ -1,7 +1,9 @@
 """Pose graph over keyframes: odometry edges between consecutive keyframes, robust loop edges.
 
-Nodes are T_map_base of each keyframe; the first is anchored at its odometry pose, so map and
-odom coincide until a loop is closed. Loop edges are the only suspects: by default the graph is
+Nodes are T_map_base of each keyframe; the first is anchored at its odometry pose. An odometry edge is the
+odometry motion, or that motion re-measured by ICP of the two keyframes (odometry_edges.py); each new node is
+placed from the previous one by its edge, so map and odom coincide until a measured edge or a loop moves
+them apart. Loop edges are the only suspects: by default the graph is
 solved with graduated non-convexity (GTSAM's GNC with a truncated-least-squares loss, odometry and
 anchor as known inliers). GNC starts from the least-squares solution, where a single correct loop
 after a long drift is fully taken in (the odometry chain is far more flexible than one loop edge),
@@ -65,6 +67,7 @@ class PoseGraph:
         self._gtsam = gtsam = _import_gtsam()
         self._lock = threading.Lock()
         self._T_odom_base: list[np.ndarray] = []
+        self._edges: list[np.ndarray | None] = []  # T_previous_current of each node's odometry edge, None: none
         self._T_map_base: list[np.ndarray] = []  # current estimate, the optimiser's initial values
         self._T_map_odom = np.eye(4)
         self._loops: list[LoopEdge] = []  # active loop edges; rejected ones are removed
@@ -107,13 +110,33 @@ class PoseGraph:
                 return None
             return self._T_map_base[start] @ invert(self._T_odom_base[start])
 
-    def add_keyframe(self, keyframe_id: int, T_odom_base: np.ndarray) -> None:
-        """Add the next keyframe (ids must come in order 0, 1, 2, ...) with its odometry edge."""
+    def add_keyframe(
+        self, keyframe_id: int, T_odom_base: np.ndarray, T_previous_current: np.ndarray | None = None
+    ) -> None:
+        """Add the next keyframe (ids must come in order 0, 1, 2, ...) with its edge from the previous keyframe:
+        `T_previous_current` when measured (odometry_edges.py), else the odometry motion. The new node is placed
+        by that edge from the previous one, and the map -> odom correction follows it."""
         with self._lock:
             if keyframe_id != len(self._T_odom_base):
                 raise ValueError(f"pose graph expects keyframe {len(self._T_odom_base)}, got {keyframe_id}")
-            self._T_odom_base.append(np.array(T_odom_base, dtype=float))
-            self._T_map_base.append(self._T_map_odom @ T_odom_base)
+            T_odom_base = np.array(T_odom_base, dtype=float)
+            first_of_session = keyframe_id == self._session_starts[-1]
+            if first_of_session:
+                edge = None
+            elif T_previous_current is None:
+                edge = invert(self._T_odom_base[-1]) @ T_odom_base
+            else:
+                edge = np.array(T_previous_current, dtype=float)
+            self._T_odom_base.append(T_odom_base)
+            self._edges.append(edge)
+            self._T_map_base.append(self._T_map_odom @ T_odom_base if edge is None else self._T_map_base[-1] @ edge)
+            self._T_map_odom = self._T_map_base[-1] @ invert(T_odom_base)
+
+    def edge(self, keyframe_id: int) -> np.ndarray | None:
+        """T_previous_current of the keyframe's edge from the previous one (None: first of its session)."""
+        with self._lock:
+            edge = self._edges[keyframe_id]
+            return None if edge is None else edge.copy()
 
     def add_loop(
         self, source_id: int, target_id: int, T_target_source: np.ndarray, *, optimize: bool = True
@@ -145,17 +168,21 @@ class PoseGraph:
         with self._lock:
             latest = result.atPose3(count - 1).matrix()
             self._T_map_odom = latest @ invert(self._T_odom_base[count - 1])
-            self._T_map_base = [
-                result.atPose3(key).matrix() if key < count else self._T_map_odom @ T_odom_base
-                for key, T_odom_base in enumerate(self._T_odom_base)
-            ]
+            self._T_map_base = [result.atPose3(key).matrix() for key in range(count)]
+            for key in range(count, len(self._T_odom_base)):  # added meanwhile: placed again by their edges
+                edge = self._edges[key]
+                self._T_map_base.append(
+                    self._T_map_odom @ self._T_odom_base[key] if edge is None else self._T_map_base[-1] @ edge
+                )
+                self._T_map_odom = self._T_map_base[-1] @ invert(self._T_odom_base[key])
             rejected_ids = {id(loop) for loop in rejected}
             self._loops = [loop for loop in self._loops if id(loop) not in rejected_ids]
             self.rejected += rejected
         return rejected
 
     def T_map_odom(self) -> np.ndarray:
-        """Correction from the odometry frame to the map frame (identity until a loop is closed)."""
+        """Correction from the odometry frame to the map frame at the newest keyframe (identity while the odometry
+        is taken as it is and no loop is closed)."""
         with self._lock:
             return self._T_map_odom.copy()
 
@@ -212,10 +239,8 @@ class PoseGraph:
             if start < count and components[session] == session:  # not tied to an earlier session: hold it
                 graph.add(gtsam.PriorFactorPose3(start, gtsam.Pose3(self._T_map_base[start]), self._anchor_noise))
         for key in range(1, count):
-            if key in self._session_starts:  # no odometry edge across sessions: their frames are unrelated
-                continue
-            T_previous_current = invert(self._T_odom_base[key - 1]) @ self._T_odom_base[key]
-            graph.add(gtsam.BetweenFactorPose3(key - 1, key, gtsam.Pose3(T_previous_current), self._odometry_noise))
+            if self._edges[key] is not None:  # none across sessions: their frames are unrelated
+                graph.add(gtsam.BetweenFactorPose3(key - 1, key, gtsam.Pose3(self._edges[key]), self._odometry_noise))
         known_inliers = graph.size()
         loop_noise = self._loop_noise if self.config.robust_kernel in ("gnc", "none") else self._m_estimator()
         for loop in loops:

@@ -4,7 +4,8 @@ Layout (readable without this package):
   manifest.json           format, version, generation, and every file of the state with its SHA-256:
                           "config", "keyframes", "loops" name the files of this generation
   config.G.yaml           the MappingConfig used (G: the generation, one more per save)
-  keyframes.G.json        every keyframe ever made: id, stamp, travelled, T_odom_base, T_map_base (4x4 lists),
+  keyframes.G.json        every keyframe ever made: id, stamp, travelled, T_odom_base, T_map_base and the
+                          pose-graph edge from the previous keyframe T_previous_base (4x4 lists, null: none),
                           cloud file (null once evicted), whether its record was still stored, metadata;
                           plus T_map_odom and sessions (the first keyframe id of each drive, each in its own
                           odometry frame: a merged multi-session map; [0] when absent)
@@ -64,6 +65,8 @@ def snapshot(pipeline) -> dict:
     """What `write` saves, taken quickly (the caller holds the pipeline lock); clouds by reference."""
     buffer, T_map_base = pipeline.keyframes, pipeline.positions(full=True)
     stored = {keyframe.id: keyframe for keyframe in buffer.stored()}
+    graph = pipeline.pose_graph
+    edges = [graph.edge(i) if graph is not None else None for i in range(buffer.next_id)]
     records = []
     for i in range(buffer.next_id):
         keyframe = stored.get(i)
@@ -74,6 +77,7 @@ def snapshot(pipeline) -> dict:
                 "travelled": float(buffer.travelled[i]),
                 "T_odom_base": buffer.poses[i].tolist(),
                 "T_map_base": T_map_base[i].tolist(),
+                "T_previous_base": None if edges[i] is None else edges[i].tolist(),
                 "cloud": keyframe.points if keyframe is not None else None,
                 "stored": keyframe is not None,
                 "metadata": keyframe.metadata if keyframe is not None else {},
@@ -160,7 +164,10 @@ def load_pipeline(cls, directory: Path, verifier, encoder, config):
             record["stamp"], np.array(record["T_odom_base"]), points, record["metadata"], voxelise=False
         )
         if pipeline.pose_graph is not None:
-            pipeline.pose_graph.add_keyframe(keyframe.id, keyframe.T_odom_base)
+            edge = record.get("T_previous_base")  # absent in older saves: the odometry motion
+            pipeline.pose_graph.add_keyframe(
+                keyframe.id, keyframe.T_odom_base, None if edge is None else np.array(edge)
+            )
     pipeline.keyframes.evictions.clear()  # evictions replayed while loading are not news
     for loop in _parsed(directory, manifest, manifest["loops"], "loops"):
         fields = {name: float("nan") if loop[name] is None else loop[name] for name in _LOOP_FIELDS}

@@ -1,0 +1,86 @@
+"""Odometry edges measured by ICP (real Open3D): drift fixed where the geometry allows, odometry kept where not."""
+
+import numpy as np
+from registration_scene import scan, street_scene
+
+from predator_ros.geometry.transforms import from_xyz_rpy, invert, rotation_angle_deg
+from predator_ros.mapping.config import PoseGraphConfig
+from predator_ros.mapping.odometry_edges import OdometryEdges
+from predator_ros.mapping.pose_graph import PoseGraph
+
+# 3 % scale error and 0.3 deg of heading per 1.5 m step: the bad odometry of the drift sweep, and more.
+BIAS = from_xyz_rpy(0.045, 0.0, 0.0, 0.0, 0.0, np.radians(0.3))
+
+
+def _drive(steps: int = 6, step: float = 1.5):
+    truth = [from_xyz_rpy(i * step, 0.3 * np.sin(i / 3), 1.7, 0, 0, np.radians(2.0 * i)) for i in range(steps)]
+    odometry = [truth[0]]
+    for a, b in zip(truth[:-1], truth[1:]):
+        odometry.append(odometry[-1] @ invert(a) @ b @ BIAS)
+    return truth, odometry
+
+
+def _edges(world, truth, odometry, **config):
+    edges = OdometryEdges(PoseGraphConfig(**config))
+    return [edges.measure(scan(world, T, 30.0, seed=i), T_odom) for i, (T, T_odom) in enumerate(zip(truth, odometry))]
+
+
+def _errors(T_estimate, T_truth):
+    error = invert(T_truth) @ T_estimate
+    return np.linalg.norm(error[:3, 3]), rotation_angle_deg(error[:3, :3])
+
+
+def test_icp_edges_remove_the_odometry_scale_and_heading_error():
+    truth, odometry = _drive()
+    edges = _edges(street_scene(seed=3), truth, odometry)
+    assert edges[0] is None  # the first keyframe of a drive has no edge
+    for i, edge in enumerate(edges[1:], 1):
+        T_truth = invert(truth[i - 1]) @ truth[i]
+        assert edge.source == "icp"
+        translation, rotation = _errors(edge.T_previous_current, T_truth)
+        odometry_translation, odometry_rotation = _errors(invert(odometry[i - 1]) @ odometry[i], T_truth)
+        assert translation < 0.5 * odometry_translation and rotation < 0.25 * odometry_rotation
+
+
+def _corridor(length: float = 120.0, width: float = 8.0, height: float = 5.0, spacing: float = 0.3) -> np.ndarray:
+    """Flat ground between two flat walls: nothing constrains motion along the corridor."""
+    rng = np.random.default_rng(0)
+    count = int(length * width / spacing**2)
+    ground = np.column_stack([rng.uniform(-length / 2, length / 2, count), rng.uniform(-width / 2, width / 2, count)])
+    parts = [np.column_stack([ground, np.zeros(count)])]
+    count = int(length * height / spacing**2)
+    for side in (-width / 2, width / 2):
+        x, z = rng.uniform(-length / 2, length / 2, count), rng.uniform(0.0, height, count)
+        parts.append(np.column_stack([x, np.full(count, side), z]))
+    return np.concatenate(parts)
+
+
+def test_a_corridor_keeps_the_odometry_edge():
+    truth = [from_xyz_rpy(1.5 * i, 0.0, 1.7, 0, 0, 0) for i in range(3)]
+    edges = _edges(_corridor(), truth, truth)
+    assert [edge.source for edge in edges[1:]] == ["odometry_degenerate"] * 2
+    assert np.allclose(edges[1].T_previous_current, invert(truth[0]) @ truth[1])
+
+
+def test_icp_far_from_odometry_is_not_trusted():
+    truth, odometry = _drive(steps=2)
+    edges = _edges(street_scene(seed=3), truth, odometry, edge_max_deviation_translation=0.01)
+    assert edges[1].source == "odometry_far_from_icp"
+    assert np.allclose(edges[1].T_previous_current, invert(odometry[0]) @ odometry[1])
+
+
+def test_pose_graph_places_keyframes_by_their_measured_edges():
+    truth, odometry = _drive()
+    graph = PoseGraph(PoseGraphConfig())
+    for i, T_odom in enumerate(odometry):
+        graph.add_keyframe(i, T_odom, None if i == 0 else invert(truth[i - 1]) @ truth[i])
+    # Measured edges are the truth here: the map follows the truth, and map -> odom maps odometry onto it.
+    assert np.allclose(graph.poses(), np.array(truth), atol=1e-9)
+    assert np.allclose(graph.T_map_odom() @ odometry[-1], truth[-1], atol=1e-9)
+    assert graph.edge(0) is None and np.allclose(graph.edge(3), invert(truth[2]) @ truth[3])
+    # An optimisation (here with a loop edge that agrees) keeps them, and later keyframes chain on.
+    graph.add_loop(5, 0, invert(truth[0]) @ truth[5])
+    assert np.allclose(graph.poses(), np.array(truth), atol=1e-4)
+    extra = truth[-1] @ from_xyz_rpy(1.5, 0, 0, 0, 0, 0)
+    graph.add_keyframe(6, odometry[-1] @ from_xyz_rpy(2.0, 0, 0, 0, 0, 0), from_xyz_rpy(1.5, 0, 0, 0, 0, 0))
+    assert np.allclose(graph.poses()[6], extra, atol=1e-4)
