@@ -224,7 +224,7 @@ class PoseGraphConfig(ConfigModel):
     edge_icp_distance: float = Field(1.0, ge=0.01, le=10.0, description="Edge ICP: max correspondence distance (m)")
     edge_icp_iterations: int = Field(30, ge=1, le=1000, description="Edge ICP: iterations at most")
     edge_local_map_keyframes: int = Field(
-        3,
+        10,
         ge=1,
         le=50,
         description="Edge ICP: the new keyframe is registered to the clouds of this many keyframes before it",
