@@ -113,7 +113,7 @@ registrar:
     pose_graph.odometry_sigma_translation: 0.05
     # Std dev of an odometry edge rotation (deg) (valid: 1e-06 .. 180.0; read-only)
     pose_graph.odometry_sigma_rotation_deg: 0.5
-    # Edges between consecutive keyframes: 'icp' re-measures each by point-to-plane ICP of the two keyframe clouds, started at the odometry motion (fixes odometry scale and heading drift, which loops cannot observe); 'odometry' takes the odometry motion as it is (valid: icp, odometry; read-only)
+    # Edges between consecutive keyframes: 'icp' re-measures each by point-to-plane ICP of the new keyframe against the last keyframes, started at the odometry motion (fixes odometry scale and heading drift, which loops cannot observe); 'odometry' takes the odometry motion as it is (valid: icp, odometry; read-only)
     pose_graph.odometry_edges: "icp"
     # Edge ICP: the clouds are voxelised at this size first (m); coarser is faster (valid: 0.05 .. 5.0; read-only)
     pose_graph.edge_icp_voxel_size: 1.0
@@ -122,7 +122,7 @@ registrar:
     # Edge ICP: iterations at most (valid: 1 .. 1000; read-only)
     pose_graph.edge_icp_iterations: 30
     # Edge ICP: the new keyframe is registered to the clouds of this many keyframes before it (valid: 1 .. 50; read-only)
-    pose_graph.edge_local_map_keyframes: 3
+    pose_graph.edge_local_map_keyframes: 10
     # Edge ICP: below this fraction of the new cloud's points with a partner, keep the odometry edge (valid: 0.0 .. 1.0; read-only)
     pose_graph.edge_min_fitness: 0.5
     # Edge ICP: keep the odometry edge when the weakest eigenvalue of the mean n n^T of the matched normals is below this (a direction the geometry does not constrain: tunnel, open field); 1/3 is isotropic (valid: 0.0 .. 0.34; read-only)

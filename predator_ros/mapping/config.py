@@ -213,9 +213,9 @@ class PoseGraphConfig(ConfigModel):
     odometry_edges: Literal["icp", "odometry"] = Field(
         "icp",
         description=(
-            "Edges between consecutive keyframes: 'icp' re-measures each by point-to-plane ICP of the two keyframe "
-            "clouds, started at the odometry motion (fixes odometry scale and heading drift, which loops cannot "
-            "observe); 'odometry' takes the odometry motion as it is"
+            "Edges between consecutive keyframes: 'icp' re-measures each by point-to-plane ICP of the new keyframe "
+            "against the last keyframes, started at the odometry motion (fixes odometry scale and heading drift, which "
+            "loops cannot observe); 'odometry' takes the odometry motion as it is"
         ),
     )
     edge_icp_voxel_size: float = Field(
