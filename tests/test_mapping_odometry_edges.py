@@ -78,6 +78,8 @@ def test_pose_graph_places_keyframes_by_their_measured_edges():
     assert np.allclose(graph.poses(), np.array(truth), atol=1e-9)
     assert np.allclose(graph.T_map_odom() @ odometry[-1], truth[-1], atol=1e-9)
     assert graph.edge(0) is None and np.allclose(graph.edge(3), invert(truth[2]) @ truth[3])
+    # What odometry predicts between two keyframes, for the acceptance: the measured edges chained, not the odometry.
+    assert np.allclose(graph.dead_reckoned(5, 1), invert(truth[1]) @ truth[5], atol=1e-9)
     # An optimisation (here with a loop edge that agrees) keeps them, and later keyframes chain on.
     graph.add_loop(5, 0, invert(truth[0]) @ truth[5])
     assert np.allclose(graph.poses(), np.array(truth), atol=1e-4)

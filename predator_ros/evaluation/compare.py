@@ -2,7 +2,8 @@
 
 The replay's pipeline verifies candidates with its own method; wrapping its verifier with
 `Comparison.wrap` also registers each pair with every comparison method, from the same initial
-guess, and judges the result with `decide` against the same odometry prediction and path length.
+guess, and judges the result with `decide` against the same odometry prediction (the pipeline's
+`odometry_between`) and path length.
 Comparison results never reach the pose graph: the candidate stream (which the primary method's
 loops shape through loop.min_interval and the corrected search positions) is the same for all.
 Each method brings its own AcceptanceConfig, so checks a method cannot pass can be switched off
@@ -18,7 +19,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from predator_ros.evaluation.records import LoopRecord
-from predator_ros.geometry.transforms import invert
 from predator_ros.mapping import Candidate, Keyframe, LoopDecision, Verifier, decide
 from predator_ros.mapping.config import AcceptanceConfig
 from predator_ros.mapping.events import loop_event
@@ -39,6 +39,9 @@ class Comparison:
     def __init__(self, methods: list[ComparedMethod], voxel_size: float):
         self.methods = methods
         self.voxel_size = voxel_size
+        # (source id, target id) -> T_target_source predicted by odometry: the pipeline's odometry_between, set
+        # once the pipeline exists (it needs the wrapped verifier first), so all methods face one prediction.
+        self.odometry_between: Callable[[int, int], np.ndarray] | None = None
 
     def wrap(self, verifier: Verifier) -> Verifier:
         """`verifier` that also verifies each pair with every comparison method (before it, so a
@@ -52,7 +55,7 @@ class Comparison:
         return verify
 
     def _verify(self, method: ComparedMethod, source: Keyframe, target: Keyframe, init: np.ndarray) -> LoopRecord:
-        T_odometry = invert(target.T_odom_base) @ source.T_odom_base
+        T_odometry = self.odometry_between(source.id, target.id)
         path_length = abs(source.travelled - target.travelled)
         start = time.perf_counter()
         try:

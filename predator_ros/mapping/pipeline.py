@@ -246,7 +246,7 @@ class LoopClosurePipeline:
             poses, travelled = self.positions(full=True), self.keyframes.travelled
             init = candidate.init_T_target_source
             init = invert(poses[target.id]) @ poses[source.id] if init is None else np.asarray(init, dtype=float)
-            T_odometry = invert(self.keyframes.poses[target.id]) @ self.keyframes.poses[source.id]
+            T_odometry = self.odometry_between(source.id, target.id)
             path_length = abs(travelled[source.id] - travelled[target.id])
         try:
             # 2. Encode each keyframe once; the cache makes every later pair with it cheap.
@@ -372,6 +372,15 @@ class LoopClosurePipeline:
         with self._lock:
             poses = self.pose_graph.poses() if self.pose_graph is not None else self.keyframes.poses
             return poses if full else poses[:, :3, 3]
+
+    def odometry_between(self, source_id: int, target_id: int) -> np.ndarray:
+        """T_target_source as odometry predicts it, before any loop: the pose graph's odometry edges chained (the
+        ICP-measured ones included, pose_graph.odometry_edges), or the odometry poses without a pose graph."""
+        if self.pose_graph is not None:
+            return self.pose_graph.dead_reckoned(source_id, target_id)
+        with self._lock:
+            poses = self.keyframes.poses
+            return invert(poses[target_id]) @ poses[source_id]
 
     def path(self) -> tuple[np.ndarray, np.ndarray]:
         """(stamps (N,), T_map_base (N, 4, 4)) of every keyframe, taken together (for ~/path)."""

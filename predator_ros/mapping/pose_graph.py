@@ -68,6 +68,7 @@ class PoseGraph:
         self._lock = threading.Lock()
         self._T_odom_base: list[np.ndarray] = []
         self._edges: list[np.ndarray | None] = []  # T_previous_current of each node's odometry edge, None: none
+        self._T_chain_base: list[np.ndarray] = []  # dead reckoning: the edges chained from the session's first node
         self._T_map_base: list[np.ndarray] = []  # current estimate, the optimiser's initial values
         self._T_map_odom = np.eye(4)
         self._loops: list[LoopEdge] = []  # active loop edges; rejected ones are removed
@@ -129,8 +130,15 @@ class PoseGraph:
                 edge = np.array(T_previous_current, dtype=float)
             self._T_odom_base.append(T_odom_base)
             self._edges.append(edge)
+            self._T_chain_base.append(T_odom_base if edge is None else self._T_chain_base[-1] @ edge)
             self._T_map_base.append(self._T_map_odom @ T_odom_base if edge is None else self._T_map_base[-1] @ edge)
             self._T_map_odom = self._T_map_base[-1] @ invert(T_odom_base)
+
+    def dead_reckoned(self, source_id: int, target_id: int) -> np.ndarray:
+        """T_target_source by the odometry edges alone, no loop: what odometry predicts, with the measured edges'
+        corrections. Meaningful within one session only."""
+        with self._lock:
+            return invert(self._T_chain_base[target_id]) @ self._T_chain_base[source_id]
 
     def edge(self, keyframe_id: int) -> np.ndarray | None:
         """T_previous_current of the keyframe's edge from the previous one (None: first of its session)."""

@@ -195,6 +195,8 @@ def run_fast(args, config: MappingConfig) -> RunResult:
             )
         else:
             pipeline = LoopClosurePipeline(prepared.config, verifier, verification.encoder, verification.prior_verifier)
+        if comparison:
+            comparison.odometry_between = pipeline.odometry_between
         outputs = output_bag(args)
         replay = FastReplay(
             prepared.bag, pipeline, args.method, outputs, prepared.drift, own_frame=prior_poses is not None
