@@ -183,6 +183,9 @@ def main(argv=None) -> int:
     parser.add_argument("--method", default="predator")
     parser.add_argument("--out", type=Path, default=Path("runs") / "benchmark_replay")
     parser.add_argument("--drift", default="0.02,0.02", help="simulated drift of the Replay section's run")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="Replay run: a mapping parameter (repeatable)"
+    )
     parser.add_argument("--sweep", type=Path, nargs="+", help="bags of the drift sweep (instead of the Replay run)")
     parser.add_argument("--drifts", type=float, nargs="+", default=list(SWEEP_DRIFTS))
     parser.add_argument("--methods", nargs="+", default=list(SWEEP_METHODS))
@@ -217,6 +220,7 @@ def main(argv=None) -> int:
         "--no-progress",
         "--drift",
         args.drift,
+        *(option for item in args.set for option in ("--set", item)),
     ]
     code = replay(options)
     if code != 0:
@@ -226,9 +230,10 @@ def main(argv=None) -> int:
     if args.write:
         write_section(args.write, *body.split("\n", 1))
         evaluation = summary["evaluation"]
-        kept = args.write.parent / "data" / "replay.json"  # one entry per drift: the good and the bad run
+        kept = args.write.parent / "data" / "replay.json"  # one entry per drift and --set: the demo's runs
         runs = json.loads(kept.read_text()) if kept.is_file() else {}
-        store("replay", {**runs, args.drift: {"methods": evaluation["methods"], "ate": evaluation["ate"]}}, args.write)
+        key = " ".join([args.drift, *args.set])
+        store("replay", {**runs, key: {"methods": evaluation["methods"], "ate": evaluation["ate"]}}, args.write)
         print(f"wrote the Replay section of {args.write}")
     else:
         print(body)

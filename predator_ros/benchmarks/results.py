@@ -158,7 +158,8 @@ def _drift_sweep(rows: list[dict]) -> list[tuple[str, str, str]]:
 
 def _replay(runs: dict) -> list[tuple[str, str, str]]:
     rows = []
-    for drift, run in sorted(runs.items()):  # "SCALE,YAW_DEG_PER_M": the drift the sample bag was replayed with
+    for key, run in sorted(runs.items()):  # "SCALE,YAW_DEG_PER_M [KEY=VALUE ...]": drift and --set of the run
+        drift, *settings = key.split(" ")
         methods, ate = run["methods"], run["ate"]
         ours, icp = methods["predator"], methods.get("icp")
         text = (
@@ -168,9 +169,8 @@ def _replay(runs: dict) -> list[tuple[str, str, str]]:
         if icp is not None:
             text += f"; ICP from the prior {icp['correct']}/{icp['verified']}"
         scale, yaw = (float(v) for v in drift.split(","))
-        rows.append(
-            (f"sample bag (`make demo`), odometry drift {100 * scale:g} % and {yaw:g} deg/m", text, _link("Replay"))
-        )
+        label = f"sample bag (`make demo`), odometry drift {100 * scale:g} % and {yaw:g} deg/m"
+        rows.append((label + "".join(f", `{setting}`" for setting in settings), text, _link("Replay")))
     return rows
 
 

@@ -1,11 +1,14 @@
-"""`make demo`: replay the bundled sample bag (bags/sample_drive) twice and print what loop closure found;
+"""`make demo`: replay the bundled sample bag (bags/sample_drive) three times and print what loop closure found;
 then merge a second session into the first run's map.
 
 1. with the replay's default simulated odometry (2 % scale error, 0.02 deg/m heading drift): the prior
    is good, and ICP from it closes the loops too;
-2. with bad odometry (3 % scale error, 0.1 deg/m heading drift, metres of error at the revisits): the
-   case PREDATOR is here for. ICP from the prior cannot close these loops; PREDATOR closes them and the
-   pose graph removes most of the drift.
+2. with bad odometry (3 % scale error, 0.1 deg/m heading drift, metres of error at the revisits), at the
+   defaults: the node re-measures each odometry edge by ICP against the last keyframes
+   (pose_graph.odometry_edges), which removes most of that drift before any loop, so the prior is good again;
+3. the same bad odometry taken as it is (pose_graph.odometry_edges: odometry, as when the edges cannot be
+   measured, e.g. degenerate geometry): the case PREDATOR is here for. ICP from the prior cannot close
+   these loops; PREDATOR closes them with no prior and the pose graph removes the drift.
 Both verify with PREDATOR (shipped weights) and compare ICP from the prior and FPFH + RANSAC on the
 same candidates. Then a second session: the first run's map (saved with --save-map) is loaded with
 --prior-map and bags/sample_drive_reverse (the same area the other way round, from another start, in its
@@ -29,9 +32,16 @@ from predator_ros.replay import command
 from predator_ros.share import SAMPLE_BAG, SAMPLE_CONFIG, SAMPLE_REVERSE_BAG
 
 OUT = Path("runs") / "demo"
-RUNS = (
-    ("good_odometry", "0.02,0.02", "simulated odometry with 2 % scale error and 0.02 deg/m heading drift"),
-    ("bad_odometry", "0.03,0.1", "bad odometry: 3 % scale error and 0.1 deg/m heading drift"),
+BAD = "bad odometry: 3 % scale error and 0.1 deg/m heading drift"
+RUNS = (  # name, --drift, what it is, extra options
+    ("good_odometry", "0.02,0.02", "simulated odometry with 2 % scale error and 0.02 deg/m heading drift", []),
+    ("bad_odometry", "0.03,0.1", f"{BAD}, edges re-measured by ICP (the default)", []),
+    (
+        "bad_odometry_as_given",
+        "0.03,0.1",
+        f"{BAD}, taken as it is (odometry_edges: odometry)",
+        ["--set", "pose_graph.odometry_edges=odometry"],
+    ),
 )
 MAP = OUT / "good_odometry" / "map"  # the first run's map: session 0 of the multi-session run
 
@@ -52,7 +62,7 @@ def main() -> int:
             "loops with FPFH + RANSAC to show the full flow; with the weights in place it uses PREDATOR.",
             flush=True,
         )
-    for number, (name, drift, description) in enumerate(RUNS, 1):
+    for number, (name, drift, description, options) in enumerate(RUNS, 1):
         out = OUT / name
         print(
             f"\ndemo {number}/{len(RUNS)}: replaying {SAMPLE_BAG.name} (150 scans, 376 m, three "
@@ -73,6 +83,7 @@ def main() -> int:
                 "--out",
                 str(out),
                 *save,
+                *options,
             ]
         )
         if code != 0:
