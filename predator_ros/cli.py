@@ -100,6 +100,12 @@ TOOLS = [
         "Held-out drives split in two sessions, the second merged with no prior.",
     ),
     (benchmark, "synthetic", "predator_ros.benchmarks.synthetic", "Time the synthetic data generator."),
+    (
+        benchmark,
+        "odometry-edges",
+        "predator_ros.benchmarks.odometry_edges",
+        "Drift left by the ICP-measured odometry edges, and their time per keyframe.",
+    ),
     (benchmark, "stress", "predator_ros.benchmarks.node_stress", "Flood a registrar and count every cloud."),
     (plot, "pair-overlaps", "predator_ros.data.plot_pair_overlaps", "Histogram of mined pair overlaps."),
     (plot, "synthetic-world", "predator_ros.data.synthetic.plot_synthetic_world", "Pictures of synthetic worlds."),
