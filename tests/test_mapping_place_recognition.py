@@ -106,9 +106,10 @@ def test_pipeline_proposes_both_sources_once_each_and_retrieval_survives_drift(s
     truth, scans = street
     odometry = _drifting(truth, drift_deg)
     icp = IcpPointToPlane()
+    # The odometry is taken as it is: re-measured edges would remove this drift before the radius search sees it.
+    config = with_updates(_config(place_recognition="scan_context"), {"pose_graph.odometry_edges": "odometry"})
     pipeline = LoopClosurePipeline(
-        _config(place_recognition="scan_context"),
-        lambda source, target, init: icp.register(source.points, target.points, init),
+        config, lambda source, target, init: icp.register(source.points, target.points, init)
     )
     candidates = []
     for i, (T, points) in enumerate(zip(odometry, scans)):

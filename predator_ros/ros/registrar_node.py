@@ -36,6 +36,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import PointCloud2
@@ -487,6 +488,11 @@ def main(args=None) -> None:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _rclpy.RCLError:
+        # A signal shut the context down between the executor's check and its next wait (an rclpy race):
+        # a normal stop. Any other RCL failure, with the context still up, is real.
+        if rclpy.ok():
+            raise
     finally:
         # A signal has already shut the context down: log the totals only once the node (and with
         # it the /rosout publisher of its logger) is gone, to the console alone.
