@@ -136,7 +136,7 @@ def _drift_sweep(rows: list[dict]) -> list[tuple[str, str, str]]:
     predator = [row for row in rows if row["method"] == "predator"]
     icp = [row for row in rows if row["method"] == "icp" and row["drift"] >= 0.03]
     at_3 = [row for row in predator if row["drift"] == 0.03]
-    ate = " and ".join(f"{row['ate_odometry_rmse_m']:.1f} -> {row['ate_corrected_rmse_m']:.1f} m" for row in at_3)
+    ate = " and ".join(f"{row['ate_odometry_rmse_m']:.1f} -> {row['ate_corrected_rmse_m']:.2f} m" for row in at_3)
     events = sum(row["revisit_events_found"] for row in at_3), sum(row["revisit_events"] for row in at_3)
     text = (
         f"PREDATOR: {sum(r['false_positives'] for r in predator)} false loops in "
@@ -145,7 +145,11 @@ def _drift_sweep(rows: list[dict]) -> list[tuple[str, str, str]]:
     )
     if icp:
         false = [row["false_positives"] for row in icp]
-        text += f". ICP from the prior: {min(false)}-{max(false)} false loops per run from 3 % on"
+        text += (
+            f". ICP from the prior: {min(false)}-{max(false)} false loops per run from 3 % on"
+            if max(false)
+            else ". ICP from the prior: no false loop either (the re-measured odometry edges keep its prior good)"
+        )
     levels = "/".join(f"{100 * d:g}" for d in drifts)
     return [
         (
