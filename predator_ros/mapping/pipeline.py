@@ -119,7 +119,7 @@ class LoopClosurePipeline:
             self._session_fresh = False
         with self.stats.time("voxelise"):
             cloud = voxel_downsample(scan.payload, self.config.keyframe.voxel_size)
-        edge = None  # 2a. Its odometry edge, measured by ICP against the previous keyframe.
+        edge = None  # 2a. Its odometry edge, measured by ICP against the last keyframes.
         if self.odometry_edges is not None:
             if session_start:
                 self.odometry_edges.reset()

@@ -1,7 +1,7 @@
 """Pose graph over keyframes: odometry edges between consecutive keyframes, robust loop edges.
 
 Nodes are T_map_base of each keyframe; the first is anchored at its odometry pose. An odometry edge is the
-odometry motion, or that motion re-measured by ICP of the two keyframes (odometry_edges.py); each new node is
+odometry motion, or that motion re-measured by ICP against the last keyframes (odometry_edges.py); each new node is
 placed from the previous one by its edge, so map and odom coincide until a measured edge or a loop moves
 them apart. Loop edges are the only suspects: by default the graph is
 solved with graduated non-convexity (GTSAM's GNC with a truncated-least-squares loss, odometry and
@@ -131,8 +131,15 @@ class PoseGraph:
             self._T_odom_base.append(T_odom_base)
             self._edges.append(edge)
             self._T_chain_base.append(T_odom_base if edge is None else self._T_chain_base[-1] @ edge)
-            self._T_map_base.append(self._T_map_odom @ T_odom_base if edge is None else self._T_map_base[-1] @ edge)
-            self._T_map_odom = self._T_map_base[-1] @ invert(T_odom_base)
+            self._place_next()
+
+    def _place_next(self) -> None:
+        """Append the estimate of the next unplaced node (caller holds the lock): by its edge from the node before,
+        or through map -> odom for a session's first; map -> odom then follows it."""
+        key = len(self._T_map_base)
+        edge, T_odom_base = self._edges[key], self._T_odom_base[key]
+        self._T_map_base.append(self._T_map_odom @ T_odom_base if edge is None else self._T_map_base[-1] @ edge)
+        self._T_map_odom = self._T_map_base[-1] @ invert(T_odom_base)
 
     def dead_reckoned(self, source_id: int, target_id: int) -> np.ndarray:
         """T_target_source by the odometry edges alone, no loop: what odometry predicts, with the measured edges'
@@ -177,12 +184,8 @@ class PoseGraph:
             latest = result.atPose3(count - 1).matrix()
             self._T_map_odom = latest @ invert(self._T_odom_base[count - 1])
             self._T_map_base = [result.atPose3(key).matrix() for key in range(count)]
-            for key in range(count, len(self._T_odom_base)):  # added meanwhile: placed again by their edges
-                edge = self._edges[key]
-                self._T_map_base.append(
-                    self._T_map_odom @ self._T_odom_base[key] if edge is None else self._T_map_base[-1] @ edge
-                )
-                self._T_map_odom = self._T_map_base[-1] @ invert(self._T_odom_base[key])
+            for _ in range(count, len(self._T_odom_base)):  # added meanwhile: placed again by their edges
+                self._place_next()
             rejected_ids = {id(loop) for loop in rejected}
             self._loops = [loop for loop in self._loops if id(loop) not in rejected_ids]
             self.rejected += rejected
