@@ -26,8 +26,8 @@ optimizer:
   warmup_steps: 50
   grad_clip: 10.0
 validation:
-  pairs: 36
-  every_minutes: 50.0
+  pairs: 48
+  every_minutes: 30.0
 epochs: 150
 pairs_per_epoch: 500
 checkpoint_minutes: 10.0

@@ -39,6 +39,9 @@ splits:
        dynamic_objects: 12, clutter_scale: 1.8, scans: 400, scan_spacing: 1.5, revisits: 2}
   val:
     - {sequence: "06", seed: 1201, style: suburb, beams: 64, scans: 300}
+    # widened, so that model selection sees sensor and scene shift (06 alone saturates at recall 1.0)
+    - {sequence: "17", seed: 1202, style: industrial, lidar: pandar40, sensor_height: 1.9, motion_distortion: true,
+       dynamic_objects: 10, clutter_scale: 1.2, scans: 300, scan_spacing: 2.0, revisits: 2}
   test:             # longer / wider-spaced drives so that each has guaranteed revisits (loop pairs)
     - {sequence: "07", seed: 1301, style: rural, beams: 64, scans: 500, scan_spacing: 2.0, revisits: 2}
     - {sequence: "08", seed: 1302, style: grid, beams: 16, scans: 500, revisits: 2}

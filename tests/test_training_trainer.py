@@ -53,6 +53,11 @@ def test_max_minutes_stop_writes_a_checkpoint_and_exports_best(spec_path, tmp_pa
     assert model.cfg.neighbor_limits == trainer.model.cfg.neighbor_limits  # calibrated limits are frozen in
     assert 0.0 <= extra["validation"]["registration_recall"] <= 1.0
     assert (tmp_path / "val.csv").is_file() and (tmp_path / "curves.png").is_file()
+    assert resumed.progress.best_step == trainer.progress.best_step >= 0  # same validation pairs: selection kept
+    widened = tiny_train_config(spec_path, tmp_path, validation={"pairs": 3, "every_minutes": 1e-4})
+    reselected = Trainer(widened, device="cpu", resume=tmp_path / "last.pt", progress_bar=False)
+    assert reselected.progress.best_step == -1 and reselected.progress.best_metric == float("-inf")
+    assert len(reselected.progress.validation_pairs) == 3
 
 
 def test_matchability_switch_turns_on_and_is_saved(spec_path, tmp_path):

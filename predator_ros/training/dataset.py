@@ -42,7 +42,7 @@ class PairDataset:
             mined = pairs_path(self.root, seq.sequence)
             if not mined.is_file():
                 raise FileNotFoundError(
-                    f"pair list {mined} missing: run launchless_scripts/make_training_data.py --splits {split}"
+                    f"pair list {mined} missing: run predator-ros make-data --spec <spec> --splits {split}"
                 )
             files = [(mined, "mined")] + (
                 [(mined.with_name(f"{seq.sequence}_drive.csv"), "drive")] if include_drive else []

@@ -28,6 +28,7 @@ class Progress:
     train_seconds: float = 0.0  # wall time spent training + validating, summed over sessions
     last_validation_seconds: float = 0.0  # train_seconds at the last validation
     matched_history: list = field(default_factory=list)  # recent matched fractions (switch test)
+    validation_pairs: list = field(default_factory=list)  # "sequence:source:target" that best_metric was measured on
 
 
 def save_state(path: str | Path, model: PredatorModel, optimizer, progress: Progress, train_config: dict) -> None:

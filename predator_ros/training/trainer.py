@@ -88,8 +88,24 @@ class Trainer:
             self.model = PredatorModel(self._calibrated_config()).to(self.device)
             self.optimizer = make_optimizer(self.model, cfg)
             self.progress = Progress()
+        self._restart_selection_if_validation_changed()
         self.loss_fn = PredatorLoss(self.model.cfg.loss, self.progress.matchability_enabled)
         self._stop_signal = False
+
+    def _restart_selection_if_validation_changed(self) -> None:
+        """A best recall measured on other validation pairs (a widened val split) cannot be compared: start over."""
+        pairs = [
+            f"{r.sequence}:{r.pair.source}:{r.pair.target}" for r in (self.val_set.refs[i] for i in self.val_indices)
+        ]
+        p = self.progress
+        if p.validation_pairs != pairs and p.best_step >= 0:
+            print(
+                f"warning: the validation pairs changed since the best model (step {p.best_step}); "
+                "model selection starts over on the new pairs",
+                flush=True,
+            )
+            p.best_metric, p.best_loss, p.best_step = float("-inf"), float("inf"), -1
+        p.validation_pairs = pairs
 
     def _calibrated_config(self):
         """Fresh run: neighbour limits from evenly spread training scans, frozen into the config."""
