@@ -1,11 +1,14 @@
 """Odometry edges measured by ICP (real Open3D): drift fixed where the geometry allows, odometry kept where not."""
 
 import numpy as np
+import pytest
 from registration_scene import scan, street_scene
 
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, rotation_angle_deg
+from predator_ros.mapping import LoopClosurePipeline, MappingConfig, with_updates
 from predator_ros.mapping.config import PoseGraphConfig
 from predator_ros.mapping.odometry_edges import OdometryEdges
+from predator_ros.mapping.pipeline import EDGE_BACKLOG
 from predator_ros.mapping.pose_graph import PoseGraph
 
 # 3 % scale error and 0.3 deg of heading per 1.5 m step: the bad odometry of the drift sweep, and more.
@@ -86,3 +89,54 @@ def test_pose_graph_places_keyframes_by_their_measured_edges():
     extra = truth[-1] @ from_xyz_rpy(1.5, 0, 0, 0, 0, 0)
     graph.add_keyframe(6, odometry[-1] @ from_xyz_rpy(2.0, 0, 0, 0, 0, 0), from_xyz_rpy(1.5, 0, 0, 0, 0, 0))
     assert np.allclose(graph.poses()[6], extra, atol=1e-4)
+
+
+def test_a_later_measured_edge_moves_the_rest_of_its_session_with_it():
+    truth, odometry = _drive()
+    graph = PoseGraph(PoseGraphConfig())
+    for i, T_odom in enumerate(odometry):
+        graph.add_keyframe(i, T_odom)  # the odometry motion, as the scan thread adds them
+    graph.start_session()
+    graph.add_keyframe(6, from_xyz_rpy(0, 50, 0, 0, 0, 0))
+    graph.add_keyframe(7, from_xyz_rpy(2, 50, 0, 0, 0, 0))
+    second_session = graph.poses()[6:].copy()
+    for i in range(1, 6):  # measured later, in order, as the worker does
+        graph.replace_edge(i, invert(truth[i - 1]) @ truth[i])
+    assert np.allclose(graph.poses()[:6], np.array(truth), atol=1e-9)
+    assert np.allclose(graph.dead_reckoned(5, 1), invert(truth[1]) @ truth[5], atol=1e-9)
+    assert np.allclose(graph.poses()[6:], second_session)  # another session's frame is not touched
+    with pytest.raises(ValueError, match="starts a session"):
+        graph.replace_edge(6, np.eye(4))
+
+
+def _street_pipeline():
+    config = with_updates(MappingConfig(), {"keyframe.distance": 1.0, "keyframe.voxel_size": 0.4})
+    return LoopClosurePipeline(config, verifier=lambda source, target, init: None)
+
+
+def test_the_scan_thread_leaves_the_edge_icp_to_the_worker():
+    truth, odometry = _drive()
+    world = street_scene(seed=3)
+    pipeline = _street_pipeline()
+    for i, (T, T_odom) in enumerate(zip(truth, odometry)):
+        pipeline.process_scan(0.2 * i, scan(world, T, 30.0, seed=i), T_odom)
+    assert "edges_icp" not in pipeline.stats.counts  # the scan thread only queued them
+    assert np.allclose(pipeline.odometry_between(5, 0), invert(odometry[0]) @ odometry[5])
+    assert pipeline.verify_pending() == []  # no candidate, but the edges are measured first
+    assert pipeline.stats.counts["edges_icp"] == 5
+    translation, rotation = _errors(pipeline.odometry_between(5, 0), invert(truth[0]) @ truth[5])
+    odometry_translation, _ = _errors(invert(odometry[0]) @ odometry[5], invert(truth[0]) @ truth[5])
+    assert translation < 0.5 * odometry_translation and rotation < 0.5
+    assert np.allclose(pipeline.positions(full=True)[5], truth[5] @ invert(truth[0]) @ odometry[0], atol=0.1)
+
+
+def test_without_a_worker_the_scan_thread_measures_beyond_the_backlog():
+    world = street_scene(seed=3)
+    pipeline = _street_pipeline()
+    steps = EDGE_BACKLOG + 4
+    for i in range(steps):
+        T = from_xyz_rpy(1.5 * (i % 12), 0, 1.7, 0, 0, 0)  # back and forth: the scene stays in range
+        pipeline.process_scan(0.2 * i, scan(world, T, 30.0, seed=i), T)
+    counts = pipeline.stats.counts
+    assert counts["keyframes"] == steps
+    assert sum(v for k, v in counts.items() if k.startswith("edges_")) == steps - 1 - EDGE_BACKLOG

@@ -58,8 +58,10 @@ class CandidateSearch:
         self._loop_source: int | None = None  # source keyframe of the newest accepted loops
         self._loop_targets: list[int] = []  # their target keyframes
 
-    def positions_changed(self) -> None:
-        self._tree, self._indexed = None, 0
+    def positions_changed(self, first_id: int = 0) -> None:
+        """The positions of keyframes `first_id` on have moved: the tree is rebuilt if it holds any of them."""
+        if first_id < self._indexed:
+            self._tree, self._indexed = None, 0
 
     def loop_accepted(self, source_id: int, target_id: int) -> None:
         """Remember an accepted loop: it suppresses the searches right after it (see `suppressed`)."""

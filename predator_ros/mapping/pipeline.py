@@ -2,7 +2,8 @@
 
 Two entry points, meant for two threads:
   process_scan()   scan thread:   odometry -> keyframe? -> pose-graph node -> candidates -> queue
-  verify_pending() worker thread: queue -> encode once -> verify -> accept? -> loop edge -> event
+  verify_pending() worker thread: new keyframes' edges by ICP -> queue -> encode once -> verify -> accept?
+                                  -> loop edge -> event
 Shared state (keyframes, trajectory, loops) is guarded by one lock, held only for bookkeeping;
 odometry, voxelisation, encoding, registration and graph optimisation run outside it.
 
@@ -17,9 +18,10 @@ from __future__ import annotations
 
 import dataclasses
 import threading
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -43,6 +45,16 @@ from predator_ros.mapping.verification_queue import VerificationQueue
 Verifier = Callable[[Keyframe, Keyframe, np.ndarray], VerificationResult]
 # encoder(keyframe) -> opaque encoding cached on the keyframe (e.g. PredatorRegistration.encode of its cloud).
 Encoder = Callable[[Keyframe], Any]
+# Keyframes whose edge ICP has not measured yet before the scan thread measures the oldest itself (bounded memory
+# when nothing calls verify_pending; a node's worker keeps it near 0).
+EDGE_BACKLOG = 20
+
+
+class _PendingEdge(NamedTuple):
+    keyframe_id: int
+    cloud: np.ndarray
+    T_odom_base: np.ndarray
+    first_of_session: bool
 
 
 class LoopClosurePipeline:
@@ -64,6 +76,8 @@ class LoopClosurePipeline:
         self.pose_graph = PoseGraph(config.pose_graph) if config.pose_graph.enabled else None
         measured = self.pose_graph is not None and config.pose_graph.odometry_edges == "icp"
         self.odometry_edges = OdometryEdges(config.pose_graph) if measured else None
+        self._pending_edges: deque[_PendingEdge] = deque()  # keyframes whose edge is still the odometry motion
+        self._edge_lock = threading.Lock()  # edges are measured one at a time, in keyframe order
         self.odometry = OdometrySource(config.odometry)
         self.stats = MappingStats()
         self.loops: list[LoopEvent] = []  # accepted loops, in acceptance order
@@ -108,6 +122,7 @@ class LoopClosurePipeline:
             self._drop_scan(events, stamp, reason)
         for scan in released.matched:
             self._process_posed_scan(scan, events)
+        self.measure_edges(max_pending=EDGE_BACKLOG)
 
     def _process_posed_scan(self, scan: MatchedScan, events: ScanEvents) -> None:
         events.scans_processed += 1
@@ -119,14 +134,6 @@ class LoopClosurePipeline:
             self._session_fresh = False
         with self.stats.time("voxelise"):
             cloud = voxel_downsample(scan.payload, self.config.keyframe.voxel_size)
-        edge = None  # 2a. Its odometry edge, measured by ICP against the last keyframes.
-        if self.odometry_edges is not None:
-            if session_start:
-                self.odometry_edges.reset()
-            with self.stats.time("odometry_edge"):
-                edge = self.odometry_edges.measure(cloud, scan.T_odom_base)
-            if edge is not None:
-                self.stats.add("counts", f"edges_{edge.source}")
         place = None
         if self.places is not None:  # every keyframe is described, also those whose search is suppressed
             with self._lock:
@@ -140,11 +147,12 @@ class LoopClosurePipeline:
             self._record_evictions(evictions, events)
             events.keyframes.append(keyframe)
             self.stats.add("counts", "keyframes")
-            # 2. Pose graph: a node with an odometry edge from the previous keyframe.
+            # 2. Pose graph: a node with an odometry edge from the previous keyframe, re-measured by ICP later, off
+            #    this thread (measure_edges).
             if self.pose_graph is not None:
-                self.pose_graph.add_keyframe(
-                    keyframe.id, scan.T_odom_base, None if edge is None else edge.T_previous_current
-                )
+                self.pose_graph.add_keyframe(keyframe.id, scan.T_odom_base)
+            if self.odometry_edges is not None:
+                self._pending_edges.append(_PendingEdge(keyframe.id, cloud, scan.T_odom_base, session_start))
             # 3. Candidates: earlier keyframes nearby, far enough back, unless a loop was just closed here
             #    (then, in a session tied to the map, only earlier sessions' places that loop did not close).
             earlier_session = np.arange(keyframe.id + 1) < self.session_starts[-1]
@@ -201,8 +209,10 @@ class LoopClosurePipeline:
     # ---- worker thread -----------------------------------------------------------------------------------
 
     def verify_pending(self, max_items: int | None = None, timeout: float | None = 0.0) -> list[LoopEvent]:
-        """Verify up to `max_items` queued candidates (waiting up to `timeout` s for the first); return their
-        events, each followed by those of earlier loops it made the pose graph revoke."""
+        """Measure the new keyframes' edges, then verify up to `max_items` queued candidates (waiting up to `timeout`
+        s for the first); return their events, each followed by those of earlier loops it made the pose graph
+        revoke."""
+        self.measure_edges()
         events, taken = [], 0
         while max_items is None or taken < max_items:
             candidate = self.queue.get(timeout if not taken else 0.0)
@@ -225,8 +235,31 @@ class LoopClosurePipeline:
             return PairOutcome(False, outcome)
         return PairOutcome(True, outcome[0].reason, outcome[0], outcome[1:])
 
+    def measure_edges(self, max_pending: int = 0) -> None:
+        """Re-measure the odometry edges of new keyframes by ICP (pose_graph.odometry_edges 'icp'), oldest first,
+        until at most `max_pending` wait. The worker does it before each verification, so acceptance judges
+        against measured edges; the scan thread only when more than EDGE_BACKLOG wait."""
+        with self._edge_lock:
+            while True:
+                with self._lock:
+                    if len(self._pending_edges) <= max_pending:
+                        return
+                    pending = self._pending_edges.popleft()
+                if pending.first_of_session:
+                    self.odometry_edges.reset()
+                with self.stats.time("odometry_edge"):
+                    edge = self.odometry_edges.measure(pending.cloud, pending.T_odom_base)
+                if edge is None:
+                    continue
+                self.stats.add("counts", f"edges_{edge.source}")
+                if edge.source == "icp":
+                    self.pose_graph.replace_edge(pending.keyframe_id, edge.T_previous_current)
+                    with self._lock:
+                        self.search.positions_changed(pending.keyframe_id)
+
     def _verify(self, candidate: Candidate) -> list[LoopEvent] | str:
         """[its LoopEvent, revoked earlier loops...], or the reason (str) why the pair could not be verified."""
+        self.measure_edges()  # 0. the edges the acceptance compares with
         with self._lock:
             # 1. A loop accepted since this candidate was queued already closed this place.
             if (
@@ -393,6 +426,7 @@ class LoopClosurePipeline:
 
     def optimize(self) -> None:
         """Optimise the pose graph now (e.g. at the end of a replay when optimize_every > 1)."""
+        self.measure_edges()
         if self.pose_graph is not None and self.pose_graph.loop_count:
             rejected = self.pose_graph.optimize()
             with self._lock:
@@ -413,6 +447,7 @@ class LoopClosurePipeline:
         """Write keyframes (clouds as .npy), poses and accepted loop edges (JSON) to `directory`."""
         from predator_ros.mapping import storage
 
+        self.measure_edges()
         with self._lock:
             state = storage.snapshot(self)
         return storage.write(state, Path(directory))

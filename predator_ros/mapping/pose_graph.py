@@ -141,6 +141,26 @@ class PoseGraph:
         self._T_map_base.append(self._T_map_odom @ T_odom_base if edge is None else self._T_map_base[-1] @ edge)
         self._T_map_odom = self._T_map_base[-1] @ invert(T_odom_base)
 
+    def replace_edge(self, keyframe_id: int, T_previous_current: np.ndarray) -> None:
+        """Replace a keyframe's edge by a later measurement (odometry_edges.py runs off the scan thread): the nodes
+        from it to the end of its session move with it, rigidly, in the chain and in the estimate."""
+        with self._lock:
+            old = self._edges[keyframe_id]
+            if old is None:
+                raise ValueError(f"keyframe {keyframe_id} starts a session: it has no edge to replace")
+            new = np.array(T_previous_current, dtype=float)
+            self._edges[keyframe_id] = new
+            later = [s for s in self._session_starts if s > keyframe_id]
+            end = later[0] if later else len(self._T_odom_base)
+            for poses in (self._T_chain_base, self._T_map_base):
+                if keyframe_id < len(poses):
+                    # The node itself by its new edge, not by a correction: round-off must not compound.
+                    T_moved, T_old_inverse = poses[keyframe_id - 1] @ new, invert(poses[keyframe_id])
+                    tail = [T_moved] + [T_moved @ T_old_inverse @ T for T in poses[keyframe_id + 1 : end]]
+                    poses[keyframe_id : keyframe_id + len(tail)] = tail
+            if end == len(self._T_odom_base) == len(self._T_map_base):  # the newest node moved: map -> odom follows
+                self._T_map_odom = self._T_map_base[-1] @ invert(self._T_odom_base[-1])
+
     def dead_reckoned(self, source_id: int, target_id: int) -> np.ndarray:
         """T_target_source by the odometry edges alone, no loop: what odometry predicts, with the measured edges'
         corrections. Meaningful within one session only."""
