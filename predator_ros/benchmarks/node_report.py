@@ -26,6 +26,14 @@ from predator_ros.benchmarks.node import (
 )
 from predator_ros.benchmarks.results import write_section
 
+# Stages of the scan thread, as the pipeline times them (mapping/pipeline.py).
+SCAN_STAGES = (
+    ("odometry", "odometry"),
+    ("voxelise", "keyframe voxelising"),
+    ("place_recognition", "place description"),
+    ("candidates", "candidate search"),
+)
+
 
 def _ms(stats: dict, stage: str) -> str:
     timing = stats.get("timings", {}).get(stage)
@@ -62,7 +70,13 @@ def report(args, run: NodeBenchmarkRun) -> str:
         "",
         "| measure | median / p95 |",
         "| --- | --- |",
-        f"| scan callback (decode, odometry, keyframe, candidates) | {_ms(stats, 'scan_callback')} |",
+        f"| scan callback (backlog wait, decode, odometry, keyframe, candidates) | {_ms(stats, 'scan_callback')} |",
+        *(
+            f"| - of which {what} | {_ms(stats, stage)} |"
+            for stage, what in SCAN_STAGES
+            if stats.get("timings", {}).get(stage)
+        ),
+        f"| odometry-edge ICP per keyframe (verification worker) | {_ms(stats, 'odometry_edge')} |",
         f"| scan published -> its map -> odom on /tf | {1e3 * np.median(latencies):.0f} / "
         f"{1e3 * np.percentile(latencies, 95):.0f} ms (n={len(latencies)}) |"
         if len(latencies)

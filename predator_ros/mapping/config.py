@@ -349,12 +349,13 @@ class ScanConfig(ConfigModel):
         1000.0, ge=1.0, le=1e7, description=("Points farther than this from the sensor are dropped as garbage (m)")
     )
     backlog: int = Field(
-        2,
+        10,
         ge=1,
         le=1000,
         description=(
             "Node: received scans waiting to be processed, at most; beyond, the oldest waiting scan is shed (counted): "
-            "under overload the newest are processed"
+            "under overload the newest are processed. 10 (1 s at 10 Hz) absorbs the scan thread's slow-downs while a "
+            "verification holds the CPU (2 cores: 2 would shed 3 % of the scans)"
         ),
     )
 
