@@ -105,6 +105,7 @@ class LoopClosurePipeline:
             with self.stats.time("odometry"):
                 released = self.odometry.scan(stamp, points, T_odom_base)
             self._process_released(released, events)
+        self.measure_edges(max_pending=EDGE_BACKLOG)  # outside the scan lock: odometry is not held up
         return events
 
     def add_odometry(self, stamp: float, T_odom_base: np.ndarray) -> ScanEvents:
@@ -115,6 +116,7 @@ class LoopClosurePipeline:
             return events
         with self._scan_lock:
             self._process_released(self.odometry.odometry(stamp, T_odom_base), events)
+        self.measure_edges(max_pending=EDGE_BACKLOG)
         return events
 
     def _process_released(self, released: Released, events: ScanEvents) -> None:
@@ -122,7 +124,6 @@ class LoopClosurePipeline:
             self._drop_scan(events, stamp, reason)
         for scan in released.matched:
             self._process_posed_scan(scan, events)
-        self.measure_edges(max_pending=EDGE_BACKLOG)
 
     def _process_posed_scan(self, scan: MatchedScan, events: ScanEvents) -> None:
         events.scans_processed += 1
