@@ -1,0 +1,8 @@
+# Held-out sequence 16 with one widening factor switched off: no moving objects (docs/BENCHMARKS.md,
+# 'Which factor costs most on 16'). Same seed, so the same drive; one file per variant (a spec's seeds are unique).
+root: runs/data/ablation16
+drive: {min_distance: 10.0, max_distance: 60.0, every: 2, per_scan: 2}
+splits:
+  test:
+  - {sequence: '21', seed: 1304, style: campus, lidar: os64, sensor_height: 2.0, motion_distortion: true,
+    scans: 400, scan_spacing: 2.0, revisits: 2}
