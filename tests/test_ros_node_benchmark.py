@@ -14,4 +14,9 @@ def test_benchmark_replays_a_short_drive_and_writes_its_section(tmp_path, capsys
     assert text.startswith("# Benchmarks\n\n## Model\n\nkeep me\n\n## Node\n")
     assert "### `fpfh_ransac`, odometry topic, 16 beams\n" in text
     assert "Counts: 20 scans published, 20 received (odometry: 20)" in text and "**Kept up: " in text
-    assert "| scan callback (decode, odometry, keyframe, candidates) |" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "| scan callback (backlog wait, decode, odometry, keyframe, candidates) |" in out
+    assert (
+        "| - of which keyframe voxelising |" in out
+        and "| odometry-edge ICP per keyframe (verification worker) |" in out
+    )
