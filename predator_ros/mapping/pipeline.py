@@ -240,6 +240,9 @@ class LoopClosurePipeline:
         """Re-measure the odometry edges of new keyframes by ICP (pose_graph.odometry_edges 'icp'), oldest first,
         until at most `max_pending` wait. The worker does it before each verification, so acceptance judges
         against measured edges; the scan thread only when more than EDGE_BACKLOG wait."""
+        with self._lock:  # the scan thread must not wait for the worker's edges when the backlog is short
+            if len(self._pending_edges) <= max_pending:
+                return
         with self._edge_lock:
             while True:
                 with self._lock:

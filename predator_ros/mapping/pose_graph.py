@@ -150,8 +150,8 @@ class PoseGraph:
                 raise ValueError(f"keyframe {keyframe_id} starts a session: it has no edge to replace")
             new = np.array(T_previous_current, dtype=float)
             self._edges[keyframe_id] = new
-            later = [s for s in self._session_starts if s > keyframe_id]
-            end = later[0] if later else len(self._T_odom_base)
+            next_session = self.session_of(keyframe_id) + 1
+            end = self._session_starts[next_session] if next_session < len(self._session_starts) else len(self)
             for poses in (self._T_chain_base, self._T_map_base):
                 if keyframe_id < len(poses):
                     # The node itself by its new edge, not by a correction: round-off must not compound.

@@ -8,9 +8,9 @@ by a busy cloud stream (the pipeline serialises the two itself) and a cheap requ
 bad cloud) answers at once while a registration runs: registrations (and saves) run one at a time on
 the requests' own executor threads, a few more wait, the rest are answered "busy". Candidates are
 verified on a worker thread of the node, which also re-measures each new keyframe's odometry edge by ICP
-before the next verification (pose_graph.odometry_edges), so the scan thread does not; what holds Python's global lock for long (KISS-ICP, and every
-registration of keyframe points: FPFH, RANSAC, ICP) runs in child processes, so no thread of the node
-waits seconds for that lock. The verification queue is bounded: when full it drops by
+before the next verification (pose_graph.odometry_edges), so the scan thread does not; what holds
+Python's global lock for long (KISS-ICP, and every registration of keyframe points: FPFH, RANSAC, ICP)
+runs in child processes, so no thread of the node waits seconds for that lock. The verification queue is bounded: when full it drops by
 `queue.drop_policy` (default: the oldest candidate) and counts every drop. Stamps outside what a ROS
 Time can carry on the outputs (STAMP_RANGE) are refused on arrival, counted.
 
