@@ -172,7 +172,7 @@ registrar:
     scan.min_extent: 1.0
     # Points farther than this from the sensor are dropped as garbage (m) (valid: 1.0 .. 10000000.0)
     scan.max_range: 1000.0
-    # Node: received scans waiting to be processed, at most; beyond, the oldest waiting scan is shed (counted): under overload the newest are processed. 10 (1 s at 10 Hz) absorbs the scan thread's slow-downs while a verification holds the CPU (2 cores: 2 would shed 3 % of the scans) (valid: 1 .. 1000)
+    # Node: received scans waiting to be processed, at most; beyond, the oldest waiting scan is shed (counted): under overload the newest are processed. 10 (1 s at 10 Hz) absorbs the scan thread's slow-downs while a verification holds the CPU (valid: 1 .. 1000)
     scan.backlog: 10
 
     # With load_directory: find the first scans in the loaded map (no prior) before mapping on, so a restarted robot continues in the saved map frame (read-only)

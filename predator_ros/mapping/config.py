@@ -355,7 +355,7 @@ class ScanConfig(ConfigModel):
         description=(
             "Node: received scans waiting to be processed, at most; beyond, the oldest waiting scan is shed (counted): "
             "under overload the newest are processed. 10 (1 s at 10 Hz) absorbs the scan thread's slow-downs while a "
-            "verification holds the CPU (2 cores: 2 would shed 3 % of the scans)"
+            "verification holds the CPU"
         ),
     )
 
