@@ -478,14 +478,16 @@ class RegistrarNode(Node):
 def main(args=None) -> None:
     sys.setswitchinterval(0.001)  # threads take turns every 1 ms (not 5): a cheap request waits less
     rclpy.init(args=args)  # also installs SIGINT/SIGTERM handlers that shut the context down
+    # Built before the node logs "listening": a SIGINT from then on (rclpy chains it to Python's
+    # KeyboardInterrupt) must land inside the try below, not in the executor's constructor.
+    executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
     try:
         node = RegistrarNode()
     except (ValueError, OSError, ImportError) as error:  # bad parameters, missing weights or state
         rclpy.try_shutdown()
         raise SystemExit(f"registrar: {error}") from None
-    executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
-    executor.add_node(node)
     try:
+        executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
