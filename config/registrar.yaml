@@ -172,6 +172,12 @@ registrar:
     scan.min_extent: 1.0
     # Points farther than this from the sensor are dropped as garbage (m) (valid: 1.0 .. 10000000.0)
     scan.max_range: 1000.0
+    # Per-point time field of the clouds, for deskewing each keyframe with the odometry's last scan step: 'auto' takes the first of t, time, timestamp, offset_time that a cloud has (Ouster, Velodyne, Hesai/RoboSense, Livox), a name takes that field, 'none' never deskews (clouds already deskewed, or taken at one instant). Integer fields are ns, float ones s
+    scan.time_field: "auto"
+    # Point times spanning longer than this (s) are not one sweep's: such a scan is used as it is, not deskewed (counted as not_deskewed) (valid: 0.001 .. 10.0)
+    scan.max_sweep_s: 0.5
+    # Deskewing assumes the last scan step's turn rate lasts through the sweep. When it changed from the step before so much that the same change again would turn the sweep's end by more than this (deg), e.g. a spin that starts or stops, the scan is smeared beyond repair and is not made a keyframe (counted as turning; the next scan that moved enough is). A car changes its turn rate by a few deg/s a step: 0.1-0.5 deg over a 0.1 s sweep (valid: 0.0 .. 180.0)
+    scan.max_turn_error: 2.0
     # Node: received scans waiting to be processed, at most; beyond, the oldest waiting scan is shed (counted): under overload the newest are processed. 10 (1 s at 10 Hz) absorbs the scan thread's slow-downs while a verification holds the CPU (valid: 1 .. 1000)
     scan.backlog: 10
 

@@ -1,5 +1,6 @@
 """KITTI sequence -> rosbag2 (mcap and sqlite3) round trip through real rosbags files."""
 
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -12,9 +13,11 @@ from predator_ros.bags import kitti_to_bag
 from predator_ros.bags.typestore import kilted_typestore
 from predator_ros.data.kitti import KittiSequence, write_sequence
 from predator_ros.data.pair_io import load_pairs
+from predator_ros.data.synthetic.lidar import sweep_times
+from predator_ros.data.synthetic.trajectory import SCAN_PERIOD
 from predator_ros.geometry.transforms import from_xyz_rpy, invert
-from predator_ros.messages.decode import pointcloud2_to_array, pose_to_matrix, transform_to_matrix
-from predator_ros.messages.stamps import stamp_nanoseconds
+from predator_ros.messages.decode import pointcloud2_to_array, pose_to_matrix, scan_arrays, transform_to_matrix
+from predator_ros.messages.stamps import stamp_nanoseconds, time_to_seconds
 
 
 def xyzi(cloud) -> np.ndarray:
@@ -91,6 +94,20 @@ def test_bag_reads_back_identical_points_and_poses(sequence, tmp_path, storage):
     np.testing.assert_allclose(frames[("velodyne", "camera_0")], invert(sequence.Tr), atol=1e-9)
     assert qos["/tf_static"][0].durability == QosDurability.TRANSIENT_LOCAL
     assert not (tmp_path / "bag.partial").exists()
+
+
+def test_a_swept_synthetic_sequence_gets_the_point_times_the_node_deskews_with(sequence, tmp_path):
+    swept = tmp_path / "kitti"
+    shutil.copytree(sequence.root, swept)
+    (swept / "sequences" / "04" / "synthetic.yaml").write_text("generator: test\nmotion_distortion: true\n")
+    assert _convert(KittiSequence(swept, "04"), tmp_path / "bag", "--last", "1") == 0
+    messages, _ = _read(tmp_path / "bag")
+    for i, (_, cloud) in enumerate(messages["/velodyne_points"]):
+        assert [f.name for f in cloud.fields] == ["x", "y", "z", "intensity", "time"]
+        points, times = scan_arrays(cloud, time_to_seconds(cloud.header.stamp))
+        np.testing.assert_array_equal(points, sequence.scan(i)[:, :3])
+        np.testing.assert_allclose(times, sweep_times(sequence.scan(i), SCAN_PERIOD), atol=1e-7)
+        assert 0.0 <= times.min() and times.max() < SCAN_PERIOD
 
 
 def test_range_subsampling_and_voxel_options(sequence, tmp_path):

@@ -24,9 +24,12 @@ from predator_ros.data.synthetic import (
     plan_drive,
 )
 from predator_ros.data.synthetic import make_synthetic_kitti as script
+from predator_ros.data.synthetic.lidar import sweep_times
 from predator_ros.data.synthetic.materials import MATERIAL_ID
 from predator_ros.data.synthetic.styles import with_clutter
 from predator_ros.data.synthetic.traffic import KINDS
+from predator_ros.data.synthetic.trajectory import SCAN_PERIOD
+from predator_ros.geometry.deskew import deskew
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, transform_points, yaw_of
 
 # Small worlds (2 x 2 blocks) keep each build near 2 s; the generator code paths are the same.
@@ -296,6 +299,22 @@ def test_motion_distortion_sweeps_the_scan_over_the_poses_of_the_scan_period(dri
     last = swept.poses_world[-1] @ invert(swept.poses_world[-2]) @ swept.poses_world[-1]
     np.testing.assert_allclose(swept.sweep_end(999), last, atol=1e-12)
     np.testing.assert_array_equal(swept.sweep_end(10), swept.poses_world[11])
+
+
+def test_sweep_times_let_a_swept_scan_be_deskewed_onto_the_world(drive):
+    """The per-point times kitti-to-bag writes for a swept sequence: deskewing with them (geometry/deskew.py) and
+    the car's motion puts the end of the sweep back on the world; with the step before (the node's constant
+    velocity) nearly as well."""
+    swept = plan_drive(11, 1000, SMALL_GRID, "hdl64", world=drive.world, motion_distortion=True)
+    world, P = drive.world.scene(), swept.poses_world
+    for i in (30, 60, 200):
+        points = swept.scan(i)[:, :3].astype(np.float64)
+        times = sweep_times(points, SCAN_PERIOD)
+        assert times.min() >= 0.0 and times.max() < SCAN_PERIOD
+        end = (points[:, 2] > 0.5 - swept.lidar.sensor_height) & (times > 0.9 * SCAN_PERIOD)
+        for step, tolerance in ((invert(P[i]) @ swept.sweep_end(i), 0.1), (invert(P[i - 1]) @ P[i], 0.15)):
+            deskewed = deskew(points, times, np.eye(4), step, 0.0, SCAN_PERIOD)
+            assert np.percentile(distance_to(world, transform_points(P[i], deskewed))[end], 75) < tolerance
 
 
 def test_dynamic_objects_return_points_off_the_static_world_that_move(drive):

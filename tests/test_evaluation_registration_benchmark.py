@@ -1,10 +1,12 @@
 """The registration benchmark (predator-ros benchmark registration) on a tiny generated sequence."""
 
 import json
+import shutil
 
 import numpy as np
 import pytest
 import torch
+import yaml
 from training_helpers import make_tiny_data
 
 from predator_ros.benchmarks import registration_command as benchmark
@@ -23,6 +25,7 @@ from predator_ros.benchmarks.registration import (
     sweep_table,
 )
 from predator_ros.benchmarks.results import replace_section
+from predator_ros.data.kitti import KittiSequence
 from predator_ros.data.pairs import ScanPair
 from predator_ros.geometry.transforms import make_transform
 from predator_ros.model import ModelConfig, PredatorModel, save_checkpoint
@@ -160,3 +163,21 @@ def test_subsection_is_kept_by_its_parent_and_inserted_at_its_end():
     doc = replace_section(doc, "## Registration", "new")
     assert "old" not in doc and "shell comment" not in doc and "sweep" in doc
     assert doc.index("new") < doc.index("### Back-end sweep") < doc.index("## Node")
+
+
+def test_deskewed_clouds_move_only_the_scans_of_a_swept_sequence(data_root, tmp_path):
+    swept = tmp_path / "swept"
+    shutil.copytree(data_root / "sequences", swept / "sequences")
+    shutil.copytree(data_root / "poses", swept / "poses")
+    meta = swept / "sequences" / "00" / "synthetic.yaml"
+    meta.write_text(yaml.safe_dump({**yaml.safe_load(meta.read_text()), "motion_distortion": True}))
+    raw, deskewed, plain = Clouds(swept), Clouds(swept, deskew=True), Clouds(data_root, deskew=True)
+    np.testing.assert_array_equal(plain("00", 10), raw("00", 10))  # not swept: as it is
+    np.testing.assert_array_equal(deskewed("00", 1), raw("00", 1))  # no two steps before it
+    poses = KittiSequence(swept, "00").poses
+    step = np.linalg.norm(poses[10, :3, 3] - poses[9, :3, 3])
+    moved = np.linalg.norm(deskewed("00", 10) - raw("00", 10), axis=1)
+    # The last points of the sweep move by about the step driven, the first not at all.
+    assert moved.min() < 0.05 * step and 0.7 * step < np.percentile(moved, 99) < 1.5 * step
+    with pytest.raises(ValueError, match="raw scans"):
+        Clouds(swept, cached=True, deskew=True)

@@ -11,7 +11,13 @@ from geometry_msgs.msg import Pose, Transform
 from sensor_msgs.msg import PointCloud2, PointField
 
 from predator_ros.geometry.transforms import from_xyz_rpy, random_yaw_transform
-from predator_ros.messages.decode import ConversionError, pointcloud2_to_array, pose_to_matrix, transform_to_matrix
+from predator_ros.messages.decode import (
+    ConversionError,
+    pointcloud2_to_array,
+    pose_to_matrix,
+    scan_arrays,
+    transform_to_matrix,
+)
 from predator_ros.messages.stamps import time_to_seconds
 from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_pose, matrix_to_transform, seconds_to_time
 
@@ -120,6 +126,46 @@ def test_organised_cloud_with_row_padding_drops_only_nonfinite_points():
     np.testing.assert_array_equal(pointcloud2_to_array(msg), xyz_of(records)[finite])
     kept = pointcloud2_to_array(msg, drop_nonfinite=False)
     assert kept.shape == (16 * 64, 3) and np.isnan(kept[0, 0])
+
+
+def _timed_cloud(name: str, kind: str, times) -> tuple[PointCloud2, np.ndarray]:
+    dtype = np.dtype({"names": ["x", "y", "z", name], "formats": ["<f4"] * 3 + ["<" + kind], "itemsize": 24})
+    records = np.zeros(len(times), dtype=dtype)
+    for axis in ("x", "y", "z"):
+        records[axis] = np.random.default_rng(4).uniform(-30, 30, len(times))
+    records[name] = times
+    return foreign_cloud(records), records
+
+
+STAMP = 1_700_000_000.25
+
+
+@pytest.mark.parametrize(
+    "name, kind, raw, seconds",
+    [
+        ("t", "u4", [0, 50_000_000, 99_000_000], [0.0, 0.05, 0.099]),  # Ouster: ns since the sweep start
+        ("time", "f4", [-0.1, -0.05, 0.0], [-0.1, -0.05, 0.0]),  # Velodyne: s from the stamp, here at the end
+        ("timestamp", "f8", [STAMP, STAMP + 0.04, STAMP + 0.08], [0.0, 0.04, 0.08]),  # Hesai: absolute s
+        ("offset_time", "u4", [0, 1_000_000, 2_000_000], [0.0, 0.001, 0.002]),  # Livox: ns
+    ],
+)
+def test_point_times_of_common_drivers_come_as_seconds_from_the_stamp(name, kind, raw, seconds):
+    msg, records = _timed_cloud(name, kind, raw)
+    points, times = scan_arrays(msg, STAMP)
+    np.testing.assert_array_equal(points, xyz_of(records))
+    np.testing.assert_allclose(times, seconds, atol=1e-6)
+    np.testing.assert_allclose(scan_arrays(msg, STAMP, name)[1], seconds, atol=1e-6)
+    assert scan_arrays(msg, STAMP, "none")[1] is None  # deskewing off
+
+
+def test_point_times_follow_their_points_and_a_missing_named_field_is_an_error():
+    msg, records = _timed_cloud("t", "u4", [0, 10, 20, 30])
+    records["x"][1] = np.nan
+    points, times = scan_arrays(foreign_cloud(records), STAMP)
+    assert len(points) == 3 and np.allclose(times, [0.0, 20e-9, 30e-9])
+    assert scan_arrays(array_to_pointcloud2(np.ones((4, 3))), STAMP)[1] is None  # no time field: no times
+    with pytest.raises(ConversionError, match="no field 'stamp_ns'"):
+        scan_arrays(msg, STAMP, "stamp_ns")
 
 
 def test_empty_cloud_decodes_to_empty_array():

@@ -1,7 +1,9 @@
 """Convert a KITTI odometry sequence (real or synthetic) to a ROS 2 bag (mcap default, or sqlite3).
 
 Topics (frames as in REP 105, KITTI's "world" being the velodyne frame of scan 0):
-  /velodyne_points     sensor_msgs/PointCloud2  x, y, z, intensity float32, frame `velodyne`
+  /velodyne_points     sensor_msgs/PointCloud2  x, y, z, intensity float32, frame `velodyne`; plus `time` (s
+                                                after the stamp, as Velodyne's driver) for a synthetic
+                                                sequence swept with motion distortion (synthetic.yaml)
   /kitti/ground_truth  nav_msgs/Odometry        pose T_world_velodyne, frame `world`, child `velodyne`
   /tf                  tf2_msgs/TFMessage       world -> base_link per scan
   /tf_static           tf2_msgs/TFMessage       base_link -> velodyne (identity), velodyne -> camera_0
@@ -28,11 +30,15 @@ from tqdm import tqdm
 from predator_ros.bags.typestore import BAG_MESSAGES, kilted_typestore
 from predator_ros.bags.writer import LATCHED_QOS
 from predator_ros.data.kitti import KittiFormatError, KittiSequence
+from predator_ros.data.synthetic.lidar import sweep_times
+from predator_ros.data.synthetic.sequence import is_swept
+from predator_ros.data.synthetic.trajectory import SCAN_PERIOD
 from predator_ros.geometry.transforms import invert
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.messages.stamps import NANOSECONDS
 
 XYZI_FIELDS = ("x", "y", "z", "intensity")  # little-endian float32, point_step 16
+XYZIT_FIELDS = (*XYZI_FIELDS, "time")
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 
@@ -92,6 +98,7 @@ def write_bag(sequence: KittiSequence, output: Path, options: BagOptions) -> dic
         writer.write(connection, stamp, typestore.serialize_cdr(msg, msg.__msgtype__))
         counts[connection.topic] += 1
 
+    swept = is_swept(sequence.directory)
     try:  # close (not abort) on errors too, so the scans written so far stay readable
         start = options.start_time_ns + int(round(sequence.times[indices[0]] * NANOSECONDS))
         clouds = connect(options.topic, "sensor_msgs/msg/PointCloud2")
@@ -121,7 +128,10 @@ def write_bag(sequence: KittiSequence, output: Path, options: BagOptions) -> dic
             points = sequence.scan(i)
             if options.voxel > 0:
                 points = points[voxel_downsample(points[:, :3], options.voxel, return_index=True)[1]]
-            write(clouds, stamp, BAG_MESSAGES.pointcloud2(points, XYZI_FIELDS, stamp, options.lidar_frame))
+            if swept:
+                points = np.column_stack([points, sweep_times(points, SCAN_PERIOD)])
+            fields = XYZIT_FIELDS if swept else XYZI_FIELDS
+            write(clouds, stamp, BAG_MESSAGES.pointcloud2(points, fields, stamp, options.lidar_frame))
             if sequence.poses is not None:
                 T_world_lidar = sequence.poses[i]
                 write(

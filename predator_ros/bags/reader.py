@@ -3,8 +3,8 @@
 rosbags' AnyReader reads rosbag2 (mcap, sqlite3) and ROS 1 bags. Topics are found by type when not
 given: the PointCloud2 topic (one, or the busiest one whose name says points/velodyne/lidar/cloud),
 the ground truth (an Odometry topic named ground_truth/groundtruth/gt, as /kitti/ground_truth) and
-odometry (another Odometry topic). Clouds are decoded with conversions.pointcloud2_to_array, the
-node's own decoder. Everything that makes a bag unusable raises ReplayError with one line of text;
+odometry (another Odometry topic). Clouds are decoded with messages.decode.scan_arrays (points and
+per-point times), the node's own decoder. Everything that makes a bag unusable raises ReplayError with one line of text;
 a fault in the middle of a bag raises it after the messages before it were yielded. A truncated MCAP
 file (a killed recording) is read up to its last complete record, and the fault raised at its end.
 """
@@ -22,7 +22,7 @@ import numpy as np
 
 from predator_ros.bags.recovery import mcap_files, recover_mcap
 from predator_ros.bags.typestore import kilted_typestore
-from predator_ros.messages.decode import ConversionError, pointcloud2_to_array, pose_to_matrix
+from predator_ros.messages.decode import ConversionError, pose_to_matrix, scan_arrays
 from predator_ros.messages.stamps import time_to_seconds
 
 POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"
@@ -60,6 +60,7 @@ class Message:
     cdr: bool
     frame_id: str = ""
     points: np.ndarray | None = None  # scan: (N, 3) finite points
+    point_times: np.ndarray | None = None  # scan: (N,) firing times in s from the stamp, when it has them
     T: np.ndarray | None = None  # odometry / ground truth: pose of the child frame
     child_frame_id: str = ""
     problem: str = ""  # scan: why it cannot be used (points is None then)
@@ -99,10 +100,13 @@ class BagInput:
         ground_truth: str | None = None,
         fields: tuple[str, str, str] = ("x", "y", "z"),
         use_odometry: bool = True,
+        time_field: str = "auto",
     ):
+        """`time_field`: the scans' per-point time field, as scan.time_field (messages.decode.scan_arrays)."""
         from rosbags.highlevel import AnyReaderError
 
         self.path = Path(path)
+        self.time_field = time_field
         self.truncated = ""  # the fault to report after the readable part of a truncated bag
         self._recovered: Path | None = None
         if not self.path.exists():
@@ -225,7 +229,7 @@ class BagInput:
             where = f"last good message at t={stamp:.3f} s on {connection.topic}"
             if kind == "scan":
                 try:
-                    message.points = pointcloud2_to_array(msg, t.fields)
+                    message.points, message.point_times = scan_arrays(msg, stamp, self.time_field, t.fields)
                 except ConversionError as error:
                     message.problem = str(error)
             else:

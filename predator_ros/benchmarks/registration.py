@@ -21,6 +21,10 @@ from tqdm import tqdm
 from predator_ros.data.kitti import KittiSequence
 from predator_ros.data.pair_io import load_pairs
 from predator_ros.data.pairs import BUCKETS, ScanPair
+from predator_ros.data.synthetic.lidar import sweep_times
+from predator_ros.data.synthetic.sequence import is_swept
+from predator_ros.data.synthetic.trajectory import SCAN_PERIOD
+from predator_ros.geometry.deskew import deskew_by_last_step
 from predator_ros.geometry.metrics import (
     feature_match_recall,
     inlier_ratio,
@@ -28,6 +32,7 @@ from predator_ros.geometry.metrics import (
     relative_rotation_error_deg,
     relative_translation_error,
 )
+from predator_ros.mapping.config import OdometryConfig, ScanConfig
 from predator_ros.registration import (
     LOCAL_METHODS,
     METHODS,
@@ -101,10 +106,22 @@ def _pool_cap(name: str, default: int | None) -> tuple[str, int | None]:
 
 
 class Clouds:
-    """Scan i of a sequence as (N, 3) float64: the raw scan, or the cached voxelised cloud."""
+    """Scan i of a sequence as (N, 3) float64: the raw scan, or the cached voxelised cloud. With `deskew`, the
+    raw scans of a swept synthetic sequence are deskewed as the node deskews clouds with point times
+    (geometry/deskew.py, the scan config's defaults), the odometry being the ground truth."""
 
-    def __init__(self, root: str | Path, cached: bool = False, voxel_size: float = 0.3, max_range: float = 60.0):
+    def __init__(
+        self,
+        root: str | Path,
+        cached: bool = False,
+        voxel_size: float = 0.3,
+        max_range: float = 60.0,
+        deskew: bool = False,
+    ):
+        if cached and deskew:
+            raise ValueError("deskewing needs the raw scans; the cached clouds are voxelised raw scans")
         self.root, self.cached, self.voxel_size, self.max_range = Path(root), cached, voxel_size, max_range
+        self.deskew = deskew
         self._sequences: dict[str, KittiSequence] = {}
 
     def __call__(self, sequence: str, index: int) -> np.ndarray:
@@ -117,7 +134,20 @@ class Clouds:
             )
         if sequence not in self._sequences:
             self._sequences[sequence] = KittiSequence(self.root, sequence)
-        return self._sequences[sequence].scan(index)[:, :3].astype(np.float64)
+        kitti = self._sequences[sequence]
+        points = kitti.scan(index)[:, :3].astype(np.float64)
+        if not (self.deskew and index >= 2 and is_swept(kitti.directory)):
+            return points
+        last = slice(index - 2, index + 1)
+        deskewed, _ = deskew_by_last_step(
+            points,
+            sweep_times(points, SCAN_PERIOD),
+            list(kitti.poses[last]),
+            list(kitti.times[last]),
+            OdometryConfig().max_stamp_gap,
+            ScanConfig().max_turn_error,
+        )
+        return points if deskewed is None else deskewed  # a scan smeared by a sudden turn (no keyframe in the node)
 
 
 def build_method(name: str, weights=None, model=None, num_samples: int | None = None, seed: int = 0):

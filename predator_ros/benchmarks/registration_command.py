@@ -106,6 +106,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         action="store_true",
         help="use the cached voxelised clouds instead of raw scans (faster; timings exclude voxelising)",
     )
+    parser.add_argument(
+        "--deskew",
+        action="store_true",
+        help="deskew the scans of swept synthetic sequences (motion distortion) with the ground-truth motion of the "
+        "step before, as the node deskews clouds with point times; the pairs stay those mined on the raw scans",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seeds pair subsampling, sampling and RANSAC")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     parser.add_argument("--out", type=Path, default=None, help="write per-pair records and tables as JSON")
@@ -144,7 +150,8 @@ def command_line(argv) -> str:
 def run_line(args, started, host, weights: str) -> str:
     return (
         f"Machine: {host}. Run {started:%Y-%m-%d %H:%M} UTC. Weights: {weights}. Clouds: "
-        f"{'cached voxelised' if args.cached_clouds else 'raw scans'} of sequences {' '.join(args.sequences)}."
+        f"{'cached voxelised' if args.cached_clouds else 'raw scans'}{', deskewed' if args.deskew else ''} of "
+        f"sequences {' '.join(args.sequences)}."
     )
 
 
@@ -214,7 +221,10 @@ def main(argv=None) -> int:
     methods = {
         name: build_method(name, model=model, num_samples=args.num_samples, seed=args.seed) for name in args.methods
     }
-    clouds = Clouds(args.data_root, cached=args.cached_clouds)
+    try:
+        clouds = Clouds(args.data_root, cached=args.cached_clouds, deskew=args.deskew)
+    except ValueError as error:
+        sys.exit(f"error: {error}")
     progress = not args.no_progress
     print(f"{len(pairs)} pairs from {' '.join(args.sequences)}; methods {' '.join(methods)}", flush=True)
     records = run_methods(pairs, clouds, methods, progress)

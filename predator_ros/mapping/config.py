@@ -348,6 +348,39 @@ class ScanConfig(ConfigModel):
     max_range: float = Field(
         1000.0, ge=1.0, le=1e7, description=("Points farther than this from the sensor are dropped as garbage (m)")
     )
+    time_field: str = Field(
+        "auto",
+        min_length=1,
+        max_length=64,
+        description=(
+            "Per-point time field of the clouds, for deskewing each keyframe with the odometry's last scan step: 'auto' "
+            "takes the first of t, time, timestamp, offset_time that a cloud has (Ouster, Velodyne, Hesai/RoboSense, "
+            "Livox), a name takes that field, 'none' never deskews (clouds already deskewed, or taken at one "
+            "instant). "
+            "Integer fields are ns, float ones s"
+        ),
+    )
+    max_sweep_s: float = Field(
+        0.5,
+        ge=0.001,
+        le=10.0,
+        description=(
+            "Point times spanning longer than this (s) are not one sweep's: such a scan is used as it is, not deskewed "
+            "(counted as not_deskewed)"
+        ),
+    )
+    max_turn_error: float = Field(
+        2.0,
+        ge=0.0,
+        le=180.0,
+        description=(
+            "Deskewing assumes the last scan step's turn rate lasts through the sweep. When it changed from the step "
+            "before so much that the same change again would turn the sweep's end by more than this (deg), e.g. a spin "
+            "that starts or stops, the scan is smeared beyond repair and is not made a keyframe (counted as turning; "
+            "the next scan that moved enough is). A car changes its turn rate by a few deg/s a step: 0.1-0.5 deg over "
+            "a 0.1 s sweep"
+        ),
+    )
     backlog: int = Field(
         10,
         ge=1,

@@ -1,7 +1,7 @@
 """The loop-closure pipeline shared by the ROS node and the offline replay.
 
 Two entry points, meant for two threads:
-  process_scan()   scan thread:   odometry -> keyframe? -> pose-graph node -> candidates -> queue
+  process_scan()   scan thread:   odometry -> keyframe? -> deskew -> pose-graph node -> candidates -> queue
   verify_pending() worker thread: new keyframes' edges by ICP -> queue -> encode once -> verify -> accept?
                                   -> loop edge -> event
 Shared state (keyframes, trajectory, loops) is guarded by one lock, held only for bookkeeping;
@@ -25,6 +25,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from predator_ros.geometry.deskew import NOT_DESKEWED, deskew_by_last_step
 from predator_ros.geometry.transforms import invert
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.mapping.acceptance import verification_failed, verify_and_decide
@@ -83,19 +84,32 @@ class LoopClosurePipeline:
         self.loops: list[LoopEvent] = []  # accepted loops, in acceptance order
         self.session_starts = [0]  # first keyframe id of each session (start_session)
         self._session_fresh = False  # the next keyframe is the first of a new session
+        self._posed: deque[MatchedScan] = deque(maxlen=3)  # the last scans: their motion deskews the next one
         self._lock = threading.RLock()  # shared state
         self._scan_lock = threading.Lock()  # scan-path calls in turn: odometry and keyframes are sequential
 
     # ---- scan thread -------------------------------------------------------------------------------------
 
-    def process_scan(self, stamp: float, points: np.ndarray, T_odom_base: np.ndarray | None = None) -> ScanEvents:
+    def process_scan(
+        self,
+        stamp: float,
+        points: np.ndarray,
+        T_odom_base: np.ndarray | None = None,
+        point_times: np.ndarray | None = None,
+    ) -> ScanEvents:
         """Feed one scan (N, 3) in the base frame; odometry given, from KISS-ICP, or matched by stamp.
+        `point_times` (N,), each point's firing time in s from `stamp`, has keyframes deskewed (geometry/deskew.py).
         Scans that cannot be used (scan_checks.py; stamps not after the last scan's) are dropped, counted."""
         events = ScanEvents()
         self.stats.add("counts", "scans")
         points = np.asarray(points, dtype=float)
         if points.ndim != 2 or points.shape[1] != 3:
             return self._drop_scan(events, stamp, "bad_shape")
+        if point_times is not None:
+            point_times = np.asarray(point_times, dtype=float).reshape(-1)
+            if len(point_times) != len(points):
+                return self._drop_scan(events, stamp, "bad_point_times")
+            points = np.column_stack([points, point_times])  # the times follow their points through the checks
         if not np.isfinite(stamp):
             return self._drop_scan(events, stamp, "bad_stamp")
         points, problem = checked_points(points, self.config.scan)
@@ -127,14 +141,18 @@ class LoopClosurePipeline:
 
     def _process_posed_scan(self, scan: MatchedScan, events: ScanEvents) -> None:
         events.scans_processed += 1
+        self._posed.append(scan)
         # 1. Keyframe? Only when the base moved or turned enough since the last one.
         with self._lock:
             session_start = self._session_fresh
             if not (session_start or self.keyframes.should_add(scan.T_odom_base)):
                 return
             self._session_fresh = False
+        points = self._deskewed(scan)
+        if points is None:  # the next scan that moved enough is the keyframe instead
+            return
         with self.stats.time("voxelise"):
-            cloud = voxel_downsample(scan.payload, self.config.keyframe.voxel_size)
+            cloud = voxel_downsample(points, self.config.keyframe.voxel_size)
         place = None
         if self.places is not None:  # every keyframe is described, also those whose search is suppressed
             with self._lock:
@@ -196,6 +214,29 @@ class LoopClosurePipeline:
             if dropped:
                 events.queue_dropped += dropped
                 self.stats.add("dropped", f"queue_full_{self.config.queue.drop_policy}", len(dropped))
+
+    def _deskewed(self, scan: MatchedScan) -> np.ndarray | None:
+        """The scan's points (N, 3), deskewed when they came with times, by the motion of the last step (constant
+        velocity); as they are without times, and counted as not_deskewed when no motion is known (the first two
+        scans of a session, a gap in the scans) or the times span over scan.max_sweep_s. None, counted as
+        turning, when the turn rate changed too fast (scan.max_turn_error): smeared beyond repair."""
+        points, c = scan.payload, self.config
+        if points.shape[1] == 3:
+            return points
+        if len(self._posed) < 3 or np.ptp(points[:, 3]) > c.scan.max_sweep_s:
+            self.stats.add("counts", NOT_DESKEWED)
+            return points[:, :3]
+        with self.stats.time("deskew"):
+            deskewed, outcome = deskew_by_last_step(
+                points[:, :3],
+                points[:, 3],
+                [s.T_odom_base for s in self._posed],
+                [s.stamp for s in self._posed],
+                c.odometry.max_stamp_gap,
+                c.scan.max_turn_error,
+            )
+        self.stats.add("counts", outcome)
+        return deskewed
 
     def _drop_scan(self, events: ScanEvents, stamp: float, reason: str) -> ScanEvents:
         events.dropped.append((stamp, reason))
@@ -374,6 +415,7 @@ class LoopClosurePipeline:
             if self.keyframes.next_id > self.session_starts[-1]:  # an empty session is just replaced
                 self.session_starts.append(self.keyframes.next_id)
             self._session_fresh = True
+            self._posed.clear()
             self.odometry.close()
             self.odometry = OdometrySource(self.config.odometry)
             if self.places is not None:  # local maps never stack keyframes of two odometry frames

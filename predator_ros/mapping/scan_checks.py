@@ -16,15 +16,16 @@ from predator_ros.mapping.config import ScanConfig
 
 
 def checked_points(points: np.ndarray, config: ScanConfig) -> tuple[np.ndarray, str]:
-    """(the usable points, "") or (the rest, why the scan is refused); `points` is (N, 3) float."""
+    """(the usable points, "") or (the rest, why the scan is refused); `points` is (N, 3 + k) float, x, y, z
+    first: the other columns (e.g. point times) follow their points."""
     with np.errstate(over="ignore", invalid="ignore"):  # inf for absurd coordinates, NaN for non-finite ones
-        squared = np.einsum("ij,ij->i", points, points)
+        squared = np.einsum("ij,ij->i", points[:, :3], points[:, :3])
     points = points[squared <= config.max_range**2]
     if len(points) == 0:
         return points, "empty_scan"
     if len(points) < config.min_points:
         return points, "too_few_points"
-    if np.ptp(points, axis=0).max() < config.min_extent:
+    if np.ptp(points[:, :3], axis=0).max() < config.min_extent:
         return points, "degenerate_extent"
     step = -(-len(points) // config.max_points)  # ceil: at most max_points remain
     return (points[::step] if step > 1 else points), ""

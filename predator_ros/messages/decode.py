@@ -43,6 +43,35 @@ def pointcloud2_to_array(
     return values
 
 
+# Per-point time fields of common LiDAR drivers, looked for in this order when time_field is "auto": Ouster
+# ("t", ns since the sweep start), Velodyne ("time", s from the stamp), Hesai and RoboSense ("timestamp",
+# absolute s), Livox ("offset_time", ns from the stamp).
+TIME_FIELDS = ("t", "time", "timestamp", "offset_time")
+ABSOLUTE_TIME_S = 1e5  # float times beyond this are absolute stamps (s since the epoch), not offsets
+
+
+def scan_arrays(
+    msg, stamp: float, time_field: str = "auto", fields: tuple[str, str, str] = ("x", "y", "z")
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The finite points (M, 3) of a scan and their firing times (M,) in s from `stamp`, or None when the
+    cloud has no time field (or `time_field` is "none"). Integer time fields are nanoseconds, float ones
+    seconds (absolute when beyond ABSOLUTE_TIME_S). A named field the cloud lacks is a ConversionError."""
+    names = {field.name: field for field in msg.fields}
+    if time_field == "auto":
+        name = next((n for n in TIME_FIELDS if n in names), None)
+    else:
+        name = None if time_field == "none" else time_field
+    if name is None:
+        return pointcloud2_to_array(msg, fields), None
+    values = pointcloud2_to_array(msg, (*fields, name))
+    times = values[:, 3]
+    if POINTFIELD_KINDS.get(names[name].datatype, "f")[0] in "iu":
+        times = times * 1e-9
+    elif len(times) and np.median(np.abs(times)) > ABSOLUTE_TIME_S:
+        times = times - stamp
+    return values[:, :3], times
+
+
 def _field_layout(msg, field_names: tuple[str, ...]) -> np.dtype:
     """Structured dtype with the requested fields at their offsets, itemsize point_step."""
     if msg.point_step <= 0:

@@ -98,7 +98,7 @@ class FastReplay:
             self.skipped[re.split("[:;]", message.problem)[0] if message.problem else "no finite points"] += 1
             return
         self.base_frame = self.base_frame or message.frame_id
-        self._handle(self.pipeline.process_scan(message.stamp, message.points))
+        self._handle(self.pipeline.process_scan(message.stamp, message.points, None, message.point_times))
         if self.outputs is not None:
             self.outputs.write(
                 "tf",

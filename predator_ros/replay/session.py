@@ -42,7 +42,13 @@ class Prepared:
 def prepare(args, config: MappingConfig) -> Prepared:
     """Open the bag and decide where odometry comes from (see replay.py's docstring)."""
     bag = BagInput(
-        args.bag, args.topic, args.odometry_topic, args.ground_truth_topic, args.fields, use_odometry=not args.kiss_icp
+        args.bag,
+        args.topic,
+        args.odometry_topic,
+        args.ground_truth_topic,
+        args.fields,
+        use_odometry=not args.kiss_icp,
+        time_field=config.scan.time_field,
     )
     topics, drift = bag.topics, None
     if args.kiss_icp or (topics.odometry is None and topics.ground_truth is None):

@@ -47,7 +47,7 @@ from predator_ros.mapping import LoopClosurePipeline, LoopEvent, ScanEvents
 from predator_ros.mapping.relocalization import ContinuedOdometry, Relocalization, Relocalizer
 from predator_ros.mapping.scan_intake import ScanBacklog, StreamGaps
 from predator_ros.mapping.verifiers import build_verification
-from predator_ros.messages.decode import ConversionError, pointcloud2_to_array, pose_to_matrix
+from predator_ros.messages.decode import ConversionError, pose_to_matrix, scan_arrays
 from predator_ros.messages.stamps import time_to_seconds
 from predator_ros.node_settings import NODE_NAMES
 from predator_ros.registration import DEFAULT_WEIGHTS, WeightsNotFoundError
@@ -221,7 +221,7 @@ class RegistrarNode(Node):
 
     def _process_cloud(self, msg: PointCloud2, stamp: float, received: float) -> None:
         try:
-            xyz = pointcloud2_to_array(msg)
+            xyz, point_times = scan_arrays(msg, stamp, self.pipeline.config.scan.time_field)
         except ConversionError as error:
             self._reject("malformed", f"skipped a malformed cloud from frame '{msg.header.frame_id}': {error}")
             return
@@ -246,7 +246,7 @@ class RegistrarNode(Node):
         self._relocalize_again_if_lost()
         if self._relocalizing and not self._relocalized_at_start(stamp, xyz):
             return
-        self._guarded(self.pipeline.process_scan, stamp, xyz)
+        self._guarded(self.pipeline.process_scan, stamp, xyz, None, point_times)
         self.outputs.map_to_odom(stamp)
         self.pipeline.stats.record_time("scan_callback", time.perf_counter() - received)  # backlog wait included
 

@@ -26,6 +26,17 @@ DETECTION_POWER = 7e-6  # P0: reflectance * cos / m^2 at which 63 % of returns a
 SWEEP_START_AZIMUTH_DEG = 180.0  # the sweep starts (and ends) behind the car, its seam out of the forward view
 
 
+def sweep_fraction_at(azimuth_deg: np.ndarray) -> np.ndarray:
+    """Share of the scan period elapsed when the head points at `azimuth_deg` (counter-clockwise from x)."""
+    return np.mod(SWEEP_START_AZIMUTH_DEG - azimuth_deg, 360.0) / 360.0
+
+
+def sweep_times(points: np.ndarray, period: float) -> np.ndarray:
+    """Firing time of each point (N,) of a swept scan, in s after its stamp, as a driver's per-point time field
+    reports it: a point stays in the sensor frame of its firing, so its azimuth there is its column's."""
+    return sweep_fraction_at(np.degrees(np.arctan2(points[:, 1], points[:, 0]))) * period
+
+
 @dataclass(frozen=True)
 class LidarConfig:
     name: str
@@ -125,7 +136,7 @@ class Lidar:
 
     def sweep_fraction(self, phase: float) -> np.ndarray:
         """Share of the scan period elapsed when each column fires (columns,), in [0, 1): clockwise from behind."""
-        return np.mod(SWEEP_START_AZIMUTH_DEG - self.azimuths_deg(phase), 360.0) / 360.0
+        return sweep_fraction_at(self.azimuths_deg(phase))
 
     def directions(self, phase: float) -> np.ndarray:
         """Unit ray directions (beams * columns, 3) in the sensor frame, beam-major (see `azimuths_deg`)."""

@@ -80,6 +80,13 @@ class SyntheticDrive:
         )
 
 
+def is_swept(directory: str | os.PathLike) -> bool:
+    """Whether the generator swept the scans of this KITTI sequence directory over the scan period (its
+    synthetic.yaml says motion_distortion); real KITTI scans are deskewed, and have no synthetic.yaml."""
+    meta = Path(directory) / "synthetic.yaml"
+    return meta.is_file() and bool((yaml.safe_load(meta.read_text()) or {}).get("motion_distortion", False))
+
+
 def generator_settings(
     lidar: LidarConfig, motion_distortion: bool = False, dynamic_objects: int = 0, clutter_scale: float = 1.0
 ) -> dict:
