@@ -172,8 +172,8 @@ registrar:
     scan.min_extent: 1.0
     # Points farther than this from the sensor are dropped as garbage (m) (valid: 1.0 .. 10000000.0)
     scan.max_range: 1000.0
-    # Per-point time field of the clouds, for deskewing each keyframe with the odometry's last scan step: 'auto' takes the first of t, time, timestamp, offset_time that a cloud has (Ouster, Velodyne, Hesai/RoboSense, Livox), a name takes that field, 'none' never deskews (clouds already deskewed, or taken at one instant). Integer fields are ns, float ones s
-    scan.time_field: "auto"
+    # Per-point time field of the clouds, for deskewing each keyframe with the odometry's last scan step: 'none' (the default) uses clouds as they arrive, right for drivers that deskew and for simulators that take a scan at one instant, even with a time field; 'auto' takes the first of t, time, timestamp, offset_time that a cloud has (Ouster, Velodyne, Hesai/RoboSense, Livox); a name takes that field. Set it for a spinning LiDAR whose clouds are not deskewed: at 20 m/s a 0.1 s sweep smears by 2 m. Integer fields are ns, float ones s
+    scan.time_field: "none"
     # Point times spanning longer than this (s) are not one sweep's: such a scan is used as it is, not deskewed (counted as not_deskewed) (valid: 0.001 .. 10.0)
     scan.max_sweep_s: 0.5
     # Deskewing assumes the last scan step's turn rate lasts through the sweep. When it changed from the step before so much that the same change again would turn the sweep's end by more than this (deg), e.g. a spin that starts or stops, the scan is smeared beyond repair and is not made a keyframe (counted as turning; the next scan that moved enough is). A car changes its turn rate by a few deg/s a step: 0.1-0.5 deg over a 0.1 s sweep (valid: 0.0 .. 180.0)

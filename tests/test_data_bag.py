@@ -104,7 +104,7 @@ def test_a_swept_synthetic_sequence_gets_the_point_times_the_node_deskews_with(s
     messages, _ = _read(tmp_path / "bag")
     for i, (_, cloud) in enumerate(messages["/velodyne_points"]):
         assert [f.name for f in cloud.fields] == ["x", "y", "z", "intensity", "time"]
-        points, times = scan_arrays(cloud, time_to_seconds(cloud.header.stamp))
+        points, times = scan_arrays(cloud, time_to_seconds(cloud.header.stamp), "auto")
         np.testing.assert_array_equal(points, sequence.scan(i)[:, :3])
         np.testing.assert_allclose(times, sweep_times(sequence.scan(i), SCAN_PERIOD), atol=1e-7)
         assert 0.0 <= times.min() and times.max() < SCAN_PERIOD

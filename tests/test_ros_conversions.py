@@ -151,19 +151,19 @@ STAMP = 1_700_000_000.25
 )
 def test_point_times_of_common_drivers_come_as_seconds_from_the_stamp(name, kind, raw, seconds):
     msg, records = _timed_cloud(name, kind, raw)
-    points, times = scan_arrays(msg, STAMP)
+    points, times = scan_arrays(msg, STAMP, "auto")
     np.testing.assert_array_equal(points, xyz_of(records))
     np.testing.assert_allclose(times, seconds, atol=1e-6)
     np.testing.assert_allclose(scan_arrays(msg, STAMP, name)[1], seconds, atol=1e-6)
-    assert scan_arrays(msg, STAMP, "none")[1] is None  # deskewing off
+    assert scan_arrays(msg, STAMP)[1] is None  # the default: no deskewing
 
 
 def test_point_times_follow_their_points_and_a_missing_named_field_is_an_error():
     msg, records = _timed_cloud("t", "u4", [0, 10, 20, 30])
     records["x"][1] = np.nan
-    points, times = scan_arrays(foreign_cloud(records), STAMP)
+    points, times = scan_arrays(foreign_cloud(records), STAMP, "auto")
     assert len(points) == 3 and np.allclose(times, [0.0, 20e-9, 30e-9])
-    assert scan_arrays(array_to_pointcloud2(np.ones((4, 3))), STAMP)[1] is None  # no time field: no times
+    assert scan_arrays(array_to_pointcloud2(np.ones((4, 3))), STAMP, "auto")[1] is None  # no time field: no times
     with pytest.raises(ConversionError, match="no field 'stamp_ns'"):
         scan_arrays(msg, STAMP, "stamp_ns")
 

@@ -67,7 +67,7 @@ def test_foreign_layouts_are_decoded(ros_context):
         assert harness.node.points_received == 95 and harness.node.clouds_rejected == 0
 
 
-def test_clouds_with_a_time_field_are_deskewed_unless_the_parameter_says_never(ros_context):
+def test_clouds_with_a_time_field_are_deskewed_only_when_the_parameter_says_so(ros_context):
     world = street_scene(4)
     for time_field, expected in (("auto", {"not_deskewed": 2, "deskewed": 2}), ("none", {})):
         with running_registrar(ros_context, {**FPFH, "odometry_topic": "odom", "scan.time_field": time_field}) as h:

@@ -100,7 +100,7 @@ class BagInput:
         ground_truth: str | None = None,
         fields: tuple[str, str, str] = ("x", "y", "z"),
         use_odometry: bool = True,
-        time_field: str = "auto",
+        time_field: str = "none",
     ):
         """`time_field`: the scans' per-point time field, as scan.time_field (messages.decode.scan_arrays)."""
         from rosbags.highlevel import AnyReaderError

@@ -349,15 +349,16 @@ class ScanConfig(ConfigModel):
         1000.0, ge=1.0, le=1e7, description=("Points farther than this from the sensor are dropped as garbage (m)")
     )
     time_field: str = Field(
-        "auto",
+        "none",
         min_length=1,
         max_length=64,
         description=(
-            "Per-point time field of the clouds, for deskewing each keyframe with the odometry's last scan step: 'auto' "
-            "takes the first of t, time, timestamp, offset_time that a cloud has (Ouster, Velodyne, Hesai/RoboSense, "
-            "Livox), a name takes that field, 'none' never deskews (clouds already deskewed, or taken at one "
-            "instant). "
-            "Integer fields are ns, float ones s"
+            "Per-point time field of the clouds, for deskewing each keyframe with the odometry's last scan step: 'none' "
+            "(the default) uses clouds as they arrive, right for drivers that deskew and for simulators that take a "
+            "scan at one instant, even with a time field; 'auto' takes the first of t, time, timestamp, offset_time "
+            "that a cloud has (Ouster, Velodyne, Hesai/RoboSense, Livox); a name takes that field. Set it for a "
+            "spinning LiDAR whose clouds are not deskewed: at 20 m/s a 0.1 s sweep smears by 2 m. Integer fields are "
+            "ns, float ones s"
         ),
     )
     max_sweep_s: float = Field(

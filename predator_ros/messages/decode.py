@@ -51,7 +51,7 @@ ABSOLUTE_TIME_S = 1e5  # float times beyond this are absolute stamps (s since th
 
 
 def scan_arrays(
-    msg, stamp: float, time_field: str = "auto", fields: tuple[str, str, str] = ("x", "y", "z")
+    msg, stamp: float, time_field: str = "none", fields: tuple[str, str, str] = ("x", "y", "z")
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """The finite points (M, 3) of a scan and their firing times (M,) in s from `stamp`, or None when the
     cloud has no time field (or `time_field` is "none"). Integer time fields are nanoseconds, float ones
