@@ -79,6 +79,7 @@ def test_clouds_with_a_time_field_are_deskewed_only_when_the_parameter_says_so(r
             assert wait_for(lambda: h.node.pipeline.keyframes.next_id == 4)  # noqa: B023 - waited for at once
             counts = h.node.pipeline.stats.as_dict()["counts"]
             assert {key: counts[key] for key in ("deskewed", "not_deskewed") if key in counts} == expected
+            assert ("time_field" in h.node._warned) == (time_field == "none")  # the hint to turn it on
 
 
 def test_scans_without_odometry_are_held_then_dropped_and_counted(ros_context):

@@ -50,6 +50,12 @@ TIME_FIELDS = ("t", "time", "timestamp", "offset_time")
 ABSOLUTE_TIME_S = 1e5  # float times beyond this are absolute stamps (s since the epoch), not offsets
 
 
+def known_time_field(msg) -> str | None:
+    """The first of TIME_FIELDS that the cloud has, if any."""
+    names = {field.name for field in msg.fields}
+    return next((name for name in TIME_FIELDS if name in names), None)
+
+
 def scan_arrays(
     msg, stamp: float, time_field: str = "none", fields: tuple[str, str, str] = ("x", "y", "z")
 ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -58,7 +64,7 @@ def scan_arrays(
     seconds (absolute when beyond ABSOLUTE_TIME_S). A named field the cloud lacks is a ConversionError."""
     names = {field.name: field for field in msg.fields}
     if time_field == "auto":
-        name = next((n for n in TIME_FIELDS if n in names), None)
+        name = known_time_field(msg)
     else:
         name = None if time_field == "none" else time_field
     if name is None:
