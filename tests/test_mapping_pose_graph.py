@@ -102,3 +102,26 @@ def test_keyframes_added_after_optimisation_follow_the_correction():
     extra = ODOMETRY[LAST] @ from_xyz_rpy(2.0, 0, 0, 0, 0, 0)
     graph.add_keyframe(LAST + 1, extra)
     assert np.allclose(graph.poses()[LAST + 1], graph.T_map_odom() @ extra)
+
+
+def test_edges_replaced_one_by_one_behind_a_long_tail_keep_every_pose_rigid():
+    """A worker far behind the scans (a 64-beam drive at 72 km/h) replaces the edges of 80 keyframes while all
+    80 are in the graph: each replacement moves the whole tail. Round-off must not compound (it once grew 2x
+    per edge, to poses of 1e74 m and a crashed node)."""
+    rng = np.random.default_rng(0)
+    graph, step, T = PoseGraph(PoseGraphConfig()), from_xyz_rpy(2.0, 0.1, 0.0, 0.001, 0.002, 0.05), np.eye(4)
+    for k in range(80):
+        graph.add_keyframe(k, T)
+        T = T @ step
+    chained = np.eye(4)
+    for k in range(1, 80):
+        edge = step @ from_xyz_rpy(*rng.normal(0.0, 0.01, 6))
+        chained = chained @ edge
+        edge[:3, :3] *= 1.0 + 1e-13  # a measured edge is a rotation up to round-off
+        graph.replace_edge(k, edge)
+        # The nodes not yet re-measured are published and searched meanwhile: they must stay rigid too.
+        rotations = graph.poses()[:, :3, :3]
+        np.testing.assert_allclose(
+            rotations.transpose(0, 2, 1) @ rotations, np.broadcast_to(np.eye(3), rotations.shape), atol=1e-9
+        )
+    np.testing.assert_allclose(graph.poses()[-1], chained, atol=1e-9)

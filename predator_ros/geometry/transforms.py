@@ -31,6 +31,15 @@ def invert(T: np.ndarray) -> np.ndarray:
     return make_transform(R.T, -R.T @ t)
 
 
+def orthonormalized(T: np.ndarray) -> np.ndarray:
+    """T (4, 4) or (K, 4, 4) with each rotation replaced by the nearest rotation matrix. A transform composed
+    from others is off by round-off; moving poses by corrections built from such poses lets that grow
+    exponentially (a pose graph's tail, corrected edge after edge), unless each result is projected back."""
+    T = np.array(T, dtype=np.float64)
+    T[..., :3, :3] = Rotation.from_matrix(T[..., :3, :3].reshape(-1, 3, 3)).as_matrix().reshape(T[..., :3, :3].shape)
+    return T
+
+
 def from_xyz_rpy(x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> np.ndarray:
     """Transform from a translation and intrinsic roll-pitch-yaw angles (radians, Z-Y-X order)."""
     rotation = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()

@@ -32,7 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from predator_ros.geometry.transforms import invert
+from predator_ros.geometry.transforms import invert, orthonormalized
 from predator_ros.mapping.config import PoseGraphConfig
 
 GNC_INLIER_WEIGHT = 0.5  # GNC's TLS weights end at 0 or 1; anything in between is undecided
@@ -154,10 +154,13 @@ class PoseGraph:
             end = self._session_starts[next_session] if next_session < len(self._session_starts) else len(self)
             for poses in (self._T_chain_base, self._T_map_base):
                 if keyframe_id < len(poses):
-                    # The node itself by its new edge, not by a correction: round-off must not compound.
-                    T_moved, T_old_inverse = poses[keyframe_id - 1] @ new, invert(poses[keyframe_id])
-                    tail = [T_moved] + [T_moved @ T_old_inverse @ T for T in poses[keyframe_id + 1 : end]]
-                    poses[keyframe_id : keyframe_id + len(tail)] = tail
+                    # The node itself by its new edge, not by a correction, and every moved pose projected back
+                    # onto a rotation: round-off must not compound (it grew 2x per replaced edge, to a crash).
+                    T_moved = orthonormalized(poses[keyframe_id - 1] @ new)
+                    correction = T_moved @ invert(poses[keyframe_id])
+                    tail = poses[keyframe_id + 1 : end]
+                    moved = orthonormalized(correction @ np.asarray(tail)) if tail else []
+                    poses[keyframe_id : keyframe_id + 1 + len(tail)] = [T_moved, *moved]
             if end == len(self._T_odom_base) == len(self._T_map_base):  # the newest node moved: map -> odom follows
                 self._T_map_odom = self._T_map_base[-1] @ invert(self._T_odom_base[-1])
 
