@@ -84,7 +84,7 @@ class LoopClosurePipeline:
         self.loops: list[LoopEvent] = []  # accepted loops, in acceptance order
         self.session_starts = [0]  # first keyframe id of each session (start_session)
         self._session_fresh = False  # the next keyframe is the first of a new session
-        self._posed: deque[MatchedScan] = deque(maxlen=3)  # the last scans: their motion deskews the next one
+        self._posed: deque[tuple[float, np.ndarray]] = deque(maxlen=3)  # the last scans' (stamp, T_odom_base)
         self._lock = threading.RLock()  # shared state
         self._scan_lock = threading.Lock()  # scan-path calls in turn: odometry and keyframes are sequential
 
@@ -141,7 +141,7 @@ class LoopClosurePipeline:
 
     def _process_posed_scan(self, scan: MatchedScan, events: ScanEvents) -> None:
         events.scans_processed += 1
-        self._posed.append(scan)
+        self._posed.append((scan.stamp, scan.T_odom_base))  # their motion deskews the scan
         # 1. Keyframe? Only when the base moved or turned enough since the last one.
         with self._lock:
             session_start = self._session_fresh
@@ -230,8 +230,8 @@ class LoopClosurePipeline:
             deskewed, outcome = deskew_by_last_step(
                 points[:, :3],
                 points[:, 3],
-                [s.T_odom_base for s in self._posed],
-                [s.stamp for s in self._posed],
+                [T_odom_base for _, T_odom_base in self._posed],
+                [stamp for stamp, _ in self._posed],
                 c.odometry.max_stamp_gap,
                 c.scan.max_turn_error,
             )
