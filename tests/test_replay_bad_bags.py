@@ -14,7 +14,8 @@ from replay_fixtures import straight_drive, write_bag
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from predator_ros.bags.typestore import kilted_typestore
+from predator_ros.bags.typestore import BAG_MESSAGES, kilted_typestore
+from predator_ros.messages.decode import pointcloud2_to_array
 from predator_ros.replay.command import EXIT_BAD_BAG, EXIT_USAGE, main
 
 REPO = Path(__file__).resolve().parents[1]
@@ -43,6 +44,27 @@ def output_topics(out: Path) -> dict[str, int]:
 @pytest.fixture(scope="module")
 def good_messages():
     return list(straight_drive(10))
+
+
+def test_clouds_with_point_times_are_replayed_as_they_are_with_a_note(tmp_path, capsys):
+    """Deskewing is off by default; the replay says which time field it left unused, and uses it when told."""
+    timed = []
+    for topic, msgtype, stamp, msg in straight_drive(6):
+        if topic == "/velodyne_points":
+            xyz = pointcloud2_to_array(msg)
+            msg = BAG_MESSAGES.pointcloud2(
+                np.column_stack([xyz, np.linspace(0.0, 0.099, len(xyz))]), ("x", "y", "z", "t"), stamp, "velodyne"
+            )
+        timed.append((topic, msgtype, stamp, msg))
+    bag = write_bag(tmp_path / "timed", timed)
+    assert replay(bag, tmp_path / "plain") == 0
+    assert "field 't'), used as they are" in capsys.readouterr().out
+    assert summary(tmp_path / "plain")["input"]["unused_time_field"] == "t"
+    assert "deskewed" not in summary(tmp_path / "plain")["counts"]
+    assert replay(bag, tmp_path / "deskewed", "--set", "scan.time_field=auto") == 0
+    assert "used as they are" not in capsys.readouterr().out
+    assert summary(tmp_path / "deskewed")["input"]["unused_time_field"] is None
+    assert summary(tmp_path / "deskewed")["counts"]["deskewed"] > 0
 
 
 def test_a_missing_bag_is_one_line_and_exit_3_from_the_installed_command(tmp_path):

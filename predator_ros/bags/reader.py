@@ -22,7 +22,7 @@ import numpy as np
 
 from predator_ros.bags.recovery import mcap_files, recover_mcap
 from predator_ros.bags.typestore import kilted_typestore
-from predator_ros.messages.decode import ConversionError, pose_to_matrix, scan_arrays
+from predator_ros.messages.decode import ConversionError, known_time_field, pose_to_matrix, scan_arrays
 from predator_ros.messages.stamps import time_to_seconds
 
 POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"
@@ -107,6 +107,7 @@ class BagInput:
 
         self.path = Path(path)
         self.time_field = time_field
+        self.unused_time_field = ""  # a known per-point time field the clouds carry while time_field is "none"
         self.truncated = ""  # the fault to report after the readable part of a truncated bag
         self._recovered: Path | None = None
         if not self.path.exists():
@@ -230,6 +231,8 @@ class BagInput:
             if kind == "scan":
                 try:
                     message.points, message.point_times = scan_arrays(msg, stamp, self.time_field, t.fields)
+                    if self.time_field == "none" and not self.unused_time_field:
+                        self.unused_time_field = known_time_field(msg) or ""
                 except ConversionError as error:
                     message.problem = str(error)
             else:

@@ -161,6 +161,12 @@ def main(argv=None) -> int:
         print(f"replay_bag: error: {error}", file=sys.stderr)
         return EXIT_BAD_BAG if not isinstance(error, UsageError) else EXIT_USAGE
     print(result.table)
+    unused = result.summary.get("input", {}).get("unused_time_field")
+    if unused:
+        print(
+            f"note: the clouds carry per-point times (field '{unused}'), used as they are: if the driver does not "
+            "deskew them, replay with --set scan.time_field=auto"
+        )
     print(f"replayed {result.scans} scans in {time.perf_counter() - start:.1f} s; outputs in {args.out}")
     if result.fault:
         print(f"replay_bag: error: {result.fault}", file=sys.stderr)

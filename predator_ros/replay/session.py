@@ -107,6 +107,7 @@ def header(args, prepared: Prepared, mode: str) -> dict:
             "fields": list(topics.fields),
             "odometry": prepared.odometry,
             "ground_truth_topic": topics.ground_truth,
+            "unused_time_field": prepared.bag.unused_time_field or None,
             "messages": topics.counts,
             "types": topics.types,
         },
