@@ -123,6 +123,7 @@ class Clouds:
         self.root, self.cached, self.voxel_size, self.max_range = Path(root), cached, voxel_size, max_range
         self.deskew = deskew
         self._sequences: dict[str, KittiSequence] = {}
+        self._swept: dict[str, bool] = {}  # sequence -> its scans were swept (synthetic.yaml)
 
     def __call__(self, sequence: str, index: int) -> np.ndarray:
         if self.cached:
@@ -134,9 +135,10 @@ class Clouds:
             )
         if sequence not in self._sequences:
             self._sequences[sequence] = KittiSequence(self.root, sequence)
+            self._swept[sequence] = is_swept(self._sequences[sequence].directory)
         kitti = self._sequences[sequence]
         points = kitti.scan(index)[:, :3].astype(np.float64)
-        if not (self.deskew and index >= 2 and is_swept(kitti.directory)):
+        if not (self.deskew and index >= 2 and self._swept[sequence]):
             return points
         last = slice(index - 2, index + 1)
         deskewed, _ = deskew_by_last_step(
