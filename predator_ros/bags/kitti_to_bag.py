@@ -99,6 +99,7 @@ def write_bag(sequence: KittiSequence, output: Path, options: BagOptions) -> dic
         counts[connection.topic] += 1
 
     swept = is_swept(sequence.directory)
+    fields = XYZIT_FIELDS if swept else XYZI_FIELDS
     try:  # close (not abort) on errors too, so the scans written so far stay readable
         start = options.start_time_ns + int(round(sequence.times[indices[0]] * NANOSECONDS))
         clouds = connect(options.topic, "sensor_msgs/msg/PointCloud2")
@@ -130,7 +131,6 @@ def write_bag(sequence: KittiSequence, output: Path, options: BagOptions) -> dic
                 points = points[voxel_downsample(points[:, :3], options.voxel, return_index=True)[1]]
             if swept:
                 points = np.column_stack([points, sweep_times(points, SCAN_PERIOD)])
-            fields = XYZIT_FIELDS if swept else XYZI_FIELDS
             write(clouds, stamp, BAG_MESSAGES.pointcloud2(points, fields, stamp, options.lidar_frame))
             if sequence.poses is not None:
                 T_world_lidar = sequence.poses[i]

@@ -22,7 +22,7 @@ import numpy as np
 
 from predator_ros.bags.recovery import mcap_files, recover_mcap
 from predator_ros.bags.typestore import kilted_typestore
-from predator_ros.messages.decode import ConversionError, known_time_field, pose_to_matrix, scan_arrays
+from predator_ros.messages.decode import ConversionError, pose_to_matrix, scan_arrays, unused_time_field
 from predator_ros.messages.stamps import time_to_seconds
 
 POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"
@@ -231,8 +231,7 @@ class BagInput:
             if kind == "scan":
                 try:
                     message.points, message.point_times = scan_arrays(msg, stamp, self.time_field, t.fields)
-                    if self.time_field == "none" and not self.unused_time_field:
-                        self.unused_time_field = known_time_field(msg) or ""
+                    self.unused_time_field = self.unused_time_field or unused_time_field(msg, self.time_field) or ""
                 except ConversionError as error:
                     message.problem = str(error)
             else:

@@ -56,6 +56,11 @@ def known_time_field(msg) -> str | None:
     return next((name for name in TIME_FIELDS if name in names), None)
 
 
+def unused_time_field(msg, time_field: str) -> str | None:
+    """The known time field a cloud carries while `time_field` is "none" (deskewing off), for a hint to the user."""
+    return known_time_field(msg) if time_field == "none" else None
+
+
 def scan_arrays(
     msg, stamp: float, time_field: str = "none", fields: tuple[str, str, str] = ("x", "y", "z")
 ) -> tuple[np.ndarray, np.ndarray | None]:

@@ -47,7 +47,7 @@ from predator_ros.mapping import LoopClosurePipeline, LoopEvent, ScanEvents
 from predator_ros.mapping.relocalization import ContinuedOdometry, Relocalization, Relocalizer
 from predator_ros.mapping.scan_intake import ScanBacklog, StreamGaps
 from predator_ros.mapping.verifiers import build_verification
-from predator_ros.messages.decode import ConversionError, known_time_field, pose_to_matrix, scan_arrays
+from predator_ros.messages.decode import ConversionError, pose_to_matrix, scan_arrays, unused_time_field
 from predator_ros.messages.stamps import time_to_seconds
 from predator_ros.node_settings import NODE_NAMES
 from predator_ros.registration import DEFAULT_WEIGHTS, WeightsNotFoundError
@@ -221,7 +221,7 @@ class RegistrarNode(Node):
 
     def _process_cloud(self, msg: PointCloud2, stamp: float, received: float) -> None:
         time_field = self.pipeline.config.scan.time_field
-        if time_field == "none" and (unused := known_time_field(msg)):
+        if unused := unused_time_field(msg, time_field):
             self._warn_once(
                 "time_field",
                 f"clouds carry per-point times (field '{unused}') and are used as they arrive: if the driver does "
