@@ -3,6 +3,7 @@ verification on a worker thread -> acceptance -> GTSAM pose graph -> events; the
 requests and their errors, the odometry sources (stamped stream, KISS-ICP) and queue drops."""
 
 import threading
+import time
 from collections import Counter
 from types import SimpleNamespace
 
@@ -19,6 +20,7 @@ CONFIG = with_updates(
     MappingConfig(),
     {
         "keyframe.distance": 1.9,
+        "keyframe.backlog_widening": 0.0,  # scans come faster than real time here: ids must not depend on timing
         "keyframe.voxel_size": 0.4,
         "loop.search_radius": 10.0,
         "loop.min_travel": 40.0,
@@ -312,3 +314,75 @@ def test_loading_a_bad_directory_says_what_is_wrong(tmp_path):
     (tmp_path / "manifest.json").write_text("{truncated")
     with pytest.raises(ValueError, match="manifest.json is damaged"):
         LoopClosurePipeline.load(tmp_path, CoarseToFineIcp(), config=CONFIG)
+
+
+def _keyframes_around_a_busy_verification(config) -> np.ndarray:
+    """Keyframe positions of a straight drive at 0.5 m per scan: 9 scans, then one verification during which 40
+    scans arrive (20 m), then 20 more scans."""
+    cloud = np.random.default_rng(0).uniform(-5, 5, (300, 3))
+    positions = iter(np.arange(0.0, 60.0, 0.5))
+
+    def feed(scans):
+        for _ in range(scans):
+            x = next(positions)
+            pipeline.process_scan(x, cloud, from_xyz_rpy(x, 0, 0, 0, 0, 0))
+
+    def busy_verifier(source, target, init):
+        feed(40)
+        return CoarseToFineIcp()(source, target, init)
+
+    pipeline = LoopClosurePipeline(config, busy_verifier)
+    feed(9)  # keyframes at 0, 2 and 4 m (keyframe.distance 1.9 m); the one at 4 m has a candidate
+    assert len(pipeline.verify_pending(max_items=1)) == 1
+    feed(20)
+    return pipeline.keyframes.poses[:, 0, 3], pipeline.stats.counts
+
+
+def test_keyframes_spread_out_while_the_worker_is_busy_and_not_otherwise():
+    """While one candidate is verified, each keyframe made widens the next one's spacing by keyframe.distance
+    (backlog_widening 1); once it is done the spacing is the configured one again. Offline order (scan, then
+    verify) never widens; 0 keeps the spacing fixed."""
+    config = with_updates(
+        CONFIG,
+        {
+            "keyframe.backlog_widening": 1.0,
+            "loop.min_travel": 0.0,
+            "loop.min_time_gap": 0.0,
+            "loop.max_candidates": 1,
+            "loop.min_interval": 0,
+        },
+    )
+    x, counts = _keyframes_around_a_busy_verification(config)
+    assert list(x) == [0, 2, 4, 6, 10, 16, 24, 26, 28, 30, 32, 34]  # 2 m, then >= 3.8, 5.7, 7.6 m, then 2 m
+    assert counts["keyframes_deferred_worker_busy"] == 4 + 8 + 12  # scans 2 m or more past the last keyframe
+    x, counts = _keyframes_around_a_busy_verification(with_updates(config, {"keyframe.backlog_widening": 0.0}))
+    assert np.allclose(np.diff(x), 2.0) and "keyframes_deferred_worker_busy" not in counts
+
+
+def test_an_idle_worker_measures_each_new_edge_at_once_so_spacing_stays_fixed():
+    """A worker waiting for candidates is woken by a new keyframe's edge (VerificationQueue.wake), so at 10 Hz with
+    no candidates no keyframe waits for it and none is deferred."""
+    config = with_updates(CONFIG, {"keyframe.backlog_widening": 1.0, "loop.min_travel": 1000.0})
+    pipeline = LoopClosurePipeline(config, CoarseToFineIcp())
+    world = street_scene(seed=5)
+    clouds = [scan(world, from_xyz_rpy(2.0 * i - 10, 0, 1.7, 0, 0, 0), RANGE, seed=i) for i in range(10)]
+    done = threading.Event()
+
+    def worker():
+        while not done.is_set():
+            pipeline.verify_pending(max_items=1, timeout=30.0)  # only a wake ends this wait early
+
+    thread = threading.Thread(target=worker)
+    thread.start()
+    try:
+        for i, cloud in enumerate(clouds):
+            pipeline.process_scan(0.1 * i, cloud, from_xyz_rpy(2.0 * i, 0, 0, 0, 0, 0))
+            time.sleep(0.1)
+        measured = pipeline.stats.counts["edges_icp"]  # before the wake that stops the worker
+    finally:
+        done.set()
+        pipeline.queue.wake()
+        thread.join(timeout=60)
+    assert not thread.is_alive()
+    assert pipeline.keyframes.next_id == 10 and "keyframes_deferred_worker_busy" not in pipeline.stats.counts
+    assert measured == 9

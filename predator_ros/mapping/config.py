@@ -24,6 +24,16 @@ class KeyframeConfig(ConfigModel):
     angle_deg: float = Field(
         15.0, ge=0.5, le=180.0, description=("New keyframe when the base turned this much since the last one (deg)")
     )
+    backlog_widening: float = Field(
+        1.0,
+        ge=0.0,
+        le=100.0,
+        description=(
+            "While the worker verifies a candidate, each keyframe made since it began widens the next one's distance "
+            "and angle by this fraction, so that a slow CPU makes fewer keyframes instead of falling behind the "
+            "sensor; 0: fixed spacing (offline replay verifies between scans, so it never widens)"
+        ),
+    )
     voxel_size: float = Field(0.3, ge=0.01, le=5.0, description="Voxel size of the stored keyframe cloud (m)")
     max_count: int = Field(
         5000,

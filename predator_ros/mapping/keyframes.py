@@ -77,14 +77,15 @@ class KeyframeBuffer:
     def travelled(self) -> np.ndarray:
         return self._travelled[: self._count]
 
-    def should_add(self, T_odom_base: np.ndarray) -> bool:
-        """True for the first scan and whenever the motion since the last keyframe exceeds a threshold."""
+    def should_add(self, T_odom_base: np.ndarray, widening: float = 1.0) -> bool:
+        """True for the first scan and whenever the motion since the last keyframe exceeds a threshold (distance and
+        angle_deg, times `widening`)."""
         if self.next_id == 0:
             return True
         motion = invert(self.poses[-1]) @ T_odom_base
         return bool(
-            np.linalg.norm(motion[:3, 3]) >= self.config.distance
-            or rotation_angle_deg(motion[:3, :3]) >= self.config.angle_deg
+            np.linalg.norm(motion[:3, 3]) >= widening * self.config.distance
+            or rotation_angle_deg(motion[:3, :3]) >= widening * self.config.angle_deg
         )
 
     def add(

@@ -16,6 +16,7 @@ verified prior-free (no ICP from a prior that does not exist).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import threading
 from collections import deque
@@ -85,6 +86,7 @@ class LoopClosurePipeline:
         self.session_starts = [0]  # first keyframe id of each session (start_session)
         self._session_fresh = False  # the next keyframe is the first of a new session
         self._posed: deque[tuple[float, np.ndarray]] = deque(maxlen=3)  # the last scans' (stamp, T_odom_base)
+        self._worker_busy = False  # verify_pending is measuring edges or verifying, not waiting for work
         self._lock = threading.RLock()  # shared state
         self._scan_lock = threading.Lock()  # scan-path calls in turn: odometry and keyframes are sequential
 
@@ -142,10 +144,13 @@ class LoopClosurePipeline:
     def _process_posed_scan(self, scan: MatchedScan, events: ScanEvents) -> None:
         events.scans_processed += 1
         self._posed.append((scan.stamp, scan.T_odom_base))  # their motion deskews the scan
-        # 1. Keyframe? Only when the base moved or turned enough since the last one.
+        # 1. Keyframe? Only when the base moved or turned enough since the last one; further while keyframes wait
+        #    for a busy worker (keyframe.backlog_widening).
         with self._lock:
             session_start = self._session_fresh
-            if not (session_start or self.keyframes.should_add(scan.T_odom_base)):
+            if not (session_start or self.keyframes.should_add(scan.T_odom_base, self._widening())):
+                if self.keyframes.should_add(scan.T_odom_base):
+                    self.stats.add("counts", "keyframes_deferred_worker_busy")
                 return
             self._session_fresh = False
         points = self._deskewed(scan)
@@ -172,6 +177,7 @@ class LoopClosurePipeline:
                 self.pose_graph.add_keyframe(keyframe.id, scan.T_odom_base)
             if self.odometry_edges is not None:
                 self._pending_edges.append(_PendingEdge(keyframe.id, cloud, scan.T_odom_base, session_start))
+                self.queue.wake()  # an idle worker measures it now, so only a busy one leaves it waiting
             # 3. Candidates: earlier keyframes nearby, far enough back, unless a loop was just closed here
             #    (then, in a session tied to the map, only earlier sessions' places that loop did not close).
             earlier_session = np.arange(keyframe.id + 1) < self.session_starts[-1]
@@ -238,6 +244,12 @@ class LoopClosurePipeline:
         self.stats.add("counts", outcome)
         return deskewed
 
+    def _widening(self) -> float:
+        """Factor on the keyframe spacing: 1, plus backlog_widening per keyframe whose edge a busy worker has not
+        measured yet. A pipeline with no worker (scans only) never widens."""
+        backlog = len(self._pending_edges) if self._worker_busy else 0
+        return 1.0 + self.config.keyframe.backlog_widening * backlog
+
     def _drop_scan(self, events: ScanEvents, stamp: float, reason: str) -> ScanEvents:
         events.dropped.append((stamp, reason))
         self.stats.add("dropped", reason)
@@ -252,19 +264,30 @@ class LoopClosurePipeline:
 
     def verify_pending(self, max_items: int | None = None, timeout: float | None = 0.0) -> list[LoopEvent]:
         """Measure the new keyframes' edges, then verify up to `max_items` queued candidates (waiting up to `timeout`
-        s for the first); return their events, each followed by those of earlier loops it made the pose graph
-        revoke."""
-        self.measure_edges()
+        s for the first, or until a new keyframe waits for its edge); return their events, each followed by those of
+        earlier loops it made the pose graph revoke."""
+        with self._busy():
+            self.measure_edges()
         events, taken = [], 0
         while max_items is None or taken < max_items:
             candidate = self.queue.get(timeout if not taken else 0.0)
             if candidate is None:
                 break
             taken += 1
-            outcome = self._verify(candidate)
+            with self._busy():
+                outcome = self._verify(candidate)
             if not isinstance(outcome, str):
                 events += outcome
         return events
+
+    @contextlib.contextmanager
+    def _busy(self):
+        """The worker is at work, not waiting: keyframes that wait for it meanwhile widen the spacing."""
+        self._worker_busy = True
+        try:
+            yield
+        finally:
+            self._worker_busy = False
 
     def verify_pair(
         self, source_id: int, target_id: int, init_T_target_source: np.ndarray | None = None

@@ -19,6 +19,7 @@ class VerificationQueue:
         self.config = config
         self._items: deque[Candidate] = deque()
         self._ready = threading.Condition()
+        self._woken = False
 
     def __len__(self) -> int:
         with self._ready:
@@ -37,11 +38,17 @@ class VerificationQueue:
             return dropped
 
     def get(self, timeout: float | None = 0.0) -> Candidate | None:
-        """The oldest candidate, waiting up to `timeout` s (None: forever); None when there is none."""
+        """The oldest candidate, waiting up to `timeout` s (None: forever) or until `wake`; None when there is none."""
         with self._ready:
-            if not self._ready.wait_for(lambda: self._items, timeout=timeout):
-                return None
-            return self._items.popleft()
+            self._ready.wait_for(lambda: self._items or self._woken, timeout=timeout)
+            self._woken = False
+            return self._items.popleft() if self._items else None
+
+    def wake(self) -> None:
+        """End a `get` that is waiting (or the next one) with no candidate: the worker has other work."""
+        with self._ready:
+            self._woken = True
+            self._ready.notify_all()
 
     def clear(self) -> list[Candidate]:
         with self._ready:
