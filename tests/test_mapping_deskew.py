@@ -63,14 +63,16 @@ CONFIG = with_updates(MappingConfig(), {"keyframe.distance": 1.0, "keyframe.voxe
 def test_keyframes_are_deskewed_with_the_motion_of_the_scan_before(world):
     pipeline = LoopClosurePipeline(CONFIG, verifier=None)
     events = _drive(world, pipeline, [STEP] * 5)
-    keyframes = [keyframe for event in events for keyframe in event.keyframes]
-    assert len(keyframes) == 5
+    # The first two scans have no two steps before them: smeared, they make no keyframe (a loop to a smeared
+    # first keyframe was 1-2 m off); the first keyframe is the first scan that can be deskewed.
+    assert [len(event.keyframes) for event in events] == [0, 0, 1, 1, 1]
     counts = pipeline.stats.as_dict()["counts"]
-    assert (counts["not_deskewed"], counts["deskewed"]) == (2, 3)  # the first two scans have no steps before
-    for k, keyframe in enumerate(keyframes):
+    assert (counts["no_motion_yet"], counts["deskewed"]) == (2, 3) and "not_deskewed" not in counts
+    for k, keyframe in zip(range(2, 5), (keyframe for event in events for keyframe in event.keyframes)):
         truth = transform_points(invert(np.linalg.matrix_power(STEP, k)), world)
-        error = np.median(cKDTree(truth).query(keyframe.points)[0])
-        assert error > 0.2 if k < 2 else error < 0.05, (k, error)
+        smeared, _ = swept_scan(world, np.linalg.matrix_power(STEP, k), seed=k, step=STEP)
+        assert np.median(cKDTree(truth).query(smeared)[0]) > 0.2  # what the keyframe would be without deskewing
+        assert np.median(cKDTree(truth).query(keyframe.points)[0]) < 0.05, k
     assert pipeline.stats.as_dict()["timings"]["deskew"]["count"] == 3
 
 
@@ -82,8 +84,8 @@ def test_a_scan_swept_through_a_sudden_change_of_turn_rate_makes_no_keyframe(wor
     counts = pipeline.stats.as_dict()["counts"]
     # Scans 0-1: no two steps yet; 2 and 3: spinning steadily so far (3 sweeps at STEP: no way to know yet);
     # 4: the rate changed from the step before, so it is no keyframe; 5: steady again.
-    assert (counts["not_deskewed"], counts["deskewed"], counts["turning"]) == (2, 3, 1)
-    assert [len(event.keyframes) for event in events] == [1, 1, 1, 1, 0, 1]
+    assert (counts["no_motion_yet"], counts["deskewed"], counts["turning"]) == (2, 3, 1)
+    assert [len(event.keyframes) for event in events] == [0, 0, 1, 1, 0, 1]
 
 
 def test_scans_without_usable_times_are_kept_as_they_are():
@@ -96,4 +98,4 @@ def test_scans_without_usable_times_are_kept_as_they_are():
     assert events[0].dropped == [(0.0, "bad_point_times")]
     plain = LoopClosurePipeline(CONFIG, verifier=None)
     _drive(world, plain, [STEP] * 2, times_of=lambda times: None)
-    assert not {"deskewed", "not_deskewed"} & set(plain.stats.as_dict()["counts"])
+    assert not {"deskewed", "not_deskewed", "no_motion_yet"} & set(plain.stats.as_dict()["counts"])

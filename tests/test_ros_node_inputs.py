@@ -69,16 +69,16 @@ def test_foreign_layouts_are_decoded(ros_context):
 
 def test_clouds_with_a_time_field_are_deskewed_only_when_the_parameter_says_so(ros_context):
     world = street_scene(4)
-    for time_field, expected in (("auto", {"not_deskewed": 2, "deskewed": 2}), ("none", {})):
+    for time_field, keyframes, expected in (("auto", 2, {"no_motion_yet": 2, "deskewed": 2}), ("none", 4, {})):
         with running_registrar(ros_context, {**FPFH, "odometry_topic": "odom", "scan.time_field": time_field}) as h:
             for k in range(4):  # the first two have no two steps before them
                 T_odom_base = from_xyz_rpy(2.0 * k, 0.0, 0.0, 0.0, 0.0, 0.05 * k)
                 points = scan(world, T_odom_base, 30.0, seed=k)
                 times = np.linspace(0.0, 0.099, len(points))
                 h.send_scan(points, START_STAMP + 0.1 * k, T_odom_base=T_odom_base, point_times=times)
-            assert wait_for(lambda: h.node.pipeline.keyframes.next_id == 4)  # noqa: B023 - waited for at once
+            assert wait_for(lambda: h.node.pipeline.keyframes.next_id == keyframes)  # noqa: B023 - waited for at once
             counts = h.node.pipeline.stats.as_dict()["counts"]
-            assert {key: counts[key] for key in ("deskewed", "not_deskewed") if key in counts} == expected
+            assert {key: counts[key] for key in ("deskewed", "no_motion_yet") if key in counts} == expected
             assert ("time_field" in h.node._warned) == (time_field == "none")  # the hint to turn it on
 
 

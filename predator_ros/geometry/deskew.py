@@ -32,7 +32,7 @@ def deskew(
     return transform_points(T_stamp_start, in_start_frame)
 
 
-DESKEWED, NOT_DESKEWED, TURNING = "deskewed", "not_deskewed", "turning"
+DESKEWED, NOT_DESKEWED, TURNING, NO_MOTION_YET = "deskewed", "not_deskewed", "turning", "no_motion_yet"
 
 
 def deskew_by_last_step(

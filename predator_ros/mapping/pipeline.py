@@ -26,7 +26,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from predator_ros.geometry.deskew import NOT_DESKEWED, deskew_by_last_step
+from predator_ros.geometry.deskew import NO_MOTION_YET, NOT_DESKEWED, deskew_by_last_step
 from predator_ros.geometry.transforms import invert
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.mapping.acceptance import verification_failed, verify_and_decide
@@ -155,6 +155,7 @@ class LoopClosurePipeline:
             self._session_fresh = False
         points = self._deskewed(scan)
         if points is None:  # the next scan that moved enough is the keyframe instead
+            self._session_fresh = session_start
             return
         with self.stats.time("voxelise"):
             cloud = voxel_downsample(points, self.config.keyframe.voxel_size)
@@ -223,15 +224,20 @@ class LoopClosurePipeline:
 
     def _deskewed(self, scan: MatchedScan) -> np.ndarray | None:
         """The scan's points (N, 3), deskewed when they came with times, by the motion of the last step (constant
-        velocity); as they are without times, and counted as not_deskewed when no motion is known (the first two
-        scans of a session, a gap in the scans) or the times span over scan.max_sweep_s. None, counted as
-        turning, when the turn rate changed too fast (scan.max_turn_error): smeared beyond repair."""
+        velocity); as they are without times, and counted as not_deskewed when the times span over
+        scan.max_sweep_s or a gap in the scans hides the motion. None (no keyframe from this scan) when it is
+        smeared and cannot be deskewed: counted as no_motion_yet for the first two scans, whose motion is not known
+        (a smeared first keyframe put loops to it 1-2 m off), as turning when the turn rate changed too fast
+        (scan.max_turn_error)."""
         points, c = scan.payload, self.config
         if points.shape[1] == 3:
             return points
-        if len(self._posed) < 3 or np.ptp(points[:, 3]) > c.scan.max_sweep_s:
+        if np.ptp(points[:, 3]) > c.scan.max_sweep_s:
             self.stats.add("counts", NOT_DESKEWED)
             return points[:, :3]
+        if len(self._posed) < 3:
+            self.stats.add("counts", NO_MOTION_YET)
+            return None
         with self.stats.time("deskew"):
             deskewed, outcome = deskew_by_last_step(
                 points[:, :3],
