@@ -339,8 +339,8 @@ def _keyframes_around_a_busy_verification(config) -> np.ndarray:
 
 
 def test_keyframes_spread_out_while_the_worker_is_busy_and_not_otherwise():
-    """While one candidate is verified, each keyframe made widens the next one's spacing by keyframe.distance
-    (backlog_widening 1); once it is done the spacing is the configured one again. Offline order (scan, then
+    """While one candidate is verified, each keyframe waiting for its edge widens the next one's spacing by
+    keyframe.distance (backlog_widening 1); once it is done the spacing is the configured one again. Offline order (scan, then
     verify) never widens; 0 keeps the spacing fixed."""
     config = with_updates(
         CONFIG,

@@ -29,9 +29,10 @@ class KeyframeConfig(ConfigModel):
         ge=0.0,
         le=100.0,
         description=(
-            "While the worker verifies a candidate, each keyframe made since it began widens the next one's distance "
-            "and angle by this fraction, so that a slow CPU makes fewer keyframes instead of falling behind the "
-            "sensor; 0: fixed spacing (offline replay verifies between scans, so it never widens)"
+            "While the worker is busy (measuring odometry edges or verifying), each keyframe still waiting for its "
+            "edge widens the next one's distance and angle by this fraction, so that a slow CPU makes fewer keyframes "
+            "instead of falling behind the sensor; 0: fixed spacing. The offline replay verifies between scans, so it "
+            "never widens; nor does pose_graph.odometry_edges 'odometry'"
         ),
     )
     voxel_size: float = Field(0.3, ge=0.01, le=5.0, description="Voxel size of the stored keyframe cloud (m)")
