@@ -109,9 +109,12 @@ class Harness:
 
 @contextmanager
 def running_registrar(context, parameters: dict | None = None):
-    """A RegistrarNode with these parameter overrides (and `points`/`odom` in its namespace) and a probe."""
+    """A RegistrarNode with these parameter overrides (and `points`/`odom` in its namespace) and a probe.
+    Keyframe spacing is fixed unless a test says otherwise: send_scan feeds clouds as fast as the node takes them
+    in, faster than a sensor, and keyframe.backlog_widening would make keyframe ids depend on the machine's load."""
     namespace = f"/t_{uuid.uuid4().hex[:10]}"
-    overrides = [Parameter(name, value=value) for name, value in (parameters or {}).items()]
+    parameters = {"keyframe.backlog_widening": 0.0, **(parameters or {})}
+    overrides = [Parameter(name, value=value) for name, value in parameters.items()]
     node = RegistrarNode(context=context, namespace=namespace, parameter_overrides=overrides)
     probe = Node("probe", context=context, namespace=namespace)
     executor = MultiThreadedExecutor(num_threads=10, context=context)  # the registrar needs 8 (EXECUTOR_THREADS)

@@ -24,7 +24,8 @@ def test_kernel_file_is_reproduced_by_its_command(tmp_path):
     out = tmp_path / "kernel.npy"
     result = CliRunner().invoke(app, ["make-kernel-points", "--output", str(out)])
     assert result.exit_code == 0, result.output
-    assert np.array_equal(np.load(out), np.load(KERNEL_POINTS_FILE))
+    # Equal up to round-off: another CPU kind rounds the last bits of the optimisation differently (2e-15 seen).
+    np.testing.assert_allclose(np.load(out), np.load(KERNEL_POINTS_FILE), rtol=0, atol=1e-12)
     kernel = load_kernel_points()
     assert kernel.shape == (15, 3) and np.all(kernel[0] == 0)
     assert np.allclose(np.linalg.norm(kernel[1:], axis=1), 1.0)
