@@ -42,7 +42,7 @@ registrar:
     keyframe.distance: 1.5
     # New keyframe when the base turned this much since the last one (deg) (valid: 0.5 .. 180.0)
     keyframe.angle_deg: 15.0
-    # While the worker is busy (measuring odometry edges or verifying), each keyframe beyond the first still waiting for its edge widens the next one's distance and angle by this fraction, so that a slow CPU makes fewer keyframes instead of falling behind the sensor; 0: fixed spacing. The offline replay verifies between scans, so it never widens; nor does pose_graph.odometry_edges 'odometry' (valid: 0.0 .. 100.0)
+    # While the worker is busy (measuring odometry edges or verifying), each keyframe still waiting for its edge widens the next one's distance and angle by this fraction, so that a slow CPU makes fewer keyframes instead of falling behind the sensor; 0: fixed spacing. The offline replay verifies between scans, so it never widens; nor does pose_graph.odometry_edges 'odometry' (valid: 0.0 .. 100.0)
     keyframe.backlog_widening: 1.0
     # Voxel size of the stored keyframe cloud (m) (valid: 0.01 .. 5.0)
     keyframe.voxel_size: 0.3

@@ -339,8 +339,8 @@ def _keyframes_around_a_busy_verification(config) -> np.ndarray:
 
 
 def test_keyframes_spread_out_while_the_worker_is_busy_and_not_otherwise():
-    """While one candidate is verified, each keyframe beyond the first waiting for its edge widens the next one's
-    spacing by keyframe.distance (backlog_widening 1); once it is done the spacing is the configured one again. Offline order (scan, then
+    """While one candidate is verified, each keyframe waiting for its edge widens the next one's spacing by
+    keyframe.distance (backlog_widening 1); once it is done the spacing is the configured one again. Offline order (scan, then
     verify) never widens; 0 keeps the spacing fixed."""
     config = with_updates(
         CONFIG,
@@ -353,9 +353,8 @@ def test_keyframes_spread_out_while_the_worker_is_busy_and_not_otherwise():
         },
     )
     x, counts = _keyframes_around_a_busy_verification(config)
-    # 2 m while at most one keyframe waits, then >= 3.8, 5.7, 7.6 m; once the verification is over, 2 m again.
-    assert list(x) == [0, 2, 4, 6, 8, 12, 18, 24.5, 26.5, 28.5, 30.5, 32.5]
-    assert counts["keyframes_deferred_worker_busy"] == 4 + 8 + 9  # scans 2 m or more past the last keyframe
+    assert list(x) == [0, 2, 4, 6, 10, 16, 24, 26, 28, 30, 32, 34]  # 2 m, then >= 3.8, 5.7, 7.6 m, then 2 m
+    assert counts["keyframes_deferred_worker_busy"] == 4 + 8 + 12  # scans 2 m or more past the last keyframe
     x, counts = _keyframes_around_a_busy_verification(with_updates(config, {"keyframe.backlog_widening": 0.0}))
     assert np.allclose(np.diff(x), 2.0) and "keyframes_deferred_worker_busy" not in counts
 

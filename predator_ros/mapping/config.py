@@ -29,8 +29,8 @@ class KeyframeConfig(ConfigModel):
         ge=0.0,
         le=100.0,
         description=(
-            "While the worker is busy (measuring odometry edges or verifying), each keyframe beyond the first still "
-            "waiting for its edge widens the next one's distance and angle by this fraction, so that a slow CPU makes fewer keyframes "
+            "While the worker is busy (measuring odometry edges or verifying), each keyframe still waiting for its "
+            "edge widens the next one's distance and angle by this fraction, so that a slow CPU makes fewer keyframes "
             "instead of falling behind the sensor; 0: fixed spacing. The offline replay verifies between scans, so it "
             "never widens; nor does pose_graph.odometry_edges 'odometry'"
         ),

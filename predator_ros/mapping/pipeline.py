@@ -251,10 +251,9 @@ class LoopClosurePipeline:
         return deskewed
 
     def _widening(self) -> float:
-        """Factor on the keyframe spacing: 1, plus backlog_widening per keyframe beyond the first whose edge a busy
-        worker has not measured yet (one waiting is a worker at work, not behind). A pipeline with no worker (scans
-        only) never widens."""
-        backlog = max(0, len(self._pending_edges) - 1) if self._worker_busy else 0
+        """Factor on the keyframe spacing: 1, plus backlog_widening per keyframe whose edge a busy worker has not
+        measured yet. A pipeline with no worker (scans only) never widens."""
+        backlog = len(self._pending_edges) if self._worker_busy else 0
         return 1.0 + self.config.keyframe.backlog_widening * backlog
 
     def _drop_scan(self, events: ScanEvents, stamp: float, reason: str) -> ScanEvents:
