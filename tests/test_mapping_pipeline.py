@@ -316,9 +316,9 @@ def test_loading_a_bad_directory_says_what_is_wrong(tmp_path):
         LoopClosurePipeline.load(tmp_path, CoarseToFineIcp(), config=CONFIG)
 
 
-def _keyframes_around_a_busy_verification(config) -> np.ndarray:
-    """Keyframe positions of a straight drive at 0.5 m per scan: 9 scans, then one verification during which 40
-    scans arrive (20 m), then 20 more scans."""
+def _keyframes_around_a_busy_verification(config) -> tuple[np.ndarray, Counter]:
+    """Keyframe positions and counters of a straight drive at 0.5 m per scan: 9 scans, then one verification during
+    which 40 scans arrive (20 m), then 20 more scans."""
     cloud = np.random.default_rng(0).uniform(-5, 5, (300, 3))
     positions = iter(np.arange(0.0, 60.0, 0.5))
 
@@ -340,8 +340,8 @@ def _keyframes_around_a_busy_verification(config) -> np.ndarray:
 
 def test_keyframes_spread_out_while_the_worker_is_busy_and_not_otherwise():
     """While one candidate is verified, each keyframe waiting for its edge widens the next one's spacing by
-    keyframe.distance (backlog_widening 1); once it is done the spacing is the configured one again. Offline order (scan, then
-    verify) never widens; 0 keeps the spacing fixed."""
+    keyframe.distance (backlog_widening 1); once it is done the spacing is the configured one again. Offline order
+    (scan, then verify) never widens; 0 keeps the spacing fixed."""
     config = with_updates(
         CONFIG,
         {

@@ -148,8 +148,9 @@ class LoopClosurePipeline:
         #    for a busy worker (keyframe.backlog_widening).
         with self._lock:
             session_start = self._session_fresh
-            if not (session_start or self.keyframes.should_add(scan.T_odom_base, self._widening())):
-                if self.keyframes.should_add(scan.T_odom_base):
+            widening = self._widening()
+            if not (session_start or self.keyframes.should_add(scan.T_odom_base, widening)):
+                if widening > 1.0 and self.keyframes.should_add(scan.T_odom_base):
                     self.stats.add("counts", "keyframes_deferred_worker_busy")
                 return
             self._session_fresh = False
