@@ -79,15 +79,15 @@ registrar:
     # Min mean predicted overlap of each cloud (skipped when not predicted) (valid: 0.0 .. 1.0)
     acceptance.min_overlap: 0.1
     # Prior-free estimate: min feature correspondences within agreement_distance of the pose (valid: 0 .. 10000000)
-    acceptance.min_inliers: 25
+    acceptance.min_inliers: 60
     # Prior-free estimate: min share of the correspondences that are inliers (valid: 0.0 .. 1.0)
     acceptance.min_inlier_ratio: 0.03
     # Prior-free estimate: min overlap-weighted share of each cloud's structure points (not ground) with a partner under the pose (skipped when overlap is not predicted) (valid: 0.0 .. 1.0)
-    acceptance.min_overlap_agreement: 0.3
+    acceptance.min_overlap_agreement: 0.35
     # From-prior estimate: min feature correspondences of the prior-free estimate within agreement_distance of its pose (valid: 0 .. 10000000)
-    acceptance.min_prior_support: 25
+    acceptance.min_prior_support: 30
     # From-prior estimate: min overlap agreement, as min_overlap_agreement (valid: 0.0 .. 1.0)
-    acceptance.min_prior_agreement: 0.35
+    acceptance.min_prior_agreement: 0.3
     # Distance for inliers and overlap agreement (m) (valid: 0.01 .. 10.0)
     acceptance.agreement_distance: 0.6
     # Min share of source points with a target neighbour after refinement (valid: 0.0 .. 1.0)

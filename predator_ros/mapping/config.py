@@ -141,7 +141,7 @@ class AcceptanceConfig(ConfigModel):
         0.1, ge=0.0, le=1.0, description=("Min mean predicted overlap of each cloud (skipped when not predicted)")
     )
     min_inliers: int = Field(
-        25,
+        60,
         ge=0,
         le=10_000_000,
         description=("Prior-free estimate: min feature correspondences within agreement_distance of the pose"),
@@ -150,7 +150,7 @@ class AcceptanceConfig(ConfigModel):
         0.03, ge=0.0, le=1.0, description=("Prior-free estimate: min share of the correspondences that are inliers")
     )
     min_overlap_agreement: float = Field(
-        0.3,
+        0.35,
         ge=0.0,
         le=1.0,
         description=(
@@ -159,7 +159,7 @@ class AcceptanceConfig(ConfigModel):
         ),
     )
     min_prior_support: int = Field(
-        25,
+        30,
         ge=0,
         le=10_000_000,
         description=(
@@ -168,7 +168,7 @@ class AcceptanceConfig(ConfigModel):
         ),
     )
     min_prior_agreement: float = Field(
-        0.35, ge=0.0, le=1.0, description=("From-prior estimate: min overlap agreement, as min_overlap_agreement")
+        0.3, ge=0.0, le=1.0, description=("From-prior estimate: min overlap agreement, as min_overlap_agreement")
     )
     agreement_distance: float = Field(
         0.6, ge=0.01, le=10.0, description=("Distance for inliers and overlap agreement (m)")

@@ -20,12 +20,13 @@ ESTIMATORS = ("ransac", "robin_gnc")
 class RegistrationConfig(ConfigModel):
     """Registration parameters shared by PREDATOR and the classical baselines.
 
-    num_samples, mutual and estimator were chosen together by the back-end sweep on held-out pairs
-    (docs/BENCHMARKS.md, 'Back-end sweep'): with the shipped weights 1000 samples lost 10-30 % recall and 5000
-    gained nothing at twice the cost (the paper's Tab. 1 peaks at 1000 on 3DMatch with RANSAC and union
-    matching); mutual matching had a higher inlier ratio than the union at every setting; robin_gnc was as good
-    as or better than RANSAC everywhere, and faster. Either estimator refits the pose on, and num_inliers counts,
-    the correspondences within ransac_distance, so acceptance thresholds mean the same for both.
+    mutual and estimator were chosen by the back-end sweep on held-out pairs (docs/BENCHMARKS.md, 'Back-end
+    sweep'): mutual matching had a higher inlier ratio than the union at every setting; robin_gnc was as good as or
+    better than RANSAC everywhere, and faster. num_samples was raised from 2500 to 10000 on the drives of unseen
+    style and sensor ('Sampled points on shifted data'): where the inlier ratio is low (rural, os128) 10000 samples
+    registered 28 of 30 pairs at 10-30 % overlap and 2500 19, at no loss where it is high (07-09). Either estimator
+    refits the pose on, and num_inliers counts, the correspondences within ransac_distance, so acceptance
+    thresholds mean the same for both.
     """
 
     # Sampling and matching (PREDATOR Sec. 4, 'Interest point sampling')
@@ -36,7 +37,7 @@ class RegistrationConfig(ConfigModel):
             "paper's default), 'rand' uniformly, 'topk' the highest scores (they cluster, see Fig. 6)"
         ),
     )
-    num_samples: int = Field(2500, ge=3, description="Points drawn from each cloud")
+    num_samples: int = Field(10000, ge=3, description="Points drawn from each cloud (all when it has fewer)")
     mutual: bool = Field(
         True,
         description=(

@@ -23,9 +23,8 @@ def nearest_neighbours_both_ways(source: np.ndarray, target: np.ndarray) -> tupl
     source_sq = np.einsum("ij,ij->i", source, source)
     target_sq = np.einsum("ij,ij->i", target, target)
     source_to_target = np.empty(len(source), dtype=np.int64)
-    target_to_source = np.zeros(len(target), dtype=np.int64)
     best = np.full(len(target), np.inf, dtype=np.float32)
-    columns = np.arange(len(target))
+    best_block = np.zeros(len(target), dtype=np.int64)
     buffer = np.empty((min(_BLOCK, len(source)), len(target)), dtype=np.float32)
     for start in range(0, len(source), _BLOCK):
         block = source[start : start + _BLOCK]
@@ -35,11 +34,18 @@ def nearest_neighbours_both_ways(source: np.ndarray, target: np.ndarray) -> tupl
         distance += target_sq
         distance += source_sq[start : start + len(block), None]
         source_to_target[start : start + len(block)] = np.argmin(distance, axis=1)
-        rows = np.argmin(distance, axis=0)
-        column_best = distance[rows, columns]
+        # A column-wise min vectorises and argmin along axis 0 does not (7x slower at 10k columns),
+        # so the pass keeps each target's best block and the rows are found in that block afterwards.
+        column_best = distance.min(axis=0)
         better = column_best < best
         best[better] = column_best[better]
-        target_to_source[better] = start + rows[better]
+        best_block[better] = start
+    target_to_source = np.zeros(len(target), dtype=np.int64)
+    for start in np.unique(best_block):
+        columns = np.flatnonzero(best_block == start)
+        block = source[start : start + _BLOCK]
+        distance = source_sq[start : start + len(block)] - 2.0 * (target[columns] @ block.T)
+        target_to_source[columns] = start + np.argmin(distance, axis=1)
     return source_to_target, target_to_source
 
 
