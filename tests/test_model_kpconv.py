@@ -8,7 +8,7 @@ import torch
 from typer.testing import CliRunner
 
 from predator_ros.cli import app
-from predator_ros.geometry.pyramid import radius_neighbors
+from predator_ros.geometry.pyramid import LevelIndex
 from predator_ros.model.kpconv import KERNEL_POINTS_FILE, KPConv, Neighborhood, load_kernel_points
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,7 +43,7 @@ def geometry():
     rng = np.random.default_rng(0)
     support = rng.uniform(0, 4, (300, 3))
     queries = support[::3] + rng.normal(0, 0.05, (100, 3))
-    neighbors = radius_neighbors(queries, support, RADIUS, limit=25)
+    neighbors = LevelIndex(support, RADIUS).radius_neighbors(queries, limit=25)
     return queries, support, neighbors, load_kernel_points() * SHELL
 
 

@@ -261,8 +261,8 @@ def run_sweep(
     seed: int = 0,
     progress: bool = True,
 ) -> list[dict]:
-    """Back-end sweep without refinement. For each model (label -> PredatorModel) every cloud is encoded
-    once and every pair matched once by the network; each back end then solves the same network output.
+    """Back-end sweep without refinement. For each model (label -> PredatorModel) every pair is encoded
+    and matched once by the network; each back end then solves the same network output.
     Times per pair: 'time_backend' (sample + correspond + robust estimate), 'time_encoded' (+ the network
     match, = register_encoded) and 'time_oneshot' (+ encoding both clouds, = register)."""
     records = []
@@ -282,18 +282,13 @@ def run_sweep(
             for b in back_ends
         }
         encoder = next(iter(registrars.values()))
-        encoded: dict[tuple, tuple] = {}  # (sequence, scan) -> (Encoded, seconds)
-
-        def encode(sequence: str, index: int):
-            if (sequence, index) not in encoded:
-                start = time.perf_counter()
-                value = encoder.encode(clouds(sequence, index))
-                encoded[sequence, index] = value, time.perf_counter() - start
-            return encoded[sequence, index]
-
         for item in tqdm(pairs, desc=f"sweep {weights}", unit="pair", disable=None if progress else True):
             p = item.pair
-            (source, source_s), (target, target_s) = encode(item.sequence, p.source), encode(item.sequence, p.target)
+            # Encoded per pair, as `register` does (both clouds at once), so time_oneshot is register's.
+            raw_source, raw_target = clouds(item.sequence, p.source), clouds(item.sequence, p.target)
+            start = time.perf_counter()
+            source, target = encoder.encode_pair(raw_source, raw_target)
+            encode_s = time.perf_counter() - start
             start = time.perf_counter()
             matched = encoder.match(source, target)
             match_s = time.perf_counter() - start
@@ -314,7 +309,7 @@ def run_sweep(
                         "num_inliers": result.num_inliers,
                         "time_backend": backend_s,
                         "time_encoded": match_s + backend_s,
-                        "time_oneshot": source_s + target_s + match_s + backend_s,
+                        "time_oneshot": encode_s + match_s + backend_s,
                     }
                 )
     return records

@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import open3d as o3d
 from scipy.spatial import cKDTree
 
 from predator_ros.geometry.voxel import voxel_downsample
@@ -88,15 +89,32 @@ def grid_subsample(points: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndar
     return sums / counts[:, None], inverse.reshape(-1)
 
 
-def radius_neighbors(
-    queries: np.ndarray, support: np.ndarray, radius: float, limit: int, tree: cKDTree | None = None
-) -> np.ndarray:
-    """(Nq, min(limit, Ns)) indices of the nearest support points within radius, nearest first,
-    padded with the shadow index Ns."""
-    tree = tree if tree is not None else cKDTree(support)
-    k = max(1, min(int(limit), len(support)))
-    _, index = tree.query(queries, k=k, distance_upper_bound=radius, workers=-1)
-    return index.reshape(len(queries), k).astype(np.int64)
+class LevelIndex:
+    """Open3D's hybrid (radius, at most k) and k-NN searches over one level's points.
+
+    Both return neighbours nearest first, like scipy's cKDTree, at about 0.6x its time on 2 cores.
+    """
+
+    def __init__(self, points: np.ndarray, radius: float):
+        self.num_points = len(points)
+        self._search = o3d.core.nns.NearestNeighborSearch(o3d.core.Tensor(points))
+        self._search.hybrid_index(radius)
+        self._search.knn_index()
+        self.radius = radius
+
+    def radius_neighbors(self, queries: np.ndarray, limit: int) -> np.ndarray:
+        """(Nq, min(limit, Ns)) indices of the nearest points within the radius, nearest first,
+        padded with the shadow index Ns."""
+        k = max(1, min(int(limit), self.num_points))
+        index, _, _ = self._search.hybrid_search(o3d.core.Tensor(queries), self.radius, k)
+        index = index.numpy().astype(np.int64).reshape(len(queries), k)
+        index[index < 0] = self.num_points
+        return index
+
+    def nearest(self, queries: np.ndarray, k: int) -> np.ndarray:
+        """(Nq, k) indices of the k nearest points, nearest first."""
+        index, _ = self._search.knn_search(o3d.core.Tensor(queries), k)
+        return index.numpy().astype(np.int64).reshape(len(queries), k)
 
 
 def level_radius(voxel_size: float, conv_radius: float, level: int) -> float:
@@ -142,21 +160,17 @@ def build_pyramid(
         raise ValueError(f"need {num_levels} neighbour limits, got {len(neighbor_limits)}")
     anchor, points, parents = subsample_levels(clean_cloud(xyz, max_range), voxel_size, num_levels)
     pyramid = Pyramid(anchor=anchor, points=points, parents=parents)
-    trees = [cKDTree(level_points) for level_points in points]
+    indices = [
+        LevelIndex(level_points, level_radius(voxel_size, conv_radius, level))
+        for level, level_points in enumerate(points)
+    ]
     for level in range(num_levels):
-        radius = level_radius(voxel_size, conv_radius, level)
-        pyramid.neighbors.append(
-            radius_neighbors(points[level], points[level], radius, neighbor_limits[level], trees[level])
-        )
+        pyramid.neighbors.append(indices[level].radius_neighbors(points[level], neighbor_limits[level]))
         if level + 1 < num_levels:
-            pyramid.pools.append(
-                radius_neighbors(points[level + 1], points[level], radius, neighbor_limits[level], trees[level])
-            )
-            _, nearest = trees[level + 1].query(points[level], k=1, workers=-1)
-            pyramid.upsamples.append(nearest.astype(np.int64))
+            pyramid.pools.append(indices[level].radius_neighbors(points[level + 1], neighbor_limits[level]))
+            pyramid.upsamples.append(indices[level + 1].nearest(points[level], 1)[:, 0])
     coarse = points[-1]
-    _, knn = trees[-1].query(coarse, k=min(superpoint_knn, len(coarse)), workers=-1)
-    pyramid.superpoint_knn = knn.reshape(len(coarse), -1).astype(np.int64)
+    pyramid.superpoint_knn = indices[-1].nearest(coarse, min(superpoint_knn, len(coarse)))
     return pyramid
 
 

@@ -66,11 +66,16 @@ class Neighborhood:
         queries, support, sigma = queries.astype(dtype), support.astype(dtype), dtype(sigma)
         # Real neighbours form a prefix of each row (shadow padding trails).
         real = neighbors < num_support
+        counts = real.sum(axis=1)
         neighbor = neighbors[real]
-        query = np.repeat(np.arange(num_queries), real.sum(axis=1))
-        offsets = support[neighbor] - queries[query]  # [E, 3]
-        # sigma^2 - ||o - x_k||^2 = 2 o.x_k - |o|^2 + (sigma^2 - |x_k|^2): one [E, 4] @ [4, K] product.
-        lifted_offsets = np.concatenate([offsets, np.einsum("ij,ij->i", offsets, offsets)[:, None]], axis=1)
+        query = np.repeat(np.arange(num_queries), counts)
+        # sigma^2 - ||o - x_k||^2 = 2 o.x_k - |o|^2 + (sigma^2 - |x_k|^2): one [E, 4] @ [4, K] product
+        # on the lifted offsets (o, |o|^2). np.take and a row repeat are ~3x faster than fancy indexing.
+        lifted_offsets = np.empty((len(neighbor), 4), dtype)
+        offsets = lifted_offsets[:, :3]
+        np.take(support, neighbor, axis=0, out=offsets)
+        offsets -= np.repeat(queries, counts, axis=0)
+        np.einsum("ij,ij->i", offsets, offsets, out=lifted_offsets[:, 3])
         weights = np.concatenate([2.0 * kernel.T, -np.ones((1, num_kernel))]).astype(dtype)
         bias = (sigma * sigma - (kernel * kernel).sum(axis=1)).astype(dtype)
         # torch's addmm: numpy's matmul is ~20x slower for this tall, 4-wide product.
