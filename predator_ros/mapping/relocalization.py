@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
 import numpy as np
@@ -61,24 +62,28 @@ class Relocalizer:
                 False, f"not found: no stored keyframe looks alike (of {int(has_cloud.sum())})", None, None, {}, []
             )
         query = Keyframe(-1, float("nan"), np.eye(4), 0.0, cloud)
-        if pipeline.encoder is not None:
-            query.encoding = pipeline.encoder(query)
+        began = time.perf_counter()
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            # The most alike keyframe is encoded while the query is: two clouds overlap on 2 cores (encode_pair).
+            first = pool.submit(self._encoded_keyframe, matches[0].target_id)
+            if pipeline.encoder is not None:
+                query.encoding = pipeline.encoder(query)
+            prepared = {matches[0].target_id: first.result()}
         tried, slowest = [], 0.0
         budget = pipeline.config.relocalization.time_budget_s
         for match in matches:
             if tried and time.perf_counter() - started + slowest > budget:  # the next one would not finish in time
                 break
-            began = time.perf_counter()
-            with pipeline._lock:
-                lookup = pipeline.keyframes.lookup(match.target_id)
-                target = dataclasses.replace(lookup.keyframe) if lookup.ok else None
+            if match.target_id in prepared:  # its time counts from the prefetch, the query's encoding included
+                target, problem = prepared.pop(match.target_id)
+            else:
+                began = time.perf_counter()
+                target, problem = self._encoded_keyframe(match.target_id)
             if target is None:
-                tried.append((match.target_id, match.distance, lookup.reason))
+                tried.append((match.target_id, match.distance, problem))
                 continue
-            try:
-                pipeline._ensure_encoded(target)  # cached on the keyframe: a second query there is cheap
-            except Exception as error:  # a failing keyframe is one candidate less
-                decision = verification_failed(error)
+            if problem is not None:  # a failing keyframe is one candidate less
+                decision = verification_failed(problem)
             else:
                 _, decision = verify_and_decide(
                     pipeline.verifier,
@@ -107,6 +112,21 @@ class Relocalizer:
         return Relocalization(
             False, f"not found: none of {len(tried)} look-alike keyframes verified{untried}", None, None, {}, tried
         )
+
+    def _encoded_keyframe(self, keyframe_id: int) -> tuple[Keyframe | None, str | Exception | None]:
+        """(a copy of the stored keyframe, encoded, and None), (None, why it is not stored) or (the copy, the
+        encoder's error). The encoding is cached on the stored keyframe: a second query there is cheap."""
+        pipeline = self.pipeline
+        with pipeline._lock:
+            lookup = pipeline.keyframes.lookup(keyframe_id)
+            target = dataclasses.replace(lookup.keyframe) if lookup.ok else None
+        if target is None:
+            return None, lookup.reason
+        try:
+            pipeline._ensure_encoded(target)
+        except Exception as error:
+            return target, error
+        return target, None
 
 
 class ContinuedOdometry:
