@@ -41,6 +41,7 @@ from predator_ros.mapping.pose_graph import PoseGraph
 from predator_ros.mapping.scan_checks import checked_points
 from predator_ros.mapping.stats import MappingStats
 from predator_ros.mapping.verification_queue import VerificationQueue
+from predator_ros.registration.concurrency import run_both
 
 # verifier(source, target, init_T_target_source) -> result with the VerificationResult fields.
 # A global verifier ignores init; a local one (ICP) starts there.
@@ -357,9 +358,8 @@ class LoopClosurePipeline:
             T_odometry = self.odometry_between(source.id, target.id)
             path_length = abs(travelled[source.id] - travelled[target.id])
         try:
-            # 2. Encode each keyframe once; the cache makes every later pair with it cheap.
-            for keyframe in (source, target):
-                self._ensure_encoded(keyframe)
+            # 2. Encode each keyframe once (both at once); the cache makes every later pair with it cheap.
+            run_both(lambda: self._ensure_encoded(source), lambda: self._ensure_encoded(target))
         except Exception as error:  # one failing pair (e.g. too few points) must not stop the mapping
             verification, decision = None, verification_failed(error)
         else:

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
 import numpy as np
@@ -29,6 +28,7 @@ from predator_ros.mapping.acceptance import verification_failed, verify_and_deci
 from predator_ros.mapping.keyframes import Keyframe
 from predator_ros.mapping.odometry import OdometrySource, Released
 from predator_ros.mapping.place_recognition import PlaceRecognition
+from predator_ros.registration.concurrency import run_both
 
 
 class Relocalization(NamedTuple):
@@ -63,12 +63,14 @@ class Relocalizer:
             )
         query = Keyframe(-1, float("nan"), np.eye(4), 0.0, cloud)
         began = time.perf_counter()
-        with ThreadPoolExecutor(max_workers=1) as pool:
-            # The most alike keyframe is encoded while the query is: two clouds overlap on 2 cores (encode_pair).
-            first = pool.submit(self._encoded_keyframe, matches[0].target_id)
+
+        def encode_query():
             if pipeline.encoder is not None:
                 query.encoding = pipeline.encoder(query)
-            prepared = {matches[0].target_id: first.result()}
+
+        # The most alike keyframe is encoded while the query is.
+        _, first = run_both(encode_query, lambda: self._encoded_keyframe(matches[0].target_id))
+        prepared = {matches[0].target_id: first}
         tried, slowest = [], 0.0
         budget = pipeline.config.relocalization.time_budget_s
         for match in matches:

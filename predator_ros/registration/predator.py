@@ -15,12 +15,12 @@ RegistrationResult.init, so callers (loop verification) can compare the estimate
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from predator_ros.registration.concurrency import run_both
 from predator_ros.registration.config import RegistrationConfig
 from predator_ros.registration.matching import match_features
 from predator_ros.registration.pipeline import solve_correspondences
@@ -89,20 +89,13 @@ class PredatorRegistration:
         return self._encode(validate_cloud(cloud, name, self.config.min_points), name).compact()
 
     def encode_pair(self, source, target):
-        """(Encoded source, Encoded target) of two raw clouds, as `encode` does, the target on a second thread.
-
-        Half of encoding (voxel grid, neighbour search, kernel influences) is single-threaded numpy that
-        releases the GIL, so two clouds overlap: 0.90 -> 0.69 s for two os128 clouds on 2 cores.
-        """
+        """(Encoded source, Encoded target) of two raw clouds, as `encode` does, both at once (`run_both`)."""
         source = validate_cloud(source, "source", self.config.min_points)
         target = validate_cloud(target, "target", self.config.min_points)
         return tuple(encoded.compact() for encoded in self._encode_pair(source, target))
 
     def _encode_pair(self, source: np.ndarray, target: np.ndarray):
-        with ThreadPoolExecutor(max_workers=1) as pool:
-            encoded_target = pool.submit(self._encode, target, "target")
-            encoded_source = self._encode(source, "source")
-            return encoded_source, encoded_target.result()
+        return run_both(lambda: self._encode(source, "source"), lambda: self._encode(target, "target"))
 
     def _encode(self, points: np.ndarray, name: str):
         import torch
