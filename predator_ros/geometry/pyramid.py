@@ -99,7 +99,7 @@ class LevelIndex:
         self.num_points = len(points)
         self._search = o3d.core.nns.NearestNeighborSearch(o3d.core.Tensor(points))
         self._search.hybrid_index(radius)
-        self._search.knn_index()
+        self._knn_ready = False  # the k-NN index is built on first use: level 0 never needs it
         self.radius = radius
 
     def radius_neighbors(self, queries: np.ndarray, limit: int) -> np.ndarray:
@@ -113,6 +113,8 @@ class LevelIndex:
 
     def nearest(self, queries: np.ndarray, k: int) -> np.ndarray:
         """(Nq, k) indices of the k nearest points, nearest first."""
+        if not self._knn_ready:
+            self._knn_ready = self._search.knn_index()
         index, _ = self._search.knn_search(o3d.core.Tensor(queries), k)
         return index.numpy().astype(np.int64).reshape(len(queries), k)
 

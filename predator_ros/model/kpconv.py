@@ -70,7 +70,7 @@ class Neighborhood:
         neighbor = neighbors[real]
         query = np.repeat(np.arange(num_queries), counts)
         # sigma^2 - ||o - x_k||^2 = 2 o.x_k - |o|^2 + (sigma^2 - |x_k|^2): one [E, 4] @ [4, K] product
-        # on the lifted offsets (o, |o|^2). np.take and a row repeat are ~3x faster than fancy indexing.
+        # on the lifted offsets (o, |o|^2). np.take and a row repeat are ~2.5x faster than fancy indexing.
         lifted_offsets = np.empty((len(neighbor), 4), dtype)
         offsets = lifted_offsets[:, :3]
         np.take(support, neighbor, axis=0, out=offsets)
