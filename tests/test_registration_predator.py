@@ -75,6 +75,9 @@ def test_cached_tier_equals_one_shot(registrar, pair, result, encoded):
     assert np.array_equal(cached.source_overlap, result.source_overlap)
     assert cached.num_inliers == result.num_inliers
     assert cached.timings["encode"] == 0.0 and cached.timings["match"] > 0
+    from_pair = registrar.register_encoded(*registrar.encode_pair(*pair))  # both clouds encoded at once
+    assert np.array_equal(from_pair.correspondences, cached.correspondences)
+    assert np.allclose(from_pair.T_target_source, cached.T_target_source, rtol=0, atol=1e-9)
     again = registrar.register(*pair)  # the seed makes repeated calls identical
     assert np.array_equal(again.correspondences, result.correspondences)
     assert np.allclose(again.T_target_source, result.T_target_source, rtol=0, atol=1e-9)
@@ -131,6 +134,8 @@ def test_too_few_voxels_after_the_model_voxelises(registrar, pair):
     far = pair[0] + [500.0, 0.0, 0.0]  # everything beyond the model's crop range
     with pytest.raises(RegistrationInputError, match="source: 0 points within"):
         registrar.register(far, pair[1])
+    with pytest.raises(RegistrationInputError, match="target: 0 points within"):  # raised on the second thread
+        registrar.register(pair[0], far)
 
 
 def test_weights_file_and_convenience_function(model, pair, result, tmp_path):
