@@ -100,6 +100,7 @@ TOOLS = [
         "Held-out drives split in two sessions, the second merged with no prior.",
     ),
     (benchmark, "synthetic", "predator_ros.benchmarks.synthetic", "Time the synthetic data generator."),
+    (benchmark, "training", "predator_ros.benchmarks.training", "Seconds per training step, per variant."),
     (
         benchmark,
         "odometry-edges",

@@ -104,6 +104,7 @@ SLOW_FILES = {
     "test_mapping_false_loops.py",
     "test_ros_node_predator.py",
     "test_training_trainer.py",
+    "test_training_overfit.py",
     "test_evaluation_registration_benchmark.py",
     "test_batch_ray.py",
     "test_mapping_multi_session.py",

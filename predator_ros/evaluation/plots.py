@@ -93,31 +93,39 @@ def plot_overlap_pair(
     source_scores: np.ndarray,
     score_label: str,
     title: str = "",
+    true_overlap: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Path:
     """Top views of a registered pair (source already aligned into the target frame): the target, the
-    source, and both together, each point coloured by its overlap score."""
+    source, and both together, each point coloured by its overlap score; with `true_overlap` (target,
+    source: 1 where the other cloud is near after alignment) a second row shows it beside the scores."""
     plt = _pyplot()
-    fig, axes = plt.subplots(1, 3, figsize=(16, 5.6), sharex=True, sharey=True, layout="constrained")
-    panels = (
-        ("target keyframe", [(target_xyz, target_scores)]),
-        ("source keyframe (aligned)", [(source_xyz, source_scores)]),
-        ("both", [(target_xyz, target_scores), (source_xyz, source_scores)]),
+    rows = [(score_label, target_scores, source_scores)]
+    if true_overlap is not None:
+        rows.append(("overlap after alignment", *true_overlap))
+    fig, axes = plt.subplots(
+        len(rows), 3, figsize=(16, 5.6 * len(rows)), sharex=True, sharey=True, layout="constrained", squeeze=False
     )
-    for ax, (name, clouds) in zip(axes, panels):
-        for xyz, scores in clouds:
-            order = np.argsort(scores)  # high scores drawn last, on top
-            scatter = ax.scatter(
-                xyz[order, 0], xyz[order, 1], c=scores[order], s=0.6, cmap=CMAP, vmin=0.0, vmax=1.0, linewidths=0
-            )
-        ax.set_title(name)
-        ax.set_aspect("equal")
-        ax.set_xlabel("x (m)")
-    axes[0].set_ylabel("y (m)")
+    for row_axes, (label, target_values, source_values) in zip(axes, rows):
+        panels = (
+            ("target keyframe", [(target_xyz, target_values)]),
+            ("source keyframe (aligned)", [(source_xyz, source_values)]),
+            ("both", [(target_xyz, target_values), (source_xyz, source_values)]),
+        )
+        for ax, (name, clouds) in zip(row_axes, panels):
+            for xyz, scores in clouds:
+                order = np.argsort(scores)  # high scores drawn last, on top
+                scatter = ax.scatter(
+                    xyz[order, 0], xyz[order, 1], c=scores[order], s=0.6, cmap=CMAP, vmin=0.0, vmax=1.0, linewidths=0
+                )
+            ax.set_title(f"{name}: {label}" if len(rows) > 1 else name)
+            ax.set_aspect("equal")
+            ax.set_xlabel("x (m)")
+        row_axes[0].set_ylabel("y (m)")
+        fig.colorbar(scatter, ax=row_axes, shrink=0.8, label=label)
     both = np.vstack([target_xyz, source_xyz])[:, :2]  # frame the bulk of the points, not the far outliers
     low, high = np.percentile(both, 1, axis=0), np.percentile(both, 99, axis=0)
-    axes[0].set_xlim(low[0], high[0])
-    axes[0].set_ylim(low[1], high[1])
-    fig.colorbar(scatter, ax=axes, shrink=0.8, label=score_label)
+    axes[0, 0].set_xlim(low[0], high[0])
+    axes[0, 0].set_ylim(low[1], high[1])
     fig.suptitle(title)
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -67,17 +67,23 @@ def plot_pair(path: Path, record: LoopRecord, columns: np.ndarray, gt_overlap: f
     target, source = columns[columns[:, 5] == 0], columns[columns[:, 5] == 1]
     target_scores, source_scores = target[:, 3], source[:, 3]
     label = f"predicted overlap score ({record.method})"
+    tolerance = default_tolerance(voxel_size)
+    aligned = (
+        plots.point_overlap(target[:, :3], source[:, :3], tolerance),
+        plots.point_overlap(source[:, :3], target[:, :3], tolerance),
+    )
+    true_overlap = aligned  # beside the predicted scores
     if not np.isfinite(np.concatenate([target_scores, source_scores])).any():
-        tolerance = default_tolerance(voxel_size)
-        target_scores = plots.point_overlap(target[:, :3], source[:, :3], tolerance)
-        source_scores = plots.point_overlap(source[:, :3], target[:, :3], tolerance)
+        (target_scores, source_scores), true_overlap = aligned, None
         label = f"overlap after alignment (neighbour within {tolerance:.2f} m)"
     truth = f", ground-truth overlap {gt_overlap:.0%}" if np.isfinite(gt_overlap) else ""
     title = (
         f"{record.method}: keyframe {record.source_id} -> {record.target_id} accepted, {record.num_inliers} "
         f"inliers, fitness {record.fitness:.2f}{truth}"
     )
-    return plots.plot_overlap_pair(path, target[:, :3], target_scores, source[:, :3], source_scores, label, title)
+    return plots.plot_overlap_pair(
+        path, target[:, :3], target_scores, source[:, :3], source_scores, label, title, true_overlap
+    )
 
 
 def write_report(

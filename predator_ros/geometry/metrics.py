@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.stats import rankdata
 
 from predator_ros.geometry.transforms import rotation_angle_deg, transform_points
 
@@ -154,6 +155,50 @@ def filtered_overlap_ratio(
         raise ValueError("need one overlap score per point in both clouds")
     return overlap_fraction(
         np.asarray(source_xyz)[keep_src], np.asarray(target_xyz)[keep_tgt], T_target_source, tolerance
+    )
+
+
+def roc_auc(scores: np.ndarray, labels: np.ndarray) -> float:
+    """Area under the ROC curve of scores for boolean labels (Mann-Whitney U, ties counted half);
+    NaN when only one class occurs."""
+    labels = np.asarray(labels, dtype=bool)
+    positives = int(labels.sum())
+    negatives = len(labels) - positives
+    if positives == 0 or negatives == 0:
+        return float("nan")
+    ranks = rankdata(np.asarray(scores, dtype=float))
+    return float((ranks[labels].sum() - positives * (positives + 1) / 2) / (positives * negatives))
+
+
+@dataclass(frozen=True)
+class OverlapScoreQuality:
+    """How well predicted overlap scores of a pair mark its true overlap (labels as the overlap loss's)."""
+
+    auc: float  # ROC AUC over the points of both clouds
+    mean_scores: tuple[float, float]  # mean predicted score of the source and the target
+    true_overlaps: tuple[float, float]  # share of source (target) points within the radius of the other cloud
+    filtered_overlap: float  # source overlap after dropping the points of both clouds scored below 0.5
+
+
+def overlap_score_quality(
+    source_xyz: np.ndarray,
+    target_xyz: np.ndarray,
+    T_target_source: np.ndarray,
+    source_scores: np.ndarray,
+    target_scores: np.ndarray,
+    radius: float,
+) -> OverlapScoreQuality:
+    source_in_target = transform_points(T_target_source, np.asarray(source_xyz)[:, :3])
+    target_xyz = np.asarray(target_xyz)[:, :3]
+    source_labels = cKDTree(target_xyz).query(source_in_target, k=1)[0] < radius
+    target_labels = cKDTree(source_in_target).query(target_xyz, k=1)[0] < radius
+    return OverlapScoreQuality(
+        auc=roc_auc(np.concatenate([source_scores, target_scores]), np.concatenate([source_labels, target_labels])),
+        mean_scores=(float(np.mean(source_scores)), float(np.mean(target_scores))),
+        true_overlaps=(float(source_labels.mean()), float(target_labels.mean())),
+        filtered_overlap=filtered_overlap_ratio(
+            source_xyz, target_xyz, T_target_source, source_scores, target_scores, radius
+        ),
     )
 
 

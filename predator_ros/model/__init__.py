@@ -4,11 +4,12 @@ from predator_ros.model.calibration import calibrate_neighbor_limits, with_neigh
 from predator_ros.model.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from predator_ros.model.config import LossConfig, ModelConfig
 from predator_ros.model.losses import PredatorLoss
-from predator_ros.model.predator import Encoded, PairOutput, PredatorModel, SideOutput
+from predator_ros.model.predator import Encoded, EncoderInputs, PairOutput, PredatorModel, SideOutput
 
 __all__ = [
     "CheckpointError",
     "Encoded",
+    "EncoderInputs",
     "LossConfig",
     "ModelConfig",
     "PairOutput",

@@ -120,11 +120,11 @@ class PredatorLoss(nn.Module):
             circle_loss_rows(distance, positive, negative, cfg)
             + circle_loss_rows(distance.T, positive.T, negative.T, cfg)
         )
-        hits_p = self._correct(fi, f_q, p[i], q)
-        hits_q = self._correct(fj, f_p, q[j], p)
+        hits_p = self.correctly_matched(fi, f_q, p[i], q)
+        hits_q = self.correctly_matched(fj, f_p, q[j], p)
         return circle, float(np.concatenate([hits_p, hits_q]).mean())
 
-    def _correct(self, queries, candidates, query_xyz, candidate_xyz) -> np.ndarray:
+    def correctly_matched(self, queries, candidates, query_xyz, candidate_xyz) -> np.ndarray:
         """Whether each query's feature-space nearest neighbour is within r_m in space."""
         nearest = feature_nearest(queries.detach(), candidates.detach()).cpu().numpy()
         return np.linalg.norm(query_xyz - candidate_xyz[nearest], axis=1) < self.cfg.matchability_radius
@@ -135,5 +135,5 @@ class PredatorLoss(nn.Module):
         samples = self.cfg.matchability_samples
         index = np.arange(count) if samples <= 0 or samples >= count else self.rng.choice(count, samples, replace=False)
         index_t = torch.as_tensor(index, device=device)
-        hits = self._correct(side.descriptors[index_t], other_descriptors, xyz[index], other_xyz)
+        hits = self.correctly_matched(side.descriptors[index_t], other_descriptors, xyz[index], other_xyz)
         return balanced_bce(side.matchability_logits[index_t], torch.as_tensor(hits, device=device))

@@ -2,7 +2,8 @@
 
 `encode` does everything that depends on one cloud only (pyramid, KPConv encoder, bottleneck
 projection and the first GNN of the overlap-attention module) and returns an `Encoded` that can be
-kept, e.g. once per keyframe. `match` does the pair-dependent rest (cross-attention, second GNN,
+kept, e.g. once per keyframe. Its numpy half, `prepare` (pyramid and kernel influences, no autograd),
+can run ahead on another thread, as the trainer does for the next step. `match` does the pair-dependent rest (cross-attention, second GNN,
 overlap scores, decoder). `forward(src, tgt)` is exactly `match(encode(src), encode(tgt))`.
 Use torch.inference_mode() for inference; nothing here behaves differently in eval mode.
 """
@@ -61,6 +62,14 @@ class Encoded:
 
 
 @dataclass
+class EncoderInputs:
+    """What the encoder reads of one cloud: its pyramid and the kernel influences of every level."""
+
+    pyramid: Pyramid
+    neighborhoods: tuple  # build_neighborhoods(): (convolutions, strided convolutions, parent cells)
+
+
+@dataclass
 class SideOutput:
     """Per-cloud outputs of a matched pair (tensors on the model's device)."""
 
@@ -107,12 +116,17 @@ class PredatorModel(nn.Module):
             xyz, cfg.voxel_size, cfg.num_levels, cfg.conv_radius, cfg.neighbor_limits, cfg.gnn_k, cfg.max_range
         )
 
-    def encode(self, xyz) -> Encoded:
-        """Per-cloud half: raw (N, 3) points -> pyramid, encoder features, first-GNN features."""
+    def prepare(self, xyz) -> EncoderInputs:
+        """The numpy half of `encode`: raw (N, 3) points (or their pyramid) -> pyramid and influences."""
         pyramid = xyz if isinstance(xyz, Pyramid) else self.build_pyramid(xyz)
-        device = self.device
         kernel = self.kernel_points.detach().cpu().numpy().astype(np.float64)
-        levels = self.encoder(*build_neighborhoods(pyramid, self.cfg, kernel, device))
+        return EncoderInputs(pyramid, build_neighborhoods(pyramid, self.cfg, kernel, self.device))
+
+    def encode(self, xyz) -> Encoded:
+        """Per-cloud half: raw (N, 3) points, a pyramid or prepared inputs -> encoder features, first-GNN features."""
+        inputs = xyz if isinstance(xyz, EncoderInputs) else self.prepare(xyz)
+        pyramid, device = inputs.pyramid, self.device
+        levels = self.encoder(*inputs.neighborhoods)
         knn = torch.as_tensor(pyramid.superpoint_knn, device=device)
         return Encoded(
             points=[torch.as_tensor(p + pyramid.anchor, device=device) for p in pyramid.points],

@@ -11,6 +11,7 @@ from predator_ros.model import ModelConfig
 from predator_ros.training.augment import AugmentConfig
 
 OPTIMIZERS = ("sgd", "adam")
+MODULES = ("encoder", "bottle", "gnn", "attention", "decoder")  # PredatorModel's parts, input to output
 MODEL_PRESETS = ("cpu_lean", "kitti_paper")
 
 
@@ -43,6 +44,13 @@ class TrainConfig(ConfigModel):
     model_overrides: dict[str, Any] = Field(
         {}, description=("ModelConfig fields merged into the preset, e.g. {loss: {num_samples: 256}}")
     )
+    init_weights: str | None = Field(
+        None,
+        description=(
+            "Fresh run: start from this model checkpoint (its network, model_overrides merged in) instead of "
+            "the preset; neighbour limits are then the checkpoint's"
+        ),
+    )
     calibrate_scans: int = Field(
         24, ge=0, description=("Fresh run: calibrate neighbour limits on this many training scans; 0 = the preset's")
     )
@@ -71,13 +79,23 @@ class TrainConfig(ConfigModel):
     checkpoint_minutes: float = Field(10.0, gt=0.0, description="Minutes between resumable checkpoints")
     run_dir: str = Field("runs/cpu_lean", description="Checkpoints and CSV logs go here")
     export_path: str = Field("runs/cpu_lean/best_model.pt", description="Best-so-far model-only checkpoint")
-    threads: int = Field(2, ge=0, description="torch intra-op threads on CPU; 0 = torch's default")
+    freeze: list[Literal[MODULES]] = Field(
+        [], description="PredatorModel parts kept as they are (e.g. [encoder]: train the overlap attention and decoder)"
+    )
+    threads: int = Field(
+        1,
+        ge=0,
+        description=(
+            "torch intra-op threads on CPU; 0 = torch's default. 1 leaves the second core to the thread that "
+            "prepares the next step"
+        ),
+    )
     seed: int = Field(0, description="Seeds sampling, augmentation and initialisation")
     log_every: int = Field(10, ge=1, description="Steps between CSV rows of training metrics")
 
-    def network_config(self) -> ModelConfig:
-        """The preset with model_overrides merged in (a section's keys into that section)."""
-        base = getattr(ModelConfig, self.model_preset)().to_dict()
+    def network_config(self, base: ModelConfig | None = None) -> ModelConfig:
+        """The preset (or `base`) with model_overrides merged in (a section's keys into that section)."""
+        base = (base if base is not None else getattr(ModelConfig, self.model_preset)()).to_dict()
         for key, value in self.model_overrides.items():
             base[key] = {**base[key], **value} if isinstance(value, dict) else value
         return ModelConfig.from_dict(base)

@@ -6,7 +6,7 @@ limits. Written via a temporary file: a kill mid-write leaves the previous check
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import torch
@@ -22,8 +22,8 @@ class Progress:
     epoch: int = 0  # epochs completed
     matchability_enabled: bool = False
     matchability_step: int = -1  # step at which the matchability loss was switched on
-    best_metric: float = float("-inf")  # validation registration recall (ties: lower loss wins)
-    best_loss: float = float("inf")
+    best_metric: float = float("-inf")  # validation registration recall (ties: higher overlap AUC wins)
+    best_auc: float = float("-inf")
     best_step: int = -1
     train_seconds: float = 0.0  # wall time spent training + validating, summed over sessions
     last_validation_seconds: float = 0.0  # train_seconds at the last validation
@@ -62,4 +62,6 @@ def load_state(path: str | Path, device) -> tuple[PredatorModel, dict, Progress,
     torch.set_rng_state(state["torch_rng"])
     if state["cuda_rng"] and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda_rng"])
-    return model.to(device), state["optimizer"], Progress(**state["progress"]), state["train_config"]
+    known = {f.name for f in fields(Progress)}  # states written before best_auc replaced best_loss resume too
+    progress = Progress(**{k: v for k, v in state["progress"].items() if k in known})
+    return model.to(device), state["optimizer"], progress, state["train_config"]

@@ -5,6 +5,8 @@ x decay per epoch), so optimiser + step + progress restore the schedule exactly.
 loss joins once the mean matched fraction of the last `switch_window` (20) steps exceeds the switch (paper: 30 %).
 Checkpoints: runs/<name>/last.pt every `checkpoint_minutes`, at each epoch end and on stop;
 the best model by validation registration recall goes to `export_path` (model-only format).
+The numpy half of a step (pair, augmentation, pyramids, kernel influences) runs on a thread one step
+ahead, so it overlaps the torch half on the other core; modules named in `freeze` are not trained.
 """
 
 from __future__ import annotations
@@ -12,6 +14,8 @@ from __future__ import annotations
 import math
 import signal
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -19,18 +23,30 @@ import torch
 from tqdm import tqdm
 
 from predator_ros.model import (
+    EncoderInputs,
     PredatorLoss,
     PredatorModel,
     calibrate_neighbor_limits,
+    load_checkpoint,
     save_checkpoint,
     with_neighbor_limits,
 )
 from predator_ros.training.config import TrainConfig
 from predator_ros.training.curves import append_row, plot_curves, truncate_after
 from predator_ros.training.data_spec import DataSpec
-from predator_ros.training.dataset import PairDataset, fixed_subset, step_rng
+from predator_ros.training.dataset import PairDataset, Sample, fixed_subset, step_rng
 from predator_ros.training.state import Progress, load_state, save_state
 from predator_ros.training.validation import validate
+
+
+@dataclass
+class PreparedStep:
+    """The numpy half of one training step, made ahead of it."""
+
+    step: int
+    sample: Sample
+    source: EncoderInputs
+    target: EncoderInputs
 
 
 def pick_device(name: str | None) -> torch.device:
@@ -40,6 +56,7 @@ def pick_device(name: str | None) -> torch.device:
 
 
 def make_optimizer(model: PredatorModel, cfg) -> torch.optim.Optimizer:
+    """The optimiser of every parameter; frozen ones have no gradient, so it leaves them as they are."""
     if cfg.optimizer.name == "adam":
         return torch.optim.Adam(
             model.parameters(),
@@ -84,13 +101,25 @@ class Trainer:
             self.optimizer.load_state_dict(optimizer_state)
             for name in ("train.csv", "val.csv"):
                 truncate_after(self.run_dir / name, self.progress.step)
+        elif cfg.init_weights:
+            start, _ = load_checkpoint(cfg.init_weights)
+            self.model = PredatorModel(cfg.network_config(start.cfg)).to(self.device)
+            self.model.load_state_dict(start.state_dict())
+            self.optimizer = make_optimizer(self.model, cfg)
+            self.progress = Progress()
         else:
             self.model = PredatorModel(self._calibrated_config()).to(self.device)
             self.optimizer = make_optimizer(self.model, cfg)
             self.progress = Progress()
         self._restart_selection_if_validation_changed()
+        for name in cfg.freeze:
+            getattr(self.model, name).requires_grad_(False)
+        if self.model.cfg.loss.matchability_switch < 0 and not self.progress.matchability_enabled:
+            self.progress.matchability_enabled, self.progress.matchability_step = True, self.progress.step
         self.loss_fn = PredatorLoss(self.model.cfg.loss, self.progress.matchability_enabled)
         self._stop_signal = False
+        self._ahead = ThreadPoolExecutor(1, thread_name_prefix="prepare")
+        self._next: Future | None = None
 
     def _restart_selection_if_validation_changed(self) -> None:
         """A best recall measured on other validation pairs (a widened val split) cannot be compared: start over."""
@@ -104,7 +133,7 @@ class Trainer:
                 "model selection starts over on the new pairs",
                 flush=True,
             )
-            p.best_metric, p.best_loss, p.best_step = float("-inf"), float("inf"), -1
+            p.best_metric, p.best_auc, p.best_step = float("-inf"), float("-inf"), -1
         p.validation_pairs = pairs
 
     def _calibrated_config(self):
@@ -124,16 +153,30 @@ class Trainer:
         return with_neighbor_limits(model_cfg, limits)
 
     # -- one step -------------------------------------------------------------------------------
+    def prepare_step(self, step: int) -> PreparedStep:
+        """Pair, augmentation, pyramids and influences of a step: a function of (seed, step) only."""
+        rng = step_rng(self.cfg.seed, step)
+        sample = self.train_set.sample(int(rng.choice(len(self.train_set), p=self.weights)), self.cfg.augment, rng)
+        return PreparedStep(step, sample, self.model.prepare(sample.source), self.model.prepare(sample.target))
+
+    def _prepared(self, step: int) -> PreparedStep:
+        """This step's numpy half (made ahead if the last step asked for it); the next one starts now."""
+        ahead = self._next.result() if self._next is not None else None
+        prepared = ahead if ahead is not None and ahead.step == step else self.prepare_step(step)
+        self._next = self._ahead.submit(self.prepare_step, step + 1)
+        return prepared
+
     def train_step(self) -> dict:
         cfg, step = self.cfg, self.progress.step
-        rng = step_rng(cfg.seed, step)
-        sample = self.train_set.sample(int(rng.choice(len(self.train_set), p=self.weights)), cfg.augment, rng)
+        prepared = self._prepared(step)
+        sample = prepared.sample
         self.loss_fn.rng = step_rng(cfg.seed, step, 1)
         self.loss_fn.matchability_enabled = self.progress.matchability_enabled
         for group in self.optimizer.param_groups:
             group["lr"] = learning_rate(cfg, step)
         self.optimizer.zero_grad(set_to_none=True)
-        losses = self.loss_fn(self.model(sample.source, sample.target), sample.T_target_source)
+        output = self.model.match(self.model.encode(prepared.source), self.model.encode(prepared.target))
+        losses = self.loss_fn(output, sample.T_target_source)
         total = losses["total"]
         finite = bool(torch.isfinite(total))
         grad_norm = float("nan")
@@ -190,9 +233,10 @@ class Trainer:
         p.last_validation_seconds = p.train_seconds
         row = {"step": p.step, "epoch": p.epoch, "train_hours": p.train_seconds / 3600, **metrics}
         append_row(self.run_dir / "val.csv", row)
-        better = (metrics["registration_recall"], -metrics["loss"]) > (p.best_metric, -p.best_loss)
+        # Recall first; among equal recalls (48 pairs: steps of 2 %) the better overlap head.
+        better = (metrics["registration_recall"], metrics["overlap_auc"]) > (p.best_metric, p.best_auc)
         if better:
-            p.best_metric, p.best_loss, p.best_step = metrics["registration_recall"], metrics["loss"], p.step
+            p.best_metric, p.best_auc, p.best_step = metrics["registration_recall"], metrics["overlap_auc"], p.step
             export = Path(self.cfg.export_path)
             export.parent.mkdir(parents=True, exist_ok=True)
             save_checkpoint(
@@ -208,7 +252,8 @@ class Trainer:
             )
         print(
             f"\nvalidation at step {p.step}: recall {metrics['registration_recall']:.3f} "
-            f"FMR {metrics['feature_match_recall']:.3f} IR {metrics['inlier_ratio']:.3f} loss {metrics['loss']:.3f}"
+            f"FMR {metrics['feature_match_recall']:.3f} IR {metrics['inlier_ratio']:.3f} loss {metrics['loss']:.3f} "
+            f"overlap AUC {metrics['overlap_auc']:.3f} r {metrics['overlap_correlation']:.2f}"
             f"{' (best, exported)' if better else ''}",
             flush=True,
         )
@@ -235,6 +280,8 @@ class Trainer:
         stop_at = start + max_minutes * 60 if max_minutes else float("inf")
         last_step = p.step + max_steps if max_steps is not None else total_steps
         window: list[dict] = []
+        if p.step == 0 and self.cfg.init_weights:  # the starting weights are the mark to beat
+            self.run_validation()
         self.model.train()
         bar = tqdm(
             total=total_steps,

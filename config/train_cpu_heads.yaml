@@ -1,0 +1,43 @@
+# Stage 2 of the shipped CPU-lean weights (issue 23): the overlap and matchability heads.
+# Starts from the shipped weights, keeps the KPConv encoder as it is (its descriptors already register
+# 10-30 % pairs) and trains the overlap attention and the decoder with all three losses, the matchability
+# loss from the first step (docs/TRAINING.md says why). predator-ros train --config this.
+name: cpu_heads
+model_preset: cpu_lean
+init_weights: predator_ros/weights/predator_cpu_lean.pt
+model_overrides:
+  loss: {matchability_switch: -1.0}
+freeze: [encoder]
+data_spec: config/training_data.yaml
+data_root: null
+train_split: train
+val_split: val
+include_drive_pairs: true
+bucket_weights: {"10-30": 0.4, "30-60": 0.35, ">60": 0.25}
+augment:
+  enabled: true
+  max_yaw_deg: 180.0
+  max_tilt_deg: 3.0
+  jitter_sigma: 0.015
+  scale_min: 0.95
+  scale_max: 1.05
+  max_points: 12000
+optimizer:
+  name: adam
+  learning_rate: 0.0005
+  momentum: 0.9
+  weight_decay: 1.0e-6
+  lr_decay_per_epoch: 0.95
+  warmup_steps: 50
+  grad_clip: 10.0
+validation:
+  pairs: 48
+  every_minutes: 20.0
+epochs: 40
+pairs_per_epoch: 500
+checkpoint_minutes: 10.0
+run_dir: runs/cpu_heads
+export_path: runs/cpu_heads/best_model.pt
+threads: 1
+seed: 1
+log_every: 10
