@@ -93,6 +93,7 @@ WEIGHTS_FILES = {
     "test_ros_node_predator.py",
     "test_mapping_place_recognition.py",
     "test_replay_evaluation.py",
+    "test_replay_multi_session.py",
 }
 SLOW_FILES = {
     "test_foundation_colcon.py",
@@ -107,6 +108,7 @@ SLOW_FILES = {
     "test_evaluation_registration_benchmark.py",
     "test_batch_ray.py",
     "test_mapping_multi_session.py",
+    "test_replay_multi_session.py",
 }
 
 

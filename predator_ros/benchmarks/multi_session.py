@@ -28,9 +28,10 @@ import numpy as np
 
 from predator_ros.benchmarks.results import store, write_section
 from predator_ros.data.kitti import KittiSequence
-from predator_ros.evaluation import KeyframeSet, LoopRecord, ground_truth_revisits
-from predator_ros.evaluation.loops import Revisits, check_loops, group_events, method_metrics
+from predator_ros.evaluation import KeyframeSet, LoopRecord
+from predator_ros.evaluation.loops import check_loops, method_metrics
 from predator_ros.evaluation.records import LOOP_FIELDS
+from predator_ros.evaluation.sessions import inter_session_revisits
 from predator_ros.geometry.transforms import invert, rotation_angle_deg
 from predator_ros.mapping import LoopClosurePipeline
 from predator_ros.replay import command
@@ -42,16 +43,6 @@ SETTINGS = ["--set", "keyframe.distance=5.0", "--no-plots", "--no-progress"]  # 
 def ground_truth(sequence: KittiSequence, stamps: np.ndarray) -> np.ndarray:
     index = np.abs((stamps - START_S)[:, None] - np.asarray(sequence.times)[None, :]).argmin(axis=1)
     return np.asarray(sequence.poses)[index]
-
-
-def inter_session_revisits(keyframes: KeyframeSet, T_world_base: np.ndarray, start: int) -> Revisits:
-    """The ground-truth revisits from a session-1 keyframe (id >= start) to a session-0 one, as events."""
-    overlaps = {
-        pair: overlap
-        for pair, overlap in ground_truth_revisits(keyframes, T_world_base).overlaps.items()
-        if pair[0] >= start > pair[1]
-    }
-    return Revisits(overlaps, group_events(list(overlaps)))
 
 
 def loop_record(loop: dict) -> LoopRecord:

@@ -157,6 +157,17 @@ def _median(values: list[float]) -> float:
     return float(np.median(values)) if values else float("nan")
 
 
+def basic_metrics(records: list[LoopRecord]) -> dict:
+    """What can be said of verified pairs without ground truth."""
+    times = [r.time_s for r in records if np.isfinite(r.time_s)]
+    return {
+        "verified": len(records),
+        "accepted": sum(r.accepted for r in records),
+        "median_time_s": _median(times),
+        "total_time_s": float(np.sum(times)) if times else 0.0,
+    }
+
+
 def method_metrics(checks: list[LoopCheck], revisits: Revisits) -> dict:
     """Precision, recall, revisit events found and transform errors of one method's verified pairs."""
     accepted = [c for c in checks if c.record.accepted]

@@ -23,19 +23,9 @@ import numpy as np
 
 from predator_ros.data.pairs import default_tolerance
 from predator_ros.evaluation import plots
+from predator_ros.evaluation.loops import basic_metrics
 from predator_ros.evaluation.records import KeyframeSet, LoopRecord
 from predator_ros.evaluation.summary import Evaluation, evaluate, table, write_json
-from predator_ros.evaluation.trajectory import Trajectory
-
-
-def basic_metrics(records: list[LoopRecord]) -> dict:
-    times = [r.time_s for r in records if np.isfinite(r.time_s)]
-    return {
-        "verified": len(records),
-        "accepted": sum(r.accepted for r in records),
-        "median_time_s": float(np.median(times)) if times else float("nan"),
-        "total_time_s": float(np.sum(times)) if times else 0.0,
-    }
 
 
 def _loops(records: list[LoopRecord], evaluation: Evaluation | None, method: str) -> list[dict]:
@@ -86,19 +76,21 @@ def write_report(
     keyframes: KeyframeSet,
     loops: list[LoopRecord],
     comparison: dict[str, list[LoopRecord]],
-    ground_truth: Trajectory | None,
+    T_world_base: np.ndarray | None,
     counts: dict,
     timings: dict,
     pairs: dict[tuple[int, int], np.ndarray],
     make_plots: bool = True,
+    sessions: dict | None = None,
 ) -> tuple[dict, str]:
-    """Evaluate (when ground truth covers the keyframes), plot, and write summary.json; returns the
-    summary and the printed table."""
+    """Evaluate (when ground truth `T_world_base`, per keyframe, covers some keyframes), plot, and write
+    summary.json; returns the summary and the printed table. `sessions`: a multi-session run's evaluation, for
+    the table (evaluation.summary.table); `loops` are then those within the new session."""
     method = header["method"]
     runs = {method: loops, **comparison}
     evaluation = None
-    if ground_truth is not None and len(ground_truth) and len(keyframes) >= 2:
-        evaluation = evaluate(keyframes, runs, ground_truth)
+    if T_world_base is not None and np.isfinite(T_world_base[:, 0, 3]).any() and len(keyframes) >= 2:
+        evaluation = evaluate(keyframes, runs, T_world_base)
     methods = evaluation.metrics if evaluation is not None else {name: basic_metrics(r) for name, r in runs.items()}
     written = []
     if make_plots and len(keyframes) >= 2:
@@ -126,4 +118,4 @@ def write_report(
         "plots": [str(p) for p in written],
     }
     write_json(out / "summary.json", summary)
-    return summary, table(methods, method, evaluation.ate if evaluation is not None else None)
+    return summary, table(methods, method, evaluation.ate if evaluation is not None else None, sessions)

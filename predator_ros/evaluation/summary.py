@@ -11,7 +11,7 @@ import numpy as np
 
 from predator_ros.evaluation.loops import LoopCheck, Revisits, check_loops, ground_truth_revisits, method_metrics
 from predator_ros.evaluation.records import KeyframeSet, LoopRecord
-from predator_ros.evaluation.trajectory import Trajectory, ate_rmse
+from predator_ros.evaluation.trajectory import ate_rmse
 
 
 @dataclass
@@ -50,9 +50,9 @@ class Evaluation:
         }
 
 
-def evaluate(keyframes: KeyframeSet, runs: dict[str, list[LoopRecord]], ground_truth: Trajectory) -> Evaluation:
-    """Judge every method's verified pairs and the trajectory of `keyframes` against `ground_truth`."""
-    T_world_base = ground_truth.poses_at(keyframes.stamps)
+def evaluate(keyframes: KeyframeSet, runs: dict[str, list[LoopRecord]], T_world_base: np.ndarray) -> Evaluation:
+    """Judge every method's verified pairs and the trajectory of `keyframes` against the ground truth of each
+    keyframe, `T_world_base` (N, 4, 4; NaN where unknown, e.g. `Trajectory.poses_at(keyframes.stamps)`)."""
     revisits = ground_truth_revisits(keyframes, T_world_base)
     checks = {name: check_loops(records, T_world_base, revisits) for name, records in runs.items()}
     metrics = {name: method_metrics(method_checks, revisits) for name, method_checks in checks.items()}
@@ -91,9 +91,16 @@ def _cell(value, spec: str) -> str:
     return "-" if value is None or (isinstance(value, float) and not math.isfinite(value)) else format(value, spec)
 
 
-def table(methods: dict[str, dict], primary: str, ate: dict | None = None) -> str:
-    """Fixed-width table of method metrics (rows) as printed after a replay; `primary` is starred."""
-    with_truth = any("precision" in m for m in methods.values())
+def table(methods: dict[str, dict], primary: str, ate: dict | None = None, sessions: dict | None = None) -> str:
+    """Fixed-width table of method metrics (rows) as printed after a replay; `primary` is starred. `sessions`:
+    a multi-session run's evaluation (SessionsEvaluation.as_dict, and `new`: the new session's index), whose
+    inter-session loops get rows of their own and whose ATE is given per session and of the merged map."""
+    between = sessions["inter_session"]["methods"] if sessions else {}
+    rows_of = {
+        **{(name, ""): m for name, m in methods.items()},
+        **{(name, "between sessions"): m for name, m in between.items()},
+    }
+    with_truth = any("precision" in m for m in rows_of.values())
     columns = [("verified", "d"), ("accepted", "d")]
     if with_truth:
         columns += [
@@ -114,11 +121,14 @@ def table(methods: dict[str, dict], primary: str, ate: dict | None = None) -> st
         "median_time_s": "s/pair",
     }
     rows = [["method"] + [headers.get(name, name) for name, _ in columns]]
-    for name, metrics in methods.items():
-        cells = [f"{name}{' *' if name == primary else ''}"]
+    for (name, loops), metrics in rows_of.items():
+        if sessions:
+            loops = loops or f"within session {sessions['new']}"
+        cells = [f"{name}{' *' if name == primary else ''}{f' ({loops})' if loops else ''}"]
         for column, spec in columns:
             if column == "revisits":
-                cells.append(f"{metrics['revisit_events_found']}/{metrics['revisit_events']}")
+                known = "revisit_events" in metrics
+                cells.append(f"{metrics['revisit_events_found']}/{metrics['revisit_events']}" if known else "-")
             else:
                 cells.append(_cell(metrics.get(column), spec))
         rows.append(cells)
@@ -129,9 +139,39 @@ def table(methods: dict[str, dict], primary: str, ate: dict | None = None) -> st
     ]
     lines.insert(1, "-" * len(lines[0]))
     lines.append("* drives the pose graph; the others verify the same candidates")
-    if ate is not None:
+    if sessions:
+        lines.extend(_session_lines(sessions))
+    elif ate is not None:
         lines.append(
             f"ATE RMSE over {ate['keyframes']} keyframes: odometry {_cell(ate['odometry_rmse_m'], '.2f')} m "
             f"-> loop-corrected {_cell(ate['corrected_rmse_m'], '.2f')} m"
         )
     return "\n".join(lines)
+
+
+def _session_lines(sessions: dict) -> list[str]:
+    """The ATE of each session (its own ground truth, its own alignment), of the merged map, and T_map_odom."""
+    lines = []
+    for row in sessions["ate"]["sessions"]:
+        if not row["with_ground_truth"]:
+            lines.append(f"session {row['session']} ({row['keyframes']} keyframes): no ground truth")
+            continue
+        lines.append(
+            f"ATE RMSE of session {row['session']} over {row['with_ground_truth']} keyframes: {row['before']} "
+            f"{_cell(row['before_rmse_m'], '.2f')} m -> merged {_cell(row['after_rmse_m'], '.2f')} m"
+        )
+    merged = sessions["ate"]["merged"]
+    if all(row["with_ground_truth"] for row in sessions["ate"]["sessions"]):
+        lines.append(
+            f"ATE RMSE of the merged map over {merged['keyframes']} keyframes (one alignment): "
+            f"{_cell(merged['rmse_m'], '.2f')} m"
+        )
+    else:
+        lines.append("loops between sessions and the merged map not judged: a session has no ground truth")
+    error = sessions["T_map_odom_error"]
+    if error is not None:
+        lines.append(
+            f"T_map_odom of session {sessions['new']}: {error['translation_m']:.2f} m / "
+            f"{error['rotation_deg']:.2f} deg from the truth"
+        )
+    return lines

@@ -519,14 +519,15 @@ class LoopClosurePipeline:
             self.keyframes.config, self.search.config = config.keyframe, config.loop
             self.queue.config = config.queue
 
-    def save(self, directory: str | Path) -> Path:
-        """Write keyframes (clouds as .npy), poses and accepted loop edges (JSON) to `directory`."""
+    def save(self, directory: str | Path, T_world_base: np.ndarray | None = None) -> Path:
+        """Write keyframes (clouds as .npy), poses and accepted loop edges (JSON) to `directory`; with
+        `T_world_base` (N, 4, 4 by keyframe id, NaN where unknown), the ground truth kept for evaluation."""
         from predator_ros.mapping import storage
 
         self.measure_edges()
         with self._lock:
             state = storage.snapshot(self)
-        return storage.write(state, Path(directory))
+        return storage.write(state, Path(directory), T_world_base)
 
     @classmethod
     def load(

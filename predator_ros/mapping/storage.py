@@ -7,8 +7,10 @@ Layout (readable without this package):
   keyframes.G.json        every keyframe ever made: id, stamp, travelled, T_odom_base, T_map_base and the
                           pose-graph edge from the previous keyframe T_previous_base (4x4 lists, null: none),
                           cloud file (null once evicted), whether its record was still stored, metadata;
-                          plus T_map_odom and sessions (the first keyframe id of each drive, each in its own
-                          odometry frame: a merged multi-session map; [0] when absent)
+                          and, when the replay that saved it had ground truth, T_world_base (the keyframe's
+                          ground-truth pose, null where unknown; absent: none known), so a later session can be
+                          judged against it; plus T_map_odom and sessions (the first keyframe id of each drive,
+                          each in its own odometry frame: a merged multi-session map; [0] when absent)
   loops.G.json            accepted loop edges: ids, stamps, T_target_source, covariance and quality signals
   clouds/NNNNNN.H.npy     voxelised cloud of keyframe NNNNNN, float32 (N, 3), in its base frame; H: the start
                           of its SHA-256, so a file never changes once written
@@ -100,9 +102,10 @@ def snapshot(pipeline) -> dict:
     }
 
 
-def write(state: dict, directory: Path) -> Path:
+def write(state: dict, directory: Path, T_world_base: np.ndarray | None = None) -> Path:
     """Write a snapshot as the next generation of `directory`; slow with many new clouds, so it runs outside
-    the pipeline lock. Raises OSError (or StateError when the directory holds a damaged manifest)."""
+    the pipeline lock. `T_world_base`: ground truth per keyframe id (N, 4, 4), NaN where unknown, to keep with
+    the map (see load_ground_truth). Raises OSError (or StateError when the directory holds a damaged manifest)."""
     (directory / "clouds").mkdir(parents=True, exist_ok=True)
     previous = _read_manifest(directory) if (directory / MANIFEST).exists() else None
     generation = previous["generation"] + 1 if previous else 1
@@ -120,6 +123,9 @@ def write(state: dict, directory: Path) -> Path:
                 _write_durably(directory / cloud, data)
             files[cloud] = digest
         records.append({**record, "cloud": cloud})
+        if T_world_base is not None:
+            truth = T_world_base[record["id"]] if record["id"] < len(T_world_base) else None
+            records[-1]["T_world_base"] = truth.tolist() if truth is not None and np.isfinite(truth).all() else None
     names = {
         "config": f"config.{generation}.yaml",
         "keyframes": f"keyframes.{generation}.json",
@@ -179,6 +185,20 @@ def load_pipeline(cls, directory: Path, verifier, encoder, config):
         )
     pipeline.optimize()
     return pipeline
+
+
+def load_ground_truth(directory: Path) -> np.ndarray:
+    """The ground truth saved with a map: T_world_base (N, 4, 4) per keyframe id, NaN where none was saved.
+    Raises FileNotFoundError or StateError as load_pipeline."""
+    if not (directory / MANIFEST).is_file():
+        raise FileNotFoundError(f"{directory} is not a saved mapping state: {MANIFEST} is missing")
+    manifest = _read_manifest(directory)
+    records = _parsed(directory, manifest, manifest["keyframes"], "keyframes")
+    T_world_base = np.full((len(records), 4, 4), np.nan)
+    for record in records:
+        if record.get("T_world_base") is not None:
+            T_world_base[record["id"]] = record["T_world_base"]
+    return T_world_base
 
 
 def _read_manifest(directory: Path) -> dict:

@@ -12,8 +12,9 @@ then merge a second session into the first run's map.
 Both verify with PREDATOR (shipped weights) and compare ICP from the prior and FPFH + RANSAC on the
 same candidates. Then a second session: the first run's map (saved with --save-map) is loaded with
 --prior-map and bags/sample_drive_reverse (the same area the other way round, from another start, in its
-own odometry frame) is merged into it; the demo prints the inter-session loops and the error of the
-estimated T_map_odom against the truth (T_ground_truth_odom; it includes the map's own residual error).
+own odometry frame) is merged into it; its table has rows for the loops within the new session and for those
+between the sessions, each session judged against its own ground truth (the map keeps the first run's), the
+ATE per session and of the merged map, and the error of the estimated T_map_odom against the truth.
 Should the weights file be missing (e.g. a checkout without it), the demo says so and verifies with
 FPFH + RANSAC, so the whole flow still runs. Outputs go to runs/demo/<run>/ (of the working directory).
 """
@@ -24,9 +25,6 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from predator_ros.geometry.transforms import invert, rotation_angle_deg
 from predator_ros.registration import DEFAULT_WEIGHTS
 from predator_ros.replay import command
 from predator_ros.share import SAMPLE_BAG, SAMPLE_CONFIG, SAMPLE_REVERSE_BAG
@@ -126,15 +124,22 @@ def second_session(method: str) -> int:
 
 
 def merge_line(prior: dict) -> str:
-    """One line of summary.json's prior_map: inter-session loops and T_map_odom against the truth."""
-    loops = prior["inter_session_loops"]
-    text = f"inter-session loops {len(loops['accepted'])} accepted, {len(loops['rejected'])} rejected; "
+    """One line of summary.json's prior_map, as the table above gives it: the inter-session loops, judged
+    against both sessions' ground truth, and T_map_odom against the truth."""
+    loops, evaluation = prior["inter_session_loops"], prior["evaluation"]
+    text = f"inter-session loops {len(loops['accepted'])} accepted, {len(loops['rejected'])} rejected"
+    metrics = next(iter(evaluation["inter_session"]["methods"].values()), {})
+    if "correct" in metrics:
+        text += (
+            f" ({metrics['correct']} correct, revisit events {metrics['revisit_events_found']}/"
+            f"{metrics['revisit_events']} closed)"
+        )
     if prior["T_map_odom"] is None:
-        return text + "T_map_odom not found (no inter-session loop accepted)"
-    error = invert(np.array(prior["T_ground_truth_odom"])) @ np.array(prior["T_map_odom"])
-    return text + (
-        f"T_map_odom {np.linalg.norm(error[:3, 3]):.2f} m / {rotation_angle_deg(error[:3, :3]):.2f} deg from the truth"
-    )
+        return text + "; T_map_odom not found (no inter-session loop accepted)"
+    error = evaluation["T_map_odom_error"]
+    if error is None:
+        return text + "; T_map_odom not judged (no ground truth)"
+    return text + f"; T_map_odom {error['translation_m']:.2f} m / {error['rotation_deg']:.2f} deg from the truth"
 
 
 if __name__ == "__main__":

@@ -8,10 +8,18 @@
 --save-map DIR   writes the session's map, loadable by the node's `load_directory` and by --prior-map; with
                  --prior-map the merged map (default <out>/merged_map when --save-map is not given).
 
+Ground truth: --save-map stores each keyframe's ground-truth pose with the map when the bag has one, and the
+merged map keeps every session's. Each session is judged against its own: the new one against the bag's, by its
+own stamps, the earlier ones against what their map stored (evaluation/sessions.py); keyframes are never
+matched to another session's ground truth by stamp (drives recorded from the same epoch share stamps).
+
 Besides the usual outputs, with --prior-map: summary.json `prior_map` {directory, sessions (first keyframe
 id of each), T_map_odom (4x4: the new session's odometry frame in the prior map's frame, null if not
 found), T_ground_truth_odom (the new session's odometry frame in the bag's ground-truth frame, null without
-ground truth), inter_session_loops {accepted, rejected}, merged_map, trajectories, plot};
+ground truth), inter_session_loops {accepted, rejected} (with the ground-truth check of each loop when both
+sessions have ground truth), evaluation (SessionsEvaluation.as_dict: inter-session metrics per method, ATE
+per session and of the merged map, T_map_odom error), merged_map, trajectories, plot}; summary.json's
+`loops`, `methods` and `evaluation` hold the loops within the new session only;
 trajectory_session<N>.txt (TUM: stamp x y z qx qy qz qw, every keyframe of session N in the common frame);
 sessions.png (both sessions before and after the merge).
 """
@@ -24,25 +32,34 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from predator_ros.bags.reader import UsageError
-from predator_ros.evaluation import LoopRecord, plots
+from predator_ros.evaluation import KeyframeSet, LoopRecord, Trajectory, plots
+from predator_ros.evaluation.sessions import evaluate_sessions
 from predator_ros.mapping import LoopClosurePipeline
-from predator_ros.mapping.storage import StateError
+from predator_ros.mapping.storage import StateError, load_ground_truth
 
 SESSION_COLOURS = ("tab:blue", "tab:orange", "tab:purple", "tab:brown")
 
 
 def load_prior_map(
     directory: Path, config, verifier, encoder, prior_verifier
-) -> tuple[LoopClosurePipeline, np.ndarray]:
-    """The saved map as session 0 with a new session begun; and the map's keyframe poses as loaded (the
-    "before" view of session 0). The replay's config applies, not the saved one."""
+) -> tuple[LoopClosurePipeline, np.ndarray, np.ndarray]:
+    """The saved map as session 0 with a new session begun; the map's keyframe poses as loaded (the "before"
+    view of session 0); and the ground truth saved with them (NaN where none). The replay's config applies."""
     try:
         pipeline = LoopClosurePipeline.load(directory, verifier, encoder, config=config, prior_verifier=prior_verifier)
+        prior_truth = load_ground_truth(Path(directory))
     except (FileNotFoundError, StateError) as error:
         raise UsageError(f"--prior-map: {error}") from None
     prior_poses = pipeline.positions(full=True).copy()
     pipeline.start_session()
-    return pipeline, prior_poses
+    return pipeline, prior_poses, prior_truth
+
+
+def session_truth(prior_truth: np.ndarray, ground_truth: Trajectory, stamps: np.ndarray) -> np.ndarray:
+    """T_world_base of every keyframe from its own session's ground truth: the map's saved truth for the
+    earlier sessions' keyframes, the bag's, by stamp, for the new session's."""
+    new = ground_truth.poses_at(stamps[len(prior_truth) :]).reshape(-1, 4, 4)
+    return np.concatenate([prior_truth, new])
 
 
 def inter_session(pipeline: LoopClosurePipeline, loops: list[LoopRecord]) -> list[LoopRecord]:
@@ -129,38 +146,50 @@ def prior_map_outputs(
     args,
     pipeline: LoopClosurePipeline,
     before: np.ndarray,
-    loops: list[LoopRecord],
+    runs: dict[str, list[LoopRecord]],
+    keyframes: KeyframeSet,
+    T_world_base: np.ndarray,
     T_ground_truth_odom: np.ndarray | None,
-) -> dict:
-    """Write the merged map, the per-session trajectories and the plot; return summary.json's `prior_map`."""
+) -> tuple[dict, dict]:
+    """Write the merged map (with every session's ground truth), the per-session trajectories and the plot;
+    judge the sessions. Returns summary.json's `prior_map` and the evaluation for the table. `runs`: every
+    verified pair by method, the primary method's (args.method) first."""
     session = len(pipeline.session_starts) - 1
     T_map_odom = pipeline.session_T_map_odom(session) if session > 0 else None
     merged = Path(args.save_map or args.out / "merged_map")
-    pipeline.save(merged)
+    pipeline.save(merged, T_world_base)
     trajectories = write_trajectories(args.out, pipeline)
-    between = inter_session(pipeline, loops)
+    between = {name: inter_session(pipeline, records) for name, records in runs.items()}
+    before = np.concatenate([before, pipeline.keyframes.poses[len(before) :]])  # the new session: odometry
+    evaluation = evaluate_sessions(
+        keyframes, pipeline.session_starts, T_world_base, between, before, T_map_odom, T_ground_truth_odom
+    )
     written = None
     if not args.no_plots and len(before):
-        before = np.concatenate([before, pipeline.keyframes.poses[len(before) :]])  # the new session: odometry
         written = str(
             plot_sessions(
                 args.out / "sessions.png",
                 pipeline,
                 before,
-                loops,
+                runs[args.method],
                 f"{Path(args.bag).name} merged into {Path(args.prior_map).name}",
             )
         )
+    checks = evaluation.checks.get(args.method, [None] * len(between[args.method]))
+    loops = [
+        {**loop.as_dict(), **(check.as_dict() if check else {})} for loop, check in zip(between[args.method], checks)
+    ]
     return {
         "directory": str(args.prior_map),
         "sessions": list(pipeline.session_starts),
         "T_map_odom": None if T_map_odom is None else T_map_odom.tolist(),
         "T_ground_truth_odom": None if T_ground_truth_odom is None else T_ground_truth_odom.tolist(),
         "inter_session_loops": {
-            "accepted": [loop.as_dict() for loop in between if loop.accepted],
-            "rejected": [loop.as_dict() for loop in between if not loop.accepted],
+            "accepted": [loop for loop in loops if loop["accepted"]],
+            "rejected": [loop for loop in loops if not loop["accepted"]],
         },
+        "evaluation": evaluation.as_dict(),
         "merged_map": str(merged),
         "trajectories": [str(p) for p in trajectories],
         "plot": written,
-    }
+    }, {**evaluation.as_dict(), "new": session}

@@ -86,13 +86,12 @@ def run_realtime(args, config: MappingConfig) -> RunResult:
         if decoded["stats"]
         else {"counts": {}, "rejected": {}, "dropped": {}, "evictions": {}, "timings": {}}
     )
+    keyframes = keyframe_set(decoded["path"][-1] if decoded["path"] else None, played.odometry, played.clouds, voxel)
     inputs = {
-        "keyframes": keyframe_set(
-            decoded["path"][-1] if decoded["path"] else None, played.odometry, played.clouds, voxel
-        ),
+        "keyframes": keyframes,
         "loops": records,
         "comparison": {},
-        "ground_truth": played.truth,
+        "T_world_base": played.truth.poses_at(keyframes.stamps).reshape(-1, 4, 4),
         "pairs": overlap_pairs(decoded["overlap_cloud"], records),
     }
     head = header(args, prepared, "realtime")

@@ -78,7 +78,7 @@ def reevaluate(run: Path, bag: Path) -> dict:
         )
         for loop in summary["loops"]
     ]
-    fresh = evaluate(keyframes, {summary["method"]: records}, truth).as_dict()
+    fresh = evaluate(keyframes, {summary["method"]: records}, truth.poses_at(stamps)).as_dict()
     fresh["ate"] = summary["evaluation"]["ate"]  # needs the run's odometry, which the output bag does not hold
     fresh["methods"][summary["method"]].update(
         {

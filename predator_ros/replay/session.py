@@ -11,6 +11,7 @@ import sys
 import time
 from dataclasses import dataclass
 
+import numpy as np
 from tqdm import tqdm
 
 from predator_ros.bags.reader import BagInput, ReplayError, UsageError
@@ -197,7 +198,7 @@ def run_fast(args, config: MappingConfig) -> RunResult:
         if args.prior_map:
             from predator_ros.replay.multi_session import load_prior_map
 
-            pipeline, prior_poses = load_prior_map(
+            pipeline, prior_poses, prior_truth = load_prior_map(
                 args.prior_map, prepared.config, verifier, verification.encoder, verification.prior_verifier
             )
         else:
@@ -228,22 +229,31 @@ def run_fast(args, config: MappingConfig) -> RunResult:
         else {},
     }
     head = header(args, prepared, "fast")
+    keyframes = KeyframeSet.from_pipeline(pipeline)
+    runs = {args.method: replay.loops, **({m.name: m.records for m in comparison.methods} if comparison else {})}
+    T_world_base = (
+        replay.ground_truth.poses_at(keyframes.stamps).reshape(-1, 4, 4) if len(replay.ground_truth) else None
+    )
+    sessions = None
     if prior_poses is not None:
-        from predator_ros.replay.multi_session import prior_map_outputs, within_sessions
+        from predator_ros.replay.multi_session import prior_map_outputs, session_truth, within_sessions
 
-        head["prior_map"] = prior_map_outputs(args, pipeline, prior_poses, replay.loops, replay.T_ground_truth_odom)
-        loops = within_sessions(pipeline, replay.loops)  # inter-session loops are reported under prior_map
-        compared = {m.name: within_sessions(pipeline, m.records) for m in comparison.methods} if comparison else {}
-    else:
-        if args.save_map:
-            head["outputs"]["map"] = str(pipeline.save(args.save_map))
-        loops, compared = replay.loops, {m.name: m.records for m in comparison.methods} if comparison else {}
+        T_world_base = session_truth(prior_truth, replay.ground_truth, keyframes.stamps)
+        head["prior_map"], sessions = prior_map_outputs(
+            args, pipeline, prior_poses, runs, keyframes, T_world_base, replay.T_ground_truth_odom
+        )
+        runs = {name: within_sessions(pipeline, records) for name, records in runs.items()}  # those between: above
+        T_world_base = T_world_base.copy()
+        T_world_base[: pipeline.session_starts[-1]] = np.nan  # the loops within the new session: its own truth
+    elif args.save_map:
+        head["outputs"]["map"] = str(pipeline.save(args.save_map, T_world_base))
     inputs = {
-        "keyframes": KeyframeSet.from_pipeline(pipeline),
-        "loops": loops,
-        "comparison": compared,
-        "ground_truth": replay.ground_truth,
+        "keyframes": keyframes,
+        "loops": runs.pop(args.method),
+        "comparison": runs,
+        "T_world_base": T_world_base,
         "pairs": replay.kept_pairs(),
+        "sessions": sessions,
     }
     return finish(
         args,
