@@ -93,10 +93,55 @@ def test_fast_reproduces_the_loops_of_the_node_fed_in_realtime(registrar, tmp_pa
     for a, b in zip(fast["loops"], realtime["loops"]):
         np.testing.assert_allclose(a["T_target_source"], b["T_target_source"], atol=1e-4)
     assert realtime["counts"]["keyframes"] == fast["counts"]["keyframes"]
+    # Every cloud sent reached the node (its ~/stats counted it) and was processed; the player kept the bag's rate.
+    delivered = realtime["realtime"]
+    assert delivered["clouds_sent"] == fast["counts"]["scans_read"] == realtime["counts"]["scans_read"]
+    assert delivered["clouds_reached_node"] == delivered["clouds_sent"] and delivered["clouds_lost"] == 0
+    assert delivered["clouds_processed"] == delivered["clouds_sent"] and delivered["clouds_shed"] == 0
+    assert delivered["play_wall_s"] < delivered["bag_s"] / RATE + 1.0 and delivered["max_late_s"] < 0.5
     assert realtime["evaluation"]["methods"]["icp"]["precision"] == 1.0
     ate_fast, ate_node = fast["evaluation"]["ate"], realtime["evaluation"]["ate"]
     assert ate_node["odometry_rmse_m"] == pytest.approx(ate_fast["odometry_rmse_m"], abs=1e-6)
     assert ate_node["corrected_rmse_m"] == pytest.approx(ate_fast["corrected_rmse_m"], abs=1e-3)
+
+
+def test_clouds_that_never_reach_the_node_are_reported_lost_and_the_drain_ends_when_it_is_idle(
+    registrar, make_node, tmp_path, capsys
+):
+    """The player sends into a topic the node does not listen on (another subscriber keeps it open): its ~/stats
+    never count a cloud. The drain must see the node idle, not wait out --drain-timeout for clouds that never
+    come, and the report must say they were lost."""
+    import time
+
+    from sensor_msgs.msg import PointCloud2
+
+    elsewhere = f"{registrar}/elsewhere"
+    make_node("other_listener").create_subscription(PointCloud2, elsewhere, lambda _: None, 10)
+    started = time.monotonic()
+    code = main(
+        [
+            str(revisit_bag()),
+            "--out",
+            str(tmp_path / "lost"),
+            "--realtime",
+            "--rate",
+            "4",
+            "--node-name",
+            f"{registrar}/registrar",
+            "--points-topic",
+            elsewhere,
+            "--odom-topic",
+            f"{registrar}/odom",
+            "--drain-timeout",
+            "120",
+            "--no-progress",
+            "--no-plots",
+        ]
+    )
+    assert code == 0 and time.monotonic() - started < 60.0
+    delivered = json.loads((tmp_path / "lost" / "summary.json").read_text())["realtime"]
+    assert delivered["clouds_sent"] == 42 and delivered["clouds_reached_node"] == 0 and delivered["clouds_lost"] == 42
+    assert "42 LOST between the player and the node" in capsys.readouterr().out
 
 
 def test_realtime_without_a_node_says_how_to_start_one(tmp_path, capsys, monkeypatch):

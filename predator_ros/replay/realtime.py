@@ -1,20 +1,23 @@
 """`replay_bag --realtime`: play a bag into a running `registrar` over DDS and record what it publishes.
 
-The bag's clouds (and odometry: the bag's own, or the ground truth with simulated drift) go out on
---points-topic / --odom-topic at --rate times bag speed, each preceded by /clock at its stamp, so a
-node with use_sim_time stamps its outputs in bag time. Every output topic of the node is recorded
-into the output bag as received. After the bag, the replay waits until the node's ~/stats say it
-took in every cloud and verified every candidate (or --drain-timeout passes), then evaluates and
-plots from the node's own messages, with the node's own parameters (fetched from it).
+The bag is decoded and its messages serialised first; then its clouds (and odometry: the bag's own, or the
+ground truth with simulated drift) go out on --points-topic / --odom-topic at --rate times bag speed, each
+preceded by /clock at its stamp, so a node with use_sim_time stamps its outputs in bag time. Every output
+topic of the node is recorded into the output bag as received. After the bag, the replay waits until the
+node is done: its ~/stats stop changing (QUIET_REPORTS in a row) with nothing in its backlog or queue, or
+--drain-timeout passes (then it says what was still pending). It evaluates and plots from the node's own
+messages, with the node's own parameters (fetched from it), and reports the clouds sent against those the
+node's ~/stats counted (summary.json `realtime`, and a line under the table): clouds lost on the way, shed
+by the node's backlog, unusable, processed.
 Start the node with, e.g.:
-  registrar --ros-args -p use_sim_time:=true -p odometry_topic:=/odom -r points:=/points
+  registrar --ros-args -p use_sim_time:=true -p reliability:=reliable -p odometry_topic:=/odom -r points:=/points
+(best-effort, the node's default, loses large clouds on the way: the report counts them)
 """
 
 from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -28,18 +31,7 @@ from predator_ros.messages.topics import OUTPUT_TYPES
 from predator_ros.replay.session import RunResult, finish, header, output_bag, prepare, progress_bar
 
 SETTLE_S = 1.5  # after the node caught up: time for its last ~/path (publish_period_s) to arrive
-
-
-@dataclass
-class Played:
-    """What went out: odometry poses as published, ground truth, voxelised clouds by stamp, and a fault."""
-
-    odometry: Trajectory = field(default_factory=Trajectory)
-    truth: Trajectory = field(default_factory=Trajectory)
-    clouds: dict = field(default_factory=dict)
-    scans: int = 0
-    fault: str | None = None
-    interrupted: bool = False
+UNUSABLE = ("malformed", "no_finite_points", "bad_stamp")  # the node's rejected_inputs reasons for a cloud
 
 
 def run_realtime(args, config: MappingConfig) -> RunResult:
@@ -54,20 +46,23 @@ def run_realtime(args, config: MappingConfig) -> RunResult:
     try:
         player = RealtimePlayer(args)
         settings = player.wait_for_node()
+        report_period = 5.0
         if settings is not None:
             args.method = settings["verification.method"]
+            report_period = settings.get("report_period_s", report_period)
             prepared.config = mapping_config({k: v for k, v in settings.items() if k != "use_sim_time"})
         voxel = prepared.config.keyframe.voxel_size
-        with progress_bar(args, prepared.bag.scan_count, f"{args.method}, realtime x{args.rate:g}") as progress:
-            played = player.play(prepared, voxel, progress)
-        deadline = time.monotonic() + args.drain_timeout
-        while not player.caught_up(played.scans) and time.monotonic() < deadline:
+        with progress_bar(args, prepared.bag.scan_count, f"{args.method}, decoding") as progress:
+            outgoing, played = player.load(prepared, voxel, progress)
+        before = player.wait_for_stats(2 * report_period + 1.0)  # the node may have taken clouds before
+        with progress_bar(args, len(played.clouds), f"{args.method}, realtime x{args.rate:g}") as progress:
+            player.play(outgoing, played, progress)
+        since, deadline = player.stats_count(), time.monotonic() + args.drain_timeout
+        while not player.settled(since) and time.monotonic() < deadline:
             time.sleep(0.1)
-        if not player.caught_up(played.scans) and played.fault is None:
-            played.fault = (
-                f"the node did not catch up within --drain-timeout {args.drain_timeout:g} s (its "
-                "~/stats say clouds or candidates are pending): the outputs are incomplete"
-            )
+        after = player.node_counts()
+        if not player.settled(since) and played.fault is None:
+            played.fault = drain_fault(args.drain_timeout, after)
         time.sleep(SETTLE_S)
         outputs = output_bag(args)
         with player.recorder.lock:
@@ -96,9 +91,75 @@ def run_realtime(args, config: MappingConfig) -> RunResult:
     }
     head = header(args, prepared, "realtime")
     head["node"] = {"name": args.node_name, "parameters": settings, "rate": args.rate}
+    bag_s = outgoing[-1].stamp - outgoing[0].stamp if outgoing else 0.0
+    head["realtime"] = delivery(played, before, after, bag_s, args.rate)
     missing = played.scans - len(played.clouds)
     skipped = {"not published (no finite points)": missing} if missing else {}
-    return finish(args, head, started, played.scans, skipped, played.fault, played.interrupted, stats, {}, inputs)
+    result = finish(args, head, started, played.scans, skipped, played.fault, played.interrupted, stats, {}, inputs)
+    result.table += "\n" + delivery_line(head["realtime"])
+    return result
+
+
+def drain_fault(timeout: float, node: dict | None) -> str:
+    """What was still pending when --drain-timeout ran out."""
+    if node is None:
+        return f"no ~/stats came from the node within --drain-timeout {timeout:g} s: the outputs may be incomplete"
+    pending = node["node"]
+    return (
+        f"the node was still working when --drain-timeout {timeout:g} s ran out ({pending.get('backlog_length')} "
+        f"clouds in its backlog, {pending.get('queue_length')} candidates in its queue, {node['counts'].get('verified', 0)} "
+        "verified so far, or its ~/stats still changing): the outputs are incomplete"
+    )
+
+
+def delivery(played, before: dict | None, after: dict | None, bag_s: float, rate: float) -> dict:
+    """Clouds sent against what the node's ~/stats counted over the replay (its counters less those before)."""
+    result = {
+        "clouds_sent": played.clouds_sent,
+        "bag_s": bag_s,
+        "rate": rate,
+        "play_wall_s": played.wall_s,
+        "max_late_s": played.late_s,
+        "node_counted_before": before is not None,
+    }
+    if after is None:
+        return result | {"clouds_reached_node": None}
+
+    def grown(key: str, part: str = "node") -> int:
+        earlier = before[part].get(key, 0) if before is not None else 0
+        return int(after[part].get(key, 0) - earlier)
+
+    unusable = sum(
+        after["node"].get("rejected_inputs", {}).get(reason, 0)
+        - (before["node"].get("rejected_inputs", {}).get(reason, 0) if before is not None else 0)
+        for reason in UNUSABLE
+    )
+    reached = grown("clouds_taken")
+    return result | {
+        "clouds_reached_node": reached,
+        "clouds_lost": played.clouds_sent - reached,
+        "clouds_shed": grown("clouds_shed"),
+        "clouds_unusable": int(unusable),
+        "clouds_processed": grown("clouds_received"),
+    }
+
+
+def delivery_line(realtime: dict) -> str:
+    line = (
+        f"realtime: {realtime['clouds_sent']} clouds sent in {realtime['play_wall_s']:.1f} s (the bag's "
+        f"{realtime['bag_s']:.1f} s at --rate {realtime['rate']:g}: {realtime['bag_s'] / realtime['rate']:.1f} s), "
+    )
+    if realtime["clouds_reached_node"] is None:
+        return line + "the node's ~/stats did not say how many it received"
+    line += (
+        f"{realtime['clouds_reached_node']} reached the node, {realtime['clouds_shed']} shed by its backlog, "
+        f"{realtime['clouds_unusable']} unusable, {realtime['clouds_processed']} processed"
+    )
+    if realtime["clouds_lost"]:
+        line += f"; {realtime['clouds_lost']} LOST between the player and the node"
+    if not realtime["node_counted_before"]:
+        line += " (no ~/stats before the bag: counted from a fresh node)"
+    return line
 
 
 def loop_record(msg, method: str) -> LoopRecord:

@@ -1,12 +1,18 @@
 """The ROS side of `replay_bag --realtime` (predator_ros/replay/realtime.py): a node that publishes the bag
 into a running registrar with /clock, and records every output topic of the registrar as received,
-plus the few messages the replay decodes to evaluate the run, and the registrar's parameters."""
+plus the few messages the replay decodes to evaluate the run, and the registrar's parameters.
+
+The bag is decoded and every message serialised once, before the clock starts (`load`): playing then only
+sleeps and publishes bytes, so a bag of 64-beam clouds keeps its rate (decoding 120 k points per cloud while
+playing took three times the bag's length on 2 cores). The node's ~/stats are read before and after, so the
+replay can say how many of the clouds sent reached the node (`NodeCounts`)."""
 
 from __future__ import annotations
 
 import json
 import threading
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
 import rclpy
@@ -15,20 +21,54 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2
 
 from predator_ros.bags.reader import ReplayError, UsageError
+from predator_ros.evaluation import Trajectory
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.messages.stamps import output_nanoseconds
 from predator_ros.messages.topics import LATCHED, OUTPUT_TYPES, topic_name
 from predator_ros.node_settings import registrar_specs
 from predator_ros.replay.in_process import as_published
-from predator_ros.replay.realtime import Played
 from predator_ros.ros.conversions import ROS_MESSAGES, RclpyTypes
 
 DISCOVERY_TIMEOUT_S = 30.0
+QUIET_REPORTS = 2  # ~/stats in a row that did not change, with nothing waiting: the node is done
+STATS_PARTS = ("counts", "rejected", "dropped", "evictions", "node")  # what changes when the node works
+
+
+@dataclass
+class Played:
+    """What went out: odometry poses as published, ground truth, voxelised clouds by stamp, and a fault."""
+
+    odometry: Trajectory = field(default_factory=Trajectory)
+    truth: Trajectory = field(default_factory=Trajectory)
+    clouds: dict = field(default_factory=dict)
+    scans: int = 0
+    clouds_sent: int = 0
+    late_s: float = 0.0  # how far the latest message went out behind the bag's schedule, at most
+    wall_s: float = 0.0  # from the first message to the last
+    fault: str | None = None
+    interrupted: bool = False
+
+
+@dataclass
+class Outgoing:
+    """One message ready to go: its bag stamp, the publisher's name and the serialised message."""
+
+    stamp: float
+    topic: str  # "points" or "odometry"
+    data: bytes
+
+
+def node_counts(stats) -> dict | None:
+    """The counters of a ~/stats message that say what the node did, or None without one."""
+    if stats is None:
+        return None
+    values = json.loads(stats.data)
+    return {part: values.get(part, {}) for part in STATS_PARTS}
 
 
 class RealtimePlayer:
@@ -58,8 +98,8 @@ class RealtimePlayer:
         if self.points.get_subscription_count() == 0:
             raise UsageError(
                 f"no registrar listens on {self.args.points_topic} (waited {DISCOVERY_TIMEOUT_S:.0f} s); "
-                f"start it with: registrar --ros-args -p use_sim_time:=true -p odometry_topic:="
-                f"{self.args.odom_topic} -r points:={self.args.points_topic}"
+                "start it with: registrar --ros-args -p use_sim_time:=true -p reliability:=reliable "
+                f"-p odometry_topic:={self.args.odom_topic} -r points:={self.args.points_topic}"
             )
         return node_settings(self.node, "/" + self.args.node_name.strip("/"))
 
@@ -67,71 +107,102 @@ class RealtimePlayer:
         self.recorder.now_ns = output_nanoseconds(stamp)
         self.clock.publish(Clock(clock=ROS_MESSAGES.time(self.recorder.now_ns)))
 
-    def send_odometry(self, stamp: float, T: np.ndarray, frame_id: str, child_frame_id: str) -> None:
-        self.odometry.publish(ROS_MESSAGES.odometry(T, output_nanoseconds(stamp), frame_id, child_frame_id))
-
-    def send_cloud(self, message) -> None:
-        """The bag's own bytes when they are CDR (rosbag2); re-encoded x, y, z otherwise (ROS 1)."""
-        if message.cdr:
-            self.points.publish(message.raw)
-        else:
-            self.points.publish(
-                ROS_MESSAGES.pointcloud2(
-                    message.points, ("x", "y", "z"), output_nanoseconds(message.stamp), message.frame_id
-                )
-            )
-
-    def play(self, prepared, voxel_size: float, progress) -> Played:
-        """Publish the bag at --rate, /clock before each message; a faulty bag ends it early."""
-        played, start_wall, start_bag = Played(), time.monotonic(), None
+    def load(self, prepared, voxel_size: float, progress) -> tuple[list[Outgoing], Played]:
+        """Decode the bag and serialise what goes out, before the clock starts; a fault in the bag ends the
+        list there (what came before it is still played)."""
+        played, outgoing = Played(), []
         try:
             for message in prepared.bag.messages():
-                start_bag = message.stamp if start_bag is None else start_bag
-                delay = start_wall + (message.stamp - start_bag) / self.args.rate - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-                self.send_clock(message.stamp)
                 if message.kind == "scan":
                     played.scans += 1
-                    if message.points is not None and len(message.points):
-                        self.send_cloud(message)
-                        played.clouds[round(message.stamp, 6)] = voxel_downsample(message.points, voxel_size)
+                    progress.update(1)
+                    if message.points is None or not len(message.points):
+                        continue
+                    outgoing.append(Outgoing(message.stamp, "points", self._cloud_bytes(message)))
+                    played.clouds[round(message.stamp, 6)] = voxel_downsample(message.points, voxel_size)
+                elif message.kind == "odometry":
+                    played.odometry.add(message.stamp, message.T)
+                    data = message.raw if message.cdr else self._odometry_bytes(message, message.T)
+                    outgoing.append(Outgoing(message.stamp, "odometry", data))
+                else:
+                    played.truth.add(message.stamp, message.T)
+                    if prepared.drift is not None:
+                        T = as_published(prepared.drift.step(message.T))
+                        played.odometry.add(message.stamp, T)
+                        outgoing.append(Outgoing(message.stamp, "odometry", self._odometry_bytes(message, T)))
+        except ReplayError as error:
+            played.fault = str(error)
+        except KeyboardInterrupt:
+            played.fault, played.interrupted = "interrupted: the outputs hold what was replayed until then", True
+        return outgoing, played
+
+    @staticmethod
+    def _cloud_bytes(message) -> bytes:
+        """The bag's own bytes when they are CDR (rosbag2); x, y, z re-encoded otherwise (ROS 1)."""
+        if message.cdr:
+            return message.raw
+        stamp = output_nanoseconds(message.stamp)
+        return serialize_message(ROS_MESSAGES.pointcloud2(message.points, ("x", "y", "z"), stamp, message.frame_id))
+
+    @staticmethod
+    def _odometry_bytes(message, T: np.ndarray) -> bytes:
+        stamp = output_nanoseconds(message.stamp)
+        return serialize_message(ROS_MESSAGES.odometry(T, stamp, "odom", message.child_frame_id))
+
+    def play(self, outgoing: list[Outgoing], played: Played, progress) -> Played:
+        """Publish at --rate, /clock before each message."""
+        publishers = {"points": self.points, "odometry": self.odometry}
+        start_wall = time.monotonic()
+        try:
+            for item in outgoing:
+                due = start_wall + (item.stamp - outgoing[0].stamp) / self.args.rate
+                delay = due - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                played.late_s = max(played.late_s, -delay)
+                self.send_clock(item.stamp)
+                publishers[item.topic].publish(item.data)
+                if item.topic == "points":
+                    played.clouds_sent += 1
                     progress.update(1)
                     progress.set_postfix(
                         keyframes=len(getattr(self.recorder.latest("keyframes"), "poses", [])),
                         verified=self.recorder.count("loop_closures"),
                         refresh=False,
                     )
-                elif message.kind == "odometry":
-                    played.odometry.add(message.stamp, message.T)
-                    if message.cdr:
-                        self.odometry.publish(message.raw)
-                    else:
-                        self.send_odometry(message.stamp, message.T, "odom", message.child_frame_id)
-                else:
-                    played.truth.add(message.stamp, message.T)
-                    if prepared.drift is not None:
-                        T = as_published(prepared.drift.step(message.T))
-                        played.odometry.add(message.stamp, T)
-                        self.send_odometry(message.stamp, T, "odom", message.child_frame_id)
-        except ReplayError as error:
-            played.fault = str(error)
         except KeyboardInterrupt:
             played.fault, played.interrupted = "interrupted: the outputs hold what was replayed until then", True
+        played.wall_s = time.monotonic() - start_wall
         return played
 
-    def caught_up(self, scans_sent: int) -> bool:
-        stats = self.recorder.latest("stats")
-        if stats is None:
+    def stats_count(self) -> int:
+        return self.recorder.count("stats")
+
+    def node_counts(self) -> dict | None:
+        return node_counts(self.recorder.latest("stats"))
+
+    def wait_for_stats(self, timeout: float) -> dict | None:
+        """The node's counters before anything is played (a node may have run before): the next ~/stats."""
+        seen, deadline = self.stats_count(), time.monotonic() + timeout
+        while self.stats_count() == seen and time.monotonic() < deadline:
+            time.sleep(0.05)
+        return self.node_counts() if self.stats_count() > seen else None
+
+    def settled(self, since: int) -> bool:
+        """Done: the last QUIET_REPORTS ~/stats, all received after the first `since`, are the same, with no
+        cloud in the node's backlog, no candidate in its queue, and every loop closure it counted received."""
+        with self.recorder.lock:
+            reports = self.recorder.decoded["stats"][since:][-QUIET_REPORTS:]
+            closures = len(self.recorder.decoded["loop_closures"])
+        if len(reports) < QUIET_REPORTS:
             return False
-        values = json.loads(stats.data)
-        node = values.get("node", {})
-        # Every cloud taken in (processed, refused or shed by the node's backlog), none waiting.
+        counts = [node_counts(report) for report in reports]
+        node = counts[-1]["node"]
         return (
-            node.get("clouds_taken", 0) >= scans_sent
+            all(c == counts[0] for c in counts)
             and node.get("backlog_length", 1) == 0
             and node.get("queue_length", 1) == 0
-            and values["counts"].get("verified", 0) == self.recorder.count("loop_closures")
+            and counts[-1]["counts"].get("verified", 0) <= closures
         )
 
     def close(self) -> None:
