@@ -10,6 +10,7 @@ import contextlib
 import io
 import json
 import re
+import shutil
 from functools import lru_cache
 from pathlib import Path
 
@@ -23,6 +24,7 @@ from predator_ros.geometry.transforms import invert, rotation_angle_deg
 from predator_ros.mapping import LoopClosurePipeline
 from predator_ros.mapping.storage import load_ground_truth
 from predator_ros.replay import command
+from predator_ros.replay.reevaluate import reevaluate
 
 ROOT = Path(__file__).resolve().parents[1]
 FIRST, SECOND = ROOT / "bags" / "sample_drive", ROOT / "bags" / "sample_drive_reverse"
@@ -183,6 +185,15 @@ def test_merged_map_loads_again_with_both_sessions_in_the_common_frame(run):
     assert np.allclose(positions, np.concatenate([r[:, 1:4] for r in rows]), atol=0.05)
     assert np.allclose(pipeline.session_T_map_odom(1), prior["T_map_odom"], atol=0.05)
     assert (out / "sessions.png").stat().st_size > 10_000
+
+
+def test_judging_the_run_again_keeps_to_the_new_sessions_own_ground_truth(run, tmp_path):
+    out, summary, _, second = run
+    copy = shutil.copytree(out, tmp_path / "again")
+    again = reevaluate(copy, second)["evaluation"]
+    assert again["keyframes_with_ground_truth"] == summary["evaluation"]["keyframes_with_ground_truth"]
+    assert again["keyframes_with_ground_truth"] == len(np.loadtxt(summary["prior_map"]["trajectories"][1], ndmin=2))
+    assert again["revisit_pairs"] == summary["evaluation"]["revisit_pairs"]
 
 
 def test_missing_prior_map_is_a_usage_error(tmp_path):

@@ -78,7 +78,10 @@ def reevaluate(run: Path, bag: Path) -> dict:
         )
         for loop in summary["loops"]
     ]
-    fresh = evaluate(keyframes, {summary["method"]: records}, truth.poses_at(stamps)).as_dict()
+    T_world_base = truth.poses_at(stamps).reshape(-1, 4, 4)
+    if summary.get("prior_map"):  # the bag's truth is the new session's only; its loops are those within it
+        T_world_base[: summary["prior_map"]["sessions"][-1]] = np.nan
+    fresh = evaluate(keyframes, {summary["method"]: records}, T_world_base).as_dict()
     fresh["ate"] = summary["evaluation"]["ate"]  # needs the run's odometry, which the output bag does not hold
     fresh["methods"][summary["method"]].update(
         {
