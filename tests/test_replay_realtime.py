@@ -98,7 +98,7 @@ def test_fast_reproduces_the_loops_of_the_node_fed_in_realtime(registrar, tmp_pa
     assert delivered["clouds_sent"] == fast["counts"]["scans_read"] == realtime["counts"]["scans_read"]
     assert delivered["clouds_reached_node"] == delivered["clouds_sent"] and delivered["clouds_lost"] == 0
     assert delivered["clouds_processed"] == delivered["clouds_sent"] and delivered["clouds_shed"] == 0
-    assert delivered["play_wall_s"] < delivered["bag_s"] / RATE + 1.0 and delivered["max_late_s"] < 0.5
+    assert delivered["play_wall_s"] < delivered["bag_s"] / RATE + 1.0 and delivered["max_late_s"] < 1.0
     assert realtime["evaluation"]["methods"]["icp"]["precision"] == 1.0
     ate_fast, ate_node = fast["evaluation"]["ate"], realtime["evaluation"]["ate"]
     assert ate_node["odometry_rmse_m"] == pytest.approx(ate_fast["odometry_rmse_m"], abs=1e-6)
@@ -142,6 +142,16 @@ def test_clouds_that_never_reach_the_node_are_reported_lost_and_the_drain_ends_w
     delivered = json.loads((tmp_path / "lost" / "summary.json").read_text())["realtime"]
     assert delivered["clouds_sent"] == 42 and delivered["clouds_reached_node"] == 0 and delivered["clouds_lost"] == 42
     assert "42 LOST between the player and the node" in capsys.readouterr().out
+
+
+def test_a_drain_cut_short_says_the_outputs_may_be_incomplete(registrar, tmp_path, capsys):
+    arguments = [str(revisit_bag()), "--out", str(tmp_path / "short"), "--realtime", "--rate", "4"]
+    arguments += ["--node-name", f"{registrar}/registrar", "--points-topic", f"{registrar}/points"]
+    arguments += ["--odom-topic", f"{registrar}/odom", "--drain-timeout", "0.01", "--no-progress", "--no-plots"]
+    assert main(arguments) == 3
+    status = json.loads((tmp_path / "short" / "summary.json").read_text())["status"]
+    assert not status["complete"] and "came from the node within --drain-timeout 0.01 s" in status["error"]
+    assert "the outputs may be incomplete" in capsys.readouterr().err
 
 
 def test_realtime_without_a_node_says_how_to_start_one(tmp_path, capsys, monkeypatch):

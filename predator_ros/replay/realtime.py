@@ -36,7 +36,7 @@ UNUSABLE = ("malformed", "no_finite_points", "bad_stamp")  # the node's rejected
 
 def run_realtime(args, config: MappingConfig) -> RunResult:
     from predator_ros.node_settings import mapping_config
-    from predator_ros.ros.replay_player import RealtimePlayer
+    from predator_ros.ros.replay_player import QUIET_REPORTS, RealtimePlayer
 
     if args.compare:
         raise UsageError("--compare needs --fast: in --realtime the node verifies with its one method")
@@ -62,7 +62,9 @@ def run_realtime(args, config: MappingConfig) -> RunResult:
             time.sleep(0.1)
         after = player.node_counts()
         if not player.settled(since) and played.fault is None:
-            played.fault = drain_fault(args.drain_timeout, after)
+            played.fault = drain_fault(
+                args.drain_timeout, after, player.stats_count() - since, QUIET_REPORTS, report_period
+            )
         time.sleep(SETTLE_S)
         outputs = output_bag(args)
         with player.recorder.lock:
@@ -100,14 +102,18 @@ def run_realtime(args, config: MappingConfig) -> RunResult:
     return result
 
 
-def drain_fault(timeout: float, node: dict | None) -> str:
-    """What was still pending when --drain-timeout ran out."""
-    if node is None:
-        return f"no ~/stats came from the node within --drain-timeout {timeout:g} s: the outputs may be incomplete"
-    pending = node["node"]
+def drain_fault(timeout: float, node: dict | None, reports: int, needed: int, report_period: float) -> str:
+    """What was still pending when --drain-timeout ran out; `reports`: ~/stats received after the bag, and how
+    many unchanged ones in a row say the node is done."""
+    if node is None or reports < needed:
+        return (
+            f"only {reports} ~/stats came from the node within --drain-timeout {timeout:g} s after the bag (it "
+            f"reports every {report_period:g} s; {needed} unchanged ones say it is done): the outputs may be incomplete"
+        )
+    pending, counts = node["node"], node["counts"]
     return (
         f"the node was still working when --drain-timeout {timeout:g} s ran out ({pending.get('backlog_length')} "
-        f"clouds in its backlog, {pending.get('queue_length')} candidates in its queue, {node['counts'].get('verified', 0)} "
+        f"clouds in its backlog, {pending.get('queue_length')} candidates in its queue, {counts.get('verified', 0)} "
         "verified so far, or its ~/stats still changing): the outputs are incomplete"
     )
 
