@@ -51,7 +51,6 @@ def _known(T: np.ndarray) -> np.ndarray:
 
 @dataclass
 class SessionsEvaluation:
-    starts: list[int]  # first keyframe id of each session; the last is the new one
     revisits: Revisits
     checks: dict[str, list[LoopCheck]]  # inter-session loops, by method; empty when they cannot be judged
     metrics: dict[str, dict]
@@ -124,5 +123,5 @@ def evaluate_sessions(
         T_error = invert(T_world_odom) @ T_world_map @ T_map_odom
         error = (float(np.linalg.norm(T_error[:3, 3])), rotation_angle_deg(T_error[:3, :3]))
     return SessionsEvaluation(
-        list(starts), revisits, checks, metrics, session_ate(keyframes, T_world_base, starts, before), merged, error
+        revisits, checks, metrics, session_ate(keyframes, T_world_base, starts, before), merged, error
     )

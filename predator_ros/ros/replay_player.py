@@ -5,7 +5,7 @@ plus the few messages the replay decodes to evaluate the run, and the registrar'
 The bag is decoded and every message serialised once, before the clock starts (`load`): playing then only
 sleeps and publishes bytes, so a bag of 64-beam clouds keeps its rate (decoding 120 k points per cloud while
 playing took three times the bag's length on 2 cores). The node's ~/stats are read before and after, so the
-replay can say how many of the clouds sent reached the node (`NodeCounts`)."""
+replay can say how many of the clouds sent reached the node (`node_counts`)."""
 
 from __future__ import annotations
 
