@@ -26,6 +26,7 @@ from predator_ros.data.synthetic import (
 from predator_ros.data.synthetic import make_synthetic_kitti as script
 from predator_ros.data.synthetic.lidar import sweep_times
 from predator_ros.data.synthetic.materials import MATERIAL_ID
+from predator_ros.data.synthetic.realism import RingScan, ring_cones, rings_by_nearest_elevation
 from predator_ros.data.synthetic.styles import with_clutter
 from predator_ros.data.synthetic.traffic import KINDS
 from predator_ros.data.synthetic.trajectory import SCAN_PERIOD
@@ -173,7 +174,7 @@ def test_bad_arguments_raise_clear_errors():
         build_world(0, "moon")
     with pytest.raises(ValueError, match="unknown LiDAR"):
         lidar_preset(100)
-    with pytest.raises(ValueError, match=r"unknown LiDAR 'hdl128'; choose one of \['hdl32', 'hdl64', 'os128'"):
+    with pytest.raises(ValueError, match=r"unknown LiDAR 'hdl128'; choose one of \['hdl32', 'hdl32_measured', 'hdl64'"):
         lidar_preset("hdl128")
     with pytest.raises(ValueError, match="dynamic_objects"):
         plan_drive(0, 1, SMALL_GRID, dynamic_objects=-1)
@@ -357,3 +358,54 @@ def test_clutter_scale_makes_worlds_denser_or_sparser():
     assert count(dense, "foliage") > 1.5 * count(sparse, "foliage")
     assert count(dense, "car_paint") > count(sparse, "car_paint")  # parked cars, bins, hydrants
     np.testing.assert_array_equal(dense.terrain.heights, sparse.terrain.heights)  # the same ground and roads
+
+
+def test_measured_preset_puts_each_beam_on_its_cone_from_its_own_origin(drive):
+    """hdl64_measured: the per-laser elevation table and the two blocks' origins above the sensor's, recovered from
+    a scan by the line fit that measured them on the real scans (range noise and laser biases included)."""
+    config = lidar_preset("hdl64_measured")
+    points = Lidar(config).scan(drive.world, drive.poses_world[40], np.random.default_rng(0))
+    ring = rings_by_nearest_elevation(points, config.elevations_deg, config.beam_heights_m)
+    elevation, height = ring_cones([RingScan(points, ring, config.beams, config.columns)])
+    seen = ~np.isnan(elevation)
+    assert seen.sum() >= 60
+    np.testing.assert_allclose(elevation[seen], np.array(config.elevations_deg)[seen], atol=0.05)
+    np.testing.assert_allclose(height[seen], np.array(config.beam_heights_m)[seen], atol=0.03)
+    assert len(points) > 1.1 * len(
+        Lidar(lidar_preset("hdl64")).scan(drive.world, drive.poses_world[40], np.random.default_rng(0))
+    )
+
+
+def test_ego_box_hides_the_lowest_beams_behind_the_car_only():
+    config = replace(lidar_preset("hdl64"), ego_box=(0.85, 0.5, 0.55, 0.3))
+    lidar = Lidar(config)
+    blocked = lidar.blocked_by_ego(lidar.directions(0.0)).reshape(config.beams, config.columns)
+    azimuth = lidar.azimuths_deg(0.0)
+    assert not blocked[:32].any()  # the upper block reaches the roof's depth 2 m out, beyond the car
+    assert blocked[-1, np.abs(azimuth - 180) < 10].all() and not blocked[-1, (azimuth < 10) | (azimuth > 350)].any()
+    assert 0.2 < blocked[-4:].mean() < 0.6
+
+
+def test_laser_bias_intensity_and_detection_options_change_only_what_they_say(drive):
+    base, pose = lidar_preset("hdl64"), drive.poses_world[40]
+
+    def scan(**options):
+        return Lidar(replace(base, **options)).scan(drive.world, pose, np.random.default_rng(0))
+
+    plain = scan()
+    biased = scan(laser_range_bias=0.05)  # the same rays return, each laser's ranges offset by one constant
+    assert biased.shape == plain.shape
+    shift = np.linalg.norm(biased[:, :3], axis=1) - np.linalg.norm(plain[:, :3], axis=1)
+    ring = rings_by_nearest_elevation(plain, base.elevations_deg)
+    rings = np.unique(ring)
+    biases = Lidar(replace(base, laser_range_bias=0.05)).laser_biases()
+    np.testing.assert_allclose([np.median(shift[ring == k]) for k in rings], biases[rings], atol=2e-3)
+    assert max(np.ptp(shift[ring == k]) for k in rings) < 5e-3 and biases.std() > 0.02
+    bright = scan(intensity_gamma=0.7, intensity_floor=0.13)
+    np.testing.assert_array_equal(bright[:, :3], plain[:, :3])
+    assert np.median(bright[:, 3]) > 1.4 * np.median(plain[:, 3]) and 0.05 < np.mean(bright[:, 3] == 0) < 0.3
+    sensitive = scan(detection_power=7e-7)  # the same draws: every return of before, and more far ones
+    returns = set(map(tuple, sensitive.tolist()))
+    assert all(point in returns for point in map(tuple, plain.tolist()))
+    far = [(np.linalg.norm(s[:, :3], axis=1) > 40).sum() for s in (plain, sensitive)]
+    assert far[1] > 1.05 * far[0]

@@ -47,6 +47,15 @@ class LidarConfig:
     range_noise: float = 0.02  # m, 1 sigma
     dropout: float = 0.07  # random loss of a return, independent of the scene
     sensor_height: float = 1.73  # m above the ground, as on the KITTI car
+    # Options measured on real scans (docs/DATA.md, 'Real scans against the generator'); their defaults change
+    # nothing, so every existing sequence stays the file it was.
+    beam_heights_m: tuple[float, ...] | None = None  # each beam's origin above the sensor origin (m)
+    laser_range_bias: float = 0.0  # m, 1 sigma of a constant range offset per laser (calibration error)
+    detection_power: float = DETECTION_POWER  # P0 of the detection probability 1 - exp(-P / P0)
+    intensity_gamma: float = 1.0  # reported intensity = reflectance ** gamma (< 1 brightens dark surfaces) ...
+    intensity_floor: float = 0.0  # ... and 0 below this
+    ego_box: tuple[float, float, float, float] | None = None  # the car under the sensor: behind, ahead, half
+    # width, depth below the sensor of its roof (m); a ray that reaches the roof plane over it returns nothing
 
     @property
     def beams(self) -> int:
@@ -82,6 +91,35 @@ PRESETS = {
         ),
     ),
 }
+# Measured on the real scans of ../shared/real (KITTI HDL-64E: udacity/SFND_Lidar_Obstacle_Detection and
+# url-kaist/patchwork-plusplus, CC BY-NC-SA 3.0; HDL-32E: koide3/small_gicp, MIT) with
+# `predator-ros benchmark sensor-realism`: each laser's elevation and origin height from a line fit of its points'
+# height over their horizontal distance, the columns from the fullest rings; noise, dropouts, detection power,
+# intensity and the car under the sensor chosen so that the statistics there match.
+HDL64_MEASURED_ELEVATIONS = (
+    1.94, 1.57, 1.30, 0.87, 0.58, 0.18, -0.09, -0.45, -0.80, -1.20, -1.49, -1.83, -2.21, -2.55, -2.87, -3.24,
+    -3.54, -3.94, -4.22, -4.59, -4.92, -5.25, -5.61, -5.96, -6.33, -6.68, -7.00, -7.29, -7.68, -8.06, -8.32, -8.72,
+    -9.03, -9.58, -10.07, -10.48, -10.97, -11.61, -12.13, -12.58, -13.05, -13.50, -14.06, -14.61, -15.20, -15.67,
+    -16.19, -16.56, -17.19, -17.73, -18.33, -18.79, -19.32, -19.74, -20.23, -20.79, -21.32, -21.93, -22.44, -22.86,
+    -23.32, -23.97, -24.51, -25.00,
+)  # fmt: skip
+PRESETS["hdl64_measured"] = replace(
+    PRESETS["hdl64"],
+    name="hdl64_measured",
+    elevations_deg=HDL64_MEASURED_ELEVATIONS,
+    azimuth_step_deg=360.0 / 2150,
+    beam_heights_m=(0.20,) * 32 + (0.12,) * 32,  # the upper block sits above the lower one
+    range_noise=0.04,
+    laser_range_bias=0.065,
+    dropout=0.05,
+    detection_power=7e-7,  # far dark ground still returns: a tenth of the default P0
+    intensity_gamma=0.7,
+    intensity_floor=0.15,  # KITTI reports 14 % of the returns as 0
+    ego_box=(0.85, 0.5, 0.55, 0.3),  # hides the 4 lowest lasers behind and beside the car
+)
+PRESETS["hdl32_measured"] = replace(
+    PRESETS["hdl32"], name="hdl32_measured", azimuth_step_deg=360.0 / 2180, laser_range_bias=0.045, dropout=0.02
+)
 BEAMS_TO_PRESET = {64: "hdl64", 32: "hdl32", 16: "vlp16", 128: "os128", 40: "pandar40"}
 
 
@@ -170,14 +208,20 @@ class Lidar:
         c = self.config
         phase = rng.random()
         directions = self.directions(phase)
+        beam = np.arange(len(directions)) // c.columns
+        lifts = self.beam_origins()[beam]  # (rays, 3) in the sensor frame
         if T_world_sweep_end is None:
             world_dirs = directions @ T_world_sensor[:3, :3].T
             origins = np.broadcast_to(T_world_sensor[:3, 3], directions.shape)
+            if c.beam_heights_m is not None:
+                origins = origins + lifts @ T_world_sensor[:3, :3].T
         else:
             poses = self.column_poses(T_world_sensor, T_world_sweep_end, phase)
             column = np.arange(len(directions)) % c.columns
             world_dirs = np.einsum("nij,nj->ni", poses[column, :3, :3], directions)
             origins = poses[column, :3, 3]
+            if c.beam_heights_m is not None:
+                origins = origins + np.einsum("nij,nj->ni", poses[column, :3, :3], lifts)
         scene = world.scene()
         distance = np.zeros(len(directions))
         hit_range = np.full(len(directions), np.inf)
@@ -212,12 +256,40 @@ class Lidar:
             if len(pending) == 0:
                 break
         keep = np.isfinite(hit_range) & (hit_range >= c.min_range)
+        if c.ego_box is not None:
+            keep &= ~self.blocked_by_ego(directions)
         r, n, dirs = hit_range[keep], normal[keep], directions[keep]
         cosine = np.abs(np.einsum("ij,ij->i", n, world_dirs[keep]))
         reflectance = base[keep].astype(np.float64)
         power = reflectance * np.maximum(cosine, 0.02) / r**2
-        detected = (rng.random(len(r)) < 1 - np.exp(-power / DETECTION_POWER)) & (rng.random(len(r)) >= c.dropout)
+        detected = (rng.random(len(r)) < 1 - np.exp(-power / c.detection_power)) & (rng.random(len(r)) >= c.dropout)
         noisy = r + rng.normal(0, 1, len(r)) * np.hypot(c.range_noise, _EXTRA_NOISE[material[keep]])
+        if c.laser_range_bias:
+            noisy = noisy + self.laser_biases()[beam[keep]]
         reflectance = np.clip(reflectance * (0.35 + 0.65 * cosine) + rng.normal(0, 0.02, len(r)), 0.0, 1.0)
-        points = np.column_stack([dirs * noisy[:, None], reflectance])[detected]
+        if c.intensity_gamma != 1.0 or c.intensity_floor:
+            reflectance = reflectance**c.intensity_gamma
+            reflectance[reflectance < c.intensity_floor] = 0.0
+        xyz = dirs * noisy[:, None] if c.beam_heights_m is None else lifts[keep] + dirs * noisy[:, None]
+        points = np.column_stack([xyz, reflectance])[detected]
         return points.astype(np.float32)
+
+    def beam_origins(self) -> np.ndarray:
+        """Origin of each beam (beams, 3) in the sensor frame: lifted by beam_heights_m, else the sensor origin."""
+        heights = self.config.beam_heights_m or (0.0,) * self.config.beams
+        return np.column_stack([np.zeros((len(heights), 2)), heights])
+
+    def laser_biases(self) -> np.ndarray:
+        """Constant range offset of each laser (beams,), m: fixed for a sensor model (its own RNG stream)."""
+        return np.random.default_rng([self.config.beams, 5]).normal(
+            0.0, self.config.laser_range_bias, self.config.beams
+        )
+
+    def blocked_by_ego(self, directions: np.ndarray) -> np.ndarray:
+        """Rays (sensor frame) that reach the plane of the car's roof, ego_box's depth below the sensor, over the
+        car's footprint: the car body hides what lies beyond (a real driver drops those returns)."""
+        behind, ahead, half_width, depth = self.config.ego_box
+        down = directions[:, 2] < 0
+        travel = np.where(down, depth / np.maximum(-directions[:, 2], 1e-9), 0.0)
+        x, y = directions[:, 0] * travel, directions[:, 1] * travel
+        return down & (x > -behind) & (x < ahead) & (np.abs(y) < half_width)
