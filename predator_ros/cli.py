@@ -102,6 +102,18 @@ TOOLS = [
     (benchmark, "synthetic", "predator_ros.benchmarks.synthetic", "Time the synthetic data generator."),
     (
         benchmark,
+        "real-scans",
+        "predator_ros.benchmarks.real_scans",
+        "PREDATOR, FPFH+RANSAC and ICP on the real scans of ../shared/real.",
+    ),
+    (
+        benchmark,
+        "sensor-realism",
+        "predator_ros.benchmarks.sensor_realism",
+        "Statistics of real scans (../shared/real) against the generator's.",
+    ),
+    (
+        benchmark,
         "odometry-edges",
         "predator_ros.benchmarks.odometry_edges",
         "Drift left by the ICP-measured odometry edges, and their time per keyframe.",

@@ -93,6 +93,7 @@ WEIGHTS_FILES = {
     "test_ros_node_predator.py",
     "test_mapping_place_recognition.py",
     "test_replay_evaluation.py",
+    "test_real_scans.py",
 }
 SLOW_FILES = {
     "test_foundation_colcon.py",

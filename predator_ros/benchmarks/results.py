@@ -217,6 +217,23 @@ def _batch(data: dict) -> list[tuple[str, str, str]]:
     return [(f"batch on Ray, {data['bags']} bags", text, _link("Batch on Ray"))]
 
 
+def _real_scans(data: dict) -> list[tuple[str, str, str]]:
+    solved: dict[str, list[int]] = {}
+    for row in data["rows"]:  # each pair is in one group
+        counts = solved.setdefault(row["method"], [0, 0])
+        counts[0] += round(row["recall_refined"] * row["pairs"])
+        counts[1] += row["pairs"]
+    names = {"predator": "PREDATOR", "fpfh_ransac": "FPFH+RANSAC", "icp": "ICP from identity"}
+    return [
+        (
+            f"real scans (a small set): {len(data['pairs'])} pairs of an HDL-32E pair, a "
+            f"{data['drive_length_m']:.0f} m HDL-64E drive and 6 KITTI scans, RTE < 2 m, RRE < 5 deg",
+            ", ".join(f"{names.get(method, method)} {ok}/{total}" for method, (ok, total) in solved.items()),
+            _link("Real scans"),
+        )
+    ]
+
+
 FORMATTERS: dict[str, Callable] = {
     "registration": _registration,
     "acceptance_calibration": _acceptance,
@@ -226,6 +243,7 @@ FORMATTERS: dict[str, Callable] = {
     "relocalization": _relocalization,
     "multi_session": _multi_session,
     "batch": _batch,
+    "real_scans": _real_scans,
 }
 
 
