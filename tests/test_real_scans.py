@@ -33,29 +33,65 @@ def real():
         pytest.skip(f"{error}: the real-scan tests need ../shared/real next to the repository")
 
 
-def test_real_drive_converts_to_a_bag_and_replays_at_the_defaults(real, tmp_path):
-    """The node's default odometry (KISS-ICP on the clouds) over 22 real scans: every scan used, keyframes made,
-    the trajectory within a few cm of the KISS-ICP poses file, no loop accepted on a 17 m drive without revisits."""
-    poses = real / f"{DRIVE}_poses_kiss_icp.txt"
-    root, bag, out = tmp_path / "kitti", tmp_path / "bag", tmp_path / "replay"
+@pytest.fixture(scope="module")
+def drive_bag(real, tmp_path_factory):
+    """The drive unpacked into the KITTI layout by to_kitti.py (with the KISS-ICP poses) and converted to a bag."""
+    root, bag = tmp_path_factory.mktemp("kitti"), tmp_path_factory.mktemp("bags") / "drive"
     subprocess.run(
-        [sys.executable, str(real / "to_kitti.py"), str(real / f"{DRIVE}.npz"), str(root), "--poses", str(poses)],
+        [
+            sys.executable,
+            str(real / "to_kitti.py"),
+            str(real / f"{DRIVE}.npz"),
+            str(root),
+            "--poses",
+            str(poses_file(real)),
+        ],
         check=True,
         capture_output=True,
     )
     assert kitti_to_bag.main([str(root), "00", str(bag), "--no-progress"]) == 0
-    assert replay.main([str(bag), "--out", str(out), "--kiss-icp", "--no-progress", "--no-plots"]) == 0
+    return bag
+
+
+def poses_file(real: Path) -> Path:
+    return real / f"{DRIVE}_poses_kiss_icp.txt"
+
+
+def replay_summary(bag: Path, out: Path, *settings: str) -> dict:
+    """Replay with the node's default odometry (KISS-ICP on the clouds) and the settings; its summary.json."""
+    assert replay.main([str(bag), "--out", str(out), "--kiss-icp", "--no-progress", "--no-plots", *settings]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == {"ok": True, "complete": True, "error": None}
     assert summary["input"]["odometry"] == {"source": "kiss_icp"}
+    return summary
+
+
+def test_real_drive_converts_to_a_bag_and_replays_at_the_defaults(real, drive_bag, tmp_path):
+    """22 real scans at the defaults: every scan used, keyframes made, the trajectory within a few cm of the
+    KISS-ICP poses file, no loop accepted on a 17 m drive without revisits."""
+    summary = replay_summary(drive_bag, tmp_path)
     counts, evaluation = summary["counts"], summary["evaluation"]
-    assert counts["scans"] == counts["scans_read"] == len(read_poses(poses)) == 22 and not counts["clouds_skipped"]
-    driven = np.linalg.norm(np.diff(read_poses(poses)[:, :3, 3], axis=0), axis=1).sum()
+    poses = read_poses(poses_file(real))
+    assert counts["scans"] == counts["scans_read"] == len(poses) == 22 and not counts["clouds_skipped"]
+    driven = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1).sum()
     assert counts["keyframes"] >= driven / 2.5  # a keyframe every 1-2 m of driving
     assert evaluation["ate"]["keyframes"] == counts["keyframes"]
     assert evaluation["ate"]["odometry_rmse_m"] < 0.1 and evaluation["ate"]["corrected_rmse_m"] < 0.1
     predator = evaluation["methods"]["predator"]
     assert predator["false_positives"] == 0 and predator["accepted"] == predator["correct"]
+
+
+@pytest.mark.slow
+def test_real_drive_loops_forced_open_are_verified_and_all_correct(drive_bag, tmp_path):
+    """With the loop gates opened (candidates 5 m back, one per keyframe), PREDATOR verifies real pairs in the
+    pipeline: the acceptance takes most and every accepted one agrees with the KISS-ICP poses (16/16 when
+    written, median RTE 3 cm)."""
+    gates = ["loop.min_time_gap=0.5", "loop.min_travel=5", "loop.min_interval=1", "loop.max_candidates=1"]
+    summary = replay_summary(drive_bag, tmp_path, *[arg for gate in gates for arg in ("--set", gate)])
+    predator = summary["evaluation"]["methods"]["predator"]
+    assert predator["verified"] >= 8 and predator["accepted"] >= 0.75 * predator["verified"]
+    assert predator["false_positives"] == 0 and predator["median_rte_m"] < 0.2
+    assert summary["evaluation"]["ate"]["corrected_rmse_m"] < 0.1
 
 
 def test_real_hdl32_pair_registers_with_the_shipped_weights(real):
