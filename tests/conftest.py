@@ -94,6 +94,7 @@ WEIGHTS_FILES = {
     "test_mapping_place_recognition.py",
     "test_replay_evaluation.py",
     "test_replay_multi_session.py",
+    "test_real_scans.py",
 }
 SLOW_FILES = {
     "test_foundation_colcon.py",
