@@ -5,8 +5,8 @@
 name: cpu_heads
 model_preset: cpu_lean
 init_weights: predator_ros/weights/predator_cpu_lean.pt
-model_overrides:
-  loss: {matchability_switch: -1.0}
+model_overrides:                 # the heads read decoder features that the circle loss (~40) shapes: weigh them up
+  loss: {matchability_switch: -1.0, overlap_weight: 10.0, matchability_weight: 3.0}
 freeze: [encoder]
 data_spec: config/training_data.yaml
 data_root: null

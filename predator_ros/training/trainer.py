@@ -233,8 +233,8 @@ class Trainer:
         p.last_validation_seconds = p.train_seconds
         row = {"step": p.step, "epoch": p.epoch, "train_hours": p.train_seconds / 3600, **metrics}
         append_row(self.run_dir / "val.csv", row)
-        # Recall first; among equal recalls (48 pairs: steps of 2 %) the better overlap head.
-        better = (metrics["registration_recall"], metrics["overlap_auc"]) > (p.best_metric, p.best_auc)
+        # Both targets at once: a point of overlap AUC is worth a point of recall (48 pairs: steps of 2 %).
+        better = metrics["registration_recall"] + metrics["overlap_auc"] > p.best_metric + p.best_auc
         if better:
             p.best_metric, p.best_auc, p.best_step = metrics["registration_recall"], metrics["overlap_auc"], p.step
             export = Path(self.cfg.export_path)
