@@ -10,12 +10,14 @@ from scipy.spatial import cKDTree
 
 from predator_ros.data.pairs import mutual_overlap
 from predator_ros.data.synthetic import plan_drive
-from predator_ros.geometry.metrics import registration_success
+from predator_ros.geometry.metrics import overlap_score_quality, registration_success
 from predator_ros.geometry.transforms import invert, transform_points
 from predator_ros.registration import DEFAULT_WEIGHTS, PredatorRegistration
 
 # (source scan, target scan) of revisits with 30-60 % overlap in both directions.
 REVISITS = [(19, 99), (10, 110)]
+# Per-point overlap AUC of the shipped weights on these pairs, less a margin (docs/MODEL_CARD.md).
+OVERLAP_AUC_FLOOR = 0.7
 
 
 @pytest.fixture(scope="module")
@@ -44,6 +46,15 @@ def test_shipped_weights_register_a_low_overlap_revisit(drive, registrar, source
     # the overlap head tells the shared part from the rest: higher on the true overlap
     truly_overlapping = _within(result.source_points, T_target_source, result.target_points, 0.45)
     assert result.source_overlap[truly_overlapping].mean() > result.source_overlap[~truly_overlapping].mean()
+    quality = overlap_score_quality(
+        result.source_points,
+        result.target_points,
+        T_target_source,
+        result.source_overlap,
+        result.target_overlap,
+        0.45,
+    )
+    assert quality.auc > OVERLAP_AUC_FLOOR, quality
 
 
 def _within(points, T_target_source, target_points, radius):
