@@ -35,7 +35,7 @@ registrar:
     verification.method: "predator"
     # PREDATOR checkpoint; empty: the shipped predator_ros/weights file (read-only)
     verification.weights: ""
-    # Torch device of the PREDATOR network, e.g. 'cpu' or 'cuda' (read-only)
+    # Torch device of the PREDATOR network, e.g. 'cpu', 'cuda' or 'cuda:1' (only 'predator' uses it); one torch cannot use here stops the start with the reason (read-only)
     verification.device: "cpu"
 
     # New keyframe when the base moved this far since the last one (m) (valid: 0.05 .. 100.0)
@@ -57,7 +57,7 @@ registrar:
     loop.search_radius: 25.0
     # The radius grows by this per metre driven between the two keyframes since the last accepted loop: room for odometry drift (m/m) (valid: 0.0 .. 1.0)
     loop.search_radius_growth: 0.05
-    # Cap on the grown search radius (m) (valid: 0.5 .. 1000.0)
+    # Cap on the grown search radius (m); at least search_radius (valid: 0.5 .. 1000.0)
     loop.max_search_radius: 75.0
     # Candidates are at least this far back along the path (m) (valid: 0.0 .. 1000000.0)
     loop.min_travel: 50.0
@@ -182,6 +182,12 @@ registrar:
     scan.max_turn_error: 2.0
     # Node: received scans waiting to be processed, at most; beyond, the oldest waiting scan is shed (counted): under overload the newest are processed. 10 (1 s at 10 Hz) absorbs the scan thread's slow-downs while a verification holds the CPU (valid: 1 .. 1000)
     scan.backlog: 10
+    # Node: the waiting scans' messages take at most this much memory (MB), whatever their size; beyond, the oldest waiting scan is shed as for scan.backlog (the newest is always kept). 256 MB holds about 10 clouds of 1.5 M points (valid: 1.0 .. 100000.0)
+    scan.backlog_mb: 256.0
+    # A scan stamped more than this after the last accepted scan is refused (counted as stamp_jump), like one not after it (stamp_not_increasing), so one wild stamp costs one scan (s). Odometry messages likewise: more than this after the newest one, or more than odometry.max_stamp_gap before it, are refused (odometry_stamp_jump, odometry_stamp_not_increasing) (valid: 0.001 .. 1000000000.0)
+    scan.max_stamp_jump: 60.0
+    # Refused stamps in a row that agree among themselves (each after the one before, by at most max_stamp_jump) are a new timeline (a clock jump, a restarted driver or bag): the last of them is taken and mapping goes on in a new session, i.e. a new odometry segment (logged; timeline_restarts in ~/stats). Odometry messages the same way: their history is dropped (odometry_timeline_restarts) (valid: 2 .. 10000)
+    scan.timeline_restart: 5
 
     # With load_directory: find the first scans in the loaded map (no prior) before mapping on, so a restarted robot continues in the saved map frame (read-only)
     relocalization.on_start: false

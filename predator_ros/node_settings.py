@@ -81,7 +81,12 @@ class NodeSettings(ConfigModel):
         description=("PREDATOR checkpoint; empty: the shipped predator_ros/weights file"),
     )
     device: str = Field(
-        "cpu", alias="verification.device", description=("Torch device of the PREDATOR network, e.g. 'cpu' or 'cuda'")
+        "cpu",
+        alias="verification.device",
+        description=(
+            "Torch device of the PREDATOR network, e.g. 'cpu', 'cuda' or 'cuda:1' (only 'predator' uses it); one torch "
+            "cannot use here stops the start with the reason"
+        ),
     )
 
     @model_validator(mode="after")

@@ -98,6 +98,12 @@ def test_installed_registrar_takes_clouds_from_another_process_and_stops_on_sign
             ("-p", "verification.weights:=/nonexistent/weights.pt"),
             "registrar: PREDATOR weights not found at /nonexistent/weights.pt",
         ),
+        (
+            ("-p", "verification.device:=cuda:99"),
+            "registrar: verification.method predator: verification.device 'cuda:99'",
+        ),
+        (("-p", "loop.max_search_radius:=10.0"), "registrar: parameter loop: need search_radius (25.0) <= max_search"),
+        (("-p", "verification.device:="), "registrar: failed to initialize rcl: Couldn't parse parameter override"),
     ],
 )
 def test_bad_start_exits_with_a_one_line_reason(arguments, message):

@@ -1,6 +1,9 @@
 """Fuzzing: 1000 random PointCloud2 and Odometry messages and service requests (headers, fields and data
 anything their types can carry) go through the registrar's own input path and services, and a smaller
-sample over loopback DDS; none stops the node or the pipeline, and a good scan is still mapped after."""
+sample over loopback DDS; none stops the node or the pipeline, and a good stream is still mapped after.
+Header stamps alone: after any stamp of the int32 x uint32 range (nanosec >= 1e9 included), the stream
+that was being mapped is mapped again at once (or, after a stamp the node took, within scan.timeline_restart
+scans)."""
 
 from __future__ import annotations
 
@@ -12,12 +15,14 @@ from rclpy.parameter import Parameter
 from ros_node_harness import running_registrar, wait_for
 from sensor_msgs.msg import PointCloud2, PointField
 
+from predator_ros.geometry.transforms import from_xyz_rpy
 from predator_ros.mapping import LoopClosurePipeline, MappingConfig, with_updates
 from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_pose
 from predator_ros.ros.registrar_node import STAMP_RANGE, RegistrarNode
 from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
 
 MESSAGES = 1000
+HEADERS = 100
 PARAMETERS = {"verification.method": "fpfh_ransac", "odometry_topic": "odom", "reliability": "reliable"}
 NAMES = ("x", "y", "z", "intensity", "ring", "", "X", "x ")
 SPECIAL = (0.0, -0.0, 1e38, -1e38, 1e308, float("nan"), float("inf"), -float("inf"), 5e-324)
@@ -110,17 +115,68 @@ def test_a_thousand_random_inputs_never_stop_the_node(ros_context):
                 response = services.register_clouds(request, RegisterClouds.Response())
                 assert response.message
         assert node.rejected["processing_failed"] == 0, node.summary()
-        # Still mapping: a good scan with its odometry becomes a keyframe.
-        before = node.pipeline.keyframes.next_id
-        stamp = node.pipeline.odometry.newest_scan + 1.0 if np.isfinite(node.pipeline.odometry.newest_scan) else 1.0
-        odometry = Odometry(child_frame_id="velodyne")
-        odometry.header.frame_id, odometry.pose.pose = "odom", matrix_to_pose(np.eye(4))
-        odometry.header.stamp.sec = int(stamp)
-        node._on_odometry(odometry)
-        good = array_to_pointcloud2(rng.uniform(-20, 20, (3000, 3)), frame_id="velodyne")
-        good.header.stamp.sec = int(stamp)
-        process(node, good)
-        assert node.pipeline.keyframes.next_id == before + 1, node.summary()
+        # Still mapping: a good stream with its odometry becomes keyframes (a new timeline at worst).
+        before, points = node.pipeline.keyframes.next_id, rng.uniform(-20, 20, (3000, 3))
+        for i in range(node.pipeline.config.scan.timeline_restart + 1):
+            send_good_scan(node, points, 1000.0 + i, 2.0 * i)
+        assert node.pipeline.keyframes.next_id > before, node.summary()
+    finally:
+        node.destroy_node()
+
+
+def stamped(msg, sec: int, nanosec: int):
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+    return msg
+
+
+def odometry_at(x: float, sec: int, nanosec: int) -> Odometry:
+    odometry = Odometry(child_frame_id="velodyne")
+    odometry.header.frame_id, odometry.pose.pose = "odom", matrix_to_pose(from_xyz_rpy(x, 0, 0, 0, 0, 0))
+    return stamped(odometry, sec, nanosec)
+
+
+def send_good_scan(node: RegistrarNode, points: np.ndarray, stamp: float, x: float) -> None:
+    sec, nanosec = divmod(round(stamp * 1e9), 10**9)
+    node._on_odometry(odometry_at(x, sec, nanosec))
+    process(node, stamped(array_to_pointcloud2(points, frame_id="velodyne"), sec, nanosec))
+
+
+def fuzzed_stamp(rng, stream_s: float) -> tuple[int, int]:
+    """(sec, nanosec) anywhere in int32 x uint32, at its edges, or close to the stream's stamp (taken or not)."""
+    near = int(stream_s) + int(rng.choice([-3600, -61, -59, -1, 0, 1, 30, 59, 61, 3600]))
+    sec = int(rng.choice([near, near, 0, 1, -1, 2**31 - 1, -(2**31), 2**31 - 11, int(rng.integers(-(2**31), 2**31))]))
+    nanosec = int(rng.choice([0, 999_999_999, 10**9, 2 * 10**9, 2**32 - 1, int(rng.integers(0, 2**32))]))
+    return sec, nanosec
+
+
+def test_after_any_header_stamp_the_stream_is_mapped_again(ros_context):
+    rng = np.random.default_rng(15)
+    node = RegistrarNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter(k, value=v)
+            for k, v in {**PARAMETERS, "loop.place_recognition": "none", "keyframe.backlog_widening": 0.0}.items()
+        ],
+    )
+    try:
+        restart, points = node.pipeline.config.scan.timeline_restart, rng.uniform(-20, 20, (1000, 3))
+        stamp, x, wild_taken = 100.0, 0.0, 0
+        for _ in range(HEADERS):
+            sec, nanosec = fuzzed_stamp(rng, stamp)
+            node._on_odometry(odometry_at(x, sec, nanosec))
+            process(node, stamped(array_to_pointcloud2(points, frame_id="velodyne"), sec, nanosec))
+            before, restarts = node.pipeline.keyframes.next_id, node.pipeline.stats.counts["timeline_restarts"]
+            wild_taken += node.pipeline.scan_timeline.newest == sec + nanosec * 1e-9
+            for _ in range(restart + 1):  # the stream goes on where it was
+                stamp, x = stamp + 0.1, x + 2.0
+                send_good_scan(node, points, stamp, x)
+                if node.pipeline.keyframes.next_id > before:
+                    break
+            assert node.pipeline.keyframes.next_id > before, ((sec, nanosec), node.summary())
+            if nanosec >= 10**9:
+                assert node.pipeline.stats.counts["timeline_restarts"] == restarts  # refused, not sec + 1
+        assert node.rejected["bad_stamp"] > HEADERS / 4 and wild_taken > 0, node.summary()
+        assert node.rejected["processing_failed"] == 0, node.summary()
     finally:
         node.destroy_node()
 
@@ -152,7 +208,12 @@ def test_random_clouds_over_dds_never_stop_the_node(ros_context):
             harness.odometry.publish(random_odometry(rng))
         node = harness.node
         assert wait_for(lambda: node.clouds_taken == 60 and len(node.backlog) == 0, 30)
-        stamp = STAMP_RANGE[1] - 1.0  # after any fuzzed stamp the node took
-        harness.send_scan(rng.uniform(-20, 20, (3000, 3)), stamp, T_odom_base=np.eye(4))
-        assert wait_for(lambda: node.pipeline.keyframes.next_id >= 1 and node.pipeline.keyframes.stamps[-1] == stamp)
+        # A stream near the end of the stamp range: after any fuzzed stamp the node took, or a new timeline
+        restart, points = node.pipeline.config.scan.timeline_restart, rng.uniform(-20, 20, (3000, 3))
+        stamps = [STAMP_RANGE[1] - 1.0 - 0.1 * (restart - i) for i in range(restart + 1)]
+        for i, stamp in enumerate(stamps):
+            harness.send_scan(points, stamp, T_odom_base=from_xyz_rpy(2.0 * i, 0, 0, 0, 0, 0))
+        assert wait_for(
+            lambda: node.pipeline.keyframes.next_id >= 1 and node.pipeline.keyframes.stamps[-1] == stamps[-1]
+        )
         assert node.rejected["processing_failed"] == 0, node.summary()

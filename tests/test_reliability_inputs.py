@@ -88,6 +88,52 @@ def test_stamps_that_go_backwards_or_repeat_are_refused_and_counted():
     assert pipeline.stats.dropped == {"stamp_not_increasing": 2, "bad_stamp": 1}
 
 
+def posed_scans(pipeline, stamps, points, x0: float = 0.0) -> list:
+    """Feed a scan at each stamp, 2 m apart (each a keyframe when taken); the events of each."""
+    return [
+        pipeline.process_scan(float(stamp), points, from_xyz_rpy(x0 + 2.0 * i, 0, 0, 0, 0, 0))
+        for i, stamp in enumerate(stamps)
+    ]
+
+
+def test_one_far_future_stamp_costs_one_scan_and_mapping_goes_on():
+    pipeline = LoopClosurePipeline(with_updates(MappingConfig(), NO_LOOPS), never_verified)
+    points = np.random.default_rng(3).uniform(-20, 20, (2000, 3))
+    events = posed_scans(pipeline, [100, 101, 102, 2_000_000_000, 103, 104, 105, 106, 107], points)
+    assert events[3].dropped == [(2e9, "stamp_jump")]
+    assert pipeline.keyframes.stamps.tolist() == [100, 101, 102, 103, 104, 105, 106, 107]
+    assert pipeline.stats.counts["timeline_restarts"] == 0 and pipeline.session_starts == [0]
+
+
+def test_a_stream_that_moved_to_another_timeline_is_taken_as_a_new_session():
+    """The first scan carries a wild stamp (nothing before it to compare with), or the clock jumps back for good:
+    after scan.timeline_restart agreeing stamps the new timeline is taken, in a new session."""
+    pipeline = LoopClosurePipeline(with_updates(MappingConfig(), NO_LOOPS), never_verified)
+    points = np.random.default_rng(4).uniform(-20, 20, (2000, 3))
+    restart = pipeline.config.scan.timeline_restart
+    events = posed_scans(pipeline, [2_000_000_000, *range(103, 103 + restart + 2)], points)
+    assert [e.dropped for e in events[1:restart]] == [[(103.0 + i, "stamp_not_increasing")] for i in range(restart - 1)]
+    assert events[restart].timeline_restart == (2e9, 103.0 + restart - 1, 1)
+    assert pipeline.keyframes.stamps.tolist() == [2e9, *(103.0 + i for i in range(restart - 1, restart + 2))]
+    assert pipeline.session_starts == [0, 1] and pipeline.stats.counts["timeline_restarts"] == 1
+    # Stamps that disagree among themselves (a random mess) never make a timeline
+    mess = posed_scans(pipeline, [50, 10, 5e8, 20, 1e5, 30, 9, 1e9, 1], points, x0=100.0)
+    assert all(e.dropped and e.timeline_restart is None for e in mess)
+
+
+def test_one_far_future_odometry_stamp_does_not_empty_the_odometry_history():
+    config = with_updates(MappingConfig(), {**NO_LOOPS, "odometry.source": "topic"})
+    pipeline = LoopClosurePipeline(config, never_verified)
+    points = np.random.default_rng(5).uniform(-20, 20, (2000, 3))
+    pipeline.add_odometry(100.0, np.eye(4))
+    pipeline.add_odometry(2e9, np.eye(4))  # would have forgotten everything odometry.history before it
+    for i in range(1, 6):
+        pipeline.add_odometry(100.0 + 0.1 * i, from_xyz_rpy(2.0 * i, 0, 0, 0, 0, 0))
+        pipeline.process_scan(100.0 + 0.1 * i - 0.05, points)
+    assert pipeline.stats.dropped == {"odometry_stamp_jump": 1}
+    assert len(pipeline.keyframes.stamps) == 5
+
+
 def test_duplicate_pointfield_names_are_malformed():
     cloud = array_to_pointcloud2(np.array([[1.0, 2.0, 3.0]]))
     cloud.fields = [*cloud.fields, type(cloud.fields[0])(name="x", offset=8, datatype=7, count=1)]

@@ -1,7 +1,8 @@
 """The registrar over loopback DDS under hostile input: stamps no ROS Time output can carry are refused
-(with and without /tf) and the node goes on; a burst of clouds faster than odometry is shed from the oldest,
-every cloud accounted for; cheap requests answer while a registration runs, and too many heavy ones are
-answered "busy" instead of piling up."""
+(with and without /tf) and the node goes on; one far-future stamp costs one scan; a burst of clouds faster
+than odometry is shed from the oldest, every cloud accounted for; cheap requests answer while a registration
+runs, too many heavy ones are answered "busy" instead of piling up, and a burst of 50 concurrent requests to
+each service gets 50 answers."""
 
 from __future__ import annotations
 
@@ -10,14 +11,16 @@ import pytest
 from nav_msgs.msg import Odometry
 from registration_scene import scan, street_scene
 from ros_node_harness import START_STAMP, running_registrar, wait_for
+from std_srvs.srv import Trigger
 
 from predator_ros.geometry.transforms import from_xyz_rpy
-from predator_ros.mapping.scan_intake import StreamGaps
+from predator_ros.mapping.scan_intake import ScanBacklog, StreamGaps
 from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_pose
-from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
+from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes, Relocalize
 
 FPFH = {"verification.method": "fpfh_ransac", "reliability": "reliable"}
-BAD_STAMPS = [(-5, 0), (2147483647, 999999999), (2147483640, 0)]  # the last: + transform_tolerance overflows
+BAD_STAMPS = [(-5, 0), (2147483647, 999999999), (2147483640, 0), (100, 2_000_000_000)]  # 3rd: + tolerance overflows
+BURST = 50  # concurrent requests to each service
 
 
 def stamped_cloud(points: np.ndarray, sec: int, nanosec: int):
@@ -48,6 +51,16 @@ def test_stamps_outputs_cannot_carry_are_refused_and_the_node_goes_on(ros_contex
         assert wait_for(lambda: harness.node.pipeline.keyframes.next_id == 3)
         assert wait_for(lambda: harness.received["path"] and len(harness.received["path"][-1].poses) == 3)
         assert bool(harness.received["tf"]) == publish_tf
+
+
+def test_one_far_future_stamp_costs_one_scan_and_the_next_ones_are_mapped(ros_context):
+    points = np.random.default_rng(2).uniform(-20, 20, (3000, 3))
+    with running_registrar(ros_context, {**FPFH, "odometry_topic": "odom"}) as harness:
+        for i, stamp in enumerate([100, 101, 102, 2_000_000_000, 103, 104, 105, 106, 107]):
+            harness.send_scan(points, stamp, T_odom_base=from_xyz_rpy(2.0 * i, 0, 0, 0, 0, 0))
+        node = harness.node
+        assert wait_for(lambda: node.pipeline.keyframes.next_id == 8), node.summary()
+        assert node.pipeline.stats.dropped == {"stamp_jump": 1, "odometry_stamp_jump": 1}
 
 
 def test_a_burst_faster_than_odometry_is_shed_oldest_first_and_accounted(ros_context):
@@ -91,9 +104,46 @@ def test_cheap_requests_answer_while_a_registration_runs_and_excess_heavy_ones_a
         ), messages
 
 
+def test_every_one_of_a_burst_of_concurrent_requests_to_each_service_is_answered(ros_context, tmp_path):
+    """Beyond the middleware's default depth (10) of a service's requests, a burst used to lose all but the newest
+    10 while the executor took them one at a time: their callers waited for ever."""
+    rng = np.random.default_rng(4)
+    cloud = array_to_pointcloud2(rng.uniform(-20, 20, (600, 3)))
+    with running_registrar(ros_context, {**FPFH, "save_directory": str(tmp_path)}) as harness:
+        name = harness.node.get_fully_qualified_name()
+        cases = [  # (client, request, what each answer starts with unless "busy:")
+            (harness.register_keyframes, RegisterKeyframes.Request(source_id=999, target_id=3), "unknown keyframe"),
+            (harness.register_clouds, RegisterClouds.Request(source=cloud, target=cloud), "fpfh_ransac:"),
+            (harness.save_keyframes, Trigger.Request(), "saved 0 keyframes"),
+            (
+                harness.probe.create_client(Relocalize, f"{name}/relocalize"),
+                Relocalize.Request(cloud=cloud),
+                "not found",
+            ),
+        ]
+        for client, request, answer in cases:
+            assert client.wait_for_service(timeout_sec=20)
+            calls = [client.call_async(request) for _ in range(BURST)]
+            assert wait_for(lambda: all(call.done() for call in calls), 60), (
+                f"{client.srv_name}: {sum(call.done() for call in calls)} of {BURST} answered"
+            )
+            messages = [call.result().message for call in calls]
+            assert all(m.startswith(("busy:", answer)) for m in messages), messages
+            assert any(m.startswith(answer) for m in messages), messages
+
+
 def test_stamp_gaps_count_missing_clouds_but_not_wild_stamps():
     gaps = StreamGaps()
     stamps = [100 + 0.1 * i for i in range(10)] + [101.3, 2**31 - 1.0, 101.4, 101.4, 101.35, 101.8, 1e6, 101.9]
     for stamp in stamps:
         gaps.add(stamp)
     assert gaps.missing == 3 + 3  # 101.0, 101.1, 101.2 and 101.5, 101.6, 101.7 never came
+
+
+def test_the_backlog_is_bounded_in_bytes_too_and_keeps_the_newest():
+    backlog = ScanBacklog(size=10, max_bytes=5000)
+    for i in range(6):
+        backlog.put(i, 2000)
+    assert len(backlog) == 2 and backlog.shed == 4 and backlog.bytes == 4000
+    backlog.put("huge", 50_000)  # bigger than the bound alone: kept, the rest shed
+    assert len(backlog) == 1 and backlog.get(timeout=0.0) == "huge" and backlog.bytes == 0

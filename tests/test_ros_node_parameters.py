@@ -32,6 +32,15 @@ FPFH = {"verification.method": "fpfh_ransac", "reliability": "reliable"}
         ({"reliability": "sometimes"}, "reliability: 'sometimes' is not one of best_effort, reliable"),
         ({"verification.method": "magic"}, "verification.method: 'magic' is not one of predator, fpfh_ransac"),
         ({"keyframe.max_encodings": 3000}, "need max_encodings (3000) <= max_clouds (2000)"),
+        ({"loop.max_search_radius": 10.0}, "need search_radius (25.0) <= max_search_radius (10.0)"),
+        (
+            {"verification.method": "predator", "verification.device": "garbage"},
+            "verification.device 'garbage' cannot be used here: Expected one of cpu, cuda",
+        ),
+        (  # no such GPU, or no CUDA at all
+            {"verification.method": "predator", "verification.device": "cuda:99"},
+            "verification.device 'cuda:99' cannot be used here",
+        ),
     ],
 )
 def test_invalid_parameters_stop_the_start_with_the_reason(ros_context, overrides, message):
@@ -60,6 +69,7 @@ def test_runtime_changes_are_validated_and_applied(ros_context):
             "loop.search_radius": (2000.0, "out of range"),
             "queue.drop_policy": ("sometimes", "is not one of drop_oldest, drop_newest"),
             "keyframe.max_clouds": (100, "need max_encodings (200) <= max_clouds (100)"),
+            "loop.max_search_radius": (20.0, "need search_radius (25.0) <= max_search_radius (20.0)"),
             "pose_graph.enabled": (False, "read-only"),
             "verification.method": ("icp", "read-only"),
         }

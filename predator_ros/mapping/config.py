@@ -82,7 +82,9 @@ class LoopConfig(ConfigModel):
             "odometry drift (m/m)"
         ),
     )
-    max_search_radius: float = Field(75.0, ge=0.5, le=1000.0, description="Cap on the grown search radius (m)")
+    max_search_radius: float = Field(
+        75.0, ge=0.5, le=1000.0, description="Cap on the grown search radius (m); at least search_radius"
+    )
     min_travel: float = Field(
         50.0, ge=0.0, le=1e6, description=("Candidates are at least this far back along the path (m)")
     )
@@ -131,6 +133,15 @@ class LoopConfig(ConfigModel):
             "Keyframes stacked (by odometry) into each descriptor; a few fill the grid of a sparse 16-beam scan"
         ),
     )
+
+    @model_validator(mode="after")
+    def _radius_bounds(self) -> Self:
+        if self.max_search_radius < self.search_radius:
+            raise ValueError(
+                f"need search_radius ({self.search_radius}) <= max_search_radius ({self.max_search_radius}): "
+                "the cap bounds the radius as it grows from search_radius"
+            )
+        return self
 
 
 class AcceptanceConfig(ConfigModel):
@@ -401,6 +412,38 @@ class ScanConfig(ConfigModel):
             "Node: received scans waiting to be processed, at most; beyond, the oldest waiting scan is shed (counted): "
             "under overload the newest are processed. 10 (1 s at 10 Hz) absorbs the scan thread's slow-downs while a "
             "verification holds the CPU"
+        ),
+    )
+    backlog_mb: float = Field(
+        256.0,
+        ge=1.0,
+        le=100_000.0,
+        description=(
+            "Node: the waiting scans' messages take at most this much memory (MB), whatever their size; beyond, the "
+            "oldest waiting scan is shed as for scan.backlog (the newest is always kept). 256 MB holds about 10 "
+            "clouds of 1.5 M points"
+        ),
+    )
+    max_stamp_jump: float = Field(
+        60.0,
+        ge=0.001,
+        le=1e9,
+        description=(
+            "A scan stamped more than this after the last accepted scan is refused (counted as stamp_jump), like one "
+            "not after it (stamp_not_increasing), so one wild stamp costs one scan (s). Odometry messages likewise: "
+            "more than this after the newest one, or more than odometry.max_stamp_gap before it, are refused "
+            "(odometry_stamp_jump, odometry_stamp_not_increasing)"
+        ),
+    )
+    timeline_restart: int = Field(
+        5,
+        ge=2,
+        le=10_000,
+        description=(
+            "Refused stamps in a row that agree among themselves (each after the one before, by at most "
+            "max_stamp_jump) are a new timeline (a clock jump, a restarted driver or bag): the last of them is taken "
+            "and mapping goes on in a new session, i.e. a new odometry segment (logged; timeline_restarts in "
+            "~/stats). Odometry messages the same way: their history is dropped (odometry_timeline_restarts)"
         ),
     )
 

@@ -145,6 +145,8 @@ class ScanEvents:
     dropped: list[tuple[float, str]] = field(default_factory=list)  # (scan stamp, reason)
     queue_dropped: list[Candidate] = field(default_factory=list)  # lost to the queue's drop policy
     evictions: list[Eviction] = field(default_factory=list)
+    # (the last stamp before, the first of the new timeline, the new session) when the stamps moved for good
+    timeline_restart: tuple[float, float, int] | None = None
 
 
 @dataclass

@@ -273,6 +273,12 @@ class OdometrySource:
     def odometry(self, stamp: float, T_odom_base: np.ndarray) -> Released:
         return self.buffer.add_odometry(stamp, T_odom_base)
 
+    def forget_odometry(self) -> Released:
+        """The odometry stream moved to another timeline: its history goes, and the scans held for it are
+        dropped ('odometry_timeline_restart')."""
+        held, self.buffer = self.buffer._pending, OdometryBuffer(self.buffer.config)
+        return Released([], [(stamp, "odometry_timeline_restart") for stamp, _ in held])
+
     def close(self) -> None:
         """Stop KISS-ICP's child process, if it has one."""
         if isinstance(self.kiss_icp, KissIcpProcess):

@@ -38,7 +38,7 @@ from predator_ros.mapping.odometry import MatchedScan, OdometrySource, Released
 from predator_ros.mapping.odometry_edges import OdometryEdges
 from predator_ros.mapping.place_recognition import place_recognition
 from predator_ros.mapping.pose_graph import PoseGraph
-from predator_ros.mapping.scan_checks import checked_points
+from predator_ros.mapping.scan_checks import RESTART, StampTimeline, checked_points
 from predator_ros.mapping.stats import MappingStats
 from predator_ros.mapping.verification_queue import VerificationQueue
 from predator_ros.registration.concurrency import run_both
@@ -82,6 +82,9 @@ class LoopClosurePipeline:
         self._pending_edges: deque[_PendingEdge] = deque()  # keyframes whose edge is still the odometry motion
         self._edge_lock = threading.Lock()  # edges are measured one at a time, in keyframe order
         self.odometry = OdometrySource(config.odometry)
+        self.scan_timeline = StampTimeline(config.scan)
+        # odometry may come a little out of order (the buffer sorts it); what the next scan interpolates across
+        self.odometry_timeline = StampTimeline(config.scan, reorder=config.odometry.max_stamp_gap)
         self.stats = MappingStats()
         self.loops: list[LoopEvent] = []  # accepted loops, in acceptance order
         self.session_starts = [0]  # first keyframe id of each session (start_session)
@@ -118,6 +121,12 @@ class LoopClosurePipeline:
         points, problem = checked_points(points, self.config.scan)
         if problem:
             return self._drop_scan(events, stamp, problem)
+        previous, timeline = self.scan_timeline.newest, self.scan_timeline.check(stamp)
+        if timeline == RESTART:  # odometry of the old timeline cannot continue into this one
+            events.timeline_restart = (previous, stamp, self.start_session())
+            self.stats.add("counts", "timeline_restarts")
+        elif timeline:
+            return self._drop_scan(events, stamp, timeline)
         with self._scan_lock:
             with self.stats.time("odometry"):
                 released = self.odometry.scan(stamp, points, T_odom_base)
@@ -130,6 +139,14 @@ class LoopClosurePipeline:
         events = ScanEvents()
         if not np.isfinite(stamp):  # it would break the stamp order of the odometry history
             self.stats.add("dropped", "odometry_bad_stamp")
+            return events
+        timeline = self.odometry_timeline.check(stamp)
+        if timeline == RESTART:  # the old timeline's history would be matched against this one's scans
+            with self._scan_lock:
+                self._process_released(self.odometry.forget_odometry(), events)
+            self.stats.add("counts", "odometry_timeline_restarts")
+        elif timeline:
+            self.stats.add("dropped", f"odometry_{timeline}")
             return events
         with self._scan_lock:
             self._process_released(self.odometry.odometry(stamp, T_odom_base), events)
@@ -517,6 +534,7 @@ class LoopClosurePipeline:
         with self._lock:
             self.config = config
             self.keyframes.config, self.search.config = config.keyframe, config.loop
+            self.scan_timeline.config = self.odometry_timeline.config = config.scan
             self.queue.config = config.queue
 
     def save(self, directory: str | Path) -> Path:

@@ -152,6 +152,9 @@ class ContinuedOdometry:
     def odometry(self, stamp: float, T_odom_base: np.ndarray) -> Released:
         return self._carried(self.source.odometry(stamp, T_odom_base))
 
+    def forget_odometry(self) -> Released:
+        return self.source.forget_odometry()
+
     def close(self) -> None:
         self.source.close()
 

@@ -6,6 +6,11 @@ Odometry (KISS-ICP) cost grows with the points and degenerates on clouds without
   - fewer than `min_points` left, or all within a box of `min_extent` (e.g. one point repeated), and the
     scan is refused ("too_few_points", "degenerate_extent");
   - more than `max_points` and it is thinned evenly (every k-th point) to at most that many.
+
+Stamps (StampTimeline): KISS-ICP and the keyframes are sequential, so a scan must come after the last one. A
+wild stamp (a driver glitch, a corrupt header) must not become "the last one", or every later scan would be
+refused: a stamp more than `max_stamp_jump` ahead is refused too, and when refused stamps keep agreeing among
+themselves (`timeline_restart` in a row) the stream really moved to another timeline, which is then taken.
 """
 
 from __future__ import annotations
@@ -13,6 +18,8 @@ from __future__ import annotations
 import numpy as np
 
 from predator_ros.mapping.config import ScanConfig
+
+RESTART = "restart"  # StampTimeline.check: taken, on a new timeline
 
 
 def checked_points(points: np.ndarray, config: ScanConfig) -> tuple[np.ndarray, str]:
@@ -29,3 +36,29 @@ def checked_points(points: np.ndarray, config: ScanConfig) -> tuple[np.ndarray, 
         return points, "degenerate_extent"
     step = -(-len(points) // config.max_points)  # ceil: at most max_points remain
     return (points[::step] if step > 1 else points), ""
+
+
+class StampTimeline:
+    """Which stamps continue a stream: a stamp must be after the newest one taken (or, with `reorder`, less than
+    that before it), by at most `config.max_stamp_jump`. Refused stamps that agree among themselves (each after
+    the previous refused one, by at most the jump), `config.timeline_restart` in a row, are a new timeline: the
+    last of them is taken (RESTART)."""
+
+    def __init__(self, config: ScanConfig, reorder: float = 0.0):
+        self.config, self.reorder = config, reorder
+        self.newest: float | None = None  # the newest stamp taken
+        self._refused: list[float] = []  # the refused stamps in a row that agree so far
+
+    def check(self, stamp: float) -> str:
+        """ "" (taken), RESTART (taken, on a new timeline), or why the stamp is refused."""
+        jump = self.config.max_stamp_jump
+        if self.newest is None or -self.reorder < stamp - self.newest <= jump:
+            self.newest, self._refused = stamp if self.newest is None else max(stamp, self.newest), []
+            return ""
+        if self._refused and not 0.0 < stamp - self._refused[-1] <= jump:
+            self._refused = []
+        self._refused.append(stamp)
+        if len(self._refused) >= self.config.timeline_restart:
+            self.newest, self._refused = stamp, []
+            return RESTART
+        return "stamp_jump" if stamp > self.newest else "stamp_not_increasing"

@@ -2,8 +2,8 @@
 
 The subscription callback only puts each message into a ScanBacklog, so DDS is always read at once and
 nothing piles up unseen in the middleware's history; the scan thread takes them in order. When odometry
-cannot keep up, the backlog sheds its oldest message for each new one (counted): the newest scans, where the
-robot is now, are the ones processed. What never reached the node is counted twice over: by the
+cannot keep up, the backlog sheds its oldest message for each new one (counted), also when the waiting messages
+exceed a size in bytes: the newest scans, where the robot is now, are the ones processed. What never reached the node is counted twice over: by the
 middleware's message-lost event where it reports one, and by StreamGaps from the stamps of what arrived.
 """
 
@@ -17,22 +17,25 @@ import numpy as np
 
 
 class ScanBacklog:
-    """At most `size` items waiting for one consumer; a put into a full backlog sheds the oldest."""
+    """At most `size` items, and `max_bytes` of them, waiting for one consumer; a put beyond either sheds the
+    oldest (the newest always stays, whatever its size)."""
 
-    def __init__(self, size: int):
-        self.size = size
+    def __init__(self, size: int, max_bytes: int):
+        self.size, self.max_bytes = size, max_bytes
         self.shed = 0
-        self._items: deque = deque()
+        self.bytes = 0  # of the waiting items
+        self._items: deque[tuple[Any, int]] = deque()
         self._ready = threading.Condition()
 
     def __len__(self) -> int:
         return len(self._items)
 
-    def put(self, item: Any) -> None:
+    def put(self, item: Any, nbytes: int = 0) -> None:
         with self._ready:
-            self._items.append(item)
-            while len(self._items) > self.size:
-                self._items.popleft()
+            self._items.append((item, nbytes))
+            self.bytes += nbytes
+            while len(self._items) > 1 and (len(self._items) > self.size or self.bytes > self.max_bytes):
+                self.bytes -= self._items.popleft()[1]
                 self.shed += 1
             self._ready.notify()
 
@@ -41,7 +44,11 @@ class ScanBacklog:
         with self._ready:
             if not self._items:
                 self._ready.wait(timeout)
-            return self._items.popleft() if self._items else None
+            if not self._items:
+                return None
+            item, nbytes = self._items.popleft()
+            self.bytes -= nbytes
+            return item
 
 
 class StreamGaps:

@@ -17,6 +17,7 @@ from typing import Any
 
 from predator_ros.mapping import Encoder, Verifier
 from predator_ros.registration import LOCAL_METHODS, METHODS  # noqa: F401 - the names, for the node and replay
+from predator_ros.registration.predator import checked_device
 
 
 @dataclass
@@ -35,14 +36,14 @@ class Verification:
 def build_verification(method: str, weights: str | Path | None = None, device: str | None = None) -> Verification:
     """The verification by `method`; PREDATOR loads `weights` (default: the shipped ones) onto `device`.
 
-    Raises ValueError for an unknown method and registration.WeightsNotFoundError when the
+    Raises ValueError for an unknown method or a device torch cannot use, and registration.WeightsNotFoundError when the
     PREDATOR checkpoint is missing (checked now, at startup, not at the first loop candidate).
     """
     if method not in METHODS:
         raise ValueError(f"unknown verification method {method!r}; choose one of {', '.join(METHODS)}")
     prior_verifier = None if method in LOCAL_METHODS else _keyframe_verifier(METHODS["icp"]())
     if method == "predator":
-        predator = METHODS["predator"](weights=weights or None, device=device or None)
+        predator = METHODS["predator"](weights=weights or None, device=checked_device(device) if device else None)
         return Verification(
             method,
             predator,

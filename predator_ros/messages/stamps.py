@@ -34,6 +34,14 @@ def sec_nanosec(stamp_ns: int) -> tuple[int, int]:
     return divmod(int(stamp_ns), NANOSECONDS)
 
 
+def stamp_problem(time_msg) -> str:
+    """Why a builtin_interfaces/Time is not a time ("" when it is): nanosec is the fraction of a second, below
+    1e9 (the ROS client libraries normalise it so); a bigger one is a corrupt header, not sec + nanosec // 1e9."""
+    if not 0 <= time_msg.nanosec < NANOSECONDS:
+        return f"nanosec {time_msg.nanosec} is not in [0, {NANOSECONDS})"
+    return ""
+
+
 def time_to_seconds(time_msg) -> float:
     """Seconds since the epoch of a builtin_interfaces/Time (any message object with sec, nanosec)."""
     return time_msg.sec + time_msg.nanosec * 1e-9

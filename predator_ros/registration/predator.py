@@ -37,6 +37,19 @@ class WeightsNotFoundError(FileNotFoundError):
     """The PREDATOR checkpoint to load does not exist."""
 
 
+def checked_device(device: str) -> str:
+    """`device` once torch can place a tensor there; else ValueError with torch's reason on one line (a bad
+    string, CUDA on a CPU-only build, a missing GPU index, ...)."""
+    import torch
+
+    try:
+        torch.empty(0, device=device)
+    except Exception as error:  # noqa: BLE001 - torch raises RuntimeError, AssertionError, NotImplementedError
+        reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
+        raise ValueError(f"verification.device {device!r} cannot be used here: {reason}") from None
+    return device
+
+
 def load_model(weights: str | Path | None = None, device=None):
     """PredatorModel from a checkpoint (DEFAULT_WEIGHTS when None), on `device` (default CPU)."""
     path = Path(weights) if weights is not None else DEFAULT_WEIGHTS

@@ -48,7 +48,7 @@ from predator_ros.mapping.relocalization import ContinuedOdometry, Relocalizatio
 from predator_ros.mapping.scan_intake import ScanBacklog, StreamGaps
 from predator_ros.mapping.verifiers import build_verification
 from predator_ros.messages.decode import ConversionError, pose_to_matrix, scan_arrays, unused_time_field
-from predator_ros.messages.stamps import time_to_seconds
+from predator_ros.messages.stamps import stamp_problem, time_to_seconds
 from predator_ros.node_settings import NODE_NAMES
 from predator_ros.registration import DEFAULT_WEIGHTS, WeightsNotFoundError
 from predator_ros.registration.worker import RegistrationWorker
@@ -61,11 +61,14 @@ WARN_EVERY_S = 5.0  # throttle of repeated warnings (bad clouds, drops)
 # Input stamps the node takes (s): scan + transform_tolerance (<= 10 s) must still fit a ROS Time (int32 s).
 STAMP_RANGE = (0.0, 2.0**31 - 11.0)
 STOP_TIMEOUT_S = 1.5  # shutdown waits this long for the executor, then as long for the node's threads
+MB = 2**20
+STAMP_DROPS = ("stamp_not_increasing", "stamp_jump")
 EXECUTOR_THREADS = 8  # points, odometry, timers, one registration running, RegistrarServices.WAITING, cheap ones
 _DROP_HINTS = {
     "no_odometry": " (see odometry.hold_time)",
     "odometry_gap": " (see odometry.max_stamp_gap)",
     "stamp_not_increasing": ": its stamp is not after the previous scan's",
+    "stamp_jump": " (its stamp is more than scan.max_stamp_jump after the previous scan's)",
     "odometry_no_fit": ": it fits the previous scans nowhere (not a LiDAR scan of this place?)",
     "too_few_points": " (see scan.min_points)",
     "degenerate_extent": " (see scan.min_extent)",
@@ -105,7 +108,8 @@ class RegistrarNode(Node):
             self.pipeline.start_session()
         self.clouds_received = self.points_received = self.odometry_received = 0
         self.clouds_taken = self.messages_lost = 0  # from DDS; what the middleware reported lost
-        self.backlog, self.stream_gaps = ScanBacklog(self.pipeline.config.scan.backlog), StreamGaps()
+        scan = self.pipeline.config.scan
+        self.backlog, self.stream_gaps = ScanBacklog(scan.backlog, int(scan.backlog_mb * MB)), StreamGaps()
         self.registration_worker = RegistrationWorker(s.method, s.weights, s.device)  # ~/register_clouds
         self.rejected: Counter[str] = Counter()  # inputs not used, by reason
         self.base_frame = s.base_frame
@@ -186,7 +190,7 @@ class RegistrarNode(Node):
         stamp = self._stamp(msg.header, "a cloud", "bad_stamp")  # on arrival: counted even under overload
         if stamp is not None:
             self.stream_gaps.add(stamp)
-            self.backlog.put((msg, stamp, time.perf_counter()))
+            self.backlog.put((msg, stamp, time.perf_counter()), len(msg.data))
 
     def _on_lost(self, info) -> None:
         if info.total_count >= 2**31:  # Fast DDS (Kilted wheels) was seen reporting 2^64 - 2^31 and the like
@@ -208,14 +212,16 @@ class RegistrarNode(Node):
                     self._reject("processing_failed", f"could not process a cloud: {error!r}")
 
     def _stamp(self, header, what: str, reason: str) -> float | None:
-        """The header stamp in seconds, or None (refused, counted) when outputs could not carry it."""
+        """The header stamp in seconds, or None (refused, counted) when it is no time or outputs could not
+        carry it."""
         stamp = time_to_seconds(header.stamp)
-        if STAMP_RANGE[0] <= stamp < STAMP_RANGE[1]:
+        problem = stamp_problem(header.stamp)
+        if not problem and STAMP_RANGE[0] <= stamp < STAMP_RANGE[1]:
             return stamp
         self._reject(
             reason,
             f"skipped {what} from frame '{header.frame_id}' stamped {header.stamp.sec} s "
-            f"{header.stamp.nanosec} ns: stamps must lie in [0, {STAMP_RANGE[1]:.0f}) s",
+            f"{header.stamp.nanosec} ns: " + (problem or f"stamps must lie in [0, {STAMP_RANGE[1]:.0f}) s"),
         )
         return None
 
@@ -345,10 +351,18 @@ class RegistrarNode(Node):
         """Log and count what a scan (or an odometry message releasing held scans) did."""
         log = self.get_logger()
         for stamp, reason in events.dropped:
-            self._warn_once(
-                f"drop:{reason}",
-                f"dropped the scan at {stamp:.3f} s: {reason}"
-                f"{_DROP_HINTS.get(reason, '')}; more are counted in ~/stats",
+            message = f"dropped the scan at {stamp:.3f} s: {reason}{_DROP_HINTS.get(reason, '')}"
+            if reason in STAMP_DROPS:  # rare and telling: each is logged (throttled), with the count
+                count = self.pipeline.stats.dropped[reason]
+                log.warning(f"{message} [{count} so far]", throttle_duration_sec=WARN_EVERY_S)
+            else:
+                self._warn_once(f"drop:{reason}", f"{message}; more are counted in ~/stats")
+        if events.timeline_restart is not None:
+            previous, first, session = events.timeline_restart
+            log.warning(
+                f"the scan stamps moved from {previous:.3f} s to {first:.3f} s and stayed there "
+                f"({self.pipeline.config.scan.timeline_restart} scans in a row): took that as the new timeline; "
+                f"mapping goes on in session {session}, a new odometry segment (timeline_restarts in ~/stats)"
             )
         self._trajectory_changed |= bool(events.keyframes)
         now = time.perf_counter()
@@ -431,7 +445,8 @@ class RegistrarNode(Node):
     def _on_parameters_changed(self, names: set[str]) -> None:
         if names - NODE_NAMES:
             self.pipeline.reconfigure(self.parameters.mapping_config())
-            self.backlog.size = self.pipeline.config.scan.backlog
+            scan = self.pipeline.config.scan
+            self.backlog.size, self.backlog.max_bytes = scan.backlog, int(scan.backlog_mb * MB)
             self.get_logger().info(f"applied {', '.join(sorted(names))}")
 
     def counts(self) -> dict:
@@ -445,6 +460,7 @@ class RegistrarNode(Node):
             "odometry_received": self.odometry_received,
             "rejected_inputs": dict(self.rejected),
             "backlog_length": len(self.backlog),
+            "backlog_mb": round(self.backlog.bytes / MB, 1),
             "queue_length": len(self.pipeline.queue),
             "relocalization": self.relocalization,
             "sessions": list(self.pipeline.session_starts),
@@ -484,7 +500,10 @@ class RegistrarNode(Node):
 
 def main(args=None) -> None:
     sys.setswitchinterval(0.001)  # threads take turns every 1 ms (not 5): a cheap request waits less
-    rclpy.init(args=args)  # also installs SIGINT/SIGTERM handlers that shut the context down
+    try:
+        rclpy.init(args=args)  # also installs SIGINT/SIGTERM handlers that shut the context down
+    except _rclpy.RCLError as error:  # e.g. an argument rcl cannot parse ("-p name:=" with no value)
+        raise SystemExit(f"registrar: {str(error).splitlines()[0]}") from None
     # Built before the node logs "listening": a SIGINT from then on (rclpy chains it to Python's
     # KeyboardInterrupt) must land inside the try below, not in the executor's constructor.
     executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)

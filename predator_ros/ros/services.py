@@ -3,7 +3,8 @@ never an exception (one would stop the executor that serves the node).
 
 Cheap answers (unknown ids, bad clouds) come at once, under any load: the services share a reentrant
 callback group, and only the work itself (a registration, a relocalization, a save) takes turns: one runs, WAITING more
-wait on their own executor threads, and beyond that a request is answered "busy" rather than queued.
+wait on their own executor threads, and beyond that a request is answered "busy" rather than queued. A burst of
+requests waits in the middleware until taken (REQUEST_DEPTH of each service), so every one gets its answer.
 register_clouds registers in a child process (registration_worker.py), so the node runs on meanwhile.
 
   ~/register_keyframes  predator_ros_interfaces/RegisterKeyframes  verify a loop between two stored
@@ -23,12 +24,24 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
 from predator_ros.mapping.acceptance import mean_overlap
 from predator_ros.messages.decode import ConversionError, pointcloud2_to_array, transform_to_matrix
 from predator_ros.ros.conversions import matrix_to_transform
 from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes, Relocalize
+
+# The executor takes one request of a service at a time, each on a free thread: a burst waits in the middleware
+# meanwhile, whose default depth (10) overwrote all but the newest 10 (their callers waited for ever). So requests
+# are kept up to a depth no burst of callers reaches; those that carry clouds (MBs each) a smaller one.
+REQUEST_DEPTH = {"register_keyframes": 1000, "save_keyframes": 1000, "register_clouds": 200, "relocalize": 200}
+
+
+def _requests(service: str) -> QoSProfile:
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=REQUEST_DEPTH[service], reliability=ReliabilityPolicy.RELIABLE
+    )
 
 
 def _initial_guess(request):
@@ -47,12 +60,15 @@ class RegistrarServices:
         self.node = node
         self._running = threading.Lock()
         self._admitted = threading.BoundedSemaphore(1 + self.WAITING)
-        node.create_service(
-            RegisterKeyframes, "~/register_keyframes", self.register_keyframes, callback_group=callback_group
-        )
-        node.create_service(RegisterClouds, "~/register_clouds", self.register_clouds, callback_group=callback_group)
-        node.create_service(Trigger, "~/save_keyframes", self.save_keyframes, callback_group=callback_group)
-        node.create_service(Relocalize, "~/relocalize", self.relocalize, callback_group=callback_group)
+        for srv_type, name, callback in (
+            (RegisterKeyframes, "register_keyframes", self.register_keyframes),
+            (RegisterClouds, "register_clouds", self.register_clouds),
+            (Trigger, "save_keyframes", self.save_keyframes),
+            (Relocalize, "relocalize", self.relocalize),
+        ):
+            node.create_service(
+                srv_type, f"~/{name}", callback, qos_profile=_requests(name), callback_group=callback_group
+            )
 
     @contextmanager
     def _turn(self):
