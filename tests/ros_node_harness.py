@@ -117,7 +117,7 @@ def running_registrar(context, parameters: dict | None = None):
     overrides = [Parameter(name, value=value) for name, value in parameters.items()]
     node = RegistrarNode(context=context, namespace=namespace, parameter_overrides=overrides)
     probe = Node("probe", context=context, namespace=namespace)
-    executor = MultiThreadedExecutor(num_threads=10, context=context)  # the registrar needs 8 (EXECUTOR_THREADS)
+    executor = MultiThreadedExecutor(num_threads=10, context=context)  # the registrar needs 4 (EXECUTOR_THREADS)
     for each in (node, probe):
         executor.add_node(each)
     thread = threading.Thread(target=executor.spin, daemon=True)

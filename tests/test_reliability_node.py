@@ -6,9 +6,13 @@ each service gets 50 answers."""
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import pytest
+import rclpy
 from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
 from registration_scene import scan, street_scene
 from ros_node_harness import START_STAMP, running_registrar, wait_for
 from std_srvs.srv import Trigger
@@ -106,30 +110,39 @@ def test_cheap_requests_answer_while_a_registration_runs_and_excess_heavy_ones_a
 
 def test_every_one_of_a_burst_of_concurrent_requests_to_each_service_is_answered(ros_context, tmp_path):
     """Beyond the middleware's default depth (10) of a service's requests, a burst used to lose all but the newest
-    10 while the executor took them one at a time: their callers waited for ever."""
+    10 while the executor took them one at a time: their callers waited for ever. The caller here is another
+    process's: a participant and an executor of its own, default client QoS."""
     rng = np.random.default_rng(4)
     cloud = array_to_pointcloud2(rng.uniform(-20, 20, (600, 3)))
-    with running_registrar(ros_context, {**FPFH, "save_directory": str(tmp_path)}) as harness:
-        name = harness.node.get_fully_qualified_name()
-        cases = [  # (client, request, what each answer starts with unless "busy:")
-            (harness.register_keyframes, RegisterKeyframes.Request(source_id=999, target_id=3), "unknown keyframe"),
-            (harness.register_clouds, RegisterClouds.Request(source=cloud, target=cloud), "fpfh_ransac:"),
-            (harness.save_keyframes, Trigger.Request(), "saved 0 keyframes"),
-            (
-                harness.probe.create_client(Relocalize, f"{name}/relocalize"),
-                Relocalize.Request(cloud=cloud),
-                "not found",
-            ),
-        ]
-        for client, request, answer in cases:
-            assert client.wait_for_service(timeout_sec=20)
-            calls = [client.call_async(request) for _ in range(BURST)]
-            assert wait_for(lambda: all(call.done() for call in calls), 60), (
-                f"{client.srv_name}: {sum(call.done() for call in calls)} of {BURST} answered"
-            )
-            messages = [call.result().message for call in calls]
-            assert all(m.startswith(("busy:", answer)) for m in messages), messages
-            assert any(m.startswith(answer) for m in messages), messages
+    caller_context = rclpy.Context()
+    rclpy.init(context=caller_context)
+    caller = rclpy.create_node("caller", context=caller_context)
+    executor = SingleThreadedExecutor(context=caller_context)
+    executor.add_node(caller)
+    threading.Thread(target=executor.spin, daemon=True).start()
+    try:
+        with running_registrar(ros_context, {**FPFH, "save_directory": str(tmp_path)}) as harness:
+            name = harness.node.get_fully_qualified_name()
+            cases = [  # (type, service, request, what each answer starts with unless "busy:")
+                (RegisterKeyframes, "register_keyframes", RegisterKeyframes.Request(source_id=999), "unknown keyframe"),
+                (RegisterClouds, "register_clouds", RegisterClouds.Request(source=cloud, target=cloud), "fpfh_ransac:"),
+                (Trigger, "save_keyframes", Trigger.Request(), "saved 0 keyframes"),
+                (Relocalize, "relocalize", Relocalize.Request(cloud=cloud), "not found"),
+            ]
+            for srv_type, service, request, answer in cases:
+                client = caller.create_client(srv_type, f"{name}/{service}")
+                assert client.wait_for_service(timeout_sec=20)
+                calls = [client.call_async(request) for _ in range(BURST)]
+                assert wait_for(lambda: all(call.done() for call in calls), 60), (
+                    f"{service}: {sum(call.done() for call in calls)} of {BURST} answered"
+                )
+                messages = [call.result().message for call in calls]
+                assert all(m.startswith(("busy:", answer)) for m in messages), messages
+                assert any(m.startswith(answer) for m in messages), messages
+    finally:
+        executor.shutdown()
+        caller.destroy_node()
+        rclpy.try_shutdown(context=caller_context)
 
 
 def test_stamp_gaps_count_missing_clouds_but_not_wild_stamps():

@@ -32,6 +32,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]  # the checkout the node process imports from
 
 STATS_PERIOD_S = 0.5
+MAX_GROWTH_MB, SETTLE_GROWTH_MB = 1536, 100  # issue 24's bounds
 SECTION = "## Reliability"
 
 
@@ -40,22 +41,40 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--rate", type=float, default=50.0, help="clouds per second (default 50)")
     parser.add_argument("--duration", type=float, default=30.0, help="seconds of flood (default 30)")
     parser.add_argument("--beams", type=int, default=64, help="LiDAR beams of the generated drive (default 64)")
+    parser.add_argument(
+        "--points",
+        type=int,
+        default=0,
+        help="points per cloud: the drive's clouds thinned, or grown by 1 cm jittered copies of their points (0: as "
+        "generated, ~103k for 64 beams)",
+    )
     parser.add_argument("--bad-every", type=int, default=10, help="every n-th cloud is a bad one (0: none)")
     parser.add_argument("--reliability", choices=("best_effort", "reliable"), default="best_effort")
     parser.add_argument("--odometry", action="store_true", help="publish odometry instead of KISS-ICP in the node")
     parser.add_argument("--cheap-period", type=float, default=0.1, help="s between cheap service calls")
     parser.add_argument("--heavy-period", type=float, default=3.0, help="s between register_clouds calls (0: none)")
+    parser.add_argument("--settle", type=float, default=10.0, help="s of RSS samples after the flood (default 10)")
     parser.add_argument("--write", type=Path, help="replace the Reliability section of this Markdown file")
     args = parser.parse_args(argv)
     args.argv = sys.argv[1:] if argv is None else argv
     return args
 
 
-def drive_clouds(beams: int, count: int = 40) -> list[np.ndarray]:
+def drive_clouds(beams: int, count: int = 40, points: int = 0) -> list[np.ndarray]:
     from predator_ros.data.synthetic import STYLES, plan_drive
 
     drive = plan_drive(5, count, replace(STYLES["grid"], cells=(2, 2), block=(60.0, 75.0)), beams, scan_spacing=1.0)
-    return [drive.scan(i)[:, :3].astype(np.float32) for i in range(count)]
+    clouds = [drive.scan(i)[:, :3].astype(np.float32) for i in range(count)]
+    return [resized(cloud, points, seed) for seed, cloud in enumerate(clouds)] if points else clouds
+
+
+def resized(cloud: np.ndarray, points: int, seed: int) -> np.ndarray:
+    """`cloud` with `points` points: every k-th, or all plus 1 cm jittered copies of random ones."""
+    if len(cloud) >= points:
+        return cloud[np.linspace(0, len(cloud) - 1, points).astype(int)]
+    rng = np.random.default_rng(seed)
+    extra = cloud[rng.integers(0, len(cloud), points - len(cloud))] + rng.normal(0, 0.01, (points - len(cloud), 3))
+    return np.vstack([cloud, extra.astype(np.float32)])
 
 
 def call_repeatedly(client, request, period: float, stop: threading.Event, latencies: list, answers: list):
@@ -72,8 +91,21 @@ def call_repeatedly(client, request, period: float, stop: threading.Event, laten
 
 
 def rss_mb(pid: int) -> float:
-    text = Path(f"/proc/{pid}/status").read_text()
-    return int(re.search(r"VmRSS:\s+(\d+) kB", text).group(1)) / 1024
+    """RSS of the process and all its descendants (KISS-ICP, the registration workers), MB."""
+    return sum(process_rss_mb(pid))
+
+
+def process_rss_mb(pid: int) -> list[float]:
+    """RSS of the process, then of each of its descendants, MB."""
+    try:
+        text = Path(f"/proc/{pid}/status").read_text()
+        sizes = [int(re.search(r"VmRSS:\s+(\d+) kB", text).group(1)) / 1024]
+        for task in Path(f"/proc/{pid}/task").iterdir():
+            for child in (task / "children").read_text().split():
+                sizes += process_rss_mb(int(child))
+    except (OSError, AttributeError):  # a process that just exited
+        return []
+    return sizes
 
 
 def percentiles(values: list[float]) -> str:
@@ -90,7 +122,8 @@ def run(args) -> dict:
     from predator_ros.geometry.transforms import from_xyz_rpy
     from predator_ros.ros.node_probe import NodeProbe, bad_clouds
 
-    clouds = [NodeProbe.cloud(points) for points in drive_clouds(args.beams)]
+    drive = drive_clouds(args.beams, points=args.points)
+    clouds = [NodeProbe.cloud(points) for points in drive]
     bad, cube = bad_clouds(), NodeProbe.cloud(np.random.default_rng(1).uniform(-50, 50, (2_000_000, 3)))
     namespace = f"/stress_{uuid.uuid4().hex[:8]}"
     log = tempfile.NamedTemporaryFile("w+", prefix="registrar_", suffix=".log")
@@ -114,7 +147,7 @@ def run(args) -> dict:
         stderr=subprocess.STDOUT,
     )
     probe = NodeProbe(namespace, args.reliability, depth=10)
-    result: dict = {"kinds": {}, "rss_mb": []}
+    result: dict = {"kinds": {}, "rss_mb": [], "points": round(np.mean([len(points) for points in drive]))}
     try:
         deadline = time.monotonic() + 60
         while probe.points.get_subscription_count() == 0 or not probe.cheap.service_is_ready():
@@ -175,8 +208,13 @@ def run(args) -> dict:
                 result["rss_mb"].append((time.perf_counter() - start, rss_mb(process.pid)))
         flood_s = time.perf_counter() - start
         result["kinds"]["good"] = good
-        time.sleep(5.0)  # the backlog drains (at most scan.backlog clouds) and a last ~/stats comes
+        result["rss_flood_end"] = len(result["rss_mb"])  # samples before: during the flood
+        for _ in range(int(args.settle)):  # the backlog drains (at most scan.backlog clouds); memory must not grow
+            time.sleep(1.0)
+            result["rss_mb"].append((time.perf_counter() - start, rss_mb(process.pid)))
+        time.sleep(1.0)  # a last ~/stats comes
         stop.set()
+        result["rss_processes"] = process_rss_mb(process.pid)
         result["rss_mb"].append((time.perf_counter() - start, rss_mb(process.pid)))
         result.update(
             published=published,
@@ -212,6 +250,7 @@ def report(args, result: dict) -> str:
     never = published - taken
     accounted = taken == shed + scans + refused + node.get("backlog_length", 0)
     rss = [mb for _, mb in result["rss_mb"]]
+    during, after = rss[: result["rss_flood_end"]], rss[result["rss_flood_end"] :]
     cheap_p99 = np.percentile(result["cheap"], 99) if result["cheap"] else np.inf
     pathological = {
         k: v
@@ -243,9 +282,12 @@ def report(args, result: dict) -> str:
             f"scans {scans} (processed {processed}, dropped {dict(dropped)})",
         ),
         (
-            "4. RSS bounded",
-            max(rss) < 2 * rss[1] + 200,
-            f"{rss[0]:.0f} MB at the start, max {max(rss):.0f} MB, {rss[-1]:.0f} MB at the end",
+            f"4. RSS (node + children) grows <= {MAX_GROWTH_MB} MB, flat (+<= {SETTLE_GROWTH_MB} MB) after the flood",
+            max(rss) - rss[0] <= MAX_GROWTH_MB and max(after) - during[-1] <= SETTLE_GROWTH_MB,
+            f"{rss[0]:.0f} MB at the start, max {max(during):.0f} MB during the flood, {during[-1]:.0f} MB at its end, "
+            f"max {max(after):.0f} / {after[-1]:.0f} MB over the {len(after) - 1} s after (node "
+            f"{result['rss_processes'][0]:.0f} MB, children {', '.join(f'{mb:.0f}' for mb in result['rss_processes'][1:])}"
+            " MB)",
         ),
         ("5. pathological clouds refused before KISS-ICP", bool(pathological), str(pathological)),
         (
@@ -264,7 +306,8 @@ def report(args, result: dict) -> str:
         f"- Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores shared with other jobs "
         f"(load average {result['load_at_start']:.1f} at the start, {os.getloadavg()[0]:.1f} at the end), Python "
         f"{platform.python_version()}; the flood publisher runs on the same cores, so timings are upper bounds",
-        f"- Flood: {published} clouds in {result['flood_s']:.1f} s ({args.beams}-beam, {args.reliability}), "
+        f"- Flood: {published} clouds in {result['flood_s']:.1f} s ({args.beams}-beam, {result['points']} points a "
+        f"cloud, {args.reliability}), "
         f"{'odometry topic' if args.odometry else 'KISS-ICP in the node'}; mixed in: "
         + ", ".join(f"{name} x{count}" for name, count in result["kinds"].items() if name != "good"),
         "",

@@ -2,11 +2,12 @@
 
 Threads: the cloud callback only queues each cloud into a bounded backlog (scan_intake.py) that a scan
 thread of the node works off in order, shedding the oldest waiting cloud when odometry falls behind
-(`scan.backlog`, counted); odometry and timers each have a mutually exclusive callback group and the
-services a reentrant one, so under a MultiThreadedExecutor (main() uses one) odometry is never starved
-by a busy cloud stream (the pipeline serialises the two itself) and a cheap request (an unknown id, a
-bad cloud) answers at once while a registration runs: registrations (and saves) run one at a time on
-the requests' own executor threads, a few more wait, the rest are answered "busy". Candidates are
+(`scan.backlog`, `scan.backlog_mb`, counted); odometry and timers each have a mutually exclusive callback
+group, so under a MultiThreadedExecutor (main() uses one) odometry is never starved by a busy cloud stream
+(the pipeline serialises the two itself). The services answer on a DDS participant and executor of their
+own (services.py), so a cheap request (an unknown id, a bad cloud) answers at once while clouds flood in
+and a registration runs: registrations (and saves) run one at a time on the requests' own executor
+threads, a few more wait, the rest are answered "busy". Candidates are
 verified on a worker thread of the node, which also re-measures each new keyframe's odometry edge by ICP
 before the next verification (pose_graph.odometry_edges), so the scan thread does not; what holds
 Python's global lock for long (KISS-ICP, and every registration of keyframe points: FPFH, RANSAC, ICP)
@@ -33,7 +34,7 @@ import numpy as np
 import rclpy
 import rclpy.logging
 from nav_msgs.msg import Odometry
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
@@ -63,7 +64,7 @@ STAMP_RANGE = (0.0, 2.0**31 - 11.0)
 STOP_TIMEOUT_S = 1.5  # shutdown waits this long for the executor, then as long for the node's threads
 MB = 2**20
 STAMP_DROPS = ("stamp_not_increasing", "stamp_jump")
-EXECUTOR_THREADS = 8  # points, odometry, timers, one registration running, RegistrarServices.WAITING, cheap ones
+EXECUTOR_THREADS = 4  # points, odometry, timers, parameter services (the node's services have their own)
 _DROP_HINTS = {
     "no_odometry": " (see odometry.hold_time)",
     "odometry_gap": " (see odometry.max_stamp_gap)",
@@ -147,7 +148,6 @@ class RegistrarNode(Node):
                 QoSProfile(depth=ODOMETRY_DEPTH, reliability=RELIABILITY_POLICIES[s.reliability]),
                 callback_group=MutuallyExclusiveCallbackGroup(),
             )
-        self._service_handlers = RegistrarServices(self, ReentrantCallbackGroup())
         steady, timers = Clock(clock_type=ClockType.STEADY_TIME), MutuallyExclusiveCallbackGroup()
         self.create_timer(s.report_period_s, self.report, callback_group=timers, clock=steady)
         self.create_timer(s.publish_period_s, self._publish_trajectory, callback_group=timers, clock=steady)
@@ -157,6 +157,7 @@ class RegistrarNode(Node):
         self._scans = threading.Thread(target=self._process_scans, name="registrar-scans", daemon=True)
         self._worker.start()
         self._scans.start()
+        self._service_handlers = RegistrarServices(self)  # answering from now on, on their own participant
         odometry = (
             f"odometry from {self.resolve_topic_name(s.odometry_topic)}"
             if s.odometry_topic
@@ -486,6 +487,9 @@ class RegistrarNode(Node):
         self.outputs.statistics(self.counts())
 
     def destroy_node(self) -> None:
+        services = getattr(self, "_service_handlers", None)
+        if services is not None:
+            services.close()
         stopping = getattr(self, "_stopping", None)
         if stopping is not None:
             stopping.set()

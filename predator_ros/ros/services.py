@@ -1,8 +1,10 @@
 """The registrar's services. Every request gets an answer: bad input is success=false with a message,
 never an exception (one would stop the executor that serves the node).
 
-Cheap answers (unknown ids, bad clouds) come at once, under any load: the services share a reentrant
-callback group, and only the work itself (a registration, a relocalization, a save) takes turns: one runs, WAITING more
+Cheap answers (unknown ids, bad clouds) come at once, under any load: the services answer on a DDS participant
+(an rclpy context, with a node and an executor) of their own, so a request never waits behind the cloud flood that
+the node's participant takes in (its datagrams, its wait set, its executor threads); they share a reentrant callback
+group, and only the work itself (a registration, a relocalization, a save) takes turns: one runs, WAITING more
 wait on their own executor threads, and beyond that a request is answered "busy" rather than queued. A burst of
 requests waits in the middleware until taken (REQUEST_DEPTH of each service), so every one gets its answer.
 register_clouds registers in a child process (registration_worker.py), so the node runs on meanwhile.
@@ -24,6 +26,11 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
+import rclpy
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
@@ -55,20 +62,48 @@ def _fail(response, message: str):
 
 class RegistrarServices:
     WAITING = 2  # registrations or saves waiting for the one in progress, at most
+    THREADS = 1 + WAITING + 3  # the one running, those waiting, and cheap answers meanwhile
+    STOP_TIMEOUT_S = 1.5  # a request in progress is abandoned after this
 
-    def __init__(self, node, callback_group):
+    def __init__(self, node):
+        """Serves `node`'s services (under its names, remapped as its own) from a participant of their own."""
         self.node = node
         self._running = threading.Lock()
         self._admitted = threading.BoundedSemaphore(1 + self.WAITING)
+        self._context = Context()
+        rclpy.init(context=self._context, domain_id=node.context.get_domain_id())
+        self._server = Node(  # global arguments (remaps, parameters) are the registrar's, applied to the names
+            f"{node.get_name()}_services",
+            namespace=node.get_namespace(),
+            context=self._context,
+            use_global_arguments=False,
+            start_parameter_services=False,
+            enable_rosout=False,
+        )
+        group = ReentrantCallbackGroup()
         for srv_type, name, callback in (
             (RegisterKeyframes, "register_keyframes", self.register_keyframes),
             (RegisterClouds, "register_clouds", self.register_clouds),
             (Trigger, "save_keyframes", self.save_keyframes),
             (Relocalize, "relocalize", self.relocalize),
         ):
-            node.create_service(
-                srv_type, f"~/{name}", callback, qos_profile=_requests(name), callback_group=callback_group
+            self._server.create_service(
+                srv_type,
+                node.resolve_service_name(f"~/{name}"),
+                callback,
+                qos_profile=_requests(name),
+                callback_group=group,
             )
+        self._executor = MultiThreadedExecutor(num_threads=self.THREADS, context=self._context)
+        self._executor.add_node(self._server)
+        self._spin = threading.Thread(target=self._executor.spin, name="registrar-services", daemon=True)
+        self._spin.start()
+
+    def close(self) -> None:
+        self._executor.shutdown(timeout_sec=self.STOP_TIMEOUT_S)
+        self._spin.join(timeout=self.STOP_TIMEOUT_S)
+        self._server.destroy_node()
+        rclpy.try_shutdown(context=self._context)
 
     @contextmanager
     def _turn(self):
