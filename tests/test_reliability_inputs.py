@@ -7,6 +7,7 @@ from __future__ import annotations
 import pickle
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -132,6 +133,15 @@ def test_one_far_future_odometry_stamp_does_not_empty_the_odometry_history():
         pipeline.process_scan(100.0 + 0.1 * i - 0.05, points)
     assert pipeline.stats.dropped == {"odometry_stamp_jump": 1}
     assert len(pipeline.keyframes.stamps) == 5
+
+
+def test_little_endian_data_marked_big_endian_decodes_without_numpy_warnings():
+    cloud = array_to_pointcloud2(np.random.default_rng(1).uniform(-20, 20, (3000, 3)))
+    cloud.is_bigendian = True  # garbage floats, NaN among them: their cast used to warn on stderr
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        values = pointcloud2_to_array(cloud)
+    assert np.isfinite(values).all() and 0 < len(values) < 3000
 
 
 def test_duplicate_pointfield_names_are_malformed():

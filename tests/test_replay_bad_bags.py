@@ -14,6 +14,7 @@ from replay_fixtures import straight_drive, write_bag
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from predator_ros.bags.recovery import complete_records_end
 from predator_ros.bags.typestore import BAG_MESSAGES, kilted_typestore
 from predator_ros.messages.decode import pointcloud2_to_array
 from predator_ros.replay.command import EXIT_BAD_BAG, EXIT_USAGE, main
@@ -137,10 +138,17 @@ def test_a_truncated_mcap_is_replayed_up_to_its_last_complete_record(tmp_path, c
     mcap = next(bag.glob("*.mcap"))
     mcap.write_bytes(mcap.read_bytes()[: int(mcap.stat().st_size * 0.7)])
     assert replay(bag, tmp_path / "out") == EXIT_BAD_BAG
-    assert "is truncated (recording interrupted?): replayed its first 2.3 of 2.7 MB" in error_line(capsys)
+    line = error_line(capsys)
+    assert "is truncated (recording interrupted?): replayed its first 2.3 of 2.7 MB" in line
+    assert "the 0.4 MB after it are unreadable" in line
     result = summary(tmp_path / "out")
     assert 0 < result["counts"]["scans_read"] < 30 and result["status"]["ok"] is False
     assert output_topics(tmp_path / "out")["/tf"] == result["counts"]["scans_read"]
+    # Cut 10 bytes after a complete record, the sizes round alike: the bytes lost say it is not whole.
+    whole = mcap.read_bytes()
+    mcap.write_bytes(whole[: complete_records_end(whole) + 10])
+    assert replay(bag, tmp_path / "out") == EXIT_BAD_BAG
+    assert "replayed its first 2.3 of 2.3 MB, up to the last complete record; the 10 bytes" in error_line(capsys)
     # Cut inside the first chunk, nothing is complete: still the truncation, not "empty".
     mcap.write_bytes(mcap.read_bytes()[:100_000])
     assert replay(bag, tmp_path / "out") == EXIT_BAD_BAG

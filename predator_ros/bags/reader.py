@@ -153,9 +153,12 @@ class BagInput:
         except (AnyReaderError, OSError, ValueError, KeyError):
             self.close()
             raise ReplayError(problem) from None
+        lost = total - kept  # the unfinished record and the missing summary; may round to 0.0 MB
         self.truncated = (
             f"bag {self.path} is truncated (recording interrupted?): replayed its first {kept / 1e6:.1f} "
-            f"of {total / 1e6:.1f} MB, up to the last complete record"
+            f"of {total / 1e6:.1f} MB, up to the last complete record; the "
+            + (f"{lost / 1e6:.1f} MB" if lost >= 100_000 else f"{lost} bytes")
+            + " after it are unreadable"
         )
         return reader
 

@@ -27,12 +27,15 @@ def checked_points(points: np.ndarray, config: ScanConfig) -> tuple[np.ndarray, 
     first: the other columns (e.g. point times) follow their points."""
     with np.errstate(over="ignore", invalid="ignore"):  # inf for absurd coordinates, NaN for non-finite ones
         squared = np.einsum("ij,ij->i", points[:, :3], points[:, :3])
-    points = points[squared <= config.max_range**2]
+    kept = squared <= config.max_range**2
+    if not kept.all():  # the usual scan keeps all: no copy
+        points = points[kept]
     if len(points) == 0:
         return points, "empty_scan"
     if len(points) < config.min_points:
         return points, "too_few_points"
-    if np.ptp(points[:, :3], axis=0).max() < config.min_extent:
+    xyz = np.ascontiguousarray(points[:, :3].T)  # reductions along rows of 3 columns are ~10x slower
+    if (xyz.max(axis=1) - xyz.min(axis=1)).max() < config.min_extent:
         return points, "degenerate_extent"
     step = -(-len(points) // config.max_points)  # ceil: at most max_points remain
     return (points[::step] if step > 1 else points), ""
