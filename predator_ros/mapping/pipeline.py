@@ -82,9 +82,7 @@ class LoopClosurePipeline:
         self._pending_edges: deque[_PendingEdge] = deque()  # keyframes whose edge is still the odometry motion
         self._edge_lock = threading.Lock()  # edges are measured one at a time, in keyframe order
         self.odometry = OdometrySource(config.odometry)
-        self.scan_timeline = StampTimeline(config.scan)
-        # odometry may come a little out of order (the buffer sorts it); what the next scan interpolates across
-        self.odometry_timeline = StampTimeline(config.scan, reorder=config.odometry.max_stamp_gap)
+        self._new_timelines()
         self.stats = MappingStats()
         self.loops: list[LoopEvent] = []  # accepted loops, in acceptance order
         self.session_starts = [0]  # first keyframe id of each session (start_session)
@@ -124,6 +122,7 @@ class LoopClosurePipeline:
         previous, timeline = self.scan_timeline.newest, self.scan_timeline.check(stamp)
         if timeline == RESTART:  # odometry of the old timeline cannot continue into this one
             events.timeline_restart = (previous, stamp, self.start_session())
+            self.scan_timeline.check(stamp)  # the first stamp of the new session's timeline
             self.stats.add("counts", "timeline_restarts")
         elif timeline:
             return self._drop_scan(events, stamp, timeline)
@@ -465,11 +464,17 @@ class LoopClosurePipeline:
             self._posed.clear()
             self.odometry.close()
             self.odometry = OdometrySource(self.config.odometry)
+            self._new_timelines()  # e.g. the next bag's stamps start earlier
             if self.places is not None:  # local maps never stack keyframes of two odometry frames
                 self.places.start_session(self.keyframes, self.keyframes.next_id)
             if self.pose_graph is not None:
                 self.pose_graph.start_session()
             return len(self.session_starts) - 1
+
+    def _new_timelines(self) -> None:
+        self.scan_timeline = StampTimeline(self.config.scan)
+        # odometry may come a little out of order (the buffer sorts it): by what a scan interpolates across
+        self.odometry_timeline = StampTimeline(self.config.scan, reorder=self.config.odometry.max_stamp_gap)
 
     def _other_session_open(self, candidate: Candidate) -> bool:
         """A candidate into an earlier session at a place the newest loops did not close: kept right after a
