@@ -487,9 +487,6 @@ class RegistrarNode(Node):
         self.outputs.statistics(self.counts())
 
     def destroy_node(self) -> None:
-        services = getattr(self, "_service_handlers", None)
-        if services is not None:
-            services.close()
         stopping = getattr(self, "_stopping", None)
         if stopping is not None:
             stopping.set()
@@ -497,8 +494,11 @@ class RegistrarNode(Node):
             for thread in (self._scans, self._worker):
                 thread.join(timeout=max(0.0, deadline - time.monotonic()))
             self.pipeline.odometry.close()
-            self.registration_worker.close()
+            self.registration_worker.close()  # a request registering there gets its answer: failed
             self.verification_worker.close()
+        services = getattr(self, "_service_handlers", None)
+        if services is not None:  # after the workers: no request still waits for one
+            services.close()
         super().destroy_node()
 
 
