@@ -38,19 +38,25 @@ class RegistrationWorker:
         """RegistrationResult of `method` (default: the worker's); raises what the registration raised
         (e.g. ValueError)."""
         with self._lock:
-            if self._process is None:
-                context = multiprocessing.get_context("spawn")  # no fork of a process with middleware threads
-                self._pipe, child = context.Pipe()
-                self._process = context.Process(
-                    target=_serve, args=(*self._arguments, child), daemon=True, name=self.name
-                )
-                self._process.start()
-                child.close()
+            self._start()
             self._pipe.send((method or self.method, source, target, init))
             outcome = self._pipe.recv()
         if isinstance(outcome, Exception):
             raise outcome
         return outcome
+
+    def start(self) -> None:
+        """Start the child now rather than on the first request (which then waits for no start-up)."""
+        with self._lock:
+            self._start()
+
+    def _start(self) -> None:
+        if self._process is None:
+            context = multiprocessing.get_context("spawn")  # no fork of a process with middleware threads
+            self._pipe, child = context.Pipe()
+            self._process = context.Process(target=_serve, args=(*self._arguments, child), daemon=True, name=self.name)
+            self._process.start()
+            child.close()
 
     def keyframe_verifier(self, method: str | None = None):
         """A pipeline Verifier (source keyframe, target keyframe, init) -> result that registers the two

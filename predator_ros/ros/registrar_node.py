@@ -99,6 +99,7 @@ class RegistrarNode(Node):
         except ValueError as error:  # e.g. damaged weights (model.CheckpointError): the file and why, one line
             raise ValueError(f"verification.method {s.method}: {error}") from None
         self.verification_worker = RegistrationWorker(s.method, s.weights, s.device, "registrar-verify")
+        self.verification_worker.start()  # mapping verifies soon: its memory is there from the start, not mid-drive
         if s.load_directory or s.prior_map:
             self.pipeline = LoopClosurePipeline.load(
                 s.load_directory or s.prior_map, config=self.parameters.mapping_config(), **self._pipeline_arguments()
@@ -495,6 +496,7 @@ class RegistrarNode(Node):
                 thread.join(timeout=max(0.0, deadline - time.monotonic()))
             self.pipeline.odometry.close()
             self.registration_worker.close()  # a request registering there gets its answer: failed
+        if getattr(self, "verification_worker", None) is not None:  # started first thing in _setup
             self.verification_worker.close()
         services = getattr(self, "_service_handlers", None)
         if services is not None:  # after the workers: no request still waits for one
