@@ -81,7 +81,7 @@ class RegistrarNode(Node):
         super().__init__("registrar", **node_kwargs)
         try:
             self._setup()
-        except Exception:
+        except BaseException:  # KeyboardInterrupt too: a SIGINT during the start
             self.destroy_node()
             raise
 
@@ -518,6 +518,9 @@ def main(args=None) -> None:
     except (ValueError, OSError, ImportError) as error:  # bad parameters, missing weights or state
         rclpy.try_shutdown()
         raise SystemExit(f"registrar: {error}") from None
+    except KeyboardInterrupt:  # SIGINT as the start ends, e.g. right after "listening" was logged: a normal stop
+        rclpy.try_shutdown()
+        return
     try:
         executor.add_node(node)
         executor.spin()
