@@ -38,7 +38,7 @@ from predator_ros.mapping.odometry import MatchedScan, OdometrySource, Released
 from predator_ros.mapping.odometry_edges import OdometryEdges
 from predator_ros.mapping.place_recognition import place_recognition
 from predator_ros.mapping.pose_graph import PoseGraph
-from predator_ros.mapping.scan_checks import checked_points
+from predator_ros.mapping.scan_checks import RESTART, StampTimeline, checked_points
 from predator_ros.mapping.stats import MappingStats
 from predator_ros.mapping.verification_queue import VerificationQueue
 from predator_ros.registration.concurrency import run_both
@@ -82,6 +82,7 @@ class LoopClosurePipeline:
         self._pending_edges: deque[_PendingEdge] = deque()  # keyframes whose edge is still the odometry motion
         self._edge_lock = threading.Lock()  # edges are measured one at a time, in keyframe order
         self.odometry = OdometrySource(config.odometry)
+        self._new_timelines()
         self.stats = MappingStats()
         self.loops: list[LoopEvent] = []  # accepted loops, in acceptance order
         self.session_starts = [0]  # first keyframe id of each session (start_session)
@@ -118,6 +119,13 @@ class LoopClosurePipeline:
         points, problem = checked_points(points, self.config.scan)
         if problem:
             return self._drop_scan(events, stamp, problem)
+        previous, timeline = self.scan_timeline.newest, self.scan_timeline.check(stamp)
+        if timeline == RESTART:  # odometry of the old timeline cannot continue into this one
+            events.timeline_restart = (previous, stamp, self.start_session())
+            self.scan_timeline.check(stamp)  # the first stamp of the new session's timeline
+            self.stats.add("counts", "timeline_restarts")
+        elif timeline:
+            return self._drop_scan(events, stamp, timeline)
         with self._scan_lock:
             with self.stats.time("odometry"):
                 released = self.odometry.scan(stamp, points, T_odom_base)
@@ -130,6 +138,14 @@ class LoopClosurePipeline:
         events = ScanEvents()
         if not np.isfinite(stamp):  # it would break the stamp order of the odometry history
             self.stats.add("dropped", "odometry_bad_stamp")
+            return events
+        timeline = self.odometry_timeline.check(stamp)
+        if timeline == RESTART:  # the old timeline's history would be matched against this one's scans
+            with self._scan_lock:
+                self._process_released(self.odometry.forget_odometry(), events)
+            self.stats.add("counts", "odometry_timeline_restarts")
+        elif timeline:
+            self.stats.add("dropped", f"odometry_{timeline}")
             return events
         with self._scan_lock:
             self._process_released(self.odometry.odometry(stamp, T_odom_base), events)
@@ -448,11 +464,17 @@ class LoopClosurePipeline:
             self._posed.clear()
             self.odometry.close()
             self.odometry = OdometrySource(self.config.odometry)
+            self._new_timelines()  # e.g. the next bag's stamps start earlier
             if self.places is not None:  # local maps never stack keyframes of two odometry frames
                 self.places.start_session(self.keyframes, self.keyframes.next_id)
             if self.pose_graph is not None:
                 self.pose_graph.start_session()
             return len(self.session_starts) - 1
+
+    def _new_timelines(self) -> None:
+        self.scan_timeline = StampTimeline(self.config.scan)
+        # odometry may come a little out of order (the buffer sorts it): by what a scan interpolates across
+        self.odometry_timeline = StampTimeline(self.config.scan, reorder=self.config.odometry.max_stamp_gap)
 
     def _other_session_open(self, candidate: Candidate) -> bool:
         """A candidate into an earlier session at a place the newest loops did not close: kept right after a
@@ -517,6 +539,7 @@ class LoopClosurePipeline:
         with self._lock:
             self.config = config
             self.keyframes.config, self.search.config = config.keyframe, config.loop
+            self.scan_timeline.config = self.odometry_timeline.config = config.scan
             self.queue.config = config.queue
 
     def save(self, directory: str | Path, T_world_base: np.ndarray | None = None) -> Path:
