@@ -22,7 +22,9 @@ class Progress:
     epoch: int = 0  # epochs completed
     matchability_enabled: bool = False
     matchability_step: int = -1  # step at which the matchability loss was switched on
-    best_metric: float = float("-inf")  # validation registration recall of the best model (chosen on recall + overlap AUC)
+    best_metric: float = float(
+        "-inf"
+    )  # validation registration recall of the best model (chosen on recall + overlap AUC)
     best_auc: float = float("-inf")
     best_step: int = -1
     train_seconds: float = 0.0  # wall time spent training + validating, summed over sessions
