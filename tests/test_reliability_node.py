@@ -13,6 +13,7 @@ import pytest
 import rclpy
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile
 from registration_scene import scan, street_scene
 from ros_node_harness import START_STAMP, running_registrar, wait_for
 from std_srvs.srv import Trigger
@@ -111,7 +112,9 @@ def test_cheap_requests_answer_while_a_registration_runs_and_excess_heavy_ones_a
 def test_every_one_of_a_burst_of_concurrent_requests_to_each_service_is_answered(ros_context, tmp_path):
     """Beyond the middleware's default depth (10) of a service's requests, a burst used to lose all but the newest
     10 while the executor took them one at a time: their callers waited for ever. The caller here is another
-    process's: a participant and an executor of its own, default client QoS."""
+    process's: a participant and an executor of its own. Its client keeps as many responses as it has calls in
+    flight: with the default depth of 10 a caller slower to take its responses than the node is to answer loses
+    them on its own side (seen once on a loaded machine: exactly 10 of 50), which no server can prevent."""
     rng = np.random.default_rng(4)
     cloud = array_to_pointcloud2(rng.uniform(-20, 20, (600, 3)))
     caller_context = rclpy.Context()
@@ -130,7 +133,7 @@ def test_every_one_of_a_burst_of_concurrent_requests_to_each_service_is_answered
                 (Relocalize, "relocalize", Relocalize.Request(cloud=cloud), "not found"),
             ]
             for srv_type, service, request, answer in cases:
-                client = caller.create_client(srv_type, f"{name}/{service}")
+                client = caller.create_client(srv_type, f"{name}/{service}", qos_profile=QoSProfile(depth=BURST))
                 assert client.wait_for_service(timeout_sec=20)
                 calls = [client.call_async(request) for _ in range(BURST)]
                 assert wait_for(lambda: all(call.done() for call in calls), 60), (

@@ -85,7 +85,9 @@ def test_sequence_spec_takes_a_lidar_by_name_and_rejects_unknown_ones():
     assert (lidar.name, lidar.beams, lidar.sensor_height, lidar.range_noise) == ("pandar40", 40, 1.5, 0.03)
     assert SequenceSpec(sequence="10", seed=1, beams=128).lidar_config().name == "os128"
     assert SequenceSpec(sequence="10", seed=1).generator_settings()["lidar"] == "hdl64"  # the default as before
-    with pytest.raises(ConfigError, match=r"lidar: unknown LiDAR 'velodyne'; choose one of \['hdl32', 'hdl64'"):
+    with pytest.raises(
+        ConfigError, match=r"lidar: unknown LiDAR 'velodyne'; choose one of \['hdl32', 'hdl32_measured', 'hdl64'"
+    ):
         SequenceSpec(sequence="10", seed=1, lidar="velodyne")
     with pytest.raises(ConfigError, match="beams: unknown LiDAR 48"):
         SequenceSpec(sequence="10", seed=1, beams=48)

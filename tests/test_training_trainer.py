@@ -61,8 +61,11 @@ def test_max_minutes_stop_writes_a_checkpoint_and_exports_best(spec_path, tmp_pa
 
 
 def test_matchability_switch_turns_on_and_is_saved(spec_path, tmp_path):
+    always = tiny_train_config(spec_path, tmp_path / "always", model_overrides={"loss": {"matchability_switch": -1.0}})
+    assert Trainer(always, device="cpu", progress_bar=False).loss_fn.matchability_enabled  # < 0: from the first step
+    # 0: on once a full window of steps has been seen (the mean matched fraction is at least 0)
     cfg = tiny_train_config(
-        spec_path, tmp_path, model_overrides={"loss": {"matchability_switch": -1.0}}, switch_window=3
+        spec_path, tmp_path, model_overrides={"loss": {"matchability_switch": 0.0}}, switch_window=3
     )
     trainer = Trainer(cfg, device="cpu", progress_bar=False)
     trainer.fit(max_steps=2)

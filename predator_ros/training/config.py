@@ -69,7 +69,7 @@ class TrainConfig(ConfigModel):
         20,
         ge=1,
         description=(
-            "Matchability loss on once the mean matched fraction of this many steps > loss.matchability_switch"
+            "Matchability loss on once the mean matched fraction of this many steps >= loss.matchability_switch"
         ),
     )
     epochs: int = Field(150, ge=1, description="Epochs to train")

@@ -2,7 +2,7 @@
 
 Batch size 1 pair (the paper). The learning rate is a pure function of the step (warm-up, then
 x decay per epoch), so optimiser + step + progress restore the schedule exactly. The matchability
-loss joins once the mean matched fraction of the last `switch_window` (20) steps exceeds the switch (paper: 30 %).
+loss joins once the mean matched fraction of the last `switch_window` (20) steps reaches the switch (paper: 30 %).
 Checkpoints: runs/<name>/last.pt every `checkpoint_minutes`, at each epoch end and on stop;
 the best model by validation registration recall goes to `export_path` (model-only format).
 The numpy half of a step (pair, augmentation, pyramids, kernel influences) runs on a thread one step
@@ -206,11 +206,11 @@ class Trainer:
         if (
             not p.matchability_enabled
             and len(p.matched_history) == window
-            and np.mean(p.matched_history) > self.model.cfg.loss.matchability_switch
+            and np.mean(p.matched_history) >= self.model.cfg.loss.matchability_switch
         ):
             p.matchability_enabled, p.matchability_step = True, p.step
             print(
-                f"\nstep {p.step}: matched fraction {np.mean(p.matched_history):.2f} > "
+                f"\nstep {p.step}: matched fraction {np.mean(p.matched_history):.2f} >= "
                 f"{self.model.cfg.loss.matchability_switch}: matchability loss switched on",
                 flush=True,
             )
