@@ -230,7 +230,8 @@ def run(args) -> dict:
         process.wait(timeout=60)
         result["sigint_s"] = time.perf_counter() - stopping
         result["returncode"] = process.returncode
-        result["traceback"] = "Traceback" in Path(log.name).read_text()
+        node_log = Path(log.name).read_text()
+        result["traceback"] = node_log[node_log.find("Traceback") :][:3000] if "Traceback" in node_log else ""
         return result
     finally:
         probe.close()
@@ -315,6 +316,8 @@ def report(args, result: dict) -> str:
         "| --- | --- | --- |",
         *(f"| {case} | {verdict(ok)} | {text} |" for case, ok, text in rows),
     ]
+    if result["traceback"]:
+        lines += ["", "The node's log held a traceback:", "", "```", result["traceback"].rstrip(), "```"]
     return "\n".join(lines)
 
 
