@@ -29,7 +29,8 @@ from pathlib import Path
 import rclpy
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
@@ -96,10 +97,21 @@ class RegistrarServices:
             )
         self._executor = MultiThreadedExecutor(num_threads=self.THREADS, context=self._context)
         self._executor.add_node(self._server)
-        self._spin = threading.Thread(target=self._executor.spin, name="registrar-services", daemon=True)
+        self._closing = False
+        self._spin = threading.Thread(target=self._serve, name="registrar-services", daemon=True)
         self._spin.start()
 
+    def _serve(self) -> None:
+        """Spin until close(). SIGINT shuts every rclpy context down, this one too, possibly while the executor
+        waits: what that raises here is the normal end of the node, not a traceback for its log."""
+        try:
+            self._executor.spin()
+        except (ExternalShutdownException, _rclpy.InvalidHandle, _rclpy.RCLError):
+            if self._context.ok() and not self._closing:
+                raise
+
     def close(self) -> None:
+        self._closing = True
         self._executor.shutdown(timeout_sec=self.STOP_TIMEOUT_S)
         self._spin.join(timeout=self.STOP_TIMEOUT_S)
         self._server.destroy_node()
