@@ -117,7 +117,7 @@ def plot_overlap_pair(
                 scatter = ax.scatter(
                     xyz[order, 0], xyz[order, 1], c=scores[order], s=0.6, cmap=CMAP, vmin=0.0, vmax=1.0, linewidths=0
                 )
-            ax.set_title(f"{name}: {label}" if len(rows) > 1 else name)
+            ax.set_title(name)  # the colour bar of the row names what the colours are
             ax.set_aspect("equal")
             ax.set_xlabel("x (m)")
         row_axes[0].set_ylabel("y (m)")
