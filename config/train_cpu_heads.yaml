@@ -17,6 +17,7 @@ bucket_weights: {"10-30": 0.4, "30-60": 0.35, ">60": 0.25}
 augment:
   enabled: true
   max_yaw_deg: 180.0
+  relative_yaw_deg: 30.0         # one yaw for both clouds +-15 deg each: the drives' relative yaws (docs/TRAINING.md)
   max_tilt_deg: 3.0
   jitter_sigma: 0.015
   scale_min: 0.95

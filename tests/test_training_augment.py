@@ -56,3 +56,18 @@ def test_jitter_subsample_and_disabled():
     np.testing.assert_allclose(T2, T, atol=1e-12)
     s3, t3, T3 = augment_pair(source, target, T, AugmentConfig(enabled=False), rng)
     assert s3 is source and t3 is target and np.array_equal(T3, T)
+
+
+def test_a_shared_yaw_keeps_the_recorded_relative_yaw():
+    rng = np.random.default_rng(2)
+    source, target, T = _pair(rng)
+    cfg = AugmentConfig(jitter_sigma=0.0, max_tilt_deg=0.0, relative_yaw_deg=30.0, scale_min=1.0, scale_max=1.0)
+    recorded = np.degrees(np.arctan2(T[1, 0], T[0, 0]))
+    turns = []
+    for seed in range(20):
+        s2, t2, T2 = augment_pair(source, target, T, cfg, np.random.default_rng(seed))
+        np.testing.assert_allclose(transform_points(T2, s2.astype(np.float64)), t2, atol=2e-4)
+        change = np.degrees(np.arctan2(T2[1, 0], T2[0, 0])) - recorded
+        assert abs((change + 180) % 360 - 180) <= 30.0 + 1e-6  # the relative yaw moves by at most +-30 deg
+        turns.append(np.degrees(np.arctan2(s2[0, 1], s2[0, 0]) - np.arctan2(source[0, 1], source[0, 0])))
+    assert np.ptp((np.array(turns) + 180) % 360) > 180  # while each cloud still turns by any yaw

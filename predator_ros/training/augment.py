@@ -18,6 +18,15 @@ from predator_ros.geometry.transforms import invert, random_yaw_transform
 class AugmentConfig(ConfigModel):
     enabled: bool = Field(True, description="Augment training pairs")
     max_yaw_deg: float = Field(180.0, ge=0.0, le=180.0, description="Per cloud, uniform in [-max, max] (deg)")
+    relative_yaw_deg: float | None = Field(
+        None,
+        ge=0.0,
+        le=360.0,
+        description=(
+            "None: each cloud its own yaw. A number: both share one yaw in [-max_yaw, max_yaw] and each adds its own in "
+            "[-relative/2, relative/2], so a pair keeps the relative yaw it was recorded with, within +-relative (deg)"
+        ),
+    )
     max_tilt_deg: float = Field(3.0, ge=0.0, le=90.0, description="Roll and pitch, per cloud (deg)")
     jitter_sigma: float = Field(0.015, ge=0.0, description="Gaussian per coordinate, clipped at 3 sigma (m)")
     scale_min: float = Field(0.95, gt=0.0, description="One scale for both clouds, uniform in [min, max]")
@@ -36,8 +45,14 @@ def augment_pair(
         return source, target, T
     source, target = subsample(source, cfg.max_points, rng), subsample(target, cfg.max_points, rng)
     yaw, tilt = np.radians(cfg.max_yaw_deg), np.radians(cfg.max_tilt_deg)
-    R_s = random_yaw_transform(rng, yaw, tilt)
-    R_t = random_yaw_transform(rng, yaw, tilt)
+    if cfg.relative_yaw_deg is None:
+        R_s = random_yaw_transform(rng, yaw, tilt)
+        R_t = random_yaw_transform(rng, yaw, tilt)
+    else:
+        shared = random_yaw_transform(rng, yaw)
+        half = np.radians(cfg.relative_yaw_deg) / 2
+        R_s = shared @ random_yaw_transform(rng, half, tilt)
+        R_t = shared @ random_yaw_transform(rng, half, tilt)
     scale = rng.uniform(cfg.scale_min, cfg.scale_max)
     T_new = R_t @ T @ invert(R_s)
     T_new[:3, 3] *= scale
