@@ -131,21 +131,20 @@ def delivery(played, before: dict | None, after: dict | None, bag_s: float, rate
     if after is None:
         return result | {"clouds_reached_node": None}
 
-    def grown(key: str, part: str = "node") -> int:
-        earlier = before[part].get(key, 0) if before is not None else 0
-        return int(after[part].get(key, 0) - earlier)
+    def counted(stats: dict | None, *path: str) -> int:
+        for key in path:
+            stats = (stats or {}).get(key, {})
+        return stats or 0
 
-    unusable = sum(
-        after["node"].get("rejected_inputs", {}).get(reason, 0)
-        - (before["node"].get("rejected_inputs", {}).get(reason, 0) if before is not None else 0)
-        for reason in UNUSABLE
-    )
+    def grown(*path: str) -> int:  # over the replay: a node may have counted clouds before it
+        return int(counted(after, "node", *path) - counted(before, "node", *path))
+
     reached = grown("clouds_taken")
     return result | {
         "clouds_reached_node": reached,
         "clouds_lost": played.clouds_sent - reached,
         "clouds_shed": grown("clouds_shed"),
-        "clouds_unusable": int(unusable),
+        "clouds_unusable": sum(grown("rejected_inputs", reason) for reason in UNUSABLE),
         "clouds_processed": grown("clouds_received"),
     }
 
