@@ -150,8 +150,10 @@ def test_a_drain_cut_short_says_the_outputs_may_be_incomplete(registrar, tmp_pat
     arguments += ["--odom-topic", f"{registrar}/odom", "--drain-timeout", "0.01", "--no-progress", "--no-plots"]
     assert main(arguments) == 3
     status = json.loads((tmp_path / "short" / "summary.json").read_text())["status"]
-    assert not status["complete"] and "came from the node within --drain-timeout 0.01 s" in status["error"]
-    assert "the outputs may be incomplete" in capsys.readouterr().err
+    # Which of the two reasons depends on how many ~/stats came in the 0.01 s: too few to tell, or the node busy.
+    assert not status["complete"] and "--drain-timeout 0.01 s" in status["error"]
+    assert "outputs may be incomplete" in status["error"] or "outputs are incomplete" in status["error"]
+    assert status["error"] in capsys.readouterr().err
 
 
 def test_realtime_without_a_node_says_how_to_start_one(tmp_path, capsys, monkeypatch):
