@@ -33,7 +33,7 @@ def perturbed(T, seed=0):
 @pytest.mark.parametrize("method", [IcpPointToPlane, Gicp])
 def test_local_methods_converge_from_a_near_guess(near_pair, method):
     source, target, T_gt = near_pair
-    result = method().register(source, target, init=perturbed(T_gt))
+    result = method().register(source, target, init_T_target_source=perturbed(T_gt))
     rte, rre = pose_error(result.T_target_source, T_gt)
     assert rte < 0.05 and rre < 0.2
     assert result.fitness > 0.7 and result.rmse < 0.2
@@ -100,7 +100,7 @@ def test_refinement_improves_a_perturbed_pose(near_pair, method):
 
 def test_result_repr_is_short_and_readable(near_pair):
     source, target, T_gt = near_pair
-    result = IcpPointToPlane().register(source, target, init=T_gt)
+    result = IcpPointToPlane().register(source, target, init_T_target_source=T_gt)
     text = repr(result)
     assert text.startswith("RegistrationResult(icp)")
     assert 4 <= len(text.splitlines()) <= 8

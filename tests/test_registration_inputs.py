@@ -74,7 +74,7 @@ def test_bad_init_raises(good, init, message):
     source, target = good
     for method in METHODS:
         with pytest.raises(RegistrationInputError, match=message):
-            method().register(source, target, init=init)
+            method().register(source, target, init_T_target_source=init)
 
 
 def test_input_error_is_a_value_error_and_float32_ints_are_accepted(good):
@@ -106,7 +106,7 @@ def test_registrar_validates_before_running_the_network(good):
         with pytest.raises(RegistrationInputError, match=message):
             registrar.encode(cloud)
     with pytest.raises(RegistrationInputError, match="4x4"):
-        registrar.register(source, target, init=np.eye(3))
+        registrar.register(source, target, init_T_target_source=np.eye(3))
 
 
 class _Unused:

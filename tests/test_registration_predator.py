@@ -122,7 +122,7 @@ def test_sampling_modes_use_the_scores(model, encoded, result):
 def test_init_is_kept_but_not_used(registrar, pair, result):
     init = np.eye(4)
     init[:3, 3] = [100.0, 0.0, 0.0]
-    with_init = registrar.register(*pair, init=init)
+    with_init = registrar.register(*pair, init_T_target_source=init)
     assert np.allclose(with_init.T_target_source, result.T_target_source, rtol=0, atol=1e-9)
     assert np.array_equal(with_init.init, init)
 

@@ -196,7 +196,7 @@ def evaluate_pair(name: str, method, source: np.ndarray, target: np.ndarray, T_g
         correspondences=len(result.correspondences),
     )
     refiner = IcpPointToPlane(method.config.replace(refinement="point_to_plane"))
-    refined = refiner.register(result.source_points, result.target_points, init=result.T_target_source)
+    refined = refiner.register(result.source_points, result.target_points, init_T_target_source=result.T_target_source)
     record.update(
         refined=_errors(refined.T_target_source, T_gt), time_refined=record["time_oneshot"] + refined.timings["refine"]
     )

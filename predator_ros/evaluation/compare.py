@@ -23,7 +23,7 @@ from predator_ros.mapping import Candidate, Keyframe, LoopDecision, Verifier, de
 from predator_ros.mapping.config import AcceptanceConfig
 from predator_ros.mapping.events import loop_event
 
-# register(source points, target points, init T_target_source) -> RegistrationResult
+# register(source points, target points, init_T_target_source) -> RegistrationResult
 Register = Callable[[np.ndarray, np.ndarray, np.ndarray], object]
 
 
@@ -47,19 +47,21 @@ class Comparison:
         """`verifier` that also verifies each pair with every comparison method (before it, so a
         failing primary verification still leaves the comparison complete)."""
 
-        def verify(source: Keyframe, target: Keyframe, init: np.ndarray):
+        def verify(source: Keyframe, target: Keyframe, init_T_target_source: np.ndarray):
             for method in self.methods:
-                method.records.append(self._verify(method, source, target, init))
-            return verifier(source, target, init)
+                method.records.append(self._verify(method, source, target, init_T_target_source))
+            return verifier(source, target, init_T_target_source)
 
         return verify
 
-    def _verify(self, method: ComparedMethod, source: Keyframe, target: Keyframe, init: np.ndarray) -> LoopRecord:
+    def _verify(
+        self, method: ComparedMethod, source: Keyframe, target: Keyframe, init_T_target_source: np.ndarray
+    ) -> LoopRecord:
         T_odometry = self.odometry_between(source.id, target.id)
         path_length = abs(source.travelled - target.travelled)
         start = time.perf_counter()
         try:
-            result = method.register(source.points, target.points, init)
+            result = method.register(source.points, target.points, init_T_target_source)
             decision = decide(result, T_odometry, path_length, method.acceptance)
         except Exception as error:  # one failing pair must not stop the comparison (as in the pipeline)
             result, decision = (

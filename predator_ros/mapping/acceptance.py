@@ -174,19 +174,19 @@ def verify_and_decide(
     verifier,
     source,
     target,
-    init: np.ndarray | None,
+    init_T_target_source: np.ndarray | None,
     T_predicted: np.ndarray,
     path_length: float,
     config: AcceptanceConfig,
     prior_verifier=None,
 ) -> tuple[Hypotheses | None, LoopDecision]:
-    """Register a keyframe pair (the global estimate from `verifier`, plus ICP from the prior `init` when
+    """Register a keyframe pair (the global estimate from `verifier`, plus ICP from the prior `init_T_target_source` when
     `prior_verifier` is given) and decide on it. A registration that fails (e.g. too few points) is a
     rejection, not an exception: one failing pair must not stop the mapping."""
     try:
-        verification = Hypotheses.of(verifier(source, target, init))
+        verification = Hypotheses.of(verifier(source, target, init_T_target_source))
         if prior_verifier is not None:
-            verification.from_prior = prior_verifier(source, target, init)
+            verification.from_prior = prior_verifier(source, target, init_T_target_source)
         return verification, decide(verification, T_predicted, path_length, config)
     except Exception as error:
         return None, verification_failed(error)

@@ -16,15 +16,14 @@ from pathlib import Path
 from typing import Any
 
 from predator_ros.mapping import Encoder, Verifier
-from predator_ros.registration import LOCAL_METHODS, METHODS  # noqa: F401 - the names, for the node and replay
-from predator_ros.registration.predator import checked_device
+from predator_ros.registration import LOCAL_METHODS, METHODS, build  # noqa: F401 - the names, for the node and replay
 
 
 @dataclass
 class Verification:
     method: str
-    registration: Any  # the method of registration.METHODS: register(source, target, init) for any clouds
-    verifier: Verifier  # (source keyframe, target keyframe, init) -> RegistrationResult
+    registration: Any  # registration.build(method): register(source, target, init_T_target_source) for any clouds
+    verifier: Verifier  # (source keyframe, target keyframe, init_T_target_source) -> RegistrationResult
     encoder: Encoder | None  # keyframe -> cached encoding (PREDATOR only)
     prior_verifier: Verifier | None  # ICP from the prior, the second hypothesis of a global method
 
@@ -39,21 +38,22 @@ def build_verification(method: str, weights: str | Path | None = None, device: s
     Raises ValueError for an unknown method or a device torch cannot use, and registration.WeightsNotFoundError when the
     PREDATOR checkpoint is missing (checked now, at startup, not at the first loop candidate).
     """
-    if method not in METHODS:
-        raise ValueError(f"unknown verification method {method!r}; choose one of {', '.join(METHODS)}")
-    prior_verifier = None if method in LOCAL_METHODS else _keyframe_verifier(METHODS["icp"]())
+    registration = build(method, weights, device)
+    prior_verifier = None if method in LOCAL_METHODS else _keyframe_verifier(build("icp"))
     if method == "predator":
-        predator = METHODS["predator"](weights=weights or None, device=checked_device(device) if device else None)
         return Verification(
             method,
-            predator,
-            lambda source, target, init: predator.register_encoded(source.encoding, target.encoding, init),
-            lambda keyframe: predator.encode(keyframe.points),
+            registration,
+            lambda source, target, init_T_target_source: registration.register_encoded(
+                source.encoding, target.encoding, init_T_target_source
+            ),
+            lambda keyframe: registration.encode(keyframe.points),
             prior_verifier,
         )
-    registration = METHODS[method]()
     return Verification(method, registration, _keyframe_verifier(registration), None, prior_verifier)
 
 
 def _keyframe_verifier(registration) -> Verifier:
-    return lambda source, target, init: registration.register(source.points, target.points, init)
+    return lambda source, target, init_T_target_source: registration.register(
+        source.points, target.points, init_T_target_source
+    )

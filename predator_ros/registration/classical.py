@@ -18,9 +18,9 @@ from predator_ros.registration.timing import timed
 from predator_ros.registration.validation import validate_init
 
 
-def _prepare(source, target, init, config: RegistrationConfig, timings: dict):
+def _prepare(source, target, init_T_target_source, config: RegistrationConfig, timings: dict):
     """(init, source cloud, target cloud): the validated guess and both clouds voxelised."""
-    init = validate_init(init)
+    init = validate_init(init_T_target_source)
     with timed(timings, "preprocess"):
         clouds = as_open3d(voxelise(source, "source", config)), as_open3d(voxelise(target, "target", config))
     return init, *clouds
@@ -42,7 +42,7 @@ class FpfhRansac:
       RANSAC gets the same threshold, checkers and iteration/confidence budget as PREDATOR;
         10x the iterations registered no additional far pair.
     The robust estimator is config.estimator like PREDATOR's; the default config pins 'ransac'.
-    `init` is not used (a global method); it is validated and kept in the result.
+    `init_T_target_source` is not used (a global method); it is validated and kept in the result.
     """
 
     def __init__(self, config: RegistrationConfig | None = None):
@@ -54,16 +54,22 @@ class FpfhRansac:
         search = o3d.geometry.KDTreeSearchParamHybrid(radius=self.config.fpfh_radius, max_nn=self.config.fpfh_max_nn)
         return np.asarray(o3d.pipelines.registration.compute_fpfh_feature(cloud, search).data).T
 
-    def register(self, source, target, init=None) -> RegistrationResult:
+    def register(self, source, target, init_T_target_source=None) -> RegistrationResult:
         timings = empty_timings()
         with timed(timings, "total"):
-            init, source_cloud, target_cloud = _prepare(source, target, init, self.config, timings)
+            init, source_cloud, target_cloud = _prepare(source, target, init_T_target_source, self.config, timings)
             with timed(timings, "encode"):
                 source_features, target_features = self.features(source_cloud), self.features(target_cloud)
             with timed(timings, "correspond"):
                 correspondences = match_features(source_features, target_features, self.config.mutual)
             return solve_correspondences(
-                source_cloud, target_cloud, correspondences, self.config, timings, "fpfh_ransac", init=init
+                source_cloud,
+                target_cloud,
+                correspondences,
+                self.config,
+                timings,
+                "fpfh_ransac",
+                init_T_target_source=init,
             )
 
 
@@ -77,25 +83,32 @@ class _LocalMethod:
         base = config if config is not None else RegistrationConfig()
         self.config = base.replace(refinement=self.refinement)
 
-    def register(self, source, target, init=None) -> RegistrationResult:
+    def register(self, source, target, init_T_target_source=None) -> RegistrationResult:
         timings = empty_timings()
         with timed(timings, "total"):
-            init, source_cloud, target_cloud = _prepare(source, target, init, self.config, timings)
+            init, source_cloud, target_cloud = _prepare(source, target, init_T_target_source, self.config, timings)
             start = np.eye(4) if init is None else init
             return finish(
-                source_cloud, target_cloud, start, self.refinement, self.config, timings, self.method, init=init
+                source_cloud,
+                target_cloud,
+                start,
+                self.refinement,
+                self.config,
+                timings,
+                self.method,
+                init_T_target_source=init,
             )
 
 
 class IcpPointToPlane(_LocalMethod):
-    """Point-to-plane ICP (Open3D) from init, correspondence distance config.refine_distance."""
+    """Point-to-plane ICP (Open3D) from init_T_target_source, correspondence distance config.refine_distance."""
 
     refinement = "point_to_plane"
     method = "icp"
 
 
 class Gicp(_LocalMethod):
-    """Generalized ICP (Open3D) from init, covariances from config.normal_radius neighbourhoods."""
+    """Generalized ICP (Open3D) from init_T_target_source, covariances from config.normal_radius neighbourhoods."""
 
     refinement = "gicp"
     method = "gicp"

@@ -27,7 +27,7 @@ def finish(
     *,
     correspondences: np.ndarray | None = None,
     inliers: np.ndarray | None = None,
-    init: np.ndarray | None = None,
+    init_T_target_source: np.ndarray | None = None,
     **scores,
 ) -> RegistrationResult:
     """Refine T with `refinement`, score the final pose and pack the result.
@@ -51,7 +51,7 @@ def finish(
         rmse=rmse,
         method=method,
         timings=timings,
-        init=init,
+        init=init_T_target_source,
         **scores,
     )
 
@@ -63,7 +63,7 @@ def solve_correspondences(
     config: RegistrationConfig,
     timings: dict,
     method: str,
-    init: np.ndarray | None = None,
+    init_T_target_source: np.ndarray | None = None,
     **scores,
 ) -> RegistrationResult:
     """config.estimator (RANSAC or ROBIN + GNC) on (K, 2) [source, target] index pairs, then config.refinement."""
@@ -79,6 +79,6 @@ def solve_correspondences(
         method,
         correspondences=correspondences,
         inliers=inliers,
-        init=init,
+        init_T_target_source=init_T_target_source,
         **scores,
     )

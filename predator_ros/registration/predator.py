@@ -8,8 +8,8 @@ for the same inputs and seed the correspondences and RANSAC pose are identical, 
 equal up to round-off (Open3D's ICP sums in parallel). register_encoded is `match` (the network)
 then `solve` (the back end); a benchmark can solve one Matched with many configs.
 
-`init` is not used to estimate the pose: PREDATOR is a global method, and seeding it with a prior
-would hide failures exactly where ICP fails. A given init is validated and returned in
+`init_T_target_source` is not used to estimate the pose: PREDATOR is a global method, and seeding it with a prior
+would hide failures exactly where ICP fails. A given initial guess is validated and returned in
 RegistrationResult.init, so callers (loop verification) can compare the estimate with their prior.
 """
 
@@ -124,11 +124,11 @@ class PredatorRegistration:
         with torch.inference_mode():
             return self.model.encode(pyramid)
 
-    def register(self, source, target, init=None) -> RegistrationResult:
+    def register(self, source, target, init_T_target_source=None) -> RegistrationResult:
         """T_target_source and the evidence for it, from two raw (N, 3) clouds in metres."""
         timings = empty_timings()
         with timed(timings, "total"):
-            init = validate_init(init)
+            init = validate_init(init_T_target_source)
             with timed(timings, "preprocess"):
                 source = validate_cloud(source, "source", self.config.min_points)
                 target = validate_cloud(target, "target", self.config.min_points)
@@ -136,11 +136,11 @@ class PredatorRegistration:
                 encoded_source, encoded_target = self._encode_pair(source, target)
             return self._register(encoded_source, encoded_target, init, timings)
 
-    def register_encoded(self, encoded_source, encoded_target, init=None) -> RegistrationResult:
+    def register_encoded(self, encoded_source, encoded_target, init_T_target_source=None) -> RegistrationResult:
         """Like register, from clouds already passed through `encode`."""
         timings = empty_timings()
         with timed(timings, "total"):
-            return self._register(encoded_source, encoded_target, validate_init(init), timings)
+            return self._register(encoded_source, encoded_target, validate_init(init_T_target_source), timings)
 
     def _register(self, encoded_source, encoded_target, init, timings) -> RegistrationResult:
         with timed(timings, "match"):
@@ -166,7 +166,7 @@ class PredatorRegistration:
             },
         )
 
-    def solve(self, matched: Matched, init=None, timings: dict | None = None) -> RegistrationResult:
+    def solve(self, matched: Matched, init_T_target_source=None, timings: dict | None = None) -> RegistrationResult:
         """The back-end half of register_encoded: sampling, descriptor matching, robust estimate and
         refinement with this PredatorRegistration's config. One Matched can be solved with several configs."""
         config, scores = self.config, matched.scores
@@ -199,7 +199,7 @@ class PredatorRegistration:
             config,
             timings,
             self.method,
-            init=validate_init(init),
+            init_T_target_source=validate_init(init_T_target_source),
             **scores,
         )
 

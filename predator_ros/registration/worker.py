@@ -16,6 +16,8 @@ import threading
 
 import numpy as np
 
+from predator_ros.registration import build
+
 STOP_TIMEOUT_S = 1.0  # then a registration in progress is killed
 
 
@@ -33,13 +35,17 @@ class RegistrationWorker:
         return self._process.pid if self._process is not None else None
 
     def register(
-        self, source: np.ndarray, target: np.ndarray, init: np.ndarray | None = None, method: str | None = None
+        self,
+        source: np.ndarray,
+        target: np.ndarray,
+        init_T_target_source: np.ndarray | None = None,
+        method: str | None = None,
     ):
         """RegistrationResult of `method` (default: the worker's); raises what the registration raised
         (e.g. ValueError)."""
         with self._lock:
             self._start()
-            self._pipe.send((method or self.method, source, target, init))
+            self._pipe.send((method or self.method, source, target, init_T_target_source))
             outcome = self._pipe.recv()
         if isinstance(outcome, Exception):
             raise outcome
@@ -59,9 +65,11 @@ class RegistrationWorker:
             child.close()
 
     def keyframe_verifier(self, method: str | None = None):
-        """A pipeline Verifier (source keyframe, target keyframe, init) -> result that registers the two
-        keyframes' points here, as mapping.verifiers does in-process."""
-        return lambda source, target, init: self.register(source.points, target.points, init, method)
+        """A pipeline Verifier (source keyframe, target keyframe, init_T_target_source) -> result that registers
+        the two keyframes' points here, as mapping.verifiers does in-process."""
+        return lambda source, target, init_T_target_source: self.register(
+            source.points, target.points, init_T_target_source, method
+        )
 
     def close(self) -> None:
         if self._process is not None:
@@ -74,19 +82,17 @@ class RegistrationWorker:
 def _serve(weights: str, device: str, pipe) -> None:
     import signal
 
-    from predator_ros.mapping.verifiers import build_verification
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it closes the pipe
     registrations = {}  # method -> its registration, built on its first request
     while True:
         try:
-            method, source, target, init = pipe.recv()
+            method, source, target, init_T_target_source = pipe.recv()
         except (EOFError, OSError):
             return
         try:
             if method not in registrations:
-                registrations[method] = build_verification(method, weights, device).registration
-            outcome = registrations[method].register(source, target, init=init)
+                registrations[method] = build(method, weights, device)
+            outcome = registrations[method].register(source, target, init_T_target_source)
         except Exception as error:  # noqa: BLE001 - handed to the parent, which answers with it
             # Plain types: any exception class may not survive the pipe, these two always do.
             outcome = (

@@ -145,13 +145,16 @@ class RegistrarServices:
 
     def register_keyframes(self, request, response):
         try:
-            init, problem = _initial_guess(request), self._unknown_pair(request.source_id, request.target_id)
+            init_T_target_source, problem = (
+                _initial_guess(request),
+                self._unknown_pair(request.source_id, request.target_id),
+            )
             if problem:
                 return _fail(response, problem)
             with self._turn() as admitted:
                 if not admitted:
                     return self._busy(response)
-                outcome = self.node.pipeline.verify_pair(request.source_id, request.target_id, init)
+                outcome = self.node.pipeline.verify_pair(request.source_id, request.target_id, init_T_target_source)
         except ConversionError as error:
             return _fail(response, f"initial_guess: {error}")
         except Exception as error:  # noqa: BLE001 - a service must answer whatever went wrong
@@ -166,7 +169,7 @@ class RegistrarServices:
     def register_clouds(self, request, response):
         start = time.perf_counter()
         try:
-            init = _initial_guess(request)
+            init_T_target_source = _initial_guess(request)
             clouds = []
             for name in ("source", "target"):
                 try:
@@ -176,7 +179,7 @@ class RegistrarServices:
             with self._turn() as admitted:
                 if not admitted:
                     return self._busy(response)
-                result = self.node.registration_worker.register(*clouds, init=init)
+                result = self.node.registration_worker.register(*clouds, init_T_target_source=init_T_target_source)
         except Exception as error:  # noqa: BLE001 - e.g. too few points, a bad guess, a failing network
             return _fail(response, str(error) if isinstance(error, ValueError) else repr(error))
         response.success = True
