@@ -159,7 +159,7 @@ def test_pipeline_caps_hold_on_a_long_stream():
         pipeline.process_scan(i * 0.1, rng.uniform(-20, 20, (40, 3)), from_xyz_rpy(0.1 * i, 0, 0, 0, 0, 0))
         if i % 50 == 0:
             for keyframe in pipeline.keyframes.stored()[-10:]:  # as the verifier does: on a snapshot
-                pipeline._ensure_encoded(dataclasses.replace(keyframe))
+                pipeline.encode_keyframe(dataclasses.replace(keyframe))
     assert pipeline.keyframes.next_id == 1500
     assert len(pipeline.keyframes) == 30 and int(pipeline.keyframes.has_cloud().sum()) == 20
     assert sum(k.encoding is not None for k in pipeline.keyframes.stored()) <= 5

@@ -5,8 +5,7 @@ import numpy as np
 
 from predator_ros.geometry.transforms import from_xyz_rpy
 from predator_ros.mapping.config import OdometryConfig
-from predator_ros.mapping.odometry import OdometrySource
-from predator_ros.mapping.relocalization import ContinuedOdometry
+from predator_ros.mapping.odometry import ContinuedOdometry, OdometrySource
 
 SAVED = from_xyz_rpy(40.0, -3.0, 0.5, 0.0, 0.0, np.radians(170))  # where relocalization put the scan at 10 s
 

@@ -109,7 +109,7 @@ def main(argv=None) -> int:
         points = clouds[i % len(clouds)] + rng.normal(0, 0.02, clouds[i % len(clouds)].shape)
         events = pipeline.process_scan(i * 0.16, points, from_xyz_rpy(1.6 * i, 0, 0, 0, 0, 0))
         for keyframe in events.keyframes:  # as the verifier does: encode a snapshot, cached if still stored
-            pipeline._ensure_encoded(dataclasses.replace(keyframe))
+            pipeline.encode_keyframe(dataclasses.replace(keyframe))
         if (i + 1) % args.every == 0:
             stored = pipeline.keyframes.stored()
             sample = {

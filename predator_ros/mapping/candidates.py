@@ -9,6 +9,9 @@ first, then the next closest overall. Without that, a crossing driven twice befo
 slots to the pass that happens to be closest, and the other revisit is never verified. After an
 accepted loop, the next `min_interval` keyframes search nothing: the same place would be closed again.
 (The loop's own keyframe still verifies its candidates to other passes.)
+
+`gather` is the pipeline's candidate step: the radius search, then the keyframes that look alike (place
+recognition), wherever drift or a load put them, and across sessions (sessions.py).
 """
 
 from __future__ import annotations
@@ -41,6 +44,36 @@ def merge(radius: list[Candidate], retrieved: list[Candidate]) -> list[Candidate
     """Radius candidates, then the retrieved ones aiming at another keyframe (each pair is verified once)."""
     targets = {c.target_id for c in radius}
     return radius + [c for c in retrieved if c.target_id not in targets]
+
+
+def gather(
+    query_id: int,
+    place,
+    positions: np.ndarray,
+    keyframes,
+    search: CandidateSearch,
+    places,
+    sessions,
+    config: LoopConfig,
+    suppressed: bool,
+) -> list[Candidate]:
+    """Candidates of the new keyframe `query_id` (its place recognition handle `place`): radius search in the
+    best `positions` (N, 3), then retrieval by `places` (a PlaceRecognition, or None). `keyframes`: the
+    KeyframeBuffer; `sessions`: the pipeline's Sessions. When `suppressed` (just after a loop), only the
+    candidates into an earlier session at a place the loop did not close are kept."""
+    earlier_session = sessions.earlier(query_id + 1)
+    tied = sessions.tied()
+    stamps, travelled, has_cloud = keyframes.stamps, keyframes.travelled, keyframes.has_cloud()
+    # Once a loop tied this session to the map, positions are comparable: earlier sessions' keyframes nearby are
+    # candidates too (far back in travel and time by construction).
+    radius_targets = has_cloud if tied else has_cloud & ~earlier_session
+    candidates = search.find(query_id, positions, stamps, travelled, radius_targets, earlier_session if tied else None)
+    if places is not None:
+        allowed = (far_back(query_id, stamps, travelled, config) | earlier_session[:query_id]) & has_cloud[:query_id]
+        candidates = merge(candidates, places.find(query_id, place, allowed, positions, config))
+    if suppressed:
+        candidates = [c for c in candidates if sessions.open_elsewhere(c, search)]
+    return candidates
 
 
 class CandidateSearch:

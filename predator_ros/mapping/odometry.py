@@ -6,6 +6,10 @@ linear on translation) and never extrapolates. A scan newer than the newest odom
 `hold_time`, for odometry to catch up; time here is the newest stamp seen on either stream, so a
 replay behaves the same at any speed. Every scan that cannot be matched is dropped with a counted
 reason, never silently.
+
+A restarted robot's odometry starts in a frame of its own. ContinuedOdometry carries it into a loaded
+map's odometry frame from one relocalized scan (relocalization.py), so new keyframes continue the saved
+trajectory and graph.
 """
 
 from __future__ import annotations
@@ -283,3 +287,48 @@ class OdometrySource:
         """Stop KISS-ICP's child process, if it has one."""
         if isinstance(self.kiss_icp, KissIcpProcess):
             self.kiss_icp.close()
+
+
+class ContinuedOdometry:
+    """A new session's odometry (an OdometrySource), carried into the loaded map's odometry frame.
+
+    The scan at `stamp` lies at `T_saved_odom_base` in the saved odometry frame (the relocalization, through
+    the loaded map -> odom correction); once odometry gives that scan its pose, every pose is carried by the
+    same offset T_saved_odom_odom. Scans matched before it are dropped ('before_relocalization'); when the
+    relocalized scan itself was dropped (no odometry for it), `lost` is set and later ones are dropped too,
+    so the caller can relocalize again.
+    """
+
+    def __init__(self, source: OdometrySource, stamp: float, T_saved_odom_base: np.ndarray):
+        self.source, self.stamp, self.T_saved_odom_base = source, stamp, np.asarray(T_saved_odom_base, dtype=float)
+        self.T_saved_odom_odom: np.ndarray | None = None  # fixed by the relocalized scan
+        self.lost = False
+
+    def scan(self, stamp: float, points: np.ndarray, T_odom_base: np.ndarray | None = None) -> Released:
+        return self._carried(self.source.scan(stamp, points, T_odom_base))
+
+    def odometry(self, stamp: float, T_odom_base: np.ndarray) -> Released:
+        return self._carried(self.source.odometry(stamp, T_odom_base))
+
+    def forget_odometry(self) -> Released:
+        return self.source.forget_odometry()
+
+    def close(self) -> None:
+        self.source.close()
+
+    @property
+    def newest_scan(self) -> float:
+        return self.source.newest_scan
+
+    def _carried(self, released: Released) -> Released:
+        matched, dropped = [], list(released.dropped)
+        self.lost |= any(stamp == self.stamp for stamp, _ in released.dropped) and self.T_saved_odom_odom is None
+        for scan in released.matched:
+            if self.T_saved_odom_odom is None and scan.stamp == self.stamp:
+                self.T_saved_odom_odom = self.T_saved_odom_base @ invert(scan.T_odom_base)
+            if self.T_saved_odom_odom is None:
+                self.lost |= scan.stamp > self.stamp
+                dropped.append((scan.stamp, "before_relocalization"))
+            else:
+                matched.append(scan._replace(T_odom_base=self.T_saved_odom_odom @ scan.T_odom_base))
+        return Released(matched, dropped)

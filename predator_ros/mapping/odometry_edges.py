@@ -9,11 +9,17 @@ few keyframes' clouds, started at the odometry motion; the odometry edge is kept
   - the geometry leaves a direction unconstrained (a straight tunnel or an open field), measured by the
     weakest eigenvalue of the mean n n^T of the matched target normals;
   - ICP moved further from odometry than any odometry worth having errs between two keyframes.
+
+EdgeBacklog keeps the keyframes whose edge is still the odometry motion: the scan thread adds each new
+keyframe, and whoever calls `measure` (the worker before each verification, the scan thread only when the
+backlog grows long) measures them one at a time, in keyframe order.
 """
 
 from __future__ import annotations
 
+import threading
 from collections import deque
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -22,6 +28,7 @@ import open3d as o3d
 from predator_ros.geometry.transforms import invert, rotation_angle_deg
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.mapping.config import PoseGraphConfig
+from predator_ros.mapping.stats import MappingStats
 
 _registration = o3d.pipelines.registration
 NORMAL_RADIUS_VOXELS = 2.5  # normals from neighbourhoods of 2.5 voxels, as the registration's preprocessing
@@ -107,3 +114,49 @@ class OdometryEdges:
         ):
             return Edge(T_odometry, "odometry_far_from_icp")
         return Edge(T, "icp")
+
+
+class _PendingEdge(NamedTuple):
+    keyframe_id: int
+    cloud: np.ndarray
+    T_odom_base: np.ndarray
+    first_of_session: bool
+
+
+class EdgeBacklog:
+    """Keyframes waiting for their edge to be measured; `on_measured(keyframe_id, T_previous_current)` is
+    called for each edge ICP measured (the caller replaces the pose graph's edge with it)."""
+
+    def __init__(self, config: PoseGraphConfig, stats: MappingStats, on_measured: Callable[[int, np.ndarray], None]):
+        self.edges = OdometryEdges(config)
+        self.stats, self.on_measured = stats, on_measured
+        self._pending: deque[_PendingEdge] = deque()
+        self._pending_lock = threading.Lock()  # the scan thread adds while the worker takes
+        self._measuring = threading.Lock()  # edges are measured one at a time, in keyframe order
+
+    def __len__(self) -> int:
+        return len(self._pending)
+
+    def add(self, keyframe_id: int, cloud: np.ndarray, T_odom_base: np.ndarray, first_of_session: bool) -> None:
+        with self._pending_lock:
+            self._pending.append(_PendingEdge(keyframe_id, cloud, T_odom_base, first_of_session))
+
+    def measure(self, max_pending: int = 0) -> None:
+        """Measure the oldest waiting edges until at most `max_pending` wait."""
+        if len(self._pending) <= max_pending:  # the scan thread must not wait for the worker's edges
+            return
+        with self._measuring:
+            while True:
+                with self._pending_lock:
+                    if len(self._pending) <= max_pending:
+                        return
+                    pending = self._pending.popleft()
+                if pending.first_of_session:
+                    self.edges.reset()
+                with self.stats.time("odometry_edge"):
+                    edge = self.edges.measure(pending.cloud, pending.T_odom_base)
+                if edge is None:
+                    continue
+                self.stats.add("counts", f"edges_{edge.source}")
+                if edge.source == "icp":
+                    self.on_measured(pending.keyframe_id, edge.T_previous_current)

@@ -11,15 +11,39 @@ Stamps (StampTimeline): KISS-ICP and the keyframes are sequential, so a scan mus
 wild stamp (a driver glitch, a corrupt header) must not become "the last one", or every later scan would be
 refused: a stamp more than `max_stamp_jump` ahead is refused too, and when refused stamps keep agreeing among
 themselves (`timeline_restart` in a row) the stream really moved to another timeline, which is then taken.
+
+RecentMotion: the last scans' poses, whose motion deskews a keyframe's points (geometry/deskew.py).
 """
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 
-from predator_ros.mapping.config import ScanConfig
+from predator_ros.geometry.deskew import NO_MOTION_YET, NOT_DESKEWED, deskew_by_last_step
+from predator_ros.mapping.config import MappingConfig, ScanConfig
+from predator_ros.mapping.stats import MappingStats
 
 RESTART = "restart"  # StampTimeline.check: taken, on a new timeline
+
+
+def checked_scan(
+    stamp: float, points: np.ndarray, point_times: np.ndarray | None, config: ScanConfig
+) -> tuple[np.ndarray, str]:
+    """(the usable points, "") or (the points, why the scan is refused): the shape, the point times (N,), the
+    stamp, then checked_points. With times, the points come back (N, 4): the times follow their points."""
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3:
+        return points, "bad_shape"
+    if point_times is not None:
+        point_times = np.asarray(point_times, dtype=float).reshape(-1)
+        if len(point_times) != len(points):
+            return points, "bad_point_times"
+        points = np.column_stack([points, point_times])
+    if not np.isfinite(stamp):
+        return points, "bad_stamp"
+    return checked_points(points, config)
 
 
 def checked_points(points: np.ndarray, config: ScanConfig) -> tuple[np.ndarray, str]:
@@ -65,3 +89,41 @@ class StampTimeline:
             self.newest, self._refused = stamp, []
             return RESTART
         return "stamp_jump" if stamp > self.newest else "stamp_not_increasing"
+
+
+class RecentMotion:
+    def __init__(self):
+        self._posed: deque[tuple[float, np.ndarray]] = deque(maxlen=3)  # the last scans' (stamp, T_odom_base)
+
+    def add(self, stamp: float, T_odom_base: np.ndarray) -> None:
+        self._posed.append((stamp, T_odom_base))
+
+    def clear(self) -> None:
+        self._posed.clear()
+
+    def deskewed(self, points: np.ndarray, config: MappingConfig, stats: MappingStats) -> np.ndarray | None:
+        """The scan's points (N, 3), deskewed when they came with times (N, 4), by the motion of the last step
+        (constant velocity); as they are without times, and counted as not_deskewed when the times span over
+        scan.max_sweep_s or a gap in the scans hides the motion. None (no keyframe from this scan) when it is
+        smeared and cannot be deskewed: counted as no_motion_yet for the first two scans, whose motion is not
+        known (a smeared first keyframe put loops to it 1-2 m off), as turning when the turn rate changed too
+        fast (scan.max_turn_error)."""
+        if points.shape[1] == 3:
+            return points
+        if np.ptp(points[:, 3]) > config.scan.max_sweep_s:
+            stats.add("counts", NOT_DESKEWED)
+            return points[:, :3]
+        if len(self._posed) < 3:
+            stats.add("counts", NO_MOTION_YET)
+            return None
+        with stats.time("deskew"):
+            deskewed, outcome = deskew_by_last_step(
+                points[:, :3],
+                points[:, 3],
+                [T_odom_base for _, T_odom_base in self._posed],
+                [stamp for stamp, _ in self._posed],
+                config.odometry.max_stamp_gap,
+                config.scan.max_turn_error,
+            )
+        stats.add("counts", outcome)
+        return deskewed

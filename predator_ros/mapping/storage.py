@@ -148,8 +148,9 @@ def write(state: dict, directory: Path, T_world_base: np.ndarray | None = None) 
     return directory
 
 
-def load_pipeline(cls, directory: Path, verifier, encoder, config):
-    """Rebuild a pipeline of class `cls` from a saved directory; the pose graph is re-optimised.
+def load_pipeline(cls, directory: Path, config: MappingConfig | None, arguments: dict):
+    """Rebuild a pipeline `cls(config, **arguments)` from a saved directory (with the saved config when `config`
+    is None); the pose graph is re-optimised.
     Raises FileNotFoundError when `directory` holds no saved state, StateError when it is damaged."""
     if not (directory / MANIFEST).is_file():
         raise FileNotFoundError(f"{directory} is not a saved mapping state: {MANIFEST} is missing")
@@ -159,7 +160,7 @@ def load_pipeline(cls, directory: Path, verifier, encoder, config):
             config = MappingConfig.from_dict(yaml.safe_load(_verified(directory, manifest, manifest["config"])))
         except (yaml.YAMLError, ConfigError) as error:
             raise StateError(f"{directory / manifest['config']}: {error}") from None
-    pipeline = cls(config, verifier, encoder)
+    pipeline = cls(config, **arguments)
     keyframes = _parsed(directory, manifest, manifest["keyframes"], "keyframes")
     sessions = set(_parsed(directory, manifest, manifest["keyframes"], "sessions", default=[0])) - {0}
     for record in keyframes:
