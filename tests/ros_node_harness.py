@@ -93,7 +93,7 @@ class Harness:
     ) -> None:
         """Publish odometry (if given) and the cloud (with a float32 `time` field of `point_times`, s from the
         stamp, if given), then wait until the node has taken the cloud in."""
-        handled = self.node.clouds_received + self.node.clouds_rejected
+        handled = self.node.intake.clouds_received + self.node.intake.clouds_rejected
         if T_odom_base is not None:
             odometry = Odometry(child_frame_id=frame_id, pose=Odometry().pose)
             odometry.header.frame_id, odometry.header.stamp = "odom", seconds_to_time(stamp)
@@ -102,9 +102,9 @@ class Harness:
         fields = ("x", "y", "z") if point_times is None else ("x", "y", "z", "time")
         values = points if point_times is None else np.column_stack([points, point_times])
         self.points.publish(array_to_pointcloud2(values, frame_id, seconds_to_time(stamp), fields))
-        assert wait_for(lambda: self.node.clouds_received + self.node.clouds_rejected > handled, timeout_s), (
-            f"the node did not take in the cloud at {stamp} s"
-        )
+        assert wait_for(
+            lambda: self.node.intake.clouds_received + self.node.intake.clouds_rejected > handled, timeout_s
+        ), f"the node did not take in the cloud at {stamp} s"
 
 
 @contextmanager

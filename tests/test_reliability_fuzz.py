@@ -89,9 +89,9 @@ def random_keyframes_request(rng) -> RegisterKeyframes.Request:
 
 def process(node: RegistrarNode, cloud: PointCloud2) -> None:
     """What the node does with a cloud, here and now: the check on arrival, then the scan thread's part."""
-    stamp = node._stamp(cloud.header, "a cloud", "bad_stamp")
+    stamp = node.stamp(cloud.header, "a cloud", "bad_stamp")
     if stamp is not None:
-        node._process_cloud(cloud, stamp, time.perf_counter())
+        node.process_cloud(cloud, stamp, time.perf_counter())
 
 
 def test_a_thousand_random_inputs_never_stop_the_node(ros_context):
@@ -100,13 +100,13 @@ def test_a_thousand_random_inputs_never_stop_the_node(ros_context):
         context=ros_context, parameter_overrides=[Parameter(k, value=v) for k, v in PARAMETERS.items()]
     )
     try:
-        services = node._service_handlers
+        services = node.service_handlers
         for _ in range(MESSAGES):
             kind = rng.random()
             if kind < 0.6:
                 process(node, random_cloud(rng))
             elif kind < 0.85:
-                node._on_odometry(random_odometry(rng))
+                node.on_odometry(random_odometry(rng))
             elif kind < 0.95:
                 response = services.register_keyframes(random_keyframes_request(rng), RegisterKeyframes.Response())
                 assert not response.success and response.message
@@ -114,7 +114,7 @@ def test_a_thousand_random_inputs_never_stop_the_node(ros_context):
                 request = RegisterClouds.Request(source=random_cloud(rng), target=random_cloud(rng))
                 response = services.register_clouds(request, RegisterClouds.Response())
                 assert response.message
-        assert node.rejected["processing_failed"] == 0, node.summary()
+        assert node.intake.rejected["processing_failed"] == 0, node.summary()
         # Still mapping: a good stream with its odometry becomes keyframes (a new timeline at worst).
         before, points = node.pipeline.keyframes.next_id, rng.uniform(-20, 20, (3000, 3))
         for i in range(node.pipeline.config.scan.timeline_restart + 1):
@@ -137,7 +137,7 @@ def odometry_at(x: float, sec: int, nanosec: int) -> Odometry:
 
 def send_good_scan(node: RegistrarNode, points: np.ndarray, stamp: float, x: float) -> None:
     sec, nanosec = divmod(round(stamp * 1e9), 10**9)
-    node._on_odometry(odometry_at(x, sec, nanosec))
+    node.on_odometry(odometry_at(x, sec, nanosec))
     process(node, stamped(array_to_pointcloud2(points, frame_id="velodyne"), sec, nanosec))
 
 
@@ -163,7 +163,7 @@ def test_after_any_header_stamp_the_stream_is_mapped_again(ros_context):
         stamp, x, wild_taken = 100.0, 0.0, 0
         for _ in range(HEADERS):
             sec, nanosec = fuzzed_stamp(rng, stamp)
-            node._on_odometry(odometry_at(x, sec, nanosec))
+            node.on_odometry(odometry_at(x, sec, nanosec))
             process(node, stamped(array_to_pointcloud2(points, frame_id="velodyne"), sec, nanosec))
             before, restarts = node.pipeline.keyframes.next_id, node.pipeline.stats.counts["timeline_restarts"]
             wild_taken += node.pipeline.scan_timeline.newest == sec + nanosec * 1e-9
@@ -175,8 +175,8 @@ def test_after_any_header_stamp_the_stream_is_mapped_again(ros_context):
             assert node.pipeline.keyframes.next_id > before, ((sec, nanosec), node.summary())
             if nanosec >= 10**9:
                 assert node.pipeline.stats.counts["timeline_restarts"] == restarts  # refused, not sec + 1
-        assert node.rejected["bad_stamp"] > HEADERS / 4 and wild_taken > 0, node.summary()
-        assert node.rejected["processing_failed"] == 0, node.summary()
+        assert node.intake.rejected["bad_stamp"] > HEADERS / 4 and wild_taken > 0, node.summary()
+        assert node.intake.rejected["processing_failed"] == 0, node.summary()
     finally:
         node.destroy_node()
 
@@ -207,7 +207,7 @@ def test_random_clouds_over_dds_never_stop_the_node(ros_context):
             harness.points.publish(random_cloud(rng))
             harness.odometry.publish(random_odometry(rng))
         node = harness.node
-        assert wait_for(lambda: node.clouds_taken == 60 and len(node.backlog) == 0, 30)
+        assert wait_for(lambda: node.intake.clouds_taken == 60 and len(node.intake.backlog) == 0, 30)
         # A stream near the end of the stamp range: after any fuzzed stamp the node took, or a new timeline
         restart, points = node.pipeline.config.scan.timeline_restart, rng.uniform(-20, 20, (3000, 3))
         stamps = [STAMP_RANGE[1] - 1.0 - 0.1 * (restart - i) for i in range(restart + 1)]
@@ -216,4 +216,4 @@ def test_random_clouds_over_dds_never_stop_the_node(ros_context):
         assert wait_for(
             lambda: node.pipeline.keyframes.next_id >= 1 and node.pipeline.keyframes.stamps[-1] == stamps[-1]
         )
-        assert node.rejected["processing_failed"] == 0, node.summary()
+        assert node.intake.rejected["processing_failed"] == 0, node.summary()

@@ -45,11 +45,15 @@ def test_stamps_outputs_cannot_carry_are_refused_and_the_node_goes_on(ros_contex
             odometry.header.frame_id, odometry.pose.pose = "odom", matrix_to_pose(np.eye(4))
             odometry.header.stamp.sec, odometry.header.stamp.nanosec = sec, nanosec
             harness.odometry.publish(odometry)
-            handled = harness.node.clouds_rejected
+            handled = harness.node.intake.clouds_rejected
             harness.points.publish(stamped_cloud(points, sec, nanosec))
-            assert wait_for(lambda: harness.node.clouds_rejected > handled, 10)
+            assert wait_for(lambda: harness.node.intake.clouds_rejected > handled, 10)
         assert wait_for(
-            lambda: harness.node.rejected["bad_stamp"] == harness.node.rejected["bad_odometry"] == len(BAD_STAMPS)
+            lambda: (
+                harness.node.intake.rejected["bad_stamp"]
+                == harness.node.intake.rejected["bad_odometry"]
+                == len(BAD_STAMPS)
+            )
         )
         for i in range(3):  # still alive: good clouds become keyframes, and the trajectory timer publishes
             harness.send_scan(points, START_STAMP + i, T_odom_base=from_xyz_rpy(2.0 * i, 0, 0, 0, 0, 0))
@@ -75,13 +79,13 @@ def test_a_burst_faster_than_odometry_is_shed_oldest_first_and_accounted(ros_con
         for i, points in enumerate(scans):  # all at once: odometry takes ~0.1 s a scan
             harness.points.publish(stamped_cloud(points, 100 + i, 0))
         node = harness.node
-        assert wait_for(lambda: node.clouds_taken == len(scans) and len(node.backlog) == 0, 60)
-        assert wait_for(lambda: node.pipeline.stats.counts["scans"] + node.backlog.shed == len(scans), 60)
-        assert node.backlog.shed > 0 and node.clouds_received == len(scans) - node.backlog.shed
+        assert wait_for(lambda: node.intake.clouds_taken == len(scans) and len(node.intake.backlog) == 0, 60)
+        assert wait_for(lambda: node.pipeline.stats.counts["scans"] + node.intake.backlog.shed == len(scans), 60)
+        assert node.intake.backlog.shed > 0 and node.intake.clouds_received == len(scans) - node.intake.backlog.shed
         # the newest is always kept (its stamp reaches odometry once the scan in flight is done)
         assert wait_for(lambda: node.pipeline.odometry.newest_scan == 100 + len(scans) - 1, 60)
         stats = node.counts()
-        assert stats["clouds_shed"] == node.backlog.shed and stats["clouds_missing_by_stamp"] == 0
+        assert stats["clouds_shed"] == node.intake.backlog.shed and stats["clouds_missing_by_stamp"] == 0
 
 
 def test_cheap_requests_answer_while_a_registration_runs_and_excess_heavy_ones_are_busy(ros_context):
@@ -92,12 +96,12 @@ def test_cheap_requests_answer_while_a_registration_runs_and_excess_heavy_ones_a
     )
     with running_registrar(ros_context, {**FPFH, "odometry_topic": "odom"}) as harness:
         assert harness.register_clouds.wait_for_service(timeout_sec=20)
-        services = harness.node._service_handlers
+        services = harness.node.service_handlers
         heavy_calls = [harness.register_clouds.call_async(heavy) for _ in range(services.WAITING + 2)]
-        assert wait_for(services._running.locked, 20)
+        assert wait_for(services.busy, 20)
         cheap = harness.call(harness.register_keyframes, RegisterKeyframes.Request(source_id=999, target_id=3))
         assert not cheap.success and cheap.message.startswith("unknown keyframe id 999")
-        assert services._running.locked(), "the registration ended before the cheap answer: make it heavier"
+        assert services.busy(), "the registration ended before the cheap answer: make it heavier"
         assert wait_for(lambda: all(call.done() for call in heavy_calls), 180)
         messages = [call.result().message for call in heavy_calls]
         assert sum(message.startswith("busy:") for message in messages) >= 1, messages

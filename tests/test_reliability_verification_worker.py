@@ -36,7 +36,7 @@ def test_a_cheap_request_and_scans_go_on_while_a_verification_is_frozen_in_its_w
         os.kill(worker, signal.SIGSTOP)
         try:
             frozen = harness.register_keyframes.call_async(RegisterKeyframes.Request(source_id=2, target_id=0))
-            assert wait_for(node._service_handlers._running.locked)  # that verification is in progress
+            assert wait_for(node.service_handlers.busy)  # that verification is in progress
             cheap = harness.call(harness.register_keyframes, RegisterKeyframes.Request(source_id=99, target_id=0))
             assert not cheap.success and cheap.message.startswith("unknown keyframe id 99"), cheap.message
             harness.send_scan(scan(world, truth(3), 30.0, seed=3), 13.0, T_odom_base=truth(3))

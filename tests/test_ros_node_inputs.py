@@ -38,15 +38,15 @@ def test_malformed_clouds_are_counted_and_the_node_goes_on(ros_context):
     with running_registrar(ros_context, {**FPFH, "odometry_topic": "odom"}) as harness:
         for i, (_, cloud, _) in enumerate(malformed_clouds()):
             cloud.header.stamp = seconds_to_time(START_STAMP + i)
-            handled = harness.node.clouds_rejected
+            handled = harness.node.intake.clouds_rejected
             harness.points.publish(cloud)
-            assert wait_for(lambda: harness.node.clouds_rejected > handled, 10)
-        assert dict(harness.node.rejected) == {"malformed": 4, "no_finite_points": 2}
+            assert wait_for(lambda: harness.node.intake.clouds_rejected > handled, 10)
+        assert dict(harness.node.intake.rejected) == {"malformed": 4, "no_finite_points": 2}
         # Still alive: a good cloud with its odometry becomes the first keyframe.
         harness.send_scan(np.random.default_rng(0).uniform(-20, 20, (3000, 3)), START_STAMP + 10, T_odom_base=np.eye(4))
         assert wait_for(lambda: harness.node.pipeline.keyframes.next_id == 1)
         assert "skipped 6 unusable" in harness.node.summary()
-        assert harness.node.clouds_received == 1 and harness.node.points_received == 3000
+        assert harness.node.intake.clouds_received == 1 and harness.node.intake.points_received == 3000
 
 
 def test_foreign_layouts_are_decoded(ros_context):
@@ -63,8 +63,8 @@ def test_foreign_layouts_are_decoded(ros_context):
     cloud.point_step, cloud.row_step, cloud.data = 32, 32 * 25, values.tobytes()
     with running_registrar(ros_context, {**FPFH, "odometry_topic": "odom"}) as harness:
         harness.points.publish(cloud)
-        assert wait_for(lambda: harness.node.clouds_received == 1)
-        assert harness.node.points_received == 95 and harness.node.clouds_rejected == 0
+        assert wait_for(lambda: harness.node.intake.clouds_received == 1)
+        assert harness.node.intake.points_received == 95 and harness.node.intake.clouds_rejected == 0
 
 
 def test_clouds_with_a_time_field_are_deskewed_only_when_the_parameter_says_so(ros_context):
@@ -79,7 +79,7 @@ def test_clouds_with_a_time_field_are_deskewed_only_when_the_parameter_says_so(r
             assert wait_for(lambda: h.node.pipeline.keyframes.next_id == keyframes)  # noqa: B023 - waited for at once
             counts = h.node.pipeline.stats.as_dict()["counts"]
             assert {key: counts[key] for key in ("deskewed", "no_motion_yet") if key in counts} == expected
-            assert ("time_field" in h.node._warned) == (time_field == "none")  # the hint to turn it on
+            assert ("time_field" in h.node.intake.warned) == (time_field == "none")  # the hint to turn it on
 
 
 def test_scans_without_odometry_are_held_then_dropped_and_counted(ros_context):

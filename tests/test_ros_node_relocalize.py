@@ -82,7 +82,7 @@ def test_a_restarted_node_relocalizes_and_continues_in_the_old_map_frame(restart
     T_map_base = node.pipeline.positions(full=True)
     assert close_to(T_map_base[restarted.mapped], drive.poses[FIRST])  # the new keyframes lie where they are
     assert close_to(T_map_base[restarted.mapped + 1], drive.poses[NEXT])
-    assert node.rejected["not_relocalized"] == 1  # the scan outside the map was not mapped
+    assert node.intake.rejected["not_relocalized"] == 1  # the scan outside the map was not mapped
     # map -> odom takes the new odometry to the map (compared where the robot is: 300 m away from the
     # new odometry origin, a 0.1 deg tilt alone moves that origin by 0.5 m)
     assert close_to(node.T_map_odom() @ NEW_ODOM @ drive.poses[NEXT], drive.poses[NEXT])

@@ -10,14 +10,17 @@ are tried within `relocalization.time_budget_s`: one that would not finish in ti
 The relocalizer keeps its own Scan Context index of single keyframes (a query is one scan, so no
 local maps), caught up with the store at each call; it shares nothing with the scan thread.
 
-A restarted robot's odometry starts in a frame of its own. ContinuedOdometry carries it into the loaded
-map's odometry frame from one relocalized scan, so new keyframes continue the saved trajectory and graph.
+Start-up relocalization (StartUpRelocalization; the node's load_directory and relocalization.on_start): each
+new scan is looked up in the loaded map, with no prior, until one is found (or relocalization.start_attempts
+are spent); only then does mapping go on, with the new odometry carried into the saved frame
+(odometry.ContinuedOdometry), so the robot continues in the old map frame. Scans before are not mapped.
 """
 
 from __future__ import annotations
 
-import dataclasses
+import threading
 import time
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -26,7 +29,6 @@ from predator_ros.geometry.transforms import invert
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.mapping.acceptance import verification_failed, verify_and_decide
 from predator_ros.mapping.keyframes import Keyframe
-from predator_ros.mapping.odometry import OdometrySource, Released
 from predator_ros.mapping.place_recognition import PlaceRecognition
 from predator_ros.registration.concurrency import run_both
 
@@ -45,15 +47,15 @@ class Relocalizer:
         """`pipeline`: a LoopClosurePipeline holding the map (e.g. loaded from a directory)."""
         self.pipeline, self.top_k, self.max_distance = pipeline, top_k, max_distance
         self.places = PlaceRecognition("scan_context", local_map=1, capacity=pipeline.config.keyframe.max_clouds)
+        self._places_lock = threading.Lock()  # a service request and the start-up may query at once
 
     def __call__(self, points: np.ndarray) -> Relocalization:
         """Find the scan `points` (N, 3, base frame) in the map."""
         started = time.perf_counter()  # the time budget counts the whole query
         pipeline = self.pipeline
         cloud = voxel_downsample(np.asarray(points, dtype=float)[:, :3], pipeline.config.keyframe.voxel_size)
-        with pipeline._lock:
-            self.places.catch_up(pipeline.keyframes, pipeline.keyframes.next_id)
-            has_cloud, T_map_base = pipeline.keyframes.has_cloud(), pipeline.positions(full=True)
+        with self._places_lock:
+            has_cloud, T_map_base = pipeline.index_stored(self.places)
             matches = self.places.index.query(
                 self.places.index.describe(-1, cloud), has_cloud, self.top_k, self.max_distance
             )
@@ -118,59 +120,81 @@ class Relocalizer:
     def _encoded_keyframe(self, keyframe_id: int) -> tuple[Keyframe | None, str | Exception | None]:
         """(a copy of the stored keyframe, encoded, and None), (None, why it is not stored) or (the copy, the
         encoder's error). The encoding is cached on the stored keyframe: a second query there is cheap."""
-        pipeline = self.pipeline
-        with pipeline._lock:
-            lookup = pipeline.keyframes.lookup(keyframe_id)
-            target = dataclasses.replace(lookup.keyframe) if lookup.ok else None
+        target, reason = self.pipeline.stored_copy(keyframe_id)
         if target is None:
-            return None, lookup.reason
+            return None, reason
         try:
-            pipeline._ensure_encoded(target)
+            self.pipeline.encode_keyframe(target)
         except Exception as error:
             return target, error
         return target, None
 
 
-class ContinuedOdometry:
-    """A new session's odometry (an OdometrySource), carried into the loaded map's odometry frame.
+class StartUpRelocalization:
+    """The relocalizer of a node: requests (counted), and at start-up each new scan until one is found.
 
-    The scan at `stamp` lies at `T_saved_odom_base` in the saved odometry frame (the relocalization, through
-    the loaded map -> odom correction); once odometry gives that scan its pose, every pose is carried by the
-    same offset T_saved_odom_odom. Scans matched before it are dropped ('before_relocalization'); when the
-    relocalized scan itself was dropped (no odometry for it), `lost` is set and later ones are dropped too,
-    so the caller can relocalize again.
-    """
+    `report` is what ~/stats shows: on_start ('off', 'pending', 'found', 'not_found'), the start attempts, where
+    the start-up scan was found, and the requests and how many found their scan."""
 
-    def __init__(self, source: OdometrySource, stamp: float, T_saved_odom_base: np.ndarray):
-        self.source, self.stamp, self.T_saved_odom_base = source, stamp, np.asarray(T_saved_odom_base, dtype=float)
-        self.T_saved_odom_odom: np.ndarray | None = None  # fixed by the relocalized scan
-        self.lost = False
+    def __init__(self, pipeline, on_start: bool):
+        self.pipeline, self.relocalizer = pipeline, Relocalizer(pipeline)  # indexes the map on first use
+        self.pending = on_start
+        self.report = {
+            "on_start": "pending" if on_start else "off",
+            "start_attempts": 0,
+            "start_keyframe_id": None,
+            "start_T_map_base": None,
+            "requests": 0,
+            "found": 0,
+        }
 
-    def scan(self, stamp: float, points: np.ndarray, T_odom_base: np.ndarray | None = None) -> Released:
-        return self._carried(self.source.scan(stamp, points, T_odom_base))
+    def relocalize(self, points: np.ndarray) -> Relocalization:
+        """Find a scan in the map with no prior (service or start-up); counted in `report`."""
+        found = self.relocalizer(points)
+        self.report["requests"] += 1
+        self.report["found"] += found.found
+        return found
 
-    def odometry(self, stamp: float, T_odom_base: np.ndarray) -> Released:
-        return self._carried(self.source.odometry(stamp, T_odom_base))
-
-    def forget_odometry(self) -> Released:
-        return self.source.forget_odometry()
-
-    def close(self) -> None:
-        self.source.close()
-
-    @property
-    def newest_scan(self) -> float:
-        return self.source.newest_scan
-
-    def _carried(self, released: Released) -> Released:
-        matched, dropped = [], list(released.dropped)
-        self.lost |= any(stamp == self.stamp for stamp, _ in released.dropped) and self.T_saved_odom_odom is None
-        for scan in released.matched:
-            if self.T_saved_odom_odom is None and scan.stamp == self.stamp:
-                self.T_saved_odom_odom = self.T_saved_odom_base @ invert(scan.T_odom_base)
-            if self.T_saved_odom_odom is None:
-                self.lost |= scan.stamp > self.stamp
-                dropped.append((scan.stamp, "before_relocalization"))
-            else:
-                matched.append(scan._replace(T_odom_base=self.T_saved_odom_odom @ scan.T_odom_base))
-        return Released(matched, dropped)
+    def admit(self, stamp: float, points: np.ndarray, note: Callable[[str, str], None]) -> bool:
+        """Whether mapping may go on with the scan at `stamp`: True unless the start-up has not found a scan
+        yet. `note(level, message)` hears what happened: level 'info', 'warning', or 'not_relocalized' for a
+        scan that is not mapped."""
+        if self.pipeline.release_lost_odometry():  # the relocalized scan got no odometry
+            self.pending, self.report["on_start"] = True, "pending"
+            note("warning", "the relocalized scan got no odometry: relocalizing again")
+        if not self.pending:
+            return True
+        report, attempts = self.report, self.pipeline.config.relocalization.start_attempts
+        report["start_attempts"] += 1
+        found = self.relocalize(points)
+        if found.found:
+            self.pipeline.continue_odometry(stamp, invert(self.pipeline.T_map_odom()) @ found.T_map_base)
+            self.pending = False
+            report.update(
+                on_start="found",
+                start_keyframe_id=found.keyframe_id,
+                start_T_map_base=np.round(found.T_map_base, 4).tolist(),
+            )
+            x, y, z = found.T_map_base[:3, 3]
+            note(
+                "info",
+                f"relocalized the scan at {stamp:.3f} s in the loaded map at ({x:.2f}, {y:.2f}, {z:.2f}) m, "
+                f"at keyframe {found.keyframe_id} (attempt {report['start_attempts']}): {found.reason}; "
+                "mapping continues in the saved map frame",
+            )
+            return True
+        if report["start_attempts"] >= attempts:
+            self.pending = False
+            report["on_start"] = "not_found"
+            note(
+                "warning",
+                f"start-up relocalization gave up after {attempts} scans ({found.reason}); mapping goes "
+                "on unrelocalized, in the saved odometry frame",
+            )
+            return True
+        note(
+            "not_relocalized",
+            f"the scan at {stamp:.3f} s is not mapped: {found.reason} "
+            f"(start-up relocalization, attempt {report['start_attempts']} of {attempts})",
+        )
+        return False

@@ -5,15 +5,18 @@ nothing piles up unseen in the middleware's history; the scan thread takes them 
 cannot keep up, the backlog sheds its oldest message for each new one (counted), also when the waiting messages
 exceed a size in bytes: the newest scans, where the robot is now, are the ones processed. What never reached the node is counted twice over: by the
 middleware's message-lost event where it reports one, and by StreamGaps from the stamps of what arrived.
+InputBook keeps the node's counts of its inputs and the warnings it gave once (ROS-free, as the rest here).
 """
 
 from __future__ import annotations
 
 import threading
-from collections import deque
+from collections import Counter, OrderedDict, deque
 from typing import Any
 
 import numpy as np
+
+MB = 2**20
 
 
 class ScanBacklog:
@@ -75,3 +78,95 @@ class StreamGaps:
                 self.missing += max(int(round(period / typical)) - 1, 0)
             self._periods.append(period)
             self._last = stamp
+
+
+# Why a dropped scan was dropped, for the log line that reports the first of each reason.
+DROP_HINTS = {
+    "no_odometry": " (see odometry.hold_time)",
+    "odometry_gap": " (see odometry.max_stamp_gap)",
+    "stamp_not_increasing": ": its stamp is not after the previous scan's",
+    "stamp_jump": " (its stamp is more than scan.max_stamp_jump after the previous scan's)",
+    "odometry_no_fit": ": it fits the previous scans nowhere (not a LiDAR scan of this place?)",
+    "too_few_points": " (see scan.min_points)",
+    "degenerate_extent": " (see scan.min_extent)",
+}
+STAMP_DROPS = ("stamp_not_increasing", "stamp_jump")  # rare and telling: each is logged (throttled), with the count
+CLOUD_PROBLEMS = ("malformed", "no_finite_points", "bad_stamp")  # clouds the node could not read
+
+
+class InputBook:
+    """What a node counts of its inputs, and what it has warned of: clouds taken from DDS, received (with their
+    finite points), shed by the backlog, reported lost by the middleware and missing by stamp; odometry
+    messages; inputs not used, by reason; when each candidate was queued (its latency to the verdict)."""
+
+    def __init__(self, backlog: ScanBacklog):
+        self.backlog, self.stream_gaps = backlog, StreamGaps()
+        self.clouds_taken = self.clouds_received = self.points_received = self.odometry_received = 0
+        self.messages_lost = 0  # what the middleware reported lost
+        self.rejected: Counter[str] = Counter()  # inputs not used, by reason
+        self.warned: set[str] = set()  # the keys of the warnings given once
+        self._queued_at: OrderedDict[tuple[int, int], float] = OrderedDict()  # candidate -> enqueue time
+        self._queued_lock = threading.Lock()  # the scan thread adds, the worker and services take
+
+    def reject(self, reason: str) -> int:
+        """Count an input not used; returns how many of `reason` so far."""
+        self.rejected[reason] += 1
+        return self.rejected[reason]
+
+    def first(self, key: str) -> bool:
+        """True the first time `key` is asked for: the warning it stands for is due."""
+        if key in self.warned:
+            return False
+        self.warned.add(key)
+        return True
+
+    def lost(self, total_count: int) -> bool:
+        """The middleware's message-lost count; False for a count that cannot be true (ignored)."""
+        if total_count >= 2**31:  # Fast DDS (Kilted wheels) was seen reporting 2^64 - 2^31 and the like
+            return False
+        self.messages_lost = max(self.messages_lost, int(total_count))
+        return True
+
+    def queued(self, candidates, dropped, now: float, queue_size: int) -> None:
+        """Note when `candidates` were queued and forget the `dropped` ones (of a queue of `queue_size`)."""
+        with self._queued_lock:
+            for candidate in candidates:
+                self._queued_at[(candidate.source_id, candidate.target_id)] = now
+            for candidate in dropped:
+                self._queued_at.pop((candidate.source_id, candidate.target_id), None)
+            while len(self._queued_at) > 4 * queue_size:  # skipped ones never come back
+                self._queued_at.popitem(last=False)
+
+    def latency(self, source_id: int, target_id: int, now: float) -> float | None:
+        """Seconds since the pair was queued (None when it was not, e.g. a service request)."""
+        with self._queued_lock:
+            queued = self._queued_at.pop((source_id, target_id), None)
+        return None if queued is None else now - queued
+
+    @property
+    def clouds_rejected(self) -> int:
+        return sum(self.rejected[reason] for reason in CLOUD_PROBLEMS)
+
+    def counts(self) -> dict:
+        """The input half of ~/stats."""
+        return {
+            "clouds_taken": self.clouds_taken,
+            "clouds_shed": self.backlog.shed,
+            "clouds_lost_reported": self.messages_lost,
+            "clouds_missing_by_stamp": self.stream_gaps.missing,
+            "clouds_received": self.clouds_received,
+            "points_received": self.points_received,
+            "odometry_received": self.odometry_received,
+            "rejected_inputs": dict(self.rejected),
+            "backlog_length": len(self.backlog),
+            "backlog_mb": round(self.backlog.bytes / MB, 1),
+        }
+
+    def summary(self, progress: dict, dropped: dict) -> str:
+        text = (
+            f"received {self.clouds_received} clouds ({self.points_received} finite points), skipped "
+            f"{self.clouds_rejected} unusable, shed {self.backlog.shed}; {progress['keyframes']} keyframes, "
+            f"{progress['candidates']} "
+            f"candidates, {progress['verified']} verified, {progress['accepted']} accepted"
+        )
+        return text + (f"; dropped {dict(dropped)}" if dropped else "")

@@ -15,10 +15,9 @@ runs in child processes, so no thread of the node waits seconds for that lock. T
 `queue.drop_policy` (default: the oldest candidate) and counts every drop. Stamps outside what a ROS
 Time can carry on the outputs (STAMP_RANGE) are refused on arrival, counted.
 
-Start-up relocalization (load_directory and relocalization.on_start): the scan thread finds each new scan
-in the loaded map, with no prior, until one is found (or relocalization.start_attempts are spent); only
-then does mapping go on, with the new odometry carried into the saved frame (ContinuedOdometry), so the
-robot continues in the old map frame and map -> odom on /tf includes the offset. Scans before are not mapped.
+Start-up relocalization (load_directory and relocalization.on_start; mapping/relocalization.py) runs on the
+scan thread: map -> odom on /tf includes the offset of the odometry carried into the saved frame. What the
+node counts of its inputs, and the warnings it gives once, are kept by mapping/scan_intake.py's InputBook.
 
 Topics and services: see publishers.py and services.py; parameters: parameters.py and the README.
 """
@@ -28,9 +27,7 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from collections import Counter, OrderedDict
 
-import numpy as np
 import rclpy
 import rclpy.logging
 from nav_msgs.msg import Odometry
@@ -43,10 +40,9 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import PointCloud2
 
-from predator_ros.geometry.transforms import invert
 from predator_ros.mapping import LoopClosurePipeline, LoopEvent, ScanEvents
-from predator_ros.mapping.relocalization import ContinuedOdometry, Relocalization, Relocalizer
-from predator_ros.mapping.scan_intake import ScanBacklog, StreamGaps
+from predator_ros.mapping.relocalization import Relocalization, StartUpRelocalization
+from predator_ros.mapping.scan_intake import DROP_HINTS, MB, STAMP_DROPS, InputBook, ScanBacklog
 from predator_ros.mapping.verifiers import build_verification
 from predator_ros.messages.decode import ConversionError, pose_to_matrix, scan_arrays, unused_time_field
 from predator_ros.messages.stamps import stamp_problem, time_to_seconds
@@ -62,18 +58,7 @@ WARN_EVERY_S = 5.0  # throttle of repeated warnings (bad clouds, drops)
 # Input stamps the node takes (s): scan + transform_tolerance (<= 10 s) must still fit a ROS Time (int32 s).
 STAMP_RANGE = (0.0, 2.0**31 - 11.0)
 STOP_TIMEOUT_S = 1.5  # shutdown waits this long for the executor, then as long for the node's threads
-MB = 2**20
-STAMP_DROPS = ("stamp_not_increasing", "stamp_jump")
 EXECUTOR_THREADS = 4  # points, odometry, timers, parameter services (the node's services have their own)
-_DROP_HINTS = {
-    "no_odometry": " (see odometry.hold_time)",
-    "odometry_gap": " (see odometry.max_stamp_gap)",
-    "stamp_not_increasing": ": its stamp is not after the previous scan's",
-    "stamp_jump": " (its stamp is more than scan.max_stamp_jump after the previous scan's)",
-    "odometry_no_fit": ": it fits the previous scans nowhere (not a LiDAR scan of this place?)",
-    "too_few_points": " (see scan.min_points)",
-    "degenerate_extent": " (see scan.min_extent)",
-}
 
 
 class RegistrarNode(Node):
@@ -88,16 +73,7 @@ class RegistrarNode(Node):
     def _setup(self) -> None:
         self.parameters = RegistrarParameters(self, self._on_parameters_changed)
         s = self.parameters.settings
-        try:
-            self.verification = build_verification(s.method, s.weights, s.device)
-        except WeightsNotFoundError:
-            raise ValueError(
-                f"PREDATOR weights not found at {s.weights or DEFAULT_WEIGHTS}: pass a checkpoint with "
-                "-p verification.weights:=<file.pt> (launchless_scripts/train.py makes one) or run "
-                "another method: -p verification.method:=fpfh_ransac"
-            ) from None
-        except ValueError as error:  # e.g. damaged weights (model.CheckpointError): the file and why, one line
-            raise ValueError(f"verification.method {s.method}: {error}") from None
+        self.verification = _verification(s)
         self.verification_worker = RegistrationWorker(s.method, s.weights, s.device, "registrar-verify")
         self.verification_worker.start()  # mapping verifies soon: its memory is there from the start, not mid-drive
         if s.load_directory or s.prior_map:
@@ -108,29 +84,16 @@ class RegistrarNode(Node):
             self.pipeline = LoopClosurePipeline(self.parameters.mapping_config(), **self._pipeline_arguments())
         if s.prior_map:  # the saved map is session 0; this drive starts in an odometry frame of its own
             self.pipeline.start_session()
-        self.clouds_received = self.points_received = self.odometry_received = 0
-        self.clouds_taken = self.messages_lost = 0  # from DDS; what the middleware reported lost
         scan = self.pipeline.config.scan
-        self.backlog, self.stream_gaps = ScanBacklog(scan.backlog, int(scan.backlog_mb * MB)), StreamGaps()
+        self.intake = InputBook(ScanBacklog(scan.backlog, int(scan.backlog_mb * MB)))
         self.registration_worker = RegistrationWorker(s.method, s.weights, s.device)  # ~/register_clouds
-        self.rejected: Counter[str] = Counter()  # inputs not used, by reason
         self.base_frame = s.base_frame
-        self._warned: set[str] = set()
-        self._queued_at: OrderedDict[tuple[int, int], float] = OrderedDict()  # candidate -> enqueue time
-        self._queued_lock = threading.Lock()  # the scan callback adds, the worker and services take
         self._trajectory_changed = False
         self.outputs = RegistrarPublishers(self, self.pipeline)
-        self.relocalizer = Relocalizer(self.pipeline)  # ~/relocalize and start-up; indexes the map on first use
+        # ~/relocalize and the start-up
+        on_start = bool(s.load_directory) and self.pipeline.config.relocalization.on_start
+        self.relocalization = StartUpRelocalization(self.pipeline, on_start)
         self.latest_scan = None  # points of the newest usable scan, for ~/relocalize use_latest_scan
-        self._relocalizing = bool(s.load_directory) and self.pipeline.config.relocalization.on_start
-        self.relocalization = {
-            "on_start": "pending" if self._relocalizing else "off",
-            "start_attempts": 0,
-            "start_keyframe_id": None,
-            "start_T_map_base": None,
-            "requests": 0,
-            "found": 0,
-        }
 
         qos = QoSProfile(depth=s.depth, reliability=RELIABILITY_POLICIES[s.reliability])
         self.create_subscription(
@@ -145,7 +108,7 @@ class RegistrarNode(Node):
             self.create_subscription(
                 Odometry,
                 s.odometry_topic,
-                self._on_odometry,
+                self.on_odometry,
                 QoSProfile(depth=ODOMETRY_DEPTH, reliability=RELIABILITY_POLICIES[s.reliability]),
                 callback_group=MutuallyExclusiveCallbackGroup(),
             )
@@ -158,7 +121,7 @@ class RegistrarNode(Node):
         self._scans = threading.Thread(target=self._process_scans, name="registrar-scans", daemon=True)
         self._worker.start()
         self._scans.start()
-        self._service_handlers = RegistrarServices(self)  # answering from now on, on their own participant
+        self.service_handlers = RegistrarServices(self)  # answering from now on, on their own participant
         odometry = (
             f"odometry from {self.resolve_topic_name(s.odometry_topic)}"
             if s.odometry_topic
@@ -188,16 +151,15 @@ class RegistrarNode(Node):
     # ---- inputs (the cloud and the odometry callback groups) ---------------------------------------------
 
     def _on_points(self, msg: PointCloud2) -> None:
-        self.clouds_taken += 1
-        stamp = self._stamp(msg.header, "a cloud", "bad_stamp")  # on arrival: counted even under overload
+        self.intake.clouds_taken += 1
+        stamp = self.stamp(msg.header, "a cloud", "bad_stamp")  # on arrival: counted even under overload
         if stamp is not None:
-            self.stream_gaps.add(stamp)
-            self.backlog.put((msg, stamp, time.perf_counter()), len(msg.data))
+            self.intake.stream_gaps.add(stamp)
+            self.intake.backlog.put((msg, stamp, time.perf_counter()), len(msg.data))
 
     def _on_lost(self, info) -> None:
-        if info.total_count >= 2**31:  # Fast DDS (Kilted wheels) was seen reporting 2^64 - 2^31 and the like
+        if not self.intake.lost(info.total_count):
             return
-        self.messages_lost = max(self.messages_lost, int(info.total_count))
         self._warn_once(
             "lost",
             f"the middleware lost clouds on the way ({info.total_count} so far, counted in "
@@ -206,14 +168,14 @@ class RegistrarNode(Node):
 
     def _process_scans(self) -> None:
         while not self._stopping.is_set():
-            item = self.backlog.get(timeout=0.2)
+            item = self.intake.backlog.get(timeout=0.2)
             if item is not None and self.context.ok():
                 try:
-                    self._process_cloud(*item)
+                    self.process_cloud(*item)
                 except Exception as error:  # noqa: BLE001 - one cloud must never stop the scan thread
                     self._reject("processing_failed", f"could not process a cloud: {error!r}")
 
-    def _stamp(self, header, what: str, reason: str) -> float | None:
+    def stamp(self, header, what: str, reason: str) -> float | None:
         """The header stamp in seconds, or None (refused, counted) when it is no time or outputs could not
         carry it."""
         stamp = time_to_seconds(header.stamp)
@@ -227,7 +189,9 @@ class RegistrarNode(Node):
         )
         return None
 
-    def _process_cloud(self, msg: PointCloud2, stamp: float, received: float) -> None:
+    def process_cloud(self, msg: PointCloud2, stamp: float, received: float) -> None:
+        """One cloud off the backlog (stamped on arrival by `stamp`, at perf_counter `received`): decoded,
+        counted, relocalized at start-up, mapped."""
         time_field = self.pipeline.config.scan.time_field
         if unused := unused_time_field(msg, time_field):
             self._warn_once(
@@ -247,8 +211,8 @@ class RegistrarNode(Node):
                 f"point ({msg.width * msg.height} points)",
             )
             return
-        self.clouds_received += 1
-        self.points_received += len(xyz)
+        self.intake.clouds_received += 1
+        self.intake.points_received += len(xyz)
         self.latest_scan = xyz
         if not self.base_frame:
             self.base_frame = msg.header.frame_id
@@ -258,73 +222,28 @@ class RegistrarNode(Node):
                 f"clouds arrive in frame '{msg.header.frame_id}' but "
                 f"base_frame is '{self.base_frame}'; they are used as if in base_frame (no TF lookup)",
             )
-        self._relocalize_again_if_lost()
-        if self._relocalizing and not self._relocalized_at_start(stamp, xyz):
+        if not self.relocalization.admit(stamp, xyz, self._relocalization_note):
             return
         self._guarded(self.pipeline.process_scan, stamp, xyz, None, point_times)
         self.outputs.map_to_odom(stamp)
         self.pipeline.stats.record_time("scan_callback", time.perf_counter() - received)  # backlog wait included
 
+    def _relocalization_note(self, level: str, message: str) -> None:
+        if level == "not_relocalized":
+            self._reject(level, message)
+        else:
+            getattr(self.get_logger(), level)(message)
+
     def relocalize(self, points) -> Relocalization:
         """Find a scan in the map with no prior (service or start-up); counted in ~/stats."""
-        found = self.relocalizer(points)
-        self.relocalization["requests"] += 1
-        self.relocalization["found"] += found.found
-        return found
-
-    def _relocalized_at_start(self, stamp: float, xyz) -> bool:
-        """Start-up: True once mapping may go on with this scan (found in the map, or attempts spent)."""
-        report, attempts = self.relocalization, self.pipeline.config.relocalization.start_attempts
-        report["start_attempts"] += 1
-        found = self.relocalize(xyz)
-        log = self.get_logger()
-        if found.found:
-            T_saved_odom_base = invert(self.pipeline.T_map_odom()) @ found.T_map_base
-            with self.pipeline._scan_lock:  # odometry must not be released half-carried
-                self.pipeline.odometry = ContinuedOdometry(self.pipeline.odometry, stamp, T_saved_odom_base)
-            self._relocalizing = False
-            report.update(
-                on_start="found",
-                start_keyframe_id=found.keyframe_id,
-                start_T_map_base=np.round(found.T_map_base, 4).tolist(),
-            )
-            x, y, z = found.T_map_base[:3, 3]
-            log.info(
-                f"relocalized the scan at {stamp:.3f} s in the loaded map at ({x:.2f}, {y:.2f}, {z:.2f}) m, "
-                f"at keyframe {found.keyframe_id} (attempt {report['start_attempts']}): {found.reason}; "
-                "mapping continues in the saved map frame"
-            )
-            return True
-        if report["start_attempts"] >= attempts:
-            self._relocalizing = False
-            report["on_start"] = "not_found"
-            log.warning(
-                f"start-up relocalization gave up after {attempts} scans ({found.reason}); mapping goes "
-                "on unrelocalized, in the saved odometry frame"
-            )
-            return True
-        self._reject(
-            "not_relocalized",
-            f"the scan at {stamp:.3f} s is not mapped: {found.reason} "
-            f"(start-up relocalization, attempt {report['start_attempts']} of {attempts})",
-        )
-        return False
-
-    def _relocalize_again_if_lost(self) -> None:
-        odometry = self.pipeline.odometry
-        if isinstance(odometry, ContinuedOdometry) and odometry.lost:  # its relocalized scan got no odometry
-            with self.pipeline._scan_lock:
-                self.pipeline.odometry = odometry.source
-            self._relocalizing, self.relocalization["on_start"] = True, "pending"
-            self.get_logger().warning("the relocalized scan got no odometry: relocalizing again")
+        return self.relocalization.relocalize(points)
 
     def T_map_odom(self):
         """map_frame -> odom_frame: the pipeline's correction, and the offset of a relocalized session."""
-        offset = getattr(self.pipeline.odometry, "T_saved_odom_odom", None)
-        return self.pipeline.T_map_odom() if offset is None else self.pipeline.T_map_odom() @ offset
+        return self.pipeline.T_map_input_odom()
 
-    def _on_odometry(self, msg: Odometry) -> None:
-        stamp = self._stamp(msg.header, "an odometry message", "bad_odometry")
+    def on_odometry(self, msg: Odometry) -> None:
+        stamp = self.stamp(msg.header, "an odometry message", "bad_odometry")
         if stamp is None:
             return
         try:
@@ -332,7 +251,7 @@ class RegistrarNode(Node):
         except ConversionError as error:
             self._reject("bad_odometry", f"skipped an odometry message: {error}")
             return
-        self.odometry_received += 1
+        self.intake.odometry_received += 1
         odom_frame = self.parameters.settings.odom_frame
         if msg.header.frame_id != odom_frame:
             self._warn_once(
@@ -353,8 +272,8 @@ class RegistrarNode(Node):
         """Log and count what a scan (or an odometry message releasing held scans) did."""
         log = self.get_logger()
         for stamp, reason in events.dropped:
-            message = f"dropped the scan at {stamp:.3f} s: {reason}{_DROP_HINTS.get(reason, '')}"
-            if reason in STAMP_DROPS:  # rare and telling: each is logged (throttled), with the count
+            message = f"dropped the scan at {stamp:.3f} s: {reason}{DROP_HINTS.get(reason, '')}"
+            if reason in STAMP_DROPS:
                 count = self.pipeline.stats.dropped[reason]
                 log.warning(f"{message} [{count} so far]", throttle_duration_sec=WARN_EVERY_S)
             else:
@@ -367,14 +286,9 @@ class RegistrarNode(Node):
                 f"mapping goes on in session {session}, a new odometry segment (timeline_restarts in ~/stats)"
             )
         self._trajectory_changed |= bool(events.keyframes)
-        now = time.perf_counter()
-        with self._queued_lock:
-            for candidate in events.candidates:
-                self._queued_at[(candidate.source_id, candidate.target_id)] = now
-            for candidate in events.queue_dropped:
-                self._queued_at.pop((candidate.source_id, candidate.target_id), None)
-            while len(self._queued_at) > 4 * self.pipeline.config.queue.size:  # skipped ones never come back
-                self._queued_at.popitem(last=False)
+        self.intake.queued(
+            events.candidates, events.queue_dropped, time.perf_counter(), self.pipeline.config.queue.size
+        )
         if events.queue_dropped:
             queue = self.pipeline.config.queue
             log.warning(
@@ -390,14 +304,11 @@ class RegistrarNode(Node):
             )
 
     def _reject(self, reason: str, message: str) -> None:
-        self.rejected[reason] += 1
-        self.get_logger().warning(
-            f"{message} [{self.rejected[reason]} {reason} so far]", throttle_duration_sec=WARN_EVERY_S
-        )
+        count = self.intake.reject(reason)
+        self.get_logger().warning(f"{message} [{count} {reason} so far]", throttle_duration_sec=WARN_EVERY_S)
 
     def _warn_once(self, key: str, message: str) -> None:
-        if key not in self._warned:
-            self._warned.add(key)
+        if self.intake.first(key):
             self.get_logger().warning(message)
 
     def _on_bad_qos(self, event) -> None:
@@ -421,10 +332,9 @@ class RegistrarNode(Node):
 
     def on_loop_event(self, event: LoopEvent):
         """Publish a verified pair (from the worker or a service); returns its LoopClosure message."""
-        with self._queued_lock:
-            queued = self._queued_at.pop((event.source_id, event.target_id), None)
-        if queued is not None:
-            self.pipeline.stats.record_time("candidate_latency", time.perf_counter() - queued)
+        latency = self.intake.latency(event.source_id, event.target_id, time.perf_counter())
+        if latency is not None:
+            self.pipeline.stats.record_time("candidate_latency", latency)
         msg = self.outputs.event(event, self.base_frame)
         if event.accepted:
             self._trajectory_changed = True
@@ -448,40 +358,19 @@ class RegistrarNode(Node):
         if names - NODE_NAMES:
             self.pipeline.reconfigure(self.parameters.mapping_config())
             scan = self.pipeline.config.scan
-            self.backlog.size, self.backlog.max_bytes = scan.backlog, int(scan.backlog_mb * MB)
+            self.intake.backlog.size, self.intake.backlog.max_bytes = scan.backlog, int(scan.backlog_mb * MB)
             self.get_logger().info(f"applied {', '.join(sorted(names))}")
 
     def counts(self) -> dict:
         return {
-            "clouds_taken": self.clouds_taken,
-            "clouds_shed": self.backlog.shed,
-            "clouds_lost_reported": self.messages_lost,
-            "clouds_missing_by_stamp": self.stream_gaps.missing,
-            "clouds_received": self.clouds_received,
-            "points_received": self.points_received,
-            "odometry_received": self.odometry_received,
-            "rejected_inputs": dict(self.rejected),
-            "backlog_length": len(self.backlog),
-            "backlog_mb": round(self.backlog.bytes / MB, 1),
+            **self.intake.counts(),
             "queue_length": len(self.pipeline.queue),
-            "relocalization": self.relocalization,
+            "relocalization": self.relocalization.report,
             "sessions": list(self.pipeline.session_starts),
         }
 
-    @property
-    def clouds_rejected(self) -> int:
-        return self.rejected["malformed"] + self.rejected["no_finite_points"] + self.rejected["bad_stamp"]
-
     def summary(self) -> str:
-        progress = self.pipeline.stats.progress()
-        dropped = self.pipeline.stats.as_dict()["dropped"]
-        text = (
-            f"received {self.clouds_received} clouds ({self.points_received} finite points), skipped "
-            f"{self.clouds_rejected} unusable, shed {self.backlog.shed}; {progress['keyframes']} keyframes, "
-            f"{progress['candidates']} "
-            f"candidates, {progress['verified']} verified, {progress['accepted']} accepted"
-        )
-        return text + (f"; dropped {dict(dropped)}" if dropped else "")
+        return self.intake.summary(self.pipeline.stats.progress(), self.pipeline.stats.as_dict()["dropped"])
 
     def report(self) -> None:
         self.get_logger().info(self.summary())
@@ -498,10 +387,24 @@ class RegistrarNode(Node):
             self.registration_worker.close()  # a request registering there gets its answer: failed
         if getattr(self, "verification_worker", None) is not None:  # started first thing in _setup
             self.verification_worker.close()
-        services = getattr(self, "_service_handlers", None)
+        services = getattr(self, "service_handlers", None)
         if services is not None:  # after the workers: no request still waits for one
             services.close()
         super().destroy_node()
+
+
+def _verification(s):
+    """The verification of the node's settings `s`; bad weights or methods as one ValueError line."""
+    try:
+        return build_verification(s.method, s.weights, s.device)
+    except WeightsNotFoundError:
+        raise ValueError(
+            f"PREDATOR weights not found at {s.weights or DEFAULT_WEIGHTS}: pass a checkpoint with "
+            "-p verification.weights:=<file.pt> (launchless_scripts/train.py makes one) or run "
+            "another method: -p verification.method:=fpfh_ransac"
+        ) from None
+    except ValueError as error:  # e.g. damaged weights (model.CheckpointError): the file and why, one line
+        raise ValueError(f"verification.method {s.method}: {error}") from None
 
 
 def main(args=None) -> None:

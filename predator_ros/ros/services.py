@@ -117,6 +117,10 @@ class RegistrarServices:
         self._server.destroy_node()
         rclpy.try_shutdown(context=self._context)
 
+    def busy(self) -> bool:
+        """Whether a registration, relocalization or save is in progress."""
+        return self._running.locked()
+
     @contextmanager
     def _turn(self):
         """True once it is this request's turn for heavy work; False at once when too many are waiting."""
