@@ -17,6 +17,7 @@ from rosbags.interfaces import Nodetype
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from predator_ros.messages.build import LOOP_CLOSURE, MessageBuilder
+from predator_ros.messages.decode import pose_to_matrix
 
 _NUMPY_TYPES = {
     "float32": np.float32,
@@ -77,3 +78,8 @@ class TypestoreTypes:
 
 
 BAG_MESSAGES = MessageBuilder(TypestoreTypes())
+
+
+def as_published(T: np.ndarray) -> np.ndarray:
+    """T after a trip through a geometry_msgs/Pose, as the node reads a published odometry pose."""
+    return pose_to_matrix(BAG_MESSAGES.pose(T))

@@ -19,21 +19,16 @@ import numpy as np
 
 from predator_ros.bags.reader import BagInput, Message
 from predator_ros.bags.typestore import BAG_MESSAGES as messages
+from predator_ros.bags.typestore import as_published
 from predator_ros.bags.writer import OutputBag
 from predator_ros.evaluation import DriftingOdometry, LoopRecord, Trajectory
 from predator_ros.mapping import LoopClosurePipeline, LoopEvent, ScanEvents
-from predator_ros.messages.decode import pose_to_matrix
 from predator_ros.messages.display import REJECTED_EDGES_SHOWN, overlap_columns
 from predator_ros.messages.stamps import output_nanoseconds as ns
 from predator_ros.node_settings import NodeSettings
 
 NODE_DEFAULTS = NodeSettings()  # output periods and TF tolerance as the node's defaults
 PAIRS_KEPT = 20  # lowest-overlap accepted pairs whose clouds are kept for the overlap plot
-
-
-def as_published(T: np.ndarray) -> np.ndarray:
-    """T after a trip through a geometry_msgs/Pose, as the node reads a published odometry pose."""
-    return pose_to_matrix(messages.pose(T))
 
 
 class FastReplay:

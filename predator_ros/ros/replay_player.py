@@ -26,12 +26,12 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2
 
 from predator_ros.bags.reader import ReplayError, UsageError
+from predator_ros.bags.typestore import as_published
 from predator_ros.evaluation import Trajectory
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.messages.stamps import output_nanoseconds
 from predator_ros.messages.topics import LATCHED, OUTPUT_TYPES, topic_name
 from predator_ros.node_settings import registrar_specs
-from predator_ros.replay.in_process import as_published
 from predator_ros.ros.conversions import ROS_MESSAGES, RclpyTypes
 
 DISCOVERY_TIMEOUT_S = 30.0
