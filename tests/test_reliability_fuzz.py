@@ -17,8 +17,9 @@ from sensor_msgs.msg import PointCloud2, PointField
 
 from predator_ros.geometry.transforms import from_xyz_rpy
 from predator_ros.mapping import LoopClosurePipeline, MappingConfig, with_updates
+from predator_ros.messages.stamps import STAMP_RANGE
 from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_pose
-from predator_ros.ros.registrar_node import STAMP_RANGE, RegistrarNode
+from predator_ros.ros.registrar_node import RegistrarNode
 from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes
 
 MESSAGES = 1000
@@ -89,9 +90,9 @@ def random_keyframes_request(rng) -> RegisterKeyframes.Request:
 
 def process(node: RegistrarNode, cloud: PointCloud2) -> None:
     """What the node does with a cloud, here and now: the check on arrival, then the scan thread's part."""
-    stamp = node.stamp(cloud.header, "a cloud", "bad_stamp")
+    stamp = node.inputs.stamp(cloud.header, "a cloud", "bad_stamp")
     if stamp is not None:
-        node.process_cloud(cloud, stamp, time.perf_counter())
+        node.inputs.process_cloud(cloud, stamp, time.perf_counter())
 
 
 def test_a_thousand_random_inputs_never_stop_the_node(ros_context):
@@ -106,7 +107,7 @@ def test_a_thousand_random_inputs_never_stop_the_node(ros_context):
             if kind < 0.6:
                 process(node, random_cloud(rng))
             elif kind < 0.85:
-                node.on_odometry(random_odometry(rng))
+                node.inputs.on_odometry(random_odometry(rng))
             elif kind < 0.95:
                 response = services.register_keyframes(random_keyframes_request(rng), RegisterKeyframes.Response())
                 assert not response.success and response.message
@@ -137,7 +138,7 @@ def odometry_at(x: float, sec: int, nanosec: int) -> Odometry:
 
 def send_good_scan(node: RegistrarNode, points: np.ndarray, stamp: float, x: float) -> None:
     sec, nanosec = divmod(round(stamp * 1e9), 10**9)
-    node.on_odometry(odometry_at(x, sec, nanosec))
+    node.inputs.on_odometry(odometry_at(x, sec, nanosec))
     process(node, stamped(array_to_pointcloud2(points, frame_id="velodyne"), sec, nanosec))
 
 
@@ -163,7 +164,7 @@ def test_after_any_header_stamp_the_stream_is_mapped_again(ros_context):
         stamp, x, wild_taken = 100.0, 0.0, 0
         for _ in range(HEADERS):
             sec, nanosec = fuzzed_stamp(rng, stamp)
-            node.on_odometry(odometry_at(x, sec, nanosec))
+            node.inputs.on_odometry(odometry_at(x, sec, nanosec))
             process(node, stamped(array_to_pointcloud2(points, frame_id="velodyne"), sec, nanosec))
             before, restarts = node.pipeline.keyframes.next_id, node.pipeline.stats.counts["timeline_restarts"]
             wild_taken += node.pipeline.scan_timeline.newest == sec + nanosec * 1e-9

@@ -143,6 +143,48 @@ class InputBook:
             queued = self._queued_at.pop((source_id, target_id), None)
         return None if queued is None else now - queued
 
+    def notes(self, events, dropped: dict, config) -> list[tuple[str, str, str]]:
+        """What to log of a pipeline step's ScanEvents: (how, key, message), how 'throttled' (each, throttled),
+        'once' (the first of `key`) or 'warning'. `dropped`: the pipeline's drop counts; `config`: its
+        MappingConfig."""
+        notes = []
+        for stamp, reason in events.dropped:
+            message = f"dropped the scan at {stamp:.3f} s: {reason}{DROP_HINTS.get(reason, '')}"
+            if reason in STAMP_DROPS:
+                notes.append(("throttled", reason, f"{message} [{dropped[reason]} so far]"))
+            else:
+                notes.append(("once", f"drop:{reason}", f"{message}; more are counted in ~/stats"))
+        if events.timeline_restart is not None:
+            previous, first, session = events.timeline_restart
+            notes.append(
+                (
+                    "warning",
+                    "timeline",
+                    f"the scan stamps moved from {previous:.3f} s to {first:.3f} s and stayed there "
+                    f"({config.scan.timeline_restart} scans in a row): took that as the new timeline; mapping goes "
+                    f"on in session {session}, a new odometry segment (timeline_restarts in ~/stats)",
+                )
+            )
+        if events.queue_dropped:
+            notes.append(
+                (
+                    "throttled",
+                    "queue",
+                    f"verification is behind: the queue (queue.size={config.queue.size}) dropped "
+                    f"{len(events.queue_dropped)} candidates ({config.queue.drop_policy})",
+                )
+            )
+        for eviction in events.evictions:
+            notes.append(
+                (
+                    "once",
+                    f"evict:{eviction.what}",
+                    f"memory bound reached: from now on the {eviction.what} of the oldest keyframes is dropped "
+                    f"(first: keyframe {eviction.keyframe_id}; see keyframe.max_*)",
+                )
+            )
+        return notes
+
     @property
     def clouds_rejected(self) -> int:
         return sum(self.rejected[reason] for reason in CLOUD_PROBLEMS)

@@ -42,6 +42,19 @@ def stamp_problem(time_msg) -> str:
     return ""
 
 
+# Input stamps a node takes (s): scan + transform_tolerance (<= 10 s) must still fit a ROS Time (int32 s).
+STAMP_RANGE = (0.0, 2.0**31 - 11.0)
+
+
+def input_stamp(time_msg) -> tuple[float, str]:
+    """(seconds, "") of an input's builtin_interfaces/Time, or (seconds, why it is refused): no time, or one the
+    outputs stamped from it could not carry (STAMP_RANGE)."""
+    stamp, problem = time_to_seconds(time_msg), stamp_problem(time_msg)
+    if not problem and not STAMP_RANGE[0] <= stamp < STAMP_RANGE[1]:
+        problem = f"stamps must lie in [0, {STAMP_RANGE[1]:.0f}) s"
+    return stamp, problem
+
+
 def time_to_seconds(time_msg) -> float:
     """Seconds since the epoch of a builtin_interfaces/Time (any message object with sec, nanosec)."""
     return time_msg.sec + time_msg.nanosec * 1e-9

@@ -217,7 +217,7 @@ class RegistrarServices:
 
     def relocalize(self, request, response):
         if request.use_latest_scan:
-            points = self.node.latest_scan
+            points = self.node.inputs.latest_scan
             if points is None:
                 return _fail(response, "use_latest_scan: no scan received yet")
         else:
