@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import dataclasses
 import threading
+from collections.abc import Callable
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -19,13 +20,19 @@ from predator_ros.geometry.transforms import invert
 from predator_ros.mapping import storage
 from predator_ros.mapping.candidates import Candidate, CandidateSearch
 from predator_ros.mapping.config import MappingConfig
-from predator_ros.mapping.events import LoopEvent, ScanEvents
+from predator_ros.mapping.events import LoopEvent, PairOutcome, ScanEvents, VerificationResult, loop_event
 from predator_ros.mapping.keyframes import Keyframe, KeyframeBuffer
 from predator_ros.mapping.odometry_edges import EdgeBacklog
 from predator_ros.mapping.place_recognition import PlaceRecognition, place_recognition
 from predator_ros.mapping.pose_graph import PoseGraph
 from predator_ros.mapping.sessions import Sessions
 from predator_ros.mapping.stats import MappingStats
+
+# verifier(source, target, init_T_target_source) -> result with the VerificationResult fields.
+# A global verifier ignores the initial guess; a local one (ICP) starts there.
+Verifier = Callable[[Keyframe, Keyframe, np.ndarray], VerificationResult]
+# encoder(keyframe) -> opaque encoding cached on the keyframe (e.g. PredatorRegistration.encode of its cloud).
+Encoder = Callable[[Keyframe], Any]
 
 
 class Pair(NamedTuple):
@@ -39,7 +46,7 @@ class Pair(NamedTuple):
 
 
 class KeyframeMap:
-    def __init__(self, config: MappingConfig, encoder=None):
+    def __init__(self, config: MappingConfig, encoder: Encoder | None = None):
         """`encoder(keyframe)`: its encoding, cached on the keyframe (None: the verifier needs none)."""
         self.config = config  # validated when built, immutable
         self.encoder = encoder
@@ -60,6 +67,18 @@ class KeyframeMap:
         self.stats.add_all("evictions", (e.what for e in evictions))
         if events is not None:
             events.evictions += evictions
+
+    def keyframe_due(self, T_odom_base: np.ndarray, widening: float = 1.0) -> bool | None:
+        """None unless the base moved or turned enough since the last keyframe (the spacing times `widening`), or
+        a session starts; else whether the new keyframe is the first of a session."""
+        with self._lock:
+            session_start = self.sessions.fresh
+            if not (session_start or self.keyframes.should_add(T_odom_base, widening)):
+                if widening > 1.0 and self.keyframes.should_add(T_odom_base):
+                    self.stats.add("counts", "keyframes_deferred_worker_busy")
+                return None
+            self.sessions.fresh = False
+            return session_start
 
     def describe(self, T_odom_base: np.ndarray, cloud: np.ndarray):
         """The place recognition handle of the next keyframe (None without place recognition); every keyframe is
@@ -145,6 +164,23 @@ class KeyframeMap:
         self.pose_graph.replace_edge(keyframe_id, T_previous_current)
         with self._lock:
             self.search.positions_changed(keyframe_id)
+
+    def record_verified(self, candidate: Candidate, pair: Pair, verification, decision) -> PairOutcome:
+        """The verified pair's LoopEvent, counted; when accepted, a loop edge in the pose graph (add_loop)."""
+        event = loop_event(
+            candidate,
+            pair.source,
+            pair.target,
+            verification,
+            decision,
+            self.config.keyframe.voxel_size,
+            self.T_map_odom(),
+        )
+        self.stats.add("counts", "verified")
+        revoked = self.add_loop(event) if decision.accepted else []
+        self.stats.add("counts", "accepted" if event.accepted else "rejected")
+        self.stats.add_all("rejected", event.failed)
+        return PairOutcome(True, event.reason, event, revoked)
 
     # ---- loops --------------------------------------------------------------------------------------------
 

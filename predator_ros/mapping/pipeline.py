@@ -1,23 +1,18 @@
-"""The loop-closure pipeline shared by the ROS node and the offline replay: a recipe of steps, each done elsewhere.
+"""The loop-closure pipeline shared by the ROS node and the offline replay: a recipe of steps done elsewhere.
 
 Two entry points, meant for two threads:
   process_scan()   scan thread:   checks -> odometry -> keyframe? -> deskew -> pose-graph node -> candidates -> queue
   verify_pending() worker thread: new keyframes' edges by ICP -> queue -> encode once -> verify -> accept?
                                   -> loop edge -> event
-The steps live in scan_checks.py, odometry.py, keyframes.py, odometry_edges.py (the edge backlog),
-candidates.py (gathering), acceptance.py and pose_graph.py; sessions.py says which drive each keyframe
-belongs to (multi-session maps). Shared state (keyframes, trajectory, loops) is guarded by one lock, held
-only for bookkeeping; odometry, voxelisation, encoding, registration and graph optimisation run outside it.
-Callers use the public methods only: the locks are the pipeline's own.
+The steps live in scan_checks.py, odometry.py, odometry_edges.py, candidates.py, acceptance.py; the map they
+build (keyframes, pose graph, loops, sessions) in keyframe_map.py, under one lock held only for bookkeeping.
 """
 
 from __future__ import annotations
 
 import contextlib
 import threading
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -26,19 +21,13 @@ from predator_ros.mapping import storage
 from predator_ros.mapping.acceptance import verification_failed, verify_and_decide
 from predator_ros.mapping.candidates import Candidate, gather
 from predator_ros.mapping.config import ConfigError, MappingConfig
-from predator_ros.mapping.events import LoopEvent, PairOutcome, ScanEvents, VerificationResult, loop_event
-from predator_ros.mapping.keyframe_map import KeyframeMap
-from predator_ros.mapping.keyframes import Keyframe
+from predator_ros.mapping.events import LoopEvent, PairOutcome, ScanEvents
+from predator_ros.mapping.keyframe_map import Encoder, KeyframeMap, Verifier
 from predator_ros.mapping.odometry import ContinuedOdometry, MatchedScan, OdometrySource, Released
 from predator_ros.mapping.scan_checks import RESTART, RecentMotion, StampTimeline, checked_scan
 from predator_ros.mapping.verification_queue import VerificationQueue
 from predator_ros.registration.concurrency import run_both
 
-# verifier(source, target, init_T_target_source) -> result with the VerificationResult fields.
-# A global verifier ignores the initial guess; a local one (ICP) starts there.
-Verifier = Callable[[Keyframe, Keyframe, np.ndarray], VerificationResult]
-# encoder(keyframe) -> opaque encoding cached on the keyframe (e.g. PredatorRegistration.encode of its cloud).
-Encoder = Callable[[Keyframe], Any]
 # Keyframes whose edge ICP has not measured yet before the scan thread measures the oldest itself (bounded memory
 # when nothing calls verify_pending; a node's worker keeps it near 0).
 EDGE_BACKLOG = 20
@@ -144,14 +133,9 @@ class LoopClosurePipeline(KeyframeMap):
         self._motion.add(scan.stamp, scan.T_odom_base)  # its motion deskews the next keyframes
         # 1. Keyframe? Only when the base moved or turned enough since the last one; further while keyframes wait
         #    for a busy worker (keyframe.backlog_widening).
-        with self._lock:
-            session_start = self.sessions.fresh
-            widening = self._widening()
-            if not (session_start or self.keyframes.should_add(scan.T_odom_base, widening)):
-                if widening > 1.0 and self.keyframes.should_add(scan.T_odom_base):
-                    self.stats.add("counts", "keyframes_deferred_worker_busy")
-                return
-            self.sessions.fresh = False
+        session_start = self.keyframe_due(scan.T_odom_base, self._widening())
+        if session_start is None:
+            return
         # 2. Its cloud: deskewed (else the next scan that moved enough is the keyframe), voxelised, described.
         points = self._motion.deskewed(scan.payload, self.config, self.stats)
         if points is None:
@@ -189,12 +173,11 @@ class LoopClosurePipeline(KeyframeMap):
                 )
         # 5. Queue them for the verifier thread; the queue is bounded and says what it dropped.
         self.stats.add("counts", "candidates", len(candidates))
-        for candidate in candidates:
-            dropped = self.queue.put(candidate)
-            events.candidates.append(candidate)
-            if dropped:
-                events.queue_dropped += dropped
-                self.stats.add("dropped", f"queue_full_{self.config.queue.drop_policy}", len(dropped))
+        events.candidates += candidates
+        dropped = self.queue.put_all(candidates)
+        if dropped:
+            events.queue_dropped += dropped
+            self.stats.add("dropped", f"queue_full_{self.config.queue.drop_policy}", len(dropped))
 
     def _widening(self) -> float:
         """Factor on the keyframe spacing: 1, plus backlog_widening per keyframe whose edge a busy worker has not
@@ -278,14 +261,7 @@ class LoopClosurePipeline(KeyframeMap):
                     self.prior_verifier if use_prior else None,
                 )
         # 4. Accepted: a loop edge in the pose graph, unless the graph finds it inconsistent.
-        event = loop_event(
-            candidate, source, target, verification, decision, self.config.keyframe.voxel_size, self.T_map_odom()
-        )
-        self.stats.add("counts", "verified")
-        revoked = self.add_loop(event) if decision.accepted else []
-        self.stats.add("counts", "accepted" if event.accepted else "rejected")
-        self.stats.add_all("rejected", event.failed)
-        return PairOutcome(True, event.reason, event, revoked)
+        return self.record_verified(candidate, pair, verification, decision)
 
     # ---- sessions ----------------------------------------------------------------------------------------
 

@@ -37,6 +37,10 @@ class VerificationQueue:
             self._ready.notify()
             return dropped
 
+    def put_all(self, candidates: list[Candidate]) -> list[Candidate]:
+        """Enqueue each in turn; return all the candidates dropped to make room."""
+        return [dropped for candidate in candidates for dropped in self.put(candidate)]
+
     def get(self, timeout: float | None = 0.0) -> Candidate | None:
         """The oldest candidate, waiting up to `timeout` s (None: forever) or until `wake`; None when there is none."""
         with self._ready:
