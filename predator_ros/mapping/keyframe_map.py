@@ -18,7 +18,7 @@ import numpy as np
 
 from predator_ros.geometry.transforms import invert
 from predator_ros.mapping import storage
-from predator_ros.mapping.candidates import Candidate, CandidateSearch
+from predator_ros.mapping.candidates import Candidate, CandidateSearch, gather
 from predator_ros.mapping.config import MappingConfig
 from predator_ros.mapping.events import LoopEvent, PairOutcome, ScanEvents, VerificationResult, loop_event
 from predator_ros.mapping.keyframes import Keyframe, KeyframeBuffer
@@ -103,6 +103,22 @@ class KeyframeMap:
             if self.pose_graph is not None:
                 self.pose_graph.add_keyframe(keyframe.id, T_odom_base)
             return keyframe
+
+    def candidates(self, keyframe_id: int, place, suppressed: bool) -> list[Candidate]:
+        """The new keyframe's loop candidates (candidates.gather; `place` from describe); when `suppressed`, just
+        after a loop, only those into an earlier session at a place the loop did not close."""
+        with self._lock, self.stats.time("candidates"):
+            return gather(
+                keyframe_id,
+                place,
+                self.positions(),
+                self.keyframes,
+                self.search,
+                self.places,
+                self.sessions,
+                self.config.loop,
+                suppressed,
+            )
 
     def pair(self, candidate: Candidate) -> tuple[Pair | None, str]:
         """(the pair to verify, "") or (None, why not): a loop accepted since the candidate was queued already
@@ -219,6 +235,16 @@ class KeyframeMap:
         return revoked
 
     # ---- sessions ----------------------------------------------------------------------------------------
+
+    def begin_session(self) -> int:
+        """The next keyframe begins a session in an odometry frame of its own; returns the session's index."""
+        with self._lock:
+            session = self.sessions.start(self.keyframes.next_id)
+            if self.places is not None:  # local maps never stack keyframes of two odometry frames
+                self.places.start_session(self.keyframes, self.keyframes.next_id)
+            if self.pose_graph is not None:
+                self.pose_graph.start_session()
+            return session
 
     @property
     def session_starts(self) -> list[int]:

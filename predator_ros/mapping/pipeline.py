@@ -19,7 +19,7 @@ import numpy as np
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.mapping import storage
 from predator_ros.mapping.acceptance import verification_failed, verify_and_decide
-from predator_ros.mapping.candidates import Candidate, gather
+from predator_ros.mapping.candidates import Candidate
 from predator_ros.mapping.config import ConfigError, MappingConfig
 from predator_ros.mapping.events import LoopEvent, PairOutcome, ScanEvents
 from predator_ros.mapping.keyframe_map import Encoder, KeyframeMap, Verifier
@@ -159,18 +159,7 @@ class LoopClosurePipeline(KeyframeMap):
                 self.stats.add("counts", "suppressed")
                 if not self.sessions.tied():
                     return
-            with self.stats.time("candidates"):
-                candidates = gather(
-                    keyframe.id,
-                    place,
-                    self.positions(),
-                    self.keyframes,
-                    self.search,
-                    self.places,
-                    self.sessions,
-                    self.config.loop,
-                    suppressed,
-                )
+            candidates = self.candidates(keyframe.id, place, suppressed)
         # 5. Queue them for the verifier thread; the queue is bounded and says what it dropped.
         self.stats.add("counts", "candidates", len(candidates))
         events.candidates += candidates
@@ -269,16 +258,11 @@ class LoopClosurePipeline(KeyframeMap):
         """The next scans are a new drive in its own odometry frame (e.g. after loading a saved map); returns
         the session's index. Its first scan becomes a keyframe; odometry starts afresh."""
         with self._scan_lock, self._lock:
-            session = self.sessions.start(self.keyframes.next_id)
             self._motion.clear()
             self.odometry.close()
             self.odometry = OdometrySource(self.config.odometry)
             self._new_timelines()  # e.g. the next bag's stamps start earlier
-            if self.places is not None:  # local maps never stack keyframes of two odometry frames
-                self.places.start_session(self.keyframes, self.keyframes.next_id)
-            if self.pose_graph is not None:
-                self.pose_graph.start_session()
-            return session
+            return self.begin_session()
 
     def _new_timelines(self) -> None:
         self.scan_timeline = StampTimeline(self.config.scan)
