@@ -4,13 +4,13 @@
     predator-ros benchmark registration --help
     predator-ros plot pair-overlaps --help
 
-Each tool keeps its options in one place: the argparse parser of its library module's
-`main(argv)` (so `replay_bag`, launchless_scripts/ and the tests call the same code). A subcommand
-here hands its arguments, --help included, to that `main` unparsed; the module is imported only when
-its subcommand runs, so `predator-ros --help` is instant and ROS-free.
+Each tool keeps its options in one place: the typer command of its library module, whose
+`main(argv)` (predator_ros/tool.py) `replay_bag`, launchless_scripts/ and the tests call too. A
+subcommand here hands its arguments, --help included, to that `main` unparsed; the module is imported
+only when its subcommand runs, so `predator-ros --help` is instant and ROS-free.
 
-To add a subcommand: a (name, module, summary) row in TOOLS (the module has `main(argv) -> int`),
-or a typer command of its own on `app`.
+To add a subcommand: a (group, name, module, summary) row in TOOLS (the module has
+`main = tool(command)`).
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ TOOLS = [
     (
         app,
         "calibrate-acceptance",
-        "predator_ros.benchmarks.calibrate_acceptance",
+        "predator_ros.benchmarks.acceptance_calibration",
         "Calibrate the loop-acceptance thresholds on held-out pairs.",
     ),
     (app, "docs", "predator_ros.docs", "Regenerate the README results table, the parameter docs and params file."),
@@ -73,11 +73,11 @@ TOOLS = [
     (
         benchmark,
         "registration",
-        "predator_ros.benchmarks.registration_command",
+        "predator_ros.benchmarks.registration",
         "PREDATOR vs FPFH, ICP, GICP on held-out pairs; back-end sweep.",
     ),
     (benchmark, "model", "predator_ros.benchmarks.model", "Time and size the PREDATOR network."),
-    (benchmark, "node", "predator_ros.benchmarks.node_report", "A generated drive in real time into a registrar."),
+    (benchmark, "node", "predator_ros.benchmarks.node", "A generated drive in real time into a registrar."),
     (benchmark, "replay", "predator_ros.benchmarks.replay", "Replay bags --fast: the Replay and Drift sweep sections."),
     (
         benchmark,
@@ -130,8 +130,7 @@ PASS_THROUGH = {"allow_extra_args": True, "ignore_unknown_options": True, "help_
 
 def _add_tool(group: typer.Typer, name: str, module: str, summary: str) -> None:
     def command(ctx: typer.Context) -> None:
-        sys.argv[0] = ctx.command_path  # argparse's usage line then reads "predator-ros benchmark node ..."
-        raise typer.Exit(importlib.import_module(module).main(list(ctx.args)) or 0)
+        raise typer.Exit(importlib.import_module(module).main(list(ctx.args), prog_name=ctx.command_path) or 0)
 
     group.command(name, help=f"{summary} Options: --help.", context_settings=PASS_THROUGH, add_help_option=False)(
         command
