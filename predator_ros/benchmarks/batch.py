@@ -7,16 +7,18 @@ run once on Ray, after the serial run (workers=1, no Ray) whose loops every Ray 
 
 from __future__ import annotations
 
-import argparse
 import bisect
 import heapq
 import os
 import shutil
-import sys
-from datetime import UTC
 from pathlib import Path
+from typing import Annotated
+
+import typer
 
 from predator_ros.batch import BatchSettings, run_batch
+from predator_ros.benchmarks.results import Report, link
+from predator_ros.tool import given_argv, tool
 
 SECTION = "Batch on Ray"
 
@@ -54,43 +56,19 @@ def split_bag(bag: Path, out_dir: Path, parts: int, points_topic: str = "/velody
     return paths
 
 
-def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(
-        prog="predator-ros benchmark batch", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--bag", type=Path, default=Path("bags/sample_drive"), help="the drive to cut into sessions")
-    parser.add_argument("--parts", type=int, default=4, help="sessions cut from it (default 4)")
-    parser.add_argument(
-        "--workers", type=int, nargs="+", default=[1, 2], help="Ray worker counts (default 1 2; the model needs 1)"
-    )
-    parser.add_argument("--method", default="predator", help="loop verification (default predator)")
-    parser.add_argument("--out", type=Path, default=Path("runs/benchmark_batch"), help="outputs of every run")
-    parser.add_argument("--write", type=Path, help=f"replace the '## {SECTION}' section of this Markdown file")
-    return parser.parse_args(argv)
-
-
 def stage_columns(result) -> str:
     return " | ".join(f"{t.wall_s:.1f}" for t in result.timings.values())
 
 
-def report(args, bags: list[Path], runs: list[tuple[str, object, tuple]], model: str) -> str:
-    import platform
-    from datetime import datetime
-
+def markdown(bag: Path, method: str, bags: list[Path], runs: list[tuple[str, object, tuple]], model: str) -> str:
     serial = runs[0][1]
     first = serial.timings
     lines = [
-        f"`run_batch` on {len(bags)} sessions cut from `{args.bag}` (`split_bag`, consecutive scans), verified with "
-        f"{args.method}; sessions = each bag replayed as `replay_bag --fast` (odometry = ground truth with the "
+        f"`run_batch` on {len(bags)} sessions cut from `{bag}` (`split_bag`, consecutive scans), verified with "
+        f"{method}; sessions = each bag replayed as `replay_bag --fast` (odometry = ground truth with the "
         f"default 2 % / 0.02 deg/m drift) with its own loops, retrieval = Scan Context over the earlier bags "
         f"(every 5th keyframe, top 3), encode and verify = the cross-bag candidates, pose_graph = one graph over all "
         f"bags (a session each).",
-        "",
-        f"Command: `nice -n 10 predator-ros benchmark batch --bag {args.bag} --parts {args.parts} --write "
-        f"docs/BENCHMARKS.md`  ",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, shared with "
-        f"other engineers' jobs (load average before each run below)  ",
-        f"Run: {datetime.now(UTC):%Y-%m-%d %H:%M} UTC",
         "",
         f"{sum(s['keyframes'] for s in serial.sessions)} keyframes in {len(bags)} bags; "
         f"{first['verify'].tasks} cross-bag candidates, {first['encode'].tasks} keyframes encoded for them; "
@@ -179,44 +157,53 @@ def scaling_model(ray_runs: dict[int, object]) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    args = parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
-    bags = split_bag(args.bag, args.out, args.parts)
-    settings = BatchSettings(method=args.method)
+def command(
+    bag: Annotated[Path, typer.Option(help="the drive to cut into sessions")] = Path("bags/sample_drive"),
+    parts: Annotated[int, typer.Option(help="sessions cut from it")] = 4,
+    workers: Annotated[list[int], typer.Option(help="Ray worker counts (the model needs 1)")] = (1, 2),
+    method: Annotated[str, typer.Option(help="loop verification")] = "predator",
+    out: Annotated[Path, typer.Option(help="outputs of every run")] = Path("runs/benchmark_batch"),
+    write: Annotated[
+        Path | None, typer.Option(help=f"replace the '## {SECTION}' section of this Markdown file")
+    ] = None,
+) -> int:
+    report = Report("benchmark batch", given_argv(), prefix="nice -n 10 ")
+    out.mkdir(parents=True, exist_ok=True)
+    bags = split_bag(bag, out, parts)
+    settings = BatchSettings(method=method)
     load = os.getloadavg()
-    runs = [("serial (no Ray)", run_batch(bags, args.out / "serial", 1, settings=settings, use_ray=False), load)]
+    runs = [("serial (no Ray)", run_batch(bags, out / "serial", 1, settings=settings, use_ray=False), load)]
     ray_runs = {}
-    for workers in args.workers:
+    for count in workers:
         load = os.getloadavg()
-        ray_runs[workers] = run_batch(bags, args.out / f"ray_{workers}", workers, settings=settings)
-        runs.append((f"Ray, {workers} worker{'s' * (workers > 1)}", ray_runs[workers], load))
-    body = report(args, bags, runs, scaling_model(ray_runs))
-    print(body)
-    if args.write:
-        from predator_ros.benchmarks.results import store, write_section
+        ray_runs[count] = run_batch(bags, out / f"ray_{count}", count, settings=settings)
+        runs.append((f"Ray, {count} worker{'s' * (count > 1)}", ray_runs[count], load))
+    intro, body = markdown(bag, method, bags, runs, scaling_model(ray_runs)).split("\n\n", 1)
+    text = report.section(body, intro)
+    print(text)
+    identical = all(r.loop_table() == runs[0][1].loop_table() for _, r, _ in runs)
+    if write:
+        result = {
+            "bags": len(bags),
+            "identical": identical,
+            "runs": [
+                {"run": name, "ray": run.ray, "workers": run.workers, "wall_s": run.wall_s, "load": load[0]}
+                for name, run, load in runs
+            ],
+        }
+        report.write(write, f"## {SECTION}", text, "batch", result)
+    return 0 if identical else 1
 
-        write_section(args.write, f"## {SECTION}", body)
-        store(
-            "batch",
-            {
-                "bags": len(bags),
-                "identical": all(r.loop_table() == runs[0][1].loop_table() for _, r, _ in runs),
-                "runs": [
-                    {
-                        "run": name,
-                        "ray": result.ray,
-                        "workers": result.workers,
-                        "wall_s": result.wall_s,
-                        "load": load[0],
-                    }
-                    for name, result, load in runs
-                ],
-            },
-            args.write,
+
+main = tool(command, lists=("--workers",))
+
+
+def readme_rows(data: dict) -> list[tuple[str, str, str]]:
+    ray = {run["workers"]: run for run in data["runs"] if run["ray"]}
+    text = f"loops identical to the serial run: {'yes' if data['identical'] else 'NO'}"
+    if {1, 2} <= set(ray):
+        text += (
+            f"; 2 workers {ray[1]['wall_s'] / ray[2]['wall_s']:.2f}x the 1-worker run "
+            f"(load {ray[2]['load']:.1f} on 2 cores)"
         )
-    return 0 if all(r.loop_table() == runs[0][1].loop_table() for _, r, _ in runs) else 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    return [(f"batch on Ray, {data['bags']} bags", text, link("Batch on Ray"))]

@@ -13,38 +13,22 @@ descriptors capped at max_clouds. Reports RSS, keyframes, clouds, encodings and 
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
-import os
-import platform
-import shlex
-import sys
 from pathlib import Path
+from typing import Annotated, Literal
 
 import numpy as np
+import typer
 
-from predator_ros.benchmarks.results import store, write_section
+from predator_ros.benchmarks.results import Report, write_json
 from predator_ros.data.kitti import KittiSequence
 from predator_ros.geometry.transforms import from_xyz_rpy
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.mapping import LoopClosurePipeline, MappingConfig, with_updates
+from predator_ros.tool import given_argv, tool
 
-
-def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--data-root", type=Path, default=Path("runs/data/synthetic_kitti"))
-    parser.add_argument("--sequence", default="07")
-    parser.add_argument("--scans", type=int, default=20, help="distinct scans, cycled")
-    parser.add_argument("--keyframes", type=int, default=10_000)
-    parser.add_argument("--max-count", type=int, default=MappingConfig().keyframe.max_count)
-    parser.add_argument("--max-clouds", type=int, default=MappingConfig().keyframe.max_clouds)
-    parser.add_argument("--max-encodings", type=int, default=MappingConfig().keyframe.max_encodings)
-    parser.add_argument("--place-recognition", default="scan_context", choices=("none", "scan_context"))
-    parser.add_argument("--every", type=int, default=500, help="sample RSS every N keyframes")
-    parser.add_argument("--out", type=Path, default=None)
-    parser.add_argument("--write-markdown", type=Path, default=None, help="replace '## Memory' here")
-    return parser.parse_args(argv)
+KEYFRAME = MappingConfig().keyframe
 
 
 def rss_mib() -> float:
@@ -83,20 +67,31 @@ def after_caps(samples: list[dict], max_count: int) -> str:
     )
 
 
-def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    args = parse_args(argv)
-    sequence = KittiSequence(args.data_root, args.sequence)
+def command(
+    data_root: Annotated[Path, typer.Option()] = Path("runs/data/synthetic_kitti"),
+    sequence: Annotated[str, typer.Option()] = "07",
+    scans: Annotated[int, typer.Option(help="distinct scans, cycled")] = 20,
+    keyframes: Annotated[int, typer.Option()] = 10_000,
+    max_count: Annotated[int, typer.Option()] = KEYFRAME.max_count,
+    max_clouds: Annotated[int, typer.Option()] = KEYFRAME.max_clouds,
+    max_encodings: Annotated[int, typer.Option()] = KEYFRAME.max_encodings,
+    place_recognition: Annotated[Literal["none", "scan_context"], typer.Option()] = "scan_context",
+    every: Annotated[int, typer.Option(help="sample RSS every N keyframes")] = 500,
+    out: Annotated[Path | None, typer.Option()] = None,
+    write_markdown: Annotated[Path | None, typer.Option(help="replace '## Memory' here")] = None,
+) -> int:
+    report = Report("benchmark memory", given_argv(), prefix="nice -n 10 ")
+    drive = KittiSequence(data_root, sequence)
     voxel = MappingConfig().keyframe.voxel_size  # voxelised once here so the stream spends its time in the pipeline
-    clouds = [voxel_downsample(sequence.scan(i)[:, :3].astype(float), voxel) for i in range(args.scans)]
+    clouds = [voxel_downsample(drive.scan(i)[:, :3].astype(float), voxel) for i in range(scans)]
     size = encoding_bytes(clouds[0])
     config = with_updates(
         MappingConfig(),
         {
-            "keyframe.max_count": args.max_count,
-            "keyframe.max_clouds": args.max_clouds,
-            "keyframe.max_encodings": args.max_encodings,
-            "loop.place_recognition": args.place_recognition,
+            "keyframe.max_count": max_count,
+            "keyframe.max_clouds": max_clouds,
+            "keyframe.max_encodings": max_encodings,
+            "loop.place_recognition": place_recognition,
             "pose_graph.enabled": False,
         },
     )  # the graph keeps every pose by design; these caps are about clouds
@@ -105,12 +100,12 @@ def main(argv=None) -> int:
     )
     rng, samples = np.random.default_rng(0), []
     start = rss_mib()
-    for i in range(args.keyframes):
+    for i in range(keyframes):
         points = clouds[i % len(clouds)] + rng.normal(0, 0.02, clouds[i % len(clouds)].shape)
         events = pipeline.process_scan(i * 0.16, points, from_xyz_rpy(1.6 * i, 0, 0, 0, 0, 0))
         for keyframe in events.keyframes:  # as the verifier does: encode a snapshot, cached if still stored
             pipeline._ensure_encoded(dataclasses.replace(keyframe))
-        if (i + 1) % args.every == 0:
+        if (i + 1) % every == 0:
             stored = pipeline.keyframes.stored()
             sample = {
                 "keyframes_seen": i + 1,
@@ -126,12 +121,10 @@ def main(argv=None) -> int:
         "start_rss_mib": round(start, 1),
         "encoding_mib": round(size / 2**20, 2),
         "samples": samples,
-        "caps": {"max_count": args.max_count, "max_clouds": args.max_clouds, "max_encodings": args.max_encodings},
+        "caps": {"max_count": max_count, "max_clouds": max_clouds, "max_encodings": max_encodings},
     }
-    if args.out:
-        args.out.write_text(json.dumps(result, indent=1))
-    if args.write_markdown:
-        command = "nice -n 10 predator-ros benchmark memory " + " ".join(shlex.quote(a) for a in argv)
+    write_json(out, result)
+    if write_markdown:
         rows = [
             f"| {s['keyframes_seen']} | {s['rss_mib']:.0f} | {s['keyframes']} | {s['clouds']} | "
             f"{s['encodings']} | {s['descriptors']} |"
@@ -139,17 +132,18 @@ def main(argv=None) -> int:
         ]
         body = "\n".join(
             [
-                f"Command:\n\n```\n{command}\n```\n",
-                f"Machine: shared {os.cpu_count()}-core {platform.machine()}. RSS before the stream {start:.0f} MiB "
+                f"RSS before the stream {start:.0f} MiB "
                 f"(Python, torch and the model loaded once to size the encoding: {size / 2**20:.1f} MiB each). "
-                f"Caps: max_count {args.max_count}, max_clouds {args.max_clouds}, max_encodings {args.max_encodings}; "
-                f"place recognition {args.place_recognition}.\n",
-                after_caps(samples, args.max_count),
+                f"Caps: max_count {max_count}, max_clouds {max_clouds}, max_encodings {max_encodings}; "
+                f"place recognition {place_recognition}.\n",
+                after_caps(samples, max_count),
                 "| keyframes seen | RSS (MiB) | keyframes held | clouds | encodings | descriptors |",
                 "| --- | --- | --- | --- | --- | --- |",
                 *rows,
             ]
         )
-        write_section(args.write_markdown, "## Memory", body)
-        store("memory", result, args.write_markdown)
+        report.write(write_markdown, "## Memory", report.section(body), "memory", result)
     return 0
+
+
+main = tool(command)

@@ -12,18 +12,21 @@ synthetic sequence is generated first (predator_ros.data.synthetic, fixed seed).
 
 from __future__ import annotations
 
-import argparse
 import json
-import os
-import platform
 import resource
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from types import SimpleNamespace
+from typing import Annotated
 
 import numpy as np
+import typer
+
+from predator_ros.benchmarks.results import Report
+from predator_ros.tool import given_argv, tool, values
 
 SYNTHETIC = {"seed": 3, "num_scans": 8, "style": "suburb", "scan_spacing": 3.0}
 
@@ -67,7 +70,7 @@ def best_time(function, repeats: int):
     return result, min(times)
 
 
-def measure(args) -> dict:
+def measure(args: SimpleNamespace) -> dict:
     """One (config, size) in this process; returns the numbers as a dict."""
     import torch
 
@@ -137,69 +140,71 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--configs", nargs="+", default=["cpu_lean", "kitti_paper"])
-    parser.add_argument("--sizes", nargs="+", type=int, default=[5000, 10000, 20000, 40000], help="voxels per cloud")
-    parser.add_argument(
-        "--train-sizes", nargs="*", type=int, default=[20000], help="sizes that also time a training step"
-    )
-    parser.add_argument("--threads", type=int, default=2, help="torch threads (KD-trees use all cores)")
-    parser.add_argument("--repeats", type=int, default=3, help="best of this many runs")
-    parser.add_argument("--kitti-root", type=Path, help="KITTI-format dataset root (default: generate a synthetic one)")
-    parser.add_argument("--sequence", default="00")
-    parser.add_argument("--first", type=int, default=0, help="target scan index")
-    parser.add_argument("--gap", type=int, default=2, help="source scan = target + gap")
-    parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
-    parser.add_argument("--config", help=argparse.SUPPRESS)
-    parser.add_argument("--size", type=int, help=argparse.SUPPRESS)
-    parser.add_argument("--train", action="store_true", help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
-    if args.worker:
+def command(
+    configs: Annotated[list[str], typer.Option()] = ("cpu_lean", "kitti_paper"),
+    sizes: Annotated[list[int], typer.Option(help="voxels per cloud")] = (5000, 10000, 20000, 40000),
+    train_sizes: Annotated[list[str], typer.Option(help="sizes that also time a training step")] = ("20000",),
+    threads: Annotated[int, typer.Option(help="torch threads (KD-trees use all cores)")] = 2,
+    repeats: Annotated[int, typer.Option(help="best of this many runs")] = 3,
+    kitti_root: Annotated[
+        Path | None, typer.Option(help="KITTI-format dataset root (default: generate a synthetic one)")
+    ] = None,
+    sequence: Annotated[str, typer.Option()] = "00",
+    first: Annotated[int, typer.Option(help="target scan index")] = 0,
+    gap: Annotated[int, typer.Option(help="source scan = target + gap")] = 2,
+    # The child process that measures one (config, size):
+    worker: Annotated[bool, typer.Option("--worker", hidden=True)] = False,
+    config: Annotated[str | None, typer.Option(hidden=True)] = None,
+    size: Annotated[int | None, typer.Option(hidden=True)] = None,
+    train: Annotated[bool, typer.Option("--train", hidden=True)] = False,
+) -> int:
+    args = SimpleNamespace(**locals())  # the options, as measure() reads them
+    if worker:
         print(json.dumps(measure(args)))
-        return
+        return 0
+    report = Report("benchmark model", given_argv())
+    train_sizes = [int(value) for value in values(train_sizes)]
     with tempfile.TemporaryDirectory() as scratch:
-        root = args.kitti_root or synthetic_root(Path(scratch))
+        root = kitti_root or synthetic_root(Path(scratch))
         rows = []
-        for config in args.configs:
-            for size in args.sizes:
-                command = [
+        for preset in configs:
+            for size in sizes:
+                child = [
                     sys.executable,
                     "-m",
                     __name__,
                     "--worker",
                     "--config",
-                    config,
+                    preset,
                     "--size",
                     str(size),
                     "--threads",
-                    str(args.threads),
+                    str(threads),
                     "--repeats",
-                    str(args.repeats),
+                    str(repeats),
                     "--kitti-root",
                     str(root),
                     "--sequence",
-                    args.sequence,
+                    sequence,
                     "--first",
-                    str(args.first),
+                    str(first),
                     "--gap",
-                    str(args.gap),
+                    str(gap),
                 ]
-                if size in args.train_sizes:
-                    command.append("--train")
-                done = subprocess.run(command, capture_output=True, text=True)
+                if size in train_sizes:
+                    child.append("--train")
+                done = subprocess.run(child, capture_output=True, text=True)
                 if done.returncode != 0:
-                    print(f"{config} @ {size}: failed\n{done.stderr}", file=sys.stderr)
+                    print(f"{preset} @ {size}: failed\n{done.stderr}", file=sys.stderr)
                     continue
                 rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
                 print(markdown(rows[-1:]).splitlines()[-1], flush=True)
-    load = os.getloadavg()
-    print(
-        f"\n{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch threads {args.threads}, "
-        f"load average at end {load[0]:.1f}; data: {args.kitti_root or f'synthetic {SYNTHETIC}'}\n"
-    )
-    print(markdown(rows))
+    data = kitti_root or f"synthetic {SYNTHETIC}"
+    print("\n" + report.section(markdown(rows), f"Torch threads {threads}; data: {data}."))
+    return 0
 
+
+main = tool(command, lists=("--configs", "--sizes", "--train-sizes"))
 
 if __name__ == "__main__":  # the --worker child process
-    main()
+    sys.exit(main())

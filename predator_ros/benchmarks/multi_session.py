@@ -10,23 +10,21 @@ map's keyframes, kept where the source is of session 1 and the target of session
 an event is closed by a correct accepted inter-session loop on one of its pairs (RTE < 2 m, RRE < 5 deg);
 a false loop is an accepted inter-session loop that is not correct.
 
-  python -m predator_ros.benchmarks.multi_session runs/data/synthetic_kitti 07 08 09 --bags runs/bags \
+  predator-ros benchmark multi-session runs/data/synthetic_kitti 07 08 09 --bags runs/bags \
       --out runs/multi_session --write docs/BENCHMARKS.md
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import os
-import platform
-import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
+import typer
 
-from predator_ros.benchmarks.results import store, write_section
+from predator_ros.benchmarks.results import Report, link
 from predator_ros.data.kitti import KittiSequence
 from predator_ros.evaluation import KeyframeSet, LoopRecord
 from predator_ros.evaluation.loops import check_loops, method_metrics
@@ -34,7 +32,8 @@ from predator_ros.evaluation.records import LOOP_FIELDS
 from predator_ros.evaluation.sessions import inter_session_revisits
 from predator_ros.geometry.transforms import invert, rotation_angle_deg
 from predator_ros.mapping import LoopClosurePipeline
-from predator_ros.replay import command
+from predator_ros.replay import command as replay_bag
+from predator_ros.tool import given_argv, tool
 
 START_S = 1_600_000_000.0  # kitti_to_bag's default start time
 SETTINGS = ["--set", "keyframe.distance=5.0", "--no-plots", "--no-progress"]  # 2 cores: a keyframe every 5 m
@@ -94,7 +93,7 @@ def replay(arguments: list[str], out: Path, reuse: bool) -> dict:
     """replay_bag's summary.json of a run into `out`; with `reuse`, a complete earlier run's."""
     summary = out / "summary.json"
     if not (reuse and summary.is_file() and json.loads(summary.read_text())["status"]["complete"]):
-        code = command.main([*arguments, "--out", str(out), *SETTINGS])
+        code = replay_bag.main([*arguments, "--out", str(out), *SETTINGS])
         assert code == 0, f"replay_bag {arguments[0]}: exit {code}"
     return json.loads(summary.read_text())
 
@@ -125,8 +124,7 @@ def run(root: Path, drive: str, bags: Path, out: Path, reuse: bool) -> dict:
     }
 
 
-def markdown(results: list[dict], argv: list[str]) -> str:
-    load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
+def markdown(results: list[dict]) -> str:
     lines = [
         "Each held-out drive split in half (`kitti_to_bag.py ... --last N/2-1` and `--first N/2`, `--voxel 0.1`): "
         "the first half is replayed with ground-truth odometry and saved (`--save-map`), the second is merged "
@@ -138,10 +136,6 @@ def markdown(results: list[dict], argv: list[str]) -> str:
         "closed: a correct accepted inter-session loop on one of its pairs (RTE < 2 m, RRE < 5 deg); false: "
         "an accepted inter-session loop that is not correct. `keyframe.distance` 5 m, the node's defaults "
         "otherwise. T_map_odom error: the estimated second odometry frame against the truth.",
-        "",
-        f"Command: `python -m predator_ros.benchmarks.multi_session {' '.join(argv)}`  ",
-        f"Machine: {platform.machine()}, 2 cores, Python {platform.python_version()}, load average {load} "
-        "at the end; shared with other jobs",
         "",
         "| drive | keyframes (session 0 / 1) | revisit pairs | events closed | inter-session loops accepted "
         "| rejected | false | T_map_odom error (m / deg) | wall s (session 0 / 1) |",
@@ -175,28 +169,40 @@ def markdown(results: list[dict], argv: list[str]) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("root", type=Path, help="KITTI root of the held-out drives")
-    parser.add_argument("drives", nargs="+")
-    parser.add_argument("--bags", type=Path, default=Path("runs/bags"), help="holds test<drive>_a and test<drive>_b")
-    parser.add_argument("--out", type=Path, default=Path("runs/multi_session"))
-    parser.add_argument("--reuse", action="store_true", help="evaluate the complete runs already in --out again")
-    parser.add_argument("--write", type=Path, help="replace the '## Multi-session' section of this Markdown file")
-    args = parser.parse_args(argv)
+def command(
+    root: Annotated[Path, typer.Argument(help="KITTI root of the held-out drives")],
+    drives: Annotated[list[str], typer.Argument()],
+    bags: Annotated[Path, typer.Option(help="holds test<drive>_a and test<drive>_b")] = Path("runs/bags"),
+    out: Annotated[Path, typer.Option()] = Path("runs/multi_session"),
+    reuse: Annotated[bool, typer.Option("--reuse", help="evaluate the complete runs already in --out again")] = False,
+    write: Annotated[
+        Path | None, typer.Option(help="replace the '## Multi-session' section of this Markdown file")
+    ] = None,
+) -> int:
+    report = Report("benchmark multi-session", given_argv())
     results = []
-    for drive in args.drives:
-        results.append(run(args.root, drive, args.bags, args.out, args.reuse))
+    for drive in drives:
+        results.append(run(root, drive, bags, out, reuse))
         print(json.dumps(results[-1]), flush=True)
-        (args.out / "results.json").write_text(json.dumps(results, indent=1))
-    text = markdown(results, argv)
+        (out / "results.json").write_text(json.dumps(results, indent=1))
+    intro, body = markdown(results).split("\n\n", 1)
+    text = report.section(body, intro)
     print(text)
-    if args.write:
-        write_section(args.write, "## Multi-session", text)
-        store("multi_session", results, args.write)
+    if write:
+        report.write(write, "## Multi-session", text, "multi_session", results)
     return 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+main = tool(command)
+
+
+def readme_rows(drives: list[dict]) -> list[tuple[str, str, str]]:
+    events, closed = sum(d["events"] for d in drives), sum(d["closed"] for d in drives)
+    false = sum(d["false"] for d in drives)
+    return [
+        (
+            f"second session with no prior, {len(drives)} held-out drives",
+            f"inter-session revisit events closed {closed}/{events}, {false} false loops",
+            link("Multi-session"),
+        )
+    ]

@@ -13,51 +13,27 @@ Example (the command behind docs/BENCHMARKS.md, section Reliability):
 
 from __future__ import annotations
 
-import argparse
 import os
-import platform
 import re
 import signal
-import subprocess
-import sys
 import tempfile
 import threading
 import time
 import uuid
 from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
+from typing import Annotated, Literal
 
 import numpy as np
+import typer
 
-ROOT = Path(__file__).resolve().parents[2]  # the checkout the node process imports from
+from predator_ros.benchmarks.node import STATS_PERIOD_S, start_registrar, wait_until_up
+from predator_ros.benchmarks.results import Report
+from predator_ros.tool import given_argv, tool
 
-STATS_PERIOD_S = 0.5
 MAX_GROWTH_MB, SETTLE_GROWTH_MB = 1536, 100  # issue 24's bounds
 SECTION = "## Reliability"
-
-
-def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--rate", type=float, default=50.0, help="clouds per second (default 50)")
-    parser.add_argument("--duration", type=float, default=30.0, help="seconds of flood (default 30)")
-    parser.add_argument("--beams", type=int, default=64, help="LiDAR beams of the generated drive (default 64)")
-    parser.add_argument(
-        "--points",
-        type=int,
-        default=0,
-        help="points per cloud: the drive's clouds thinned, or grown by 1 cm jittered copies of their points (0: as "
-        "generated, ~103k for 64 beams)",
-    )
-    parser.add_argument("--bad-every", type=int, default=10, help="every n-th cloud is a bad one (0: none)")
-    parser.add_argument("--reliability", choices=("best_effort", "reliable"), default="best_effort")
-    parser.add_argument("--odometry", action="store_true", help="publish odometry instead of KISS-ICP in the node")
-    parser.add_argument("--cheap-period", type=float, default=0.1, help="s between cheap service calls")
-    parser.add_argument("--heavy-period", type=float, default=3.0, help="s between register_clouds calls (0: none)")
-    parser.add_argument("--settle", type=float, default=10.0, help="s of RSS samples after the flood (default 10)")
-    parser.add_argument("--write", type=Path, help="replace the Reliability section of this Markdown file")
-    args = parser.parse_args(argv)
-    args.argv = sys.argv[1:] if argv is None else argv
-    return args
 
 
 def drive_clouds(beams: int, count: int = 40, points: int = 0) -> list[np.ndarray]:
@@ -139,22 +115,13 @@ def run(args) -> dict:
     ]
     if args.odometry:
         ros_args += ["-p", "odometry_topic:=odom"]
-    env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
-    process = subprocess.Popen(
-        [sys.executable, "-m", "predator_ros.ros.registrar_node", "--ros-args", *ros_args],
-        env=env,
-        stdout=log,
-        stderr=subprocess.STDOUT,
-    )
+    process = start_registrar(ros_args, log)
     probe = NodeProbe(namespace, args.reliability, depth=10)
     result: dict = {"kinds": {}, "rss_mb": [], "points": round(np.mean([len(points) for points in drive]))}
     try:
-        deadline = time.monotonic() + 60
-        while probe.points.get_subscription_count() == 0 or not probe.cheap.service_is_ready():
-            if time.monotonic() > deadline or process.poll() is not None:
-                raise RuntimeError(f"the registrar did not come up:\n{Path(log.name).read_text()}")
-            time.sleep(0.1)
-        time.sleep(1.0)
+        wait_until_up(
+            lambda: probe.points.get_subscription_count() > 0 and probe.cheap.service_is_ready(), process, log
+        )
         result["rss_mb"].append((0.0, rss_mb(process.pid)))
         stop = threading.Event()
         cheap_latency, cheap_answers, heavy_latency, heavy_answers = [], [], [], []
@@ -239,7 +206,7 @@ def run(args) -> dict:
             process.kill()
 
 
-def report(args, result: dict) -> str:
+def markdown(args: SimpleNamespace, result: dict) -> str:
     stats, node = result["stats"], result["stats"].get("node", {})
     counts, dropped, rejected = stats.get("counts", {}), stats.get("dropped", {}), node.get("rejected_inputs", {})
     published, taken, shed = result["published"], node.get("clouds_taken", 0), node.get("clouds_shed", 0)
@@ -303,11 +270,10 @@ def report(args, result: dict) -> str:
         ),
     ]
     lines = [
-        f"- Command: `predator-ros benchmark stress {' '.join(args.argv)}`",
-        f"- Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores shared with other jobs "
-        f"(load average {result['load_at_start']:.1f} at the start, {os.getloadavg()[0]:.1f} at the end), Python "
-        f"{platform.python_version()}; the flood publisher runs on the same cores, so timings are upper bounds",
-        f"- Flood: {published} clouds in {result['flood_s']:.1f} s ({args.beams}-beam, {result['points']} points a "
+        f"The flood publisher runs on the same cores, so timings are upper bounds (load average "
+        f"{result['load_at_start']:.1f} when the flood started).",
+        "",
+        f"Flood: {published} clouds in {result['flood_s']:.1f} s ({args.beams}-beam, {result['points']} points a "
         f"cloud, {args.reliability}), "
         f"{'odometry topic' if args.odometry else 'KISS-ICP in the node'}; mixed in: "
         + ", ".join(f"{name} x{count}" for name, count in result["kinds"].items() if name != "good"),
@@ -321,23 +287,34 @@ def report(args, result: dict) -> str:
     return "\n".join(lines)
 
 
-def write_section(path: Path, body: str) -> None:
-    text = path.read_text()
-    section = f"{SECTION}\n\n{body}\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.DOTALL | re.MULTILINE)
-    text = pattern.sub(lambda _: section + "\n", text) if pattern.search(text) else text.rstrip() + "\n\n" + section
-    path.write_text(text)
-
-
-def main(argv=None) -> int:
-    args = parse_args(argv)
-    result = run(args)
-    text = report(args, result)
+def command(
+    rate: Annotated[float, typer.Option(help="clouds per second")] = 50.0,
+    duration: Annotated[float, typer.Option(help="seconds of flood")] = 30.0,
+    beams: Annotated[int, typer.Option(help="LiDAR beams of the generated drive")] = 64,
+    points: Annotated[
+        int,
+        typer.Option(
+            help="points per cloud: the drive's clouds thinned, or grown by 1 cm jittered copies of their points (0: "
+            "as generated, ~103k for 64 beams)"
+        ),
+    ] = 0,
+    bad_every: Annotated[int, typer.Option(help="every n-th cloud is a bad one (0: none)")] = 10,
+    reliability: Annotated[Literal["best_effort", "reliable"], typer.Option()] = "best_effort",
+    odometry: Annotated[
+        bool, typer.Option("--odometry", help="publish odometry instead of KISS-ICP in the node")
+    ] = False,
+    cheap_period: Annotated[float, typer.Option(help="s between cheap service calls")] = 0.1,
+    heavy_period: Annotated[float, typer.Option(help="s between register_clouds calls (0: none)")] = 3.0,
+    settle: Annotated[float, typer.Option(help="s of RSS samples after the flood")] = 10.0,
+    write: Annotated[Path | None, typer.Option(help="replace the Reliability section of this Markdown file")] = None,
+) -> int:
+    report = Report("benchmark stress", given_argv())
+    args = SimpleNamespace(**locals())  # the options, as run() and markdown() read them
+    text = report.section(markdown(args, run(args)))
     print(text)
-    if args.write:
-        write_section(args.write, text)
+    if write:
+        report.write(write, SECTION, text)
     return 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+main = tool(command)

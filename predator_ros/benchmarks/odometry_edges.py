@@ -11,38 +11,26 @@ error. Also the time per keyframe of `OdometryEdges.measure` and why edges kept 
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import json
-import shlex
-import sys
 import time
 from collections import Counter
 from pathlib import Path
+from types import SimpleNamespace
+from typing import Annotated
 
 import numpy as np
+import typer
 
-from predator_ros.benchmarks.replay import machine
-from predator_ros.benchmarks.results import store, write_section
+from predator_ros.benchmarks.results import Report
 from predator_ros.data.kitti import KittiSequence
 from predator_ros.evaluation.trajectory import Drift, DriftingOdometry, ate_rmse
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.mapping.config import KeyframeConfig, PoseGraphConfig
 from predator_ros.mapping.odometry_edges import OdometryEdges
+from predator_ros.tool import given_argv, tool
 
 HEADING = "## Odometry edges"
-
-
-def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--data-root", type=Path, default=Path("runs/data/synthetic_kitti"))
-    parser.add_argument("--sequences", nargs="+", default=["07", "09"])
-    parser.add_argument("--drift", default="0.03,0.1", help="SCALE,YAW_DEG_PER_M of the simulated odometry")
-    parser.add_argument("--voxels", type=float, nargs="+", default=[0.5, 1.0], help="edge_icp_voxel_size values")
-    parser.add_argument("--local-maps", type=int, nargs="+", default=[1, 5, 10], help="edge_local_map_keyframes values")
-    parser.add_argument("--out", type=Path, default=Path("runs/benchmark_odometry_edges.json"))
-    parser.add_argument("--write-markdown", type=Path)
-    return parser.parse_args(argv)
 
 
 def chain_run(sequence: KittiSequence, clouds: list[np.ndarray], drift: Drift, config: PoseGraphConfig) -> dict:
@@ -65,7 +53,7 @@ def chain_run(sequence: KittiSequence, clouds: list[np.ndarray], drift: Drift, c
     }
 
 
-def run(args) -> list[dict]:
+def run(args: SimpleNamespace) -> list[dict]:
     scale, yaw = (float(v) for v in args.drift.split(","))
     drift, rows = Drift(scale, yaw), []
     for name in args.sequences:
@@ -83,14 +71,10 @@ def run(args) -> list[dict]:
     return rows
 
 
-def section(command: str, rows: list[dict]) -> str:
+def section(rows: list[dict]) -> str:
     default = PoseGraphConfig()
     lines = [
-        (__doc__ or "").split("\n\n", 2)[2].strip(),
-        "",
-        f"Command: `{command}`  ",
-        f"Machine: {machine()}  ",
-        f"Run: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; defaults: edge voxel "
+        f"Defaults: edge voxel "
         f"{default.edge_icp_voxel_size:g} m, local map {default.edge_local_map_keyframes} keyframes",
         "",
         "| sequence | keyframes | length m | edge voxel m | local map keyframes | odometry ATE m | chain ATE m "
@@ -107,19 +91,24 @@ def section(command: str, rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main(argv=None) -> int:
-    args = parse_args(argv)
-    rows = run(args)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(rows, indent=1))
-    command = "predator-ros benchmark odometry-edges " + shlex.join(argv if argv is not None else sys.argv[1:])
-    body = section(command.strip(), rows)
-    if args.write_markdown:
-        write_section(args.write_markdown, HEADING, body)
-        store("odometry_edges", rows, args.write_markdown)
-    print(body)
+def command(
+    data_root: Annotated[Path, typer.Option()] = Path("runs/data/synthetic_kitti"),
+    sequences: Annotated[list[str], typer.Option()] = ("07", "09"),
+    drift: Annotated[str, typer.Option(help="SCALE,YAW_DEG_PER_M of the simulated odometry")] = "0.03,0.1",
+    voxels: Annotated[list[float], typer.Option(help="edge_icp_voxel_size values")] = (0.5, 1.0),
+    local_maps: Annotated[list[int], typer.Option(help="edge_local_map_keyframes values")] = (1, 5, 10),
+    out: Annotated[Path, typer.Option()] = Path("runs/benchmark_odometry_edges.json"),
+    write_markdown: Annotated[Path | None, typer.Option()] = None,
+) -> int:
+    report = Report("benchmark odometry-edges", given_argv())
+    rows = run(SimpleNamespace(**locals()))  # the options, as run() reads them
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(rows, indent=1))
+    text = report.section(section(rows), intro=(__doc__ or "").split("\n\n", 2)[2])
+    if write_markdown:
+        report.write(write_markdown, HEADING, text, "odometry_edges", rows)
+    print(text)
     return 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+main = tool(command, lists=("--sequences", "--voxels", "--local-maps"))

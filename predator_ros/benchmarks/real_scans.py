@@ -10,37 +10,24 @@ scan is the source. The clouds are the raw scans; each method voxelises them as 
 
 from __future__ import annotations
 
-import argparse
 import json
-import shlex
-import sys
-import time
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
+import typer
 
-from predator_ros.benchmarks.registration import BenchmarkPair, build_method, markdown_table, run_methods, summarize
-from predator_ros.benchmarks.replay import machine
-from predator_ros.benchmarks.results import store, write_section
+from predator_ros.benchmarks.registration import markdown_table
+from predator_ros.benchmarks.results import Report, link
 from predator_ros.data.kitti import read_poses
 from predator_ros.data.pairs import ScanPair, overlap_ratio, refine_ground_truth, relative_transform
 from predator_ros.data.real_scans import CREDITS, DEFAULT_REAL_DIR, DRIVE, HDL32_PAIR, KITTI_6, load_scans, real_dir
+from predator_ros.evaluation.registration import BenchmarkPair, build_method, run_methods, summarize
 from predator_ros.registration import METHODS, IcpPointToPlane, RegistrationConfig
+from predator_ros.tool import given_argv, tool, values
 
 HEADING = "## Real scans"
 SEPARATION_BINS = (0.0, 3.0, 6.0, 9.0, 12.0, 15.0, 18.0)  # m between the drive's scans; it is 17 m long
-
-
-def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--real-dir", type=Path, default=DEFAULT_REAL_DIR, help="folder of the real scans")
-    parser.add_argument("--methods", nargs="+", choices=METHODS, default=["predator", "fpfh_ransac", "icp"])
-    parser.add_argument("--pairs-per-bin", type=int, default=4, help="drive pairs per separation bin at most")
-    parser.add_argument("--weights", help="PREDATOR checkpoint (default: the shipped weights)")
-    parser.add_argument("--out", type=Path, default=Path("runs/benchmark_real_scans.json"))
-    parser.add_argument("--write-markdown", type=Path)
-    parser.add_argument("--no-progress", action="store_true")
-    return parser.parse_args(argv)
 
 
 def xyz(scans: list[np.ndarray]) -> list[np.ndarray]:
@@ -100,9 +87,7 @@ def separation(pair: ScanPair) -> float:
     return float(np.linalg.norm(pair.T_target_source[:3, 3]))
 
 
-def section(
-    command: str, pairs: list[BenchmarkPair], records: list[dict], rows: list[dict], drive_length: float
-) -> str:
+def section(pairs: list[BenchmarkPair], records: list[dict], rows: list[dict], drive_length: float) -> str:
     groups = list(dict.fromkeys(g for p in pairs for g in p.groups))
     rows = sorted(rows, key=lambda r: (groups.index(r["group"]), list(METHODS).index(r["method"])))
     described = []
@@ -130,10 +115,6 @@ def section(
             "",
             f"Data (../shared/real, not in this repository; credit): {CREDITS}.",
             "",
-            f"Command: `{command}`  ",
-            f"Machine: {machine()}  ",
-            f"Run: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}",
-            "",
             "| pairs | count | separation m | overlap % |",
             "|---|---|---|---|",
             *described,
@@ -150,9 +131,17 @@ def section(
     )
 
 
-def main(argv=None) -> int:
-    args = parse_args(argv)
-    folder = real_dir(args.real_dir)
+def command(
+    real_dir_: Annotated[Path, typer.Option("--real-dir", help="folder of the real scans")] = DEFAULT_REAL_DIR,
+    methods: Annotated[list[str], typer.Option(help=f"of {', '.join(METHODS)}")] = ("predator", "fpfh_ransac", "icp"),
+    pairs_per_bin: Annotated[int, typer.Option(help="drive pairs per separation bin at most")] = 4,
+    weights: Annotated[str | None, typer.Option(help="PREDATOR checkpoint (default: the shipped weights)")] = None,
+    out: Annotated[Path, typer.Option()] = Path("runs/benchmark_real_scans.json"),
+    write_markdown: Annotated[Path | None, typer.Option()] = None,
+    no_progress: Annotated[bool, typer.Option("--no-progress")] = False,
+) -> int:
+    report = Report("benchmark real-scans", given_argv())
+    folder = real_dir(real_dir_)
     drive = xyz(load_scans(folder / f"{DRIVE}.npz"))
     drive_poses = read_poses(folder / f"{DRIVE}_poses_kiss_icp.txt")
     hdl32 = xyz(load_scans(folder / f"{HDL32_PAIR}.npz"))
@@ -160,13 +149,13 @@ def main(argv=None) -> int:
     clouds = {DRIVE: drive, HDL32_PAIR: hdl32, KITTI_6: kitti}
     pairs = [
         _pair(0, 1, np.loadtxt(folder / f"{HDL32_PAIR}_T_target_source.txt"), hdl32, "HDL-32E pair", HDL32_PAIR),
-        *drive_pairs(drive, drive_poses, args.pairs_per_bin),
+        *drive_pairs(drive, drive_poses, pairs_per_bin),
         *kitti_pairs(kitti),
     ]
-    methods = {name: build_method(name, args.weights) for name in args.methods}
-    for method in methods.values():  # the first call loads the model and starts threads: not a pair's time
+    built = {name: build_method(name, weights) for name in values(methods, METHODS, "--methods")}
+    for method in built.values():  # the first call loads the model and starts threads: not a pair's time
         method.register(hdl32[0], hdl32[1])
-    records = run_methods(pairs, lambda name, index: clouds[name][index], methods, not args.no_progress)
+    records = run_methods(pairs, lambda name, index: clouds[name][index], built, not no_progress)
     rows = summarize(records)
     drive_length = float(np.linalg.norm(np.diff(drive_poses[:, :3, 3], axis=0), axis=1).sum())
     result = {
@@ -185,16 +174,31 @@ def main(argv=None) -> int:
         "records": records,
         "drive_length_m": drive_length,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=1))
-    command = "predator-ros benchmark real-scans " + shlex.join(argv if argv is not None else sys.argv[1:])
-    body = section(command.strip(), pairs, records, rows, drive_length)
-    if args.write_markdown:
-        write_section(args.write_markdown, HEADING, body)
-        store("real_scans", {k: v for k, v in result.items() if k != "records"}, args.write_markdown)
-    print(body)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1))
+    summary, body = section(pairs, records, rows, drive_length).split("\n\n", 1)
+    text = report.section(body, intro=summary)
+    if write_markdown:
+        report.write(write_markdown, HEADING, text, "real_scans", {k: v for k, v in result.items() if k != "records"})
+    print(text)
     return 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+main = tool(command, lists=("--methods",))
+
+
+def readme_rows(data: dict) -> list[tuple[str, str, str]]:
+    solved: dict[str, list[int]] = {}
+    for row in data["rows"]:  # each pair is in one group
+        counts = solved.setdefault(row["method"], [0, 0])
+        counts[0] += round(row["recall_refined"] * row["pairs"])
+        counts[1] += row["pairs"]
+    names = {"predator": "PREDATOR", "fpfh_ransac": "FPFH+RANSAC", "icp": "ICP from identity"}
+    return [
+        (
+            f"real scans (a small set): {len(data['pairs'])} pairs of an HDL-32E pair, a "
+            f"{data['drive_length_m']:.0f} m HDL-64E drive and 6 KITTI scans, RTE < 2 m, RRE < 5 deg",
+            ", ".join(f"{names.get(method, method)} {ok}/{total}" for method, (ok, total) in solved.items()),
+            link("Real scans"),
+        )
+    ]

@@ -1,6 +1,6 @@
 """Relocalization benchmark: find held-out scans in a map of about 1000 keyframes, with no prior.
 
-    PYTHONPATH=. nice -n 10 python launchless_scripts/benchmark_relocalization.py \
+    nice -n 10 predator-ros benchmark relocalization \
         --out runs/benchmark_relocalization.json --write-markdown docs/BENCHMARKS.md
 
 The map holds the keyframes of the held-out drives (every scan but every `--query-every`-th one, true
@@ -16,41 +16,26 @@ reported on its own.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
-import shlex
-import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
+from typing import Annotated
 
 import numpy as np
+import typer
 
-from predator_ros.benchmarks.results import store, write_section
+from predator_ros.benchmarks.results import Report, link, write_json
 from predator_ros.data.kitti import KittiSequence
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, rotation_angle_deg
 from predator_ros.mapping import LoopClosurePipeline, MappingConfig, with_updates
 from predator_ros.mapping.relocalization import Relocalizer
 from predator_ros.mapping.verifiers import build_verification
+from predator_ros.tool import given_argv, tool
 
 REGION_M = 10_000.0  # drives are placed this far apart in the map frame
-COMMAND = "PYTHONPATH=. nice -n 10 python launchless_scripts/benchmark_relocalization.py"
-
-
-def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--data-root", type=Path, default=Path("runs/data/synthetic_kitti"))
-    parser.add_argument("--map-sequences", nargs="+", default=["07", "08", "09"], help="held-out drives")
-    parser.add_argument("--outside-sequence", default="06", help="a drive of another world (val split)")
-    parser.add_argument("--query-every", type=int, default=4, help="every N-th scan is left out of the map")
-    parser.add_argument("--inside", type=int, default=40, help="in-map queries, evenly over the left-out scans")
-    parser.add_argument("--outside", type=int, default=20, help="outside queries, evenly over the other drive")
-    parser.add_argument("--max-error-m", type=float, default=0.5)
-    parser.add_argument("--max-error-deg", type=float, default=2.0)
-    parser.add_argument("--out", type=Path, default=None, help="JSON with every query")
-    parser.add_argument("--write-markdown", type=Path, default=None, help="replace '## Relocalization' here")
-    return parser.parse_args(argv)
 
 
 def build_map(root: Path, sequences: list[str], query_every: int, verification) -> tuple:
@@ -101,7 +86,7 @@ def query(relocalizer: Relocalizer, points: np.ndarray, truth: np.ndarray | None
     return record
 
 
-def run(args: argparse.Namespace) -> dict:
+def run(args: SimpleNamespace) -> dict:
     """Build the map, index it, run every query; return the summary and the records."""
     load = os.getloadavg()
     verification = build_verification("predator")
@@ -156,16 +141,13 @@ def _torch_threads() -> int:
     return torch.get_num_threads()
 
 
-def markdown(result: dict, argv: list[str]) -> str:
+def markdown(result: dict) -> str:
     s = result["summary"]
     inside_cpu = float(np.median([r["cpu_s"] for r in result["inside"]]))
-    command = " ".join([COMMAND, *(shlex.quote(a) for a in argv)])
     wall = s["wall_s"]
     return "\n".join(
         [
-            f"Command:\n\n```\n{command}\n```\n",
-            f"Machine: shared {s['machine']}; load average {s['load_average']['start']:.1f} at the start and "
-            f"{s['load_average']['end']:.1f} at the end (other engineers' jobs ran meanwhile: timings are upper bounds).\n",
+            f"Torch threads: {s['machine'].split('torch threads ')[-1]}.\n",
             f"Map: {s['keyframes']} keyframes of the held-out drives {', '.join(s['map_sequences'])} (every scan but "
             "every 4th, true poses, each drive in a region of its own), Scan Context top-5 (descriptor distance <= "
             "0.5), PREDATOR with the shipped weights, prior-free acceptance. Built in "
@@ -193,15 +175,41 @@ def markdown(result: dict, argv: list[str]) -> str:
     )
 
 
-def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    args = parse_args(argv)
-    result = run(args)
+def command(
+    data_root: Annotated[Path, typer.Option()] = Path("runs/data/synthetic_kitti"),
+    map_sequences: Annotated[list[str], typer.Option(help="held-out drives")] = ("07", "08", "09"),
+    outside_sequence: Annotated[str, typer.Option(help="a drive of another world (val split)")] = "06",
+    query_every: Annotated[int, typer.Option(help="every N-th scan is left out of the map")] = 4,
+    inside: Annotated[int, typer.Option(help="in-map queries, evenly over the left-out scans")] = 40,
+    outside: Annotated[int, typer.Option(help="outside queries, evenly over the other drive")] = 20,
+    max_error_m: Annotated[float, typer.Option()] = 0.5,
+    max_error_deg: Annotated[float, typer.Option()] = 2.0,
+    out: Annotated[Path | None, typer.Option(help="JSON with every query")] = None,
+    write_markdown: Annotated[Path | None, typer.Option(help="replace '## Relocalization' here")] = None,
+) -> int:
+    report = Report("benchmark relocalization", given_argv(), prefix="nice -n 10 ")
+    result = run(SimpleNamespace(**locals()))  # the options, as run() and query() read them
     print(json.dumps(result["summary"]))
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(result, indent=1))
-    if args.write_markdown:
-        write_section(args.write_markdown, "## Relocalization", markdown(result, argv))
-        store("relocalization", result, args.write_markdown)
+    write_json(out, result)
+    if write_markdown:
+        report.write(write_markdown, "## Relocalization", report.section(markdown(result)), "relocalization", result)
     return 0
+
+
+main = tool(command, lists=("--map-sequences",))
+
+
+def readme_rows(data: dict) -> list[tuple[str, str, str]]:
+    summary = data["summary"]
+    inside = [query["wall_s"] for query in data["inside"]]
+    return [
+        (
+            f"relocalization in a {summary['keyframes']}-keyframe map, no prior",
+            f"{summary['success']}/{summary['inside']} in-map scans found within 0.5 m / 2 deg "
+            f"({summary['inside_wrong']} at a wrong pose), {summary['not_found']}/{summary['outside']} scans of "
+            f"another world not found; in-map queries {summary['inside_wall_s_median']:.2f} s median, "
+            f"{max(inside):.2f} s max, the slowest query {summary['wall_s']['max']:.1f} s (2 cores, load "
+            f"{summary['load_average']['start']:.1f})",
+            link("Relocalization"),
+        )
+    ]

@@ -12,38 +12,28 @@ and 5 % scale error with a matching heading drift (DRIFT_YAW_PER_SCALE deg/m per
 
 from __future__ import annotations
 
-import argparse
 import json
-import os
-import platform
-import sys
 import time
 from pathlib import Path
+from typing import Annotated
 
-from predator_ros.benchmarks.results import store, write_section
+import typer
+
+from predator_ros.benchmarks.results import Report, link
 from predator_ros.evaluation import table
 from predator_ros.replay.command import main as replay
 from predator_ros.share import SAMPLE_BAG, SAMPLE_CONFIG
+from predator_ros.tool import given_argv, tool
 
 
-def machine() -> str:
-    load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
-    return (
-        f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, load average "
-        f"{load} (1/5/15 min) at the end; shared with other jobs unless the load says otherwise"
-    )
-
-
-def section(command: str, summary: dict, wall_s: float) -> str:
+def section(report: Report, summary: dict, wall_s: float) -> str:
     evaluation, counts = summary["evaluation"] or {}, summary["counts"]
     events = evaluation.get("revisit_events", [])
     timings = summary["timings"]
     stages = {name: values["total_s"] for name, values in timings["pipeline"].items() if name != "verify"}
     stage_text = ", ".join(f"{name} {seconds:.1f} s" for name, seconds in stages.items())
     compared = ", ".join(f"{name} {seconds:.1f} s" for name, seconds in timings["comparison_total_s"].items())
-    lines = [
-        "## Replay",
-        "",
+    intro = (
         "The sample bag replayed with `replay_bag --fast --compare`: the primary method (*) drives the pose "
         "graph (PREDATOR with ICP from the prior as its second hypothesis), the others verify the same "
         "candidates alone with the same acceptance (ICP judged as started at the prior). Ground truth from "
@@ -51,11 +41,10 @@ def section(command: str, summary: dict, wall_s: float) -> str:
         f"drift {summary['input']['odometry'].get('scale', 0):.0%} scale, "
         f"{summary['input']['odometry'].get('yaw_deg_per_m', 0)} deg/m heading. Revisit = keyframe pair >= 50 m "
         "apart along the path with >= 10 % ground-truth overlap (whatever the loop parameters); correct = "
-        "KITTI criteria (RTE < 2 m, RRE < 5 deg); recall over the verified revisit pairs.",
-        "",
-        f"Command: `{command}`  ",
-        f"Machine: {machine()}  ",
-        f"Run: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {wall_s:.0f} s wall",
+        "KITTI criteria (RTE < 2 m, RRE < 5 deg); recall over the verified revisit pairs."
+    )
+    lines = [
+        f"Wall time {wall_s:.0f} s.",
         "",
         f"{counts['scans']} scans, {counts['keyframes']} keyframes, {counts['candidates']} candidates, "
         f"{counts['verified']} verified; {evaluation.get('revisit_pairs', 0)} revisit pairs in {len(events)} revisits "
@@ -74,7 +63,7 @@ def section(command: str, summary: dict, wall_s: float) -> str:
         f"Time: {stage_text}; registration by {summary['method']} "
         f"{timings['registration_total_s'].get('total', 0.0):.1f} s, by the compared methods {compared}.",
     ]
-    return "\n".join(lines) + "\n"
+    return report.section("\n".join(lines), intro)
 
 
 DRIFT_YAW_PER_SCALE = 0.1 / 0.03
@@ -142,10 +131,8 @@ def sweep(bags: list[Path], drifts, methods, out: Path, resume: bool = False, re
     return rows
 
 
-def sweep_section(command: str, rows: list[dict]) -> str:
-    lines = [
-        "## Drift sweep",
-        "",
+def sweep_section(report: Report, rows: list[dict]) -> str:
+    intro = (
         "Held-out drives of this repository's generator (07: rural, an unseen style; 09: industrial), converted "
         "with `kitti_to_bag.py` and replayed with `replay_bag --fast --drift SCALE,YAW` at the node's defaults; "
         f"the heading drift matches the scale error ({DRIFT_YAW_PER_SCALE:.2f} deg/m per unit: 3 % comes with "
@@ -154,12 +141,10 @@ def sweep_section(command: str, rows: list[dict]) -> str:
         "the keyframes (whatever the loop parameters); closed = at least one correct loop accepted in it; "
         "correct = RTE < 2 m and RRE < 5 deg. Events that never come within "
         f"{NEAR_EVENT_M:.0f} m (the default loop.search_radius) are counted as missed; their number is given "
-        "apart.",
-        "",
-        f"Command: `{command}`  ",
-        f"Machine: {machine()}  ",
-        f"Run: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, replays {sum(r['wall_s'] for r in rows):.0f} s "
-        "wall in all",
+        "apart."
+    )
+    lines = [
+        f"Replays {sum(r['wall_s'] for r in rows):.0f} s wall in all.",
         "",
         "| drive | drift | method | candidates | verified | accepted | correct | false | revisit events closed "
         f"| of them within {NEAR_EVENT_M:.0f} m | ATE before m | ATE after m |",
@@ -173,68 +158,118 @@ def sweep_section(command: str, rows: list[dict]) -> str:
             f"{r['ate_odometry_rmse_m']:.2f} | "
             f"{r['ate_corrected_rmse_m']:.2f} |"
         )
-    return "\n".join(lines) + "\n"
+    return report.section("\n".join(lines), intro)
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--bag", type=Path, default=SAMPLE_BAG)
-    parser.add_argument("--config", type=Path, default=SAMPLE_CONFIG)
-    parser.add_argument("--method", default="predator")
-    parser.add_argument("--out", type=Path, default=Path("runs") / "benchmark_replay")
-    parser.add_argument("--drift", default="0.02,0.02", help="simulated drift of the Replay section's run")
-    parser.add_argument(
-        "--set", action="append", default=[], metavar="KEY=VALUE", help="Replay run: a mapping parameter (repeatable)"
-    )
-    parser.add_argument("--sweep", type=Path, nargs="+", help="bags of the drift sweep (instead of the Replay run)")
-    parser.add_argument("--drifts", type=float, nargs="+", default=list(SWEEP_DRIFTS))
-    parser.add_argument("--methods", nargs="+", default=list(SWEEP_METHODS))
-    parser.add_argument("--resume", action="store_true", help="sweep: keep the runs already complete in --out")
-    parser.add_argument(
-        "--reevaluate",
-        action="store_true",
-        help="sweep with --resume: judge the kept runs again against ground truth (no replay)",
-    )
-    parser.add_argument("--write", type=Path, help="write the result as a section of this Markdown file")
-    args = parser.parse_args(argv)
-    command = "predator-ros benchmark replay " + " ".join(argv or sys.argv[1:])
-    start = time.perf_counter()
-    if args.sweep:
-        rows = sweep(args.sweep, args.drifts, args.methods, args.out, args.resume, args.reevaluate)
-        (args.out / "sweep.json").write_text(json.dumps(rows, indent=1))
-        body = sweep_section(command.strip(), rows)
-        if args.write:
-            write_section(args.write, *body.split("\n", 1))
-            store("drift_sweep", rows, args.write)
-        print(body)
+def command(
+    bag: Annotated[Path, typer.Option()] = SAMPLE_BAG,
+    config: Annotated[Path, typer.Option()] = SAMPLE_CONFIG,
+    method: Annotated[str, typer.Option()] = "predator",
+    out: Annotated[Path, typer.Option()] = Path("runs") / "benchmark_replay",
+    drift: Annotated[str, typer.Option(help="simulated drift of the Replay section's run")] = "0.02,0.02",
+    set_: Annotated[
+        list[str] | None,
+        typer.Option("--set", metavar="KEY=VALUE", help="Replay run: a mapping parameter (repeatable)"),
+    ] = None,
+    sweep_bags: Annotated[
+        list[Path] | None, typer.Option("--sweep", help="bags of the drift sweep (instead of the Replay run)")
+    ] = None,
+    drifts: Annotated[list[float], typer.Option()] = SWEEP_DRIFTS,
+    methods: Annotated[list[str], typer.Option()] = SWEEP_METHODS,
+    resume: Annotated[bool, typer.Option("--resume", help="sweep: keep the runs already complete in --out")] = False,
+    reevaluate: Annotated[
+        bool,
+        typer.Option(
+            "--reevaluate", help="sweep with --resume: judge the kept runs again against ground truth (no replay)"
+        ),
+    ] = False,
+    write: Annotated[Path | None, typer.Option(help="write the result as a section of this Markdown file")] = None,
+) -> int:
+    report = Report("benchmark replay", given_argv())
+    start, settings = time.perf_counter(), set_ or []
+    if sweep_bags:
+        rows = sweep(sweep_bags, drifts, methods, out, resume, reevaluate)
+        (out / "sweep.json").write_text(json.dumps(rows, indent=1))
+        text = sweep_section(report, rows)
+        if write:
+            report.write(write, "## Drift sweep", text, "drift_sweep", rows)
+        print(text)
         return 0
     options = [
-        str(args.bag),
+        str(bag),
         "--method",
-        args.method,
+        method,
         "--compare",
         "--config",
-        str(args.config),
+        str(config),
         "--out",
-        str(args.out),
+        str(out),
         "--no-progress",
         "--drift",
-        args.drift,
-        *(option for item in args.set for option in ("--set", item)),
+        drift,
+        *(option for item in settings for option in ("--set", item)),
     ]
     code = replay(options)
     if code != 0:
         return code
-    summary = json.loads((args.out / "summary.json").read_text())
-    body = section(command.strip(), summary, time.perf_counter() - start)
-    if args.write:
-        write_section(args.write, *body.split("\n", 1))
+    summary = json.loads((out / "summary.json").read_text())
+    text = section(report, summary, time.perf_counter() - start)
+    if write:
         evaluation = summary["evaluation"]
-        kept = args.write.parent / "data" / "replay.json"  # one entry per drift and --set: the demo's runs
+        kept = write.parent / "data" / "replay.json"  # one entry per drift and --set: the demo's runs
         runs = json.loads(kept.read_text()) if kept.is_file() else {}
-        key = " ".join([args.drift, *args.set])
-        store("replay", {**runs, key: {"methods": evaluation["methods"], "ate": evaluation["ate"]}}, args.write)
-        print(f"wrote the Replay section of {args.write}")
+        runs[" ".join([drift, *settings])] = {"methods": evaluation["methods"], "ate": evaluation["ate"]}
+        report.write(write, "## Replay", text, "replay", runs)
     else:
-        print(body)
+        print(text)
     return 0
+
+
+main = tool(command, lists=("--sweep", "--drifts", "--methods"))
+
+
+def sweep_readme_rows(rows: list[dict]) -> list[tuple[str, str, str]]:
+    bags, drifts = sorted({row["bag"] for row in rows}), sorted({row["drift"] for row in rows})
+    predator = [row for row in rows if row["method"] == "predator"]
+    icp = [row for row in rows if row["method"] == "icp" and row["drift"] >= 0.03]
+    at_3 = [row for row in predator if row["drift"] == 0.03]
+    ate = " and ".join(f"{row['ate_odometry_rmse_m']:.1f} -> {row['ate_corrected_rmse_m']:.2f} m" for row in at_3)
+    events = sum(row["revisit_events_found"] for row in at_3), sum(row["revisit_events"] for row in at_3)
+    text = (
+        f"PREDATOR: {sum(r['false_positives'] for r in predator)} false loops in "
+        f"{sum(r['accepted'] for r in predator)} accepted; at 3 %: revisit events closed {events[0]}/{events[1]},"
+        f" ATE {ate}"
+    )
+    if icp:
+        false = [row["false_positives"] for row in icp]
+        text += (
+            f". ICP from the prior: {min(false)}-{max(false)} false loops per run from 3 % on"
+            if max(false)
+            else ". ICP from the prior: no false loop either (the re-measured odometry edges keep its prior good)"
+        )
+    levels = "/".join(f"{100 * d:g}" for d in drifts)
+    return [
+        (
+            f"drift sweep, {len(bags)} drives, {levels} % drift, each method its own pose graph",
+            text,
+            link("Drift sweep"),
+        )
+    ]
+
+
+def readme_rows(runs: dict) -> list[tuple[str, str, str]]:
+    rows = []
+    for key, run in sorted(runs.items()):  # "SCALE,YAW_DEG_PER_M [KEY=VALUE ...]": drift and --set of the run
+        drift, *settings = key.split(" ")
+        methods, ate = run["methods"], run["ate"]
+        ours, icp = methods["predator"], methods.get("icp")
+        text = (
+            f"PREDATOR {ours['correct']}/{ours['verified']} correct, {ours['revisit_events_found']}/"
+            f"{ours['revisit_events']} revisits, ATE {ate['odometry_rmse_m']:.2f} -> {ate['corrected_rmse_m']:.2f} m"
+        )
+        if icp is not None:
+            text += f"; ICP from the prior {icp['correct']}/{icp['verified']}"
+        scale, yaw = (float(v) for v in drift.split(","))
+        label = f"sample bag (`make demo`), odometry drift {100 * scale:g} % and {yaw:g} deg/m"
+        rows.append((label + "".join(f", `{setting}`" for setting in settings), text, link("Replay")))
+    return rows

@@ -10,19 +10,17 @@ Synthetic scans: worlds of the grid and suburb styles (seed 3), scans 5, 20 and 
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import shlex
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
+import typer
 
-from predator_ros.benchmarks.replay import machine
-from predator_ros.benchmarks.results import store, write_section
+from predator_ros.benchmarks.results import Report
 from predator_ros.data.real_scans import CREDITS, DEFAULT_REAL_DIR, DRIVE, HDL32_PAIR, KITTI_6, load_scans, real_dir
 from predator_ros.data.synthetic import build_world, lidar_preset, plan_drive
 from predator_ros.data.synthetic.realism import (
@@ -34,6 +32,7 @@ from predator_ros.data.synthetic.realism import (
 )
 from predator_ros.data.synthetic.styles import with_clutter
 from predator_ros.data.synthetic.world import style_config
+from predator_ros.tool import given_argv, tool
 
 HEADING = "### Real scans against the generator"
 PARENT = "## Synthetic LiDAR world (`predator_ros/data/synthetic/`)"
@@ -49,17 +48,6 @@ class ScanSet:
     sensor: str  # "hdl64" or "hdl32": which real set it is compared with
     scans: list[RingScan]
     box: float | None = None
-
-
-def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--real-dir", type=Path, default=DEFAULT_REAL_DIR, help="folder of the real scans")
-    parser.add_argument("--seed", type=int, default=3, help="seed of the synthetic worlds")
-    parser.add_argument("--clutter-scale", type=float, default=2.0, help="clutter of the last synthetic 64-beam set")
-    parser.add_argument("--out", type=Path, default=Path("runs/sensor_realism.json"))
-    parser.add_argument("--write-markdown", type=Path)
-    parser.add_argument("--image", type=Path, help="PNG of a real and a synthetic scan side by side")
-    return parser.parse_args(argv)
 
 
 def real_sets(folder: Path) -> list[ScanSet]:
@@ -204,56 +192,48 @@ def picture(path: Path, sets: list[ScanSet], results: dict[str, dict]) -> None:
     plt.close(fig)
 
 
-def main(argv=None) -> int:
-    args = parse_args(argv)
-    folder = real_dir(args.real_dir)
-    worlds = {style: build_world(args.seed, style) for style in STYLES}
-    cluttered = {
-        style: build_world(args.seed, with_clutter(style_config(style), args.clutter_scale)) for style in STYLES
-    }
+def command(
+    real_dir_: Annotated[Path, typer.Option("--real-dir", help="folder of the real scans")] = DEFAULT_REAL_DIR,
+    seed: Annotated[int, typer.Option(help="seed of the synthetic worlds")] = 3,
+    clutter_scale: Annotated[float, typer.Option(help="clutter of the last synthetic 64-beam set")] = 2.0,
+    out: Annotated[Path, typer.Option()] = Path("runs/sensor_realism.json"),
+    write_markdown: Annotated[Path | None, typer.Option()] = None,
+    image: Annotated[Path | None, typer.Option(help="PNG of a real and a synthetic scan side by side")] = None,
+) -> int:
+    report = Report("benchmark sensor-realism", given_argv())
+    folder = real_dir(real_dir_)
+    worlds = {style: build_world(seed, style) for style in STYLES}
+    cluttered = {style: build_world(seed, with_clutter(style_config(style), clutter_scale)) for style in STYLES}
     sets = real_sets(folder)
     sets[1:1] = [
-        synthetic_set("hdl64", "hdl64", "hdl64", worlds, REAL_BOX, args.seed),
-        synthetic_set("hdl64_measured", "hdl64", "hdl64_measured", worlds, REAL_BOX, args.seed),
+        synthetic_set("hdl64", "hdl64", "hdl64", worlds, REAL_BOX, seed),
+        synthetic_set("hdl64_measured", "hdl64", "hdl64_measured", worlds, REAL_BOX, seed),
         synthetic_set(
-            f"hdl64_measured, clutter {args.clutter_scale:g}", "hdl64", "hdl64_measured", cluttered, REAL_BOX, args.seed
+            f"hdl64_measured, clutter {clutter_scale:g}", "hdl64", "hdl64_measured", cluttered, REAL_BOX, seed
         ),
     ]
     sets += [
-        synthetic_set("hdl32", "hdl32", "hdl32", worlds, None, args.seed),
-        synthetic_set("hdl32_measured", "hdl32", "hdl32_measured", worlds, None, args.seed),
+        synthetic_set("hdl32", "hdl32", "hdl32", worlds, None, seed),
+        synthetic_set("hdl32_measured", "hdl32", "hdl32_measured", worlds, None, seed),
     ]
     results = {}
     for scan_set in sets:
         start = time.perf_counter()
         results[scan_set.label] = statistics(scan_set.scans, scan_set.box)
         print(f"{scan_set.label}: {len(scan_set.scans)} scans, {time.perf_counter() - start:.1f} s", flush=True)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=1))
-    command = "predator-ros benchmark sensor-realism " + shlex.join(argv if argv is not None else sys.argv[1:])
-    body = "\n".join(
-        [
-            f"Real data (../shared/real, not in this repository; credit): {CREDITS}. "
-            f"{(__doc__ or '').split(chr(10) * 2)[2].strip()}",
-            "",
-            f"Command: `{command.strip()}`  ",
-            f"Machine: {machine()}  ",
-            f"Run: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}",
-            "",
-            table(results, sets),
-        ]
-    )
-    if args.image and args.write_markdown:
-        image = Path(os.path.relpath(args.image, args.write_markdown.parent)).as_posix()
-        body += f"\n\n![a real HDL-64E scan beside synthetic ones, and the per-ring statistics]({image})\n"
-    if args.image:
-        picture(args.image, sets, results)
-    if args.write_markdown:
-        write_section(args.write_markdown, HEADING, body, PARENT)
-        store("sensor_realism", results, args.write_markdown)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(results, indent=1))
+    intro = f"Real data (../shared/real, not in this repository; credit): {CREDITS}. {(__doc__ or '').split(chr(10) * 2)[2]}"
+    body = report.section(table(results, sets), intro)
+    if image and write_markdown:
+        picture_path = Path(os.path.relpath(image, write_markdown.parent)).as_posix()
+        body += f"\n![a real HDL-64E scan beside synthetic ones, and the per-ring statistics]({picture_path})\n"
+    if image:
+        picture(image, sets, results)
+    if write_markdown:
+        report.write(write_markdown, HEADING, body, "sensor_realism", results, PARENT)
     print(body)
     return 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+main = tool(command)

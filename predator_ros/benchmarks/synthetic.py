@@ -8,15 +8,17 @@ Example (the command behind the numbers in docs/DATA.md):
 
 from __future__ import annotations
 
-import argparse
-import os
-import platform
 import tempfile
 import time
 from pathlib import Path
+from typing import Annotated
 
+import typer
+
+from predator_ros.benchmarks.results import Report
 from predator_ros.data.kitti import write_velodyne_bin
 from predator_ros.data.synthetic import LIDAR_PRESETS, STYLES, build_world, plan_drive
+from predator_ros.tool import given_argv, tool
 
 
 def time_scans(drive) -> tuple[int, float]:
@@ -31,35 +33,33 @@ def time_scans(drive) -> tuple[int, float]:
     return points // len(drive.poses_world), (time.perf_counter() - start) / len(drive.poses_world)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scans", type=int, default=30, help="scans timed per preset")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--dynamic-objects", type=int, default=15, help="moving objects in the options table")
-    args = parser.parse_args(argv)
-    print(
-        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}\n"
-    )
+def command(
+    scans: Annotated[int, typer.Option(help="scans timed per preset")] = 30,
+    seed: Annotated[int, typer.Option()] = 0,
+    dynamic_objects: Annotated[int, typer.Option(help="moving objects in the options table")] = 15,
+) -> int:
+    print(Report("benchmark synthetic", given_argv()).header() + "\n")
     print("| style | world build (s) | triangles |\n|---|---|---|")
     worlds = {}
     for style in sorted(STYLES):
         start = time.perf_counter()
-        worlds[style] = build_world(args.seed, style)
+        worlds[style] = build_world(seed, style)
         worlds[style].scene()
         print(f"| {style} | {time.perf_counter() - start:.1f} | {len(worlds[style].triangles) / 1e6:.2f} M |")
     print("\n| preset | beams x columns | points/scan | s/scan |\n|---|---|---|---|")
     for name, config in LIDAR_PRESETS.items():
-        points, elapsed = time_scans(plan_drive(args.seed, args.scans, "grid", name, world=worlds["grid"]))
+        points, elapsed = time_scans(plan_drive(seed, scans, "grid", name, world=worlds["grid"]))
         print(f"| {name} | {config.beams} x {config.columns} | {points} | {elapsed:.3f} |")
     print("\n| hdl64, grid world | points/scan | s/scan |\n|---|---|---|")
     for label, options in (
         ("options off", {}),
         ("motion distortion", {"motion_distortion": True}),
-        (f"{args.dynamic_objects} moving objects", {"dynamic_objects": args.dynamic_objects}),
-        ("both", {"motion_distortion": True, "dynamic_objects": args.dynamic_objects}),
+        (f"{dynamic_objects} moving objects", {"dynamic_objects": dynamic_objects}),
+        ("both", {"motion_distortion": True, "dynamic_objects": dynamic_objects}),
     ):
-        points, elapsed = time_scans(
-            plan_drive(args.seed, args.scans, "grid", "hdl64", world=worlds["grid"], **options)
-        )
+        points, elapsed = time_scans(plan_drive(seed, scans, "grid", "hdl64", world=worlds["grid"], **options))
         print(f"| {label} | {points} | {elapsed:.3f} |")
     return 0
+
+
+main = tool(command)
