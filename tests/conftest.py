@@ -94,11 +94,11 @@ WEIGHTS_FILES = {
     "test_mapping_place_recognition.py",
     "test_replay_evaluation.py",
     "test_replay_multi_session.py",
-    "test_real_scans.py",
+    "test_data_real_scans.py",
 }
 SLOW_FILES = {
     "test_foundation_colcon.py",
-    "test_ros_node_benchmark.py",
+    "test_benchmarks_node.py",
     "test_replay_realtime.py",
     "test_reliability_fuzz.py",
     "test_reliability_node.py",

@@ -14,7 +14,7 @@ A loop counts as correct by the KITTI criteria (RTE < 2 m, RRE < 5 deg).
 
   predator-ros calibrate-acceptance --write-markdown docs/BENCHMARKS.md
 Needs the test split: predator-ros make-data --spec config/training_data.yaml --splits test
-The scoring and the grid search: predator_ros/evaluation/acceptance.py.
+The collection, the scoring and the grid search: predator_ros/evaluation/acceptance.py.
 """
 
 from __future__ import annotations
@@ -25,130 +25,21 @@ from typing import Annotated
 
 import numpy as np
 import typer
-from tqdm import tqdm
 
 from predator_ros.benchmarks.results import Report, link
-from predator_ros.data.kitti import KittiSequence
-from predator_ros.data.pairs import VoxelizedScans
-from predator_ros.evaluation.acceptance import GRID, RECALL_SLACK, RECORDS, calibrate, load_records, score
-from predator_ros.evaluation.registration import Clouds, select_pairs
+from predator_ros.evaluation.acceptance import (
+    GRID,
+    RECALL_SLACK,
+    RECORDS,
+    calibrate,
+    collect,
+    load_records,
+    score,
+)
 from predator_ros.evaluation.summary import jsonable
-from predator_ros.geometry.metrics import registration_success
-from predator_ros.geometry.transforms import from_xyz_rpy, invert
-from predator_ros.mapping.acceptance import FROM_PRIOR, PRIOR_FREE, judge_hypothesis
+from predator_ros.mapping.acceptance import FROM_PRIOR, PRIOR_FREE
 from predator_ros.mapping.config import AcceptanceConfig
 from predator_ros.tool import given_argv, tool
-
-PERMISSIVE = AcceptanceConfig(
-    min_overlap=0.0,
-    min_inliers=0,
-    min_inlier_ratio=0.0,
-    min_overlap_agreement=0.0,
-    min_prior_support=0,
-    min_prior_agreement=0.0,
-    min_fitness=0.0,
-    max_rmse=100.0,
-    max_translation_tolerance=10000.0,
-    max_rotation_tolerance_deg=180.0,
-    translation_drift=1.0,
-    rotation_drift_deg=10.0,
-)
-PATH_LENGTH = 200.0  # m between the keyframes: the default drift tolerance then allows 10 m / 10 deg
-
-
-def hard_negatives(root: str | Path, sequences, count: int, seed: int) -> list[tuple[str, int, str, int]]:
-    """(sequence, index, sequence, index) pairs that show different places."""
-    rng = np.random.default_rng(seed)
-    negatives = []
-    for sequence in sequences:  # nearby, no overlap
-        kitti = KittiSequence(root, sequence)
-        positions = kitti.poses[:, :3, 3]
-        scans = VoxelizedScans(lambda i, k=kitti: k.scan(i)[:, :3], voxel_size=0.3)
-        tries = 0
-        while sum(n[0] == sequence for n in negatives) < count // (len(sequences) + 1) and tries < 2000:
-            tries += 1
-            i, j = sorted(rng.choice(len(positions), 2, replace=False))
-            if not 20.0 <= np.linalg.norm(positions[i] - positions[j]) <= 80.0:
-                continue
-            if scans.overlap(j, i, invert(kitti.poses[i]) @ kitti.poses[j]) < 0.02:
-                negatives.append((sequence, int(j), sequence, int(i)))
-    lengths = {s: len(KittiSequence(root, s).poses) for s in sequences}
-    while len(negatives) < count:  # different worlds
-        a, b = rng.choice(list(sequences), 2, replace=False)
-        negatives.append((str(a), int(rng.integers(lengths[a])), str(b), int(rng.integers(lengths[b]))))
-    return negatives
-
-
-def _prior(T_gt: np.ndarray, rng: np.random.Generator, bad: bool) -> np.ndarray:
-    distance, angle = (rng.uniform(3.0, 15.0), rng.uniform(5.0, 25.0)) if bad else (0.3, 1.0)
-    heading = rng.uniform(0, 2 * np.pi)
-    error = from_xyz_rpy(
-        distance * np.cos(heading), distance * np.sin(heading), 0.0, 0.0, 0.0, np.radians(angle) * rng.choice([-1, 1])
-    )
-    return T_gt @ error
-
-
-def collect(
-    root: str | Path, sequences, pairs_per_pool: int, negatives: int, seed: int = 0, weights=None, progress: bool = True
-) -> list[dict]:
-    """Signals of every hypothesis of every calibration pair, with its label."""
-    from predator_ros.registration import IcpPointToPlane, PredatorRegistration
-
-    registrar, icp = PredatorRegistration(weights=weights), IcpPointToPlane()
-    clouds, rng = Clouds(root, cached=True), np.random.default_rng(seed)
-    items = [
-        (
-            "positive",
-            item.sequence,
-            item.pair.source,
-            item.sequence,
-            item.pair.target,
-            item.pair.T_target_source,
-            item.groups[0],
-        )
-        for item in select_pairs(root, sequences, pairs_per_pool, seed)
-    ]
-    for a, i, b, j in hard_negatives(root, sequences, negatives, seed):
-        items.append(("negative", a, i, b, j, None, "same drive, no overlap" if a == b else "another world"))
-    records = []
-    for kind, sequence_s, source_id, sequence_t, target_id, T_gt, group in tqdm(
-        items, disable=not progress, desc="calibration pairs"
-    ):
-        source, target = clouds(sequence_s, source_id), clouds(sequence_t, target_id)
-        global_result = registrar.register(source, target)
-        truth = T_gt if T_gt is not None else np.eye(4)
-        hypotheses = [(PRIOR_FREE, global_result, "")]
-        for bad in (False, True):
-            init = _prior(truth, rng, bad)
-            hypotheses.append((FROM_PRIOR, icp.register(source, target, init), "bad prior" if bad else "good prior"))
-        for name, result, prior in hypotheses:
-            init = result.init if result.init is not None else truth
-            decision = judge_hypothesis(name, result, global_result, init, PATH_LENGTH, PERMISSIVE)
-            correct = T_gt is not None and bool(registration_success(result.T_target_source, T_gt))
-            records.append(
-                {
-                    "kind": kind,
-                    "group": group,
-                    "hypothesis": name,
-                    "prior": prior,
-                    "correct": correct,
-                    **{
-                        k: decision.signals[k]
-                        for k in (
-                            "num_inliers",
-                            "inlier_ratio",
-                            "overlap_agreement",
-                            "source_overlap",
-                            "target_overlap",
-                            "fitness",
-                            "rmse",
-                            "translation_deviation",
-                            "rotation_deviation_deg",
-                        )
-                    },
-                }
-            )
-    return records
 
 
 def markdown(records: list[dict], chosen, plot: Path | None) -> str:
@@ -237,7 +128,7 @@ def command(
     plot: Annotated[Path, typer.Option()] = Path("docs/img/acceptance_pr.png"),
     records_out: Annotated[
         Path,
-        typer.Option(help="with --write-markdown: the signals, for tests/test_benchmarks_acceptance_calibration.py"),
+        typer.Option(help="with --write-markdown: the signals, for tests/test_evaluation_acceptance.py"),
     ] = RECORDS,
 ) -> int:
     # The records' own command: --records only re-scores them.

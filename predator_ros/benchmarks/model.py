@@ -169,28 +169,9 @@ def command(
         rows = []
         for preset in configs:
             for size in sizes:
-                child = [
-                    sys.executable,
-                    "-m",
-                    __name__,
-                    "--worker",
-                    "--config",
-                    preset,
-                    "--size",
-                    str(size),
-                    "--threads",
-                    str(threads),
-                    "--repeats",
-                    str(repeats),
-                    "--kitti-root",
-                    str(root),
-                    "--sequence",
-                    sequence,
-                    "--first",
-                    str(first),
-                    "--gap",
-                    str(gap),
-                ]
+                options = {"--config": preset, "--size": size, "--threads": threads, "--repeats": repeats}
+                options |= {"--kitti-root": root, "--sequence": sequence, "--first": first, "--gap": gap}
+                child = [sys.executable, "-m", __name__, "--worker", *(str(v) for o in options.items() for v in o)]
                 if size in train_sizes:
                     child.append("--train")
                 done = subprocess.run(child, capture_output=True, text=True)

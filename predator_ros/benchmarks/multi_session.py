@@ -8,7 +8,7 @@ are the drive's path. True inter-session revisits are the project's ground-truth
 (evaluation.loops.ground_truth_revisits: >= 50 m apart along the path, >= 10 % overlap) over the merged
 map's keyframes, kept where the source is of session 1 and the target of session 0, grouped into events;
 an event is closed by a correct accepted inter-session loop on one of its pairs (RTE < 2 m, RRE < 5 deg);
-a false loop is an accepted inter-session loop that is not correct.
+a false loop is an accepted inter-session loop that is not correct (evaluation.sessions.evaluate_inter_session).
 
   predator-ros benchmark multi-session runs/data/synthetic_kitti 07 08 09 --bags runs/bags \
       --out runs/multi_session --write docs/BENCHMARKS.md
@@ -17,7 +17,6 @@ a false loop is an accepted inter-session loop that is not correct.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
 
@@ -26,12 +25,7 @@ import typer
 
 from predator_ros.benchmarks.results import Report, link
 from predator_ros.data.kitti import KittiSequence
-from predator_ros.evaluation import KeyframeSet, LoopRecord
-from predator_ros.evaluation.loops import check_loops, method_metrics
-from predator_ros.evaluation.records import LOOP_FIELDS
-from predator_ros.evaluation.sessions import inter_session_revisits
-from predator_ros.geometry.transforms import invert, rotation_angle_deg
-from predator_ros.mapping import LoopClosurePipeline
+from predator_ros.evaluation.sessions import evaluate_inter_session
 from predator_ros.replay import command as replay_bag
 from predator_ros.tool import given_argv, tool
 
@@ -42,51 +36,6 @@ SETTINGS = ["--set", "keyframe.distance=5.0", "--no-plots", "--no-progress"]  # 
 def ground_truth(sequence: KittiSequence, stamps: np.ndarray) -> np.ndarray:
     index = np.abs((stamps - START_S)[:, None] - np.asarray(sequence.times)[None, :]).argmin(axis=1)
     return np.asarray(sequence.poses)[index]
-
-
-def loop_record(loop: dict) -> LoopRecord:
-    fields = {name: float("nan") if loop[name] is None else loop[name] for name in LOOP_FIELDS}
-    return LoopRecord("predator", **fields, T_target_source=np.array(loop["T_target_source"], dtype=float))
-
-
-def event_extent(event: list[tuple[int, int]]) -> dict:
-    sources, targets = zip(*event)
-    return {"source_ids": [min(sources), max(sources)], "target_ids": [min(targets), max(targets)], "pairs": len(event)}
-
-
-def evaluate(summary: dict, truth: Callable[[np.ndarray], np.ndarray]) -> dict:
-    """The inter-session result of a --prior-map run's summary.json; `truth(stamps)`: T_world_base (N, 4, 4)."""
-    prior = summary["prior_map"]
-    start = prior["sessions"][1]
-    keyframes = KeyframeSet.from_pipeline(LoopClosurePipeline.load(prior["merged_map"], verifier=None))
-    T_world_base = truth(keyframes.stamps)
-    revisits = inter_session_revisits(keyframes, T_world_base, start)
-    loops = prior["inter_session_loops"]
-    checks = check_loops([loop_record(loop) for loop in loops["accepted"] + loops["rejected"]], T_world_base, revisits)
-    metrics = method_metrics(checks, revisits)
-    closed = {revisits.event_of(c.record.pair) for c in checks if c.revisit and c.record.accepted and c.correct}
-    # an open event either had candidates PREDATOR rejected (verified) or none from place recognition
-    verified = {revisits.event_of(c.record.pair) for c in checks if c.revisit}
-    result = {
-        "keyframes": [start, len(keyframes) - start],
-        "revisit_pairs": len(revisits.overlaps),
-        "events": metrics["revisit_events"],
-        "closed": metrics["revisit_events_found"],
-        "accepted": metrics["accepted"],
-        "rejected": metrics["verified"] - metrics["accepted"],
-        "correct": metrics["correct"],
-        "false": metrics["false_positives"],
-        "open_events": [
-            event_extent(event) | {"verified": index in verified}
-            for index, event in enumerate(revisits.events)
-            if index not in closed
-        ],
-        "T_map_odom_error": None,
-    }
-    if prior["T_map_odom"] is not None:
-        error = invert(np.array(prior["T_ground_truth_odom"])) @ np.array(prior["T_map_odom"])
-        result["T_map_odom_error"] = [float(np.linalg.norm(error[:3, 3])), rotation_angle_deg(error[:3, :3])]
-    return result
 
 
 def replay(arguments: list[str], out: Path, reuse: bool) -> dict:
@@ -119,7 +68,7 @@ def run(root: Path, drive: str, bags: Path, out: Path, reuse: bool) -> dict:
     sequence = KittiSequence(root, drive)
     return {
         "drive": drive,
-        **evaluate(second, lambda stamps: ground_truth(sequence, stamps)),
+        **evaluate_inter_session(second, lambda stamps: ground_truth(sequence, stamps)),
         "wall_s": [first["wall_time_s"], second["wall_time_s"]],
     }
 

@@ -77,8 +77,10 @@ def generate(seed: int, scans: int, beams: int, revisits: int):
     return clouds, np.array(odometry), START_STAMP + np.arange(scans) * PERIOD_S, count_revisit_events(drive.revisits)
 
 
-def start_registrar(arguments: list[str], log) -> subprocess.Popen:
-    """`python -m predator_ros.ros.registrar_node --ros-args ARGUMENTS` from this checkout, its output to `log`."""
+def start_registrar(namespace: str, parameters: list[str], log) -> subprocess.Popen:
+    """A registrar in `namespace` with the parameters ("name:=value") as its own process, from this checkout (python
+    -m predator_ros.ros.registrar_node), its output to `log`."""
+    arguments = [*(a for parameter in parameters for a in ("-p", parameter)), "-r", f"__ns:={namespace}"]
     env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
     return subprocess.Popen(
         [sys.executable, "-m", "predator_ros.ros.registrar_node", "--ros-args", *arguments],
@@ -99,27 +101,13 @@ def wait_until_up(ready, process: subprocess.Popen, log) -> None:
 
 
 def start_node(namespace: str, method: str, kiss_icp: bool, extra: list[str], log) -> subprocess.Popen:
-    arguments = [
-        "-p",
-        f"verification.method:={method}",
-        "-p",
-        "reliability:=reliable",
-        "-p",
-        f"report_period_s:={STATS_PERIOD_S}",
-        "-p",
-        "transform_tolerance:=0.0",
-        "-p",
-        "loop.min_time_gap:=10.0",
-        "-r",
-        f"__ns:={namespace}",
-    ]
+    parameters = [f"verification.method:={method}", "reliability:=reliable", f"report_period_s:={STATS_PERIOD_S}"]
+    parameters += ["transform_tolerance:=0.0", "loop.min_time_gap:=10.0"]
     if not kiss_icp:
         # A sample lost on the transport stalls a reliable stream until Fast DDS resends it (~2 s here,
         # seen with 600 kB clouds alongside): let scans wait that long for their odometry.
-        arguments += ["-p", "odometry_topic:=odom", "-p", f"odometry.hold_time:={ODOMETRY_HOLD_S}"]
-    for parameter in extra:
-        arguments += ["-p", parameter]
-    return start_registrar(arguments, log)
+        parameters += ["odometry_topic:=odom", f"odometry.hold_time:={ODOMETRY_HOLD_S}"]
+    return start_registrar(namespace, [*parameters, *extra], log)
 
 
 def settled(stats: dict) -> bool:

@@ -103,19 +103,9 @@ def run(args) -> dict:
     bad, cube = bad_clouds(), NodeProbe.cloud(np.random.default_rng(1).uniform(-50, 50, (2_000_000, 3)))
     namespace = f"/stress_{uuid.uuid4().hex[:8]}"
     log = tempfile.NamedTemporaryFile("w+", prefix="registrar_", suffix=".log")
-    ros_args = [
-        "-p",
-        "verification.method:=fpfh_ransac",
-        "-p",
-        f"reliability:={args.reliability}",
-        "-p",
-        f"report_period_s:={STATS_PERIOD_S}",
-        "-r",
-        f"__ns:={namespace}",
-    ]
-    if args.odometry:
-        ros_args += ["-p", "odometry_topic:=odom"]
-    process = start_registrar(ros_args, log)
+    parameters = ["verification.method:=fpfh_ransac", f"reliability:={args.reliability}"]
+    parameters += [f"report_period_s:={STATS_PERIOD_S}", *(["odometry_topic:=odom"] if args.odometry else [])]
+    process = start_registrar(namespace, parameters, log)
     probe = NodeProbe(namespace, args.reliability, depth=10)
     result: dict = {"kinds": {}, "rss_mb": [], "points": round(np.mean([len(points) for points in drive]))}
     try:

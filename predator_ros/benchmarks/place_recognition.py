@@ -25,18 +25,10 @@ import json
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
 
 from predator_ros.benchmarks.results import Report, link, write_json
-from predator_ros.evaluation.place_recognition import (
-    KS,
-    Drive,
-    calibrated_odometry,
-    pair_drift,
-    ranked_candidates,
-    recall,
-)
+from predator_ros.evaluation.place_recognition import Drive, evaluate
 from predator_ros.mapping.config import LoopConfig
 from predator_ros.tool import given_argv, tool, values
 
@@ -102,50 +94,7 @@ def command(
     methods, drifts = values(methods, METHODS, "--methods"), values(drifts, DRIFTS, "--drifts")
     drives = [Drive(data_root, s, voxel_size, max_scans) for s in sequences]
     revisits = [d.revisits(min_travel, min_overlap, max_distance) for d in drives]
-    rows, timings = [], {m: [] for m in methods}
-    for drift in drifts:
-        odometry = [
-            None if drift == "unbounded" else calibrated_odometry(d, v, float(drift) / 100)
-            for d, v in zip(drives, revisits)
-        ]
-        ranked_by = {}
-        for method in methods + (
-            ["radius + scan_context"] if {"radius", "scan_context"} <= set(methods) else []
-        ):
-            if method == "map_closures" and drift != "0":
-                continue  # ~0.1 s a keyframe: measured once; its retrieval never reads positions either
-            if method == "radius + scan_context":  # as the pipeline merges them: radius's first, then new targets
-                radius_first = [[r[: LoopConfig().max_candidates] for r in drive] for drive in ranked_by["radius"]]
-                ranked = [
-                    [first + [t for t in retrieved if t not in first] for first, retrieved in zip(*pair)]
-                    for pair in zip(radius_first, ranked_by["scan_context"])
-                ]
-            else:
-                ranked = [
-                    ranked_candidates(method, d, o, local_map, min_travel, timings[method])
-                    for d, o in zip(drives, odometry)
-                ]
-            ranked_by[method] = ranked
-            result = {"method": method, "drift": drift}
-            for name, opposite in (("all", None), ("same", False), ("opposite", True)):
-                per_drive = [recall(r, v, opposite) for r, v in zip(ranked, revisits)]
-                count = sum(n for _, n in per_drive)
-                result[name] = [
-                    float(np.nansum([v[i] * n for v, n in per_drive]) / max(count, 1)) for i in range(len(KS))
-                ]
-                result[f"{name}_count"] = count
-            if drift != "unbounded":
-                result["measured_drift"] = float(
-                    np.mean([pair_drift(d, o, v) for d, o, v in zip(drives, odometry, revisits)])
-                )
-            rows.append(result)
-            print(json.dumps(result), flush=True)
-    costs = {}
-    for method, samples in timings.items():  # columns: describe cpu, wall, query cpu, wall -> + total cpu, wall
-        if samples:
-            ms = np.array(samples) * 1000
-            ms = np.column_stack([ms, ms[:, 0] + ms[:, 2], ms[:, 1] + ms[:, 3]])
-            costs[method] = [[float(np.percentile(ms[:, c], p)) for p in (50, 95)] for c in range(6)]
+    rows, costs = evaluate(drives, revisits, methods, drifts, local_map, min_travel)
     summary = {
         "drives": ", ".join(f"{d.name} ({len(d.clouds)} keyframes, {d.travelled[-1]:.0f} m)" for d in drives),
         "revisits": sum(len(v) for v in revisits),

@@ -14,77 +14,17 @@ import json
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
 
 from predator_ros.benchmarks.registration import markdown_table
 from predator_ros.benchmarks.results import Report, link
-from predator_ros.data.kitti import read_poses
-from predator_ros.data.pairs import ScanPair, overlap_ratio, refine_ground_truth, relative_transform
-from predator_ros.data.real_scans import CREDITS, DEFAULT_REAL_DIR, DRIVE, HDL32_PAIR, KITTI_6, load_scans, real_dir
+from predator_ros.data.real_scans import CREDITS, DEFAULT_REAL_DIR, HDL32_PAIR, real_dir
+from predator_ros.evaluation.real_scans import real_scan_pairs, separation
 from predator_ros.evaluation.registration import BenchmarkPair, build_method, run_methods, summarize
-from predator_ros.registration import METHODS, IcpPointToPlane, RegistrationConfig
+from predator_ros.registration import METHODS
 from predator_ros.tool import given_argv, tool, values
 
 HEADING = "## Real scans"
-SEPARATION_BINS = (0.0, 3.0, 6.0, 9.0, 12.0, 15.0, 18.0)  # m between the drive's scans; it is 17 m long
-
-
-def xyz(scans: list[np.ndarray]) -> list[np.ndarray]:
-    return [scan[:, :3].astype(np.float64) for scan in scans]
-
-
-def _pair(source: int, target: int, T_target_source: np.ndarray, clouds: list[np.ndarray], group: str, name: str):
-    overlap = overlap_ratio(clouds[source], clouds[target], T_target_source)
-    return BenchmarkPair(name, ScanPair(source, target, T_target_source, overlap, "real").labelled(overlap), (group,))
-
-
-def drive_pairs(clouds: list[np.ndarray], poses: np.ndarray, per_bin: int) -> list[BenchmarkPair]:
-    """Up to `per_bin` pairs per separation bin, spread evenly over the drive; references refined by ICP."""
-    chosen = []
-    for low, high in zip(SEPARATION_BINS[:-1], SEPARATION_BINS[1:]):
-        candidates = [
-            (target, source)
-            for target in range(len(poses))
-            for source in range(target + 1, len(poses))
-            if low <= np.linalg.norm(poses[source, :3, 3] - poses[target, :3, 3]) < high
-        ]
-        if not candidates:
-            continue
-        picks = np.unique(np.linspace(0, len(candidates) - 1, min(per_bin, len(candidates))).round().astype(int))
-        for target, source in (candidates[k] for k in picks):
-            T = refine_ground_truth(clouds[source], clouds[target], relative_transform(poses, source, target))
-            chosen.append(_pair(source, target, T, clouds, f"drive {low:g}-{high:g} m", DRIVE))
-    return chosen
-
-
-def chained_icp_poses(clouds: list[np.ndarray]) -> np.ndarray:
-    """T_scan0_scan_i from point-to-plane ICP between consecutive scans (from identity: they are < 1 m apart)."""
-    icp = IcpPointToPlane(RegistrationConfig())
-    poses = [np.eye(4)]
-    for previous, current in zip(clouds[:-1], clouds[1:]):
-        poses.append(poses[-1] @ icp.register(current, previous).T_target_source)
-    return np.array(poses)
-
-
-def kitti_pairs(clouds: list[np.ndarray]) -> list[BenchmarkPair]:
-    poses = chained_icp_poses(clouds)
-    return [
-        _pair(
-            source,
-            target,
-            refine_ground_truth(clouds[source], clouds[target], relative_transform(poses, source, target)),
-            clouds,
-            "KITTI 6 scans",
-            KITTI_6,
-        )
-        for target in range(len(clouds))
-        for source in range(target + 1, len(clouds))
-    ]
-
-
-def separation(pair: ScanPair) -> float:
-    return float(np.linalg.norm(pair.T_target_source[:3, 3]))
 
 
 def section(pairs: list[BenchmarkPair], records: list[dict], rows: list[dict], drive_length: float) -> str:
@@ -141,23 +81,13 @@ def command(
     no_progress: Annotated[bool, typer.Option("--no-progress")] = False,
 ) -> int:
     report = Report("benchmark real-scans", given_argv())
-    folder = real_dir(real_dir_)
-    drive = xyz(load_scans(folder / f"{DRIVE}.npz"))
-    drive_poses = read_poses(folder / f"{DRIVE}_poses_kiss_icp.txt")
-    hdl32 = xyz(load_scans(folder / f"{HDL32_PAIR}.npz"))
-    kitti = xyz(load_scans(folder / f"{KITTI_6}.npz"))
-    clouds = {DRIVE: drive, HDL32_PAIR: hdl32, KITTI_6: kitti}
-    pairs = [
-        _pair(0, 1, np.loadtxt(folder / f"{HDL32_PAIR}_T_target_source.txt"), hdl32, "HDL-32E pair", HDL32_PAIR),
-        *drive_pairs(drive, drive_poses, pairs_per_bin),
-        *kitti_pairs(kitti),
-    ]
+    pairs, clouds, drive_length = real_scan_pairs(real_dir(real_dir_), pairs_per_bin)
+    hdl32 = clouds[HDL32_PAIR]
     built = {name: build_method(name, weights) for name in values(methods, METHODS, "--methods")}
     for method in built.values():  # the first call loads the model and starts threads: not a pair's time
         method.register(hdl32[0], hdl32[1])
     records = run_methods(pairs, lambda name, index: clouds[name][index], built, not no_progress)
     rows = summarize(records)
-    drive_length = float(np.linalg.norm(np.diff(drive_poses[:, :3, 3], axis=0), axis=1).sum())
     result = {
         "pairs": [
             {

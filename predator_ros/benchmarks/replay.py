@@ -81,17 +81,8 @@ def sweep(bags: list[Path], drifts, methods, out: Path, resume: bool = False, re
         for drift in drifts:
             for method in methods:
                 run = out / f"{bag.name}_{drift:.2f}_{method}"
-                options = [
-                    str(bag),
-                    "--method",
-                    method,
-                    "--drift",
-                    f"{drift},{drift * DRIFT_YAW_PER_SCALE:.4f}",
-                    "--out",
-                    str(run),
-                    "--no-progress",
-                    "--no-plots",
-                ]
+                options = [str(bag), "--method", method, "--drift", f"{drift},{drift * DRIFT_YAW_PER_SCALE:.4f}"]
+                options += ["--out", str(run), "--no-progress", "--no-plots"]
                 done = (
                     resume
                     and (run / "summary.json").is_file()
@@ -195,20 +186,8 @@ def command(
             report.write(write, "## Drift sweep", text, "drift_sweep", rows)
         print(text)
         return 0
-    options = [
-        str(bag),
-        "--method",
-        method,
-        "--compare",
-        "--config",
-        str(config),
-        "--out",
-        str(out),
-        "--no-progress",
-        "--drift",
-        drift,
-        *(option for item in settings for option in ("--set", item)),
-    ]
+    options = [str(bag), "--method", method, "--compare", "--config", str(config), "--out", str(out)]
+    options += ["--no-progress", "--drift", drift, *(option for item in settings for option in ("--set", item))]
     code = replay(options)
     if code != 0:
         return code

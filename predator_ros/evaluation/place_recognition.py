@@ -5,6 +5,7 @@ to a chosen pair drift, the ranked candidates of each source and recall@k.
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -144,3 +145,54 @@ def recall(ranked: list[list[int]], revisits: dict, opposite: bool | None) -> tu
     if not queries:
         return [float("nan")] * len(KS), 0
     return [float(np.mean([bool(set(ranked[j][:k]) & revisits[j][0]) for j in queries])) for k in KS], len(queries)
+
+
+def evaluate(
+    drives: list[Drive], revisits: list[dict], methods: list[str], drifts: list[str], local_map: int, min_travel: float
+) -> tuple[list[dict], dict]:
+    """Recall@KS per method and drift level (percent or "unbounded"; "radius + scan_context" too when both
+    run), and the cost per keyframe of each method: median and p95 (ms) of describe CPU and wall time,
+    query CPU and wall, total CPU and wall."""
+    rows, timings = [], {m: [] for m in methods}
+    for drift in drifts:
+        odometry = [
+            None if drift == "unbounded" else calibrated_odometry(d, v, float(drift) / 100)
+            for d, v in zip(drives, revisits)
+        ]
+        ranked_by = {}
+        for method in methods + (["radius + scan_context"] if {"radius", "scan_context"} <= set(methods) else []):
+            if method == "map_closures" and drift != "0":
+                continue  # ~0.1 s a keyframe: measured once; its retrieval never reads positions either
+            if method == "radius + scan_context":  # as the pipeline merges them: radius's first, then new targets
+                radius_first = [[r[: LoopConfig().max_candidates] for r in drive] for drive in ranked_by["radius"]]
+                ranked = [
+                    [first + [t for t in retrieved if t not in first] for first, retrieved in zip(*pair)]
+                    for pair in zip(radius_first, ranked_by["scan_context"])
+                ]
+            else:
+                ranked = [
+                    ranked_candidates(method, d, o, local_map, min_travel, timings[method])
+                    for d, o in zip(drives, odometry)
+                ]
+            ranked_by[method] = ranked
+            result = {"method": method, "drift": drift}
+            for name, opposite in (("all", None), ("same", False), ("opposite", True)):
+                per_drive = [recall(r, v, opposite) for r, v in zip(ranked, revisits)]
+                count = sum(n for _, n in per_drive)
+                result[name] = [
+                    float(np.nansum([v[i] * n for v, n in per_drive]) / max(count, 1)) for i in range(len(KS))
+                ]
+                result[f"{name}_count"] = count
+            if drift != "unbounded":
+                result["measured_drift"] = float(
+                    np.mean([pair_drift(d, o, v) for d, o, v in zip(drives, odometry, revisits)])
+                )
+            rows.append(result)
+            print(json.dumps(result), flush=True)  # progress: one line per method and drift
+    costs = {}
+    for method, samples in timings.items():  # columns: describe cpu, wall, query cpu, wall -> + total cpu, wall
+        if samples:
+            ms = np.array(samples) * 1000
+            ms = np.column_stack([ms, ms[:, 0] + ms[:, 2], ms[:, 1] + ms[:, 3]])
+            costs[method] = [[float(np.percentile(ms[:, c], p)) for p in (50, 95)] for c in range(6)]
+    return rows, costs

@@ -17,6 +17,7 @@ drive, or drives of one simulated world): the prior map's truth must be saved fr
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,9 +31,10 @@ from predator_ros.evaluation.loops import (
     group_events,
     method_metrics,
 )
-from predator_ros.evaluation.records import KeyframeSet, LoopRecord
+from predator_ros.evaluation.records import LOOP_FIELDS, KeyframeSet, LoopRecord
 from predator_ros.evaluation.trajectory import align_rigid, ate_rmse
 from predator_ros.geometry.transforms import invert, rotation_angle_deg
+from predator_ros.mapping import LoopClosurePipeline
 
 
 def inter_session_revisits(keyframes: KeyframeSet, T_world_base: np.ndarray, start: int) -> Revisits:
@@ -125,3 +127,48 @@ def evaluate_sessions(
     return SessionsEvaluation(
         revisits, checks, metrics, session_ate(keyframes, T_world_base, starts, before), merged, error
     )
+
+
+def _loop_record(loop: dict) -> LoopRecord:
+    fields = {name: float("nan") if loop[name] is None else loop[name] for name in LOOP_FIELDS}
+    return LoopRecord("predator", **fields, T_target_source=np.array(loop["T_target_source"], dtype=float))
+
+
+def _event_extent(event: list[tuple[int, int]]) -> dict:
+    sources, targets = zip(*event)
+    return {"source_ids": [min(sources), max(sources)], "target_ids": [min(targets), max(targets)], "pairs": len(event)}
+
+
+def evaluate_inter_session(summary: dict, truth: Callable[[np.ndarray], np.ndarray]) -> dict:
+    """The inter-session result of a --prior-map run's summary.json; `truth(stamps)`: T_world_base (N, 4, 4)."""
+    prior = summary["prior_map"]
+    start = prior["sessions"][1]
+    keyframes = KeyframeSet.from_pipeline(LoopClosurePipeline.load(prior["merged_map"], verifier=None))
+    T_world_base = truth(keyframes.stamps)
+    revisits = inter_session_revisits(keyframes, T_world_base, start)
+    loops = prior["inter_session_loops"]
+    checks = check_loops([_loop_record(loop) for loop in loops["accepted"] + loops["rejected"]], T_world_base, revisits)
+    metrics = method_metrics(checks, revisits)
+    closed = {revisits.event_of(c.record.pair) for c in checks if c.revisit and c.record.accepted and c.correct}
+    # an open event either had candidates PREDATOR rejected (verified) or none from place recognition
+    verified = {revisits.event_of(c.record.pair) for c in checks if c.revisit}
+    result = {
+        "keyframes": [start, len(keyframes) - start],
+        "revisit_pairs": len(revisits.overlaps),
+        "events": metrics["revisit_events"],
+        "closed": metrics["revisit_events_found"],
+        "accepted": metrics["accepted"],
+        "rejected": metrics["verified"] - metrics["accepted"],
+        "correct": metrics["correct"],
+        "false": metrics["false_positives"],
+        "open_events": [
+            _event_extent(event) | {"verified": index in verified}
+            for index, event in enumerate(revisits.events)
+            if index not in closed
+        ],
+        "T_map_odom_error": None,
+    }
+    if prior["T_map_odom"] is not None:
+        error = invert(np.array(prior["T_ground_truth_odom"])) @ np.array(prior["T_map_odom"])
+        result["T_map_odom_error"] = [float(np.linalg.norm(error[:3, 3])), rotation_angle_deg(error[:3, :3])]
+    return result

@@ -7,7 +7,7 @@ The signals (docs/data/acceptance_calibration.json) come from `predator-ros cali
 import itertools
 from pathlib import Path
 
-from predator_ros.benchmarks.acceptance_calibration import GRID, RECORDS, calibrate, load_records, score
+from predator_ros.evaluation.acceptance import GRID, RECORDS, calibrate, load_records, score
 from predator_ros.mapping.config import AcceptanceConfig
 
 

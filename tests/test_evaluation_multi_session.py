@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from predator_ros.benchmarks.multi_session import evaluate, inter_session_revisits
+from predator_ros.evaluation.sessions import evaluate_inter_session, inter_session_revisits
 from predator_ros.data.synthetic import STYLES, plan_drive
 from predator_ros.evaluation import KeyframeSet, LoopRecord
 from predator_ros.geometry.transforms import from_xyz_rpy, invert
@@ -79,7 +79,7 @@ def test_a_correct_loop_closes_its_event_and_a_wrong_one_is_false(merged):
             "T_ground_truth_odom": NEW_ODOM.tolist(),
         }
     }
-    result = evaluate(summary, truth)
+    result = evaluate_inter_session(summary, truth)
     assert result["events"] == len(revisits.events) and result["closed"] == 1
     assert result["accepted"] == 2 and result["rejected"] == 1 and result["correct"] == 1 and result["false"] == 1
     assert len(result["open_events"]) == len(revisits.events) - 1

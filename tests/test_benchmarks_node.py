@@ -3,13 +3,13 @@ and writes its own subsection of the shared benchmarks file, leaving the other s
 
 from __future__ import annotations
 
-from predator_ros.benchmarks import node_report
+from predator_ros.benchmarks import node
 
 
 def test_benchmark_replays_a_short_drive_and_writes_its_section(tmp_path, capsys):
     benchmarks = tmp_path / "BENCHMARKS.md"
     benchmarks.write_text("# Benchmarks\n\n## Model\n\nkeep me\n")
-    assert node_report.main(["--scans", "20", "--revisits", "0", "--beams", "16", "--write", str(benchmarks)]) == 0
+    assert node.main(["--scans", "20", "--revisits", "0", "--beams", "16", "--write", str(benchmarks)]) == 0
     text = benchmarks.read_text()
     assert text.startswith("# Benchmarks\n\n## Model\n\nkeep me\n\n## Node\n")
     assert "### `fpfh_ransac`, odometry topic, 16 beams\n" in text
