@@ -10,13 +10,16 @@ tests/test_docs_generated.py fails when any of them is stale.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
+from typing import Annotated
+
+import typer
 
 from predator_ros.benchmarks.results import results_table
 from predator_ros.node_settings import registrar_specs
 from predator_ros.parameter_table import markdown_table, params_yaml
+from predator_ros.tool import tool
 
 
 def begin_marker(name: str) -> str:
@@ -51,23 +54,24 @@ def stale(root: Path) -> list[Path]:
     return [path for path, text in generated(root).items() if not path.is_file() or path.read_text() != text]
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="predator-ros docs", description=__doc__.splitlines()[0])
-    parser.add_argument("--check", action="store_true", help="list stale files and exit 1 if any, change nothing")
-    parser.add_argument(
-        "--root", type=Path, default=Path.cwd(), help="repository root (default: the current directory)"
-    )
-    args = parser.parse_args(argv)
-    if args.check:
-        paths = stale(args.root)
+def command(
+    check: Annotated[bool, typer.Option("--check", help="list stale files and exit 1 if any, change nothing")] = False,
+    root: Annotated[Path | None, typer.Option(help="repository root (default: the current directory)")] = None,
+) -> int:
+    root = root or Path.cwd()
+    if check:
+        paths = stale(root)
         for path in paths:
             print(f"stale: {path} (run `predator-ros docs`)", file=sys.stderr)
         return 1 if paths else 0
-    for path, text in generated(args.root).items():
+    for path, text in generated(root).items():
         if not path.is_file() or path.read_text() != text:
             path.write_text(text)
             print(f"wrote {path}")
     return 0
+
+
+main = tool(command)
 
 
 if __name__ == "__main__":

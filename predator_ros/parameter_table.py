@@ -8,12 +8,15 @@ Examples:
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
+from typing import Annotated
+
+import typer
 
 from predator_ros.mapping import ParameterSpec
 from predator_ros.node_settings import read_only, registrar_specs
+from predator_ros.tool import tool
 
 
 def _value(value) -> str:
@@ -67,10 +70,12 @@ def params_yaml(specs: list[ParameterSpec]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--yaml", action="store_true", help="print the params file instead of the Markdown table")
-    args = parser.parse_args(argv)
+def command(
+    yaml: Annotated[bool, typer.Option("--yaml", help="print the params file instead of the Markdown table")] = False,
+) -> int:
     specs = registrar_specs()
-    sys.stdout.write(params_yaml(specs) if args.yaml else markdown_table(specs))
+    sys.stdout.write(params_yaml(specs) if yaml else markdown_table(specs))
     return 0
+
+
+main = tool(command)

@@ -44,7 +44,7 @@ def spread_lists(argv: Sequence[str], lists: Sequence[str]) -> list[str]:
 
 def tool(function: Callable, lists: Sequence[str] = (), help: str | None = None) -> Callable[..., int]:
     """`main(argv=None, prog_name=None) -> int` of a typer command function (its return value, 0 for None).
-    Usage errors exit 2, as argparse did."""
+    Usage errors exit 2."""
     app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
     app.command(help=help or sys.modules[function.__module__].__doc__)(function)
     command = typer.main.get_command(app)
@@ -68,7 +68,14 @@ def tool(function: Callable, lists: Sequence[str] = (), help: str | None = None)
         return result if isinstance(result, int) else 0
 
     main.command = command
+    main.lists = lists
     return main
+
+
+def parse(main: Callable[..., int], argv: Sequence[str]) -> dict:
+    """The parameters a `tool` main would call its command with for `argv`, without calling it."""
+    context = main.command.make_context(main.command.name, spread_lists(argv, main.lists))
+    return dict(context.params)
 
 
 def given_argv() -> list[str]:
@@ -76,7 +83,7 @@ def given_argv() -> list[str]:
     return list(_ARGV.get())
 
 
-def values(given: Sequence[str] | None, choices: Sequence[str] = (), option: str = "") -> list[str]:
+def chosen(given: Sequence[str] | None, choices: Sequence[str] = (), option: str = "") -> list[str]:
     """A list option's values without the empty one of a flag given no value (`--methods` alone), each
     one of `choices` when given (typer has no list of choices)."""
     kept = [value for value in given or [] if value != ""]

@@ -17,13 +17,14 @@ Example:
 
 from __future__ import annotations
 
-import argparse
 import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
+import typer
 from rosbags.rosbag2 import StoragePlugin, Writer
 from tqdm import tqdm
 
@@ -36,6 +37,7 @@ from predator_ros.data.synthetic.trajectory import SCAN_PERIOD
 from predator_ros.geometry.transforms import invert
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.messages.stamps import NANOSECONDS
+from predator_ros.tool import tool, chosen
 
 XYZI_FIELDS = ("x", "y", "z", "intensity")  # little-endian float32, point_step 16
 XYZIT_FIELDS = (*XYZI_FIELDS, "time")
@@ -159,63 +161,50 @@ def bag_size_bytes(path: Path) -> int:
     return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
 
 
-def parse_args(argv=None) -> tuple[argparse.Namespace, BagOptions]:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("root", type=Path, help="KITTI odometry root (holds sequences/ and poses/)")
-    parser.add_argument("sequence", help="sequence name, e.g. 00")
-    parser.add_argument("output", type=Path, help="bag folder to create")
-    parser.add_argument("--storage", choices=sorted(STORAGES), default="mcap")
-    parser.add_argument("--first", type=int, default=0, help="first scan index (default 0)")
-    parser.add_argument("--last", type=int, default=None, help="last scan index, inclusive (default: last scan)")
-    parser.add_argument("--every", type=int, default=1, help="keep every k-th scan (default 1)")
-    parser.add_argument(
-        "--voxel", type=float, default=0.0, help="voxel size in m to downsample each scan (default 0: keep all points)"
-    )
-    parser.add_argument("--topic", default="/velodyne_points", help="PointCloud2 topic")
-    parser.add_argument("--odometry-topic", default="/kitti/ground_truth", help="ground-truth Odometry topic")
-    parser.add_argument(
-        "--start-time",
-        type=float,
-        default=1_600_000_000.0,
-        help="epoch seconds of times.txt's zero (default 1600000000)",
-    )
-    parser.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    args = parser.parse_args(argv)
-    if args.voxel < 0 or args.start_time < 0:
-        parser.error("--voxel and --start-time must not be negative")
+def command(
+    root: Annotated[Path, typer.Argument(help="KITTI odometry root (holds sequences/ and poses/)")],
+    sequence_name: Annotated[str, typer.Argument(metavar="SEQUENCE", help="sequence name, e.g. 00")],
+    output: Annotated[Path, typer.Argument(help="bag folder to create")],
+    storage: Annotated[str, typer.Option(help=f"of {', '.join(sorted(STORAGES))}")] = "mcap",
+    first: Annotated[int, typer.Option(help="first scan index")] = 0,
+    last: Annotated[int | None, typer.Option(help="last scan index, inclusive (default: last scan)")] = None,
+    every: Annotated[int, typer.Option(help="keep every k-th scan")] = 1,
+    voxel: Annotated[float, typer.Option(help="voxel size in m to downsample each scan (0: keep all points)")] = 0.0,
+    topic: Annotated[str, typer.Option(help="PointCloud2 topic")] = "/velodyne_points",
+    odometry_topic: Annotated[str, typer.Option(help="ground-truth Odometry topic")] = "/kitti/ground_truth",
+    start_time: Annotated[float, typer.Option(help="epoch seconds of times.txt's zero")] = 1_600_000_000.0,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="replace an existing output bag")] = False,
+    no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress bar")] = False,
+) -> int:
+    chosen([storage], sorted(STORAGES), "--storage")
+    if voxel < 0 or start_time < 0:
+        raise typer.BadParameter("--voxel and --start-time must not be negative")
     options = BagOptions(
-        storage=args.storage,
-        first=args.first,
-        last=args.last,
-        every=args.every,
-        voxel=args.voxel,
-        topic=args.topic,
-        odometry_topic=args.odometry_topic,
-        start_time_ns=int(round(args.start_time * 1e6)) * 1000,
-        progress=not args.no_progress,
+        storage=storage,
+        first=first,
+        last=last,
+        every=every,
+        voxel=voxel,
+        topic=topic,
+        odometry_topic=odometry_topic,
+        start_time_ns=int(round(start_time * 1e6)) * 1000,
+        progress=not no_progress,
     )
-    return args, options
-
-
-def main(argv=None) -> int:
-    args, options = parse_args(argv)
-    if args.output.exists() and not args.overwrite:
-        print(f"error: {args.output} exists; pass --overwrite to replace it", file=sys.stderr)
+    if output.exists() and not overwrite:
+        print(f"error: {output} exists; pass --overwrite to replace it", file=sys.stderr)
         return 2
     try:
-        sequence = KittiSequence(args.root, args.sequence)
-        counts = write_bag(sequence, args.output, options)
+        sequence = KittiSequence(root, sequence_name)
+        counts = write_bag(sequence, output, options)
     except (KittiFormatError, ValueError) as error:
-        kept = (
-            f" (the scans written so far are in {partial_path(args.output)})"
-            if partial_path(args.output).exists()
-            else ""
-        )
+        kept = f" (the scans written so far are in {partial_path(output)})" if partial_path(output).exists() else ""
         print(f"error: {error}{kept}", file=sys.stderr)
         return 2
     if sequence.poses is None:
         print("note: the sequence has no poses file; wrote point clouds and static transforms only")
     summary = ", ".join(f"{topic}: {n}" for topic, n in counts.items())
-    print(f"wrote {args.output} ({options.storage}, {bag_size_bytes(args.output) / 1e6:.1f} MB): {summary}")
+    print(f"wrote {output} ({options.storage}, {bag_size_bytes(output) / 1e6:.1f} MB): {summary}")
     return 0
+
+
+main = tool(command)

@@ -15,13 +15,14 @@ Example (the command that made bags/sample_drive):
 
 from __future__ import annotations
 
-import argparse
 import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated, Literal
 
 import numpy as np
+import typer
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
@@ -31,6 +32,7 @@ from predator_ros.data.pair_io import save_pairs
 from predator_ros.data.pairs import ScanPair, VoxelizedScans, label_pairs, loop_pairs
 from predator_ros.data.synthetic import generate_sequence
 from predator_ros.geometry.transforms import yaw_of
+from predator_ros.tool import tool
 
 OPPOSITE_HEADING_DEG = 120.0  # a revisit counts as driven the other way beyond this heading change
 
@@ -91,59 +93,61 @@ def summary(out: Path, counts: dict, revisits: list[Revisit], every: int) -> str
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=Path("bags/sample_drive"), help="bag folder to write")
-    parser.add_argument("--seed", type=int, default=3)
-    parser.add_argument("--scans", type=int, default=450, help="scans to generate (10 Hz, 1 m apart)")
-    parser.add_argument("--style", default="grid", help="layout style of the synthetic world")
-    parser.add_argument("--beams", type=int, default=32, choices=[64, 32, 16], help="LiDAR preset by beams")
-    parser.add_argument("--every", type=int, default=3, help="keep every k-th generated scan in the bag")
-    parser.add_argument("--voxel", type=float, default=0.4, help="voxel downsampling of the bag's clouds (m)")
-    parser.add_argument("--min-revisits", type=int, default=2, help="revisits with 10-60 %% overlap pairs required")
-    parser.add_argument("--loop-radius", type=float, default=30.0, help="revisit: positions closer than this (m)")
-    parser.add_argument("--loop-min-time-gap", type=float, default=5.0, help="... and this far apart in time (s)")
-    parser.add_argument("--loop-min-travel", type=float, default=50.0, help="... and in distance driven (m)")
-    parser.add_argument("--kitti-dir", type=Path, help="keep the generated KITTI sequence here (default: temporary)")
-    parser.add_argument("--overwrite", action="store_true")
-    args = parser.parse_args(argv)
-    if args.out.exists() and not args.overwrite:
-        print(f"error: {args.out} exists; pass --overwrite to replace it", file=sys.stderr)
+def command(
+    out: Annotated[Path, typer.Option(help="bag folder to write")] = Path("bags/sample_drive"),
+    seed: Annotated[int, typer.Option()] = 3,
+    scans: Annotated[int, typer.Option(help="scans to generate (10 Hz, 1 m apart)")] = 450,
+    style: Annotated[str, typer.Option(help="layout style of the synthetic world")] = "grid",
+    beams: Annotated[Literal[64, 32, 16], typer.Option(help="LiDAR preset by beams")] = 32,
+    every: Annotated[int, typer.Option(help="keep every k-th generated scan in the bag")] = 3,
+    voxel: Annotated[float, typer.Option(help="voxel downsampling of the bag's clouds (m)")] = 0.4,
+    min_revisits: Annotated[int, typer.Option(help="revisits with 10-60 % overlap pairs required")] = 2,
+    loop_radius: Annotated[float, typer.Option(help="revisit: positions closer than this (m)")] = 30.0,
+    loop_min_time_gap: Annotated[float, typer.Option(help="... and this far apart in time (s)")] = 5.0,
+    loop_min_travel: Annotated[float, typer.Option(help="... and in distance driven (m)")] = 50.0,
+    kitti_dir: Annotated[
+        Path | None, typer.Option(help="keep the generated KITTI sequence here (default: temporary)")
+    ] = None,
+    overwrite: Annotated[bool, typer.Option("--overwrite")] = False,
+) -> int:
+    if out.exists() and not overwrite:
+        print(f"error: {out} exists; pass --overwrite to replace it", file=sys.stderr)
         return 2
 
     with tempfile.TemporaryDirectory() as tmp:
-        root = args.kitti_dir or Path(tmp) / "kitti"
+        root = kitti_dir or Path(tmp) / "kitti"
         generate_sequence(
             root,
             "00",
-            seed=args.seed,
-            num_scans=args.scans,
-            style=args.style,
-            lidar=args.beams,
-            min_revisits=args.min_revisits,
+            seed=seed,
+            num_scans=scans,
+            style=style,
+            lidar=beams,
+            min_revisits=min_revisits,
             progress=sys.stderr.isatty(),
         )
         sequence = KittiSequence(root, "00")
-        kept = np.arange(0, len(sequence), args.every)
+        kept = np.arange(0, len(sequence), every)
         poses, times = sequence.poses[kept], sequence.times[kept]
         # Every partner within the radius, not just the nearest: the farther ones have the low overlap.
-        candidates = loop_pairs(
-            poses, times, args.loop_radius, args.loop_min_time_gap, args.loop_min_travel, max_per_scan=len(kept)
-        )
+        candidates = loop_pairs(poses, times, loop_radius, loop_min_time_gap, loop_min_travel, max_per_scan=len(kept))
         scans = VoxelizedScans(lambda k: sequence.scan(int(kept[k]))[:, :3], voxel_size=0.3)
         revisits = group_revisits(label_pairs(candidates, scans, progress=sys.stderr.isatty()), poses)
         useful = [r for r in revisits if r.low_overlap]
-        if len(useful) < args.min_revisits or not any(r.opposite for r in useful):
+        if len(useful) < min_revisits or not any(r.opposite for r in useful):
             print(
-                f"error: seed {args.seed} gives {len(useful)} revisits with 10-60 % overlap "
+                f"error: seed {seed} gives {len(useful)} revisits with 10-60 % overlap "
                 f"({sum(r.opposite for r in useful)} opposite); try another --seed or more --scans",
                 file=sys.stderr,
             )
             return 1
-        options = BagOptions(every=args.every, voxel=args.voxel)
-        counts = write_bag(sequence, args.out, options)
-    loops_path = args.out.with_name(args.out.name + "_loops.csv")
+        options = BagOptions(every=every, voxel=voxel)
+        counts = write_bag(sequence, out, options)
+    loops_path = out.with_name(out.name + "_loops.csv")
     save_pairs(loops_path, [p for r in revisits for p in r.pairs])
-    print(summary(args.out, counts, revisits, args.every))
+    print(summary(out, counts, revisits, every))
     print(f"loop pairs (bag message indices, source = later scan): {loops_path}")
     return 0
+
+
+main = tool(command)

@@ -15,12 +15,13 @@ scan), so the true T_map_odom of a replay with --prior-map is its first ground-t
 
 from __future__ import annotations
 
-import argparse
 import sys
 import tempfile
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
+import typer
 
 from predator_ros.bags.kitti_to_bag import BagOptions, bag_size_bytes, write_bag
 from predator_ros.data.kitti import KittiSequence, write_sequence
@@ -28,6 +29,7 @@ from predator_ros.data.synthetic import KITTI_TR, Lidar, plan_drive
 from predator_ros.data.synthetic.roads import polyline_frames, resample_polyline
 from predator_ros.data.synthetic.trajectory import SCAN_PERIOD, sample_poses
 from predator_ros.geometry.transforms import invert, yaw_of
+from predator_ros.tool import tool
 
 SAMPLE = {"seed": 3, "num_scans": 450, "style": "grid", "lidar": 32, "min_revisits": 2}  # make_sample_bag's
 SAMPLE_EVERY = 3  # the first bag keeps every 3rd scan
@@ -63,35 +65,37 @@ def summary(out: Path, counts: dict, poses: np.ndarray, first_poses: np.ndarray)
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=Path("bags/sample_drive_reverse"), help="bag folder to write")
-    parser.add_argument("--from", dest="first", type=int, default=265, help="first drive's scan to start at")
-    parser.add_argument("--to", dest="last", type=int, default=100, help="first drive's scan to drive back to")
-    parser.add_argument("--lane-shift", type=float, default=3.5, help="to the right of the new direction (m)")
-    parser.add_argument("--every", type=int, default=5, help="keep every k-th generated scan in the bag")
-    parser.add_argument("--voxel", type=float, default=0.4, help="voxel downsampling of the bag's clouds (m)")
-    parser.add_argument("--start-offset", type=float, default=600.0, help="seconds after the first bag's start")
-    parser.add_argument("--overwrite", action="store_true")
-    args = parser.parse_args(argv)
-    if args.out.exists() and not args.overwrite:
-        print(f"error: {args.out} exists; pass --overwrite to replace it", file=sys.stderr)
+def command(
+    out: Annotated[Path, typer.Option(help="bag folder to write")] = Path("bags/sample_drive_reverse"),
+    first: Annotated[int, typer.Option("--from", help="first drive's scan to start at")] = 265,
+    last: Annotated[int, typer.Option("--to", help="first drive's scan to drive back to")] = 100,
+    lane_shift: Annotated[float, typer.Option(help="to the right of the new direction (m)")] = 3.5,
+    every: Annotated[int, typer.Option(help="keep every k-th generated scan in the bag")] = 5,
+    voxel: Annotated[float, typer.Option(help="voxel downsampling of the bag's clouds (m)")] = 0.4,
+    start_offset: Annotated[float, typer.Option(help="seconds after the first bag's start")] = 600.0,
+    overwrite: Annotated[bool, typer.Option("--overwrite")] = False,
+) -> int:
+    if out.exists() and not overwrite:
+        print(f"error: {out} exists; pass --overwrite to replace it", file=sys.stderr)
         return 2
     drive = plan_drive(
         SAMPLE["seed"], SAMPLE["num_scans"], SAMPLE["style"], SAMPLE["lidar"], min_revisits=SAMPLE["min_revisits"]
     )
     T_world_map = drive.poses_world[0]  # the first bag's world: its first scan
-    poses_world = reversed_drive(drive, args.first, args.last, args.lane_shift, SAMPLE["seed"])
-    kept = np.arange(0, len(poses_world), args.every)
+    poses_world = reversed_drive(drive, first, last, lane_shift, SAMPLE["seed"])
+    kept = np.arange(0, len(poses_world), every)
     lidar = Lidar(drive.lidar)
     scans = (lidar.scan(drive.world, poses_world[i], np.random.default_rng([SAMPLE["seed"], 8, int(i)])) for i in kept)
     poses = invert(T_world_map) @ poses_world[kept]
     with tempfile.TemporaryDirectory() as tmp:
         write_sequence(tmp, "00", scans, poses, kept * SCAN_PERIOD, KITTI_TR)
-        options = BagOptions(voxel=args.voxel, start_time_ns=BagOptions.start_time_ns + int(args.start_offset * 1e9))
-        counts = write_bag(KittiSequence(tmp, "00"), args.out, options)
-    print(summary(args.out, counts, poses, drive.poses[::SAMPLE_EVERY]))
+        options = BagOptions(voxel=voxel, start_time_ns=BagOptions.start_time_ns + int(start_offset * 1e9))
+        counts = write_bag(KittiSequence(tmp, "00"), out, options)
+    print(summary(out, counts, poses, drive.poses[::SAMPLE_EVERY]))
     return 0
+
+
+main = tool(command)
 
 
 if __name__ == "__main__":

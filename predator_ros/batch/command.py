@@ -8,87 +8,70 @@ this process instead, without Ray: the reference the Ray run equals. Outputs in 
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
+from typing import Annotated
+
+import typer
 
 from predator_ros.evaluation import Drift
+from predator_ros.tool import tool, chosen
 
 
-def parse_args(argv=None) -> argparse.Namespace:
-    from predator_ros.mapping.verifiers import METHODS
-
-    parser = argparse.ArgumentParser(
-        prog="predator-ros batch", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("bags", nargs="+", type=Path, help="rosbag2 directories or files, one drive each")
-    parser.add_argument("--out", type=Path, default=Path("runs/batch"), help="output directory (default runs/batch)")
-    parser.add_argument("--workers", type=int, default=2, help="CPUs of the local Ray (default 2)")
-    parser.add_argument("--serial", action="store_true", help="run every task here, without Ray")
-    parser.add_argument("--method", choices=METHODS, default="predator", help="loop verification (default predator)")
-    parser.add_argument("--weights", help="PREDATOR checkpoint (default: the shipped one)")
-    parser.add_argument("--device", default="cpu", help="torch device for PREDATOR (default cpu)")
-    parser.add_argument("--config", type=Path, help="mapping config YAML, as replay_bag --config")
-    parser.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a mapping parameter, as replay_bag --set (repeatable)",
-    )
-    parser.add_argument(
-        "--drift",
-        default="0.02,0.02",
-        help="simulated odometry drift of bags with ground truth only: SCALE,YAW_DEG_PER_M (default 0.02,0.02)",
-    )
-    parser.add_argument(
-        "--query-every",
-        type=int,
-        default=5,
-        help="a later bag's keyframes query the earlier bags every this many (default 5)",
-    )
-    args = parser.parse_args(argv)
-    if args.workers < 1 or args.query_every < 1:
-        parser.error("--workers and --query-every must be at least 1")
-    try:
-        args.drift = Drift(*(float(v) for v in args.drift.split(",")))
-    except (TypeError, ValueError):
-        parser.error(f"--drift needs SCALE,YAW_DEG_PER_M, e.g. 0.02,0.02; got {args.drift}")
-    return args
-
-
-def settings_from(args: argparse.Namespace):
+def command(
+    bags: Annotated[list[Path], typer.Argument(help="rosbag2 directories or files, one drive each")],
+    out: Annotated[Path, typer.Option(help="output directory")] = Path("runs/batch"),
+    workers: Annotated[int, typer.Option(help="CPUs of the local Ray")] = 2,
+    serial: Annotated[bool, typer.Option("--serial", help="run every task here, without Ray")] = False,
+    method: Annotated[str, typer.Option(help="loop verification")] = "predator",
+    weights: Annotated[str | None, typer.Option(help="PREDATOR checkpoint (default: the shipped one)")] = None,
+    device: Annotated[str, typer.Option(help="torch device for PREDATOR")] = "cpu",
+    config: Annotated[Path | None, typer.Option(help="mapping config YAML, as replay_bag --config")] = None,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set", metavar="KEY=VALUE", help="override a mapping parameter, as replay_bag --set (repeatable)"
+        ),
+    ] = None,
+    drift: Annotated[
+        str, typer.Option(help="simulated odometry drift of bags with ground truth only: SCALE,YAW_DEG_PER_M")
+    ] = "0.02,0.02",
+    query_every: Annotated[
+        int, typer.Option(help="a later bag's keyframes query the earlier bags every this many")
+    ] = 5,
+) -> int:
+    from predator_ros.batch.run import run_batch
     from predator_ros.batch.settings import BatchSettings
+    from predator_ros.mapping import ConfigError
+    from predator_ros.mapping.verifiers import METHODS
     from predator_ros.replay.command import load_mapping_config
 
-    return BatchSettings(
-        args.method, load_mapping_config(args.config, args.set), args.drift, args.weights, args.device, args.query_every
-    )
-
-
-def main(argv=None) -> int:
-    from predator_ros.batch.run import run_batch
-    from predator_ros.mapping import ConfigError
-
-    args = parse_args(argv)
+    chosen([method], METHODS, "--method")
+    if workers < 1 or query_every < 1:
+        raise typer.BadParameter("--workers and --query-every must be at least 1")
     try:
-        settings = settings_from(args)
+        odometry_drift = Drift(*(float(v) for v in drift.split(",")))
+    except (TypeError, ValueError):
+        raise typer.BadParameter(f"--drift needs SCALE,YAW_DEG_PER_M, e.g. 0.02,0.02; got {drift}") from None
+    try:
+        mapping = load_mapping_config(config, set_ or [])
     except (ConfigError, OSError) as error:
         print(f"predator-ros batch: error: {error}", file=sys.stderr)
         return 2
-    result = run_batch(
-        args.bags, args.out, 1 if args.serial else args.workers, settings=settings, use_ray=not args.serial
-    )
+    settings = BatchSettings(method, mapping, odometry_drift, weights, device, query_every)
+    result = run_batch(bags, out, 1 if serial else workers, settings=settings, use_ray=not serial)
     table = result.loop_table()
     print(
-        f"{len(args.bags)} bags in {result.wall_s:.1f} s ({'serial' if args.serial else f'{args.workers} workers'}):"
+        f"{len(bags)} bags in {result.wall_s:.1f} s ({'serial' if serial else f'{workers} workers'}):"
         f" {sum(a for *_, a in table)} of {len(table)} loops accepted, "
-        f"{sum(a and s != t for s, _, t, _, a in table)} between bags; outputs in {args.out}"
+        f"{sum(a and s != t for s, _, t, _, a in table)} between bags; outputs in {out}"
     )
     for name, timing in result.timings.items():
         print(f"  {name:<10} {timing.wall_s:7.1f} s wall, {timing.task_s:7.1f} s in {timing.tasks} tasks")
     return 0 if not any(s["fault"] for s in result.sessions) else 3
 
+
+main = tool(command)
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -5,9 +5,9 @@ One frozen value, sent once to every task (Ray pickles it), so all bags are proc
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 
 from predator_ros.evaluation import Drift
 from predator_ros.mapping import MappingConfig
@@ -24,7 +24,7 @@ class BatchSettings:
     # retrieve the same place, and the pipeline too searches once per loop.min_interval after a loop.
     query_every: int = 5
 
-    def replay_args(self, bag: Path) -> argparse.Namespace:
+    def replay_args(self, bag: Path) -> SimpleNamespace:
         """The options `replay_bag BAG --fast` would run this bag with (topics and odometry found alike)."""
         from predator_ros.replay.command import parse_args
 

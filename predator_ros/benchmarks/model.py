@@ -26,7 +26,7 @@ import numpy as np
 import typer
 
 from predator_ros.benchmarks.results import Report
-from predator_ros.tool import given_argv, tool, values
+from predator_ros.tool import given_argv, tool, chosen
 
 SYNTHETIC = {"seed": 3, "num_scans": 8, "style": "suburb", "scan_spacing": 3.0}
 
@@ -163,7 +163,7 @@ def command(
         print(json.dumps(measure(args)))
         return 0
     report = Report("benchmark model", given_argv())
-    train_sizes = [int(value) for value in values(train_sizes)]
+    train_sizes = [int(value) for value in chosen(train_sizes)]
     with tempfile.TemporaryDirectory() as scratch:
         root = kitti_root or synthetic_root(Path(scratch))
         rows = []

@@ -30,7 +30,7 @@ import typer
 from predator_ros.benchmarks.results import Report, link, write_json
 from predator_ros.evaluation.place_recognition import Drive, evaluate
 from predator_ros.mapping.config import LoopConfig
-from predator_ros.tool import given_argv, tool, values
+from predator_ros.tool import given_argv, tool, chosen
 
 DRIFTS = ("0", "3", "10", "unbounded")
 METHODS = ("radius", "scan_context", "map_closures")
@@ -91,7 +91,7 @@ def command(
     write_markdown: Annotated[Path | None, typer.Option(help="replace '## Place recognition' here")] = None,
 ) -> int:
     report = Report("benchmark place-recognition", given_argv(), prefix="nice -n 10 ")
-    methods, drifts = values(methods, METHODS, "--methods"), values(drifts, DRIFTS, "--drifts")
+    methods, drifts = chosen(methods, METHODS, "--methods"), chosen(drifts, DRIFTS, "--drifts")
     drives = [Drive(data_root, s, voxel_size, max_scans) for s in sequences]
     revisits = [d.revisits(min_travel, min_overlap, max_distance) for d in drives]
     rows, costs = evaluate(drives, revisits, methods, drifts, local_map, min_travel)

@@ -22,7 +22,7 @@ from predator_ros.data.real_scans import CREDITS, DEFAULT_REAL_DIR, HDL32_PAIR, 
 from predator_ros.evaluation.real_scans import real_scan_pairs, separation
 from predator_ros.evaluation.registration import BenchmarkPair, build_method, run_methods, summarize
 from predator_ros.registration import METHODS
-from predator_ros.tool import given_argv, tool, values
+from predator_ros.tool import given_argv, tool, chosen
 
 HEADING = "## Real scans"
 
@@ -83,7 +83,7 @@ def command(
     report = Report("benchmark real-scans", given_argv())
     pairs, clouds, drive_length = real_scan_pairs(real_dir(real_dir_), pairs_per_bin)
     hdl32 = clouds[HDL32_PAIR]
-    built = {name: build_method(name, weights) for name in values(methods, METHODS, "--methods")}
+    built = {name: build_method(name, weights) for name in chosen(methods, METHODS, "--methods")}
     for method in built.values():  # the first call loads the model and starts threads: not a pair's time
         method.register(hdl32[0], hdl32[1])
     records = run_methods(pairs, lambda name, index: clouds[name][index], built, not no_progress)

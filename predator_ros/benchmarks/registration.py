@@ -36,7 +36,7 @@ from predator_ros.evaluation.registration import (
 )
 from predator_ros.registration import DEFAULT_WEIGHTS, METHODS, SAMPLING_MODES, RegistrationConfig
 from predator_ros.registration.config import ESTIMATORS
-from predator_ros.tool import given_argv, tool, values
+from predator_ros.tool import chosen, given_argv, tool
 
 SECTION, SWEEP_SECTION = "## Registration", "### Back-end sweep"
 DEFAULT_GRID = f"mutual,union/{','.join(map(str, SWEEP_SAMPLES))}/{','.join(SAMPLING_MODES[:2])}/{','.join(ESTIMATORS)}"
@@ -195,12 +195,7 @@ def command(
     no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress bars")] = False,
 ) -> int:
     argv = given_argv()
-    methods = values(methods)
-    unknown = set(methods) - set(METHODS)
-    if unknown:
-        raise typer.BadParameter(
-            f"{', '.join(sorted(unknown))}; choose from {', '.join(METHODS)}", param_hint="--methods"
-        )
+    methods = chosen(methods, METHODS, "--methods")
     grids = [grid_spec(text) for text in sweep_grid or [DEFAULT_GRID]]
     if not data_root.is_dir():
         sys.exit(f"error: data root {data_root} does not exist; {GENERATE_HINT}")

@@ -17,7 +17,7 @@ import numpy as np
 import typer
 
 from predator_ros.benchmarks.results import Report
-from predator_ros.tool import given_argv, tool, values
+from predator_ros.tool import given_argv, tool, chosen
 
 # name -> TrainConfig overrides
 VARIANTS = {
@@ -49,7 +49,7 @@ def command(
     report = Report("benchmark training", given_argv())
     base = TrainConfig.from_yaml(config).to_dict()
     trainers = {}
-    for name in values(variants, tuple(VARIANTS), "--variants"):
+    for name in chosen(variants, tuple(VARIANTS), "--variants"):
         cfg = TrainConfig.from_dict({**base, **VARIANTS[name], "validation": {"pairs": 0}, "run_dir": "runs/bench"})
         trainers[name] = Trainer(cfg, progress_bar=False)
         trainers[name].train_step()  # warm-up: first-use allocations

@@ -11,16 +11,18 @@ Example:
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
+import typer
 
 from predator_ros.data.kitti import KittiFormatError, KittiSequence
 from predator_ros.data.pair_io import save_pairs
 from predator_ros.data.pair_mining import PairMiningConfig, bucket_counts, mine_pairs
 from predator_ros.data.pairs import BUCKETS
+from predator_ros.tool import tool
 
 KIND_LABELS = {"kitti10m": "KITTI protocol (>= 10 m apart)", "loop": "loop (revisit)"}
 KIND_COLORS = {"kitti10m": "tab:blue", "loop": "tab:orange"}
@@ -62,36 +64,39 @@ def markdown_table(pairs) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("root", type=Path, help="KITTI odometry root (holds sequences/ and poses/)")
-    parser.add_argument("sequence", help="sequence name, e.g. 00")
-    parser.add_argument("output", type=Path, help="PNG to write")
-    parser.add_argument("--config", type=Path, help="PairMiningConfig YAML (the options below override it)")
-    parser.add_argument("--voxel", type=float, help="voxel size of the overlap computation (default 0.3)")
-    parser.add_argument("--kitti-stride", type=int, help="a KITTI pair every k scans (default: disjoint pairs)")
-    parser.add_argument("--loop-radius", type=float, help="revisit radius in m (default 30)")
-    parser.add_argument("--loop-max-per-scan", type=int, help="loop pairs per query scan (default 3)")
-    parser.add_argument("--min-overlap", type=float, help="drop pairs below this overlap (default: keep all)")
-    parser.add_argument("--pairs-out", type=Path, help="also save the pairs (.csv or .json)")
-    args = parser.parse_args(argv)
+def command(
+    root: Annotated[Path, typer.Argument(help="KITTI odometry root (holds sequences/ and poses/)")],
+    sequence_name: Annotated[str, typer.Argument(metavar="SEQUENCE", help="sequence name, e.g. 00")],
+    output: Annotated[Path, typer.Argument(help="PNG to write")],
+    config_file: Annotated[
+        Path | None, typer.Option("--config", help="PairMiningConfig YAML (the options below override it)")
+    ] = None,
+    voxel: Annotated[float | None, typer.Option(help="voxel size of the overlap computation (default 0.3)")] = None,
+    kitti_stride: Annotated[
+        int | None, typer.Option(help="a KITTI pair every k scans (default: disjoint pairs)")
+    ] = None,
+    loop_radius: Annotated[float | None, typer.Option(help="revisit radius in m (default 30)")] = None,
+    loop_max_per_scan: Annotated[int | None, typer.Option(help="loop pairs per query scan (default 3)")] = None,
+    min_overlap: Annotated[float | None, typer.Option(help="drop pairs below this overlap (default: keep all)")] = None,
+    pairs_out: Annotated[Path | None, typer.Option(help="also save the pairs (.csv or .json)")] = None,
+) -> int:
 
-    config = PairMiningConfig.from_yaml(args.config) if args.config else PairMiningConfig(min_overlap=None)
+    config = PairMiningConfig.from_yaml(config_file) if config_file else PairMiningConfig(min_overlap=None)
     overrides = {
-        "voxel_size": args.voxel,
-        "kitti_stride": args.kitti_stride,
-        "loop_radius": args.loop_radius,
-        "loop_max_per_scan": args.loop_max_per_scan,
-        "min_overlap": args.min_overlap,
+        "voxel_size": voxel,
+        "kitti_stride": kitti_stride,
+        "loop_radius": loop_radius,
+        "loop_max_per_scan": loop_max_per_scan,
+        "min_overlap": min_overlap,
     }
     config = config.replace(**{k: v for k, v in overrides.items() if v is not None})
     try:
-        sequence = KittiSequence(args.root, args.sequence)
+        sequence = KittiSequence(root, sequence_name)
     except KittiFormatError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     if sequence.poses is None:
-        print(f"error: sequence {args.sequence} has no poses file, so no pairs can be labelled", file=sys.stderr)
+        print(f"error: sequence {sequence_name} has no poses file, so no pairs can be labelled", file=sys.stderr)
         return 2
     pairs = mine_pairs(sequence.poses, sequence.times, lambda i: sequence.scan(i)[:, :3], config)
     if not pairs:
@@ -99,11 +104,14 @@ def main(argv=None) -> int:
         return 2
     plot_overlaps(
         pairs,
-        args.output,
-        f"Pair overlaps, sequence {args.sequence} ({len(sequence)} scans, V = {config.voxel_size} m)",
+        output,
+        f"Pair overlaps, sequence {sequence_name} ({len(sequence)} scans, V = {config.voxel_size} m)",
     )
-    if args.pairs_out:
-        save_pairs(args.pairs_out, pairs)
+    if pairs_out:
+        save_pairs(pairs_out, pairs)
     print(markdown_table(pairs))
-    print(f"wrote {args.output}" + (f" and {args.pairs_out}" if args.pairs_out else ""))
+    print(f"wrote {output}" + (f" and {pairs_out}" if pairs_out else ""))
     return 0
+
+
+main = tool(command)

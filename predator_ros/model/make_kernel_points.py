@@ -9,10 +9,13 @@ predator_ros/model/kernel_points_k15.npy. The model scales the shell to its kern
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
+import typer
+
+from predator_ros.tool import tool
 
 SHELL_POINTS = 14
 SEED = 0
@@ -39,13 +42,13 @@ def optimise_shell(count: int, seed: int, iterations: int, step: float) -> np.nd
     return points
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--output", type=Path, default=DEFAULT_OUTPUT)
-    args = parser.parse_args(argv)
+def command(output: Annotated[Path, typer.Option()] = DEFAULT_OUTPUT) -> int:
     shell = optimise_shell(SHELL_POINTS, SEED, ITERATIONS, STEP)
     kernel = np.concatenate([np.zeros((1, 3)), shell])
-    np.save(args.output, kernel)
+    np.save(output, kernel)
     chord = np.linalg.norm(shell[:, None] - shell[None], axis=-1)
     np.fill_diagonal(chord, np.inf)
-    print(f"wrote {args.output}: {len(kernel)} points, min shell chord {chord.min():.4f}")
+    print(f"wrote {output}: {len(kernel)} points, min shell chord {chord.min():.4f}")
+
+
+main = tool(command)

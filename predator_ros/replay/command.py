@@ -20,101 +20,119 @@ before a fault is still written out), 130 interrupted (likewise).
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
+from typing import Annotated
 
+import typer
 import yaml
 
 from predator_ros.bags.reader import ReplayError, UsageError
 from predator_ros.evaluation import Drift
 from predator_ros.mapping import ConfigError, MappingConfig, with_updates
+from predator_ros.tool import parse, tool, chosen
 
 EXIT_USAGE, EXIT_BAD_BAG, EXIT_INTERRUPTED = 2, 3, 130
 
 
-def parse_args(argv=None) -> argparse.Namespace:
+def command(
+    bag: Annotated[Path, typer.Argument(help="rosbag2 directory, .mcap / .db3 file, or ROS 1 .bag")],
+    out: Annotated[Path | None, typer.Option(help="output directory (default: runs/replay_<bag name>)")] = None,
+    fast: Annotated[bool, typer.Option("--fast", help="drive the mapping core directly (default)")] = False,
+    realtime: Annotated[bool, typer.Option("--realtime", help="publish into a running registrar over DDS")] = False,
+    method: Annotated[str, typer.Option(help="loop verification")] = "predator",
+    compare: Annotated[
+        list[str] | None,
+        typer.Option(
+            metavar="METHOD",
+            help="also verify every candidate with these methods (none given: icp fpfh_ransac, without --method's own)",
+        ),
+    ] = None,
+    weights: Annotated[str | None, typer.Option(help="PREDATOR checkpoint (default: the shipped weights file)")] = None,
+    device: Annotated[str, typer.Option(help="torch device for PREDATOR")] = "cpu",
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            help="mapping config YAML: MappingConfig sections, or the node's parameter file (config/registrar.yaml)"
+        ),
+    ] = None,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            metavar="KEY=VALUE",
+            help="override a mapping parameter, e.g. --set loop.search_radius=30 (repeatable)",
+        ),
+    ] = None,
+    topic: Annotated[str | None, typer.Option(help="PointCloud2 topic (default: auto)")] = None,
+    fields: Annotated[str, typer.Option(help="names of the x, y, z fields")] = "x,y,z",
+    odometry_topic: Annotated[str | None, typer.Option(help="nav_msgs/Odometry topic (default: auto)")] = None,
+    ground_truth_topic: Annotated[
+        str | None, typer.Option(help="nav_msgs/Odometry ground truth (default: auto; '' for none)")
+    ] = None,
+    kiss_icp: Annotated[bool, typer.Option("--kiss-icp", help="odometry from the clouds with KISS-ICP")] = False,
+    drift: Annotated[
+        str, typer.Option(help="simulated odometry drift from ground truth: SCALE,YAW_DEG_PER_M")
+    ] = "0.02,0.02",
+    save_map: Annotated[
+        Path | None,
+        typer.Option(
+            metavar="DIR",
+            help="write the map (with --prior-map: the merged map) to DIR, as the node's load_directory reads",
+        ),
+    ] = None,
+    prior_map: Annotated[
+        Path | None,
+        typer.Option(
+            metavar="DIR", help="load the map saved in DIR as session 0; this bag becomes a new session merged into it"
+        ),
+    ] = None,
+    rate: Annotated[float, typer.Option(help="--realtime: playback speed")] = 1.0,
+    node_name: Annotated[str, typer.Option(help="--realtime: the node's name")] = "/registrar",
+    points_topic: Annotated[str, typer.Option(help="--realtime: topic the node listens on for clouds")] = "/points",
+    odom_topic: Annotated[str, typer.Option(help="--realtime: topic to publish odometry on")] = "/odom",
+    drain_timeout: Annotated[
+        float, typer.Option(help="--realtime: seconds to wait for the node to finish verifying after the bag")
+    ] = 60.0,
+    no_plots: Annotated[bool, typer.Option("--no-plots", help="skip the PNGs")] = False,
+    no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress bar")] = False,
+) -> int:
+    return replay(options(SimpleNamespace(**locals())))
+
+
+def options(args: SimpleNamespace) -> SimpleNamespace:
+    """The command's options checked and completed, as the replay (session.py, realtime.py) reads them."""
     from predator_ros.mapping.verifiers import METHODS
 
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("bag", type=Path, help="rosbag2 directory, .mcap / .db3 file, or ROS 1 .bag")
-    parser.add_argument("--out", type=Path, help="output directory (default: runs/replay_<bag name>)")
-    mode = parser.add_mutually_exclusive_group()
-    mode.add_argument("--fast", action="store_true", help="drive the mapping core directly (default)")
-    mode.add_argument("--realtime", action="store_true", help="publish into a running registrar over DDS")
-    parser.add_argument("--method", choices=METHODS, default="predator", help="loop verification (default predator)")
-    parser.add_argument(
-        "--compare",
-        nargs="*",
-        choices=METHODS,
-        metavar="METHOD",
-        help="also verify every candidate with these methods (default: icp fpfh_ransac, without --method's own)",
-    )
-    parser.add_argument("--weights", help="PREDATOR checkpoint (default: the shipped predator_ros/weights file)")
-    parser.add_argument("--device", default="cpu", help="torch device for PREDATOR (default cpu)")
-    parser.add_argument(
-        "--config",
-        type=Path,
-        help="mapping config YAML: MappingConfig sections, or the node's parameter file (config/registrar.yaml)",
-    )
-    parser.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a mapping parameter, e.g. --set loop.search_radius=30 (repeatable)",
-    )
-    parser.add_argument("--topic", help="PointCloud2 topic (default: auto)")
-    parser.add_argument("--fields", default="x,y,z", help="names of the x, y, z fields (default x,y,z)")
-    parser.add_argument("--odometry-topic", help="nav_msgs/Odometry topic (default: auto)")
-    parser.add_argument("--ground-truth-topic", help="nav_msgs/Odometry ground truth (default: auto; '' for none)")
-    parser.add_argument("--kiss-icp", action="store_true", help="odometry from the clouds with KISS-ICP")
-    parser.add_argument(
-        "--drift",
-        default="0.02,0.02",
-        help="simulated odometry drift from ground truth: SCALE,YAW_DEG_PER_M (default 0.02,0.02)",
-    )
-    parser.add_argument(
-        "--save-map",
-        type=Path,
-        metavar="DIR",
-        help="write the map (with --prior-map: the merged map) to DIR, as the node's load_directory reads",
-    )
-    parser.add_argument(
-        "--prior-map",
-        type=Path,
-        metavar="DIR",
-        help="load the map saved in DIR as session 0; this bag becomes a new session merged into it",
-    )
-    parser.add_argument("--rate", type=float, default=1.0, help="--realtime: playback speed (default 1.0)")
-    parser.add_argument("--node-name", default="/registrar", help="--realtime: the node's name (default /registrar)")
-    parser.add_argument("--points-topic", default="/points", help="--realtime: topic the node listens on for clouds")
-    parser.add_argument("--odom-topic", default="/odom", help="--realtime: topic to publish odometry on")
-    parser.add_argument(
-        "--drain-timeout",
-        type=float,
-        default=60.0,
-        help="--realtime: seconds to wait for the node to finish verifying after the bag",
-    )
-    parser.add_argument("--no-plots", action="store_true", help="skip the PNGs")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    args = parser.parse_args(argv)
-    args.fields = tuple(args.fields.split(","))
+    args.set = args.set_ or []
+    del args.set_
+    if args.method not in METHODS:
+        raise typer.BadParameter(f"{args.method}: choose from {', '.join(METHODS)}", param_hint="--method")
+    if args.fast and args.realtime:
+        raise typer.BadParameter("--fast and --realtime exclude each other", param_hint="--realtime")
+    fields, args.fields = args.fields, tuple(args.fields.split(","))
     if len(args.fields) != 3:
-        parser.error(f"--fields needs three names x,y,z; got {','.join(args.fields)}")
+        raise typer.BadParameter(f"--fields needs three names x,y,z; got {fields}", param_hint="--fields")
     try:
         args.drift = Drift(*(float(v) for v in args.drift.split(",")))
     except (TypeError, ValueError):
-        parser.error(f"--drift needs SCALE,YAW_DEG_PER_M, e.g. 0.02,0.02; got {args.drift}")
+        raise typer.BadParameter(f"--drift needs SCALE,YAW_DEG_PER_M, e.g. 0.02,0.02; got {args.drift}") from None
     if args.rate <= 0:
-        parser.error("--rate must be positive")
+        raise typer.BadParameter("--rate must be positive", param_hint="--rate")
     if args.realtime and (args.save_map or args.prior_map):
-        parser.error("--save-map and --prior-map need --fast (a node: -p prior_map:=DIR, ~/save_keyframes)")
+        raise typer.BadParameter("--save-map and --prior-map need --fast (a node: -p prior_map:=DIR, ~/save_keyframes)")
     if args.compare is not None:
-        args.compare = [m for m in (args.compare or ["icp", "fpfh_ransac"]) if m != args.method]
+        compared = chosen(args.compare, METHODS, "--compare") or ["icp", "fpfh_ransac"]
+        args.compare = [m for m in compared if m != args.method]
     args.out = args.out or Path("runs") / f"replay_{args.bag.resolve().name.removesuffix('.mcap')}"
     return args
+
+
+def parse_args(argv: list[str]) -> SimpleNamespace:
+    """The options `replay_bag ARGV` runs with, without running it (what a batch task replays each bag with)."""
+    return options(SimpleNamespace(**parse(main, argv)))
 
 
 def load_mapping_config(path: Path | None, overrides: list[str]) -> MappingConfig:
@@ -138,8 +156,7 @@ def load_mapping_config(path: Path | None, overrides: list[str]) -> MappingConfi
     return with_updates(config, updates) if updates else config
 
 
-def main(argv=None) -> int:
-    args = parse_args(argv)
+def replay(args: SimpleNamespace) -> int:
     try:
         config = load_mapping_config(args.config, args.set)
     except (ConfigError, OSError, yaml.YAMLError) as error:
@@ -173,6 +190,8 @@ def main(argv=None) -> int:
         return EXIT_INTERRUPTED if result.interrupted else EXIT_BAD_BAG
     return 0
 
+
+main = tool(command, lists=("--compare",))
 
 if __name__ == "__main__":
     sys.exit(main())

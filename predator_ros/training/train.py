@@ -9,26 +9,28 @@ The run stops cleanly (checkpoint written) at --max-minutes, at the configured e
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
+from typing import Annotated
 
+import typer
+
+from predator_ros.tool import tool
 from predator_ros.training.config import TrainConfig
 from predator_ros.training.trainer import Trainer
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", type=Path, required=True, help="training YAML (config/train_cpu_lean.yaml)")
-    parser.add_argument("--resume", type=Path, default=None, help="continue from a training checkpoint (last.pt)")
-    parser.add_argument("--max-minutes", type=float, default=None, help="stop with a checkpoint after this wall time")
-    parser.add_argument("--max-steps", type=int, default=None, help="stop after this many more steps")
-    parser.add_argument("--device", default="auto", help="'auto' (cuda if available), 'cpu', 'cuda', 'cuda:1' ...")
-    parser.add_argument("--no-progress", action="store_true", help="no tqdm bar")
-    args = parser.parse_args(argv)
+def command(
+    config: Annotated[Path, typer.Option(help="training YAML (config/train_cpu_lean.yaml)")],
+    resume: Annotated[Path | None, typer.Option(help="continue from a training checkpoint (last.pt)")] = None,
+    max_minutes: Annotated[float | None, typer.Option(help="stop with a checkpoint after this wall time")] = None,
+    max_steps: Annotated[int | None, typer.Option(help="stop after this many more steps")] = None,
+    device: Annotated[str, typer.Option(help="'auto' (cuda if available), 'cpu', 'cuda', 'cuda:1' ...")] = "auto",
+    no_progress: Annotated[bool, typer.Option("--no-progress", help="no tqdm bar")] = False,
+) -> int:
     try:
-        cfg = TrainConfig.from_yaml(args.config)
-        trainer = Trainer(cfg, device=args.device, resume=args.resume, progress_bar=not args.no_progress)
+        cfg = TrainConfig.from_yaml(config)
+        trainer = Trainer(cfg, device=device, resume=resume, progress_bar=not no_progress)
     except (OSError, ValueError, TypeError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
@@ -39,5 +41,8 @@ def main(argv: list[str] | None = None) -> int:
         f"matchability {'on' if p.matchability_enabled else 'off'}",
         flush=True,
     )
-    trainer.fit(max_minutes=args.max_minutes, max_steps=args.max_steps)
+    trainer.fit(max_minutes=max_minutes, max_steps=max_steps)
     return 0
+
+
+main = tool(command)

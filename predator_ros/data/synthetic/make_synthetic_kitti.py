@@ -9,74 +9,76 @@ Example:
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
+from typing import Annotated, Literal
+
+import typer
 
 from predator_ros.data.synthetic import LIDAR_PRESETS, STYLES, count_revisit_events, generate_sequence, lidar_preset
+from predator_ros.tool import tool, chosen
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seed", type=int, required=True, help="world and drive seed (same seed: identical files)")
-    parser.add_argument("--scans", type=int, required=True, help="number of scans (10 Hz)")
-    parser.add_argument("--out", type=Path, required=True, help="dataset root (gets sequences/NN and poses/NN.txt)")
-    parser.add_argument("--sequence", default="00", help="sequence name, e.g. 00 (default 00)")
-    parser.add_argument("--style", default="grid", choices=sorted(STYLES), help="layout style (default grid)")
-    parser.add_argument(
-        "--beams", type=int, default=64, choices=[64, 32, 16, 128, 40], help="LiDAR preset by beams (default 64)"
-    )
-    parser.add_argument("--lidar", choices=sorted(LIDAR_PRESETS), help="LiDAR preset by name (instead of --beams)")
-    parser.add_argument("--sensor-height", type=float, help="LiDAR height above the ground (m; default the preset's)")
-    parser.add_argument("--range-noise", type=float, help="range noise, 1 sigma (m; default the preset's)")
-    parser.add_argument(
-        "--motion-distortion", action="store_true", help="sweep each scan over 0.1 s while driving (not deskewed)"
-    )
-    parser.add_argument("--dynamic-objects", type=int, default=0, help="moving cars and pedestrians (default 0)")
-    parser.add_argument(
-        "--clutter-scale", type=float, default=1.0, help="furniture, trees, parked cars x the style's (default 1)"
-    )
-    parser.add_argument(
-        "--scan-spacing",
-        type=float,
-        default=1.0,
-        help="mean metres between scans, i.e. speed x 0.1 s (default 1.0 = 36 km/h)",
-    )
-    parser.add_argument(
-        "--revisits",
-        type=int,
-        default=0,
-        help="guarantee at least this many revisit events (compact drive with early revisits)",
-    )
-    args = parser.parse_args(argv)
-    if args.scans < 1 or args.scan_spacing <= 0:
-        parser.error("--scans must be >= 1 and --scan-spacing > 0")
-    if args.dynamic_objects < 0 or args.clutter_scale < 0:
-        parser.error("--dynamic-objects and --clutter-scale must be >= 0")
+def command(
+    seed: Annotated[int, typer.Option(help="world and drive seed (same seed: identical files)")],
+    scans: Annotated[int, typer.Option(help="number of scans (10 Hz)")],
+    out: Annotated[Path, typer.Option(help="dataset root (gets sequences/NN and poses/NN.txt)")],
+    sequence: Annotated[str, typer.Option(help="sequence name, e.g. 00")] = "00",
+    style: Annotated[str, typer.Option(help=f"layout style, of {', '.join(sorted(STYLES))}")] = "grid",
+    beams: Annotated[Literal[64, 32, 16, 128, 40], typer.Option(help="LiDAR preset by beams")] = 64,
+    lidar: Annotated[
+        str | None,
+        typer.Option(help=f"LiDAR preset by name (instead of --beams), of {', '.join(sorted(LIDAR_PRESETS))}"),
+    ] = None,
+    sensor_height: Annotated[
+        float | None, typer.Option(help="LiDAR height above the ground (m; default the preset's)")
+    ] = None,
+    range_noise: Annotated[float | None, typer.Option(help="range noise, 1 sigma (m; default the preset's)")] = None,
+    motion_distortion: Annotated[
+        bool, typer.Option("--motion-distortion", help="sweep each scan over 0.1 s while driving (not deskewed)")
+    ] = False,
+    dynamic_objects: Annotated[int, typer.Option(help="moving cars and pedestrians")] = 0,
+    clutter_scale: Annotated[float, typer.Option(help="furniture, trees, parked cars x the style's")] = 1.0,
+    scan_spacing: Annotated[
+        float, typer.Option(help="mean metres between scans, i.e. speed x 0.1 s (1.0 = 36 km/h)")
+    ] = 1.0,
+    revisits: Annotated[
+        int, typer.Option(help="guarantee at least this many revisit events (compact drive with early revisits)")
+    ] = 0,
+) -> int:
+    chosen([style], sorted(STYLES), "--style")
+    chosen([lidar] if lidar else [], sorted(LIDAR_PRESETS), "--lidar")
+    if scans < 1 or scan_spacing <= 0:
+        raise typer.BadParameter("--scans must be >= 1 and --scan-spacing > 0")
+    if dynamic_objects < 0 or clutter_scale < 0:
+        raise typer.BadParameter("--dynamic-objects and --clutter-scale must be >= 0")
     start = time.perf_counter()
     try:
         drive = generate_sequence(
-            args.out,
-            args.sequence,
-            args.seed,
-            args.scans,
-            args.style,
-            lidar_preset(args.lidar or args.beams, args.sensor_height, args.range_noise),
-            args.scan_spacing,
-            args.revisits,
+            out,
+            sequence,
+            seed,
+            scans,
+            style,
+            lidar_preset(lidar or beams, sensor_height, range_noise),
+            scan_spacing,
+            revisits,
             progress=True,
-            motion_distortion=args.motion_distortion,
-            dynamic_objects=args.dynamic_objects,
-            clutter_scale=args.clutter_scale,
+            motion_distortion=motion_distortion,
+            dynamic_objects=dynamic_objects,
+            clutter_scale=clutter_scale,
         )
     except (RuntimeError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
     elapsed = time.perf_counter() - start
     print(
-        f"wrote {args.scans} scans to {args.out}/sequences/{args.sequence} ({drive.arc_length[-1]:.0f} m driven, "
+        f"wrote {scans} scans to {out}/sequences/{sequence} ({drive.arc_length[-1]:.0f} m driven, "
         f"{count_revisit_events(drive.revisits)} revisit events, {len(drive.world.triangles)} triangles, "
-        f"{elapsed:.1f} s = {elapsed / args.scans:.3f} s/scan incl. world)"
+        f"{elapsed:.1f} s = {elapsed / scans:.3f} s/scan incl. world)"
     )
     return 0
+
+
+main = tool(command)

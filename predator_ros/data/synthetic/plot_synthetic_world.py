@@ -8,14 +8,16 @@ Example (the commands that made docs/img/synthetic_*.png):
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
+import typer
 from matplotlib.figure import Figure  # no pyplot: no global figures, no backend to pick
 
 from predator_ros.data.synthetic import STYLES, count_revisit_events, plan_drive
 from predator_ros.data.synthetic.materials import MATERIALS
+from predator_ros.tool import chosen, tool
 
 COLOURS = {
     "asphalt": (0.33, 0.33, 0.36),
@@ -128,23 +130,26 @@ def plot_styles(seed: int, path: Path, scans: int) -> None:
     fig.savefig(path, dpi=90, bbox_inches="tight")
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seed", type=int, default=3)
-    parser.add_argument("--style", default="grid", choices=sorted(STYLES))
-    parser.add_argument("--scans", type=int, default=2000, help="length of the drive drawn (scans at 1 m)")
-    parser.add_argument("--scan-index", type=int, default=None, help="scan to plot (default: one in the first revisit)")
-    parser.add_argument("--styles-grid", action="store_true", help="draw one world of every style instead")
-    parser.add_argument("--out", type=Path, default=Path("docs/img"))
-    args = parser.parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
-    if args.styles_grid:
-        plot_styles(args.seed, args.out / "synthetic_styles.png", args.scans)
-        print(f"wrote {args.out / 'synthetic_styles.png'}")
+def command(
+    seed: Annotated[int, typer.Option()] = 3,
+    style: Annotated[str, typer.Option(help=f"of {', '.join(sorted(STYLES))}")] = "grid",
+    scans: Annotated[int, typer.Option(help="length of the drive drawn (scans at 1 m)")] = 2000,
+    scan_index: Annotated[int | None, typer.Option(help="scan to plot (default: one in the first revisit)")] = None,
+    styles_grid: Annotated[bool, typer.Option("--styles-grid", help="draw one world of every style instead")] = False,
+    out: Annotated[Path, typer.Option()] = Path("docs/img"),
+) -> int:
+    chosen([style], sorted(STYLES), "--style")
+    out.mkdir(parents=True, exist_ok=True)
+    if styles_grid:
+        plot_styles(seed, out / "synthetic_styles.png", scans)
+        print(f"wrote {out / 'synthetic_styles.png'}")
         return 0
-    drive = plan_drive(args.seed, args.scans, args.style, 64)
-    plot_world_with_drive(drive, args.out / f"synthetic_world_{args.style}.png")
-    index = args.scan_index if args.scan_index is not None else int(drive.revisits[0, 1]) if len(drive.revisits) else 0
-    plot_scan(drive, index, args.out / f"synthetic_scan_{args.style}.png")
-    print(f"wrote {args.out / f'synthetic_world_{args.style}.png'} and {args.out / f'synthetic_scan_{args.style}.png'}")
+    drive = plan_drive(seed, scans, style, 64)
+    plot_world_with_drive(drive, out / f"synthetic_world_{style}.png")
+    index = scan_index if scan_index is not None else int(drive.revisits[0, 1]) if len(drive.revisits) else 0
+    plot_scan(drive, index, out / f"synthetic_scan_{style}.png")
+    print(f"wrote {out / f'synthetic_world_{style}.png'} and {out / f'synthetic_scan_{style}.png'}")
     return 0
+
+
+main = tool(command)
