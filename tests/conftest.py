@@ -2,14 +2,25 @@
 
 The environment is fixed at import time, before any test creates an rclpy context, because the
 middleware reads it then; subprocesses started by tests inherit it.
+
+The `slow` marker comes from measured durations: tests/durations.json holds each test's seconds (setup,
+call and teardown; a module fixture's setup counts for the test that builds it) and a test above
+SLOW_S is marked slow. Refresh the file after adding or changing tests, with one command (the whole
+suite, or the files given; the tests that ran replace their entries, the others are kept):
+
+    nice -n 5 python -m pytest -p no:cacheprovider tests -m "" --store-durations
+
+A test not in the file yet is not marked; the run above adds it.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
 import uuid
+from pathlib import Path
 
 import pytest
 
@@ -82,10 +93,10 @@ def unique_topic():
     return f"/test_{uuid.uuid4().hex[:12]}"
 
 
-# Markers (registered in setup.cfg), set by file so a test file needs no decorator:
+# Markers (registered in setup.cfg), set here so a test file needs no decorator:
 #   ros      talks to rclpy/DDS (the module uses rclpy or the node harness, or the test a ROS fixture)
-#   weights  loads the shipped PREDATOR weights
-#   slow     tens of seconds or more; `make test-fast` runs -m "not slow"
+#   weights  loads the shipped PREDATOR weights (by file)
+#   slow     measured above SLOW_S (tests/durations.json); `make test-fast` runs -m "not slow"
 ROS_FIXTURES = {"ros_context", "ros_executor", "make_node", "spin_until"}
 WEIGHTS_FILES = {
     "test_registration_shipped_weights.py",
@@ -96,25 +107,30 @@ WEIGHTS_FILES = {
     "test_replay_multi_session.py",
     "test_data_real_scans.py",
 }
-SLOW_FILES = {
-    "test_foundation_colcon.py",
-    "test_benchmarks_node.py",
-    "test_replay_realtime.py",
-    "test_reliability_fuzz.py",
-    "test_reliability_node.py",
-    "test_registration_shipped_weights.py",
-    "test_mapping_false_loops.py",
-    "test_ros_node_predator.py",
-    "test_training_trainer.py",
-    "test_training_overfit.py",
-    "test_evaluation_registration_benchmark.py",
-    "test_batch_ray.py",
-    "test_mapping_multi_session.py",
-    "test_replay_multi_session.py",
-}
+DURATIONS = Path(__file__).with_name("durations.json")
+SLOW_S = 10.0
+
+
+def pytest_addoption(parser):
+    parser.addoption("--store-durations", action="store_true", help=f"write the tests' seconds into {DURATIONS}")
+
+
+MEASURED: dict[str, float] = {}  # nodeid -> seconds in this run (setup + call + teardown)
+
+
+def pytest_runtest_logreport(report):
+    MEASURED[report.nodeid] = MEASURED.get(report.nodeid, 0.0) + report.duration
+
+
+def pytest_sessionfinish(session):
+    if session.config.getoption("--store-durations") and MEASURED:
+        stored = json.loads(DURATIONS.read_text()) if DURATIONS.is_file() else {}
+        stored |= {nodeid: round(seconds, 2) for nodeid, seconds in MEASURED.items()}
+        DURATIONS.write_text(json.dumps(dict(sorted(stored.items())), indent=0) + "\n")
 
 
 def pytest_collection_modifyitems(config, items):
+    durations = json.loads(DURATIONS.read_text()) if DURATIONS.is_file() else {}
     sources = {}
     for item in items:
         path = item.path
@@ -124,5 +140,5 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.ros)
         if path.name in WEIGHTS_FILES:
             item.add_marker(pytest.mark.weights)
-        if path.name in SLOW_FILES:
+        if durations.get(item.nodeid, 0.0) > SLOW_S:
             item.add_marker(pytest.mark.slow)

@@ -1,6 +1,7 @@
-"""The multi-session benchmark's judgement: true inter-session revisits are the ground-truth revisits
-(>= 10 % overlap, >= 50 m along the drive) from session 1 to session 0 of a merged map, grouped into events;
-an accepted inter-session loop closes its event when correct and is a false loop otherwise."""
+"""The multi-session benchmark's judgement (evaluation.sessions.evaluate_inter_session): true inter-session
+revisits are the ground-truth revisits (>= 10 % overlap, >= 50 m along the drive) from session 1 to session 0
+of a merged map, grouped into events; an accepted inter-session loop closes its event when correct and is a
+false loop otherwise."""
 
 from __future__ import annotations
 
@@ -9,9 +10,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from predator_ros.evaluation.sessions import evaluate_inter_session, inter_session_revisits
 from predator_ros.data.synthetic import STYLES, plan_drive
 from predator_ros.evaluation import KeyframeSet, LoopRecord
+from predator_ros.evaluation.sessions import evaluate_inter_session, inter_session_revisits
 from predator_ros.geometry.transforms import from_xyz_rpy, invert
 from predator_ros.mapping import LoopClosurePipeline, MappingConfig
 
