@@ -11,6 +11,7 @@ import bisect
 import heapq
 import os
 import shutil
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -196,6 +197,9 @@ def command(
 
 
 main = tool(command, lists=("--workers",))
+
+if __name__ == "__main__":
+    sys.exit(main())
 
 
 def readme_rows(data: dict) -> list[tuple[str, str, str]]:

@@ -17,6 +17,7 @@ a false loop is an accepted inter-session loop that is not correct (evaluation.s
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -143,6 +144,9 @@ def command(
 
 
 main = tool(command)
+
+if __name__ == "__main__":
+    sys.exit(main())
 
 
 def readme_rows(drives: list[dict]) -> list[tuple[str, str, str]]:

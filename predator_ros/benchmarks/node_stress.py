@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import re
 import signal
+import sys
 import tempfile
 import threading
 import time
@@ -308,3 +309,6 @@ def command(
 
 
 main = tool(command)
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -112,3 +113,6 @@ def command(
 
 
 main = tool(command, lists=("--sequences", "--voxels", "--local-maps"))
+
+if __name__ == "__main__":
+    sys.exit(main())

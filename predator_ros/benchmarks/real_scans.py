@@ -11,6 +11,7 @@ scan is the source. The clouds are the raw scans; each method voxelises them as 
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -22,7 +23,7 @@ from predator_ros.data.real_scans import CREDITS, DEFAULT_REAL_DIR, HDL32_PAIR, 
 from predator_ros.evaluation.real_scans import real_scan_pairs, separation
 from predator_ros.evaluation.registration import BenchmarkPair, build_method, run_methods, summarize
 from predator_ros.registration import METHODS
-from predator_ros.tool import given_argv, tool, chosen
+from predator_ros.tool import chosen, given_argv, tool
 
 HEADING = "## Real scans"
 
@@ -115,6 +116,9 @@ def command(
 
 
 main = tool(command, lists=("--methods",))
+
+if __name__ == "__main__":
+    sys.exit(main())
 
 
 def readme_rows(data: dict) -> list[tuple[str, str, str]]:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -237,3 +238,6 @@ def command(
 
 
 main = tool(command)
+
+if __name__ == "__main__":
+    sys.exit(main())
