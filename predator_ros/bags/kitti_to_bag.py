@@ -37,7 +37,7 @@ from predator_ros.data.synthetic.trajectory import SCAN_PERIOD
 from predator_ros.geometry.transforms import invert
 from predator_ros.geometry.voxel import voxel_downsample
 from predator_ros.messages.stamps import NANOSECONDS
-from predator_ros.tool import tool, chosen
+from predator_ros.tool import chosen, tool
 
 XYZI_FIELDS = ("x", "y", "z", "intensity")  # little-endian float32, point_step 16
 XYZIT_FIELDS = (*XYZI_FIELDS, "time")

@@ -15,7 +15,7 @@ from typing import Annotated
 import typer
 
 from predator_ros.evaluation import Drift
-from predator_ros.tool import tool, chosen
+from predator_ros.tool import chosen, tool
 
 
 def command(

@@ -26,7 +26,7 @@ import numpy as np
 import typer
 
 from predator_ros.benchmarks.results import Report
-from predator_ros.tool import given_argv, tool, chosen
+from predator_ros.tool import chosen, given_argv, tool
 
 SYNTHETIC = {"seed": 3, "num_scans": 8, "style": "suburb", "scan_spacing": 3.0}
 

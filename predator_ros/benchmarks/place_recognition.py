@@ -30,7 +30,7 @@ import typer
 from predator_ros.benchmarks.results import Report, link, write_json
 from predator_ros.evaluation.place_recognition import Drive, evaluate
 from predator_ros.mapping.config import LoopConfig
-from predator_ros.tool import given_argv, tool, chosen
+from predator_ros.tool import chosen, given_argv, tool
 
 DRIFTS = ("0", "3", "10", "unbounded")
 METHODS = ("radius", "scan_context", "map_closures")

@@ -17,7 +17,7 @@ import numpy as np
 import typer
 
 from predator_ros.benchmarks.results import Report
-from predator_ros.tool import given_argv, tool, chosen
+from predator_ros.tool import chosen, given_argv, tool
 
 # name -> TrainConfig overrides
 VARIANTS = {

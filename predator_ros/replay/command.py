@@ -32,7 +32,7 @@ import yaml
 from predator_ros.bags.reader import ReplayError, UsageError
 from predator_ros.evaluation import Drift
 from predator_ros.mapping import ConfigError, MappingConfig, with_updates
-from predator_ros.tool import parse, tool, chosen
+from predator_ros.tool import chosen, parse, tool
 
 EXIT_USAGE, EXIT_BAD_BAG, EXIT_INTERRUPTED = 2, 3, 130
 

@@ -17,7 +17,7 @@ from typing import Annotated, Literal
 import typer
 
 from predator_ros.data.synthetic import LIDAR_PRESETS, STYLES, count_revisit_events, generate_sequence, lidar_preset
-from predator_ros.tool import tool, chosen
+from predator_ros.tool import chosen, tool
 
 
 def command(
