@@ -64,15 +64,12 @@ class Report:
             "other jobs: timings are upper bounds)"
         )
 
-    def header(self, command: str | None = None) -> str:
-        return (
-            f"Command:\n\n```\n{command or self.command}\n```\n\nMachine: {self.machine()}.  \n"
-            f"Run: {self.started:%Y-%m-%d %H:%M} UTC"
-        )
+    def header(self) -> str:
+        return f"Command:\n\n```\n{self.command}\n```\n\nMachine: {self.machine()}.  \nRun: {self.started:%Y-%m-%d %H:%M} UTC"
 
-    def section(self, body: str, intro: str = "", command: str | None = None) -> str:
+    def section(self, body: str, intro: str = "") -> str:
         """`intro`, the command, machine and run lines, then `body`."""
-        return "\n\n".join(part.strip("\n") for part in (intro, self.header(command), body) if part) + "\n"
+        return "\n\n".join(part.strip("\n") for part in (intro, self.header(), body) if part) + "\n"
 
     def write(self, markdown: Path, heading: str, text: str, name=None, result=None, parent=None) -> None:
         """Replace the section `heading` of `markdown` by `text` and, with `name`, store `result` beside it."""
