@@ -16,7 +16,7 @@ PACKAGE_DIR = Path(__file__).resolve().parents[1] / "predator_ros"
 
 # Lowest first: the layers of docs/ARCHITECTURE.md ("Layers").
 LAYERS = [
-    {"predator_ros", "config", "share", "weights"},
+    {"predator_ros", "config", "share", "weights", "tool"},
     {"geometry"},
     {"data", "model"},
     {"registration"},

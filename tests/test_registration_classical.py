@@ -40,7 +40,7 @@ def test_local_methods_converge_from_a_near_guess(near_pair, method):
     assert result.correspondences.shape == (0, 2) and result.num_inliers == 0
     assert result.source_overlap is None and result.target_matchability is None
     assert set(result.timings) == set(STAGES) and result.timings["refine"] > 0
-    assert np.array_equal(result.init, perturbed(T_gt))
+    assert np.array_equal(result.init_T_target_source, perturbed(T_gt))
 
 
 def test_icp_from_identity_fails_on_a_large_yaw(turned_pair):

@@ -124,7 +124,7 @@ def test_init_is_kept_but_not_used(registrar, pair, result):
     init[:3, 3] = [100.0, 0.0, 0.0]
     with_init = registrar.register(*pair, init_T_target_source=init)
     assert np.allclose(with_init.T_target_source, result.T_target_source, rtol=0, atol=1e-9)
-    assert np.array_equal(with_init.init, init)
+    assert np.array_equal(with_init.init_T_target_source, init)
 
 
 def test_too_few_voxels_after_the_model_voxelises(registrar, pair):

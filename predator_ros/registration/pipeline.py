@@ -51,7 +51,7 @@ def finish(
         rmse=rmse,
         method=method,
         timings=timings,
-        init=init_T_target_source,
+        init_T_target_source=init_T_target_source,
         **scores,
     )
 

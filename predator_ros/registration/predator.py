@@ -10,7 +10,7 @@ then `solve` (the back end); a benchmark can solve one Matched with many configs
 
 `init_T_target_source` is not used to estimate the pose: PREDATOR is a global method, and seeding it with a prior
 would hide failures exactly where ICP fails. A given initial guess is validated and returned in
-RegistrationResult.init, so callers (loop verification) can compare the estimate with their prior.
+RegistrationResult.init_T_target_source, so callers (loop verification) can compare the estimate with their prior.
 """
 
 from __future__ import annotations

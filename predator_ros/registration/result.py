@@ -40,7 +40,7 @@ class RegistrationResult:
         neighbours), ransac (the robust estimator, RANSAC or ROBIN + GNC, incl. the inlier refit),
         refine (incl. its normals or covariances, and the final fitness/rmse), total.
     method: e.g. 'predator/prob_om', 'fpfh_ransac', 'icp', 'gicp'.
-    init: the initial guess given by the caller (None if none), kept for consistency checks.
+    init_T_target_source: the initial guess given by the caller (None if none), kept for consistency checks.
     """
 
     T_target_source: np.ndarray
@@ -57,7 +57,7 @@ class RegistrationResult:
     target_overlap: np.ndarray | None = None
     source_matchability: np.ndarray | None = None
     target_matchability: np.ndarray | None = None
-    init: np.ndarray | None = None
+    init_T_target_source: np.ndarray | None = None
 
     @property
     def translation(self) -> np.ndarray:

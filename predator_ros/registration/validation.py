@@ -56,15 +56,15 @@ def validate_init(init) -> np.ndarray | None:
         return None
     T = _real_array(init, "init").astype(np.float64)
     if T.shape != (4, 4):
-        raise RegistrationInputError(f"init: expected a 4x4 transform T_target_source, got {T.shape}")
+        raise RegistrationInputError(f"init_T_target_source: expected a 4x4 transform, got {T.shape}")
     if not np.isfinite(T).all():
-        raise RegistrationInputError("init: contains NaN or inf")
+        raise RegistrationInputError("init_T_target_source: contains NaN or inf")
     R = T[:3, :3]
     rigid = (
         np.allclose(T[3], [0.0, 0.0, 0.0, 1.0]) and np.allclose(R.T @ R, np.eye(3), atol=1e-5) and np.linalg.det(R) > 0
     )
     if not rigid:
         raise RegistrationInputError(
-            "init: not a rigid transform (rotation must be orthonormal with det +1, last row [0, 0, 0, 1])"
+            "init_T_target_source: not a rigid transform (rotation must be orthonormal with det +1, last row [0, 0, 0, 1])"
         )
     return T
