@@ -24,6 +24,7 @@ README.
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -91,6 +92,7 @@ class RegistrarNode(Node):
         self.create_timer(s.publish_period_s, self._publish_trajectory, callback_group=timers, clock=steady)
 
         self._stopping = stopping
+        self.threads_left: list[str] = []  # the threads still running when destroy_node stopped waiting
         self._worker = threading.Thread(target=self._verify_candidates, name="registrar-verify", daemon=True)
         self._scans = threading.Thread(target=self.inputs.process_scans, name="registrar-scans", daemon=True)
         self._worker.start()
@@ -195,6 +197,7 @@ class RegistrarNode(Node):
             deadline = time.monotonic() + STOP_TIMEOUT_S  # a scan or pair in progress is abandoned after it
             for thread in (self._scans, self._worker):
                 thread.join(timeout=max(0.0, deadline - time.monotonic()))
+            self.threads_left = [thread.name for thread in (self._scans, self._worker) if thread.is_alive()]
             self.pipeline.odometry.close()
             self.registration_worker.close()  # a request registering there gets its answer: failed
         if getattr(self, "verification_worker", None) is not None:  # started first thing in _setup
@@ -254,6 +257,13 @@ def main(args=None) -> None:
         node.destroy_node()
         rclpy.logging.get_logger("registrar").info(summary)
         rclpy.try_shutdown()
+        if node.threads_left:
+            # A scan or pair still in native code (KISS-ICP, Open3D) when Python finalises can crash the
+            # process (SIGSEGV, seen once under load): leave without finalising instead, as a normal stop.
+            rclpy.logging.get_logger("registrar").info(f"stopped while {', '.join(node.threads_left)} still ran")
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(0)
 
 
 if __name__ == "__main__":
