@@ -20,6 +20,8 @@ import sys
 
 import typer
 
+from predator_ros.training import adapt_command
+
 app = typer.Typer(
     name="predator-ros",
     no_args_is_help=True,
@@ -140,6 +142,8 @@ def _add_tool(group: typer.Typer, name: str, module: str, summary: str) -> None:
 
 for _group, _name, _module, _summary in TOOLS:
     _add_tool(_group, _name, _module, _summary)
+
+app.command("adapt")(adapt_command.adapt)
 
 
 def main() -> None:

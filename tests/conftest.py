@@ -95,6 +95,7 @@ WEIGHTS_FILES = {
     "test_replay_evaluation.py",
     "test_replay_multi_session.py",
     "test_real_scans.py",
+    "test_training_adapt.py",
 }
 SLOW_FILES = {
     "test_foundation_colcon.py",
