@@ -129,10 +129,16 @@ class AdaptConfig(ConfigModel):
     voxel_size: float = Field(0.3, gt=0.0, description="Voxel of the kept scans (m), = the model's V")
     max_range: float = Field(60.0, gt=0.0, description="Range crop of the kept scans (m), = the model's")
     min_motion_m: float = Field(1.0, ge=0.0, description="A drive shorter than this does not move: an error")
-    min_distance_m: float = Field(5.0, gt=0.0, description="Pairs along the path: at least this far apart (m)")
-    max_distance_m: float = Field(40.0, gt=0.0, description="... and at most this far (m)")
-    pair_every: int = Field(2, ge=1, description="A pair along the path starts every this many kept scans")
-    pairs_per_scan: int = Field(1, ge=1, description="Pairs per starting scan, random partners min..max away")
+    distance_bins: list[float] = Field(
+        [5.0, 20.0, 30.0, 40.0],
+        min_length=2,
+        description=(
+            "Edges of the distance bins (m): pairs along the path are drawn in each bin alike (the far ones are "
+            "rarer by distance alone), and the held-out report is per bin"
+        ),
+    )
+    pair_every: int = Field(3, ge=1, description="Pairs along the path start every this many kept scans, in each bin")
+    pairs_per_scan: int = Field(1, ge=1, description="Pairs per starting scan and bin, random partners in the bin")
     loop_every: int = Field(4, ge=1, description="Revisit pairs: only those of every this-many-th kept scan")
     coarse_distance_m: float = Field(
         2.0, gt=0.0, description="ICP threshold of the first refinement stage (m): covers the odometry prior's error"
@@ -160,9 +166,6 @@ class AdaptConfig(ConfigModel):
     held_out_every: int = Field(5, ge=2, description="Every this-many-th stretch is held out, never trained on")
     eval_pairs_per_bin: int = Field(
         30, ge=1, description="Held-out pairs evaluated per distance bin at most (before and after)"
-    )
-    distance_bins: list[float] = Field(
-        [5.0, 20.0, 30.0, 40.0], description="Edges of the distance bins of the held-out report (m)"
     )
     min_gain: float = Field(
         0.01,

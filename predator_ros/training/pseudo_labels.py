@@ -154,10 +154,10 @@ def check_motion(drive: Drive, config: AdaptConfig) -> None:
             f"bag {drive.name} shows no motion: {length:.2f} m driven over {drive.scans_read} scans; "
             "adapt learns from pairs of scans taken metres apart"
         )
-    if length < config.min_distance_m:
+    if length < config.distance_bins[0]:
         raise AdaptError(
             f"bag {drive.name} is too short for any pair: {length:.1f} m driven, pairs need scans "
-            f"{config.min_distance_m:g}-{config.max_distance_m:g} m apart"
+            f"{config.distance_bins[0]:g}-{config.distance_bins[-1]:g} m apart"
         )
 
 
@@ -168,19 +168,17 @@ def held_out_scans(drive: Drive, config: AdaptConfig) -> np.ndarray:
 
 
 def candidate_pairs(drive: Drive, config: AdaptConfig) -> list[ScanPair]:
-    """Pairs min..max distance apart along the path, plus the revisits the pipeline proposes as loops,
-    with their odometry transforms as the prior."""
+    """Pairs along the path in every distance bin, plus the revisits the pipeline proposes as loops, with
+    their odometry transforms as the prior."""
     from predator_ros.mapping import MappingConfig
 
-    spec = DataSpec(
-        drive=DriveSpec(
-            min_distance=config.min_distance_m,
-            max_distance=config.max_distance_m,
-            every=config.pair_every,
-            per_scan=config.pairs_per_scan,
+    edges = config.distance_bins
+    along = []
+    for k, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
+        spec = DataSpec(
+            drive=DriveSpec(min_distance=lo, max_distance=hi, every=config.pair_every, per_scan=config.pairs_per_scan)
         )
-    )
-    along = drive_pairs(drive.T_odom_base, spec, config.seed, lookahead=len(drive.stamps))
+        along += drive_pairs(drive.T_odom_base, spec, config.seed + k, lookahead=len(drive.stamps))
     loop = MappingConfig().loop
     revisits = loop_pairs(drive.T_odom_base, drive.stamps, loop.search_radius, loop.min_time_gap, loop.min_travel)
     return along + [p for p in revisits if p.source % config.loop_every == 0]  # a few per revisited place

@@ -81,6 +81,9 @@ PRESETS = {
     "os64": LidarConfig(
         "os64", tuple(np.linspace(16.6, -16.6, 64).round(3)), 360.0 / 1024, max_range=100.0, range_noise=0.03
     ),
+    # Quanergy M8-like: 8 beams evenly over +3..-17 deg. In no training or test sequence: the unseen sensor of
+    # `predator-ros adapt`'s measurement (docs/BENCHMARKS.md, "Adapt to an unseen sensor").
+    "m8": LidarConfig("m8", tuple(np.linspace(3.0, -17.0, 8).round(3)), max_range=100.0),
     # Hesai Pandar40-like: +7..-16 deg, 1/3 deg apart between +2 and -6 deg (near the horizon), 1 deg elsewhere.
     "pandar40": LidarConfig(
         "pandar40",
