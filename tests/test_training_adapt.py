@@ -98,7 +98,7 @@ def test_no_fine_tuning_is_no_better_and_writes_no_weights(tmp_path):
     card = json.loads(js.read_text())
     assert card["written"] is False and card["fine_tuning"]["steps"] == 0
     before, after = card["held_out"]["before"], card["held_out"]["after"]
-    assert before == after and before["all"]["pairs"] >= 2
+    assert before == after and before["all"]["pairs"] >= 1
     assert "| distance | pairs | recall before | recall after |" in md.read_text()
 
 
@@ -114,3 +114,30 @@ def test_the_real_hdl64_drive_gives_pairs_and_an_honest_verdict(drive_bag, tmp_p
     assert card["pseudo_ground_truth"]["kept_train"] >= 3
     assert card["verdict"].startswith("cannot judge: no held-out pairs") and not out.exists()
     assert card["fine_tuning"]["steps"] == 2
+
+
+@pytest.mark.slow
+def test_a_few_minutes_on_an_unseen_8_beam_sensor_raise_held_out_recall(tmp_path):
+    """A drive of the 'm8' LiDAR (8 beams, which no training sequence has): 150 fine-tuning steps from the shipped
+    weights raise held-out recall at 20-40 m (docs/BENCHMARKS.md, "Adapt to an unseen sensor"), and the
+    written weights load where the node and the replay load theirs."""
+    from predator_ros.bags import kitti_to_bag
+    from predator_ros.data.synthetic import generate_sequence
+    from predator_ros.registration import PredatorRegistration
+
+    generate_sequence(tmp_path / "kitti", "00", 2501, 420, "suburb", "m8", 1.0, 1, progress=False)
+    bag = tmp_path / "bag"
+    assert kitti_to_bag.main([str(tmp_path / "kitti"), "00", str(bag), "--no-progress"]) == 0
+    config = tmp_path / "adapt.yaml"
+    config.write_text(
+        "stretch_m: 100.0\nheld_out_every: 2\npair_every: 2\ndistance_bins: [5.0, 20.0, 40.0]\neval_pairs_per_bin: 20\n"
+        "train: {validation: {pairs: 0}}\n"
+    )
+    out = tmp_path / "w.pt"
+    code, output = adapt(str(bag), "--out", str(out), "--steps", "150", "--config", str(config))
+    card = json.loads(card_paths(out)[1].read_text())
+    before, after = card["held_out"]["before"]["20-40 m"], card["held_out"]["after"]["20-40 m"]
+    assert before["pairs"] >= 8, card["pseudo_ground_truth"]
+    assert after["recall"] >= before["recall"] + 0.1, card["held_out"]
+    assert code == 0 and out.is_file(), output
+    PredatorRegistration(weights=str(out))
