@@ -56,6 +56,7 @@ TOOLS = [
     ),
     (app, "make-kernel-points", "predator_ros.model.make_kernel_points", "Recreate the rigid KPConv kernel."),
     (app, "train", "predator_ros.training.train", "Train PREDATOR on the prepared data."),
+    (app, "adapt", "predator_ros.adapt.command", "Fine-tune PREDATOR on your own bags, no ground truth."),
     (app, "batch", "predator_ros.batch.command", "Many bags at once on Ray, merged into one map."),
     (
         app,

@@ -106,6 +106,7 @@ WEIGHTS_FILES = {
     "test_replay_evaluation.py",
     "test_replay_multi_session.py",
     "test_data_real_scans.py",
+    "test_adapt.py",
 }
 DURATIONS = Path(__file__).with_name("durations.json")
 SLOW_S = 10.0

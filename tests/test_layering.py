@@ -24,7 +24,7 @@ LAYERS = [
     {"messages", "evaluation", "node_settings"},
     {"bags", "parameter_table"},
     {"replay", "ros"},
-    {"batch"},
+    {"batch", "adapt"},
     {"benchmarks"},
     {"cli", "docs"},
 ]
