@@ -378,6 +378,11 @@ def test_an_idle_worker_measures_each_new_edge_at_once_so_spacing_stays_fixed():
         for i, cloud in enumerate(clouds):
             pipeline.process_scan(0.1 * i, cloud, from_xyz_rpy(2.0 * i, 0, 0, 0, 0, 0))
             time.sleep(0.1)
+        # The last edge's ICP may outlast 0.1 s on a loaded machine: wait for it, well inside the worker's
+        # 30 s timeout (an edge measured only on that timeout would fail this).
+        deadline = time.monotonic() + 10.0
+        while pipeline.stats.counts.get("edges_icp", 0) < 9 and time.monotonic() < deadline:
+            time.sleep(0.05)
         measured = pipeline.stats.counts["edges_icp"]  # before the wake that stops the worker
     finally:
         done.set()
