@@ -135,7 +135,7 @@ def test_descriptors_stay_within_capacity_on_a_long_stream():
     rng = np.random.default_rng(0)
     for i in range(500):
         index.add(i, index.describe(i, rng.uniform(-30, 30, (50, 3))))
-    assert len(index) == 7 and sorted(index._ids.tolist()) == list(range(493, 500))
+    assert len(index) == 7 and sorted(index.ids.tolist()) == list(range(493, 500))
     allowed = np.ones(500, dtype=bool)
     assert {
         m.target_id for m in index.query(index.describe(0, rng.uniform(-30, 30, (50, 3))), allowed, 10, 1.0)

@@ -56,7 +56,7 @@ def test_degenerate_clouds_are_refused_with_a_reason_before_odometry():
     for i, (reason, points) in enumerate(cases):
         assert pipeline.process_scan(float(i), points).dropped == [(float(i), reason)]
     assert pipeline.stats.dropped == {"empty_scan": 2, "too_few_points": 1, "degenerate_extent": 1}
-    assert pipeline.odometry.kiss_icp._previous is None  # KISS-ICP never saw one of them
+    assert pipeline.odometry.kiss_icp.last_pose is None  # KISS-ICP never saw one of them
 
 
 def test_absurd_points_are_dropped_and_big_clouds_thinned_to_the_budget():
@@ -76,7 +76,7 @@ def test_a_random_cloud_between_real_scans_is_refused_and_odometry_goes_on():
     assert pipeline.process_scan(0.65, cube).dropped == [(0.65, "odometry_no_fit")]
     for i in range(6, 12):
         pipeline.process_scan(0.1 * i, scan(world, truth[i], 30.0, seed=i))
-    T_odom_base = pipeline.odometry.kiss_icp._kiss.last_pose
+    T_odom_base = pipeline.odometry.kiss_icp.last_pose
     assert np.linalg.norm(T_odom_base[:3, 3] - (invert(truth[0]) @ truth[-1])[:3, 3]) < 0.1
 
 

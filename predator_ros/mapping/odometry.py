@@ -152,6 +152,11 @@ class KissIcpOdometry:
         self.turn_recoveries = 0  # scans whose prediction was replaced by a turned guess
         self._refused = 0  # consecutive scans refused for fitting nowhere
 
+    @property
+    def last_pose(self) -> np.ndarray | None:
+        """T_odom_base of the last scan registered, None before the first."""
+        return None if self._previous is None else self._previous[1].copy()
+
     def register(self, points: np.ndarray) -> np.ndarray | None:
         """Register the next scan (N, 3) and return its T_odom_base; None when it fits the previous scan
         nowhere (refused: KISS-ICP's state is unchanged)."""

@@ -153,6 +153,11 @@ class ScanContextIndex:
     def __len__(self) -> int:
         return min(self._count, self.capacity)
 
+    @property
+    def ids(self) -> np.ndarray:
+        """The keyframe ids stored (at most capacity of them, the newest)."""
+        return self._ids[self._ids >= 0].copy()
+
     def describe(self, keyframe_id: int, local_map: np.ndarray) -> np.ndarray:
         """The query handle of a local map: its grid, then those shifted sideways (V, R, S); pure (any thread)."""
         shifts = [np.zeros(3, dtype=np.float32)] + [np.array([0, y, 0], dtype=np.float32) for y in self.lateral]
