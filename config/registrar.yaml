@@ -160,6 +160,12 @@ registrar:
     odometry.kiss_icp_min_range: 1.0
     # KISS-ICP: voxel size of its local map (m) (valid: 0.01 .. 10.0; read-only)
     odometry.kiss_icp_voxel_size: 1.0
+    # KISS-ICP: a gap between the scans it registered longer than this many scan periods (the recent typical one) is an odometry break, e.g. clouds shed by a node that falls behind; KISS-ICP then starts afresh in a new odometry segment (odometry_breaks in ~/stats) (valid: 1.5 .. 1000.0; read-only)
+    odometry.break_gap_periods: 3.5
+    # KISS-ICP: a step between two scans faster than this is a failed registration, an odometry break (m/s) (valid: 0.1 .. 1000.0; read-only)
+    odometry.break_max_speed: 60.0
+    # KISS-ICP: a step between two scans turning faster than this is a failed registration, an odometry break (deg/s) (valid: 1.0 .. 100000.0; read-only)
+    odometry.break_max_turn_rate_deg: 360.0
 
     # Candidates waiting for verification at most (valid: 1 .. 100000)
     queue.size: 16

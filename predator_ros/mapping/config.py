@@ -334,6 +334,35 @@ class OdometryConfig(ConfigModel):
             "the node always does this"
         ),
     )
+    # An odometry break (the track of KISS-ICP lost): counted in ~/stats (odometry_breaks), logged, and the scan
+    # starts a new odometry segment with no edge to the keyframes before (pipeline.py).
+    break_gap_periods: float = Field(
+        3.5,
+        ge=1.5,
+        le=1000.0,
+        description=(
+            "KISS-ICP: a gap between the scans it registered longer than this many scan periods (the recent typical "
+            "one) is an odometry break, e.g. clouds shed by a node that falls behind; KISS-ICP then starts afresh in a "
+            "new odometry segment (odometry_breaks in ~/stats)"
+        ),
+    )
+    break_max_speed: float = Field(
+        60.0,
+        ge=0.1,
+        le=1000.0,
+        description=(
+            "KISS-ICP: a step between two scans faster than this is a failed registration, an odometry break (m/s)"
+        ),
+    )
+    break_max_turn_rate_deg: float = Field(
+        360.0,
+        ge=1.0,
+        le=100_000.0,
+        description=(
+            "KISS-ICP: a step between two scans turning faster than this is a failed registration, an odometry break "
+            "(deg/s)"
+        ),
+    )
 
 
 class QueueConfig(ConfigModel):

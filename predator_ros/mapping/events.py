@@ -147,6 +147,8 @@ class ScanEvents:
     evictions: list[Eviction] = field(default_factory=list)
     # (the last stamp before, the first of the new timeline, the new session) when the stamps moved for good
     timeline_restart: tuple[float, float, int] | None = None
+    # (the scan's stamp, why, the session it starts) where the odometry lost its track (OdometryWatch)
+    odometry_breaks: list[tuple[float, str, int]] = field(default_factory=list)
 
 
 @dataclass

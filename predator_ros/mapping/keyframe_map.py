@@ -236,14 +236,15 @@ class KeyframeMap:
 
     # ---- sessions ----------------------------------------------------------------------------------------
 
-    def begin_session(self) -> int:
-        """The next keyframe begins a session in an odometry frame of its own; returns the session's index."""
+    def begin_session(self, T_map_odom: np.ndarray | None = None) -> int:
+        """The next keyframe begins a session in an odometry frame of its own, drawn at `T_map_odom` until a loop ties
+        it to the map (default: the map origin); returns the session's index."""
         with self._lock:
             session = self.sessions.start(self.keyframes.next_id)
             if self.places is not None:  # local maps never stack keyframes of two odometry frames
                 self.places.start_session(self.keyframes, self.keyframes.next_id)
             if self.pose_graph is not None:
-                self.pose_graph.start_session()
+                self.pose_graph.start_session(T_map_odom)
             return session
 
     @property

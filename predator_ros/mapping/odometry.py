@@ -7,6 +7,9 @@ linear on translation) and never extrapolates. A scan newer than the newest odom
 replay behaves the same at any speed. Every scan that cannot be matched is dropped with a counted
 reason, never silently.
 
+OdometryWatch says when KISS-ICP lost its track (a gap in the scans it registered, or a step no vehicle
+makes); the pipeline then starts it afresh (`restart_at`).
+
 A restarted robot's odometry starts in a frame of its own. ContinuedOdometry carries it into a loaded
 map's odometry frame from one relocalized scan (relocalization.py), so new keyframes continue the saved
 trajectory and graph.
@@ -15,13 +18,19 @@ trajectory and graph.
 from __future__ import annotations
 
 import bisect
-from collections import Counter
+from collections import Counter, deque
 from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from predator_ros.geometry.transforms import from_xyz_rpy, interpolate_transform, invert, transform_points
+from predator_ros.geometry.transforms import (
+    from_xyz_rpy,
+    interpolate_transform,
+    invert,
+    rotation_angle_deg,
+    transform_points,
+)
 from predator_ros.mapping.config import OdometryConfig
 
 
@@ -130,6 +139,13 @@ class KissIcpOdometry:
     MAX_REFUSED = 3  # consecutive refused scans, after which the next is registered anyway
 
     def __init__(self, config: OdometryConfig):
+        self.config = config
+        self.turn_recoveries = 0  # scans whose prediction was replaced by a turned guess
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the track: the next scan is the first, at the identity (an odometry break, pipeline.py)."""
+        config = self.config
         try:
             from kiss_icp.config import KISSConfig
             from kiss_icp.kiss_icp import KissICP
@@ -149,7 +165,6 @@ class KissIcpOdometry:
         self._ranking = get_registration(kiss_config)
         self._no_times = np.zeros(0)
         self._previous: tuple[cKDTree, np.ndarray] | None = None  # previous scan's points and its pose
-        self.turn_recoveries = 0  # scans whose prediction was replaced by a turned guess
         self._refused = 0  # consecutive scans refused for fitting nowhere
 
     def register(self, points: np.ndarray) -> np.ndarray | None:
@@ -219,7 +234,14 @@ class KissIcpProcess:
         self.turn_recoveries = 0
 
     def register(self, points: np.ndarray) -> np.ndarray | None:
-        self._pipe.send(np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float64))
+        return self._call(np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float64))
+
+    def reset(self) -> None:
+        self._call(None)
+
+    def _call(self, points: np.ndarray | None) -> np.ndarray | None:
+        """The child's answer to `points` (None: reset)."""
+        self._pipe.send(points)
         outcome, self.turn_recoveries = self._pipe.recv()
         if isinstance(outcome, Exception):
             raise outcome
@@ -244,7 +266,7 @@ def _serve_kiss_icp(config: OdometryConfig, pipe) -> None:
         except (EOFError, OSError):
             return
         try:
-            outcome = odometry.register(points)
+            outcome = odometry.reset() if points is None else odometry.register(points)
         except Exception as error:  # noqa: BLE001 - handed to the parent, which counts the scan as failed
             outcome = error
         pipe.send((outcome, odometry.turn_recoveries))
@@ -276,6 +298,12 @@ class OdometrySource:
 
     def odometry(self, stamp: float, T_odom_base: np.ndarray) -> Released:
         return self.buffer.add_odometry(stamp, T_odom_base)
+
+    def restart_at(self, stamp: float, points: np.ndarray) -> Released:
+        """KISS-ICP starts afresh from the last scan it was given (its track broke there): that scan is the first of
+        its new odometry frame, at the identity."""
+        self.kiss_icp.reset()
+        return Released([MatchedScan(stamp, points, self.kiss_icp.register(points))], [])
 
     def forget_odometry(self) -> Released:
         """The odometry stream moved to another timeline: its history goes, and the scans held for it are
@@ -313,6 +341,9 @@ class ContinuedOdometry:
     def forget_odometry(self) -> Released:
         return self.source.forget_odometry()
 
+    def restart_at(self, stamp: float, points: np.ndarray) -> Released:
+        return self._carried(self.source.restart_at(stamp, points))
+
     def close(self) -> None:
         self.source.close()
 
@@ -332,3 +363,44 @@ class ContinuedOdometry:
             else:
                 matched.append(scan._replace(T_odom_base=self.T_saved_odom_odom @ scan.T_odom_base))
         return Released(matched, dropped)
+
+
+class OdometryWatch:
+    """Says when KISS-ICP lost its track, from the scans it registered, in order: a gap of more than
+    `break_gap_periods` typical periods (clouds shed or lost before it, or refused by it: its constant-velocity
+    prediction then misses by several steps), or a step faster than `break_max_speed` or turning faster than
+    `break_max_turn_rate_deg` (a registration that converged somewhere wrong)."""
+
+    WINDOW = 50  # recent periods the typical one is taken from
+    MIN_PERIODS = 5  # periods seen before gaps are judged
+    # The typical period is a low percentile of the recent ones: gaps only lengthen periods, so with many clouds
+    # shed the median would take a gap for the period.
+    PERIOD_PERCENTILE = 25
+
+    def __init__(self, config: OdometryConfig):
+        self.config = config
+        self._periods: deque[float] = deque(maxlen=self.WINDOW)
+        self._previous: tuple[float, np.ndarray] | None = None  # the last registered scan's stamp and pose
+
+    def check(self, stamp: float, T_odom_base: np.ndarray) -> tuple[str, np.ndarray]:
+        """("", T_odom_base) when the scan continues the track; else (why it broke, the best guess of its pose):
+        'scan_gap' (the pose as registered), 'implausible_speed' or 'implausible_turn' (the previous pose: no step
+        is likelier than that one)."""
+        previous, self._previous = self._previous, (stamp, T_odom_base)
+        if previous is None:
+            return "", T_odom_base
+        c, period = self.config, stamp - previous[0]
+        enough = len(self._periods) >= self.MIN_PERIODS
+        if enough and period > c.break_gap_periods * np.percentile(self._periods, self.PERIOD_PERCENTILE):
+            return "scan_gap", T_odom_base
+        self._periods.append(period)
+        step = invert(previous[1]) @ T_odom_base
+        if np.linalg.norm(step[:3, 3]) > c.break_max_speed * period:
+            return "implausible_speed", previous[1]
+        if rotation_angle_deg(step[:3, :3]) > c.break_max_turn_rate_deg * period:
+            return "implausible_turn", previous[1]
+        return "", T_odom_base
+
+    def restart(self, stamp: float, T_odom_base: np.ndarray) -> None:
+        """The track goes on from this scan, at this pose (the first of a new odometry segment)."""
+        self._previous = (stamp, T_odom_base)

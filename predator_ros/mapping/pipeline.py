@@ -23,7 +23,7 @@ from predator_ros.mapping.candidates import Candidate
 from predator_ros.mapping.config import ConfigError, MappingConfig
 from predator_ros.mapping.events import LoopEvent, PairOutcome, ScanEvents
 from predator_ros.mapping.keyframe_map import Encoder, KeyframeMap, Verifier
-from predator_ros.mapping.odometry import ContinuedOdometry, MatchedScan, OdometrySource, Released
+from predator_ros.mapping.odometry import ContinuedOdometry, MatchedScan, OdometrySource, OdometryWatch, Released
 from predator_ros.mapping.scan_checks import RESTART, RecentMotion, StampTimeline, checked_scan
 from predator_ros.mapping.verification_queue import VerificationQueue
 from predator_ros.registration.concurrency import run_both
@@ -47,6 +47,7 @@ class LoopClosurePipeline(KeyframeMap):
         self.verifier, self.prior_verifier = verifier, prior_verifier
         self.queue = VerificationQueue(config.queue)
         self.odometry = OdometrySource(config.odometry)
+        self._watch = OdometryWatch(config.odometry)  # says when KISS-ICP lost its track
         self._new_timelines()
         self._motion = RecentMotion()  # deskews the keyframes
         self._worker_busy = False  # verify_pending is measuring edges or verifying, not waiting for work
@@ -82,6 +83,8 @@ class LoopClosurePipeline(KeyframeMap):
         with self._scan_lock:
             with self.stats.time("odometry"):
                 released = self.odometry.scan(stamp, points, T_odom_base)
+                if T_odom_base is None and self.config.odometry.source == "kiss_icp":
+                    released = self._watched(released, events)
             self._process_released(released, events)
         # 4. The edge backlog, outside the scan lock (odometry is not held up), only when it grew long.
         self.measure_edges(max_pending=EDGE_BACKLOG)
@@ -111,6 +114,7 @@ class LoopClosurePipeline(KeyframeMap):
         `T_saved_odom_base` (a start-up relocalization; ContinuedOdometry)."""
         with self._scan_lock:  # odometry must not be released half-carried
             self.odometry = ContinuedOdometry(self.odometry, stamp, T_saved_odom_base)
+            self._watch = OdometryWatch(self.config.odometry)  # the carried poses are in another frame
 
     def release_lost_odometry(self) -> bool:
         """True, and the odometry as it was before `continue_odometry`, when the relocalized scan got no
@@ -121,6 +125,31 @@ class LoopClosurePipeline(KeyframeMap):
         with self._scan_lock:
             self.odometry = odometry.source
         return True
+
+    def _watched(self, released: Released, events: ScanEvents) -> Released:
+        """KISS-ICP's scan (the one it registered, if any), checked for a lost track (OdometryWatch). On a break the
+        scan starts a new odometry segment, a session (sessions.py): KISS-ICP afresh from it, its first keyframe
+        with no edge to the keyframes before. No edge rather than a weak one: the pose graph only knows "no edge"
+        between sessions, and there the design already does what a broken edge needs: the segment hangs by a gauge
+        prior until its first loop moves it onto the map, its candidates across the break come from place
+        recognition and are verified prior-free, and acceptance never judges a loop by the odometry across it (a
+        weak edge would still serve as that prior and as the ICP edge's starting guess)."""
+        if not released.matched:
+            return released
+        scan = released.matched[0]
+        reason, T_odom_base = self._watch.check(scan.stamp, scan.T_odom_base)
+        if not reason:
+            return released
+        self.stats.add("odometry_breaks", reason)
+        self._motion.clear()  # the motion across the break deskews nothing
+        source = self.odometry.source if isinstance(self.odometry, ContinuedOdometry) else self.odometry
+        # The new frame is carried to the best guess of the scan's pose, so the trajectory and /tf go on from there.
+        self.odometry = ContinuedOdometry(source, scan.stamp, T_odom_base)
+        restarted = self.odometry.restart_at(scan.stamp, scan.payload)
+        self._watch.restart(scan.stamp, T_odom_base)
+        session = self.begin_session(self.T_map_odom())  # drawn where the map had the odometry frame
+        events.odometry_breaks.append((scan.stamp, reason, session))
+        return Released(restarted.matched, released.dropped + restarted.dropped)
 
     def _process_released(self, released: Released, events: ScanEvents) -> None:
         for stamp, reason in released.dropped:
@@ -261,6 +290,7 @@ class LoopClosurePipeline(KeyframeMap):
             self._motion.clear()
             self.odometry.close()
             self.odometry = OdometrySource(self.config.odometry)
+            self._watch = OdometryWatch(self.config.odometry)
             self._new_timelines()  # e.g. the next bag's stamps start earlier
             return self.begin_session()
 

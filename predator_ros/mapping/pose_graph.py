@@ -91,13 +91,13 @@ class PoseGraph:
         with self._lock:
             return list(self._session_starts)
 
-    def start_session(self) -> int:
+    def start_session(self, T_map_odom: np.ndarray | None = None) -> int:
         """The next keyframe starts a new session in its own odometry frame; returns the session's index.
-        Until a loop ties it to the map, its odometry frame is drawn at the map origin."""
+        Until a loop ties it to the map, its odometry frame is drawn at `T_map_odom` (default: the map origin)."""
         with self._lock:
             if len(self._T_odom_base) > self._session_starts[-1]:  # an empty session is just replaced
                 self._session_starts.append(len(self._T_odom_base))
-            self._T_map_odom = np.eye(4)
+            self._T_map_odom = np.eye(4) if T_map_odom is None else np.array(T_map_odom, dtype=float)
             return len(self._session_starts) - 1
 
     def session_of(self, keyframe_id: int) -> int:

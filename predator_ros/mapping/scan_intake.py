@@ -3,7 +3,9 @@
 The subscription callback only puts each message into a ScanBacklog, so DDS is always read at once and
 nothing piles up unseen in the middleware's history; the scan thread takes them in order. When odometry
 cannot keep up, the backlog sheds its oldest message for each new one (counted), also when the waiting messages
-exceed a size in bytes: the newest scans, where the robot is now, are the ones processed. What never reached the node is counted twice over: by the
+exceed a size in bytes: the newest scans, where the robot is now, are the ones processed. Each cloud shed is one the
+odometry never sees: a stretch of them is a gap after which the pipeline reports an odometry break (odometry.py,
+OdometryWatch) and starts a new odometry segment, never silently. What never reached the node is counted twice over: by the
 middleware's message-lost event where it reports one, and by StreamGaps from the stamps of what arrived.
 InputBook keeps the node's counts of its inputs and the warnings it gave once (ROS-free, as the rest here).
 """
@@ -90,6 +92,12 @@ DROP_HINTS = {
     "too_few_points": " (see scan.min_points)",
     "degenerate_extent": " (see scan.min_extent)",
 }
+# Why the odometry lost its track (OdometryWatch), for its log line.
+BREAK_HINTS = {
+    "scan_gap": ": scans missing before it, see odometry.break_gap_periods",
+    "implausible_speed": ": a failed registration, see odometry.break_max_speed",
+    "implausible_turn": ": a failed registration, see odometry.break_max_turn_rate_deg",
+}
 STAMP_DROPS = ("stamp_not_increasing", "stamp_jump")  # rare and telling: each is logged (throttled), with the count
 CLOUD_PROBLEMS = ("malformed", "no_finite_points", "bad_stamp")  # clouds the node could not read
 
@@ -143,10 +151,10 @@ class InputBook:
             queued = self._queued_at.pop((source_id, target_id), None)
         return None if queued is None else now - queued
 
-    def notes(self, events, dropped: dict, config) -> list[tuple[str, str, str]]:
+    def notes(self, events, dropped: dict, config, breaks: dict) -> list[tuple[str, str, str]]:
         """What to log of a pipeline step's ScanEvents: (how, key, message), how 'throttled' (each, throttled),
         'once' (the first of `key`) or 'warning'. `dropped`: the pipeline's drop counts; `config`: its
-        MappingConfig."""
+        MappingConfig; `breaks`: its odometry breaks by reason."""
         notes = []
         for stamp, reason in events.dropped:
             message = f"dropped the scan at {stamp:.3f} s: {reason}{DROP_HINTS.get(reason, '')}"
@@ -163,6 +171,17 @@ class InputBook:
                     f"the scan stamps moved from {previous:.3f} s to {first:.3f} s and stayed there "
                     f"({config.scan.timeline_restart} scans in a row): took that as the new timeline; mapping goes "
                     f"on in session {session}, a new odometry segment (timeline_restarts in ~/stats)",
+                )
+            )
+        for stamp, reason, session in events.odometry_breaks:
+            shed = f"; the backlog shed {self.backlog.shed} clouds so far" if reason == "scan_gap" else ""
+            notes.append(
+                (
+                    "throttled",
+                    "odometry_break",
+                    f"the odometry lost its track at the scan at {stamp:.3f} s ({reason}{BREAK_HINTS[reason]}{shed}): "
+                    f"KISS-ICP starts afresh there, in session {session}, a new odometry segment with no edge to the "
+                    f"keyframes before [{breaks[reason]} {reason} so far; odometry_breaks in ~/stats]",
                 )
             )
         if events.queue_dropped:

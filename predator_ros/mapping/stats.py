@@ -15,7 +15,7 @@ TIMING_WINDOW = 2000
 
 class MappingStats:
     """Thread-safe counts (scans, keyframes, candidates, verified, accepted, rejected/dropped by reason,
-    evictions) and timings per stage (count, total, and median/p95/max over the recent window)."""
+    evictions, odometry breaks by reason) and timings per stage (count, total, and median/p95/max over the recent window)."""
 
     def __init__(self):
         self._lock = threading.Lock()
@@ -23,6 +23,7 @@ class MappingStats:
         self.rejected: Counter[str] = Counter()  # by the name of each failed check
         self.dropped: Counter[str] = Counter()  # scans and candidates, by reason
         self.evictions: Counter[str] = Counter()  # by what: encoding, cloud, keyframe
+        self.odometry_breaks: Counter[str] = Counter()  # where the odometry lost its track, by reason
         self._timing_total: dict[str, float] = defaultdict(float)
         self._timing_count: Counter[str] = Counter()
         self._timing_recent: dict[str, deque] = defaultdict(lambda: deque(maxlen=TIMING_WINDOW))
@@ -73,6 +74,7 @@ class MappingStats:
                 "rejected": dict(self.rejected),
                 "dropped": dict(self.dropped),
                 "evictions": dict(self.evictions),
+                "odometry_breaks": dict(self.odometry_breaks),
                 "timings": timings,
             }
 

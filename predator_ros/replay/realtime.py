@@ -81,7 +81,7 @@ def run_realtime(args, config: MappingConfig) -> RunResult:
     stats = (
         json.loads(decoded["stats"][-1].data)
         if decoded["stats"]
-        else {"counts": {}, "rejected": {}, "dropped": {}, "evictions": {}, "timings": {}}
+        else {"counts": {}, "rejected": {}, "dropped": {}, "evictions": {}, "odometry_breaks": {}, "timings": {}}
     )
     keyframes = keyframe_set(decoded["path"][-1] if decoded["path"] else None, played.odometry, played.clouds, voxel)
     inputs = {

@@ -162,7 +162,7 @@ def finish(
         "scans_read": scans,
         "clouds_skipped": skipped,
         **stats["counts"],
-        **{k: stats[k] for k in ("rejected", "dropped", "evictions")},
+        **{k: stats[k] for k in ("rejected", "dropped", "evictions", "odometry_breaks")},
     }
     timings = {"pipeline": stats["timings"], **extra_timings}
     summary, table = write_report(

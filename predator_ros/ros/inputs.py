@@ -165,12 +165,15 @@ class RegistrarInputs:
         config = self.pipeline.config
         self.node.trajectory_changed |= bool(events.keyframes)
         self.intake.queued(events.candidates, events.queue_dropped, time.perf_counter(), config.queue.size)
-        for how, key, message in self.intake.notes(events, self.pipeline.stats.dropped, config):
+        stats = self.pipeline.stats
+        for how, key, message in self.intake.notes(events, stats.dropped, config, stats.odometry_breaks):
             if how == "once":
                 self.warn_once(key, message)
             elif how == "warning":
                 self.log.warning(message)
             elif key == "queue":  # throttled apart from the stamp drops: one must not hide the other
+                self.log.warning(message, throttle_duration_sec=WARN_EVERY_S)
+            elif key == "odometry_break":  # apart too: a lost track must not hide behind a queue warning
                 self.log.warning(message, throttle_duration_sec=WARN_EVERY_S)
             else:
                 self.log.warning(message, throttle_duration_sec=WARN_EVERY_S)
