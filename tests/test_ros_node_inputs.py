@@ -3,6 +3,8 @@ never fatal), odometry from a topic or from KISS-ICP, frames and /tf as paramete
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 from rclpy.parameter import Parameter
 from registration_scene import scan, street_scene
@@ -106,6 +108,28 @@ def test_without_an_odometry_topic_kiss_icp_tracks_the_drive(ros_context):
         last = int(np.argmin(np.abs(times + START_STAMP - keyframes.stamps[-1])))
         assert keyframes.next_id > 10
         assert np.linalg.norm(keyframes.poses[-1][:3, 3] - truth[last][:3, 3]) < 0.5
+        assert not harness.node.pipeline.stats.odometry_breaks  # no false alarm on a drive without gaps
+
+
+def test_kiss_icp_losing_its_track_is_said_on_stats_and_leaves_no_edge_across(ros_context):
+    # Scans 12-17 never reach the odometry (shed or lost on the way): ~/stats must say the track broke there, and
+    # the pose graph must start a new segment at scan 18 rather than join it to scan 11 by the broken step.
+    scans, _, _, times = revisit_drive(count=30)
+    with running_registrar(ros_context, {**FPFH, "odometry.kiss_icp_max_range": 60.0}) as harness:
+        for i, (points, t) in enumerate(zip(scans, times)):
+            if not 12 <= i < 18:
+                harness.send_scan(points, START_STAMP + t)
+        pipeline = harness.node.pipeline
+
+        def breaks():
+            stats = harness.received["stats"]
+            return stats and json.loads(stats[-1].data)["odometry_breaks"]
+
+        assert wait_for(lambda: breaks() == {"scan_gap": 1})
+        first = pipeline.session_starts[1]
+        assert abs(pipeline.keyframes.stamps[first] - (START_STAMP + times[18])) < 1e-4
+        assert pipeline.pose_graph.edge(first) is None
+        assert all(pipeline.pose_graph.edge(i) is not None for i in range(1, len(pipeline.pose_graph)) if i != first)
 
 
 def test_frames_and_tf_follow_the_parameters(ros_context):

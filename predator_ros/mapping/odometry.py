@@ -374,7 +374,7 @@ class OdometryWatch:
     WINDOW = 50  # recent periods the typical one is taken from
     MIN_PERIODS = 5  # periods seen before gaps are judged
     # The typical period is a low percentile of the recent ones: gaps only lengthen periods, so with many clouds
-    # shed the median would take a gap for the period.
+    # shed the median would take a gap for the period (it takes most of the window in gaps to move this one).
     PERIOD_PERCENTILE = 25
 
     def __init__(self, config: OdometryConfig):
@@ -391,9 +391,10 @@ class OdometryWatch:
             return "", T_odom_base
         c, period = self.config, stamp - previous[0]
         enough = len(self._periods) >= self.MIN_PERIODS
-        if enough and period > c.break_gap_periods * np.percentile(self._periods, self.PERIOD_PERCENTILE):
+        typical = np.percentile(self._periods, self.PERIOD_PERCENTILE) if enough else np.inf
+        self._periods.append(period)  # gaps too: a sensor slower for good is no break after a while
+        if period > c.break_gap_periods * typical:
             return "scan_gap", T_odom_base
-        self._periods.append(period)
         step = invert(previous[1]) @ T_odom_base
         if np.linalg.norm(step[:3, 3]) > c.break_max_speed * period:
             return "implausible_speed", previous[1]
@@ -404,3 +405,7 @@ class OdometryWatch:
     def restart(self, stamp: float, T_odom_base: np.ndarray) -> None:
         """The track goes on from this scan, at this pose (the first of a new odometry segment)."""
         self._previous = (stamp, T_odom_base)
+
+    def forget(self) -> None:
+        """The next scan's pose is in another frame (odometry carried): it is not compared with the last one."""
+        self._previous = None

@@ -47,7 +47,6 @@ class LoopClosurePipeline(KeyframeMap):
         self.verifier, self.prior_verifier = verifier, prior_verifier
         self.queue = VerificationQueue(config.queue)
         self.odometry = OdometrySource(config.odometry)
-        self._watch = OdometryWatch(config.odometry)  # says when KISS-ICP lost its track
         self._new_timelines()
         self._motion = RecentMotion()  # deskews the keyframes
         self._worker_busy = False  # verify_pending is measuring edges or verifying, not waiting for work
@@ -114,7 +113,7 @@ class LoopClosurePipeline(KeyframeMap):
         `T_saved_odom_base` (a start-up relocalization; ContinuedOdometry)."""
         with self._scan_lock:  # odometry must not be released half-carried
             self.odometry = ContinuedOdometry(self.odometry, stamp, T_saved_odom_base)
-            self._watch = OdometryWatch(self.config.odometry)  # the carried poses are in another frame
+            self._watch.forget()  # the carried poses are in another frame
 
     def release_lost_odometry(self) -> bool:
         """True, and the odometry as it was before `continue_odometry`, when the relocalized scan got no
@@ -124,6 +123,7 @@ class LoopClosurePipeline(KeyframeMap):
             return False
         with self._scan_lock:
             self.odometry = odometry.source
+            self._watch.forget()
         return True
 
     def _watched(self, released: Released, events: ScanEvents) -> Released:
@@ -290,7 +290,6 @@ class LoopClosurePipeline(KeyframeMap):
             self._motion.clear()
             self.odometry.close()
             self.odometry = OdometrySource(self.config.odometry)
-            self._watch = OdometryWatch(self.config.odometry)
             self._new_timelines()  # e.g. the next bag's stamps start earlier
             return self.begin_session()
 
@@ -298,6 +297,7 @@ class LoopClosurePipeline(KeyframeMap):
         self.scan_timeline = StampTimeline(self.config.scan)
         # odometry may come a little out of order (the buffer sorts it): by what a scan interpolates across
         self.odometry_timeline = StampTimeline(self.config.scan, reorder=self.config.odometry.max_stamp_gap)
+        self._watch = OdometryWatch(self.config.odometry)  # says when KISS-ICP lost its track; knows the scan period
 
     # ---- state -------------------------------------------------------------------------------------------
 

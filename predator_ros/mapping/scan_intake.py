@@ -5,8 +5,9 @@ nothing piles up unseen in the middleware's history; the scan thread takes them 
 cannot keep up, the backlog sheds its oldest message for each new one (counted), also when the waiting messages
 exceed a size in bytes: the newest scans, where the robot is now, are the ones processed. Each cloud shed is one the
 odometry never sees: a stretch of them is a gap after which the pipeline reports an odometry break (odometry.py,
-OdometryWatch) and starts a new odometry segment, never silently. What never reached the node is counted twice over: by the
-middleware's message-lost event where it reports one, and by StreamGaps from the stamps of what arrived.
+OdometryWatch) and starts a new odometry segment, never silently. What never reached the node is counted twice
+over: by the middleware's message-lost event where it reports one, and by StreamGaps from the stamps of what
+arrived.
 InputBook keeps the node's counts of its inputs and the warnings it gave once (ROS-free, as the rest here).
 """
 
@@ -174,7 +175,7 @@ class InputBook:
                 )
             )
         for stamp, reason, session in events.odometry_breaks:
-            shed = f"; the backlog shed {self.backlog.shed} clouds so far" if reason == "scan_gap" else ""
+            shed = f"; the backlog shed {self.backlog.shed} clouds so far" if self.backlog.shed else ""
             notes.append(
                 (
                     "throttled",
@@ -223,11 +224,12 @@ class InputBook:
             "backlog_mb": round(self.backlog.bytes / MB, 1),
         }
 
-    def summary(self, progress: dict, dropped: dict) -> str:
+    def summary(self, progress: dict, dropped: dict, breaks: dict) -> str:
         text = (
             f"received {self.clouds_received} clouds ({self.points_received} finite points), skipped "
             f"{self.clouds_rejected} unusable, shed {self.backlog.shed}; {progress['keyframes']} keyframes, "
             f"{progress['candidates']} "
             f"candidates, {progress['verified']} verified, {progress['accepted']} accepted"
         )
-        return text + (f"; dropped {dict(dropped)}" if dropped else "")
+        text += f"; dropped {dict(dropped)}" if dropped else ""
+        return text + (f"; odometry breaks {dict(breaks)}" if breaks else "")

@@ -184,6 +184,12 @@ def replay(args: SimpleNamespace) -> int:
             f"note: the clouds carry per-point times (field '{unused}'), used as they are: if the driver does not "
             "deskew them, replay with --set scan.time_field=auto"
         )
+    breaks = result.summary.get("counts", {}).get("odometry_breaks")
+    if breaks:
+        print(
+            f"warning: the odometry lost its track {sum(breaks.values())} times {breaks}: each break starts a new "
+            "odometry segment, placed by its loops alone (see odometry.break_* in docs/NODE.md)"
+        )
     print(f"replayed {result.scans} scans in {time.perf_counter() - start:.1f} s; outputs in {args.out}")
     if result.fault:
         print(f"replay_bag: error: {result.fault}", file=sys.stderr)

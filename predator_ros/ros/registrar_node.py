@@ -184,7 +184,8 @@ class RegistrarNode(Node):
         }
 
     def summary(self) -> str:
-        return self.intake.summary(self.pipeline.stats.progress(), self.pipeline.stats.as_dict()["dropped"])
+        stats = self.pipeline.stats.as_dict()
+        return self.intake.summary(self.pipeline.stats.progress(), stats["dropped"], stats["odometry_breaks"])
 
     def report(self) -> None:
         self.get_logger().info(self.summary())
