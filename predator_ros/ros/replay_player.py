@@ -36,14 +36,8 @@ from predator_ros.ros.conversions import ROS_MESSAGES, RclpyTypes
 
 DISCOVERY_TIMEOUT_S = 30.0
 QUIET_REPORTS = 2  # ~/stats in a row that did not change, with nothing waiting: the node is done
-STATS_PARTS = (
-    "counts",
-    "rejected",
-    "dropped",
-    "evictions",
-    "odometry_breaks",
-    "node",
-)  # what changes when the node works
+# What changes when the node works.
+STATS_PARTS = ("counts", "rejected", "dropped", "evictions", "odometry_breaks", "node")
 
 
 @dataclass
