@@ -82,7 +82,6 @@ def test_clouds_shed_before_the_odometry_are_a_reported_break_with_no_edge_acros
 
 def test_the_watch_tells_gaps_and_implausible_steps_from_a_drive():
     watch = OdometryWatch(OdometryConfig())
-    pose = np.eye(4)
     for i in range(10):  # 10 Hz, 10 m/s, with one scan missing: no break
         stamp = PERIOD * (i + (i >= 5))
         pose = from_xyz_rpy(10.0 * stamp, 0, 0, 0, 0, 0)
