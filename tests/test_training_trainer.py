@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from predator_ros.model import load_checkpoint
+from predator_ros.model import load_checkpoint, save_checkpoint
 from predator_ros.training.curves import read_rows
 from predator_ros.training.trainer import Trainer
 from tests.training_helpers import make_tiny_data, tiny_train_config
@@ -74,3 +74,25 @@ def test_matchability_switch_turns_on_and_is_saved(spec_path, tmp_path):
     assert trainer.progress.matchability_enabled and trainer.progress.matchability_step == 2
     resumed = Trainer(cfg, device="cpu", resume=tmp_path / "last.pt", progress_bar=False)
     assert resumed.progress.matchability_enabled and resumed.loss_fn.matchability_enabled
+
+
+def test_l2_sp_keeps_a_fine_tuning_near_its_starting_weights(spec_path, tmp_path):
+    """The same SGD steps from the same start: with the L2-SP penalty the weights end nearer the start, and the
+    penalty (zero at the start) is logged."""
+    start = Trainer(tiny_train_config(spec_path, tmp_path / "start"), device="cpu", progress_bar=False)
+    save_checkpoint(tmp_path / "start.pt", start.model, {})
+    w0 = [p.detach().clone() for p in start.model.parameters()]
+    distances, penalties = [], []
+    for l2_sp in (0.0, 20.0):
+        cfg = tiny_train_config(
+            spec_path,
+            tmp_path / str(l2_sp),
+            init_weights=str(tmp_path / "start.pt"),
+            l2_sp=l2_sp,
+            optimizer={"name": "sgd", "learning_rate": 0.01, "momentum": 0.0},
+        )
+        trainer = Trainer(cfg, device="cpu", progress_bar=False)
+        penalties.append([trainer.train_step().get("l2_sp", 0.0) for _ in range(5)])
+        distances.append(sum(float(((p - q) ** 2).sum()) for p, q in zip(trainer.model.parameters(), w0)))
+    assert penalties[0] == [0.0] * 5 and penalties[1][0] == 0.0 and penalties[1][-1] > 0.0
+    assert distances[1] < 0.5 * distances[0], distances

@@ -51,6 +51,14 @@ class TrainConfig(ConfigModel):
             "the preset; neighbour limits are then the checkpoint's"
         ),
     )
+    l2_sp: float = Field(
+        0.0,
+        ge=0.0,
+        description=(
+            "L2-SP: adds l2_sp * sum((w - w0)^2) over the trained parameters to the loss, w0 = init_weights, so a "
+            "fine-tuning stays near its start (keeps what it did well elsewhere); 0 = off. Needs init_weights"
+        ),
+    )
     calibrate_scans: int = Field(
         24, ge=0, description=("Fresh run: calibrate neighbour limits on this many training scans; 0 = the preset's")
     )

@@ -7,6 +7,7 @@ Checkpoints: runs/<name>/last.pt every `checkpoint_minutes`, at each epoch end a
 the best model by validation registration recall goes to `export_path` (model-only format).
 The numpy half of a step (pair, augmentation, pyramids, kernel influences) runs on a thread one step
 ahead, so it overlaps the torch half on the other core; modules named in `freeze` are not trained.
+`l2_sp` > 0 adds the L2-SP penalty (distance to the starting weights) to the loss: fine-tuning stays near its start.
 """
 
 from __future__ import annotations
@@ -117,6 +118,7 @@ class Trainer:
         if self.model.cfg.loss.matchability_switch < 0 and not self.progress.matchability_enabled:
             self.progress.matchability_enabled, self.progress.matchability_step = True, self.progress.step
         self.loss_fn = PredatorLoss(self.model.cfg.loss, self.progress.matchability_enabled)
+        self.start_weights = self._start_weights() if cfg.l2_sp > 0 else {}
         self._stop_signal = False
         self._ahead = ThreadPoolExecutor(1, thread_name_prefix="prepare")
         self._next: Future | None = None
@@ -135,6 +137,22 @@ class Trainer:
             )
             p.best_metric, p.best_auc, p.best_step = float("-inf"), float("-inf"), -1
         p.validation_pairs = pairs
+
+    def _start_weights(self) -> dict[str, torch.Tensor]:
+        """w0 of the L2-SP penalty: init_weights' trained parameters (read again on resume, where the model is not)."""
+        if not self.cfg.init_weights:
+            raise ValueError("l2_sp > 0 keeps the weights near init_weights: set init_weights")
+        start, _ = load_checkpoint(self.cfg.init_weights)
+        state = start.state_dict()
+        return {
+            name: state[name].detach().to(self.device)
+            for name, parameter in self.model.named_parameters()
+            if parameter.requires_grad
+        }
+
+    def l2_sp_penalty(self) -> torch.Tensor:
+        parameters = dict(self.model.named_parameters())
+        return self.cfg.l2_sp * sum(((parameters[name] - w0) ** 2).sum() for name, w0 in self.start_weights.items())
 
     def _calibrated_config(self):
         """Fresh run: neighbour limits from evenly spread training scans, frozen into the config."""
@@ -177,7 +195,8 @@ class Trainer:
         self.optimizer.zero_grad(set_to_none=True)
         output = self.model.match(self.model.encode(prepared.source), self.model.encode(prepared.target))
         losses = self.loss_fn(output, sample.T_target_source)
-        total = losses["total"]
+        l2_sp = self.l2_sp_penalty() if self.start_weights else torch.zeros(())
+        total = losses["total"] + l2_sp
         finite = bool(torch.isfinite(total))
         grad_norm = float("nan")
         if finite:
@@ -188,6 +207,7 @@ class Trainer:
                 self.optimizer.step()
         self._update_switch(losses["matched_fraction"])
         self.progress.step += 1
+        penalty = {"l2_sp": l2_sp.item()} if self.start_weights else {}  # old runs' CSV columns stay as they were
         return {
             "total": total.item(),
             "circle": losses["circle"].item(),
@@ -197,6 +217,7 @@ class Trainer:
             "grad_norm": grad_norm,
             "points": len(sample.source) + len(sample.target),
             "skipped": float(not finite or not math.isfinite(grad_norm)),
+            **penalty,
         }
 
     def _update_switch(self, matched: float) -> None:
