@@ -17,6 +17,8 @@ import typer
 from predator_ros.tool import tool
 
 EXIT_NOT_WRITTEN, EXIT_USAGE, EXIT_BAD_BAG = 1, 2, 3
+# What the regression on the shipped sensors was measured with (docs/BENCHMARKS.md, "Adapt to an unseen sensor")
+DEFAULT_STEPS = 400
 
 
 def command(
@@ -25,8 +27,13 @@ def command(
     weights: Annotated[
         str | None, typer.Option(help="starting PREDATOR checkpoint (default: the shipped predator_ros/weights file)")
     ] = None,
-    minutes: Annotated[float, typer.Option(min=0.0, help="fine-tuning time on the CPU (min)")] = 30.0,
-    steps: Annotated[int | None, typer.Option(min=0, help="stop fine-tuning after this many steps")] = None,
+    minutes: Annotated[float, typer.Option(min=0.0, help="fine-tuning time on the CPU at most (min)")] = 30.0,
+    steps: Annotated[
+        int,
+        typer.Option(
+            min=0, help="fine-tuning steps at most: the measured default; more move further from the start weights"
+        ),
+    ] = DEFAULT_STEPS,
     config: Annotated[
         Path | None, typer.Option(help="AdaptConfig YAML (predator_ros/adapt/config.py): thresholds, fine-tuning")
     ] = None,
