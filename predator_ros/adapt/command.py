@@ -14,6 +14,14 @@ from typing import Annotated
 
 import typer
 
+from predator_ros.replay.command import (
+    DriftOption,
+    FieldsOption,
+    GroundTruthTopicOption,
+    KissIcpOption,
+    OdometryTopicOption,
+    TopicOption,
+)
 from predator_ros.tool import tool
 
 EXIT_NOT_WRITTEN, EXIT_USAGE, EXIT_BAD_BAG = 1, 2, 3
@@ -37,16 +45,12 @@ def command(
     config: Annotated[
         Path | None, typer.Option(help="AdaptConfig YAML (predator_ros/adapt/config.py): thresholds, fine-tuning")
     ] = None,
-    topic: Annotated[str | None, typer.Option(help="PointCloud2 topic (default: auto)")] = None,
-    fields: Annotated[str, typer.Option(help="names of the x, y, z fields")] = "x,y,z",
-    odometry_topic: Annotated[str | None, typer.Option(help="nav_msgs/Odometry topic (default: auto)")] = None,
-    ground_truth_topic: Annotated[
-        str | None, typer.Option(help="nav_msgs/Odometry ground truth (default: auto; '' for none)")
-    ] = None,
-    kiss_icp: Annotated[bool, typer.Option("--kiss-icp", help="odometry from the clouds with KISS-ICP")] = False,
-    drift: Annotated[
-        str, typer.Option(help="odometry made from ground truth (no odometry topic): SCALE,YAW_DEG_PER_M")
-    ] = "0.02,0.02",
+    topic: TopicOption = None,
+    fields: FieldsOption = "x,y,z",
+    odometry_topic: OdometryTopicOption = None,
+    ground_truth_topic: GroundTruthTopicOption = None,
+    kiss_icp: KissIcpOption = False,
+    drift: DriftOption = "0.02,0.02",
     no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress bars")] = False,
 ) -> None:
     from predator_ros.adapt.config import AdaptConfig

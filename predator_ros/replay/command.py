@@ -37,6 +37,24 @@ from predator_ros.tool import chosen, parse, tool
 EXIT_USAGE, EXIT_BAD_BAG, EXIT_INTERRUPTED = 2, 3, 130
 
 
+# How a drive is read from a bag: the replay's options, shared with every command that reads drives as it does.
+TopicOption = Annotated[str | None, typer.Option("--topic", help="PointCloud2 topic (default: auto)")]
+FieldsOption = Annotated[str, typer.Option("--fields", help="names of the x, y, z fields")]
+OdometryTopicOption = Annotated[
+    str | None, typer.Option("--odometry-topic", help="nav_msgs/Odometry topic (default: auto)")
+]
+GroundTruthTopicOption = Annotated[
+    str | None, typer.Option("--ground-truth-topic", help="nav_msgs/Odometry ground truth (default: auto; '' for none)")
+]
+KissIcpOption = Annotated[bool, typer.Option("--kiss-icp", help="odometry from the clouds with KISS-ICP")]
+DriftOption = Annotated[
+    str,
+    typer.Option(
+        "--drift", help="odometry simulated from ground truth (no odometry topic), drifting: SCALE,YAW_DEG_PER_M"
+    ),
+]
+
+
 def command(
     bag: Annotated[Path, typer.Argument(help="rosbag2 directory, .mcap / .db3 file, or ROS 1 .bag")],
     out: Annotated[Path | None, typer.Option(help="output directory (default: runs/replay_<bag name>)")] = None,
@@ -66,16 +84,12 @@ def command(
             help="override a mapping parameter, e.g. --set loop.search_radius=30 (repeatable)",
         ),
     ] = None,
-    topic: Annotated[str | None, typer.Option(help="PointCloud2 topic (default: auto)")] = None,
-    fields: Annotated[str, typer.Option(help="names of the x, y, z fields")] = "x,y,z",
-    odometry_topic: Annotated[str | None, typer.Option(help="nav_msgs/Odometry topic (default: auto)")] = None,
-    ground_truth_topic: Annotated[
-        str | None, typer.Option(help="nav_msgs/Odometry ground truth (default: auto; '' for none)")
-    ] = None,
-    kiss_icp: Annotated[bool, typer.Option("--kiss-icp", help="odometry from the clouds with KISS-ICP")] = False,
-    drift: Annotated[
-        str, typer.Option(help="simulated odometry drift from ground truth: SCALE,YAW_DEG_PER_M")
-    ] = "0.02,0.02",
+    topic: TopicOption = None,
+    fields: FieldsOption = "x,y,z",
+    odometry_topic: OdometryTopicOption = None,
+    ground_truth_topic: GroundTruthTopicOption = None,
+    kiss_icp: KissIcpOption = False,
+    drift: DriftOption = "0.02,0.02",
     save_map: Annotated[
         Path | None,
         typer.Option(
