@@ -35,6 +35,8 @@ registrar:
     verification.method: "predator"
     # PREDATOR checkpoint; empty: the shipped predator_ros/weights file (read-only)
     verification.weights: ""
+    # How far loop verification (its thread and its child process) yields the CPU to the scan path (decoding, KISS-ICP): the nice value it adds to its own; 0: the same priority (valid: 0 .. 19; read-only)
+    verification.niceness: 10
     # Torch device of the PREDATOR network, e.g. 'cpu', 'cuda' or 'cuda:1' (only 'predator' uses it); one torch cannot use here stops the start with the reason (read-only)
     verification.device: "cpu"
 

@@ -80,6 +80,16 @@ class NodeSettings(ConfigModel):
         alias="verification.weights",
         description=("PREDATOR checkpoint; empty: the shipped predator_ros/weights file"),
     )
+    niceness: int = Field(
+        10,
+        ge=0,
+        le=19,
+        alias="verification.niceness",
+        description=(
+            "How far loop verification (its thread and its child process) yields the CPU to the scan path (decoding, "
+            "KISS-ICP): the nice value it adds to its own; 0: the same priority"
+        ),
+    )
     device: str = Field(
         "cpu",
         alias="verification.device",

@@ -50,7 +50,7 @@ def test_clouds_shed_before_the_odometry_are_a_reported_break_with_no_edge_acros
     # The node's scan thread stalls for a second: its backlog of 2 sheds the clouds KISS-ICP needed. KISS-ICP in
     # its child process, as in the node: the restart goes down the pipe too.
     pipeline = LoopClosurePipeline(with_updates(CONFIG, {"odometry.kiss_icp_process": True}), verifier=None)
-    book = InputBook(ScanBacklog(size=2, max_bytes=2**30))
+    book = InputBook(ScanBacklog(size=2, max_bytes=2**30), ScanBacklog(size=2, max_bytes=2**30))
     events = []
     try:
         for i, (stamp, points) in enumerate(_drive(45)):
@@ -96,3 +96,44 @@ def test_the_watch_tells_gaps_and_implausible_steps_from_a_drive():
     watch.restart(stamp + PERIOD, guess)
     turned = guess @ from_xyz_rpy(1.0, 0, 0, 0, 0, np.radians(60.0))  # 600 deg/s
     assert watch.check(stamp + 2 * PERIOD, turned)[0] == "implausible_turn"
+
+
+def _mapped(split: bool, map_every: int = 1):
+    """The drive with scans 20-24 missing (a break), mapped at once or, as in the node, on a mapping backlog of 2
+    worked off after every `map_every` scans: (pipeline, its events, the backlog)."""
+    pipeline = LoopClosurePipeline(CONFIG, verifier=None)
+    backlog = ScanBacklog(size=2, max_bytes=2**30)
+    if split:
+        pipeline.map_on_own_thread(backlog)
+    events = []
+    for i, (stamp, points) in enumerate(_drive(40)):
+        if 20 <= i < 25:
+            continue
+        events.append(pipeline.process_scan(stamp, points))
+        while split and i % map_every == 0 and (mapped := pipeline.map_next(timeout=0.0)) is not None:
+            events.append(mapped)
+    while split and (mapped := pipeline.map_next(timeout=0.0)) is not None:
+        events.append(mapped)
+    return pipeline, events, backlog
+
+
+def test_mapping_on_its_own_thread_maps_as_mapping_at_once_and_sheds_only_the_mapping():
+    at_once, at_once_events, _ = _mapped(split=False)
+    split, split_events, backlog = _mapped(split=True)
+    assert backlog.shed == 0
+    assert np.array_equal(split.keyframes.stamps, at_once.keyframes.stamps)
+    assert split.session_starts == at_once.session_starts == [0, split.session_starts[1]]
+    assert _edges(split) == _edges(at_once)
+    assert [b for e in split_events for b in e.odometry_breaks] == [
+        b for e in at_once_events for b in e.odometry_breaks
+    ]
+    # Mapping far behind (worked off every 8th scan): scans lose their keyframes, shed from the mapping backlog, but
+    # the break's session start is never shed, and every scan had odometry (KISS-ICP kept its track: no second break).
+    behind, behind_events, backlog = _mapped(split=True, map_every=8)
+    assert backlog.shed > 0 and behind.keyframes.next_id < at_once.keyframes.next_id
+    assert len(behind.session_starts) == 2
+    assert behind.stats.as_dict()["odometry_breaks"] == {"scan_gap": 1}
+    stamps, poses = behind.keyframes.stamps, behind.keyframes.poses
+    after = np.flatnonzero(stamps >= stamps[behind.session_starts[1]])
+    travelled = np.linalg.norm(poses[after[-1]][:3, 3] - poses[after[0]][:3, 3])
+    assert len(after) >= 2 and abs(travelled - STEP / PERIOD * (stamps[after[-1]] - stamps[after[0]])) < 0.2

@@ -176,41 +176,49 @@ class KissIcpOdometry:
         """Register the next scan (N, 3) and return its T_odom_base; None when it fits the previous scan
         nowhere (refused: KISS-ICP's state is unchanged)."""
         points = np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float64)
+        kiss = self._kiss
+        # Voxelised once here for the guess and the fit; register_frame repeats it (a few ms) to stay the library's
+        # own step. Deskewing is off, so the preprocessing does not depend on the motion guess.
+        source, frame_downsample = kiss.voxelize(kiss.preprocessor.preprocess(points, self._no_times, kiss.last_delta))
         if self._previous is not None:
-            delta, fit, size = self._best_delta(points)
-            if fit < self.MIN_FIT and (self._refused < self.MAX_REFUSED or size > self.FIT_POINTS):
+            delta, fit = self._best_delta(source)
+            if fit < self.MIN_FIT and (self._refused < self.MAX_REFUSED or len(source) > self.FIT_POINTS):
                 self._refused += 1
                 return None
-            self._kiss.last_delta = delta
+            kiss.last_delta = delta
         self._refused = 0
-        frame, _ = self._kiss.register_frame(points, self._no_times)
-        _, downsampled = self._kiss.voxelize(frame)
-        self._previous = (cKDTree(downsampled), self._kiss.last_pose.copy())
-        return self._kiss.last_pose.copy()
+        kiss.register_frame(points, self._no_times)
+        self._previous = (cKDTree(frame_downsample), kiss.last_pose.copy())
+        return kiss.last_pose.copy()
 
-    def _best_delta(self, points: np.ndarray) -> tuple[np.ndarray, float, int]:
-        """The motion guess for this scan, how well it fits the previous scan, and the scan's number of
-        registration points: KISS-ICP's prediction, or a turned one when that fits badly and the turned one
-        fits better."""
+    def _best_delta(self, source: np.ndarray) -> tuple[np.ndarray, float]:
+        """The motion guess for this scan (its registration points `source`) and how well it fits the previous
+        scan: KISS-ICP's prediction, or a turned one when that fits badly and the turned one fits better."""
         kiss = self._kiss
-        source, _ = kiss.voxelize(kiss.preprocessor.preprocess(points, self._no_times, kiss.last_delta))
-        size = len(source)
-        source = source[:: -(-size // self.FIT_POINTS) or 1]  # evenly thinned to at most FIT_POINTS
+        source = source[:: -(-len(source) // self.FIT_POINTS) or 1]  # evenly thinned to at most FIT_POINTS
         sigma = kiss.adaptive_threshold.get_threshold()
+        tree, T_odom_previous = self._previous
 
-        def fit(delta: np.ndarray) -> float:
-            T = self._ranking.align_points_to_map(source, kiss.local_map, kiss.last_pose @ delta, 3 * sigma, sigma)
-            tree, T_odom_previous = self._previous
+        def near_previous(T_odom_scan: np.ndarray) -> float:
             distances, _ = tree.query(
-                transform_points(invert(T_odom_previous) @ T, source),
+                transform_points(invert(T_odom_previous) @ T_odom_scan, source),
                 distance_upper_bound=kiss.config.mapping.voxel_size,
             )
             return float(np.mean(np.isfinite(distances)))
 
+        def fit(delta: np.ndarray) -> float:
+            return near_previous(
+                self._ranking.align_points_to_map(source, kiss.local_map, kiss.last_pose @ delta, 3 * sigma, sigma)
+            )
+
         predicted = kiss.last_delta
+        # Most predictions land on the previous scan as they are: no ranking ICP then (a third of the scan's cost).
+        best_fit = near_previous(kiss.last_pose @ predicted)
+        if best_fit >= self.MIN_INLIER_FRACTION:
+            return predicted, best_fit
         best_fit = fit(predicted)
         if best_fit >= self.MIN_INLIER_FRACTION:
-            return predicted, best_fit, size
+            return predicted, best_fit
         best = predicted
         for yaw in self.TURN_GUESSES_DEG:
             delta = predicted @ from_xyz_rpy(0.0, 0.0, 0.0, 0.0, 0.0, np.radians(yaw))
@@ -218,7 +226,7 @@ class KissIcpOdometry:
             if delta_fit > best_fit:
                 best, best_fit = delta, delta_fit
         self.turn_recoveries += best is not predicted
-        return best, best_fit, size
+        return best, best_fit
 
 
 class KissIcpProcess:

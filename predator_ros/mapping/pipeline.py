@@ -4,6 +4,8 @@ Two entry points, meant for two threads:
   process_scan()   scan thread:   checks -> odometry -> keyframe? -> deskew -> pose-graph node -> candidates -> queue
   verify_pending() worker thread: new keyframes' edges by ICP -> queue -> encode once -> verify -> accept?
                                   -> loop edge -> event
+The node splits the scan thread in two (map_on_own_thread): process_scan gives each scan its odometry, and
+map_next() does the rest on a mapping thread, so the odometry keeps the sensor's rate.
 The steps live in scan_checks.py, odometry.py, odometry_edges.py, candidates.py, acceptance.py; the map they
 build (keyframes, pose graph, loops, sessions) in keyframe_map.py, under one lock held only for bookkeeping.
 """
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import threading
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +28,7 @@ from predator_ros.mapping.events import LoopEvent, PairOutcome, ScanEvents
 from predator_ros.mapping.keyframe_map import Encoder, KeyframeMap, Verifier
 from predator_ros.mapping.odometry import ContinuedOdometry, MatchedScan, OdometrySource, OdometryWatch, Released
 from predator_ros.mapping.scan_checks import RESTART, RecentMotion, StampTimeline, checked_scan
+from predator_ros.mapping.scan_intake import ScanBacklog
 from predator_ros.mapping.verification_queue import VerificationQueue
 from predator_ros.registration.concurrency import run_both
 
@@ -51,6 +55,8 @@ class LoopClosurePipeline(KeyframeMap):
         self._motion = RecentMotion()  # deskews the keyframes
         self._worker_busy = False  # verify_pending is measuring edges or verifying, not waiting for work
         self._scan_lock = threading.Lock()  # scan-path calls in turn: odometry and keyframes are sequential
+        self._mapping: ScanBacklog | None = None  # the mapping steps waiting for map_next; None: mapped at once
+        self._mapping_lock = threading.Lock()  # mapping steps in turn
 
     # ---- scan thread -------------------------------------------------------------------------------------
 
@@ -73,7 +79,9 @@ class LoopClosurePipeline(KeyframeMap):
         # 2. Stamp order: a restarted timeline is a new session (odometry cannot continue into it).
         previous, timeline = self.scan_timeline.newest, self.scan_timeline.check(stamp)
         if timeline == RESTART:
-            events.timeline_restart = (previous, stamp, self.start_session())
+            with self._scan_lock:
+                self._restart_odometry()
+            self._then_map(partial(self._timeline_session, previous, stamp), events, shed=False)
             self.scan_timeline.check(stamp)  # the first stamp of the new session's timeline
             self.stats.add("counts", "timeline_restarts")
         elif timeline:
@@ -86,7 +94,8 @@ class LoopClosurePipeline(KeyframeMap):
                     released = self._watched(released, events)
             self._process_released(released, events)
         # 4. The edge backlog, outside the scan lock (odometry is not held up), only when it grew long.
-        self.measure_edges(max_pending=EDGE_BACKLOG)
+        if self._mapping is None:
+            self.measure_edges(max_pending=EDGE_BACKLOG)
         return events
 
     def add_odometry(self, stamp: float, T_odom_base: np.ndarray) -> ScanEvents:
@@ -105,8 +114,39 @@ class LoopClosurePipeline(KeyframeMap):
             return events
         with self._scan_lock:
             self._process_released(self.odometry.odometry(stamp, T_odom_base), events)
+        if self._mapping is None:
+            self.measure_edges(max_pending=EDGE_BACKLOG)
+        return events
+
+    def map_on_own_thread(self, backlog: ScanBacklog) -> None:
+        """From now on each scan's mapping (keyframe, place, candidates; the session starts between them) waits in
+        `backlog` for map_next() on another thread: the scan path only gives scans their odometry, whatever a
+        keyframe costs on a busy machine. When mapping falls behind, `backlog` sheds the oldest scans' mapping
+        (`scans_unmapped` in the node's ~/stats: keyframes and candidates lost, never the odometry's input)."""
+        self._mapping = backlog
+
+    @property
+    def maps_on_own_thread(self) -> bool:
+        return self._mapping is not None
+
+    def map_next(self, timeout: float) -> ScanEvents | None:
+        """Map the oldest waiting scan (or start its session), waiting up to `timeout` s for one; None when none came."""
+        step = self._mapping.get(timeout)
+        if step is None:
+            return None
+        events = ScanEvents()
+        with self._mapping_lock:
+            step(events)
         self.measure_edges(max_pending=EDGE_BACKLOG)
         return events
+
+    def _then_map(self, step, events: ScanEvents, nbytes: int = 0, shed: bool = True) -> None:
+        """Run a mapping step on `events` now, or queue it (holding `nbytes` of points) for map_next
+        (map_on_own_thread); `shed`: the backlog may drop it (a scan's mapping may go, a session start may not)."""
+        if self._mapping is None:
+            step(events)
+        else:
+            self._mapping.put(step, nbytes, shed)
 
     def continue_odometry(self, stamp: float, T_saved_odom_base: np.ndarray) -> None:
         """Carry the odometry into the saved odometry frame from here: the scan at `stamp` lies at
@@ -141,21 +181,27 @@ class LoopClosurePipeline(KeyframeMap):
         if not reason:
             return released
         self.stats.add("odometry_breaks", reason)
-        self._motion.clear()  # the motion across the break deskews nothing
         source = self.odometry.source if isinstance(self.odometry, ContinuedOdometry) else self.odometry
         # The new frame is carried to the best guess of the scan's pose, so the trajectory and /tf go on from there.
         self.odometry = ContinuedOdometry(source, scan.stamp, T_odom_base)
         restarted = self.odometry.restart_at(scan.stamp, scan.payload)
         self._watch.restart(scan.stamp, T_odom_base)
-        session = self.begin_session(self.T_map_odom())  # drawn where the map had the odometry frame
-        events.odometry_breaks.append((scan.stamp, reason, session))
+        self._then_map(partial(self._break_session, scan.stamp, reason), events, shed=False)
         return Released(restarted.matched, released.dropped + restarted.dropped)
+
+    def _break_session(self, stamp: float, reason: str, events: ScanEvents) -> None:
+        """The mapping side of an odometry break: a new session, drawn where the map had the odometry frame."""
+        events.odometry_breaks.append((stamp, reason, self._new_session(self.T_map_odom())))
+
+    def _timeline_session(self, previous: float, first: float, events: ScanEvents) -> None:
+        """The mapping side of restarted scan stamps: a new session."""
+        events.timeline_restart = (previous, first, self._new_session())
 
     def _process_released(self, released: Released, events: ScanEvents) -> None:
         for stamp, reason in released.dropped:
             self._drop_scan(events, stamp, reason)
         for scan in released.matched:
-            self._process_posed_scan(scan, events)
+            self._then_map(partial(self._process_posed_scan, scan), events, scan.payload.nbytes)
 
     def _process_posed_scan(self, scan: MatchedScan, events: ScanEvents) -> None:
         events.scans_processed += 1
@@ -287,11 +333,18 @@ class LoopClosurePipeline(KeyframeMap):
         """The next scans are a new drive in its own odometry frame (e.g. after loading a saved map); returns
         the session's index. Its first scan becomes a keyframe; odometry starts afresh."""
         with self._scan_lock, self._lock:
-            self._motion.clear()
-            self.odometry.close()
-            self.odometry = OdometrySource(self.config.odometry)
-            self._new_timelines()  # e.g. the next bag's stamps start earlier
-            return self.begin_session()
+            self._restart_odometry()
+            return self._new_session()
+
+    def _restart_odometry(self) -> None:
+        self.odometry.close()
+        self.odometry = OdometrySource(self.config.odometry)
+        self._new_timelines()  # e.g. the next bag's stamps start earlier
+
+    def _new_session(self, T_map_odom: np.ndarray | None = None) -> int:
+        """begin_session, with no deskewing across its start."""
+        self._motion.clear()
+        return self.begin_session(T_map_odom)
 
     def _new_timelines(self) -> None:
         self.scan_timeline = StampTimeline(self.config.scan)

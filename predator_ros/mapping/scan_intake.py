@@ -5,9 +5,10 @@ nothing piles up unseen in the middleware's history; the scan thread takes them 
 cannot keep up, the backlog sheds its oldest message for each new one (counted), also when the waiting messages
 exceed a size in bytes: the newest scans, where the robot is now, are the ones processed. Each cloud shed is one the
 odometry never sees: a stretch of them is a gap after which the pipeline reports an odometry break (odometry.py,
-OdometryWatch) and starts a new odometry segment, never silently. What never reached the node is counted twice
-over: by the middleware's message-lost event where it reports one, and by StreamGaps from the stamps of what
-arrived.
+OdometryWatch) and starts a new odometry segment, never silently. The node's mapping thread has a ScanBacklog of
+its own (LoopClosurePipeline.map_on_own_thread): what that one sheds had its odometry, and only misses its keyframe.
+What never reached the node is counted twice over: by the middleware's message-lost event where it reports one,
+and by StreamGaps from the stamps of what arrived.
 InputBook keeps the node's counts of its inputs and the warnings it gave once (ROS-free, as the rest here).
 """
 
@@ -24,24 +25,28 @@ MB = 2**20
 
 class ScanBacklog:
     """At most `size` items, and `max_bytes` of them, waiting for one consumer; a put beyond either sheds the
-    oldest (the newest always stays, whatever its size)."""
+    oldest that may be shed (an item put with `shed=False` never is; the newest always stays, whatever its size)."""
 
     def __init__(self, size: int, max_bytes: int):
         self.size, self.max_bytes = size, max_bytes
         self.shed = 0
         self.bytes = 0  # of the waiting items
-        self._items: deque[tuple[Any, int]] = deque()
+        self._items: deque[tuple[Any, int, bool]] = deque()
         self._ready = threading.Condition()
 
     def __len__(self) -> int:
         return len(self._items)
 
-    def put(self, item: Any, nbytes: int = 0) -> None:
+    def put(self, item: Any, nbytes: int = 0, shed: bool = True) -> None:
         with self._ready:
-            self._items.append((item, nbytes))
+            self._items.append((item, nbytes, shed))
             self.bytes += nbytes
-            while len(self._items) > 1 and (len(self._items) > self.size or self.bytes > self.max_bytes):
-                self.bytes -= self._items.popleft()[1]
+            while len(self._items) > self.size or self.bytes > self.max_bytes:
+                oldest = next((i for i, (_, _, may) in enumerate(list(self._items)[:-1]) if may), None)
+                if oldest is None:
+                    break
+                self.bytes -= self._items[oldest][1]
+                del self._items[oldest]
                 self.shed += 1
             self._ready.notify()
 
@@ -52,7 +57,7 @@ class ScanBacklog:
                 self._ready.wait(timeout)
             if not self._items:
                 return None
-            item, nbytes = self._items.popleft()
+            item, nbytes, _ = self._items.popleft()
             self.bytes -= nbytes
             return item
 
@@ -108,8 +113,10 @@ class InputBook:
     finite points), shed by the backlog, reported lost by the middleware and missing by stamp; odometry
     messages; inputs not used, by reason; when each candidate was queued (its latency to the verdict)."""
 
-    def __init__(self, backlog: ScanBacklog):
-        self.backlog, self.stream_gaps = backlog, StreamGaps()
+    def __init__(self, backlog: ScanBacklog, mapping: ScanBacklog):
+        """`backlog`: the clouds waiting for the scan thread; `mapping`: the scans waiting for the mapping thread
+        (LoopClosurePipeline.map_on_own_thread)."""
+        self.backlog, self.mapping, self.stream_gaps = backlog, mapping, StreamGaps()
         self.clouds_taken = self.clouds_received = self.points_received = self.odometry_received = 0
         self.messages_lost = 0  # what the middleware reported lost
         self.rejected: Counter[str] = Counter()  # inputs not used, by reason
@@ -222,12 +229,16 @@ class InputBook:
             "rejected_inputs": dict(self.rejected),
             "backlog_length": len(self.backlog),
             "backlog_mb": round(self.backlog.bytes / MB, 1),
+            "scans_unmapped": self.mapping.shed,  # had odometry, but mapping was too far behind for their keyframes
+            "mapping_backlog_length": len(self.mapping),
         }
 
     def summary(self, progress: dict, dropped: dict, breaks: dict) -> str:
         text = (
             f"received {self.clouds_received} clouds ({self.points_received} finite points), skipped "
-            f"{self.clouds_rejected} unusable, shed {self.backlog.shed}; {progress['keyframes']} keyframes, "
+            f"{self.clouds_rejected} unusable, shed {self.backlog.shed}"
+            + (f", {self.mapping.shed} not mapped" if self.mapping.shed else "")
+            + f"; {progress['keyframes']} keyframes, "
             f"{progress['candidates']} "
             f"candidates, {progress['verified']} verified, {progress['accepted']} accepted"
         )

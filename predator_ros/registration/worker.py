@@ -17,15 +17,17 @@ import threading
 import numpy as np
 
 from predator_ros.registration import build
+from predator_ros.registration.concurrency import yield_cpu
 
 STOP_TIMEOUT_S = 1.0  # then a registration in progress is killed
 
 
 class RegistrationWorker:
-    def __init__(self, method: str, weights: str, device: str, name: str = "registrar-requests"):
-        """`method`: what register() uses unless told another; `weights`, `device`: PREDATOR's."""
+    def __init__(self, method: str, weights: str, device: str, name: str = "registrar-requests", niceness: int = 0):
+        """`method`: what register() uses unless told another; `weights`, `device`: PREDATOR's; `niceness`: how far
+        the child yields the CPU to its parent's other work (concurrency.yield_cpu)."""
         self.method, self.name = method, name
-        self._arguments = (weights, device)
+        self._arguments = (weights, device, niceness)
         self._lock = threading.Lock()  # one request at a time on the pipe
         self._pipe = self._process = None
 
@@ -79,10 +81,11 @@ class RegistrationWorker:
                 self._process.kill()
 
 
-def _serve(weights: str, device: str, pipe) -> None:
+def _serve(weights: str, device: str, niceness: int, pipe) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it closes the pipe
+    yield_cpu(niceness)
     registrations = {}  # method -> its registration, built on its first request
     while True:
         try:

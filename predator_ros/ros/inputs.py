@@ -1,8 +1,9 @@
-"""The registrar's inputs: the cloud and odometry subscriptions, and the scan thread that works off the backlog.
+"""The registrar's inputs: the cloud and odometry subscriptions, the scan thread that works off the backlog, and
+the mapping thread after it.
 
 The cloud callback only stamps each cloud and puts it into the bounded backlog (mapping/scan_intake.py), so DDS
-is always read at once; the scan thread decodes, relocalizes at start-up (mapping/relocalization.py) and maps
-it. Odometry has a mutually exclusive callback group of its own, so a busy cloud stream never starves it (the
+is always read at once; the scan thread decodes, relocalizes at start-up (mapping/relocalization.py) and gives it
+its odometry; the mapping thread maps it (keyframe, place, candidates). Odometry has a mutually exclusive callback group of its own, so a busy cloud stream never starves it (the
 pipeline serialises the two itself). Stamps outside what a ROS Time can carry on the outputs (STAMP_RANGE)
 are refused on arrival; every input not used is counted by reason in the node's InputBook, and logged
 (throttled, or once per kind).
@@ -85,6 +86,16 @@ class RegistrarInputs:
                     self.process_cloud(*item)
                 except Exception as error:  # noqa: BLE001 - one cloud must never stop the scan thread
                     self.reject("processing_failed", f"could not process a cloud: {error!r}")
+
+    def map_scans(self) -> None:
+        """The mapping thread: keyframes, places and candidates of the scans the scan thread gave odometry, in order."""
+        while not self.stopping.is_set():
+            try:
+                events = self.pipeline.map_next(timeout=0.2)
+                if events is not None and self.node.context.ok():
+                    self._handle(events)
+            except Exception as error:  # noqa: BLE001 - one scan must never stop the mapping thread
+                self.reject("processing_failed", f"could not map a scan: {error!r}")
 
     def stamp(self, header, what: str, reason: str) -> float | None:
         """The header stamp in seconds, or None (refused, counted) when it is no time or outputs could not

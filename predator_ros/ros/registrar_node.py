@@ -2,7 +2,11 @@
 
 Threads: the cloud callback only queues each cloud into a bounded backlog (inputs.py, scan_intake.py) that a
 scan thread of the node works off in order, shedding the oldest waiting cloud when odometry falls behind
-(`scan.backlog`, `scan.backlog_mb`, counted); odometry and timers each have a mutually exclusive callback
+(`scan.backlog`, `scan.backlog_mb`, counted). With KISS-ICP (no odometry topic) the scan thread only decodes and gives each cloud its odometry;
+a mapping thread makes the keyframes, places and candidates from a backlog of
+its own of the same bounds, which sheds the mapping of the oldest scans (`scans_unmapped`), never their odometry,
+when it falls behind (LoopClosurePipeline.map_on_own_thread). Verification yields the CPU to both
+(`verification.niceness`). Odometry and timers each have a mutually exclusive callback
 group, so under a MultiThreadedExecutor (main() uses one) odometry is never starved by a busy cloud stream.
 The services answer on a DDS participant and executor of their
 own (services.py), so a cheap request (an unknown id, a bad cloud) answers at once while clouds flood in
@@ -43,6 +47,7 @@ from predator_ros.mapping.scan_intake import MB, InputBook, ScanBacklog
 from predator_ros.mapping.verifiers import build_verification
 from predator_ros.node_settings import NODE_NAMES
 from predator_ros.registration import DEFAULT_WEIGHTS, WeightsNotFoundError
+from predator_ros.registration.concurrency import yield_cpu
 from predator_ros.registration.worker import RegistrationWorker
 from predator_ros.ros.inputs import RegistrarInputs
 from predator_ros.ros.parameters import RegistrarParameters
@@ -66,7 +71,7 @@ class RegistrarNode(Node):
         self.parameters = RegistrarParameters(self, self._on_parameters_changed)
         s = self.parameters.settings
         self.verification = _verification(s)
-        self.verification_worker = RegistrationWorker(s.method, s.weights, s.device, "registrar-verify")
+        self.verification_worker = RegistrationWorker(s.method, s.weights, s.device, "registrar-verify", s.niceness)
         self.verification_worker.start()  # mapping verifies soon: its memory is there from the start, not mid-drive
         if s.load_directory or s.prior_map:
             self.pipeline = LoopClosurePipeline.load(
@@ -77,7 +82,9 @@ class RegistrarNode(Node):
         if s.prior_map:  # the saved map is session 0; this drive starts in an odometry frame of its own
             self.pipeline.start_session()
         scan = self.pipeline.config.scan
-        self.intake = InputBook(ScanBacklog(scan.backlog, int(scan.backlog_mb * MB)))
+        self.intake = InputBook(*(ScanBacklog(scan.backlog, int(scan.backlog_mb * MB)) for _ in range(2)))
+        if not s.odometry_topic:  # KISS-ICP's cost must not wait for mapping's (with a topic, odometry only buffers)
+            self.pipeline.map_on_own_thread(self.intake.mapping)
         self.registration_worker = RegistrationWorker(s.method, s.weights, s.device)  # ~/register_clouds
         self.trajectory_changed = False  # keyframes or loops since the trajectory was last published
         self.outputs = RegistrarPublishers(self, self.pipeline)
@@ -95,8 +102,11 @@ class RegistrarNode(Node):
         self.threads_left: list[str] = []  # the threads still running when destroy_node stopped waiting
         self._worker = threading.Thread(target=self._verify_candidates, name="registrar-verify", daemon=True)
         self._scans = threading.Thread(target=self.inputs.process_scans, name="registrar-scans", daemon=True)
+        self._mapping = threading.Thread(target=self.inputs.map_scans, name="registrar-mapping", daemon=True)
         self._worker.start()
         self._scans.start()
+        if self.pipeline.maps_on_own_thread:
+            self._mapping.start()
         self.service_handlers = RegistrarServices(self)  # answering from now on, on their own participant
         odometry = (
             f"odometry from {self.resolve_topic_name(s.odometry_topic)}"
@@ -135,6 +145,7 @@ class RegistrarNode(Node):
     # ---- verification (worker thread) and its outputs ---------------------------------------------------
 
     def _verify_candidates(self) -> None:
+        yield_cpu(self.parameters.settings.niceness)  # on 2 cores the odometry must keep the sensor's rate first
         while not self._stopping.is_set():
             try:
                 for event in self.pipeline.verify_pending(max_items=1, timeout=0.2):
@@ -172,7 +183,8 @@ class RegistrarNode(Node):
         if names - NODE_NAMES:
             self.pipeline.reconfigure(self.parameters.mapping_config())
             scan = self.pipeline.config.scan
-            self.intake.backlog.size, self.intake.backlog.max_bytes = scan.backlog, int(scan.backlog_mb * MB)
+            for backlog in (self.intake.backlog, self.intake.mapping):
+                backlog.size, backlog.max_bytes = scan.backlog, int(scan.backlog_mb * MB)
             self.get_logger().info(f"applied {', '.join(sorted(names))}")
 
     def counts(self) -> dict:
@@ -196,9 +208,11 @@ class RegistrarNode(Node):
         if stopping is not None:
             stopping.set()
             deadline = time.monotonic() + STOP_TIMEOUT_S  # a scan or pair in progress is abandoned after it
-            for thread in (self._scans, self._worker):
-                thread.join(timeout=max(0.0, deadline - time.monotonic()))
-            self.threads_left = [thread.name for thread in (self._scans, self._worker) if thread.is_alive()]
+            threads = (self._scans, self._mapping, self._worker)
+            for thread in threads:
+                if thread.ident is not None:  # started
+                    thread.join(timeout=max(0.0, deadline - time.monotonic()))
+            self.threads_left = [thread.name for thread in threads if thread.is_alive()]
             self.pipeline.odometry.close()
             self.registration_worker.close()  # a request registering there gets its answer: failed
         if getattr(self, "verification_worker", None) is not None:  # started first thing in _setup

@@ -203,6 +203,7 @@ class RealtimePlayer:
             all(c == counts[0] for c in counts)
             and node.get("backlog_length", 1) == 0
             and node.get("queue_length", 1) == 0
+            and node.get("mapping_backlog_length", 0) == 0
             and counts[-1]["counts"].get("verified", 0) <= closures
         )
 
