@@ -1,10 +1,15 @@
-"""Loop candidate search: radius, recent past excluded by travel AND time, count cap, suppression."""
+"""Loop candidate search: radius, recent past excluded by travel AND time, count cap, suppression; a revisit
+beyond the old radius, and the loops a revisit adds (real ICP verification, real pose graph)."""
 
 import numpy as np
 import pytest
+from registration_scene import scan, street_scene
 
+from predator_ros.geometry.transforms import from_xyz_rpy, invert, rotation_angle_deg
+from predator_ros.mapping import LoopClosurePipeline, MappingConfig, with_updates
 from predator_ros.mapping.candidates import CandidateSearch
 from predator_ros.mapping.config import LoopConfig
+from predator_ros.registration import IcpPointToPlane
 
 
 def _out_and_back(count: int = 60, step: float = 2.0):
@@ -137,3 +142,63 @@ def test_each_earlier_pass_gets_a_candidate_before_the_closest_pass_gets_more():
     # the closest of the first pass (4 or 5), the closest of the second (44 or 45), then the next closest
     assert [c.target_id for c in candidates] == [4, 44, 5]
     assert candidates[0].distance < candidates[1].distance
+
+
+def test_a_revisit_beyond_the_old_radius_is_proposed_right_after_a_loop():
+    # Issue 26: a pass 35 m aside (10-12 % overlap, which PREDATOR registers) right after a loop had re-anchored the
+    # estimate, so the radius had not grown for drift: the old 25 m radius proposed nothing, the default does.
+    positions, stamps, travelled = _out_and_back(count=120, step=1.5)
+    positions[60:, 1] = 35.0
+    verifiable = np.ones(len(positions), dtype=bool)
+    query = 100  # above keyframe 19 of the first pass, 35 m aside, 121 m back along the path
+    for radius, found in ((25.0, False), (LoopConfig().search_radius, True)):
+        config = LoopConfig(search_radius=radius)
+        search = CandidateSearch(config)
+        search.loop_accepted(query - config.min_interval, 40)  # a loop just before: not suppressed, 3 m since
+        assert not search.suppressed(query) and search.radii(query, travelled)[19] < radius + 0.5
+        targets = [c.target_id for c in search.find(query, positions, stamps, travelled, verifiable)]
+        assert (targets[:1] == [19]) is found, (radius, targets)
+
+
+def test_a_revisit_adds_loops_spread_along_it_every_min_interval_keyframes():
+    # Out along a street (lane y = -2) and back the other way (y = +2), odometry taken as it is, loops verified by
+    # ICP from the prior as they come: the return pass gets a loop every min_interval keyframes, not one.
+    world = street_scene(seed=3)
+    xs = np.arange(-40.0, 41.0, 2.0)
+    truth = [from_xyz_rpy(x, -2.0, 1.7, 0, 0, 0.0) for x in xs] + [
+        from_xyz_rpy(x, 2.0, 1.7, 0, 0, np.pi) for x in xs[::-1]
+    ]
+    config = with_updates(
+        MappingConfig(),
+        {
+            "keyframe.distance": 1.9,
+            "keyframe.voxel_size": 0.4,
+            "loop.place_recognition": "none",
+            "pose_graph.odometry_edges": "odometry",
+            "acceptance.min_inliers": 0,  # ICP reports no feature inliers
+            "acceptance.min_inlier_ratio": 0.0,
+            "acceptance.min_fitness": 0.5,
+            "acceptance.max_rmse": 0.2,
+        },
+    )
+    icp = IcpPointToPlane()
+    pipeline = LoopClosurePipeline(
+        config, lambda source, target, init: icp.register(source.points, target.points, init)
+    )
+    loops = []
+    for i, T in enumerate(truth):
+        pipeline.process_scan(i * 0.2, scan(world, T, 30.0, seed=i), T)
+        loops += [event for event in pipeline.verify_pending() if event.accepted]
+    interval = config.loop.min_interval
+    sources = sorted(event.source_id for event in loops)
+    gaps = np.diff(sources)
+    # bounded: one loop per min_interval keyframes at most (the verifier is not flooded) ...
+    pairs = sorted((event.source_id, event.target_id) for event in loops)
+    assert len(loops) == len(set(sources)) and gaps.min() >= interval, pairs
+    # ... and spread along the whole revisit: no stretch of it left without a loop, over 25 m of the pass
+    assert gaps.max() <= interval + 1 and sources[-1] - sources[0] >= 12 and len(loops) >= 10, pairs
+    stamps = pipeline.keyframes.stamps
+    for event in loops:
+        source, target = (truth[int(round(stamps[i] / 0.2))] for i in (event.source_id, event.target_id))
+        error = invert(invert(target) @ source) @ event.T_target_source
+        assert np.linalg.norm(error[:3, 3]) < 0.2 and rotation_angle_deg(error[:3, :3]) < 1.0

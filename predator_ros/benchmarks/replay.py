@@ -21,6 +21,7 @@ import typer
 
 from predator_ros.benchmarks.results import Report, link
 from predator_ros.evaluation import table
+from predator_ros.mapping.config import LoopConfig
 from predator_ros.replay.command import main as replay
 from predator_ros.share import SAMPLE_BAG, SAMPLE_CONFIG
 from predator_ros.tool import given_argv, tool
@@ -69,7 +70,9 @@ def section(report: Report, summary: dict, wall_s: float) -> str:
 DRIFT_YAW_PER_SCALE = 0.1 / 0.03
 SWEEP_DRIFTS = (0.0, 0.01, 0.03, 0.05)
 SWEEP_METHODS = ("predator", "icp", "fpfh_ransac")
-NEAR_EVENT_M = 25.0  # revisit events that come this close (ground truth): within the default search radius
+NEAR_EVENT_M = (
+    LoopConfig().search_radius
+)  # revisit events that come this close (ground truth): within the default radius
 
 
 def sweep(bags: list[Path], drifts, methods, out: Path, resume: bool = False, reevaluate: bool = False) -> list[dict]:

@@ -7,8 +7,9 @@ two alone), and still hold its cloud. Of those, `max_candidates` are kept: first
 keyframe of each earlier pass through the place (a run of consecutive keyframe ids), nearest pass
 first, then the next closest overall. Without that, a crossing driven twice before hands all its
 slots to the pass that happens to be closest, and the other revisit is never verified. After an
-accepted loop, the next `min_interval` keyframes search nothing: the same place would be closed again.
-(The loop's own keyframe still verifies its candidates to other passes.)
+accepted loop, the keyframes before the next `min_interval` search nothing: a revisit adds a loop every
+`min_interval` keyframes, spread along it, and the verifier one pass at a time. (The loop's own keyframe still
+verifies its candidates to other passes, SAME_PLACE_IDS or more ids from the place it closed.)
 
 `gather` is the pipeline's candidate step: the radius search, then the keyframes that look alike (place
 recognition), wherever drift or a load put them, and across sessions (sessions.py).
@@ -22,6 +23,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from predator_ros.mapping.config import LoopConfig
+
+# One source's candidates into one pass are its closest keyframe there and that keyframe's neighbours: target ids
+# closer than this to an accepted loop's target aim at the place that loop closed (whatever loop.min_interval is).
+SAME_PLACE_IDS = 5
 
 
 class Candidate(NamedTuple):
@@ -104,14 +109,15 @@ class CandidateSearch:
             self._loop_targets.append(target_id)
 
     def closed_recently(self, target_id: int) -> bool:
-        """Whether `target_id` lies within `min_interval` of a target of the newest accepted loops."""
-        return any(abs(target_id - target) < self.config.min_interval for target in self._loop_targets)
+        """Whether `target_id` lies within SAME_PLACE_IDS of a target of the newest accepted loops."""
+        return any(abs(target_id - target) < SAME_PLACE_IDS for target in self._loop_targets)
 
     def suppressed(self, query_id: int, target_id: int | None = None) -> bool:
         """Whether keyframe `query_id` (searching, or its candidate to `target_id`) comes too soon after
         the newest accepted loops. Other candidates of those loops' own source keyframe are dropped only
-        when they aim at a place already closed (a target id within `min_interval`): one to another
-        earlier pass ties a different part of the trajectory."""
+        when they aim at a place already closed (a target id within SAME_PLACE_IDS): one to another
+        earlier pass ties a different part of the trajectory. The next `min_interval` - 1 keyframes search
+        nothing: along a revisit, a loop every `min_interval` keyframes."""
         if self._loop_source is None:
             return False
         if query_id == self._loop_source and target_id is not None:

@@ -65,12 +65,12 @@ class KeyframeConfig(ConfigModel):
 
 class LoopConfig(ConfigModel):
     search_radius: float = Field(
-        25.0,
+        40.0,
         ge=0.5,
         le=1000.0,
         description=(
-            "Candidates lie within this distance of the new keyframe (m); wider than ICP tools use since PREDATOR "
-            "registers low-overlap pairs"
+            "Candidates lie within this distance of the new keyframe (m), also right after a loop; wider than ICP "
+            "tools use since PREDATOR registers low-overlap pairs (revisits 30-40 m aside, 10 % overlap); 20-50"
         ),
     )
     search_radius_growth: float = Field(
@@ -104,7 +104,13 @@ class LoopConfig(ConfigModel):
         description=("Candidates per keyframe: the closest of each earlier pass, then the next closest"),
     )
     min_interval: int = Field(
-        5, ge=0, le=100_000, description=("No new loop search for this many keyframes after an accepted loop")
+        2,
+        ge=0,
+        le=100_000,
+        description=(
+            "No new loop search for this many keyframes after an accepted loop: a revisit adds a loop every "
+            "min_interval keyframes, spread along it; 1-5 (more: fewer verifications, fewer loops)"
+        ),
     )
     place_recognition: Literal["none", "scan_context", "map_closures"] = Field(
         "scan_context",
