@@ -68,7 +68,7 @@ registrar:
     # Candidates per keyframe: the closest of each earlier pass, then the next closest (valid: 1 .. 100)
     loop.max_candidates: 3
     # No new loop search for this many keyframes after an accepted loop: a revisit adds a loop every min_interval keyframes, spread along it; 1-5 (more: fewer verifications, fewer loops) (valid: 0 .. 100000)
-    loop.min_interval: 2
+    loop.min_interval: 5
     # Second candidate source, by appearance and with no position prior: 'scan_context' (numpy), 'map_closures' (needs the map-closures package) or 'none' (radius search only) (valid: none, scan_context, map_closures)
     loop.place_recognition: "scan_context"
     # Candidates per keyframe from place recognition, besides the radius search's (valid: 1 .. 100)

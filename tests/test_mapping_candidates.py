@@ -174,6 +174,7 @@ def test_a_revisit_adds_loops_spread_along_it_every_min_interval_keyframes():
             "keyframe.distance": 1.9,
             "keyframe.voxel_size": 0.4,
             "loop.place_recognition": "none",
+            "loop.min_interval": 2,  # a loop every other keyframe (the default, 5, spreads them wider)
             "pose_graph.odometry_edges": "odometry",
             "acceptance.min_inliers": 0,  # ICP reports no feature inliers
             "acceptance.min_inlier_ratio": 0.0,

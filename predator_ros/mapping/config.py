@@ -104,7 +104,7 @@ class LoopConfig(ConfigModel):
         description=("Candidates per keyframe: the closest of each earlier pass, then the next closest"),
     )
     min_interval: int = Field(
-        2,
+        5,
         ge=0,
         le=100_000,
         description=(
