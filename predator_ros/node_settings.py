@@ -81,13 +81,14 @@ class NodeSettings(ConfigModel):
         description=("PREDATOR checkpoint; empty: the shipped predator_ros/weights file"),
     )
     niceness: int = Field(
-        10,
+        0,
         ge=0,
         le=19,
         alias="verification.niceness",
         description=(
             "How far loop verification (its thread and its child process) yields the CPU to the scan path (decoding, "
-            "KISS-ICP): the nice value it adds to its own; 0: the same priority"
+            "KISS-ICP): the nice value it adds to its own. 0: the same priority. 10 helps KISS-ICP in the node keep "
+            "the sensor's rate on 2 cores, but starves verification when the cores are never idle"
         ),
     )
     device: str = Field(

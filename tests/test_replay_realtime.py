@@ -32,7 +32,6 @@ def registrar(ros_context):
         "use_sim_time": True,
         "loop.min_time_gap": 5.0,
         "keyframe.backlog_widening": 0.0,  # the fast replay never widens: keyframe ids must match it exactly
-        "verification.niceness": 0,  # nor waits: a verifier yielding to the player (same cores) verifies later
         "report_period_s": 0.3,
         "publish_period_s": 0.2,
     }

@@ -5,7 +5,7 @@ scan thread of the node works off in order, shedding the oldest waiting cloud wh
 (`scan.backlog`, `scan.backlog_mb`, counted). With KISS-ICP (no odometry topic) the scan thread only decodes and gives each cloud its odometry;
 a mapping thread makes the keyframes, places and candidates from a backlog of
 its own of the same bounds, which sheds the mapping of the oldest scans (`scans_unmapped`), never their odometry,
-when it falls behind (LoopClosurePipeline.map_on_own_thread). Verification yields the CPU to both
+when it falls behind (LoopClosurePipeline.map_on_own_thread). Verification can yield the CPU to both
 (`verification.niceness`). Odometry and timers each have a mutually exclusive callback
 group, so under a MultiThreadedExecutor (main() uses one) odometry is never starved by a busy cloud stream.
 The services answer on a DDS participant and executor of their
@@ -145,7 +145,7 @@ class RegistrarNode(Node):
     # ---- verification (worker thread) and its outputs ---------------------------------------------------
 
     def _verify_candidates(self) -> None:
-        yield_cpu(self.parameters.settings.niceness)  # on 2 cores the odometry must keep the sensor's rate first
+        yield_cpu(self.parameters.settings.niceness)  # on 2 cores, KISS-ICP may need the sensor's rate first
         while not self._stopping.is_set():
             try:
                 for event in self.pipeline.verify_pending(max_items=1, timeout=0.2):
