@@ -35,6 +35,8 @@ registrar:
     verification.method: "predator"
     # PREDATOR checkpoint; empty: the shipped predator_ros/weights file (read-only)
     verification.weights: ""
+    # How far loop verification (its thread and its child process) yields the CPU to the scan path (decoding, KISS-ICP): the nice value it adds to its own. 0: the same priority. 10 helps KISS-ICP in the node keep the sensor's rate on 2 cores, but starves verification when the cores are never idle (valid: 0 .. 19; read-only)
+    verification.niceness: 0
     # Torch device of the PREDATOR network, e.g. 'cpu', 'cuda' or 'cuda:1' (only 'predator' uses it); one torch cannot use here stops the start with the reason (read-only)
     verification.device: "cpu"
 
@@ -53,8 +55,8 @@ registrar:
     # Keyframes keeping a cached PREDATOR encoding; the oldest are dropped beyond (valid: 1 .. 10000000)
     keyframe.max_encodings: 200
 
-    # Candidates lie within this distance of the new keyframe (m); wider than ICP tools use since PREDATOR registers low-overlap pairs (valid: 0.5 .. 1000.0)
-    loop.search_radius: 25.0
+    # Candidates lie within this distance of the new keyframe (m), also right after a loop; wider than ICP tools use since PREDATOR registers low-overlap pairs (revisits 30-40 m aside, 10 % overlap); 20-50 (valid: 0.5 .. 1000.0)
+    loop.search_radius: 40.0
     # The radius grows by this per metre driven between the two keyframes since the last accepted loop: room for odometry drift (m/m) (valid: 0.0 .. 1.0)
     loop.search_radius_growth: 0.05
     # Cap on the grown search radius (m); at least search_radius (valid: 0.5 .. 1000.0)
@@ -65,7 +67,7 @@ registrar:
     loop.min_time_gap: 2.0
     # Candidates per keyframe: the closest of each earlier pass, then the next closest (valid: 1 .. 100)
     loop.max_candidates: 3
-    # No new loop search for this many keyframes after an accepted loop (valid: 0 .. 100000)
+    # No new loop search for this many keyframes after an accepted loop: a revisit adds a loop every min_interval keyframes, spread along it; 1-5 (more: fewer verifications, fewer loops) (valid: 0 .. 100000)
     loop.min_interval: 5
     # Second candidate source, by appearance and with no position prior: 'scan_context' (numpy), 'map_closures' (needs the map-closures package) or 'none' (radius search only) (valid: none, scan_context, map_closures)
     loop.place_recognition: "scan_context"
