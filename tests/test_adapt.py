@@ -81,6 +81,13 @@ def test_pseudo_ground_truth_of_a_drive_is_close_to_its_ground_truth_and_holds_s
     assert np.median(rte) < 0.1 and rte.max() < 1.0, rte
     priors = [np.linalg.norm(p.T_target_source[:3, 3]) for p in labels.train]
     assert max(priors) > 20.0  # pairs far along the path are kept, not just near ones
+    # the held-out candidates under the ground truth: held out only, and they hold the pseudo-labelled ones
+    truth = {(p.source, p.target): p for p in labels.held_out_truth}
+    assert all(held[s] and held[t] for s, t in truth) and len(truth) >= len(labels.held_out)
+    assert all(p.overlap >= config.min_overlap for p in truth.values())
+    found = [(truth[(p.source, p.target)], p) for p in labels.held_out if (p.source, p.target) in truth]
+    assert len(found) >= 0.8 * len(labels.held_out)
+    assert all(np.linalg.norm(t.T_target_source[:3, 3] - p.T_target_source[:3, 3]) < 1.0 for t, p in found)
 
 
 def test_no_fine_tuning_is_no_better_and_writes_no_weights(tmp_path):
@@ -98,6 +105,9 @@ def test_no_fine_tuning_is_no_better_and_writes_no_weights(tmp_path):
     before, after = card["held_out"]["before"], card["held_out"]["after"]
     assert before == after and before["all"]["pairs"] >= 1
     assert "| distance | pairs | recall before | recall after |" in md.read_text()
+    truth = card["held_out_ground_truth"]  # the revisit bag has ground truth: the same check against it
+    assert truth["before"] == truth["after"] and truth["before"]["all"]["pairs"] >= 1
+    assert "against the bag's ground truth" in md.read_text()
 
 
 def test_the_real_hdl64_drive_gives_pairs_and_an_honest_verdict(drive_bag, tmp_path):  # noqa: F811
@@ -137,3 +147,24 @@ def test_a_few_minutes_on_an_unseen_8_beam_sensor_raise_held_out_recall(tmp_path
     assert after["recall"] >= before["recall"] + 0.1, card["held_out"]
     assert code == 0 and out.is_file(), output
     PredatorRegistration(weights=str(out))
+
+
+def test_interpolation_puts_the_weights_that_share_of_the_way_from_the_start():
+    import torch
+
+    from predator_ros.adapt.fine_tune import interpolate
+    from predator_ros.model import load_checkpoint
+    from predator_ros.registration import DEFAULT_WEIGHTS
+
+    start, _ = load_checkpoint(DEFAULT_WEIGHTS)
+    tuned, _ = load_checkpoint(DEFAULT_WEIGHTS)
+    with torch.no_grad():
+        for parameter in tuned.parameters():
+            parameter.add_(1.0)
+    interpolate(tuned, start, 0.25)
+    for (name, w), w0 in zip(tuned.named_parameters(), start.parameters()):
+        torch.testing.assert_close(w - w0, torch.full_like(w0, 0.25), msg=name)
+    interpolate(tuned, start, 1.0)  # the fine-tuned weights as they are
+    torch.testing.assert_close(
+        next(tuned.parameters()) - next(start.parameters()), torch.full_like(next(start.parameters()), 0.25)
+    )

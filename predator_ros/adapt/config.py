@@ -84,6 +84,15 @@ class AdaptConfig(ConfigModel):
         ge=0.0,
         description="Weights are written only when held-out recall + overlap AUC rose by at least this (recall not down)",
     )
+    interpolation: float = Field(
+        1.0,
+        gt=0.0,
+        le=1.0,
+        description=(
+            "The weights judged and written lie this share of the way from the starting weights to the fine-tuned "
+            "ones (1 = the fine-tuned weights)"
+        ),
+    )
     seed: int = Field(0, description="Seeds pair partners and the held-out subset")
     train: TrainConfig = Field(
         default_factory=_adapt_training, description="The fine-tuning run; keys given here change adapt's defaults"

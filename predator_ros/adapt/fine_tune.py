@@ -34,7 +34,10 @@ from predator_ros.data.pair_io import save_pairs
 from predator_ros.data.pair_mining import bucket_counts
 from predator_ros.training.data_spec import DataSpec, SequenceSpec, cache_dir, pairs_path
 
-TRAIN, HELD_OUT = "train", "val"  # the data spec's splits: what is trained on, what is held out
+# The data spec's splits: what is trained on, what is held out, and the held-out candidates under the bag's
+# ground truth (only when it has one: a check of the pseudo labels' verdict, never used to judge)
+TRAIN, HELD_OUT, TRUTH = "train", "val", "test"
+JUDGED_SPLITS = {"held_out": HELD_OUT, "held_out_ground_truth": TRUTH}  # card key: split
 
 
 @dataclass
@@ -54,7 +57,7 @@ def bin_labels(edges: list[float]) -> list[str]:
 
 def write_dataset(root: Path, drives: list[Drive], labels: list[PseudoLabels], config: AdaptConfig) -> Path:
     """Scan caches and pair lists of every drive in the trainer's layout; the data spec's path."""
-    splits: dict[str, list[SequenceSpec]] = {TRAIN: [], HELD_OUT: []}
+    splits: dict[str, list[SequenceSpec]] = {TRAIN: [], HELD_OUT: [], TRUTH: []}
     for k, (drive, label) in enumerate(zip(drives, labels)):
         name = f"bag{k}"
         folder = cache_dir(root, name, config.voxel_size, config.max_range)
@@ -63,10 +66,13 @@ def write_dataset(root: Path, drives: list[Drive], labels: list[PseudoLabels], c
             np.save(folder / f"{i:06d}.npy", scan)
         save_pairs(pairs_path(root, name), label.train)
         splits[TRAIN].append(SequenceSpec(sequence=name, seed=k))
-        if label.held_out:
-            cache_dir(root, f"{name}_held", config.voxel_size, config.max_range).symlink_to(folder)
-            save_pairs(pairs_path(root, f"{name}_held"), label.held_out)
-            splits[HELD_OUT].append(SequenceSpec(sequence=f"{name}_held", seed=len(drives) + k))
+        for n, (split, suffix, pairs) in enumerate(
+            [(HELD_OUT, "held", label.held_out), (TRUTH, "truth", label.held_out_truth)], start=1
+        ):
+            if pairs:
+                cache_dir(root, f"{name}_{suffix}", config.voxel_size, config.max_range).symlink_to(folder)
+                save_pairs(pairs_path(root, f"{name}_{suffix}"), pairs)
+                splits[split].append(SequenceSpec(sequence=f"{name}_{suffix}", seed=n * len(drives) + k))
     spec = DataSpec(root=str(root), voxel_size=config.voxel_size, max_range=config.max_range, splits=splits)
     path = root / "adapt_data.yaml"
     spec.to_yaml(path)
@@ -85,6 +91,18 @@ def evaluation_bins(dataset, config: AdaptConfig) -> dict[str, list[int]]:
         if len(members):
             bins[label] = members.tolist()
     return bins
+
+
+def held_out_set(spec_path: Path, split: str, config: AdaptConfig) -> tuple | None:
+    """(dataset, bins) of a held-out split, None when the drives give it no pairs in the distance bins."""
+    from predator_ros.training.dataset import PairDataset
+
+    spec = DataSpec.from_yaml(spec_path)
+    if not spec.sequences(split):
+        return None
+    dataset = PairDataset(spec, split, spec_path.parent, include_drive=False)
+    bins = evaluation_bins(dataset, config)
+    return (dataset, bins) if bins else None
 
 
 def evaluate(model, dataset, bins: dict[str, list[int]], progress: bool) -> dict:
@@ -148,7 +166,6 @@ def run_adapt(
     """The whole adapt run; AdaptError (one line) for a bag or setting it cannot use, with nothing written."""
     from predator_ros.model import CheckpointError, load_checkpoint, save_checkpoint
     from predator_ros.registration import DEFAULT_WEIGHTS
-    from predator_ros.training.dataset import PairDataset
     from predator_ros.training.trainer import Trainer
 
     started = time.perf_counter()
@@ -190,13 +207,9 @@ def run_adapt(
     with tempfile.TemporaryDirectory(prefix="adapt_") as folder:
         root = Path(folder)
         spec_path = write_dataset(root, drives, labels, config)
-        held_set = (
-            PairDataset(DataSpec.from_yaml(spec_path), HELD_OUT, root, include_drive=False)
-            if pseudo["kept_held_out"]
-            else None
-        )
-        bins = evaluation_bins(held_set, config) if held_set else {}
-        before = evaluate(start_model, held_set, bins, progress) if bins else None
+        # what is judged on (the pseudo labels) and, when the bag has ground truth, its check against the truth
+        held_sets = {key: held_out_set(spec_path, split, config) for key, split in JUDGED_SPLITS.items()}
+        before = {key: evaluate(start_model, *held, progress) if held else None for key, held in held_sets.items()}
         train_config = config.train.replace(
             init_weights=str(weights),
             data_spec=str(spec_path),
@@ -215,8 +228,9 @@ def run_adapt(
             for sig, handler in handlers.items():  # the trainer's stop-after-this-step handlers
                 signal.signal(sig, handler)
         train_seconds = time.perf_counter() - tick
-        after = evaluate(trainer.model, held_set, bins, progress) if bins else None
-        better, verdict = judge(before, after, config.min_gain)
+        interpolate(trainer.model, start_model, config.interpolation)
+        after = {key: evaluate(trainer.model, *held, progress) if held else None for key, held in held_sets.items()}
+        better, verdict = judge(before["held_out"], after["held_out"], config.min_gain)
         card = {
             "weights": str(out),
             "written": better,
@@ -241,7 +255,7 @@ def run_adapt(
                 "minutes_budget": minutes,
                 "steps_budget": steps,
             },
-            "held_out": {"before": before, "after": after},
+            **{key: {"before": before[key], "after": after[key]} for key in held_sets},
             "wall_time_s": time.perf_counter() - started,
             "config": config.to_dict(),
         }
@@ -255,11 +269,23 @@ def run_adapt(
                     "adapted_from_extra": {k: v for k, v in start_extra.items() if isinstance(v, (int, float, str))},
                     "bags": [str(bag) for bag in bags],
                     "steps": trainer.progress.step,
-                    "held_out": {"before": before["all"], "after": after["all"]},
+                    "held_out": {"before": before["held_out"]["all"], "after": after["held_out"]["all"]},
                 },
             )
     write_card(out, card)
     return AdaptResult(better, verdict, card)
+
+
+def interpolate(model, start_model, share: float) -> None:
+    """In place: the model's weights `share` of the way from start_model's to its own (weight-space
+    interpolation, as WiSE-FT does: most of the fine-tuning's gain, less of its loss elsewhere)."""
+    import torch
+
+    start = start_model.state_dict()
+    with torch.no_grad():
+        for name, tensor in model.state_dict().items():
+            if tensor.is_floating_point():
+                tensor.copy_(start[name] + share * (tensor - start[name]))
 
 
 def write_card(out: Path, card: dict) -> None:
@@ -298,19 +324,27 @@ def card_markdown(card: dict) -> str:
             f"{truth['median_rre_deg']:.2f} deg, max {truth['max_rte_m']:.2f} m / {truth['max_rre_deg']:.2f} deg, "
             f"{truth['within_0.1m']:.0%} within 0.1 m, {truth['beyond_1m']:.1%} beyond 1 m.",
         ]
-    before, after = card["held_out"]["before"], card["held_out"]["after"]
-    if before:
-        lines += [
-            "",
-            "Held-out stretches (never trained on): registration recall (RTE < 2 m, RRE < 5 deg against the pseudo "
-            "ground truth, no ICP) and overlap AUC",
-            "",
-            "| distance | pairs | recall before | recall after | AUC before | AUC after |",
-            "|---|---|---|---|---|---|",
-            *(
-                f"| {label} | {row['pairs']} | {row['recall']:.3f} | {after[label]['recall']:.3f} | "
-                f"{row['overlap_auc']:.3f} | {after[label]['overlap_auc']:.3f} |"
-                for label, row in before.items()
-            ),
-        ]
+    tables = [
+        ("held_out", "the pseudo ground truth"),
+        ("held_out_ground_truth", "the bag's ground truth, all held-out candidates with enough overlap under it"),
+    ]
+    for key, against in tables:
+        before, after = card[key]["before"], card[key]["after"]
+        if before:
+            lines += ["", *held_out_table(before, after, against)]
     return "\n".join(lines) + "\n"
+
+
+def held_out_table(before: dict, after: dict, against: str) -> list[str]:
+    return [
+        "Held-out stretches (never trained on): registration recall (RTE < 2 m, RRE < 5 deg against "
+        f"{against}, no ICP) and overlap AUC",
+        "",
+        "| distance | pairs | recall before | recall after | AUC before | AUC after |",
+        "|---|---|---|---|---|---|",
+        *(
+            f"| {label} | {row['pairs']} | {row['recall']:.3f} | {after[label]['recall']:.3f} | "
+            f"{row['overlap_auc']:.3f} | {after[label]['overlap_auc']:.3f} |"
+            for label, row in before.items()
+        ),
+    ]

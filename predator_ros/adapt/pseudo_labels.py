@@ -194,6 +194,7 @@ class PseudoLabels:
     straddling: int  # pairs with one scan held out and one not: not used
     dropped: Counter
     truth_errors: list[tuple[float, float]]  # (RTE m, RRE deg) of kept pairs against ground truth, when known
+    held_out_truth: list[ScanPair] = field(default_factory=list)  # see truth_held_out
 
 
 class Refiner:
@@ -264,4 +265,21 @@ def pseudo_label(drive: Drive, config: AdaptConfig, progress: bool = True) -> Ps
                 truth_errors.append(
                     (relative_translation_error(T[:3, 3], truth[:3, 3]), relative_rotation_error_deg(T, truth))
                 )
-    return PseudoLabels(train, held_out, len(candidates), len(candidates) - len(usable), dropped, truth_errors)
+    held_out_truth = truth_held_out(drive, [p for p in usable if held[p.source]], scans, config)
+    return PseudoLabels(
+        train, held_out, len(candidates), len(candidates) - len(usable), dropped, truth_errors, held_out_truth
+    )
+
+
+def truth_held_out(drive: Drive, pairs: list[ScanPair], scans: VoxelizedScans, config: AdaptConfig) -> list[ScanPair]:
+    """The held-out candidates labelled by the bag's ground truth (none without one): every pair with enough
+    overlap under it, also those whose ICP refinement was not trusted (the hard ones), so the held-out recall
+    can be checked against the exact transforms and not only the pseudo labels."""
+    if drive.T_world_truth is None:
+        return []
+    labelled = []
+    for pair in pairs:
+        T = relative_transform(drive.T_world_truth, pair.source, pair.target)
+        if np.isfinite(T).all() and (overlap := scans.overlap(pair.source, pair.target, T)) >= config.min_overlap:
+            labelled.append(pair.labelled(overlap, T))
+    return labelled
