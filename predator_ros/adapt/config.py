@@ -13,12 +13,12 @@ from predator_ros.training.config import OptimizerConfig, TrainConfig, Validatio
 
 def _adapt_training() -> TrainConfig:
     """Fine-tuning of `predator-ros adapt`: the whole network from the given weights, Adam at a fifth of the
-    from-scratch rate, weighted to the low-overlap pairs, held near the given weights by L2-SP (without it the
-    shipped sensors lost 1-2 of 30 pairs and half their inlier ratio, docs/BENCHMARKS.md); no validation of its
-    own (adapt judges on held-out stretches). Data, run folder and starting weights are filled in by adapt."""
+    from-scratch rate, weighted to the low-overlap pairs, held near the given weights by L2-SP (0.1: the
+    measured setting, docs/BENCHMARKS.md "Adapt to an unseen sensor"); no validation of its own (adapt judges on
+    held-out stretches). Data, run folder and starting weights are filled in by adapt."""
     return TrainConfig(
         name="adapt",
-        l2_sp=1.0,
+        l2_sp=0.1,
         bucket_weights={"10-30": 0.45, "30-60": 0.35, ">60": 0.2},
         include_drive_pairs=False,
         augment=AugmentConfig(relative_yaw_deg=30.0, max_points=12000),
@@ -85,12 +85,12 @@ class AdaptConfig(ConfigModel):
         description="Weights are written only when held-out recall + overlap AUC rose by at least this (recall not down)",
     )
     interpolation: float = Field(
-        1.0,
+        0.5,
         gt=0.0,
         le=1.0,
         description=(
             "The weights judged and written lie this share of the way from the starting weights to the fine-tuned "
-            "ones (1 = the fine-tuned weights)"
+            "ones (1 = the fine-tuned weights; 0.5 measured, docs/BENCHMARKS.md \"Adapt to an unseen sensor\")"
         ),
     )
     seed: int = Field(0, description="Seeds pair partners and the held-out subset")
