@@ -90,7 +90,7 @@ class AdaptConfig(ConfigModel):
         le=1.0,
         description=(
             "The weights judged and written lie this share of the way from the starting weights to the fine-tuned "
-            "ones (1 = the fine-tuned weights; 0.5 measured, docs/BENCHMARKS.md \"Adapt to an unseen sensor\")"
+            'ones (1 = the fine-tuned weights; 0.5 measured, docs/BENCHMARKS.md "Adapt to an unseen sensor")'
         ),
     )
     seed: int = Field(0, description="Seeds pair partners and the held-out subset")
