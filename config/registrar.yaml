@@ -35,7 +35,7 @@ registrar:
     verification.method: "predator"
     # PREDATOR checkpoint; empty: the shipped predator_ros/weights file (read-only)
     verification.weights: ""
-    # How far loop verification (its thread and its child process) yields the CPU to the scan path (decoding, KISS-ICP): the nice value it adds to its own. 0: the same priority. 10 helps KISS-ICP in the node keep the sensor's rate on 2 cores, but starves verification when the cores are never idle (valid: 0 .. 19; read-only)
+    # How far loop verification (its thread and its child process) yields the CPU to the scan path (decoding, KISS-ICP): the nice value it adds to its own. 0: the same priority. 10 helps KISS-ICP in the node keep the sensor's rate on 2 cores; with an odometry topic it stopped verification in one run (not diagnosed) (valid: 0 .. 19; read-only)
     verification.niceness: 0
     # Torch device of the PREDATOR network, e.g. 'cpu', 'cuda' or 'cuda:1' (only 'predator' uses it); one torch cannot use here stops the start with the reason (read-only)
     verification.device: "cpu"

@@ -88,7 +88,7 @@ class NodeSettings(ConfigModel):
         description=(
             "How far loop verification (its thread and its child process) yields the CPU to the scan path (decoding, "
             "KISS-ICP): the nice value it adds to its own. 0: the same priority. 10 helps KISS-ICP in the node keep "
-            "the sensor's rate on 2 cores, but starves verification when the cores are never idle"
+            "the sensor's rate on 2 cores; with an odometry topic it stopped verification in one run (not diagnosed)"
         ),
     )
     device: str = Field(
