@@ -56,7 +56,7 @@ registrar:
     keyframe.max_encodings: 200
 
     # Candidates lie within this distance of the new keyframe (m), also right after a loop; wider than ICP tools use since PREDATOR registers low-overlap pairs (revisits 30-40 m aside, 10 % overlap); 20-50 (valid: 0.5 .. 1000.0)
-    loop.search_radius: 40.0
+    loop.search_radius: 25.0
     # The radius grows by this per metre driven between the two keyframes since the last accepted loop: room for odometry drift (m/m) (valid: 0.0 .. 1.0)
     loop.search_radius_growth: 0.05
     # Cap on the grown search radius (m); at least search_radius (valid: 0.5 .. 1000.0)

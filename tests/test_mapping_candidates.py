@@ -146,12 +146,12 @@ def test_each_earlier_pass_gets_a_candidate_before_the_closest_pass_gets_more():
 
 def test_a_revisit_beyond_the_old_radius_is_proposed_right_after_a_loop():
     # Issue 26: a pass 35 m aside (10-12 % overlap, which PREDATOR registers) right after a loop had re-anchored the
-    # estimate, so the radius had not grown for drift: the old 25 m radius proposed nothing, the default does.
+    # estimate, so the radius had not grown for drift: the default 25 m radius proposes nothing, 40 m does.
     positions, stamps, travelled = _out_and_back(count=120, step=1.5)
     positions[60:, 1] = 35.0
     verifiable = np.ones(len(positions), dtype=bool)
     query = 100  # above keyframe 19 of the first pass, 35 m aside, 121 m back along the path
-    for radius, found in ((25.0, False), (LoopConfig().search_radius, True)):
+    for radius, found in ((LoopConfig().search_radius, False), (40.0, True)):
         config = LoopConfig(search_radius=radius)
         search = CandidateSearch(config)
         search.loop_accepted(query - config.min_interval, 40)  # a loop just before: not suppressed, 3 m since

@@ -32,7 +32,7 @@ FPFH = {"verification.method": "fpfh_ransac", "reliability": "reliable"}
         ({"reliability": "sometimes"}, "reliability: 'sometimes' is not one of best_effort, reliable"),
         ({"verification.method": "magic"}, "verification.method: 'magic' is not one of predator, fpfh_ransac"),
         ({"keyframe.max_encodings": 3000}, "need max_encodings (3000) <= max_clouds (2000)"),
-        ({"loop.max_search_radius": 10.0}, "need search_radius (40.0) <= max_search_radius (10.0)"),
+        ({"loop.max_search_radius": 10.0}, "need search_radius (25.0) <= max_search_radius (10.0)"),
         (
             {"verification.method": "predator", "verification.device": "garbage"},
             "verification.device 'garbage' cannot be used here: Expected one of cpu, cuda",
@@ -69,20 +69,20 @@ def test_runtime_changes_are_validated_and_applied(ros_context):
             "loop.search_radius": (2000.0, "out of range"),
             "queue.drop_policy": ("sometimes", "is not one of drop_oldest, drop_newest"),
             "keyframe.max_clouds": (100, "need max_encodings (200) <= max_clouds (100)"),
-            "loop.max_search_radius": (20.0, "need search_radius (40.0) <= max_search_radius (20.0)"),
+            "loop.max_search_radius": (20.0, "need search_radius (25.0) <= max_search_radius (20.0)"),
             "pose_graph.enabled": (False, "read-only"),
             "verification.method": ("icp", "read-only"),
         }
         for name, (value, reason) in rejected.items():
             (result,) = node.set_parameters([Parameter(name, value=value)])
             assert not result.successful and reason in result.reason, (name, result.reason)
-        assert node.pipeline.config.loop.search_radius == 40.0
+        assert node.pipeline.config.loop.search_radius == 25.0
         results = node.set_parameters(
-            [Parameter("loop.search_radius", value=30.0), Parameter("acceptance.min_inliers", value=50)]
+            [Parameter("loop.search_radius", value=40.0), Parameter("acceptance.min_inliers", value=50)]
         )
         assert all(r.successful for r in results)
-        assert node.pipeline.config.loop.search_radius == 30.0 and node.pipeline.config.acceptance.min_inliers == 50
-        assert node.get_parameter("loop.search_radius").value == 30.0
+        assert node.pipeline.config.loop.search_radius == 40.0 and node.pipeline.config.acceptance.min_inliers == 50
+        assert node.get_parameter("loop.search_radius").value == 40.0
 
 
 def test_icp_verifies_alone_and_a_global_method_gets_icp_as_its_second_hypothesis(ros_context):

@@ -65,7 +65,7 @@ class KeyframeConfig(ConfigModel):
 
 class LoopConfig(ConfigModel):
     search_radius: float = Field(
-        40.0,
+        25.0,
         ge=0.5,
         le=1000.0,
         description=(
