@@ -85,11 +85,12 @@ def test_real_drive_converts_to_a_bag_and_replays_at_the_defaults(real, drive_ba
 def test_real_drive_loops_forced_open_are_verified_and_all_correct(drive_bag, tmp_path):
     """With the loop gates opened (candidates 5 m back, one per keyframe), PREDATOR verifies real pairs in the
     pipeline: the acceptance takes most and every accepted one agrees with the KISS-ICP poses (16/16 when
-    written, median RTE 3 cm)."""
+    written, median RTE 3 cm). 7 verified since candidates aimed within SAME_PLACE_IDS of a place just closed are
+    skipped (candidates.py; before, that window was loop.min_interval, here 1)."""
     gates = ["loop.min_time_gap=0.5", "loop.min_travel=5", "loop.min_interval=1", "loop.max_candidates=1"]
     summary = replay_summary(drive_bag, tmp_path, *[arg for gate in gates for arg in ("--set", gate)])
     predator = summary["evaluation"]["methods"]["predator"]
-    assert predator["verified"] >= 8 and predator["accepted"] >= 0.75 * predator["verified"]
+    assert predator["verified"] >= 7 and predator["accepted"] >= 0.75 * predator["verified"]
     assert predator["false_positives"] == 0 and predator["median_rte_m"] < 0.2
     assert summary["evaluation"]["ate"]["corrected_rmse_m"] < 0.1
 
