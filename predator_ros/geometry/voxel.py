@@ -34,15 +34,21 @@ def voxel_downsample(points: np.ndarray, voxel_size: float, *, return_index: boo
     if len(points) == 0:
         index = np.zeros(0, dtype=np.int64)
         return (points[:0], index) if return_index else points[:0]
-    keys = voxel_keys(points, voxel_size)
-    _, inverse, counts = np.unique(_pack_keys(keys), return_inverse=True, return_counts=True)
-    sums = np.zeros((len(counts), 3))
-    np.add.at(sums, inverse, points)
-    barycentres = sums / counts[:, None]
-    distance = np.linalg.norm(points - barycentres[inverse], axis=1)
-    # Sort by (voxel, distance) and take the first point of each voxel.
-    order = np.lexsort((distance, inverse))
-    first = np.ones(len(order), dtype=bool)
-    first[1:] = inverse[order[1:]] != inverse[order[:-1]]
-    index = order[first]
+    # One stable sort by voxel makes each voxel a run of points in input order; barycentres and the nearest point are
+    # then per-run reductions (np.unique with np.add.at and a lexsort took twice as long on a 120 k-point scan).
+    packed = _pack_keys(voxel_keys(points, voxel_size))
+    order = np.argsort(packed, kind="stable")
+    sorted_keys, sorted_points = packed[order], points[order]
+    run_start = np.ones(len(order), dtype=bool)
+    run_start[1:] = sorted_keys[1:] != sorted_keys[:-1]
+    starts = np.flatnonzero(run_start)
+    voxel = np.cumsum(run_start) - 1
+    counts = np.diff(np.append(starts, len(order)))
+    barycentres = np.column_stack([np.add.reduceat(sorted_points[:, d], starts) for d in range(3)]) / counts[:, None]
+    distance = np.linalg.norm(sorted_points - barycentres[voxel], axis=1)
+    # The nearest point of each voxel; of equally near ones, the first in input order.
+    nearest = np.flatnonzero(distance == np.minimum.reduceat(distance, starts)[voxel])
+    first = np.ones(len(nearest), dtype=bool)
+    first[1:] = voxel[nearest[1:]] != voxel[nearest[:-1]]
+    index = order[nearest[first]]
     return (points[index], index) if return_index else points[index]
