@@ -69,7 +69,7 @@ def test_kiss_icp_tracks_a_curved_drive():
     for i in range(25):
         T_world_sensor = from_xyz_rpy(-10 + 0.8 * i, 0.02 * i * i, 1.7, 0.0, 0.0, 0.04 * i)
         T_world_first = T_world_sensor if T_world_first is None else T_world_first
-        T_odom_base = odometry.register(scan(world, T_world_sensor, 30.0, seed=i))
+        T_odom_base = odometry.register(scan(world, T_world_sensor, 30.0, seed=i), 0.1 * i)
     truth = invert(T_world_first) @ T_world_sensor
     distance = np.linalg.norm(truth[:3, 3])
     assert distance > 15.0
@@ -86,8 +86,21 @@ def test_kiss_icp_keeps_track_of_sparse_scans_through_a_sharp_turn():
     for _ in range(5):
         poses.append(poses[-1] @ from_xyz_rpy(3.0, 0.0, 0.0, 0.0, 0.0, np.radians(75.0 if len(poses) == 6 else 0.0)))
     for i, T_world_sensor in enumerate(poses):
-        T_odom_base = odometry.register(scan(world, T_world_sensor, 30.0, seed=i))
+        T_odom_base = odometry.register(scan(world, T_world_sensor, 30.0, seed=i), 0.1 * i)
     truth = invert(poses[0]) @ poses[-1]
     assert np.linalg.norm(T_odom_base[:3, 3] - truth[:3, 3]) < 0.02 * 30.0
     assert rotation_angle_deg((invert(T_odom_base) @ truth)[:3, :3]) < 1.0
     assert odometry.turn_recoveries >= 1
+
+
+def test_kiss_icp_predicts_a_scan_after_a_gap_where_the_vehicle_has_got_to():
+    # 1.2 m a scan at 10 Hz, then six scans missing (shed by a node that fell behind): the next scan is 8.4 m on,
+    # where a one-step prediction (1.2 m) leaves ICP 7 m off; the prediction scaled to the elapsed time lands.
+    world = street_scene(seed=3)
+    odometry = KissIcpOdometry(OdometryConfig(kiss_icp_voxel_size=0.5, kiss_icp_max_range=30.0))
+    stamps = [0.1 * i for i in range(8)] + [0.1 * i for i in range(14, 20)]
+    poses = [from_xyz_rpy(-20.0 + 12.0 * t, -5.0, 1.7, 0.0, 0.0, 0.0) for t in stamps]
+    for i, (stamp, T_world_sensor) in enumerate(zip(stamps, poses)):
+        T_odom_base = odometry.register(scan(world, T_world_sensor, 30.0, seed=i), stamp)
+        truth = invert(poses[0]) @ T_world_sensor
+        assert np.linalg.norm(T_odom_base[:3, 3] - truth[:3, 3]) < 0.2, f"scan {i} at {stamp:.1f} s"

@@ -94,6 +94,15 @@ def interpolate_transform(T_a: np.ndarray, T_b: np.ndarray, alpha: float | np.nd
     return T
 
 
+def scale_motion(delta: np.ndarray, factor: float) -> np.ndarray:
+    """The motion `delta` (4x4) continued at the same velocity for `factor` times its duration: rotation vector
+    and translation scaled (constant velocity; exact for a straight drive or a steady turn's rotation)."""
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(factor * Rotation.from_matrix(delta[:3, :3]).as_rotvec()).as_matrix()
+    T[:3, 3] = factor * delta[:3, 3]
+    return T
+
+
 def random_yaw_transform(
     rng: np.random.Generator, max_yaw: float = np.pi, max_tilt: float = 0.0, max_translation: float = 0.0
 ) -> np.ndarray:

@@ -333,6 +333,12 @@ class OdometryConfig(ConfigModel):
         1.0, ge=0.0, le=100.0, description=("KISS-ICP: ignore points closer than this, e.g. the vehicle (m)")
     )
     kiss_icp_voxel_size: float = Field(1.0, ge=0.01, le=10.0, description="KISS-ICP: voxel size of its local map (m)")
+    kiss_icp_max_points_per_voxel: int = Field(
+        20,
+        ge=1,
+        le=100,
+        description="KISS-ICP: points its local map keeps per voxel; each ICP step searches them all",
+    )
     kiss_icp_process: bool = Field(
         False,
         description=(

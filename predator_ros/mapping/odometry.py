@@ -29,6 +29,7 @@ from predator_ros.geometry.transforms import (
     interpolate_transform,
     invert,
     rotation_angle_deg,
+    scale_motion,
     transform_points,
 )
 from predator_ros.mapping.config import OdometryConfig
@@ -123,6 +124,10 @@ class KissIcpOdometry:
     the model predicts none; one such miss leaves a heading error that grows into hundreds of metres.
     So the initial threshold covers a 3 m step, and when the predicted pose fits the previous scan
     badly, turned guesses are tried and the best-fitting one is handed to KISS-ICP as its prediction.
+
+    The prediction is KISS-ICP's last motion scaled to the time since the last scan it registered (its own model
+    assumes one scan period): a scan after a gap (clouds shed by a node that fell behind, a dropped message) is
+    predicted where the vehicle has got to by then, not one step on.
     """
 
     INITIAL_THRESHOLD = 6.0  # m; kiss-icp's 2.0 does not reach a 3 m first step (stuck at ~0.3 m)
@@ -159,12 +164,15 @@ class KissIcpOdometry:
         kiss_config.data.max_range = config.kiss_icp_max_range
         kiss_config.data.min_range = config.kiss_icp_min_range
         kiss_config.mapping.voxel_size = config.kiss_icp_voxel_size
+        kiss_config.mapping.max_points_per_voxel = config.kiss_icp_max_points_per_voxel
         kiss_config.adaptive_threshold.initial_threshold = self.INITIAL_THRESHOLD
         self._kiss = KissICP(kiss_config)
         kiss_config.registration.max_num_iterations = self.FIT_ITERATIONS
         self._ranking = get_registration(kiss_config)
         self._no_times = np.zeros(0)
         self._previous: tuple[cKDTree, np.ndarray] | None = None  # previous scan's points and its pose
+        self._previous_stamp = 0.0
+        self._delta_s = 0.0  # the time KISS-ICP's last_delta took
         self._refused = 0  # consecutive scans refused for fitting nowhere
 
     @property
@@ -172,28 +180,32 @@ class KissIcpOdometry:
         """T_odom_base of the last scan registered, None before the first."""
         return None if self._previous is None else self._previous[1].copy()
 
-    def register(self, points: np.ndarray) -> np.ndarray | None:
-        """Register the next scan (N, 3) and return its T_odom_base; None when it fits the previous scan
-        nowhere (refused: KISS-ICP's state is unchanged)."""
+    def register(self, points: np.ndarray, stamp: float) -> np.ndarray | None:
+        """Register the next scan (N, 3), taken at `stamp` (s, after the last one), and return its T_odom_base;
+        None when it fits the previous scan nowhere (refused: KISS-ICP's state is unchanged)."""
         points = np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float64)
         kiss = self._kiss
         # Voxelised once here for the guess and the fit; register_frame repeats it (a few ms) to stay the library's
         # own step. Deskewing is off, so the preprocessing does not depend on the motion guess.
         source, frame_downsample = kiss.voxelize(kiss.preprocessor.preprocess(points, self._no_times, kiss.last_delta))
         if self._previous is not None:
-            delta, fit = self._best_delta(source)
+            elapsed = stamp - self._previous_stamp
+            predicted = scale_motion(kiss.last_delta, elapsed / self._delta_s) if self._delta_s > 0 else kiss.last_delta
+            delta, fit = self._best_delta(source, predicted)
             if fit < self.MIN_FIT and (self._refused < self.MAX_REFUSED or len(source) > self.FIT_POINTS):
                 self._refused += 1
                 return None
             kiss.last_delta = delta
+            self._delta_s = elapsed
         self._refused = 0
         kiss.register_frame(points, self._no_times)
         self._previous = (cKDTree(frame_downsample), kiss.last_pose.copy())
+        self._previous_stamp = stamp
         return kiss.last_pose.copy()
 
-    def _best_delta(self, source: np.ndarray) -> tuple[np.ndarray, float]:
+    def _best_delta(self, source: np.ndarray, predicted: np.ndarray) -> tuple[np.ndarray, float]:
         """The motion guess for this scan (its registration points `source`) and how well it fits the previous
-        scan: KISS-ICP's prediction, or a turned one when that fits badly and the turned one fits better."""
+        scan: the prediction, or a turned one when that fits badly and the turned one fits better."""
         kiss = self._kiss
         source = source[:: -(-len(source) // self.FIT_POINTS) or 1]  # evenly thinned to at most FIT_POINTS
         sigma = kiss.adaptive_threshold.get_threshold()
@@ -211,7 +223,6 @@ class KissIcpOdometry:
                 self._ranking.align_points_to_map(source, kiss.local_map, kiss.last_pose @ delta, 3 * sigma, sigma)
             )
 
-        predicted = kiss.last_delta
         # Most predictions land on the previous scan as they are: no ranking ICP then (a third of the scan's cost).
         best_fit = near_previous(kiss.last_pose @ predicted)
         if best_fit >= self.MIN_INLIER_FRACTION:
@@ -246,15 +257,15 @@ class KissIcpProcess:
         child.close()
         self.turn_recoveries = 0
 
-    def register(self, points: np.ndarray) -> np.ndarray | None:
-        return self._call(np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float64))
+    def register(self, points: np.ndarray, stamp: float) -> np.ndarray | None:
+        return self._call((np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float64), stamp))
 
     def reset(self) -> None:
         self._call(None)
 
-    def _call(self, points: np.ndarray | None) -> np.ndarray | None:
-        """The child's answer to `points` (None: reset)."""
-        self._pipe.send(points)
+    def _call(self, scan: tuple[np.ndarray, float] | None) -> np.ndarray | None:
+        """The child's answer to `scan`, (points, stamp) (None: reset)."""
+        self._pipe.send(scan)
         outcome, self.turn_recoveries = self._pipe.recv()
         if isinstance(outcome, Exception):
             raise outcome
@@ -275,11 +286,11 @@ def _serve_kiss_icp(config: OdometryConfig, pipe) -> None:
     odometry = KissIcpOdometry(config)
     while True:
         try:
-            points = pipe.recv()
+            scan = pipe.recv()
         except (EOFError, OSError):
             return
         try:
-            outcome = odometry.reset() if points is None else odometry.register(points)
+            outcome = odometry.reset() if scan is None else odometry.register(*scan)
         except Exception as error:  # noqa: BLE001 - handed to the parent, which counts the scan as failed
             outcome = error
         pipe.send((outcome, odometry.turn_recoveries))
@@ -302,7 +313,7 @@ class OdometrySource:
             return Released([], [(stamp, "stamp_not_increasing")])
         self.newest_scan = stamp
         if T_odom_base is None and self.kiss_icp is not None:
-            T_odom_base = self.kiss_icp.register(points)
+            T_odom_base = self.kiss_icp.register(points, stamp)
             if T_odom_base is None:
                 return Released([], [(stamp, "odometry_no_fit")])
         if T_odom_base is not None:
@@ -316,7 +327,7 @@ class OdometrySource:
         """KISS-ICP starts afresh from the last scan it was given (its track broke there): that scan is the first of
         its new odometry frame, at the identity."""
         self.kiss_icp.reset()
-        return Released([MatchedScan(stamp, points, self.kiss_icp.register(points))], [])
+        return Released([MatchedScan(stamp, points, self.kiss_icp.register(points, stamp))], [])
 
     def forget_odometry(self) -> Released:
         """The odometry stream moved to another timeline: its history goes, and the scans held for it are
