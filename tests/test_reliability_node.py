@@ -160,6 +160,22 @@ def test_stamp_gaps_count_missing_clouds_but_not_wild_stamps():
     assert gaps.missing == 3 + 3  # 101.0, 101.1, 101.2 and 101.5, 101.6, 101.7 never came
 
 
+def test_the_backlog_thins_evenly_so_the_consumer_sees_short_gaps_not_one_long_one():
+    # A 2 s stall of the consumer over a 1 s backlog of 10 scans at 10 Hz: every second scan stays, not the last 10.
+    backlog = ScanBacklog(size=10, max_bytes=2**30)
+    for i in range(20):
+        backlog.put(i)
+    kept = [backlog.get(timeout=0.0) for _ in range(len(backlog))]
+    assert backlog.shed == 10 and kept[-1] == 19 and max(np.diff([-1, *kept])) <= 2
+    # A steady overload (the consumer takes 2 of every 3 scans): the scans it gets are at most 2 apart.
+    got = []
+    for i in range(300):
+        backlog.put(i)
+        if i % 3:
+            got.append(backlog.get(timeout=0.0))
+    assert backlog.shed > 50 and max(np.diff(got)) <= 2
+
+
 def test_the_backlog_is_bounded_in_bytes_too_and_keeps_the_newest():
     backlog = ScanBacklog(size=10, max_bytes=5000)
     for i in range(6):

@@ -450,9 +450,10 @@ class ScanConfig(ConfigModel):
         ge=1,
         le=1000,
         description=(
-            "Node: received scans waiting to be processed, at most; beyond, the oldest waiting scan is shed (counted): "
-            "under overload the newest are processed. 10 (1 s at 10 Hz) absorbs the scan thread's slow-downs while a "
-            "verification holds the CPU"
+            "Node: received scans waiting to be processed, at most; beyond, one waiting scan is shed (counted), chosen "
+            "so that the scans kept are spread evenly (the newest always stays): under overload the odometry gets every "
+            "second or third scan, gaps it bridges, rather than one long gap. 10 (1 s at 10 Hz) absorbs the scan "
+            "thread's slow-downs while a verification holds the CPU"
         ),
     )
     backlog_mb: float = Field(
@@ -460,8 +461,8 @@ class ScanConfig(ConfigModel):
         ge=1.0,
         le=100_000.0,
         description=(
-            "Node: the waiting scans' messages take at most this much memory (MB), whatever their size; beyond, the "
-            "oldest waiting scan is shed as for scan.backlog (the newest is always kept). 256 MB holds about 10 "
+            "Node: the waiting scans' messages take at most this much memory (MB), whatever their size; beyond, a "
+            "waiting scan is shed as for scan.backlog (the newest is always kept). 256 MB holds about 10 "
             "clouds of 1.5 M points"
         ),
     )

@@ -121,7 +121,7 @@ class LoopClosurePipeline(KeyframeMap):
     def map_on_own_thread(self, backlog: ScanBacklog) -> None:
         """From now on each scan's mapping (keyframe, place, candidates; the session starts between them) waits in
         `backlog` for map_next() on another thread: the scan path only gives scans their odometry, whatever a
-        keyframe costs on a busy machine. When mapping falls behind, `backlog` sheds the oldest scans' mapping
+        keyframe costs on a busy machine. When mapping falls behind, `backlog` sheds scans' mapping, spread evenly
         (`scans_unmapped` in the node's ~/stats: keyframes and candidates lost, never the odometry's input)."""
         self._mapping = backlog
 

@@ -24,14 +24,19 @@ MB = 2**20
 
 
 class ScanBacklog:
-    """At most `size` items, and `max_bytes` of them, waiting for one consumer; a put beyond either sheds the
-    oldest that may be shed (an item put with `shed=False` never is; the newest always stays, whatever its size)."""
+    """At most `size` items, and `max_bytes` of them, waiting for one consumer; a put beyond either sheds one that
+    may be shed (an item put with `shed=False` never is; the newest always stays, whatever its size).
+
+    The backlog is thinned evenly: the item shed is the one whose loss leaves the shortest run of items missing
+    (ties: the oldest). Under a steady overload the consumer then gets every second or third scan, gaps KISS-ICP
+    bridges with its time-scaled prediction, and a stall up to the backlog's span in periods leaves gaps of a few
+    periods; shedding the oldest left one gap as long as the stall, which breaks the odometry's track."""
 
     def __init__(self, size: int, max_bytes: int):
         self.size, self.max_bytes = size, max_bytes
         self.shed = 0
         self.bytes = 0  # of the waiting items
-        self._items: deque[tuple[Any, int, bool]] = deque()
+        self._items: deque[list] = deque()  # [item, nbytes, may be shed, items shed just before it]
         self._ready = threading.Condition()
 
     def __len__(self) -> int:
@@ -39,14 +44,17 @@ class ScanBacklog:
 
     def put(self, item: Any, nbytes: int = 0, shed: bool = True) -> None:
         with self._ready:
-            self._items.append((item, nbytes, shed))
+            self._items.append([item, nbytes, shed, 0])
             self.bytes += nbytes
             while len(self._items) > self.size or self.bytes > self.max_bytes:
-                oldest = next((i for i, (_, _, may) in enumerate(list(self._items)[:-1]) if may), None)
-                if oldest is None:
+                items = self._items
+                gaps = [(items[k][3] + items[k + 1][3], k) for k in range(len(items) - 1) if items[k][2]]
+                if not gaps:
                     break
-                self.bytes -= self._items[oldest][1]
-                del self._items[oldest]
+                _, k = min(gaps)
+                items[k + 1][3] += items[k][3] + 1
+                self.bytes -= items[k][1]
+                del items[k]
                 self.shed += 1
             self._ready.notify()
 
@@ -57,7 +65,7 @@ class ScanBacklog:
                 self._ready.wait(timeout)
             if not self._items:
                 return None
-            item, nbytes, _ = self._items.popleft()
+            item, nbytes, _, _ = self._items.popleft()
             self.bytes -= nbytes
             return item
 

@@ -1,7 +1,7 @@
 """The `registrar` node: LiDAR clouds in, verified loop closures out.
 
 Threads: the cloud callback only queues each cloud into a bounded backlog (inputs.py, scan_intake.py) that a
-scan thread of the node works off in order, shedding the oldest waiting cloud when odometry falls behind
+scan thread of the node works off in order, thinning the waiting clouds evenly when odometry falls behind
 (`scan.backlog`, `scan.backlog_mb`, counted). With KISS-ICP (no odometry topic) the scan thread only decodes and gives each cloud its odometry;
 a mapping thread makes the keyframes, places and candidates from a backlog of
 its own of the same bounds, which sheds the mapping of the oldest scans (`scans_unmapped`), never their odometry,
