@@ -35,8 +35,10 @@ registrar:
     verification.method: "predator"
     # PREDATOR checkpoint; empty: the shipped predator_ros/weights file (read-only)
     verification.weights: ""
-    # How far loop verification (its thread and its child process) yields the CPU to the scan path (decoding, KISS-ICP): the nice value it adds to its own. 0: the same priority. 10 helps KISS-ICP in the node keep the sensor's rate on 2 cores; with an odometry topic it stopped verification in one run (not diagnosed) (valid: 0 .. 19; read-only)
+    # How far loop verification (its thread and its child process) yields the CPU to the scan path (decoding, KISS-ICP): the nice value it adds to its own. 0: the same priority. Its thread shares the node's global lock and thread pools, so verification.yield_backlog is what keeps KISS-ICP at the sensor's rate (valid: 0 .. 19; read-only)
     verification.niceness: 0
+    # Loop verification starts no new work while more than this many clouds wait for the odometry or for the mapping: on a machine too slow for both, the odometry keeps the sensor's rate and candidates wait in the queue (dropped beyond queue.size, counted), not clouds. scan.backlog or more: verification never waits (valid: 0 .. 1000; read-only)
+    verification.yield_backlog: 2
     # Torch device of the PREDATOR network, e.g. 'cpu', 'cuda' or 'cuda:1' (only 'predator' uses it); one torch cannot use here stops the start with the reason (read-only)
     verification.device: "cpu"
 
@@ -162,8 +164,8 @@ registrar:
     odometry.kiss_icp_min_range: 1.0
     # KISS-ICP: voxel size of its local map (m) (valid: 0.01 .. 10.0; read-only)
     odometry.kiss_icp_voxel_size: 1.0
-    # KISS-ICP: points its local map keeps per voxel; each ICP step searches them all (valid: 1 .. 100; read-only)
-    odometry.kiss_icp_max_points_per_voxel: 20
+    # KISS-ICP: points its local map keeps per voxel; each ICP step searches them all. 5, not KISS-ICP's 20: on held-out 64-beam drives the same or a lower drift at 40-60 % less CPU (docs/BENCHMARKS.md); sparser sensors rarely fill 5 (valid: 1 .. 100; read-only)
+    odometry.kiss_icp_max_points_per_voxel: 5
     # KISS-ICP: a gap between the scans it registered longer than this many scan periods (the recent typical one) is an odometry break, e.g. clouds shed by a node that falls behind; KISS-ICP then starts afresh in a new odometry segment (odometry_breaks in ~/stats) (valid: 1.5 .. 1000.0; read-only)
     odometry.break_gap_periods: 3.5
     # KISS-ICP: a step between two scans faster than this is a failed registration, an odometry break (m/s) (valid: 0.1 .. 1000.0; read-only)

@@ -87,8 +87,19 @@ class NodeSettings(ConfigModel):
         alias="verification.niceness",
         description=(
             "How far loop verification (its thread and its child process) yields the CPU to the scan path (decoding, "
-            "KISS-ICP): the nice value it adds to its own. 0: the same priority. 10 helps KISS-ICP in the node keep "
-            "the sensor's rate on 2 cores; with an odometry topic it stopped verification in one run (not diagnosed)"
+            "KISS-ICP): the nice value it adds to its own. 0: the same priority. Its thread shares the node's global lock "
+            "and thread pools, so verification.yield_backlog is what keeps KISS-ICP at the sensor's rate"
+        ),
+    )
+    yield_backlog: int = Field(
+        2,
+        ge=0,
+        le=1000,
+        alias="verification.yield_backlog",
+        description=(
+            "Loop verification starts no new work while more than this many clouds wait for the odometry or for the "
+            "mapping: on a machine too slow for both, the odometry keeps the sensor's rate and candidates wait in the "
+            "queue (dropped beyond queue.size, counted), not clouds. scan.backlog or more: verification never waits"
         ),
     )
     device: str = Field(

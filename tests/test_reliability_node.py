@@ -19,7 +19,7 @@ from ros_node_harness import START_STAMP, running_registrar, wait_for
 from std_srvs.srv import Trigger
 
 from predator_ros.geometry.transforms import from_xyz_rpy
-from predator_ros.mapping.scan_intake import ScanBacklog, StreamGaps
+from predator_ros.mapping.scan_intake import InputBook, ScanBacklog, StreamGaps
 from predator_ros.ros.conversions import array_to_pointcloud2, matrix_to_pose
 from predator_ros_interfaces.srv import RegisterClouds, RegisterKeyframes, Relocalize
 
@@ -174,6 +174,17 @@ def test_the_backlog_thins_evenly_so_the_consumer_sees_short_gaps_not_one_long_o
         if i % 3:
             got.append(backlog.get(timeout=0.0))
     assert backlog.shed > 50 and max(np.diff(got)) <= 2
+
+
+def test_verification_yields_while_clouds_wait_for_the_odometry_or_the_mapping():
+    book = InputBook(ScanBacklog(size=10, max_bytes=2**30), ScanBacklog(size=10, max_bytes=2**30))
+    for i in range(3):
+        book.backlog.put(i)
+    assert book.behind(2) and not book.behind(3)
+    while book.backlog.get(timeout=0.0) is not None:
+        pass
+    book.mapping.put("scan", shed=False)
+    assert not book.behind(2) and book.behind(0)
 
 
 def test_the_backlog_is_bounded_in_bytes_too_and_keeps_the_newest():

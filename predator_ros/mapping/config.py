@@ -334,10 +334,14 @@ class OdometryConfig(ConfigModel):
     )
     kiss_icp_voxel_size: float = Field(1.0, ge=0.01, le=10.0, description="KISS-ICP: voxel size of its local map (m)")
     kiss_icp_max_points_per_voxel: int = Field(
-        20,
+        5,
         ge=1,
         le=100,
-        description="KISS-ICP: points its local map keeps per voxel; each ICP step searches them all",
+        description=(
+            "KISS-ICP: points its local map keeps per voxel; each ICP step searches them all. 5, not KISS-ICP's 20: "
+            "on held-out 64-beam drives the same or a lower drift at 40-60 % less CPU (docs/BENCHMARKS.md); sparser "
+            "sensors rarely fill 5"
+        ),
     )
     kiss_icp_process: bool = Field(
         False,

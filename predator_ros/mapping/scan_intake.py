@@ -132,6 +132,10 @@ class InputBook:
         self._queued_at: OrderedDict[tuple[int, int], float] = OrderedDict()  # candidate -> enqueue time
         self._queued_lock = threading.Lock()  # the scan thread adds, the worker and services take
 
+    def behind(self, limit: int) -> bool:
+        """More than `limit` clouds wait for the scan thread, or scans for the mapping thread."""
+        return len(self.backlog) > limit or len(self.mapping) > limit
+
     def reject(self, reason: str) -> int:
         """Count an input not used; returns how many of `reason` so far."""
         self.rejected[reason] += 1

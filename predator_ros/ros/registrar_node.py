@@ -55,6 +55,7 @@ from predator_ros.ros.publishers import RegistrarPublishers
 from predator_ros.ros.services import RegistrarServices
 
 STOP_TIMEOUT_S = 1.5  # shutdown waits this long for the executor, then as long for the node's threads
+YIELD_POLL_S = 0.05  # how often verification, yielding to a backlog, looks again
 EXECUTOR_THREADS = 4  # points, odometry, timers, parameter services (the node's services have their own)
 
 
@@ -146,7 +147,11 @@ class RegistrarNode(Node):
 
     def _verify_candidates(self) -> None:
         yield_cpu(self.parameters.settings.niceness)  # on 2 cores, KISS-ICP may need the sensor's rate first
+        yield_backlog = self.parameters.settings.yield_backlog
         while not self._stopping.is_set():
+            if self.intake.behind(yield_backlog):  # the odometry's clouds first; candidates can wait
+                self._stopping.wait(YIELD_POLL_S)
+                continue
             try:
                 for event in self.pipeline.verify_pending(max_items=1, timeout=0.2):
                     if self.context.ok():
