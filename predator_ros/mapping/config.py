@@ -334,13 +334,13 @@ class OdometryConfig(ConfigModel):
     )
     kiss_icp_voxel_size: float = Field(1.0, ge=0.01, le=10.0, description="KISS-ICP: voxel size of its local map (m)")
     kiss_icp_max_points_per_voxel: int = Field(
-        5,
+        20,
         ge=1,
         le=100,
         description=(
-            "KISS-ICP: points its local map keeps per voxel; each ICP step searches them all. 5, not KISS-ICP's 20: "
-            "on held-out 64-beam drives the same or a lower drift at 40-60 % less CPU (docs/BENCHMARKS.md); sparser "
-            "sensors rarely fill 5"
+            "KISS-ICP: points its local map keeps per voxel; each ICP step searches them all. 5 halves KISS-ICP's CPU "
+            "on 64-beam clouds (for real time on few cores) at a risk to its accuracy: on held-out drives 4 of 7 did "
+            "as well or better, 2 worse (docs/BENCHMARKS.md)"
         ),
     )
     kiss_icp_process: bool = Field(
