@@ -85,12 +85,13 @@ class AdaptConfig(ConfigModel):
         description="Weights are written only when held-out recall + overlap AUC rose by at least this (recall not down)",
     )
     interpolation: float = Field(
-        0.5,
+        0.3,
         gt=0.0,
         le=1.0,
         description=(
             "The weights judged and written lie this share of the way from the starting weights to the fine-tuned "
-            'ones (1 = the fine-tuned weights; 0.5 measured, docs/BENCHMARKS.md "Adapt to an unseen sensor")'
+            "ones (1 = the fine-tuned weights). 0.3: the largest share measured that keeps the shipped sensors' pairs "
+            '(68 of 70, 2 allowed; 0.4: 66); docs/BENCHMARKS.md "The interpolation share"'
         ),
     )
     seed: int = Field(0, description="Seeds pair partners and the held-out subset")
