@@ -4,6 +4,7 @@ the fault still in --out. Every bag here is a real rosbags file."""
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
 import subprocess
 from pathlib import Path
@@ -40,6 +41,14 @@ def error_line(capsys) -> str:
 def output_topics(out: Path) -> dict[str, int]:
     with AnyReader([out / "replay"], default_typestore=kilted_typestore()) as reader:
         return {c.topic: c.msgcount for c in reader.connections}
+
+
+@pytest.fixture(autouse=True)
+def _no_garbage_of_earlier_tests(capsys):
+    # rclpy prints "exception was never retrieved" when an earlier test's futures are collected; collected here, that
+    # goes to a capture nobody reads, not into the one-line error these tests check.
+    gc.collect()
+    capsys.readouterr()
 
 
 @pytest.fixture(scope="module")
