@@ -46,7 +46,7 @@ registrar:
     keyframe.distance: 1.5
     # New keyframe when the base turned this much since the last one (deg) (valid: 0.5 .. 180.0)
     keyframe.angle_deg: 15.0
-    # While the worker is busy (measuring odometry edges or verifying), each keyframe still waiting for its edge widens the next one's distance and angle by this fraction, so that a slow CPU makes fewer keyframes instead of falling behind the sensor; 0: fixed spacing. The offline replay verifies between scans, so it never widens; nor does pose_graph.odometry_edges 'odometry' (valid: 0.0 .. 100.0)
+    # While the worker is busy (measuring odometry edges or verifying), each keyframe still waiting for its edge widens the next one's distance and angle by this fraction, so that a slow CPU makes fewer keyframes instead of falling behind the sensor; 0: fixed spacing. The offline replay verifies between scans, so it never widens; nor do odometry edges taken as they are (pose_graph.odometry_edges) (valid: 0.0 .. 100.0)
     keyframe.backlog_widening: 1.0
     # Voxel size of the stored keyframe cloud (m) (valid: 0.01 .. 5.0)
     keyframe.voxel_size: 0.3
@@ -119,8 +119,8 @@ registrar:
     pose_graph.odometry_sigma_translation: 0.05
     # Std dev of an odometry edge rotation (deg) (valid: 1e-06 .. 180.0; read-only)
     pose_graph.odometry_sigma_rotation_deg: 0.5
-    # Edges between consecutive keyframes: 'icp' re-measures each by point-to-plane ICP of the new keyframe against the last keyframes, started at the odometry motion (fixes odometry scale and heading drift, which loops cannot observe); 'odometry' takes the odometry motion as it is (valid: icp, odometry; read-only)
-    pose_graph.odometry_edges: "icp"
+    # Edges between consecutive keyframes: 'icp' re-measures each by point-to-plane ICP of the new keyframe against the last keyframes, started at the odometry motion (fixes odometry scale and heading drift, which loops cannot observe); 'odometry' takes the odometry motion as it is; 'auto': 'odometry' when the odometry is KISS-ICP's (already scan-to-map ICP: re-measuring cost half a core on 64 beams and gained nothing), else 'icp' (valid: auto, icp, odometry; read-only)
+    pose_graph.odometry_edges: "auto"
     # Edge ICP: the clouds are voxelised at this size first (m); coarser is faster (valid: 0.05 .. 5.0; read-only)
     pose_graph.edge_icp_voxel_size: 1.0
     # Edge ICP: max correspondence distance (m) (valid: 0.01 .. 10.0; read-only)
@@ -164,8 +164,8 @@ registrar:
     odometry.kiss_icp_min_range: 1.0
     # KISS-ICP: voxel size of its local map (m) (valid: 0.01 .. 10.0; read-only)
     odometry.kiss_icp_voxel_size: 1.0
-    # KISS-ICP: points its local map keeps per voxel; each ICP step searches them all. 5 halves KISS-ICP's CPU on 64-beam clouds (for real time on few cores) at a risk to its accuracy: on held-out drives 4 of 7 did as well or better, 2 worse (docs/BENCHMARKS.md) (valid: 1 .. 100; read-only)
-    odometry.kiss_icp_max_points_per_voxel: 20
+    # KISS-ICP: points its local map keeps per voxel; each ICP step searches them all. 10 (KISS-ICP's own: 20) halves its CPU on 64-beam clouds, which lets it keep up at 10 Hz on 2 cores, as accurate on the held-out drives without the generator's hairpin turns (docs/BENCHMARKS.md); 5 is cheaper still (valid: 1 .. 100; read-only)
+    odometry.kiss_icp_max_points_per_voxel: 10
     # KISS-ICP: a gap between the scans it registered longer than this many scan periods (the recent typical one) is an odometry break, e.g. clouds shed by a node that falls behind; KISS-ICP then starts afresh in a new odometry segment (odometry_breaks in ~/stats) (valid: 1.5 .. 1000.0; read-only)
     odometry.break_gap_periods: 3.5
     # KISS-ICP: a step between two scans faster than this is a failed registration, an odometry break (m/s) (valid: 0.1 .. 1000.0; read-only)

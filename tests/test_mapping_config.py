@@ -3,6 +3,7 @@
 import pytest
 
 from predator_ros.mapping.config import ConfigError, KeyframeConfig, MappingConfig, parameter_specs, with_updates
+from predator_ros.mapping.keyframe_map import KeyframeMap
 
 
 def test_defaults_are_valid_and_every_field_is_described():
@@ -66,3 +67,18 @@ def test_sections_are_validated_when_built_and_immutable():
     assert changed.distance == 2.0 and config.keyframe.distance == 1.5
     with pytest.raises(ConfigError, match="keyframe.distance|distance: -2.0 is outside"):
         config.keyframe.replace(distance=-2.0)
+
+
+@pytest.mark.parametrize(
+    "source, edges, measured",
+    [
+        ("topic", "auto", True),
+        ("kiss_icp", "auto", False),  # KISS-ICP is scan-to-map ICP already
+        ("kiss_icp", "icp", True),
+        ("topic", "odometry", False),
+    ],
+)
+def test_odometry_edges_auto_measures_by_icp_unless_the_odometry_is_kiss_icps(source, edges, measured):
+    config = with_updates(MappingConfig(), {"odometry.source": source, "pose_graph.odometry_edges": edges})
+    assert config.icp_edges is measured
+    assert (KeyframeMap(config).edges is not None) is measured

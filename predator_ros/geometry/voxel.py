@@ -14,8 +14,8 @@ def voxel_keys(points: np.ndarray, voxel_size: float) -> np.ndarray:
 
 def _pack_keys(keys: np.ndarray) -> np.ndarray:
     """One int64 per voxel that sorts like the (x, y, z) rows: np.unique on it is much faster."""
-    keys = keys - keys.min(axis=0)
-    extent = keys.max(axis=0) + 1
+    keys = keys - np.array([keys[:, d].min() for d in range(3)])  # per column: a reduction over axis 0 is slower
+    extent = np.array([keys[:, d].max() for d in range(3)]) + 1
     if float(extent[0]) * float(extent[1]) * float(extent[2]) >= 2.0**62:
         raise ValueError("cloud too large for the voxel size: its grid does not fit in int64 keys")
     return (keys[:, 0] * extent[1] + keys[:, 1]) * extent[2] + keys[:, 2]
@@ -35,19 +35,22 @@ def voxel_downsample(points: np.ndarray, voxel_size: float, *, return_index: boo
         index = np.zeros(0, dtype=np.int64)
         return (points[:0], index) if return_index else points[:0]
     # One stable sort by voxel makes each voxel a run of points in input order; barycentres and the nearest point are
-    # then per-run reductions (np.unique with np.add.at and a lexsort took twice as long on a 120 k-point scan).
+    # then per-run reductions (np.unique with np.add.at and a lexsort took twice as long on a 120 k-point scan), done
+    # coordinate by coordinate (arithmetic on (N, 3) rows along axis 1 took half of the time).
     packed = _pack_keys(voxel_keys(points, voxel_size))
     order = np.argsort(packed, kind="stable")
-    sorted_keys, sorted_points = packed[order], points[order]
+    sorted_keys = packed[order]
     run_start = np.ones(len(order), dtype=bool)
     run_start[1:] = sorted_keys[1:] != sorted_keys[:-1]
     starts = np.flatnonzero(run_start)
     voxel = np.cumsum(run_start) - 1
     counts = np.diff(np.append(starts, len(order)))
-    barycentres = np.column_stack([np.add.reduceat(sorted_points[:, d], starts) for d in range(3)]) / counts[:, None]
-    distance = np.linalg.norm(sorted_points - barycentres[voxel], axis=1)
-    # The nearest point of each voxel; of equally near ones, the first in input order.
-    nearest = np.flatnonzero(distance == np.minimum.reduceat(distance, starts)[voxel])
+    squared_distance = np.zeros(len(order))
+    for d in range(3):
+        coordinate = points[order, d]
+        squared_distance += (coordinate - (np.add.reduceat(coordinate, starts) / counts)[voxel]) ** 2
+    # The nearest point of each voxel to its barycentre; of equally near ones, the first in input order.
+    nearest = np.flatnonzero(squared_distance == np.minimum.reduceat(squared_distance, starts)[voxel])
     first = np.ones(len(nearest), dtype=bool)
     first[1:] = voxel[nearest[1:]] != voxel[nearest[:-1]]
     index = order[nearest[first]]

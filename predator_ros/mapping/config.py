@@ -32,7 +32,7 @@ class KeyframeConfig(ConfigModel):
             "While the worker is busy (measuring odometry edges or verifying), each keyframe still waiting for its "
             "edge widens the next one's distance and angle by this fraction, so that a slow CPU makes fewer keyframes "
             "instead of falling behind the sensor; 0: fixed spacing. The offline replay verifies between scans, so it "
-            "never widens; nor does pose_graph.odometry_edges 'odometry'"
+            "never widens; nor do odometry edges taken as they are (pose_graph.odometry_edges)"
         ),
     )
     voxel_size: float = Field(0.3, ge=0.01, le=5.0, description="Voxel size of the stored keyframe cloud (m)")
@@ -238,12 +238,14 @@ class PoseGraphConfig(ConfigModel):
     odometry_sigma_rotation_deg: float = Field(
         0.5, ge=1e-6, le=180.0, description=("Std dev of an odometry edge rotation (deg)")
     )
-    odometry_edges: Literal["icp", "odometry"] = Field(
-        "icp",
+    odometry_edges: Literal["auto", "icp", "odometry"] = Field(
+        "auto",
         description=(
             "Edges between consecutive keyframes: 'icp' re-measures each by point-to-plane ICP of the new keyframe "
             "against the last keyframes, started at the odometry motion (fixes odometry scale and heading drift, which "
-            "loops cannot observe); 'odometry' takes the odometry motion as it is"
+            "loops cannot observe); 'odometry' takes the odometry motion as it is; 'auto': 'odometry' when the "
+            "odometry is KISS-ICP's (already scan-to-map ICP: re-measuring cost half a core on 64 beams and gained "
+            "nothing), else 'icp'"
         ),
     )
     edge_icp_voxel_size: float = Field(
@@ -334,13 +336,13 @@ class OdometryConfig(ConfigModel):
     )
     kiss_icp_voxel_size: float = Field(1.0, ge=0.01, le=10.0, description="KISS-ICP: voxel size of its local map (m)")
     kiss_icp_max_points_per_voxel: int = Field(
-        20,
+        10,
         ge=1,
         le=100,
         description=(
-            "KISS-ICP: points its local map keeps per voxel; each ICP step searches them all. 5 halves KISS-ICP's CPU "
-            "on 64-beam clouds (for real time on few cores) at a risk to its accuracy: on held-out drives 4 of 7 did "
-            "as well or better, 2 worse (docs/BENCHMARKS.md)"
+            "KISS-ICP: points its local map keeps per voxel; each ICP step searches them all. 10 (KISS-ICP's own: 20) "
+            "halves its CPU on 64-beam clouds, which lets it keep up at 10 Hz on 2 cores, as accurate on the held-out "
+            "drives without the generator's hairpin turns (docs/BENCHMARKS.md); 5 is cheaper still"
         ),
     )
     kiss_icp_process: bool = Field(
@@ -525,6 +527,12 @@ class MappingConfig(ConfigModel):
     queue: QueueConfig = QueueConfig()
     scan: ScanConfig = ScanConfig()
     relocalization: RelocalizationConfig = RelocalizationConfig()
+
+    @property
+    def icp_edges(self) -> bool:
+        """Whether the odometry edges are re-measured by ICP (pose_graph.odometry_edges, 'auto' resolved)."""
+        edges = self.pose_graph.odometry_edges
+        return edges == "icp" or (edges == "auto" and self.odometry.source != "kiss_icp")
 
 
 def parameter_specs(config: MappingConfig | None = None) -> list[ParameterSpec]:

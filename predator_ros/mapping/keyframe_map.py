@@ -57,7 +57,7 @@ class KeyframeMap:
         self.stats = MappingStats()
         self.sessions = Sessions(self.pose_graph)
         self.loops: list[LoopEvent] = []  # accepted loops, in acceptance order
-        measured = self.pose_graph is not None and config.pose_graph.odometry_edges == "icp"
+        measured = self.pose_graph is not None and config.icp_edges
         self.edges = EdgeBacklog(config.pose_graph, self.stats, self._edge_measured) if measured else None
         self._lock = threading.RLock()  # shared state
 

@@ -2,7 +2,8 @@
 
 Loop closures fix what they can observe: the heading and position at a revisit. They cannot observe a
 scale error of the odometry (a uniformly stretched drive closes its loops just as well), and they leave the
-drift of stretches driven once. So, when `pose_graph.odometry_edges` is 'icp', the edge between two
+drift of stretches driven once. So, when `pose_graph.odometry_edges` is 'icp' ('auto' with an odometry topic; KISS-ICP's
+own odometry is already scan-to-map ICP, and re-measuring it cost more than it gained), the edge between two
 consecutive keyframes is re-measured by point-to-plane ICP of the new keyframe's cloud against the last
 few keyframes' clouds, started at the odometry motion; the odometry edge is kept where ICP cannot be trusted:
   - too few of the new cloud's points found a partner (fitness), e.g. a scan of mostly sky;
