@@ -164,8 +164,8 @@ registrar:
     odometry.kiss_icp_min_range: 1.0
     # KISS-ICP: voxel size of its local map (m) (valid: 0.01 .. 10.0; read-only)
     odometry.kiss_icp_voxel_size: 1.0
-    # KISS-ICP: points its local map keeps per voxel; each ICP step searches them all. 10 (KISS-ICP's own: 20) halves its CPU on 64-beam clouds, which lets it keep up at 10 Hz on 2 cores, as accurate on the held-out drives without the generator's hairpin turns (docs/BENCHMARKS.md); 5 is cheaper still (valid: 1 .. 100; read-only)
-    odometry.kiss_icp_max_points_per_voxel: 10
+    # KISS-ICP: points its local map keeps per voxel; each ICP step searches them all. 5 (KISS-ICP's own: 20) halves its CPU on 64-beam clouds, which lets it keep up at 10 Hz on 2 cores, and drifted less on the held-out drives without the generator's hairpin turns; on those with them, 20 lost its track least (docs/BENCHMARKS.md) (valid: 1 .. 100; read-only)
+    odometry.kiss_icp_max_points_per_voxel: 5
     # KISS-ICP: a gap between the scans it registered longer than this many scan periods (the recent typical one) is an odometry break, e.g. clouds shed by a node that falls behind; KISS-ICP then starts afresh in a new odometry segment (odometry_breaks in ~/stats) (valid: 1.5 .. 1000.0; read-only)
     odometry.break_gap_periods: 3.5
     # KISS-ICP: a step between two scans faster than this is a failed registration, an odometry break (m/s) (valid: 0.1 .. 1000.0; read-only)

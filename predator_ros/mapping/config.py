@@ -336,13 +336,14 @@ class OdometryConfig(ConfigModel):
     )
     kiss_icp_voxel_size: float = Field(1.0, ge=0.01, le=10.0, description="KISS-ICP: voxel size of its local map (m)")
     kiss_icp_max_points_per_voxel: int = Field(
-        10,
+        5,
         ge=1,
         le=100,
         description=(
-            "KISS-ICP: points its local map keeps per voxel; each ICP step searches them all. 10 (KISS-ICP's own: 20) "
-            "halves its CPU on 64-beam clouds, which lets it keep up at 10 Hz on 2 cores, as accurate on the held-out "
-            "drives without the generator's hairpin turns (docs/BENCHMARKS.md); 5 is cheaper still"
+            "KISS-ICP: points its local map keeps per voxel; each ICP step searches them all. 5 (KISS-ICP's own: 20) "
+            "halves its CPU on 64-beam clouds, which lets it keep up at 10 Hz on 2 cores, and drifted less on the "
+            "held-out drives without the generator's hairpin turns; on those with them, 20 lost its track least "
+            "(docs/BENCHMARKS.md)"
         ),
     )
     kiss_icp_process: bool = Field(
