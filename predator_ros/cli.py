@@ -121,6 +121,12 @@ TOOLS = [
         "Drift left by the ICP-measured odometry edges, and their time per keyframe.",
     ),
     (benchmark, "stress", "predator_ros.benchmarks.node_stress", "Flood a registrar and count every cloud."),
+    (
+        benchmark,
+        "realtime",
+        "predator_ros.benchmarks.realtime",
+        "A bag at its own rate into a registrar: clouds kept, loops, ATE, CPU.",
+    ),
     (plot, "pair-overlaps", "predator_ros.data.plot_pair_overlaps", "Histogram of mined pair overlaps."),
     (plot, "synthetic-world", "predator_ros.data.synthetic.plot_synthetic_world", "Pictures of synthetic worlds."),
 ]

@@ -31,6 +31,7 @@ ROWS = {
     "multi_session": "multi_session:readme_rows",
     "batch": "batch:readme_rows",
     "real_scans": "real_scans:readme_rows",
+    "realtime": "realtime:readme_rows",
 }
 
 
