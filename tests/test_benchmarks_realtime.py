@@ -19,7 +19,8 @@ def test_benchmark_plays_a_bag_into_a_node_and_reports_clouds_loops_and_cpu(tmp_
     text = benchmarks.read_text()
     assert text.index("keep me") < text.index("### Real time at the defaults") < text.index("## Replay")
     result = json.loads((tmp_path / "data" / "realtime.json").read_text())
-    fast, (run,) = result["fast"], result["runs"]
+    (drive,) = result["drives"]
+    fast, (run,) = drive["fast"], drive["runs"]
     assert run["sent"] == run["reached"] == run["processed"] == 42 and run["shed"] == 0  # 16 beams keep up
     assert fast["correct"] >= 1 and fast["false"] == run["false"] == 0 and run["correct"] >= 1
     assert run["cpu_node_s"] > 0.5 and run["cpu_player_s"] > 0.5 and run["bag_s"] > 10

@@ -235,6 +235,21 @@ def sequence_fingerprint(root: Path, name: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def test_a_turning_radius_makes_u_turns_a_car_can_drive(drive):
+    """The compact drive's U-turns are hairpins (50-60 deg between two scans); around a 6 m turning circle the
+    steepest turn of the same route is a few degrees a scan, at the speed the lateral acceleration allows."""
+
+    def steepest_turn(poses):
+        steps = [invert(a) @ b for a, b in zip(poses[:-1], poses[1:])]
+        return max(np.degrees(abs(yaw_of(step))) for step in steps)
+
+    hairpins = plan_drive(11, 300, SMALL_GRID, 16, min_revisits=2, world=drive.world)
+    circles = plan_drive(11, 400, SMALL_GRID, 16, min_revisits=2, world=drive.world, turning_radius=6.0)
+    assert steepest_turn(hairpins.poses) > 40.0
+    assert steepest_turn(circles.poses) < 12.0 and count_revisit_events(circles.revisits) >= 2
+    assert circles.settings()["turning_radius_m"] == 6.0 and "turning_radius_m" not in hairpins.settings()
+
+
 def test_options_off_give_the_files_of_before_the_options(tmp_path):
     generate_sequence(tmp_path, "00", 5, 3, SMALL_GRID, 16, progress=False)
     assert sequence_fingerprint(tmp_path, "00") == DEFAULT_SEQUENCE_FINGERPRINT

@@ -6,7 +6,7 @@ of the node, its children (KISS-ICP, verification) and the player. The same bag 
 (`--fast`, the same odometry) gives the loops and ATE to compare with.
 
 Example (the command behind docs/BENCHMARKS.md, "Real time at the defaults"):
-    predator-ros benchmark realtime runs/bags/rt64b --runs 2 --write-markdown docs/BENCHMARKS.md
+    predator-ros benchmark realtime runs/bags/rt64b runs/bags/rt64d --runs 2 --write-markdown docs/BENCHMARKS.md
 
 Each process competes for the cores with whatever else runs: the load average is recorded; pause other
 jobs for a measurement that stands for the machine.
@@ -152,9 +152,12 @@ def run_fast(bag: Path, out: Path, drift: str | None, params: list[str]) -> dict
     return summary_row(json.loads((out / "summary.json").read_text()))
 
 
-def section(bag: str, odometry: str, fast: dict, runs: list[dict]) -> str:
+def section(drive: dict, odometry: str) -> str:
+    """The table of one bag's runs (`drive`: a result's entry)."""
+    fast = drive["fast"]
     lines = [
-        f"Bag `{bag}`, {odometry}; the first row replayed offline (`--fast`), the others at rate 1 into a node.",
+        f"Bag `{drive['bag']}` ({drive['description'] or 'no description'}), {odometry}; the first row replayed "
+        "offline (`--fast`), the others at rate 1 into a node.",
         "",
         "| run | processed / sent (shed) | odometry median / p95 ms | breaks | verified: correct, false | revisits | "
         "ATE after loops | CPU s: node, its children, player (bag s) |",
@@ -174,7 +177,7 @@ def section(bag: str, odometry: str, fast: dict, runs: list[dict]) -> str:
         f"| `--fast` | {fast['processed']} | {ms(fast)} | {fast['breaks']} | {fast['verified']}: {fast['correct']}, "
         f"{fast['false']} | {fast['revisits']} | {ate(fast)} | - |"
     )
-    for number, row in enumerate(runs, 1):
+    for number, row in enumerate(drive["runs"], 1):
         lines.append(
             f"| realtime {number} | {row['processed']} / {row['sent']} ({row['shed']}) | {ms(row)} | {row['breaks']} | "
             f"{row['verified']}: {row['correct']}, {row['false']} | {row['revisits']} | {ate(row)} | "
@@ -185,46 +188,61 @@ def section(bag: str, odometry: str, fast: dict, runs: list[dict]) -> str:
 
 
 def readme_rows(result: dict) -> list[tuple[str, str, str]]:
-    runs = result["runs"]
-    processed = ", ".join(f"{row['processed']}/{row['sent']}" for row in runs)
-    ates = ", ".join(f"{row['ate_m']:.2f}" for row in runs)
-    false = sum(row["false"] for row in [result["fast"], *runs])
-    return [
-        (
-            f"real time, {result['odometry']}, 2 cores: {result['description']}",
-            f"clouds processed {processed}; revisits {', '.join(row['revisits'] for row in runs)}; ATE {ates} m "
-            f"(`--fast` {result['fast']['ate_m']:.2f} m); {false} false loops",
-            link("Node"),
+    rows = []
+    for drive in result["drives"]:
+        runs = drive["runs"]
+        processed = ", ".join(f"{row['processed']}/{row['sent']}" for row in runs)
+        ates = ", ".join(f"{row['ate_m']:.2f}" for row in runs)
+        false = sum(row["false"] for row in [drive["fast"], *runs])
+        rows.append(
+            (
+                f"real time, {result['odometry']}, 2 cores: {drive['description']}",
+                f"clouds processed {processed}; revisits {', '.join(row['revisits'] for row in runs)}; ATE {ates} m "
+                f"(`--fast` {drive['fast']['ate_m']:.2f} m); {false} false loops",
+                link("Node"),
+            )
         )
-    ]
+    return rows
 
 
 def command(
-    bag: Annotated[Path, typer.Argument(help="a bag with ground truth, e.g. made by predator-ros kitti-to-bag")],
-    runs: Annotated[int, typer.Option(min=1, help="real-time runs (each a fresh node)")] = 2,
+    bags: Annotated[list[Path], typer.Argument(help="bags with ground truth, e.g. made by predator-ros kitti-to-bag")],
+    runs: Annotated[int, typer.Option(min=1, help="real-time runs per bag (each a fresh node)")] = 2,
     drift: Annotated[
         str | None,
         typer.Option(help="SCALE,YAW_DEG_PER_M: an odometry topic from the ground truth (default: KISS-ICP)"),
     ] = None,
     param: Annotated[list[str], typer.Option(help="a node parameter, name:=value (repeatable)")] = (),
-    description: Annotated[str, typer.Option(help="what the bag is, for the README row")] = "",
+    description: Annotated[list[str], typer.Option(help="what each bag is, in their order (for the README)")] = (),
     out: Annotated[Path, typer.Option(help="the replays' outputs go under this folder")] = Path("runs/bench_realtime"),
     write_markdown: Annotated[Path | None, typer.Option()] = None,
 ) -> int:
     report = Report("benchmark realtime", given_argv())
-    params = list(param)
-    fast = run_fast(bag, out / "fast", drift, params)
-    rows = [run_realtime(bag, out / f"realtime_{n}", drift, params) for n in range(1, runs + 1)]
+    params, descriptions = list(param), list(description)
+    if len(descriptions) > len(bags):
+        raise typer.BadParameter(f"{len(descriptions)} descriptions for {len(bags)} bags", param_hint="--description")
+    drives = []
+    for number, bag in enumerate(bags):
+        folder = out / bag.name
+        drives.append(
+            {
+                "bag": str(bag),
+                "description": descriptions[number] if number < len(descriptions) else "",
+                "fast": run_fast(bag, folder / "fast", drift, params),
+                "runs": [run_realtime(bag, folder / f"realtime_{n}", drift, params) for n in range(1, runs + 1)],
+            }
+        )
     odometry = f"odometry topic (drift {drift})" if drift else "the node's own KISS-ICP"
-    result = {"bag": str(bag), "odometry": odometry, "description": description, "fast": fast, "runs": rows}
-    text = report.section(section(str(bag), odometry, fast, rows), intro=(__doc__ or "").split("\n\n", 2)[0])
+    result = {"odometry": odometry, "drives": drives}
+    body = "\n".join(section(drive, odometry) for drive in drives)
+    text = report.section(body, intro=(__doc__ or "").split("\n\n", 2)[0])
     if write_markdown:
         report.write(write_markdown, HEADING, text, "realtime", result, PARENT)
     print(text)
     return 0
 
 
-main = tool(command, lists=("--param",))
+main = tool(command, lists=("--param", "--description"))
 
 if __name__ == "__main__":
     sys.exit(main())

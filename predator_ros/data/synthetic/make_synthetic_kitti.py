@@ -46,6 +46,13 @@ def command(
     revisits: Annotated[
         int, typer.Option(help="guarantee at least this many revisit events (compact drive with early revisits)")
     ] = 0,
+    turning_radius: Annotated[
+        float | None,
+        typer.Option(
+            help="U-turns around a turning circle of this radius (m), as a car makes them (e.g. 6); default: a "
+            "hairpin within the road's width, as in the training and test sequences"
+        ),
+    ] = None,
 ) -> int:
     chosen([style], sorted(STYLES), "--style")
     chosen([lidar] if lidar else [], sorted(LIDAR_PRESETS), "--lidar")
@@ -53,6 +60,8 @@ def command(
         raise typer.BadParameter("--scans must be >= 1 and --scan-spacing > 0")
     if dynamic_objects < 0 or clutter_scale < 0:
         raise typer.BadParameter("--dynamic-objects and --clutter-scale must be >= 0")
+    if turning_radius is not None and turning_radius <= 0:
+        raise typer.BadParameter("--turning-radius must be > 0")
     start = time.perf_counter()
     try:
         drive = generate_sequence(
@@ -68,6 +77,7 @@ def command(
             motion_distortion=motion_distortion,
             dynamic_objects=dynamic_objects,
             clutter_scale=clutter_scale,
+            turning_radius=turning_radius,
         )
     except (RuntimeError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)

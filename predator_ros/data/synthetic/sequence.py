@@ -49,6 +49,7 @@ class SyntheticDrive:
     motion_distortion: bool = False  # sweep each scan from its pose to the next one's
     traffic: Traffic | None = None  # moving objects, placed at each scan's time
     clutter_scale: float = 1.0  # the world's clutter relative to its style's (recorded, applied when built)
+    turning_radius: float | None = None  # U-turns around a circle of this radius (m); None: hairpins (route_path)
 
     @property
     def poses(self) -> np.ndarray:
@@ -76,7 +77,11 @@ class SyntheticDrive:
     def settings(self) -> dict:
         """The generator options of this drive, as synthetic.yaml records them (`generator_settings`)."""
         return generator_settings(
-            self.lidar, self.motion_distortion, len(self.traffic.objects) if self.traffic else 0, self.clutter_scale
+            self.lidar,
+            self.motion_distortion,
+            len(self.traffic.objects) if self.traffic else 0,
+            self.clutter_scale,
+            self.turning_radius,
         )
 
 
@@ -88,10 +93,15 @@ def is_swept(directory: str | os.PathLike) -> bool:
 
 
 def generator_settings(
-    lidar: LidarConfig, motion_distortion: bool = False, dynamic_objects: int = 0, clutter_scale: float = 1.0
+    lidar: LidarConfig,
+    motion_distortion: bool = False,
+    dynamic_objects: int = 0,
+    clutter_scale: float = 1.0,
+    turning_radius: float | None = None,
 ) -> dict:
     """The options a sequence was generated with, by their synthetic.yaml keys; the defaults describe a
-    sequence whose synthetic.yaml predates them."""
+    sequence whose synthetic.yaml predates them (a turning radius is recorded only when there is one)."""
+    turning = {} if turning_radius is None else {"turning_radius_m": float(turning_radius)}
     return {
         "lidar": lidar.name,
         "beams": lidar.beams,
@@ -100,7 +110,7 @@ def generator_settings(
         "motion_distortion": bool(motion_distortion),
         "dynamic_objects": int(dynamic_objects),
         "clutter_scale": float(clutter_scale),
-    }
+    } | turning
 
 
 def plan_drive(
@@ -115,11 +125,12 @@ def plan_drive(
     motion_distortion: bool = False,
     dynamic_objects: int = 0,
     clutter_scale: float = 1.0,
+    turning_radius: float | None = None,
 ) -> SyntheticDrive:
     """World and trajectory for a seed. With `min_revisits` > 0, revisits are scheduled early and
     often, and routes are redrawn (up to 20 times) until at least that many revisit events occur.
     `clutter_scale` multiplies the style's clutter (`styles.with_clutter`) when the world is built here;
-    `dynamic_objects` moving cars and pedestrians share the roads with the drive."""
+    `dynamic_objects` moving cars and pedestrians share the roads with the drive; `turning_radius`: see route_path."""
     if num_scans < 1 or scan_spacing <= 0:
         raise ValueError(f"need num_scans >= 1 and scan_spacing > 0, got {num_scans}, {scan_spacing}")
     if dynamic_objects < 0:
@@ -135,7 +146,12 @@ def plan_drive(
             rng, world.network, 1.6 * length + 300.0, revisit_every, min_detour, compact=min_revisits > 0
         )
         poses, arc = sample_poses(
-            rng, world.terrain, route_path(world.network, route), num_scans, scan_spacing, config.sensor_height
+            rng,
+            world.terrain,
+            route_path(world.network, route, turning_radius=turning_radius),
+            num_scans,
+            scan_spacing,
+            config.sensor_height,
         )
         revisits = find_revisits(poses[:, :3, 3], arc)
         if count_revisit_events(revisits) >= min_revisits:
@@ -153,7 +169,17 @@ def plan_drive(
         ego = EgoDrive(route, poses[:, :2, 3], times)
         traffic = make_traffic(seed, world, dynamic_objects, ego, times[-1] + SCAN_PERIOD)
     return SyntheticDrive(
-        world, config, poses, arc, times, revisits, seed, motion_distortion, traffic, float(clutter_scale)
+        world,
+        config,
+        poses,
+        arc,
+        times,
+        revisits,
+        seed,
+        motion_distortion,
+        traffic,
+        float(clutter_scale),
+        turning_radius,
     )
 
 
@@ -171,6 +197,7 @@ def generate_sequence(
     motion_distortion: bool = False,
     dynamic_objects: int = 0,
     clutter_scale: float = 1.0,
+    turning_radius: float | None = None,
 ) -> SyntheticDrive:
     """Write a synthetic KITTI odometry sequence under root; returns the drive (world, poses, revisits).
     The options after `progress` are those of `plan_drive`.
@@ -187,6 +214,7 @@ def generate_sequence(
         motion_distortion=motion_distortion,
         dynamic_objects=dynamic_objects,
         clutter_scale=clutter_scale,
+        turning_radius=turning_radius,
     )
     directory = write_sequence(
         root, sequence, (drive.scan(i) for i in range(num_scans)), drive.poses, drive.times, KITTI_TR, progress=progress

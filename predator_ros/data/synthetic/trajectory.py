@@ -153,8 +153,36 @@ def plan_route(
     return route
 
 
-def route_path(network: RoadNetwork, route: list[Traversal], turn: float = 9.0) -> np.ndarray:
-    """Driven centre path (P, 2): each road's lane line, joined by quadratic Bezier turns."""
+def _s_bend(start: np.ndarray, end: np.ndarray, heading: np.ndarray, length: float) -> np.ndarray:
+    """Points (K, 2) of a cubic Bezier from `start` to `end`, leaving and arriving along the unit `heading`."""
+    u = np.linspace(0, 1, max(3, int(length / 0.5)))[:, None]
+    c1, c2 = start + heading * length / 3, end - heading * length / 3
+    return (1 - u) ** 3 * start + 3 * u * (1 - u) ** 2 * c1 + 3 * u**2 * (1 - u) * c2 + u**3 * end
+
+
+def _u_turn(p0: np.ndarray, forward: np.ndarray, p2: np.ndarray, radius: float) -> np.ndarray:
+    """Points (K, 2) of a U-turn from p0 (unit heading `forward`) back to p2 (heading -forward) as a car makes one at
+    the end of a cul-de-sac: an S-bend out to a turning circle of `radius` centred between the lanes, half of the
+    circle, an S-bend back."""
+    left = np.array([-forward[1], forward[0]])
+    width = float(np.dot(p2 - p0, left))
+    across = left if width >= 0 else -left  # towards the return lane
+    radius = max(radius, abs(width) / 2)
+    reach = 2.0 * radius  # each S-bend's length: it bends less than the circle
+    centre = p0 + forward * reach + left * width / 2
+    angles = np.linspace(-np.pi / 2, np.pi / 2, max(3, int(np.pi * radius / 0.5)))[:, None]
+    circle = centre + radius * (np.cos(angles) * forward + np.sin(angles) * across)
+    out = _s_bend(p0, circle[0], forward, reach)
+    back = _s_bend(circle[-1], p2, -forward, reach)
+    return np.concatenate([out[1:], circle[1:-1], back[:-1]])
+
+
+def route_path(
+    network: RoadNetwork, route: list[Traversal], turn: float = 9.0, turning_radius: float | None = None
+) -> np.ndarray:
+    """Driven centre path (P, 2): each road's lane line, joined by quadratic Bezier turns. A U-turn is a hairpin
+    within the road's width (50-60 deg between two scans at speed, which no car does; every sequence made before
+    `turning_radius` existed has them), or with `turning_radius` (m) a car's turn around a circle (`_u_turn`)."""
     pieces = []
     for t in route:
         road = network.roads[t.road]
@@ -167,11 +195,15 @@ def route_path(network: RoadNetwork, route: list[Traversal], turn: float = 9.0) 
     for prev, nxt in zip(pieces[:-1], pieces[1:]):
         p0, p2 = prev[-1], nxt[0]
         d0, d2 = prev[-1] - prev[-2], nxt[1] - nxt[0]
+        u_turn = np.dot(d0, d2) < -0.9 * np.linalg.norm(d0) * np.linalg.norm(d2)
+        if u_turn and turning_radius is not None:
+            path += [_u_turn(p0, d0 / np.linalg.norm(d0), p2, turning_radius), nxt]
+            continue
         # Control point: where the incoming and outgoing lane lines meet; straight on: the midpoint;
         # a U-turn: ahead of the midpoint, which makes a hairpin.
         A = np.column_stack([d0, -d2])
         control = (p0 + p2) / 2
-        if np.dot(d0, d2) < -0.9 * np.linalg.norm(d0) * np.linalg.norm(d2):
+        if u_turn:
             control = control + d0 / np.linalg.norm(d0) * turn
         elif abs(np.linalg.det(A)) > 1e-6 * np.linalg.norm(d0) * np.linalg.norm(d2):
             a, _ = np.linalg.solve(A, p2 - p0)
