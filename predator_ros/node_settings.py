@@ -98,8 +98,9 @@ class NodeSettings(ConfigModel):
         alias="verification.yield_backlog",
         description=(
             "Loop verification starts no new work while more than this many clouds wait for the odometry or for the "
-            "mapping: on a machine too slow for both, the odometry keeps the sensor's rate and candidates wait in the "
-            "queue (dropped beyond queue.size, counted), not clouds. scan.backlog or more: verification never waits"
+            "mapping, neither a new pair nor the registration of a pair it has encoded: on a machine too slow for "
+            "both, the odometry keeps the sensor's rate and candidates wait in the queue (dropped beyond queue.size, "
+            "counted), not clouds. scan.backlog or more: verification never waits"
         ),
     )
     device: str = Field(

@@ -13,6 +13,7 @@ from registration_scene import scan, street_scene
 
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, rotation_angle_deg
 from predator_ros.mapping import ConfigError, LoopClosurePipeline, MappingConfig, with_updates
+from predator_ros.mapping.candidates import Candidate
 from predator_ros.registration import IcpPointToPlane, RegistrationConfig
 
 STEP, SCAN_PERIOD, RANGE = 2.0, 0.2, 30.0  # 10 m/s
@@ -233,6 +234,26 @@ def test_evicted_keyframes_give_a_message_not_an_exception(drive, tmp_path):
     newest = loaded.keyframes.next_id - 1
     assert "keyframe 0 was evicted" in loaded.verify_pair(newest, 0).message
     assert f"cloud of keyframe {newest - 7} was evicted" in loaded.verify_pair(newest, newest - 7).message
+
+
+def test_the_worker_may_pause_a_verification_between_its_encoding_and_its_registration(reloaded):
+    """The node pauses there while its odometry is behind (registrar_node._wait_for_odometry): each half of a
+    verification is about a second of both cores on 64 beams."""
+    loop, calls = reloaded.loops[0], []
+    verifier, encoder = reloaded.verifier, reloaded.encoder
+
+    def registering(source, target, init):
+        calls.append("register")
+        return verifier(source, target, init)
+
+    def encoding(keyframe):
+        calls.append("encode")
+        return encoder(keyframe)
+
+    reloaded.verifier, reloaded.encoder = registering, encoding
+    reloaded.queue.put_all([Candidate(loop.source_id, loop.target_id, float("nan"), external=True)])
+    (event, *_) = reloaded.verify_pending(max_items=1, pause=lambda: calls.append("pause"))
+    assert calls == ["encode", "encode", "pause", "register"] and event.accepted, calls
 
 
 def test_a_failing_verifier_rejects_the_pair_and_mapping_goes_on(reloaded):

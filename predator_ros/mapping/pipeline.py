@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import threading
+from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 
@@ -256,10 +257,13 @@ class LoopClosurePipeline(KeyframeMap):
 
     # ---- worker thread -----------------------------------------------------------------------------------
 
-    def verify_pending(self, max_items: int | None = None, timeout: float | None = 0.0) -> list[LoopEvent]:
+    def verify_pending(
+        self, max_items: int | None = None, timeout: float | None = 0.0, pause: Callable[[], None] | None = None
+    ) -> list[LoopEvent]:
         """Measure the new keyframes' edges, then verify up to `max_items` queued candidates (waiting up to `timeout`
         s for the first, or until a new keyframe waits for its edge); return their events, each followed by those of
-        earlier loops it made the pose graph revoke."""
+        earlier loops it made the pose graph revoke. `pause()` is called between a pair's encoding and its
+        registration (the node waits there while its odometry is behind)."""
         with self._busy():
             self.measure_edges()
         events, taken = [], 0
@@ -269,7 +273,7 @@ class LoopClosurePipeline(KeyframeMap):
                 break
             taken += 1
             with self._busy():
-                outcome = self._verify(candidate)
+                outcome = self._verify(candidate, pause)
             if outcome.event is not None:
                 events += [outcome.event, *outcome.revoked]
         return events
@@ -291,8 +295,9 @@ class LoopClosurePipeline(KeyframeMap):
             return PairOutcome(False, f"source and target are the same keyframe {source_id}")
         return self._verify(Candidate(source_id, target_id, float("nan"), True, init_T_target_source))
 
-    def _verify(self, candidate: Candidate) -> PairOutcome:
-        """The candidate's LoopEvent (and the earlier loops it revoked), or why the pair could not be verified."""
+    def _verify(self, candidate: Candidate, pause: Callable[[], None] | None = None) -> PairOutcome:
+        """The candidate's LoopEvent (and the earlier loops it revoked), or why the pair could not be verified;
+        `pause()` between the encoding and the registration."""
         self.measure_edges()  # 0. the edges the acceptance compares with
         pair, problem = self.pair(candidate)  # 1. still to verify? the keyframes, the prior and the odometry
         if pair is None:
@@ -304,6 +309,8 @@ class LoopClosurePipeline(KeyframeMap):
         except Exception as error:  # one failing pair (e.g. too few points) must not stop the mapping
             verification, decision = None, verification_failed(error)
         else:
+            if pause is not None:
+                pause()
             # 3. Register, outside the lock: the scan thread keeps running meanwhile. Both hypotheses: the
             #    global estimate, and ICP from the prior for when the global one finds too little (not for a
             #    pair retrieved by appearance, or of another session: the prior is no guide there).

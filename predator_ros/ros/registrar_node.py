@@ -5,7 +5,8 @@ scan thread of the node works off in order, thinning the waiting clouds evenly w
 (`scan.backlog`, `scan.backlog_mb`, counted). With KISS-ICP (no odometry topic) the scan thread only decodes and gives each cloud its odometry;
 a mapping thread makes the keyframes, places and candidates from a backlog of
 its own of the same bounds, which sheds the mapping of the oldest scans (`scans_unmapped`), never their odometry,
-when it falls behind (LoopClosurePipeline.map_on_own_thread). Verification can yield the CPU to both
+when it falls behind (LoopClosurePipeline.map_on_own_thread). Verification waits while clouds wait for either,
+before a pair and between its encoding and its registration (`verification.yield_backlog`), and can yield the CPU
 (`verification.niceness`). Odometry and timers each have a mutually exclusive callback
 group, so under a MultiThreadedExecutor (main() uses one) odometry is never starved by a busy cloud stream.
 The services answer on a DDS participant and executor of their
@@ -147,18 +148,26 @@ class RegistrarNode(Node):
 
     def _verify_candidates(self) -> None:
         yield_cpu(self.parameters.settings.niceness)  # on 2 cores, KISS-ICP may need the sensor's rate first
-        yield_backlog = self.parameters.settings.yield_backlog
         while not self._stopping.is_set():
-            if self.intake.behind(yield_backlog):  # the odometry's clouds first; candidates can wait
+            if self._odometry_behind():  # the odometry's clouds first; candidates can wait
                 self._stopping.wait(YIELD_POLL_S)
                 continue
             try:
-                for event in self.pipeline.verify_pending(max_items=1, timeout=0.2):
+                for event in self.pipeline.verify_pending(max_items=1, timeout=0.2, pause=self._wait_for_odometry):
                     if self.context.ok():
                         self.on_loop_event(event)
             except Exception as error:  # noqa: BLE001 - keep verifying; one bad pair must not stop loop closure
                 if self.context.ok() and not self._stopping.is_set():
                     self.get_logger().error(f"loop verification failed: {error!r}")
+
+    def _odometry_behind(self) -> bool:
+        return self.intake.behind(self.parameters.settings.yield_backlog)
+
+    def _wait_for_odometry(self) -> None:
+        """Between a verification's two halves (encoding, registration: each about a second of both cores on 64
+        beams), until the odometry has caught up again."""
+        while self._odometry_behind() and not self._stopping.is_set():
+            self._stopping.wait(YIELD_POLL_S)
 
     def on_loop_event(self, event: LoopEvent):
         """Publish a verified pair (from the worker or a service); returns its LoopClosure message."""
