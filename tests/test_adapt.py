@@ -4,16 +4,18 @@ use, the real HDL-64E drive of ../shared/real end to end."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from replay_fixtures import revisit_bag, write_bag
 from test_data_real_scans import drive_bag, real  # noqa: F401 - the real drive as a bag (fixtures)
 from typer.testing import CliRunner
 
 from predator_ros.adapt.config import AdaptConfig
 from predator_ros.adapt.fine_tune import card_paths
-from predator_ros.adapt.pseudo_labels import OdometryOptions, held_out_scans, pseudo_label, read_drive
+from predator_ros.adapt.pseudo_labels import AdaptError, OdometryOptions, held_out_scans, pseudo_label, read_drive
 from predator_ros.bags.typestore import BAG_MESSAGES
 from predator_ros.cli import app
 from predator_ros.geometry.transforms import make_transform
@@ -31,6 +33,15 @@ def odometry_drive(count: int, step_m: float, odometry_delay_s: float = 0.0, see
         odom_stamp = stamp + int(odometry_delay_s * 1e9)
         pose = make_transform(None, [i * step_m, 0.0, 0.0])
         yield "/odom", "nav_msgs/msg/Odometry", odom_stamp, BAG_MESSAGES.odometry(pose, odom_stamp, "odom", "base_link")
+
+
+@pytest.fixture(scope="module")
+def small_rehearsal(tmp_path_factory) -> str:
+    """A `rehearsal:` section with a small 64-beam drive in a folder of this module (the default drive of 200
+    scans takes a minute or two to generate)."""
+    folder = tmp_path_factory.mktemp("rehearsal")
+    drive = "{sequence: r64, seed: 4701, style: grid, lidar: hdl64, scans: 24, revisits: 0, cells: [2, 2]}"
+    return f"rehearsal: {{folder: {folder}, drives: [{drive}], pairs: {{min_distance: 5.0, max_distance: 20.0}}}}\n"
 
 
 def adapt(*args: str):
@@ -110,17 +121,44 @@ def test_no_fine_tuning_is_no_better_and_writes_no_weights(tmp_path):
     assert "against the bag's ground truth" in md.read_text()
 
 
-def test_the_real_hdl64_drive_gives_pairs_and_an_honest_verdict(drive_bag, tmp_path):  # noqa: F811
+def test_the_real_hdl64_drive_gives_pairs_and_an_honest_verdict(drive_bag, small_rehearsal, tmp_path):  # noqa: F811
     """22 real scans, KISS-ICP poses: pairs are found and refined; about 10 m of driving holds no 80 m stretch
     out, so adapt cannot judge its weights and writes none."""
+    config = tmp_path / "adapt.yaml"
+    config.write_text(small_rehearsal)
     out = tmp_path / "w.pt"
-    code, output = adapt(str(drive_bag), "--out", str(out), "--kiss-icp", "--steps", "2")
+    code, output = adapt(str(drive_bag), "--out", str(out), "--kiss-icp", "--steps", "2", "--config", str(config))
     assert code == 1, output
     card = json.loads(card_paths(out)[1].read_text())
     assert card["bags"][0]["odometry"] == {"source": "kiss_icp"} and card["bags"][0]["scans_read"] == 22
     assert card["pseudo_ground_truth"]["kept_train"] >= 3
     assert card["verdict"].startswith("cannot judge: no held-out pairs") and not out.exists()
     assert card["fine_tuning"]["steps"] == 2
+    assert card["rehearsal"]["share"] == 0.5 and card["rehearsal"]["drives"]["r64"] >= 10
+
+
+def test_rehearsal_drives_are_generated_once_and_keep_only_their_caches(small_rehearsal, tmp_path):
+    """The rehearsal drive is made as make-data makes a sequence, its raw scans removed; a second run reuses it."""
+    from predator_ros.adapt.fine_tune import prepare_rehearsal, rehearsal_pairs
+    from predator_ros.training.data_spec import cache_dir
+
+    config = AdaptConfig.from_dict(yaml.safe_load(small_rehearsal))
+    spec = prepare_rehearsal(config, progress=False)
+    folder = Path(spec.root)
+    caches = sorted(cache_dir(folder, "r64", config.voxel_size, config.max_range).glob("*.npy"))
+    assert len(caches) == 24 and not (folder / "sequences" / "r64" / "velodyne").exists()
+    pairs = [(p.source, p.target, p.bucket) for p in rehearsal_pairs(spec, "r64")]
+    assert {bucket for _, _, bucket in pairs} >= {"30-60", ">60"}
+    assert any(abs(source - target) > 10 for source, target, _ in pairs)  # the pairs along the drive too
+    stamps = [path.stat().st_mtime_ns for path in caches]
+    again = prepare_rehearsal(config, progress=False)
+    assert [(p.source, p.target, p.bucket) for p in rehearsal_pairs(again, "r64")] == pairs and [
+        path.stat().st_mtime_ns for path in caches
+    ] == stamps
+    assert prepare_rehearsal(config.replace(rehearsal=config.rehearsal.replace(share=0.0)), progress=False) is None
+    other_pairs = config.replace(rehearsal=config.rehearsal.replace(pairs=config.rehearsal.pairs.replace(every=3)))
+    with pytest.raises(AdaptError, match="were made with other settings"):  # its pairs would be stale
+        prepare_rehearsal(other_pairs, progress=False)
 
 
 def test_a_few_minutes_on_an_unseen_8_beam_sensor_raise_held_out_recall(tmp_path):
@@ -137,7 +175,7 @@ def test_a_few_minutes_on_an_unseen_8_beam_sensor_raise_held_out_recall(tmp_path
     config = tmp_path / "adapt.yaml"
     config.write_text(
         "stretch_m: 100.0\nheld_out_every: 2\npair_every: 2\ndistance_bins: [5.0, 20.0, 40.0]\neval_pairs_per_bin: 20\n"
-        "train: {validation: {pairs: 0}}\n"
+        "train: {validation: {pairs: 0}}\nrehearsal: {share: 0.0}\n"  # every step on the 8-beam drive
     )
     out = tmp_path / "w.pt"
     code, output = adapt(str(bag), "--out", str(out), "--steps", "150", "--config", str(config))

@@ -70,6 +70,21 @@ def test_dataset_sampling_is_a_function_of_the_step(tiny):
     assert subset == fixed_subset(data, 5) and len(set(subset)) == len(subset) == 5
 
 
+def test_a_sequence_share_gives_a_sequence_its_share_of_the_draws(tiny):
+    """adapt's rehearsal drives get their share of the pairs drawn, however many pairs the other sequences have."""
+    root, spec = tiny
+    two = spec.replace(splits={"train": [*spec.sequences("train"), SequenceSpec(sequence="01", seed=9, scans=1)]})
+    (root / "pairs" / "01.csv").write_bytes(pairs_path(root, "00").read_bytes())  # the same pairs under another name
+    data = PairDataset(two, "train", root, include_drive=False)
+    sequences = np.array([r.sequence for r in data.refs])
+    for share in (0.2, 0.5, 0.9):
+        weights = data.weights({"30-60": 0.5, ">60": 0.5}, {"01": share})
+        assert np.isclose(weights[sequences == "01"].sum(), share) and np.isclose(weights.sum(), 1.0)
+    assert np.isclose(data.weights(None, {"01": 0.25})[sequences == "01"].sum(), 0.25)
+    with pytest.raises(ValueError, match="unknown sequences"):
+        data.weights(None, {"02": 0.5})
+
+
 def test_prepare_refuses_a_sequence_generated_with_other_options(tiny):
     root, spec = tiny
     meta = yaml.safe_load((root / "sequences" / "00" / "synthetic.yaml").read_text())

@@ -26,7 +26,7 @@ from predator_ros.tool import tool
 
 EXIT_NOT_WRITTEN, EXIT_USAGE, EXIT_BAD_BAG = 1, 2, 3
 # What the regression on the shipped sensors was measured with (docs/BENCHMARKS.md, "Adapt to an unseen sensor")
-DEFAULT_STEPS = 120
+DEFAULT_STEPS = 200
 
 
 def command(

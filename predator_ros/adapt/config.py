@@ -9,6 +9,7 @@ from pydantic import Field, model_validator
 from predator_ros.config import ConfigModel
 from predator_ros.training.augment import AugmentConfig
 from predator_ros.training.config import OptimizerConfig, TrainConfig, ValidationConfig
+from predator_ros.training.data_spec import DriveSpec, SequenceSpec
 
 
 def _adapt_training() -> TrainConfig:
@@ -31,6 +32,35 @@ def _adapt_training() -> TrainConfig:
         calibrate_scans=0,
         threads=1,
         log_every=5,
+    )
+
+
+def _shipped_sensor_drives() -> list[SequenceSpec]:
+    """A drive of the sensor the shipped weights know best (64 beams; a style of their training data, a seed of
+    none of its sequences)."""
+    return [SequenceSpec(sequence="rehearsal_hdl64", seed=4701, style="suburb", lidar="hdl64", scans=200, revisits=0)]
+
+
+class RehearsalConfig(ConfigModel):
+    """Rehearsal: pairs of generated drives of the shipped sensors mixed into the fine-tuning, so that it keeps
+    what the starting weights do on them. The package's own generator makes them (a user has no training data);
+    once, into `folder`, reused by every later adapt run."""
+
+    share: float = Field(
+        0.5, ge=0.0, lt=1.0, description="Share of the fine-tuning's pairs drawn from the rehearsal drives; 0 = off"
+    )
+    drives: list[SequenceSpec] = Field(
+        default_factory=_shipped_sensor_drives, description="The generated drives (make-data's sequence settings)"
+    )
+    pairs: DriveSpec = Field(
+        DriveSpec(min_distance=5.0, max_distance=60.0, every=2, per_scan=2),
+        description=(
+            "Their pairs along the drive, to 60 m: the low-overlap ones that fine-tuning loses first (56 of 194 at "
+            "10-30 % overlap; to 40 m: 13); the 10 m pairs come as make-data mines them"
+        ),
+    )
+    folder: str | None = Field(
+        None, description="Where the drives are generated and kept; None: $XDG_CACHE_HOME/predator_ros/rehearsal"
     )
 
 
@@ -85,15 +115,17 @@ class AdaptConfig(ConfigModel):
         description="Weights are written only when held-out recall + overlap AUC rose by at least this (recall not down)",
     )
     interpolation: float = Field(
-        0.3,
+        0.75,
         gt=0.0,
         le=1.0,
         description=(
             "The weights judged and written lie this share of the way from the starting weights to the fine-tuned "
-            "ones (1 = the fine-tuned weights). 0.3: the largest share measured that keeps the shipped sensors' pairs "
-            '(68 of 70, 2 allowed; 0.4: 66); docs/BENCHMARKS.md "The interpolation share"'
+            "ones (weight-space interpolation; 1 = the fine-tuned weights). 0.75 with rehearsal: +25 to +33 points "
+            "at 30-40 m on the 8-beam drive, 0-3 (mean 1.3) of the shipped sensors' 70 pairs lost over three seeds; "
+            'docs/BENCHMARKS.md "Rehearsal"'
         ),
     )
+    rehearsal: RehearsalConfig = Field(default_factory=RehearsalConfig, description="Pairs of the shipped sensors")
     seed: int = Field(0, description="Seeds pair partners and the held-out subset")
     train: TrainConfig = Field(
         default_factory=_adapt_training, description="The fine-tuning run; keys given here change adapt's defaults"

@@ -2,7 +2,8 @@
 
 1. poses of each bag with the replay's odometry choice, and pseudo ground truth (pseudo_labels.py);
 2. the pairs written as a temporary data set in the trainer's layout (scan caches, pair lists, a data spec), so
-   the Trainer runs unchanged: the training stretches as its train split, the held-out stretches beside it;
+   the Trainer runs unchanged: the training stretches as its train split, the held-out stretches beside it, and
+   the rehearsal drives of the shipped sensors (generated once) in the train split with their share of the draws;
 3. held-out registration recall and overlap AUC per distance bin with the starting weights, fine-tuning from
    them for --minutes (or --steps), the same evaluation after;
 4. the weights only when the held-out results got better, and a card (W.card.md, W.card.json) in any case.
@@ -11,6 +12,8 @@
 from __future__ import annotations
 
 import json
+import os
+import shutil
 import signal
 import tempfile
 import time
@@ -30,7 +33,7 @@ from predator_ros.adapt.pseudo_labels import (
     pseudo_label,
     read_drive,
 )
-from predator_ros.data.pair_io import save_pairs
+from predator_ros.data.pair_io import load_pairs, save_pairs
 from predator_ros.data.pair_mining import bucket_counts
 from predator_ros.training.data_spec import DataSpec, SequenceSpec, cache_dir, pairs_path
 
@@ -55,13 +58,62 @@ def bin_labels(edges: list[float]) -> list[str]:
     return [f"{lo:g}-{hi:g} m" for lo, hi in zip(edges[:-1], edges[1:])]
 
 
-def write_dataset(root: Path, drives: list[Drive], labels: list[PseudoLabels], config: AdaptConfig) -> Path:
-    """Scan caches and pair lists of every drive in the trainer's layout; the data spec's path."""
+def prepare_rehearsal(config: AdaptConfig, progress: bool) -> DataSpec | None:
+    """The rehearsal drives generated, cached and mined as make-data does, once, under their folder (later runs
+    reuse them; the raw scans are removed, the voxelised caches are what training reads); None when off."""
+    from predator_ros.training.prepare import generated, prepare_sequence
+
+    rehearsal = config.rehearsal
+    if rehearsal.share == 0 or not rehearsal.drives:
+        return None
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    folder = Path(rehearsal.folder or cache / "predator_ros" / "rehearsal").resolve()
+    spec = DataSpec(
+        root=str(folder),
+        voxel_size=config.voxel_size,
+        max_range=config.max_range,
+        min_overlap=config.min_overlap,
+        drive=rehearsal.pairs,
+        splits={TRAIN: rehearsal.drives},
+    )
+    made_with = folder / "rehearsal_data.yaml"
+    if made_with.is_file() and DataSpec.from_yaml(made_with) != spec:
+        raise AdaptError(
+            f"the rehearsal drives under {folder} were made with other settings ({made_with}); remove the folder "
+            "or give rehearsal.folder another one"
+        )
+    folder.mkdir(parents=True, exist_ok=True)
+    spec.to_yaml(made_with)
+    for seq in rehearsal.drives:
+        raw = folder / "sequences" / seq.sequence / "velodyne"
+        if generated(folder, seq) and not raw.exists():
+            continue  # made by an earlier run (generated() stops on other settings)
+        print(f"rehearsal drive: {prepare_sequence(folder, spec, seq, progress)} under {folder}", flush=True)
+        shutil.rmtree(raw)
+    return spec
+
+
+def rehearsal_pairs(rehearsal: DataSpec, sequence: str) -> list:
+    """A rehearsal drive's pairs: make-data's mined ones and those along the drive, in one list."""
+    mined = pairs_path(rehearsal.root, sequence)
+    return load_pairs(mined) + load_pairs(mined.with_name(f"{sequence}_drive.csv"))
+
+
+def write_dataset(
+    root: Path, drives: list[Drive], labels: list[PseudoLabels], config: AdaptConfig, rehearsal: DataSpec | None = None
+) -> Path:
+    """Scan caches and pair lists of every drive (and rehearsal drive) in the trainer's layout; the data spec's path."""
     splits: dict[str, list[SequenceSpec]] = {TRAIN: [], HELD_OUT: [], TRUTH: []}
+    for seq in rehearsal.sequences(TRAIN) if rehearsal else []:
+        folder = cache_dir(root, seq.sequence, config.voxel_size, config.max_range)
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        folder.symlink_to(cache_dir(rehearsal.root, seq.sequence, config.voxel_size, config.max_range))
+        save_pairs(pairs_path(root, seq.sequence), rehearsal_pairs(rehearsal, seq.sequence))
+        splits[TRAIN].append(seq)
     for k, (drive, label) in enumerate(zip(drives, labels)):
         name = f"bag{k}"
         folder = cache_dir(root, name, config.voxel_size, config.max_range)
-        folder.mkdir(parents=True)
+        folder.mkdir(parents=True, exist_ok=True)
         for i, scan in enumerate(drive.scans):
             np.save(folder / f"{i:06d}.npy", scan)
         save_pairs(pairs_path(root, name), label.train)
@@ -204,9 +256,10 @@ def run_adapt(
         f"{pseudo['straddling_held_out']} straddle a held-out stretch",
         flush=True,
     )
+    rehearsal = prepare_rehearsal(config, progress) if steps != 0 and minutes > 0 else None  # nothing to train
     with tempfile.TemporaryDirectory(prefix="adapt_") as folder:
         root = Path(folder)
-        spec_path = write_dataset(root, drives, labels, config)
+        spec_path = write_dataset(root, drives, labels, config, rehearsal)
         # what is judged on (the pseudo labels) and, when the bag has ground truth, its check against the truth
         held_sets = {key: held_out_set(spec_path, split, config) for key, split in JUDGED_SPLITS.items()}
         before = {key: evaluate(start_model, *held, progress) if held else None for key, held in held_sets.items()}
@@ -218,6 +271,10 @@ def run_adapt(
             val_split=HELD_OUT,
             run_dir=str(root / "run"),
             export_path=str(root / "run" / "best_model.pt"),
+            sequence_shares={
+                seq.sequence: config.rehearsal.share / len(config.rehearsal.drives)
+                for seq in (rehearsal.sequences(TRAIN) if rehearsal else [])
+            },
         )
         handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
         trainer = Trainer(train_config, device="cpu", progress_bar=progress)
@@ -248,6 +305,13 @@ def run_adapt(
                 for bag, drive in zip(bags, drives)
             ],
             "pseudo_ground_truth": pseudo,
+            "rehearsal": {
+                "share": config.rehearsal.share,
+                "folder": rehearsal.root,
+                "drives": {s.sequence: len(rehearsal_pairs(rehearsal, s.sequence)) for s in rehearsal.sequences(TRAIN)},
+            }
+            if rehearsal
+            else None,
             "fine_tuning": {
                 "steps": trainer.progress.step,
                 "seconds": train_seconds,
@@ -316,6 +380,9 @@ def card_markdown(card: dict) -> str:
         f"{pseudo['kept_held_out']} held out, {pseudo['straddling_held_out']} straddling a held-out stretch (unused), "
         f"dropped: {pseudo['dropped'] or 'none'}.",
     ]
+    if card["rehearsal"]:
+        drives = ", ".join(f"{name} ({pairs} pairs)" for name, pairs in card["rehearsal"]["drives"].items())
+        lines += ["", f"Rehearsal: {card['rehearsal']['share']:.0%} of the fine-tuning's pairs from {drives}."]
     truth = pseudo["against_ground_truth"]
     if truth:
         lines += [

@@ -70,6 +70,13 @@ class TrainConfig(ConfigModel):
     bucket_weights: dict[str, float] = Field(
         {}, description=('Sampling weight per overlap bucket, e.g. {"10-30": 0.4, "30-60": 0.35, ">60": 0.25}')
     )
+    sequence_shares: dict[str, float] = Field(
+        {},
+        description=(
+            "Share of the sampled pairs per named training sequence (bucket_weights within each); the other "
+            "sequences share the rest. adapt gives its rehearsal drives theirs this way"
+        ),
+    )
     augment: AugmentConfig = AugmentConfig()
     optimizer: OptimizerConfig = OptimizerConfig()
     validation: ValidationConfig = ValidationConfig()

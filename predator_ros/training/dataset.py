@@ -58,19 +58,38 @@ class PairDataset:
     def buckets(self) -> np.ndarray:
         return np.array([r.pair.bucket for r in self.refs])
 
-    def weights(self, bucket_weights: dict[str, float] | None) -> np.ndarray:
-        """Sampling probability per pair: each bucket gets its share, spread evenly inside it."""
-        if not bucket_weights:
-            return np.full(len(self), 1.0 / len(self))
-        buckets = self.buckets()
+    def weights(
+        self, bucket_weights: dict[str, float] | None, sequence_shares: dict[str, float] | None = None
+    ) -> np.ndarray:
+        """Sampling probability per pair: each named sequence gets its share of the draws and the others the
+        rest; within each, every bucket its weight, spread evenly inside it."""
+        sequences = np.array([r.sequence for r in self.refs])
+        shares = dict(sequence_shares or {})
+        unknown = sorted(set(shares) - set(sequences))
+        if unknown or sum(shares.values()) > 1.0 + 1e-9:
+            raise ValueError(f"sequence shares {shares}: unknown sequences {unknown} or a sum above 1")
+        groups = [(sequences == name, share) for name, share in shares.items()]
+        rest = ~np.isin(sequences, list(shares))
+        if rest.any():
+            groups.append((rest, 1.0 - sum(shares.values())))
         w = np.zeros(len(self))
-        for bucket, share in bucket_weights.items():
-            members = buckets == bucket
-            if members.any():
-                w[members] = share / members.sum()
+        for members, share in groups:
+            w[members] = share * self._bucket_weights(members, bucket_weights)
         if w.sum() == 0:
-            raise ValueError(f"no pair falls into the weighted buckets {sorted(bucket_weights)}")
+            raise ValueError(f"no pair falls into the weighted buckets {sorted(bucket_weights or {})}")
         return w / w.sum()
+
+    def _bucket_weights(self, members: np.ndarray, bucket_weights: dict[str, float] | None) -> np.ndarray:
+        """Weights of the member pairs summing to 1 (0 when none is in a weighted bucket)."""
+        buckets = self.buckets()[members]
+        if not bucket_weights:
+            return np.full(len(buckets), 1.0 / len(buckets))
+        w = np.zeros(len(buckets))
+        for bucket, share in bucket_weights.items():
+            inside = buckets == bucket
+            if inside.any():
+                w[inside] = share / inside.sum()
+        return w / w.sum() if w.sum() else w
 
     def scan(self, sequence: str, index: int) -> np.ndarray:
         folder = cache_dir(self.root, sequence, self.spec.voxel_size, self.spec.max_range)

@@ -90,7 +90,7 @@ class Trainer:
             PairDataset(spec, cfg.val_split, cfg.data_root, cfg.include_drive_pairs) if cfg.validation.pairs else None
         )
         self.val_indices = fixed_subset(self.val_set, cfg.validation.pairs, cfg.seed) if self.val_set else []
-        self.weights = self.train_set.weights(cfg.bucket_weights)
+        self.weights = self.train_set.weights(cfg.bucket_weights, cfg.sequence_shares)
         self.run_dir = Path(cfg.run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         if resume:
