@@ -147,14 +147,16 @@ def test_rehearsal_drives_are_generated_once_and_keep_only_their_caches(small_re
     folder = Path(spec.root)
     caches = sorted(cache_dir(folder, "r64", config.voxel_size, config.max_range).glob("*.npy"))
     assert len(caches) == 24 and not (folder / "sequences" / "r64" / "velodyne").exists()
-    pairs = [(p.source, p.target, p.bucket) for p in rehearsal_pairs(spec, "r64")]
+
+    def listed(made):
+        return [(p.source, p.target, p.bucket) for p in rehearsal_pairs(made, "r64")]
+
+    pairs = listed(spec)
     assert {bucket for _, _, bucket in pairs} >= {"30-60", ">60"}
     assert any(abs(source - target) > 10 for source, target, _ in pairs)  # the pairs along the drive too
     stamps = [path.stat().st_mtime_ns for path in caches]
     again = prepare_rehearsal(config, progress=False)
-    assert [(p.source, p.target, p.bucket) for p in rehearsal_pairs(again, "r64")] == pairs and [
-        path.stat().st_mtime_ns for path in caches
-    ] == stamps
+    assert listed(again) == pairs and [path.stat().st_mtime_ns for path in caches] == stamps
     assert prepare_rehearsal(config.replace(rehearsal=config.rehearsal.replace(share=0.0)), progress=False) is None
     other_pairs = config.replace(rehearsal=config.rehearsal.replace(pairs=config.rehearsal.pairs.replace(every=3)))
     with pytest.raises(AdaptError, match="were made with other settings"):  # its pairs would be stale

@@ -113,7 +113,7 @@ def write_dataset(
     for k, (drive, label) in enumerate(zip(drives, labels)):
         name = f"bag{k}"
         folder = cache_dir(root, name, config.voxel_size, config.max_range)
-        folder.mkdir(parents=True, exist_ok=True)
+        folder.mkdir(parents=True)
         for i, scan in enumerate(drive.scans):
             np.save(folder / f"{i:06d}.npy", scan)
         save_pairs(pairs_path(root, name), label.train)
@@ -285,6 +285,7 @@ def run_adapt(
             for sig, handler in handlers.items():  # the trainer's stop-after-this-step handlers
                 signal.signal(sig, handler)
         train_seconds = time.perf_counter() - tick
+        trained_on = Counter(ref.sequence for ref in trainer.train_set.refs)  # pairs per sequence
         interpolate(trainer.model, start_model, config.interpolation)
         after = {key: evaluate(trainer.model, *held, progress) if held else None for key, held in held_sets.items()}
         better, verdict = judge(before["held_out"], after["held_out"], config.min_gain)
@@ -308,7 +309,7 @@ def run_adapt(
             "rehearsal": {
                 "share": config.rehearsal.share,
                 "folder": rehearsal.root,
-                "drives": {s.sequence: len(rehearsal_pairs(rehearsal, s.sequence)) for s in rehearsal.sequences(TRAIN)},
+                "drives": {s.sequence: trained_on[s.sequence] for s in rehearsal.sequences(TRAIN)},
             }
             if rehearsal
             else None,

@@ -72,24 +72,12 @@ class PairDataset:
         rest = ~np.isin(sequences, list(shares))
         if rest.any():
             groups.append((rest, 1.0 - sum(shares.values())))
-        w = np.zeros(len(self))
+        buckets, w = self.buckets(), np.zeros(len(self))
         for members, share in groups:
-            w[members] = share * self._bucket_weights(members, bucket_weights)
+            w[members] = share * _bucket_weights(buckets[members], bucket_weights)
         if w.sum() == 0:
             raise ValueError(f"no pair falls into the weighted buckets {sorted(bucket_weights or {})}")
         return w / w.sum()
-
-    def _bucket_weights(self, members: np.ndarray, bucket_weights: dict[str, float] | None) -> np.ndarray:
-        """Weights of the member pairs summing to 1 (0 when none is in a weighted bucket)."""
-        buckets = self.buckets()[members]
-        if not bucket_weights:
-            return np.full(len(buckets), 1.0 / len(buckets))
-        w = np.zeros(len(buckets))
-        for bucket, share in bucket_weights.items():
-            inside = buckets == bucket
-            if inside.any():
-                w[inside] = share / inside.sum()
-        return w / w.sum() if w.sum() else w
 
     def scan(self, sequence: str, index: int) -> np.ndarray:
         folder = cache_dir(self.root, sequence, self.spec.voxel_size, self.spec.max_range)
@@ -104,6 +92,18 @@ class PairDataset:
         if augment is not None:
             source, target, T = augment_pair(source, target, T, augment, rng or np.random.default_rng())
         return Sample(source, target, T, ref)
+
+
+def _bucket_weights(buckets: np.ndarray, bucket_weights: dict[str, float] | None) -> np.ndarray:
+    """Weights of these pairs (their buckets) summing to 1; all 0 when none is in a weighted bucket."""
+    if not bucket_weights:
+        return np.full(len(buckets), 1.0 / len(buckets))
+    w = np.zeros(len(buckets))
+    for bucket, share in bucket_weights.items():
+        inside = buckets == bucket
+        if inside.any():
+            w[inside] = share / inside.sum()
+    return w / w.sum() if w.sum() else w
 
 
 def step_rng(seed: int, step: int, stream: int = 0) -> np.random.Generator:
