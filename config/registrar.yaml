@@ -35,8 +35,10 @@ registrar:
     verification.method: "predator"
     # PREDATOR checkpoint; empty: the shipped predator_ros/weights file (read-only)
     verification.weights: ""
-    # How far loop verification (its thread and its child process) yields the CPU to the scan path (decoding, KISS-ICP): the nice value it adds to its own. 0: the same priority. Its thread shares the node's global lock and thread pools, so verification.yield_backlog is what keeps KISS-ICP at the sensor's rate (valid: 0 .. 19; read-only)
-    verification.niceness: 0
+    # How far loop verification (its thread and its child process, where the registrations run) yields the CPU to the scan path (decoding, KISS-ICP): the nice value it adds to its own. 0: the same priority (valid: 0 .. 19; read-only)
+    verification.niceness: 10
+    # Torch threads of PREDATOR's network in the verification's process; 0: one per core. 1 leaves the other cores to the odometry, at about a second per keyframe's encoding on 64 beams (valid: 0 .. 1024; read-only)
+    verification.threads: 1
     # Loop verification starts no new work while more than this many clouds wait for the odometry or for the mapping, neither a new pair nor the registration of a pair it has encoded: on a machine too slow for both, the odometry keeps the sensor's rate and candidates wait in the queue (dropped beyond queue.size, counted), not clouds. scan.backlog or more: verification never waits (valid: 0 .. 1000; read-only)
     verification.yield_backlog: 2
     # Torch device of the PREDATOR network, e.g. 'cpu', 'cuda' or 'cuda:1' (only 'predator' uses it); one torch cannot use here stops the start with the reason (read-only)

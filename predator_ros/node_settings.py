@@ -81,14 +81,23 @@ class NodeSettings(ConfigModel):
         description=("PREDATOR checkpoint; empty: the shipped predator_ros/weights file"),
     )
     niceness: int = Field(
-        0,
+        10,
         ge=0,
         le=19,
         alias="verification.niceness",
         description=(
-            "How far loop verification (its thread and its child process) yields the CPU to the scan path (decoding, "
-            "KISS-ICP): the nice value it adds to its own. 0: the same priority. Its thread shares the node's global lock "
-            "and thread pools, so verification.yield_backlog is what keeps KISS-ICP at the sensor's rate"
+            "How far loop verification (its thread and its child process, where the registrations run) yields the CPU "
+            "to the scan path (decoding, KISS-ICP): the nice value it adds to its own. 0: the same priority"
+        ),
+    )
+    torch_threads: int = Field(
+        1,
+        ge=0,
+        le=1024,
+        alias="verification.threads",
+        description=(
+            "Torch threads of PREDATOR's network in the verification's process; 0: one per core. 1 leaves the other "
+            "cores to the odometry, at about a second per keyframe's encoding on 64 beams"
         ),
     )
     yield_backlog: int = Field(

@@ -8,10 +8,13 @@ import os
 import signal
 
 import numpy as np
-from registration_scene import scan, street_scene
+import pytest
+from registration_scene import scan, scan_pair, street_scene
 from ros_node_harness import running_registrar, wait_for
 
 from predator_ros.geometry.transforms import from_xyz_rpy
+from predator_ros.registration import build
+from predator_ros.registration.worker import RegistrationWorker
 from predator_ros_interfaces.srv import RegisterKeyframes
 
 PARAMETERS = {"verification.method": "fpfh_ransac", "odometry_topic": "odom", "reliability": "reliable"}
@@ -45,3 +48,22 @@ def test_a_cheap_request_and_scans_go_on_while_a_verification_is_frozen_in_its_w
         finally:
             os.kill(worker, signal.SIGCONT)
         assert wait_for(frozen.done, 120) and frozen.result().success, frozen.result().message
+
+
+def test_predator_encodes_and_registers_in_the_niced_worker_as_it_does_in_process():
+    """The node's PREDATOR verification runs in its worker process: each keyframe's encoding comes back to be
+    cached, two cached encodings go there to be registered, and the result is the in-process one."""
+    source, target, _ = scan_pair(seed=4)
+    worker = RegistrationWorker("predator", "", "cpu", "registrar-verify", niceness=5)
+    try:
+        encoded = worker.encode(source), worker.encode(target)
+        assert worker.pid != os.getpid() and os.getpriority(os.PRIO_PROCESS, worker.pid) >= 5
+        there = worker.register_encoded(*encoded)
+        here = build("predator").register_encoded(*encoded)  # the child's encodings are valid here too
+        assert np.array_equal(there.correspondences, here.correspondences)
+        assert np.allclose(there.T_target_source, here.T_target_source, rtol=0, atol=1e-9)
+        assert there.num_inliers > 50
+        with pytest.raises(ValueError, match="points"):  # the registration's own error, through the pipe
+            worker.encode(source[:5])
+    finally:
+        worker.close()

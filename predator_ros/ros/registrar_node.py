@@ -15,8 +15,8 @@ and a registration runs: registrations (and saves) run one at a time on the requ
 threads, a few more wait, the rest are answered "busy". Candidates are
 verified on a worker thread of the node, which also re-measures each new keyframe's odometry edge by ICP
 before the next verification (pose_graph.odometry_edges), so the scan thread does not; what holds
-Python's global lock for long (KISS-ICP, and every registration of keyframe points: FPFH, RANSAC, ICP)
-runs in child processes, so no thread of the node waits seconds for that lock. The verification queue is bounded: when full it drops by
+Python's global lock for long (KISS-ICP, every registration of keyframe points: FPFH, RANSAC, ICP, and PREDATOR's
+encodings and registrations) runs in child processes, so no thread of the node waits seconds for that lock. The verification queue is bounded: when full it drops by
 `queue.drop_policy` (default: the oldest candidate) and counts every drop.
 
 Start-up relocalization (load_directory and relocalization.on_start; mapping/relocalization.py) runs on the
@@ -73,7 +73,9 @@ class RegistrarNode(Node):
         self.parameters = RegistrarParameters(self, self._on_parameters_changed)
         s = self.parameters.settings
         self.verification = _verification(s)
-        self.verification_worker = RegistrationWorker(s.method, s.weights, s.device, "registrar-verify", s.niceness)
+        self.verification_worker = RegistrationWorker(
+            s.method, s.weights, s.device, "registrar-verify", s.niceness, s.torch_threads
+        )
         self.verification_worker.start()  # mapping verifies soon: its memory is there from the start, not mid-drive
         if s.load_directory or s.prior_map:
             self.pipeline = LoopClosurePipeline.load(
@@ -126,12 +128,15 @@ class RegistrarNode(Node):
         )
 
     def _pipeline_arguments(self) -> dict:
-        """The verification's, with every registration of keyframe points in verification_worker's process,
-        off this one's global lock: the global method's unless it is PREDATOR's (encodings cached on the
-        keyframes, registered here), and the ICP from the prior (mapping/verifiers.py) of any global method."""
+        """The verification's, with all its work in verification_worker's process, off this one's global lock
+        and at its niceness: the global method's registrations (PREDATOR's encodings too, cached on the
+        keyframes here), and the ICP from the prior (mapping/verifiers.py) of any global method."""
         arguments = self.verification.pipeline_arguments()
+        worker = self.verification_worker
         if arguments["encoder"] is None:
-            arguments["verifier"] = self.verification_worker.keyframe_verifier()
+            arguments["verifier"] = worker.keyframe_verifier()
+        else:
+            arguments["encoder"], arguments["verifier"] = worker.keyframe_encoder(), worker.encoded_keyframe_verifier()
         if arguments["prior_verifier"] is not None:
             arguments["prior_verifier"] = self.verification_worker.keyframe_verifier("icp")
         return arguments
