@@ -10,7 +10,7 @@ data_spec: config/training_data.yaml
 data_root: null
 train_split: train
 val_split: val
-include_drive_pairs: true
+pair_origins: [mined, drive]
 bucket_weights: {"10-30": 0.4, "30-60": 0.35, ">60": 0.25}
 augment:
   enabled: true

@@ -7,7 +7,7 @@ data_spec: config/training_data.yaml
 data_root: null                  # null: the spec's root (runs/data/synthetic_kitti)
 train_split: train
 val_split: val
-include_drive_pairs: true        # the extra 10-60 m pairs along the drive (low overlap)
+pair_origins: [mined, drive]     # with the extra 10-60 m pairs along the drive (low overlap)
 bucket_weights: {"10-30": 0.35, "30-60": 0.35, ">60": 0.30}
 augment:
   enabled: true

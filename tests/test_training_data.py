@@ -8,6 +8,7 @@ from predator_ros.config import ConfigError
 from predator_ros.data.kitti import KittiSequence
 from predator_ros.data.pair_io import load_pairs
 from predator_ros.training.augment import AugmentConfig
+from predator_ros.training.config import TrainConfig
 from predator_ros.training.data_spec import DataSpec, SequenceSpec, cache_dir, pairs_path
 from predator_ros.training.dataset import PairDataset, fixed_subset, step_rng
 from predator_ros.training.prepare import prepare_sequence
@@ -46,6 +47,21 @@ def test_pairs_are_labelled_and_ground_truth_is_exact(tiny):
     assert min(distances) >= 8.0 and max(distances) <= 25.0
 
 
+def test_pair_origins_choose_the_pairs_trained_on(tiny):
+    """config/train_cpu_curriculum.yaml trains on the pairs along the drive alone and validates on all of them."""
+    root, spec = tiny
+    mined, drive = (load_pairs(pairs_path(root, "00").with_name(name)) for name in ("00.csv", "00_drive.csv"))
+    for origins, expected in ((["drive"], drive), (["mined"], mined), (["mined", "drive"], mined + drive)):
+        data = PairDataset(spec, "train", root, origins)
+        assert [(r.pair.source, r.pair.target) for r in data.refs] == [(p.source, p.target) for p in expected]
+        assert {r.origin for r in data.refs} == set(origins)
+    config = TrainConfig.from_yaml("config/train_cpu_curriculum.yaml")
+    assert config.pair_origins == ["drive"] and config.validation.pair_origins == ["mined", "drive"]
+    for bad in ([], ["revisits"]):
+        with pytest.raises(ConfigError, match="pair_origins"):
+            TrainConfig(pair_origins=bad)
+
+
 def test_prepare_is_resumable(tiny):
     root, spec = tiny
     stamp = pairs_path(root, "00").stat().st_mtime_ns
@@ -75,7 +91,7 @@ def test_a_sequence_share_gives_a_sequence_its_share_of_the_draws(tiny):
     root, spec = tiny
     two = spec.replace(splits={"train": [*spec.sequences("train"), SequenceSpec(sequence="01", seed=9, scans=1)]})
     (root / "pairs" / "01.csv").write_bytes(pairs_path(root, "00").read_bytes())  # the same pairs under another name
-    data = PairDataset(two, "train", root, include_drive=False)
+    data = PairDataset(two, "train", root, ["mined"])
     sequences = np.array([r.sequence for r in data.refs])
     for share in (0.2, 0.5, 0.9):
         weights = data.weights({"30-60": 0.5, ">60": 0.5}, {"01": share})

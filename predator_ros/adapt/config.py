@@ -21,7 +21,7 @@ def _adapt_training() -> TrainConfig:
         name="adapt",
         l2_sp=0.1,
         bucket_weights={"10-30": 0.45, "30-60": 0.35, ">60": 0.2},
-        include_drive_pairs=False,
+        pair_origins=["mined"],
         augment=AugmentConfig(relative_yaw_deg=30.0, max_points=12000),
         optimizer=OptimizerConfig(
             name="adam", learning_rate=2e-4, momentum=0.9, warmup_steps=20, grad_clip=10.0, lr_decay_per_epoch=0.95

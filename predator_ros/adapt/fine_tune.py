@@ -152,7 +152,7 @@ def held_out_set(spec_path: Path, split: str, config: AdaptConfig) -> tuple | No
     spec = DataSpec.from_yaml(spec_path)
     if not spec.sequences(split):
         return None
-    dataset = PairDataset(spec, split, spec_path.parent, include_drive=False)
+    dataset = PairDataset(spec, split, spec_path.parent, ["mined"])
     bins = evaluation_bins(dataset, config)
     return (dataset, bins) if bins else None
 

@@ -13,6 +13,8 @@ from predator_ros.training.augment import AugmentConfig
 OPTIMIZERS = ("sgd", "adam")
 MODULES = ("encoder", "bottle", "gnn", "attention", "decoder")  # PredatorModel's parts, input to output
 MODEL_PRESETS = ("cpu_lean", "kitti_paper")
+PAIR_ORIGINS = ("mined", "drive")  # training.dataset.PairRef.origin
+PairOrigin = Literal[PAIR_ORIGINS]
 
 
 class OptimizerConfig(ConfigModel):
@@ -33,6 +35,7 @@ class ValidationConfig(ConfigModel):
     """Registration uses the RegistrationConfig defaults (what ships), not settings of its own."""
 
     pairs: int = Field(40, ge=0, description="Fixed, bucket-stratified subset of the val split; 0 = no validation")
+    pair_origins: list[PairOrigin] = Field(["mined", "drive"], min_length=1, description="Pairs validated on")
     every_minutes: float = Field(
         50.0, ge=0.0, description=("Also validate mid-epoch after this much training time; 0 = epoch ends only")
     )
@@ -66,7 +69,14 @@ class TrainConfig(ConfigModel):
     data_root: str | None = Field(None, description="Root of the generated data; None: the spec's root")
     train_split: str = Field("train", description="Split trained on")
     val_split: str = Field("val", description="Split validated on")
-    include_drive_pairs: bool = Field(True, description="Also the low-overlap pairs along the drive")
+    pair_origins: list[PairOrigin] = Field(
+        ["mined", "drive"],
+        min_length=1,
+        description=(
+            "Pairs trained on: 'mined' (10 m neighbours and revisits), 'drive' (the data spec's low-overlap pairs "
+            "along the drive); validation takes validation.pair_origins"
+        ),
+    )
     bucket_weights: dict[str, float] = Field(
         {}, description=('Sampling weight per overlap bucket, e.g. {"10-30": 0.4, "30-60": 0.35, ">60": 0.25}')
     )

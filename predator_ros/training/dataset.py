@@ -7,6 +7,7 @@ Buckets can be re-weighted so the low-overlap regime is not drowned by the many 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,6 +16,7 @@ import numpy as np
 from predator_ros.data.pair_io import load_pairs
 from predator_ros.data.pairs import ScanPair
 from predator_ros.training.augment import AugmentConfig, augment_pair
+from predator_ros.training.config import PAIR_ORIGINS
 from predator_ros.training.data_spec import DataSpec, cache_dir, pairs_path
 
 
@@ -34,7 +36,10 @@ class Sample:
 
 
 class PairDataset:
-    def __init__(self, spec: DataSpec, split: str, root: str | Path | None = None, include_drive: bool = True):
+    def __init__(
+        self, spec: DataSpec, split: str, root: str | Path | None = None, origins: Sequence[str] = PAIR_ORIGINS
+    ):
+        """The pairs of `split` whose origin (PairRef.origin) is one of `origins`."""
         self.root = Path(root or spec.root)
         self.spec = spec
         self.refs: list[PairRef] = []
@@ -44,11 +49,9 @@ class PairDataset:
                 raise FileNotFoundError(
                     f"pair list {mined} missing: run predator-ros make-data --spec <spec> --splits {split}"
                 )
-            files = [(mined, "mined")] + (
-                [(mined.with_name(f"{seq.sequence}_drive.csv"), "drive")] if include_drive else []
-            )
-            for path, origin in files:
-                self.refs += [PairRef(seq.sequence, p, origin) for p in load_pairs(path)]
+            files = {"mined": mined, "drive": mined.with_name(f"{seq.sequence}_drive.csv")}
+            for origin in origins:
+                self.refs += [PairRef(seq.sequence, p, origin) for p in load_pairs(files[origin])]
         if not self.refs:
             raise ValueError(f"split {split!r} has no pairs under {self.root}")
 

@@ -85,10 +85,9 @@ class Trainer:
         if self.device.type == "cpu" and cfg.threads > 0:
             torch.set_num_threads(cfg.threads)
         spec = DataSpec.from_yaml(cfg.data_spec)
-        self.train_set = PairDataset(spec, cfg.train_split, cfg.data_root, cfg.include_drive_pairs)
-        self.val_set = (
-            PairDataset(spec, cfg.val_split, cfg.data_root, cfg.include_drive_pairs) if cfg.validation.pairs else None
-        )
+        self.train_set = PairDataset(spec, cfg.train_split, cfg.data_root, cfg.pair_origins)
+        val = cfg.validation
+        self.val_set = PairDataset(spec, cfg.val_split, cfg.data_root, val.pair_origins) if val.pairs else None
         self.val_indices = fixed_subset(self.val_set, cfg.validation.pairs, cfg.seed) if self.val_set else []
         self.weights = self.train_set.weights(cfg.bucket_weights, cfg.sequence_shares)
         self.run_dir = Path(cfg.run_dir)
