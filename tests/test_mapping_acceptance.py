@@ -7,7 +7,16 @@ import numpy as np
 import pytest
 
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, transform_points
-from predator_ros.mapping.acceptance import FROM_PRIOR, PRIOR_FREE, Hypotheses, decide, odometry_tolerance
+from predator_ros.mapping.acceptance import (
+    FROM_PRIOR,
+    PRIOR_FREE,
+    Hypotheses,
+    decide,
+    horizontal,
+    odometry_tolerance,
+    overlap_agreement,
+    structure_masks,
+)
 from predator_ros.mapping.config import AcceptanceConfig
 from predator_ros.registration.result import RegistrationResult
 
@@ -183,3 +192,20 @@ def test_non_finite_transform_rejected():
     bad = np.full((4, 4), np.nan)
     decision = decide(_result(T_target_source=bad), T_TRUE, 80.0, CONFIG)
     assert not decision.accepted and decision.failed == ("transform",)
+
+
+def test_horizontal_surfaces_are_found_in_each_clouds_own_frame_once_for_every_pose():
+    """decide() finds the source's ground once, in the source frame, for both hypotheses: for a car's poses
+    (about a vertical axis) that is the ground of the moved cloud, so the agreement does not change."""
+    rng = np.random.default_rng(3)
+    ground = np.c_[rng.uniform(-20, 20, (300, 2)), rng.normal(0, 0.01, 300)]
+    wall = np.c_[rng.uniform(-20, 20, 300), np.full(300, 5.0) + rng.normal(0, 0.01, 300), rng.uniform(0, 4, 300)]
+    source = np.vstack([ground, wall])
+    reference = _result(
+        source_points=source, target_points=transform_points(T_TRUE, source), source_overlap=None, target_overlap=None
+    )
+    structure = structure_masks(reference)
+    assert structure[0][:300].mean() < 0.1 and structure[0][300:].mean() > 0.9  # the ground is left out
+    for T in (T_TRUE, from_xyz_rpy(1.0, 2.0, 0.0, 0.0, 0.0, np.radians(-60))):
+        assert np.array_equal(~horizontal(transform_points(T, source)), structure[0])  # what it was found on before
+    assert overlap_agreement(T_TRUE, reference, 0.6, structure)[0] > 0.9  # the walls meet under the true pose

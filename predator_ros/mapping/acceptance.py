@@ -86,7 +86,9 @@ def odometry_tolerance(path_length: float, config: AcceptanceConfig) -> tuple[fl
     return float(translation), float(rotation)
 
 
-def overlap_agreement(T_target_source: np.ndarray, reference, distance: float) -> tuple[float, float]:
+def overlap_agreement(
+    T_target_source: np.ndarray, reference, distance: float, structure: tuple[np.ndarray, np.ndarray] | None = None
+) -> tuple[float, float]:
     """How far the overlap head agrees with the pose: per cloud, the overlap-weighted share of its structure
     points (not on horizontal surfaces) with a neighbour in the other cloud within `distance` under T.
     A global method without an overlap head weighs every point alike; nan without a global result.
@@ -94,9 +96,11 @@ def overlap_agreement(T_target_source: np.ndarray, reference, distance: float) -
     The scores are predicted before any pose exists, so a wrong pose that happens to fit some structure
     still leaves the points the network marked as overlapping without partners. Ground and other
     horizontal surfaces are left out: they find partners under any pose at the right height, which is
-    how ICP on two different streets still reaches a fitness of 0.3."""
+    how ICP on two different streets still reaches a fitness of 0.3. `structure`: structure_masks(reference),
+    when the caller judges several poses of one pair."""
     if reference is None or len(reference.source_points) == 0 or len(reference.target_points) == 0:
         return float("nan"), float("nan")
+    structure = structure_masks(reference) if structure is None else structure
     source = transform_points(T_target_source, reference.source_points)
     target = reference.target_points
     scores = [
@@ -106,11 +110,20 @@ def overlap_agreement(T_target_source: np.ndarray, reference, distance: float) -
         for predicted, points in ((reference.source_overlap, source), (reference.target_overlap, target))
     ]
     agreements = []
-    for points, others, weights in ((source, target, scores[0]), (target, source, scores[1])):
+    for points, others, weights, structural in (
+        (source, target, scores[0], structure[0]),
+        (target, source, scores[1], structure[1]),
+    ):
         near = cKDTree(others).query(points, distance_upper_bound=distance)[0] < distance
-        weights = np.asarray(weights, dtype=float) * ~horizontal(points)
+        weights = np.asarray(weights, dtype=float) * structural
         agreements.append(float((weights * near).sum() / max(weights.sum(), 1e-12)))
     return agreements[0], agreements[1]
+
+
+def structure_masks(reference) -> tuple[np.ndarray, np.ndarray]:
+    """Per cloud of a prior-free result, its points not on horizontal surfaces, found in the cloud's own
+    (gravity-aligned) frame: the same for every pose judged."""
+    return ~horizontal(reference.source_points), ~horizontal(reference.target_points)
 
 
 def horizontal(points: np.ndarray, neighbours: int = HORIZONTAL_NEIGHBOURS) -> np.ndarray:
@@ -138,11 +151,13 @@ def decide(verification, T_predicted: np.ndarray, path_length: float, config: Ac
     """Judge a verification (a RegistrationResult or Hypotheses) of one pair; `T_predicted` is odometry's
     T_target_source and `path_length` the distance travelled between the two keyframes."""
     hypotheses = Hypotheses.of(verification)
+    reference = hypotheses.prior_free
+    structure = None if reference is None else structure_masks(reference)  # once for both hypotheses
     judged = []
     for name in (PRIOR_FREE, FROM_PRIOR):
         result = getattr(hypotheses, name)
         if result is not None:
-            judged.append(judge_hypothesis(name, result, hypotheses.prior_free, T_predicted, path_length, config))
+            judged.append(judge_hypothesis(name, result, reference, T_predicted, path_length, config, structure))
     accepted = [decision for decision in judged if decision.accepted]
     if accepted:
         decision = accepted[0]  # prior-free first: its evidence does not lean on odometry
@@ -198,10 +213,17 @@ def verification_failed(error: Exception) -> LoopDecision:
 
 
 def judge_hypothesis(
-    name: str, result, reference, T_predicted: np.ndarray, path_length: float, config: AcceptanceConfig
+    name: str,
+    result,
+    reference,
+    T_predicted: np.ndarray,
+    path_length: float,
+    config: AcceptanceConfig,
+    structure: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> LoopDecision:
     """One hypothesis against its checks; evidence from features and scores comes from `reference`, the
-    prior-free result of the pair (None when there is none, e.g. ICP verifying alone)."""
+    prior-free result of the pair (None when there is none, e.g. ICP verifying alone); `structure` as
+    overlap_agreement takes it."""
     T = np.asarray(result.T_target_source, dtype=float)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         return LoopDecision(
@@ -209,7 +231,7 @@ def judge_hypothesis(
         )
     deviation = invert(T_predicted) @ T
     allowed_translation, allowed_rotation = odometry_tolerance(path_length, config)
-    source_agreement, target_agreement = overlap_agreement(T, reference, config.agreement_distance)
+    source_agreement, target_agreement = overlap_agreement(T, reference, config.agreement_distance, structure)
     if name == PRIOR_FREE:
         num_inliers, correspondences = int(result.num_inliers), len(result.correspondences)
     else:
