@@ -36,7 +36,7 @@ def test_caches_are_voxelised_and_cropped(tiny):
 def test_pairs_are_labelled_and_ground_truth_is_exact(tiny):
     root, spec = tiny
     mined = load_pairs(pairs_path(root, "00"))
-    drive = load_pairs(pairs_path(root, "00").with_name("00_drive.csv"))
+    drive = load_pairs(pairs_path(root, "00", "drive"))
     assert mined and drive
     kitti = KittiSequence(root, "00")
     for pair in mined + drive:
@@ -50,7 +50,7 @@ def test_pairs_are_labelled_and_ground_truth_is_exact(tiny):
 def test_pair_origins_choose_the_pairs_trained_on(tiny):
     """config/train_cpu_curriculum.yaml trains on the pairs along the drive alone and validates on all of them."""
     root, spec = tiny
-    mined, drive = (load_pairs(pairs_path(root, "00").with_name(name)) for name in ("00.csv", "00_drive.csv"))
+    mined, drive = (load_pairs(pairs_path(root, "00", origin)) for origin in ("mined", "drive"))
     for origins, expected in ((["drive"], drive), (["mined"], mined), (["mined", "drive"], mined + drive)):
         data = PairDataset(spec, "train", root, origins)
         assert [(r.pair.source, r.pair.target) for r in data.refs] == [(p.source, p.target) for p in expected]

@@ -35,6 +35,7 @@ from predator_ros.adapt.pseudo_labels import (
 )
 from predator_ros.data.pair_io import load_pairs, save_pairs
 from predator_ros.data.pair_mining import bucket_counts
+from predator_ros.training.config import PAIR_ORIGINS
 from predator_ros.training.data_spec import DataSpec, SequenceSpec, cache_dir, pairs_path
 
 # The data spec's splits: what is trained on, what is held out, and the held-out candidates under the bag's
@@ -95,8 +96,7 @@ def prepare_rehearsal(config: AdaptConfig, progress: bool) -> DataSpec | None:
 
 def rehearsal_pairs(rehearsal: DataSpec, sequence: str) -> list:
     """A rehearsal drive's pairs: make-data's mined ones and those along the drive, in one list."""
-    mined = pairs_path(rehearsal.root, sequence)
-    return load_pairs(mined) + load_pairs(mined.with_name(f"{sequence}_drive.csv"))
+    return [pair for origin in PAIR_ORIGINS for pair in load_pairs(pairs_path(rehearsal.root, sequence, origin))]
 
 
 def write_dataset(

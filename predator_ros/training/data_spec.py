@@ -121,5 +121,6 @@ def cache_dir(root: str | Path, sequence: str, voxel_size: float, max_range: flo
     return Path(root) / "cache" / f"v{voxel_size:.2f}_r{max_range:g}" / sequence
 
 
-def pairs_path(root: str | Path, sequence: str) -> Path:
-    return Path(root) / "pairs" / f"{sequence}.csv"
+def pairs_path(root: str | Path, sequence: str, origin: str = "mined") -> Path:
+    """A sequence's pair list of that origin (training.config.PAIR_ORIGINS): mined or along the drive."""
+    return Path(root) / "pairs" / (f"{sequence}.csv" if origin == "mined" else f"{sequence}_{origin}.csv")

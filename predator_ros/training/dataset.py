@@ -49,9 +49,9 @@ class PairDataset:
                 raise FileNotFoundError(
                     f"pair list {mined} missing: run predator-ros make-data --spec <spec> --splits {split}"
                 )
-            files = {"mined": mined, "drive": mined.with_name(f"{seq.sequence}_drive.csv")}
             for origin in origins:
-                self.refs += [PairRef(seq.sequence, p, origin) for p in load_pairs(files[origin])]
+                pairs = load_pairs(pairs_path(self.root, seq.sequence, origin))
+                self.refs += [PairRef(seq.sequence, p, origin) for p in pairs]
         if not self.refs:
             raise ValueError(f"split {split!r} has no pairs under {self.root}")
 

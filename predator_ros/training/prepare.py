@@ -85,7 +85,7 @@ def drive_pairs(poses: np.ndarray, spec: DataSpec, seed: int, lookahead: int = 2
 def mine_sequence(root: Path, spec: DataSpec, seq: SequenceSpec, split: str, progress: bool = True) -> int:
     """KITTI 10 m pairs + loop pairs -> pairs/<seq>.csv; drive pairs -> pairs/<seq>_drive.csv."""
     out = pairs_path(root, seq.sequence)
-    drive_out = out.with_name(f"{seq.sequence}_drive.csv")
+    drive_out = pairs_path(root, seq.sequence, "drive")
     if out.is_file() and drive_out.is_file():
         return 0
     kitti = KittiSequence(root, seq.sequence)
