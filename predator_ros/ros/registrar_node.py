@@ -30,6 +30,7 @@ README.
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import threading
 import time
@@ -38,9 +39,10 @@ import rclpy
 import rclpy.logging
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from predator_ros.mapping import LoopClosurePipeline, LoopEvent
 from predator_ros.mapping.relocalization import Relocalization, StartUpRelocalization
@@ -56,6 +58,7 @@ from predator_ros.ros.publishers import RegistrarPublishers
 from predator_ros.ros.services import RegistrarServices
 
 STOP_TIMEOUT_S = 1.5  # shutdown waits this long for the executor, then as long for the node's threads
+STOP_POLL_S = 0.1  # the main thread looks for a stop signal this often
 YIELD_POLL_S = 0.05  # how often verification, yielding to a backlog, looks again
 EXECUTOR_THREADS = 4  # points, odometry, timers, parameter services (the node's services have their own)
 
@@ -259,11 +262,15 @@ def _verification(s):
 def main(args=None) -> None:
     sys.setswitchinterval(0.001)  # threads take turns every 1 ms (not 5): a cheap request waits less
     try:
-        rclpy.init(args=args)  # also installs SIGINT/SIGTERM handlers that shut the context down
+        # The stop signals are main()'s, not rclpy's: its signal thread triggers every executor's guard condition
+        # while the shutdown below destroys them, and crashed the node (SIGSEGV in rcl_trigger_guard_condition,
+        # 1 stop in 10 under load).
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except _rclpy.RCLError as error:  # e.g. an argument rcl cannot parse ("-p name:=" with no value)
         raise SystemExit(f"registrar: {str(error).splitlines()[0]}") from None
-    # Built before the node logs "listening": a SIGINT from then on (rclpy chains it to Python's
-    # KeyboardInterrupt) must land inside the try below, not in the executor's constructor.
+    signal.signal(signal.SIGTERM, signal.default_int_handler)  # during the start, SIGTERM stops it as SIGINT does
+    # Built before the node logs "listening": a SIGINT from then on must land inside the try below, not in the
+    # executor's constructor.
     executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
     try:
         node = RegistrarNode()
@@ -273,19 +280,18 @@ def main(args=None) -> None:
     except KeyboardInterrupt:  # SIGINT as the start ends, e.g. right after "listening" was logged: a normal stop
         rclpy.try_shutdown()
         return
+    stop = threading.Event()
     try:
+        for stop_signal in (signal.SIGINT, signal.SIGTERM):  # from now on a signal ends the spin, between callbacks
+            signal.signal(stop_signal, lambda *_: stop.set())
         executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=STOP_POLL_S)
+    except KeyboardInterrupt:  # a SIGINT before the handlers above were set
         pass
-    except _rclpy.RCLError:
-        # A signal shut the context down between the executor's check and its next wait (an rclpy race):
-        # a normal stop. Any other RCL failure, with the context still up, is real.
-        if rclpy.ok():
-            raise
     finally:
-        # A signal has already shut the context down: log the totals only once the node (and with
-        # it the /rosout publisher of its logger) is gone, to the console alone.
+        # Log the totals only once the node (and with it the /rosout publisher of its logger) is gone, to the
+        # console alone.
         summary = node.summary()
         executor.shutdown(timeout_sec=STOP_TIMEOUT_S)  # a registration request in progress is abandoned
         node.destroy_node()
