@@ -75,4 +75,5 @@ def test_colcon_builds_the_workspace_and_the_registrar_starts_from_it(tmp_path):
         assert "listening on /points" in output, output
     finally:
         os.killpg(node.pid, signal.SIGINT)
-        node.wait(timeout=30)
+        rest, _ = node.communicate(timeout=30)  # read on: a node blocked writing to a full pipe would never stop
+    assert node.returncode == 0, output + rest

@@ -29,6 +29,7 @@ README.
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 import sys
@@ -59,6 +60,7 @@ from predator_ros.ros.services import RegistrarServices
 
 STOP_TIMEOUT_S = 1.5  # shutdown waits this long for the executor, then as long for the node's threads
 STOP_POLL_S = 0.1  # the main thread looks for a stop signal this often
+STOP_DEADLINE_S = 10.0  # a stop still under way after this is stuck: the node leaves, saying where
 YIELD_POLL_S = 0.05  # how often verification, yielding to a backlog, looks again
 EXECUTOR_THREADS = 4  # points, odometry, timers, parameter services (the node's services have their own)
 
@@ -272,6 +274,13 @@ def main(args=None) -> None:
     # Built before the node logs "listening": a SIGINT from then on must land inside the try below, not in the
     # executor's constructor.
     executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
+    stop = threading.Event()
+
+    def on_stop_signal(*_) -> None:
+        if stop.is_set():  # a second one while stopping: leave now
+            _leave("a second stop signal")
+        stop.set()
+
     try:
         node = RegistrarNode()
     except (ValueError, OSError, ImportError) as error:  # bad parameters, missing weights or state
@@ -280,16 +289,19 @@ def main(args=None) -> None:
     except KeyboardInterrupt:  # SIGINT as the start ends, e.g. right after "listening" was logged: a normal stop
         rclpy.try_shutdown()
         return
-    stop = threading.Event()
     try:
         for stop_signal in (signal.SIGINT, signal.SIGTERM):  # from now on a signal ends the spin, between callbacks
-            signal.signal(stop_signal, lambda *_: stop.set())
+            signal.signal(stop_signal, on_stop_signal)
         executor.add_node(node)
         while not stop.is_set():
             executor.spin_once(timeout_sec=STOP_POLL_S)
     except KeyboardInterrupt:  # a SIGINT before the handlers above were set
         pass
     finally:
+        stop.set()
+        overdue = threading.Timer(STOP_DEADLINE_S, _leave, (f"the stop took over {STOP_DEADLINE_S:.0f} s",))
+        overdue.daemon = True
+        overdue.start()
         # Log the totals only once the node (and with it the /rosout publisher of its logger) is gone, to the
         # console alone.
         summary = node.summary()
@@ -304,6 +316,15 @@ def main(args=None) -> None:
             sys.stdout.flush()
             sys.stderr.flush()
             os._exit(0)
+
+
+def _leave(reason: str) -> None:
+    """Exit now, with every thread's stack on stderr: where a stop got stuck."""
+    rclpy.logging.get_logger("registrar").error(f"{reason}: leaving now; the threads' stacks follow")
+    faulthandler.dump_traceback(all_threads=True)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(1)
 
 
 if __name__ == "__main__":
