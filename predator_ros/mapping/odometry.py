@@ -185,8 +185,8 @@ class KissIcpOdometry:
         None when it fits the previous scan nowhere (refused: KISS-ICP's state is unchanged)."""
         points = np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float64)
         kiss = self._kiss
-        # Voxelised once here for the guess and the fit; register_frame repeats it (a few ms) to stay the library's
-        # own step. Deskewing is off, so the preprocessing does not depend on the motion guess.
+        # Preprocessed and voxelised once, for the guess, the fit and the registration (deskewing is off, so the
+        # preprocessing does not depend on the motion guess).
         source, frame_downsample = kiss.voxelize(kiss.preprocessor.preprocess(points, self._no_times, kiss.last_delta))
         if self._previous is not None:
             elapsed = stamp - self._previous_stamp
@@ -198,10 +198,22 @@ class KissIcpOdometry:
             kiss.last_delta = delta
             self._delta_s = elapsed
         self._refused = 0
-        kiss.register_frame(points, self._no_times)
+        self._register_voxelised(source, frame_downsample)
         self._previous = (cKDTree(frame_downsample), kiss.last_pose.copy())
         self._previous_stamp = stamp
         return kiss.last_pose.copy()
+
+    def _register_voxelised(self, source: np.ndarray, frame_downsample: np.ndarray) -> None:
+        """KISS-ICP's register_frame, from the scan's voxelised points: the library's step preprocesses and voxelises
+        the scan again, 8 % of the odometry's time on 120 k-point scans (cProfile, 360 scans of a 64-beam drive)."""
+        kiss = self._kiss
+        sigma = kiss.adaptive_threshold.get_threshold()
+        T_guess = kiss.last_pose @ kiss.last_delta
+        T_odom_scan = kiss.registration.align_points_to_map(source, kiss.local_map, T_guess, 3 * sigma, sigma)
+        kiss.adaptive_threshold.update_model_deviation(invert(T_guess) @ T_odom_scan)
+        kiss.local_map.update(frame_downsample, T_odom_scan)
+        kiss.last_delta = invert(kiss.last_pose) @ T_odom_scan
+        kiss.last_pose = T_odom_scan
 
     def _best_delta(self, source: np.ndarray, predicted: np.ndarray) -> tuple[np.ndarray, float]:
         """The motion guess for this scan (its registration points `source`) and how well it fits the previous
