@@ -26,7 +26,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.skipif(shutil.which("colcon") is Non
 def test_colcon_builds_the_workspace_and_the_registrar_starts_from_it(tmp_path):
     source = tmp_path / "src" / "predator_ros"
     shutil.copytree(REPO, source, ignore=NOT_SOURCES)
-    env = dict(os.environ, CMAKE_PREFIX_PATH=sys.prefix, AMENT_PREFIX_PATH=sys.prefix)
+    env = dict(os.environ, CMAKE_PREFIX_PATH=sys.prefix, AMENT_PREFIX_PATH=sys.prefix, PYTHONFAULTHANDLER="1")
     build = subprocess.run(
         [
             "colcon",
@@ -75,5 +75,10 @@ def test_colcon_builds_the_workspace_and_the_registrar_starts_from_it(tmp_path):
         assert "listening on /points" in output, output
     finally:
         os.killpg(node.pid, signal.SIGINT)
-        rest, _ = node.communicate(timeout=30)  # read on: a node blocked writing to a full pipe would never stop
+        try:
+            rest, _ = node.communicate(timeout=30)  # read on: a node blocked writing to a full pipe would never stop
+        except subprocess.TimeoutExpired:  # stuck: where (faulthandler prints every thread's stack on SIGABRT)
+            os.killpg(node.pid, signal.SIGABRT)
+            rest = "".join(node.communicate(timeout=30)[0] or "")
+            pytest.fail(f"the registrar did not stop within 30 s of SIGINT:\n{output}{rest}")
     assert node.returncode == 0, output + rest

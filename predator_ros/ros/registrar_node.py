@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import faulthandler
 import os
-import signal
 import sys
 import threading
 import time
@@ -40,10 +39,9 @@ import rclpy
 import rclpy.logging
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 
 from predator_ros.mapping import LoopClosurePipeline, LoopEvent
 from predator_ros.mapping.relocalization import Relocalization, StartUpRelocalization
@@ -59,7 +57,7 @@ from predator_ros.ros.publishers import RegistrarPublishers
 from predator_ros.ros.services import RegistrarServices
 
 STOP_TIMEOUT_S = 1.5  # shutdown waits this long for the executor, then as long for the node's threads
-STOP_POLL_S = 0.1  # the main thread looks for a stop signal this often
+SIGNAL_SETTLE_S = 0.2  # rclpy's signal thread is done with the executors' guard conditions by then
 STOP_DEADLINE_S = 10.0  # a stop still under way after this is stuck: the node leaves, saying where
 YIELD_POLL_S = 0.05  # how often verification, yielding to a backlog, looks again
 EXECUTOR_THREADS = 4  # points, odometry, timers, parameter services (the node's services have their own)
@@ -70,7 +68,9 @@ class RegistrarNode(Node):
         super().__init__("registrar", **node_kwargs)
         try:
             self._setup()
-        except BaseException:  # KeyboardInterrupt too: a SIGINT during the start
+        except BaseException as error:  # KeyboardInterrupt too: a SIGINT during the start
+            if isinstance(error, KeyboardInterrupt):
+                leave_if_stuck()
             self.destroy_node()
             raise
 
@@ -264,23 +264,12 @@ def _verification(s):
 def main(args=None) -> None:
     sys.setswitchinterval(0.001)  # threads take turns every 1 ms (not 5): a cheap request waits less
     try:
-        # The stop signals are main()'s, not rclpy's: its signal thread triggers every executor's guard condition
-        # while the shutdown below destroys them, and crashed the node (SIGSEGV in rcl_trigger_guard_condition,
-        # 1 stop in 10 under load).
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(args=args)  # also installs SIGINT/SIGTERM handlers that shut the context down
     except _rclpy.RCLError as error:  # e.g. an argument rcl cannot parse ("-p name:=" with no value)
         raise SystemExit(f"registrar: {str(error).splitlines()[0]}") from None
-    signal.signal(signal.SIGTERM, signal.default_int_handler)  # during the start, SIGTERM stops it as SIGINT does
-    # Built before the node logs "listening": a SIGINT from then on must land inside the try below, not in the
-    # executor's constructor.
+    # Built before the node logs "listening": a SIGINT from then on (rclpy chains it to Python's
+    # KeyboardInterrupt) must land inside the try below, not in the executor's constructor.
     executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
-    stop = threading.Event()
-
-    def on_stop_signal(*_) -> None:
-        if stop.is_set():  # a second one while stopping: leave now
-            _leave("a second stop signal")
-        stop.set()
-
     try:
         node = RegistrarNode()
     except (ValueError, OSError, ImportError) as error:  # bad parameters, missing weights or state
@@ -290,20 +279,19 @@ def main(args=None) -> None:
         rclpy.try_shutdown()
         return
     try:
-        for stop_signal in (signal.SIGINT, signal.SIGTERM):  # from now on a signal ends the spin, between callbacks
-            signal.signal(stop_signal, on_stop_signal)
         executor.add_node(node)
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=STOP_POLL_S)
-    except KeyboardInterrupt:  # a SIGINT before the handlers above were set
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _rclpy.RCLError:
+        # A signal shut the context down between the executor's check and its next wait (an rclpy race):
+        # a normal stop. Any other RCL failure, with the context still up, is real.
+        if rclpy.ok():
+            raise
     finally:
-        stop.set()
-        overdue = threading.Timer(STOP_DEADLINE_S, _leave, (f"the stop took over {STOP_DEADLINE_S:.0f} s",))
-        overdue.daemon = True
-        overdue.start()
-        # Log the totals only once the node (and with it the /rosout publisher of its logger) is gone, to the
-        # console alone.
+        leave_if_stuck()
+        # A signal has already shut the context down: log the totals only once the node (and with
+        # it the /rosout publisher of its logger) is gone, to the console alone.
         summary = node.summary()
         executor.shutdown(timeout_sec=STOP_TIMEOUT_S)  # a registration request in progress is abandoned
         node.destroy_node()
@@ -316,6 +304,17 @@ def main(args=None) -> None:
             sys.stdout.flush()
             sys.stderr.flush()
             os._exit(0)
+
+
+def leave_if_stuck() -> None:
+    """Before the node's executors and threads stop: a stop still under way after STOP_DEADLINE_S leaves, saying
+    where it was stuck. And a pause first: rclpy's signal thread triggers every executor's guard condition from a
+    list it reads without a lock, and an executor's shutdown destroys its own; one destroyed under the thread crashed
+    the node (SIGSEGV in rcl_trigger_guard_condition, 1 stop in 10-20 under load, none in 40 with the pause)."""
+    overdue = threading.Timer(STOP_DEADLINE_S, _leave, (f"the stop took over {STOP_DEADLINE_S:.0f} s",))
+    overdue.daemon = True
+    overdue.start()
+    time.sleep(SIGNAL_SETTLE_S)
 
 
 def _leave(reason: str) -> None:

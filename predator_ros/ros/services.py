@@ -102,8 +102,8 @@ class RegistrarServices:
         self._spin.start()
 
     def _serve(self) -> None:
-        """Spin until close(), which shuts this context down, possibly while the executor still waits: what that
-        raises here is the normal end of the node, not a traceback for its log."""
+        """Spin until close(). SIGINT shuts every rclpy context down, this one too, possibly while the executor
+        waits: what that raises here is the normal end of the node, not a traceback for its log."""
         try:
             self._executor.spin()
         except (ExternalShutdownException, _rclpy.InvalidHandle, _rclpy.RCLError):
