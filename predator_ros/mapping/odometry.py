@@ -205,7 +205,7 @@ class KissIcpOdometry:
 
     def _register_voxelised(self, source: np.ndarray, frame_downsample: np.ndarray) -> None:
         """KISS-ICP's register_frame, from the scan's voxelised points: the library's step preprocesses and voxelises
-        the scan again, 8 % of the odometry's time on 120 k-point scans (cProfile, 360 scans of a 64-beam drive)."""
+        the scan again (about 2 % of the odometry's time on 120 k-point scans)."""
         kiss = self._kiss
         sigma = kiss.adaptive_threshold.get_threshold()
         T_guess = kiss.last_pose @ kiss.last_delta
