@@ -79,6 +79,6 @@ def test_colcon_builds_the_workspace_and_the_registrar_starts_from_it(tmp_path):
             rest, _ = node.communicate(timeout=30)  # read on: a node blocked writing to a full pipe would never stop
         except subprocess.TimeoutExpired:  # stuck: where (faulthandler prints every thread's stack on SIGABRT)
             os.killpg(node.pid, signal.SIGABRT)
-            rest = "".join(node.communicate(timeout=30)[0] or "")
+            rest = node.communicate(timeout=30)[0] or ""
             pytest.fail(f"the registrar did not stop within 30 s of SIGINT:\n{output}{rest}")
     assert node.returncode == 0, output + rest

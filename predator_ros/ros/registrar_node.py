@@ -70,7 +70,7 @@ class RegistrarNode(Node):
             self._setup()
         except BaseException as error:  # KeyboardInterrupt too: a SIGINT during the start
             if isinstance(error, KeyboardInterrupt):
-                leave_if_stuck()
+                begin_stop()
             self.destroy_node()
             raise
 
@@ -289,7 +289,7 @@ def main(args=None) -> None:
         if rclpy.ok():
             raise
     finally:
-        leave_if_stuck()
+        begin_stop()
         # A signal has already shut the context down: log the totals only once the node (and with
         # it the /rosout publisher of its logger) is gone, to the console alone.
         summary = node.summary()
@@ -306,9 +306,9 @@ def main(args=None) -> None:
             os._exit(0)
 
 
-def leave_if_stuck() -> None:
-    """Before the node's executors and threads stop: a stop still under way after STOP_DEADLINE_S leaves, saying
-    where it was stuck. And a pause first: rclpy's signal thread triggers every executor's guard condition from a
+def begin_stop() -> None:
+    """Before the node's executors and threads stop: a watchdog, so that a stop still under way after STOP_DEADLINE_S
+    leaves, saying where it was stuck; and a pause: rclpy's signal thread triggers every executor's guard condition from a
     list it reads without a lock, and an executor's shutdown destroys its own; one destroyed under the thread crashed
     the node (SIGSEGV in rcl_trigger_guard_condition, 1 stop in 10-20 under load, none in 40 with the pause)."""
     overdue = threading.Timer(STOP_DEADLINE_S, _leave, (f"the stop took over {STOP_DEADLINE_S:.0f} s",))
