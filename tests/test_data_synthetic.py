@@ -29,7 +29,7 @@ from predator_ros.data.synthetic.materials import MATERIAL_ID
 from predator_ros.data.synthetic.realism import RingScan, ring_cones, rings_by_nearest_elevation
 from predator_ros.data.synthetic.styles import with_clutter
 from predator_ros.data.synthetic.traffic import KINDS
-from predator_ros.data.synthetic.trajectory import SCAN_PERIOD
+from predator_ros.data.synthetic.trajectory import SCAN_PERIOD, collisions
 from predator_ros.geometry.deskew import deskew
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, transform_points, yaw_of
 
@@ -248,6 +248,26 @@ def test_a_turning_radius_makes_u_turns_a_car_can_drive(drive):
     assert steepest_turn(hairpins.poses) > 40.0
     assert steepest_turn(circles.poses) < 12.0 and count_revisit_events(circles.revisits) >= 2
     assert circles.settings()["turning_radius_m"] == 6.0 and "turning_radius_m" not in hairpins.settings()
+    for planned in (hairpins, circles):
+        assert not len(collisions(drive.world.scene(), planned.poses_world, planned.lidar.sensor_height))
+
+
+def test_a_car_body_inside_an_object_is_a_collision_and_above_the_ground_is_not():
+    """`collisions` finds the poses whose car body touches the world's geometry (plan_drive redraws such routes):
+    a box of 1 m beside the road, touched by the body's side or nose, not the ground under the car."""
+    ground = np.array([[-50, -50, 0], [50, -50, 0], [50, 50, 0], [-50, 50, 0]], dtype=np.float32)
+    box = np.array([[x, y, z] for x in (9.5, 10.5) for y in (1.2, 2.2) for z in (0.0, 1.0)], dtype=np.float32)
+    faces = [(0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1), (2, 3, 7), (2, 7, 6)]
+    faces += [(0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3)]
+    vertices = np.vstack([ground, box])
+    triangles = np.array([(0, 1, 2), (0, 2, 3)] + [tuple(4 + i for i in face) for face in faces], dtype=np.uint32)
+    scene = mesh_scene(vertices, triangles)
+    height = 1.73
+    poses = [
+        from_xyz_rpy(x, y, height, 0.0, 0.0, yaw) for x, y, yaw in ((0, 0, 0), (10, 0, 0), (10, -0.5, 0), (7.3, 1.7, 0))
+    ]
+    poses.append(from_xyz_rpy(10.0, -1.0, height, 0.0, 0.0, np.pi / 2))  # turned across the road: the nose reaches it
+    assert collisions(scene, np.array(poses), height).tolist() == [1, 3, 4]
 
 
 def test_options_off_give_the_files_of_before_the_options(tmp_path):

@@ -21,6 +21,7 @@ from predator_ros.data.synthetic.styles import StyleConfig, with_clutter
 from predator_ros.data.synthetic.traffic import EgoDrive, Traffic, make_traffic
 from predator_ros.data.synthetic.trajectory import (
     SCAN_PERIOD,
+    collisions,
     count_revisit_events,
     find_revisits,
     plan_route,
@@ -29,6 +30,8 @@ from predator_ros.data.synthetic.trajectory import (
 )
 from predator_ros.data.synthetic.world import World, build_world, style_config
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, make_transform
+
+DRIVE_ATTEMPTS = 20  # routes drawn for a seed, at most (the first that qualifies is driven)
 
 # velodyne -> camera-0: axes swap (x forward -> z forward, y left -> -x, z up -> -y), a few tenths of a
 # degree of misalignment and the lever arm of the KITTI car (camera 0.27 m ahead of the LiDAR).
@@ -128,7 +131,9 @@ def plan_drive(
     turning_radius: float | None = None,
 ) -> SyntheticDrive:
     """World and trajectory for a seed. With `min_revisits` > 0, revisits are scheduled early and
-    often, and routes are redrawn (up to 20 times) until at least that many revisit events occur.
+    often, and routes are redrawn until at least that many revisit events occur. A route on which the car's body
+    would pass through an object (a hedge beside a lane, a turning circle wider than the road: `collisions`) is
+    redrawn too; up to DRIVE_ATTEMPTS routes in all.
     `clutter_scale` multiplies the style's clutter (`styles.with_clutter`) when the world is built here;
     `dynamic_objects` moving cars and pedestrians share the roads with the drive; `turning_radius`: see route_path."""
     if num_scans < 1 or scan_spacing <= 0:
@@ -140,7 +145,7 @@ def plan_drive(
     length = num_scans * scan_spacing
     revisit_every = (60.0, max(100.0, length / (min_revisits + 1))) if min_revisits else (250.0, 600.0)
     min_detour = 50.0 if min_revisits else 150.0
-    for attempt in range(20 if min_revisits else 1):
+    for attempt in range(DRIVE_ATTEMPTS):
         rng = np.random.default_rng([seed, 1, attempt])
         route = plan_route(
             rng, world.network, 1.6 * length + 300.0, revisit_every, min_detour, compact=min_revisits > 0
@@ -152,14 +157,17 @@ def plan_drive(
             num_scans,
             scan_spacing,
             config.sensor_height,
+            strict_turns=turning_radius is not None,
         )
         revisits = find_revisits(poses[:, :3, 3], arc)
-        if count_revisit_events(revisits) >= min_revisits:
+        if count_revisit_events(revisits) >= min_revisits and not len(
+            collisions(world.scene(), poses, config.sensor_height)
+        ):
             break
     else:
         raise RuntimeError(
-            f"no drive of {num_scans} scans with {min_revisits} revisits found for seed {seed}; "
-            "use more scans or a larger --scan-spacing"
+            f"no drive of {num_scans} scans with {min_revisits} revisits and clear of the world's objects found for "
+            f"seed {seed} in {DRIVE_ATTEMPTS} routes; use more scans, a larger --scan-spacing or another seed"
         )
     times = np.arange(num_scans) * SCAN_PERIOD + np.random.default_rng([seed, 3]).normal(0, 2e-4, num_scans)
     times -= times[0]

@@ -21,6 +21,7 @@ from predator_ros.geometry.transforms import from_xyz_rpy
 
 SCAN_PERIOD = 0.1  # s, a 10 Hz spinning LiDAR
 MAX_LATERAL_ACCELERATION = 2.0  # m/s^2, sets the speed in turns
+U_TURN_CLEARANCE = 2.2  # m from a turning circle to the carriageway's edge: the nose of a car across the road
 
 
 @dataclass(frozen=True)
@@ -182,7 +183,8 @@ def route_path(
 ) -> np.ndarray:
     """Driven centre path (P, 2): each road's lane line, joined by quadratic Bezier turns. A U-turn is a hairpin
     within the road's width (50-60 deg between two scans at speed, which no car does; every sequence made before
-    `turning_radius` existed has them), or with `turning_radius` (m) a car's turn around a circle (`_u_turn`)."""
+    `turning_radius` existed has them), or with `turning_radius` (m) a car's turn around a circle (`_u_turn`), as
+    wide as the carriageway allows (where a car would turn in three moves, the sensor turns as slowly)."""
     pieces = []
     for t in route:
         road = network.roads[t.road]
@@ -192,12 +194,15 @@ def route_path(
         trim = int(min(turn, road.length / 3) / 0.5)
         pieces.append(lane_line[trim : len(lane_line) - trim])
     path = [pieces[0]]
-    for prev, nxt in zip(pieces[:-1], pieces[1:]):
+    for t, prev, nxt in zip(route[:-1], pieces[:-1], pieces[1:]):
         p0, p2 = prev[-1], nxt[0]
         d0, d2 = prev[-1] - prev[-2], nxt[1] - nxt[0]
         u_turn = np.dot(d0, d2) < -0.9 * np.linalg.norm(d0) * np.linalg.norm(d2)
         if u_turn and turning_radius is not None:
-            path += [_u_turn(p0, d0 / np.linalg.norm(d0), p2, turning_radius), nxt]
+            road = network.roads[t.road]
+            # The circle stays on the carriageway: beyond it stand hedges, parked cars and fences.
+            radius = min(turning_radius, road.lanes * road.lane_width / 2 - U_TURN_CLEARANCE)
+            path += [_u_turn(p0, d0 / np.linalg.norm(d0), p2, radius), nxt]
             continue
         # Control point: where the incoming and outgoing lane lines meet; straight on: the midpoint;
         # a U-turn: ahead of the midpoint, which makes a hairpin.
@@ -216,18 +221,29 @@ def route_path(
 
 
 def sample_poses(
-    rng: np.random.Generator, terrain: Terrain, path: np.ndarray, num_scans: int, spacing: float, sensor_height: float
+    rng: np.random.Generator,
+    terrain: Terrain,
+    path: np.ndarray,
+    num_scans: int,
+    spacing: float,
+    sensor_height: float,
+    strict_turns: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Sensor poses T_world_sensor (N, 4, 4) at 10 Hz along the path and their arc lengths (N,).
 
     Nominal speed is spacing / 0.1 s with slow random variation, capped in turns by the lateral
-    acceleration; roll and pitch follow the ground plus a little body sway."""
+    acceleration, but not below 30 % of the nominal speed (a hairpin is then taken fast); with `strict_turns`
+    the cap holds in every turn, down to walking pace (the tight turning circles of route_path).
+    Roll and pitch follow the ground plus a little body sway."""
     s, tangent, left = polyline_frames(path)
     heading = np.unwrap(np.arctan2(tangent[:, 1], tangent[:, 0]))
     curvature = np.abs(np.gradient(gaussian_filter1d(heading, 8), s))
     nominal = spacing / SCAN_PERIOD * np.clip(1 + gaussian_filter1d(rng.normal(0, 2.5, len(s)), 200), 0.7, 1.3)
     speed = np.minimum(nominal, np.sqrt(MAX_LATERAL_ACCELERATION / np.maximum(curvature, 1e-6)))
+    limit = speed
     speed = np.maximum(gaussian_filter1d(speed, 20), 0.3 * spacing / SCAN_PERIOD)
+    if strict_turns:
+        speed = np.maximum(np.minimum(speed, limit), 0.5)
     scan_s = [0.0]
     while len(scan_s) < num_scans:
         scan_s.append(scan_s[-1] + np.interp(scan_s[-1], s, speed) * SCAN_PERIOD)
@@ -249,6 +265,25 @@ def sample_poses(
         ]
     )
     return poses, scan_s
+
+
+# The car's body, sampled (forward, left, up) in the sensor's frame below the sensor: a pose whose body comes within
+# BODY_CLEARANCE of the world's geometry (other than the ground under it) drives through an object, which a turning
+# circle wider than the road can do (the scans from inside a hedge or a parked car break LiDAR odometry).
+BODY_POINTS = np.array([(x, y, 0.0) for x in (-2.0, 0.0, 2.0) for y in (-0.8, 0.0, 0.8)])
+BODY_HEIGHT = 1.0  # m above the ground: clear of the road, at the height of hedges, car bodies and trunks
+BODY_CLEARANCE = 0.5  # m
+
+
+def collisions(scene, poses: np.ndarray, sensor_height: float) -> np.ndarray:
+    """Indices of the poses T_world_sensor (N, 4, 4) whose car body (BODY_POINTS at BODY_HEIGHT) comes within
+    BODY_CLEARANCE of the world mesh (an Open3D RaycastingScene); the ground under the body stays BODY_HEIGHT away."""
+    import open3d as o3d
+
+    body = BODY_POINTS + np.array([0.0, 0.0, BODY_HEIGHT - sensor_height])
+    points = np.einsum("nij,kj->nki", poses[:, :3, :3], body) + poses[:, None, :3, 3]
+    distance = scene.compute_distance(o3d.core.Tensor(points.reshape(-1, 3).astype(np.float32))).numpy()
+    return np.flatnonzero(distance.reshape(len(poses), -1).min(axis=1) < BODY_CLEARANCE)
 
 
 def find_revisits(
