@@ -23,7 +23,9 @@ def test_benchmark_plays_a_bag_into_a_node_and_reports_clouds_loops_and_cpu(tmp_
     fast, (run,) = drive["fast"], drive["runs"]
     assert run["sent"] == run["reached"] == run["processed"] == 42 and run["shed"] == 0  # 16 beams keep up
     assert fast["correct"] >= 1 and fast["false"] == run["false"] == 0 and run["correct"] >= 1
-    assert run["cpu_node_s"] > 0.5 and run["cpu_player_s"] > 0.5 and run["bag_s"] > 10
+    cpu = run["cpu_during_bag"]  # from the node's ~/stats around the bag, and the player's own
+    assert cpu["node_s"] > 0.5 and cpu["children_s"] > 0 and cpu["player_s"] > 0
+    assert cpu["window_s"] >= run["bag_s"] > 10
     ((what, result_text, section),) = realtime.readme_rows(result)
     assert "odometry topic (drift 0.02,0.02)" in what and "clouds processed 42/42" in result_text
     assert "| realtime 1 | 42 / 42 (0) |" in capsys.readouterr().out

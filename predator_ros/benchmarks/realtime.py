@@ -2,7 +2,7 @@
 (`predator-ros replay BAG --realtime`) into a `registrar` process with its own KISS-ICP (or, with --drift,
 an odometry topic). Per run: the clouds that reached the node, were shed and were processed, the odometry's
 breaks, the loops against the bag's ground truth, the revisit events closed, the ATE, and the CPU seconds
-of the node, its children (KISS-ICP, verification) and the player. The same bag replayed offline
+of the node, its children (KISS-ICP, verification) and the player while the bag played. The same bag replayed offline
 (`--fast`, the same odometry) gives the loops and ATE to compare with.
 
 Example (the command behind docs/BENCHMARKS.md, "Real time at the defaults"):
@@ -15,8 +15,6 @@ jobs for a measurement that stands for the machine.
 from __future__ import annotations
 
 import json
-import os
-import resource
 import signal
 import subprocess
 import sys
@@ -27,31 +25,12 @@ from typing import Annotated
 
 import typer
 
-from predator_ros.benchmarks.node import start_registrar, wait_until_up
+from predator_ros.benchmarks.node import STATS_PERIOD_S, start_registrar, wait_until_up
 from predator_ros.benchmarks.results import Report, link
 from predator_ros.tool import given_argv, tool
 
 HEADING = "### Real time at the defaults"
 PARENT = "## Node"
-CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
-
-
-def cpu_seconds(pid: int) -> float:
-    """User + system CPU seconds of a live process so far (its own, not its children's)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
-
-
-def children(pid: int) -> list[int]:
-    """The live child processes of `pid`."""
-    found = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            if int(stat.read_text().rsplit(")", 1)[1].split()[1]) == pid:
-                found.append(int(stat.parent.name))
-        except (OSError, ValueError, IndexError):
-            continue  # gone meanwhile
-    return found
 
 
 def replay_command(bag: Path, out: Path, drift: str | None) -> list[str]:
@@ -83,14 +62,14 @@ def summary_row(summary: dict) -> dict:
 def run_realtime(bag: Path, out: Path, drift: str | None, params: list[str]) -> dict:
     """One node, one --realtime replay into it; the row of the run."""
     namespace = f"/rt_{uuid.uuid4().hex[:8]}"
-    parameters = ["use_sim_time:=true", "reliability:=reliable", *params]
+    # Frequent ~/stats: the replay measures the node's CPU during the bag between two of them.
+    parameters = ["use_sim_time:=true", "reliability:=reliable", f"report_period_s:={STATS_PERIOD_S}", *params]
     if drift:
         parameters.append("odometry_topic:=odom")
     log = tempfile.NamedTemporaryFile("w+", prefix="registrar_", suffix=".log")
     node = start_registrar(namespace, parameters, log)
     try:
         wait_until_up(lambda: "listening on" in Path(log.name).read_text(), node, log)  # its start-up line
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         topics = ["--points-topic", f"{namespace}/points", "--odom-topic", f"{namespace}/odom"]
         subprocess.run(
             [
@@ -104,9 +83,6 @@ def run_realtime(bag: Path, out: Path, drift: str | None, params: list[str]) -> 
             check=True,
             stdout=subprocess.DEVNULL,
         )
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        own = cpu_seconds(node.pid)
-        kids = sum(cpu_seconds(child) for child in children(node.pid))
     finally:
         node.send_signal(signal.SIGINT)  # as Ctrl-C: the node stops its threads and children
         try:
@@ -121,9 +97,7 @@ def run_realtime(bag: Path, out: Path, drift: str | None, params: list[str]) -> 
         "reached": realtime["clouds_reached_node"],
         "shed": realtime["clouds_shed"],
         "processed": realtime["clouds_processed"],
-        "cpu_node_s": own,
-        "cpu_node_children_s": kids,
-        "cpu_player_s": (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime),
+        "cpu_during_bag": realtime["cpu_during_bag"],  # node, its children, player (replay/realtime.py)
         "bag_s": realtime["bag_s"],
     }
 
@@ -160,7 +134,7 @@ def section(drive: dict, odometry: str) -> str:
         "offline (`--fast`), the others at rate 1 into a node.",
         "",
         "| run | processed / sent (shed) | odometry median / p95 ms | breaks | verified: correct, false | revisits | "
-        "ATE after loops | CPU s: node, its children, player (bag s) |",
+        "ATE after loops | CPU s while the bag played: node, its children, player (bag s) |",
         "|---|---|---|---|---|---|---|---|",
     ]
 
@@ -168,6 +142,10 @@ def section(drive: dict, odometry: str) -> str:
         if row["odometry_median_ms"] is None:
             return "-"
         return f"{row['odometry_median_ms']:.0f} / {row['odometry_p95_ms']:.0f}"
+
+    def cpu(row):
+        used = row["cpu_during_bag"]
+        return "-" if used is None else f"{used['node_s']:.0f}, {used['children_s']:.0f}, {used['player_s']:.0f}"
 
     def ate(row):
         start = f"{row['odometry_ate_m']:.2f} -> " if row["odometry_ate_m"] is not None else ""
@@ -181,8 +159,7 @@ def section(drive: dict, odometry: str) -> str:
         lines.append(
             f"| realtime {number} | {row['processed']} / {row['sent']} ({row['shed']}) | {ms(row)} | {row['breaks']} | "
             f"{row['verified']}: {row['correct']}, {row['false']} | {row['revisits']} | {ate(row)} | "
-            f"{row['cpu_node_s']:.0f}, {row['cpu_node_children_s']:.0f}, {row['cpu_player_s']:.0f} "
-            f"({row['bag_s']:.0f}) |"
+            f"{cpu(row)} ({row['bag_s']:.0f}) |"
         )
     return "\n".join(lines) + "\n"
 

@@ -55,8 +55,11 @@ def run_realtime(args, config: MappingConfig) -> RunResult:
         with progress_bar(args, prepared.bag.scan_count, f"{args.method}, decoding") as progress:
             outgoing, played = player.load(prepared, voxel, progress)
         before = player.wait_for_stats(2 * report_period + 1.0)  # the node may have taken clouds before
+        before_s = time.monotonic()
         with progress_bar(args, len(played.clouds), f"{args.method}, realtime x{args.rate:g}") as progress:
             player.play(outgoing, played, progress)
+        at_end = player.wait_for_stats(2 * report_period + 1.0)  # the node's CPU until the bag's end
+        cpu = cpu_during_bag(before, at_end, time.monotonic() - before_s, played.cpu_s)
         since, deadline = player.stats_count(), time.monotonic() + args.drain_timeout
         while not player.settled(since) and time.monotonic() < deadline:
             time.sleep(0.1)
@@ -94,7 +97,7 @@ def run_realtime(args, config: MappingConfig) -> RunResult:
     head = header(args, prepared, "realtime")
     head["node"] = {"name": args.node_name, "parameters": settings, "rate": args.rate}
     bag_s = outgoing[-1].stamp - outgoing[0].stamp if outgoing else 0.0
-    head["realtime"] = delivery(played, before, after, bag_s, args.rate)
+    head["realtime"] = delivery(played, before, after, bag_s, args.rate) | {"cpu_during_bag": cpu}
     missing = played.scans - len(played.clouds)
     skipped = {"not published (no finite points)": missing} if missing else {}
     result = finish(args, head, started, played.scans, skipped, played.fault, played.interrupted, stats, {}, inputs)
@@ -146,6 +149,21 @@ def delivery(played, before: dict | None, after: dict | None, bag_s: float, rate
         "clouds_shed": grown("clouds_shed"),
         "clouds_unusable": sum(grown("rejected_inputs", reason) for reason in UNUSABLE),
         "clouds_processed": grown("clouds_received"),
+    }
+
+
+def cpu_during_bag(before: dict | None, at_end: dict | None, window_s: float, player_s: float) -> dict | None:
+    """CPU seconds of the node, of its child processes and of the player while the bag played: the node's between
+    its ~/stats before the bag and its first after it, `window_s` apart (a report period more than the bag at
+    most); None when its ~/stats do not carry its CPU."""
+    cpu = [((stats or {}).get("node") or {}).get("cpu_s") for stats in (before, at_end)]
+    if not all(cpu):
+        return None
+    return {
+        "window_s": window_s,
+        "node_s": cpu[1]["own"] - cpu[0]["own"],
+        "children_s": cpu[1]["children"] - cpu[0]["children"],
+        "player_s": player_s,
     }
 
 

@@ -49,7 +49,7 @@ from predator_ros.mapping.scan_intake import MB, InputBook, ScanBacklog
 from predator_ros.mapping.verifiers import build_verification
 from predator_ros.node_settings import NODE_NAMES
 from predator_ros.registration import DEFAULT_WEIGHTS, WeightsNotFoundError
-from predator_ros.registration.concurrency import yield_cpu
+from predator_ros.registration.concurrency import process_cpu, yield_cpu
 from predator_ros.registration.worker import RegistrationWorker
 from predator_ros.ros.inputs import RegistrarInputs
 from predator_ros.ros.parameters import RegistrarParameters
@@ -215,6 +215,7 @@ class RegistrarNode(Node):
         return {
             **self.intake.counts(),
             "queue_length": len(self.pipeline.queue),
+            "cpu_s": process_cpu(),  # own and children's (KISS-ICP, verification): a replay measures a bag's cost
             "relocalization": self.relocalization.report,
             "sessions": list(self.pipeline.session_starts),
         }

@@ -51,6 +51,7 @@ class Played:
     clouds_sent: int = 0
     late_s: float = 0.0  # how far the latest message went out behind the bag's schedule, at most
     wall_s: float = 0.0  # from the first message to the last
+    cpu_s: float = 0.0  # the player's own CPU over that time
     fault: str | None = None
     interrupted: bool = False
 
@@ -153,7 +154,7 @@ class RealtimePlayer:
     def play(self, outgoing: list[Outgoing], played: Played, progress) -> Played:
         """Publish at --rate, /clock before each message."""
         publishers = {"points": self.points, "odometry": self.odometry}
-        start_wall = time.monotonic()
+        start_wall, start_cpu = time.monotonic(), time.process_time()
         try:
             for item in outgoing:
                 due = start_wall + (item.stamp - outgoing[0].stamp) / self.args.rate
@@ -173,7 +174,7 @@ class RealtimePlayer:
                     )
         except KeyboardInterrupt:
             played.fault, played.interrupted = "interrupted: the outputs hold what was replayed until then", True
-        played.wall_s = time.monotonic() - start_wall
+        played.wall_s, played.cpu_s = time.monotonic() - start_wall, time.process_time() - start_cpu
         return played
 
     def stats_count(self) -> int:
