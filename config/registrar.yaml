@@ -194,8 +194,8 @@ registrar:
     scan.max_sweep_s: 0.5
     # Deskewing assumes the last scan step's turn rate lasts through the sweep. When it changed from the step before so much that the same change again would turn the sweep's end by more than this (deg), e.g. a spin that starts or stops, the scan is smeared beyond repair and is not made a keyframe (counted as turning; the next scan that moved enough is). A car changes its turn rate by a few deg/s a step: 0.1-0.5 deg over a 0.1 s sweep (valid: 0.0 .. 180.0)
     scan.max_turn_error: 2.0
-    # Node: received scans waiting to be processed, at most; beyond, one waiting scan is shed (counted), chosen so that the scans kept are spread evenly (the newest always stays): under overload the odometry gets every second or third scan, gaps it bridges, rather than one long gap. 10 (1 s at 10 Hz) absorbs the scan thread's slow-downs while a verification holds the CPU (valid: 1 .. 1000)
-    scan.backlog: 10
+    # Node: received scans waiting to be processed, at most; beyond, one waiting scan is shed (counted), chosen so that the scans kept are spread evenly (the newest always stays): under overload the odometry gets every second or third scan, gaps it bridges, rather than one long gap. 30 (3 s at 10 Hz) absorbs the slow stretches of KISS-ICP (turns) and of verification on 2 cores: every cloud of a 64-beam drive (docs/BENCHMARKS.md); 10 shed 3-16 of 360 (valid: 1 .. 1000)
+    scan.backlog: 30
     # Node: the waiting scans' messages take at most this much memory (MB), whatever their size; beyond, a waiting scan is shed as for scan.backlog (the newest is always kept). 256 MB holds about 10 clouds of 1.5 M points (valid: 1.0 .. 100000.0)
     scan.backlog_mb: 256.0
     # A scan stamped more than this after the last accepted scan is refused (counted as stamp_jump), like one not after it (stamp_not_increasing), so one wild stamp costs one scan (s). Odometry messages likewise: more than this after the newest one, or more than odometry.max_stamp_gap before it, are refused (odometry_stamp_jump, odometry_stamp_not_increasing) (valid: 0.001 .. 1000000000.0)

@@ -453,14 +453,15 @@ class ScanConfig(ConfigModel):
         ),
     )
     backlog: int = Field(
-        10,
+        30,
         ge=1,
         le=1000,
         description=(
             "Node: received scans waiting to be processed, at most; beyond, one waiting scan is shed (counted), chosen "
             "so that the scans kept are spread evenly (the newest always stays): under overload the odometry gets every "
-            "second or third scan, gaps it bridges, rather than one long gap. 10 (1 s at 10 Hz) absorbs the scan "
-            "thread's slow-downs while a verification holds the CPU"
+            "second or third scan, gaps it bridges, rather than one long gap. 30 (3 s at 10 Hz) absorbs the slow "
+            "stretches of KISS-ICP (turns) and of verification on 2 cores: every cloud of a 64-beam drive (docs/"
+            "BENCHMARKS.md); 10 shed 3-16 of 360"
         ),
     )
     backlog_mb: float = Field(
