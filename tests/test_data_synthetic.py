@@ -248,8 +248,7 @@ def test_a_turning_radius_makes_u_turns_a_car_can_drive(drive):
     assert steepest_turn(hairpins.poses) > 40.0
     assert steepest_turn(circles.poses) < 12.0 and count_revisit_events(circles.revisits) >= 2
     assert circles.settings()["turning_radius_m"] == 6.0 and "turning_radius_m" not in hairpins.settings()
-    for planned in (hairpins, circles):
-        assert not len(collisions(drive.world.scene(), planned.poses_world, planned.lidar.sensor_height))
+    assert not len(collisions(drive.world.scene(), circles.poses_world, circles.lidar.sensor_height))
 
 
 def test_a_car_body_inside_an_object_is_a_collision_and_above_the_ground_is_not():

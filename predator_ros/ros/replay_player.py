@@ -73,6 +73,11 @@ def node_counts(stats) -> dict | None:
     return {part: values.get(part, {}) for part in STATS_PARTS}
 
 
+def work_counts(counts: dict) -> dict:
+    """node_counts less the node's CPU seconds, which grow while it idles."""
+    return {**counts, "node": {name: value for name, value in counts["node"].items() if name != "cpu_s"}}
+
+
 class RealtimePlayer:
     """Publishes the bag into the registrar (clouds, odometry, /clock) and records its outputs."""
 
@@ -198,7 +203,7 @@ class RealtimePlayer:
             closures = len(self.recorder.decoded["loop_closures"])
         if len(reports) < QUIET_REPORTS:
             return False
-        counts = [node_counts(report) for report in reports]
+        counts = [work_counts(node_counts(report)) for report in reports]
         node = counts[-1]["node"]
         return (
             all(c == counts[0] for c in counts)

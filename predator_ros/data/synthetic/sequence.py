@@ -131,9 +131,9 @@ def plan_drive(
     turning_radius: float | None = None,
 ) -> SyntheticDrive:
     """World and trajectory for a seed. With `min_revisits` > 0, revisits are scheduled early and
-    often, and routes are redrawn until at least that many revisit events occur. A route on which the car's body
-    would pass through an object (a hedge beside a lane, a turning circle wider than the road: `collisions`) is
-    redrawn too; up to DRIVE_ATTEMPTS routes in all.
+    often, and routes are redrawn until at least that many revisit events occur. With `turning_radius` (a drive as
+    a car makes it) a route on which the car's body would pass through an object (a hedge beside a lane:
+    `collisions`) is redrawn too; up to DRIVE_ATTEMPTS routes in all. (Without it, drives stay those of before.)
     `clutter_scale` multiplies the style's clutter (`styles.with_clutter`) when the world is built here;
     `dynamic_objects` moving cars and pedestrians share the roads with the drive; `turning_radius`: see route_path."""
     if num_scans < 1 or scan_spacing <= 0:
@@ -145,7 +145,8 @@ def plan_drive(
     length = num_scans * scan_spacing
     revisit_every = (60.0, max(100.0, length / (min_revisits + 1))) if min_revisits else (250.0, 600.0)
     min_detour = 50.0 if min_revisits else 150.0
-    for attempt in range(DRIVE_ATTEMPTS):
+    car_like = turning_radius is not None  # U-turns, their speed and a path clear of objects as a car drives them
+    for attempt in range(DRIVE_ATTEMPTS if min_revisits or car_like else 1):
         rng = np.random.default_rng([seed, 1, attempt])
         route = plan_route(
             rng, world.network, 1.6 * length + 300.0, revisit_every, min_detour, compact=min_revisits > 0
@@ -157,17 +158,17 @@ def plan_drive(
             num_scans,
             scan_spacing,
             config.sensor_height,
-            strict_turns=turning_radius is not None,
+            strict_turns=car_like,
         )
         revisits = find_revisits(poses[:, :3, 3], arc)
-        if count_revisit_events(revisits) >= min_revisits and not len(
-            collisions(world.scene(), poses, config.sensor_height)
-        ):
+        blocked = car_like and len(collisions(world.scene(), poses, config.sensor_height))
+        if count_revisit_events(revisits) >= min_revisits and not blocked:
             break
     else:
         raise RuntimeError(
-            f"no drive of {num_scans} scans with {min_revisits} revisits and clear of the world's objects found for "
-            f"seed {seed} in {DRIVE_ATTEMPTS} routes; use more scans, a larger --scan-spacing or another seed"
+            f"no drive of {num_scans} scans with {min_revisits} revisits"
+            + (" and clear of the world's objects" if car_like else "")
+            + f" found for seed {seed} in {DRIVE_ATTEMPTS} routes; use more scans, a larger --scan-spacing or another seed"
         )
     times = np.arange(num_scans) * SCAN_PERIOD + np.random.default_rng([seed, 3]).normal(0, 2e-4, num_scans)
     times -= times[0]
