@@ -177,7 +177,7 @@ registrar:
 
     # Candidates waiting for verification at most (valid: 1 .. 100000)
     queue.size: 16
-    # When full: 'drop_oldest' keeps the newest candidates (the robot is there now), 'drop_newest' refuses new ones (valid: drop_oldest, drop_newest)
+    # When full: 'drop_oldest' keeps the newest candidates (the robot is there now), 'drop_newest' refuses new ones, 'drop_crowded' drops the oldest candidate of a revisit that has a newer one waiting (each revisit keeps its newest candidates: a long revisit does not flush the one before it) (valid: drop_oldest, drop_newest, drop_crowded)
     queue.drop_policy: "drop_oldest"
 
     # Point budget of a scan: bigger clouds are thinned evenly to this many points before odometry (a 64-beam scan has about 120k) (valid: 1000 .. 100000000)

@@ -14,6 +14,8 @@ from registration_scene import scan, street_scene
 from predator_ros.geometry.transforms import from_xyz_rpy, invert, rotation_angle_deg
 from predator_ros.mapping import ConfigError, LoopClosurePipeline, MappingConfig, with_updates
 from predator_ros.mapping.candidates import Candidate
+from predator_ros.mapping.config import QueueConfig
+from predator_ros.mapping.verification_queue import VerificationQueue
 from predator_ros.registration import IcpPointToPlane, RegistrationConfig
 
 STEP, SCAN_PERIOD, RANGE = 2.0, 0.2, 30.0  # 10 m/s
@@ -319,6 +321,21 @@ def test_full_queue_drops_by_policy_and_counts():
         queued = pipeline.queue.clear()
         assert [(c.source_id, c.target_id) for c in queued] == kept
         assert len(dropped) == 1 + 2 + 3 + 3 - 2 and pipeline.stats.dropped[f"queue_full_{policy}"] == len(dropped)
+
+
+def test_a_crowded_queue_keeps_a_candidate_of_every_revisit():
+    """A long revisit floods a queue of 4: 'drop_oldest' flushes the earlier revisit (it would close no loop),
+    'drop_crowded' drops that revisit's older candidates first and keeps its newest; a request from a service stays."""
+    earlier = [Candidate(100 + i, 10 + i, 3.0) for i in range(2)]
+    request = Candidate(150, 60, float("nan"), external=True)
+    flood = [Candidate(200 + i, 40 + i, 3.0) for i in range(6)]
+    for policy, kept in (
+        ("drop_oldest", [(202, 42), (203, 43), (204, 44), (205, 45)]),
+        ("drop_crowded", [(101, 11), (150, 60), (204, 44), (205, 45)]),
+    ):
+        queue = VerificationQueue(QueueConfig(size=4, drop_policy=policy))
+        dropped = queue.put_all([*earlier, request, *flood])
+        assert [(c.source_id, c.target_id) for c in queue.clear()] == kept and len(dropped) == 5
 
 
 def test_runtime_reconfigure_applies_or_refuses(reloaded):

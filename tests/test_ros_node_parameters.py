@@ -27,7 +27,7 @@ FPFH = {"verification.method": "fpfh_ransac", "reliability": "reliable"}
         ({"loop.max_candidates": 1000}, "out of range"),
         (
             {"queue.drop_policy": "drop_random"},
-            "queue.drop_policy: 'drop_random' is not one of drop_oldest, drop_newest",
+            "queue.drop_policy: 'drop_random' is not one of drop_oldest, drop_newest, drop_crowded",
         ),
         ({"reliability": "sometimes"}, "reliability: 'sometimes' is not one of best_effort, reliable"),
         ({"verification.method": "magic"}, "verification.method: 'magic' is not one of predator, fpfh_ransac"),
@@ -67,7 +67,7 @@ def test_runtime_changes_are_validated_and_applied(ros_context):
         node = harness.node
         rejected = {
             "loop.search_radius": (2000.0, "out of range"),
-            "queue.drop_policy": ("sometimes", "is not one of drop_oldest, drop_newest"),
+            "queue.drop_policy": ("sometimes", "is not one of drop_oldest, drop_newest, drop_crowded"),
             "keyframe.max_clouds": (100, "need max_encodings (200) <= max_clouds (100)"),
             "loop.max_search_radius": (20.0, "need search_radius (25.0) <= max_search_radius (20.0)"),
             "pose_graph.enabled": (False, "read-only"),

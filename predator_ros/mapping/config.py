@@ -386,11 +386,12 @@ class OdometryConfig(ConfigModel):
 
 class QueueConfig(ConfigModel):
     size: int = Field(16, ge=1, le=100_000, description="Candidates waiting for verification at most")
-    drop_policy: Literal["drop_oldest", "drop_newest"] = Field(
+    drop_policy: Literal["drop_oldest", "drop_newest", "drop_crowded"] = Field(
         "drop_oldest",
         description=(
             "When full: 'drop_oldest' keeps the newest candidates (the robot is there now), 'drop_newest' refuses new "
-            "ones"
+            "ones, 'drop_crowded' drops the oldest candidate of a revisit that has a newer one waiting (each revisit "
+            "keeps its newest candidates: a long revisit does not flush the one before it)"
         ),
     )
 

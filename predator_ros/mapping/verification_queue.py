@@ -2,7 +2,10 @@
 
 Verification (PREDATOR on CPU) can be slower than keyframes arrive. The queue never blocks the
 producer: when full it drops by a stated policy and returns what it dropped so it is counted.
-'drop_oldest' is the default because the newest candidates are where the robot is now.
+'drop_oldest' keeps the newest candidates, where the robot is now; but one revisit proposes a few candidates
+a keyframe for many keyframes, so on a slow machine it flushes the candidates of the revisit before it, which
+then closes no loop. 'drop_crowded' drops the oldest candidate of a revisit that has a newer one waiting, so
+every revisit keeps its newest candidates until the verifier gets to them.
 """
 
 from __future__ import annotations
@@ -12,6 +15,14 @@ from collections import deque
 
 from predator_ros.mapping.candidates import Candidate
 from predator_ros.mapping.config import QueueConfig
+
+# Candidates whose sources and targets both lie within this many keyframe ids are of one revisit (a pass along a
+# place driven before; keyframes are 1-3 m apart).
+SAME_REVISIT_IDS = 10
+
+
+def same_revisit(a: Candidate, b: Candidate) -> bool:
+    return abs(a.source_id - b.source_id) <= SAME_REVISIT_IDS and abs(a.target_id - b.target_id) <= SAME_REVISIT_IDS
 
 
 class VerificationQueue:
@@ -32,10 +43,21 @@ class VerificationQueue:
             if len(self._items) >= self.config.size:
                 if self.config.drop_policy == "drop_newest":
                     return [candidate]
-                dropped.append(self._items.popleft())
+                index = self._crowded(candidate) if self.config.drop_policy == "drop_crowded" else 0
+                dropped.append(self._items[index])
+                del self._items[index]
             self._items.append(candidate)
             self._ready.notify()
             return dropped
+
+    def _crowded(self, newest: Candidate) -> int:
+        """Index of the oldest waiting candidate with a newer one (`newest` included) of its revisit; 0 when every
+        waiting candidate is its revisit's only one. Requests from outside (services) are never chosen so."""
+        items = [*self._items, newest]
+        for index, candidate in enumerate(items[:-1]):
+            if not candidate.external and any(same_revisit(candidate, later) for later in items[index + 1 :]):
+                return index
+        return 0
 
     def put_all(self, candidates: list[Candidate]) -> list[Candidate]:
         """Enqueue each in turn; return all the candidates dropped to make room."""
