@@ -161,8 +161,9 @@ def plan_drive(
             strict_turns=car_like,
         )
         revisits = find_revisits(poses[:, :3, 3], arc)
-        blocked = car_like and len(collisions(world.scene(), poses, config.sensor_height))
-        if count_revisit_events(revisits) >= min_revisits and not blocked:
+        if count_revisit_events(revisits) >= min_revisits and not (
+            car_like and len(collisions(world.scene(), poses, config.sensor_height))
+        ):
             break
     else:
         raise RuntimeError(
