@@ -117,10 +117,12 @@ registrar:
 
     # Optimise a pose graph over odometry and loop edges (needs gtsam) (read-only)
     pose_graph.enabled: true
-    # Std dev of an odometry edge translation (m) (valid: 1e-06 .. 100.0; read-only)
+    # Std dev of an odometry edge translation, scan-matched or not (m) (valid: 1e-06 .. 100.0; read-only)
     pose_graph.odometry_sigma_translation: 0.05
-    # Std dev of an odometry edge rotation (deg) (valid: 1e-06 .. 180.0; read-only)
+    # Std dev of the rotation of an odometry edge taken as an odometry topic gives it (deg): wheel or IMU odometry drifts in heading (valid: 1e-06 .. 180.0; read-only)
     pose_graph.odometry_sigma_rotation_deg: 0.5
+    # Std dev of the rotation of an odometry edge measured by scan matching (deg): KISS-ICP's own, or re-measured by edge ICP. Scan matching holds the heading far better than wheel odometry: at 0.5 deg correct loops bent a good KISS-ICP path through the edges' rotations (ATE 0.07 -> 0.16 m) (valid: 1e-06 .. 180.0; read-only)
+    pose_graph.matched_sigma_rotation_deg: 0.05
     # Edges between consecutive keyframes: 'icp' re-measures each by point-to-plane ICP of the new keyframe against the last keyframes, started at the odometry motion (fixes odometry scale and heading drift, which loops cannot observe); 'odometry' takes the odometry motion as it is; 'auto': 'odometry' when the odometry is KISS-ICP's (already scan-to-map ICP: re-measuring cost half a core on 64 beams and gained nothing), else 'icp' (valid: auto, icp, odometry; read-only)
     pose_graph.odometry_edges: "auto"
     # Edge ICP: the clouds are voxelised at this size first (m); coarser is faster (valid: 0.05 .. 5.0; read-only)
@@ -177,8 +179,8 @@ registrar:
 
     # Candidates waiting for verification at most (valid: 1 .. 100000)
     queue.size: 16
-    # When full: 'drop_oldest' keeps the newest candidates (the robot is there now), 'drop_newest' refuses new ones, 'drop_crowded' drops the oldest candidate of a revisit that has a newer one waiting (each revisit keeps its newest candidates: a long revisit does not flush the one before it) (valid: drop_oldest, drop_newest, drop_crowded)
-    queue.drop_policy: "drop_oldest"
+    # When full: 'drop_crowded' drops the oldest candidate of a revisit that has a newer one waiting (each revisit keeps its newest candidates: a long revisit does not flush the one before it), 'drop_oldest' keeps the newest candidates (the robot is there now), 'drop_newest' refuses new ones (valid: drop_oldest, drop_newest, drop_crowded)
+    queue.drop_policy: "drop_crowded"
 
     # Point budget of a scan: bigger clouds are thinned evenly to this many points before odometry (a 64-beam scan has about 120k) (valid: 1000 .. 100000000)
     scan.max_points: 300000

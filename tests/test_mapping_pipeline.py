@@ -202,6 +202,9 @@ def test_save_load_round_trip(drive, reloaded):
     assert np.allclose(loaded.loops[0].T_target_source, original.loops[0].T_target_source)
     assert np.allclose(loaded.positions(), original.positions(), atol=1e-3)
     assert np.allclose(loaded.T_map_odom(), original.T_map_odom(), atol=1e-3)
+    matched = [original.pose_graph.edge_matched(i) for i in range(original.keyframes.next_id)]
+    assert any(matched)  # edges re-measured by ICP (an odometry topic, pose_graph.odometry_edges 'auto')
+    assert [loaded.pose_graph.edge_matched(i) for i in range(loaded.keyframes.next_id)] == matched
 
 
 def test_pair_requests_are_verified_or_explained(reloaded):
@@ -298,6 +301,8 @@ def test_kiss_icp_source_needs_no_odometry():
     ]
     assert [k.id for k in keyframes] == [0, 1, 2, 3, 4, 5]  # every 2 m (keyframe.distance 1.9 m)
     assert np.allclose(keyframes[-1].T_odom_base[:3, 3], [10.0, 0, 0], atol=0.1)
+    # KISS-ICP's motion is scan matching: its edges get matched_sigma_rotation_deg, not a topic's heading noise.
+    assert [pipeline.pose_graph.edge_matched(i) for i in range(1, 6)] == [True] * 5
 
 
 def test_full_queue_drops_by_policy_and_counts():

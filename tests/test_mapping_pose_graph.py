@@ -125,3 +125,30 @@ def test_edges_replaced_one_by_one_behind_a_long_tail_keep_every_pose_rigid():
             rotations.transpose(0, 2, 1) @ rotations, np.broadcast_to(np.eye(3), rotations.shape), atol=1e-9
         )
     np.testing.assert_allclose(graph.poses()[-1], chained, atol=1e-9)
+
+
+def test_scan_matched_edges_hold_their_heading_where_a_topics_edges_turn():
+    """A loop that claims 1 deg more heading than its ten edges: an odometry topic's edges (0.5 deg each) take
+    0.38 deg of it, scan-matched ones (KISS-ICP, edge ICP: 0.05 deg) hold the heading and leave it to the loop.
+    A re-measured edge (replace_edge) counts as scan-matched."""
+    edges = [from_xyz_rpy(0.2, 0.0, 0.0, 0.0, 0.0, 0.0)] * 10
+    poses = [np.eye(4)]
+    for edge in edges:
+        poses.append(poses[-1] @ edge)
+    loop = (10, 0, poses[10] @ from_xyz_rpy(0.0, 0.0, 0.0, 0.0, 0.0, np.radians(1.0)))
+
+    def heading_taken_by_edges(matched: bool, replaced: bool = False) -> float:
+        graph = PoseGraph(PoseGraphConfig())
+        for i, T in enumerate(poses):
+            graph.add_keyframe(i, T, matched=matched)
+        if replaced:
+            for i in range(1, len(poses)):
+                graph.replace_edge(i, edges[i - 1])
+        assert [graph.edge_matched(i) for i in range(1, len(poses))] == [matched or replaced] * 10
+        graph.add_loop(*loop)
+        end = graph.poses()[10]
+        return float(np.degrees(np.arctan2(end[1, 0], end[0, 0])))
+
+    assert heading_taken_by_edges(matched=False) > 0.3
+    assert heading_taken_by_edges(matched=True) < 0.02
+    assert heading_taken_by_edges(matched=False, replaced=True) < 0.02

@@ -46,8 +46,8 @@ def merge(sessions: list[Session], cross: list[tuple[int, int, LoopRecord]], con
     for session, offset in zip(sessions, offsets):
         if session.index:
             graph.start_session()
-        for keyframe_id, (T_odom_base, edge) in enumerate(zip(session.poses, session.edges)):
-            graph.add_keyframe(int(offset) + keyframe_id, T_odom_base, edge)
+        for keyframe_id, (T_odom_base, edge, matched) in enumerate(zip(session.poses, session.edges, session.matched)):
+            graph.add_keyframe(int(offset) + keyframe_id, T_odom_base, edge, matched)
     loops = [
         BatchLoop(s.index, s.index, record, record.accepted and record.pair in s.kept)
         for s in sessions

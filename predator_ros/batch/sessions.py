@@ -30,6 +30,7 @@ class Session:
     bag: str
     poses: np.ndarray  # T_odom_base of every keyframe (N, 4, 4), in the bag's own odometry frame
     edges: list[np.ndarray | None]  # per keyframe: T_previous_current of its pose-graph edge (None: odometry)
+    matched: list[bool]  # per keyframe: whether scan matching measured that edge
     stamps: np.ndarray  # (N,)
     keyframes: list[Keyframe]  # those still holding their cloud, encodings dropped
     handles: dict[int, np.ndarray] = field(repr=False)  # keyframe id -> place-recognition query handle
@@ -71,6 +72,7 @@ def replay_session(index: int, bag: str | Path, settings: BatchSettings) -> Sess
         str(bag),
         pipeline.keyframes.poses.copy(),
         [pipeline.pose_graph.edge(i) if pipeline.pose_graph else None for i in range(pipeline.keyframes.next_id)],
+        [bool(pipeline.pose_graph and pipeline.pose_graph.edge_matched(i)) for i in range(pipeline.keyframes.next_id)],
         pipeline.keyframes.stamps.copy(),
         keyframes,
         query_handles(keyframes, prepared.config.loop),

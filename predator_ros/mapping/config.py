@@ -233,10 +233,26 @@ class AcceptanceConfig(ConfigModel):
 class PoseGraphConfig(ConfigModel):
     enabled: bool = Field(True, description="Optimise a pose graph over odometry and loop edges (needs gtsam)")
     odometry_sigma_translation: float = Field(
-        0.05, ge=1e-6, le=100.0, description=("Std dev of an odometry edge translation (m)")
+        0.05, ge=1e-6, le=100.0, description="Std dev of an odometry edge translation, scan-matched or not (m)"
     )
     odometry_sigma_rotation_deg: float = Field(
-        0.5, ge=1e-6, le=180.0, description=("Std dev of an odometry edge rotation (deg)")
+        0.5,
+        ge=1e-6,
+        le=180.0,
+        description=(
+            "Std dev of the rotation of an odometry edge taken as an odometry topic gives it (deg): wheel or IMU "
+            "odometry drifts in heading"
+        ),
+    )
+    matched_sigma_rotation_deg: float = Field(
+        0.05,
+        ge=1e-6,
+        le=180.0,
+        description=(
+            "Std dev of the rotation of an odometry edge measured by scan matching (deg): KISS-ICP's own, or "
+            "re-measured by edge ICP. Scan matching holds the heading far better than wheel odometry: at 0.5 deg "
+            "correct loops bent a good KISS-ICP path through the edges' rotations (ATE 0.07 -> 0.16 m)"
+        ),
     )
     odometry_edges: Literal["auto", "icp", "odometry"] = Field(
         "auto",
@@ -387,11 +403,11 @@ class OdometryConfig(ConfigModel):
 class QueueConfig(ConfigModel):
     size: int = Field(16, ge=1, le=100_000, description="Candidates waiting for verification at most")
     drop_policy: Literal["drop_oldest", "drop_newest", "drop_crowded"] = Field(
-        "drop_oldest",
+        "drop_crowded",
         description=(
-            "When full: 'drop_oldest' keeps the newest candidates (the robot is there now), 'drop_newest' refuses new "
-            "ones, 'drop_crowded' drops the oldest candidate of a revisit that has a newer one waiting (each revisit "
-            "keeps its newest candidates: a long revisit does not flush the one before it)"
+            "When full: 'drop_crowded' drops the oldest candidate of a revisit that has a newer one waiting (each "
+            "revisit keeps its newest candidates: a long revisit does not flush the one before it), 'drop_oldest' "
+            "keeps the newest candidates (the robot is there now), 'drop_newest' refuses new ones"
         ),
     )
 

@@ -101,7 +101,8 @@ class KeyframeMap:
             events.keyframes.append(keyframe)
             self.stats.add("counts", "keyframes")
             if self.pose_graph is not None:
-                self.pose_graph.add_keyframe(keyframe.id, T_odom_base)
+                matched = self.config.odometry.source == "kiss_icp"  # its motion is scan-to-map ICP
+                self.pose_graph.add_keyframe(keyframe.id, T_odom_base, matched=matched)
             return keyframe
 
     def candidates(self, keyframe_id: int, place, suppressed: bool) -> list[Candidate]:

@@ -68,6 +68,7 @@ class PoseGraph:
         self._lock = threading.Lock()
         self._T_odom_base: list[np.ndarray] = []
         self._edges: list[np.ndarray | None] = []  # T_previous_current of each node's odometry edge, None: none
+        self._matched: list[bool] = []  # whether that edge was measured by scan matching (its rotation noise)
         self._T_chain_base: list[np.ndarray] = []  # dead reckoning: the edges chained from the session's first node
         self._T_map_base: list[np.ndarray] = []  # current estimate, the optimiser's initial values
         self._T_map_odom = np.eye(4)
@@ -75,6 +76,7 @@ class PoseGraph:
         self.rejected: list[LoopEdge] = []
         # gtsam's Pose3 tangent is ordered (rotation, translation).
         self._odometry_noise = self._diagonal(config.odometry_sigma_rotation_deg, config.odometry_sigma_translation)
+        self._matched_noise = self._diagonal(config.matched_sigma_rotation_deg, config.odometry_sigma_translation)
         self._loop_noise = self._diagonal(config.loop_sigma_rotation_deg, config.loop_sigma_translation)
         self._anchor_noise = gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)
         self._session_starts = [0]  # first keyframe id of each session
@@ -112,11 +114,16 @@ class PoseGraph:
             return self._T_map_base[start] @ invert(self._T_odom_base[start])
 
     def add_keyframe(
-        self, keyframe_id: int, T_odom_base: np.ndarray, T_previous_current: np.ndarray | None = None
+        self,
+        keyframe_id: int,
+        T_odom_base: np.ndarray,
+        T_previous_current: np.ndarray | None = None,
+        matched: bool = False,
     ) -> None:
         """Add the next keyframe (ids must come in order 0, 1, 2, ...) with its edge from the previous keyframe:
-        `T_previous_current` when measured (odometry_edges.py), else the odometry motion. The new node is placed
-        by that edge from the previous one, and the map -> odom correction follows it."""
+        `T_previous_current` when measured (odometry_edges.py), else the odometry motion; `matched`: that edge
+        comes from scan matching (KISS-ICP, edge ICP; matched_sigma_rotation_deg). The new node is placed by that
+        edge from the previous one, and the map -> odom correction follows it."""
         with self._lock:
             if keyframe_id != len(self._T_odom_base):
                 raise ValueError(f"pose graph expects keyframe {len(self._T_odom_base)}, got {keyframe_id}")
@@ -130,6 +137,7 @@ class PoseGraph:
                 edge = np.array(T_previous_current, dtype=float)
             self._T_odom_base.append(T_odom_base)
             self._edges.append(edge)
+            self._matched.append(matched)
             self._T_chain_base.append(T_odom_base if edge is None else self._T_chain_base[-1] @ edge)
             self._place_next()
 
@@ -142,14 +150,14 @@ class PoseGraph:
         self._T_map_odom = self._T_map_base[-1] @ invert(T_odom_base)
 
     def replace_edge(self, keyframe_id: int, T_previous_current: np.ndarray) -> None:
-        """Replace a keyframe's edge by a later measurement (odometry_edges.py runs off the scan thread): the nodes
-        from it to the end of its session move with it, rigidly, in the chain and in the estimate."""
+        """Replace a keyframe's edge by a later scan-matched measurement (odometry_edges.py runs off the scan thread):
+        the nodes from it to the end of its session move with it, rigidly, in the chain and in the estimate."""
         with self._lock:
             old = self._edges[keyframe_id]
             if old is None:
                 raise ValueError(f"keyframe {keyframe_id} starts a session: it has no edge to replace")
             new = np.array(T_previous_current, dtype=float)
-            self._edges[keyframe_id] = new
+            self._edges[keyframe_id], self._matched[keyframe_id] = new, True
             next_session = self.session_of(keyframe_id) + 1
             end = self._session_starts[next_session] if next_session < len(self._session_starts) else len(self)
             for poses in (self._T_chain_base, self._T_map_base):
@@ -175,6 +183,11 @@ class PoseGraph:
         with self._lock:
             edge = self._edges[keyframe_id]
             return None if edge is None else edge.copy()
+
+    def edge_matched(self, keyframe_id: int) -> bool:
+        """Whether the keyframe's edge was measured by scan matching (add_keyframe's `matched`, replace_edge)."""
+        with self._lock:
+            return self._matched[keyframe_id]
 
     def add_loop(
         self, source_id: int, target_id: int, T_target_source: np.ndarray, *, optimize: bool = True
@@ -274,7 +287,8 @@ class PoseGraph:
                 graph.add(gtsam.PriorFactorPose3(start, gtsam.Pose3(self._T_map_base[start]), self._anchor_noise))
         for key in range(1, count):
             if self._edges[key] is not None:  # none across sessions: their frames are unrelated
-                graph.add(gtsam.BetweenFactorPose3(key - 1, key, gtsam.Pose3(self._edges[key]), self._odometry_noise))
+                noise = self._matched_noise if self._matched[key] else self._odometry_noise
+                graph.add(gtsam.BetweenFactorPose3(key - 1, key, gtsam.Pose3(self._edges[key]), noise))
         known_inliers = graph.size()
         loop_noise = self._loop_noise if self.config.robust_kernel in ("gnc", "none") else self._m_estimator()
         for loop in loops:

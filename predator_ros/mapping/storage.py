@@ -5,7 +5,8 @@ Layout (readable without this package):
                           "config", "keyframes", "loops" name the files of this generation
   config.G.yaml           the MappingConfig used (G: the generation, one more per save)
   keyframes.G.json        every keyframe ever made: id, stamp, travelled, T_odom_base, T_map_base and the
-                          pose-graph edge from the previous keyframe T_previous_base (4x4 lists, null: none),
+                          pose-graph edge from the previous keyframe T_previous_base (4x4 lists, null: none)
+                          and whether scan matching measured it, edge_matched (absent: false),
                           cloud file (null once evicted), whether its record was still stored, metadata;
                           and, when the replay that saved it had ground truth, T_world_base (the keyframe's
                           ground-truth pose, null where unknown; absent: none known), so a later session can be
@@ -69,6 +70,7 @@ def snapshot(pipeline) -> dict:
     stored = {keyframe.id: keyframe for keyframe in buffer.stored()}
     graph = pipeline.pose_graph
     edges = [graph.edge(i) if graph is not None else None for i in range(buffer.next_id)]
+    matched = [graph is not None and graph.edge_matched(i) for i in range(buffer.next_id)]
     records = []
     for i in range(buffer.next_id):
         keyframe = stored.get(i)
@@ -80,6 +82,7 @@ def snapshot(pipeline) -> dict:
                 "T_odom_base": buffer.poses[i].tolist(),
                 "T_map_base": T_map_base[i].tolist(),
                 "T_previous_base": None if edges[i] is None else edges[i].tolist(),
+                "edge_matched": matched[i],
                 "cloud": keyframe.points if keyframe is not None else None,
                 "stored": keyframe is not None,
                 "metadata": keyframe.metadata if keyframe is not None else {},
@@ -173,7 +176,10 @@ def load_pipeline(cls, directory: Path, config: MappingConfig | None, arguments:
         if pipeline.pose_graph is not None:
             edge = record.get("T_previous_base")  # absent in older saves: the odometry motion
             pipeline.pose_graph.add_keyframe(
-                keyframe.id, keyframe.T_odom_base, None if edge is None else np.array(edge)
+                keyframe.id,
+                keyframe.T_odom_base,
+                None if edge is None else np.array(edge),
+                record.get("edge_matched", False),  # absent in older saves: the odometry's noise
             )
     pipeline.keyframes.evictions.clear()  # evictions replayed while loading are not news
     for loop in _parsed(directory, manifest, manifest["loops"], "loops"):

@@ -4,8 +4,8 @@ Verification (PREDATOR on CPU) can be slower than keyframes arrive. The queue ne
 producer: when full it drops by a stated policy and returns what it dropped so it is counted.
 'drop_oldest' keeps the newest candidates, where the robot is now; but one revisit proposes a few candidates
 a keyframe for many keyframes, so on a slow machine it flushes the candidates of the revisit before it, which
-then closes no loop. 'drop_crowded' drops the oldest candidate of a revisit that has a newer one waiting, so
-every revisit keeps its newest candidates until the verifier gets to them.
+then closes no loop. 'drop_crowded' (the default) drops the oldest candidate of a revisit that has a newer one
+waiting, so every revisit keeps its newest candidates until the verifier gets to them.
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ verified on a worker thread of the node, which also re-measures each new keyfram
 before the next verification (pose_graph.odometry_edges), so the scan thread does not; what holds
 Python's global lock for long (KISS-ICP, every registration of keyframe points: FPFH, RANSAC, ICP, and PREDATOR's
 encodings and registrations) runs in child processes, so no thread of the node waits seconds for that lock. The verification queue is bounded: when full it drops by
-`queue.drop_policy` (default: the oldest candidate) and counts every drop.
+`queue.drop_policy` (default: the oldest candidate of a revisit with a newer one waiting) and counts every drop.
 
 Start-up relocalization (load_directory and relocalization.on_start; mapping/relocalization.py) runs on the
 scan thread: map -> odom on /tf includes the offset of the odometry carried into the saved frame. What the
