@@ -48,7 +48,7 @@ def test_pairs_are_labelled_and_ground_truth_is_exact(tiny):
 
 
 def test_pair_origins_choose_the_pairs_trained_on(tiny):
-    """config/train_cpu_curriculum.yaml trains on the pairs along the drive alone and validates on all of them."""
+    """Pairs by origin; config/train_cpu_curriculum.yaml (part B) trains and validates on both kinds."""
     root, spec = tiny
     mined, drive = (load_pairs(pairs_path(root, "00", origin)) for origin in ("mined", "drive"))
     for origins, expected in ((["drive"], drive), (["mined"], mined), (["mined", "drive"], mined + drive)):
@@ -56,7 +56,7 @@ def test_pair_origins_choose_the_pairs_trained_on(tiny):
         assert [(r.pair.source, r.pair.target) for r in data.refs] == [(p.source, p.target) for p in expected]
         assert {r.origin for r in data.refs} == set(origins)
     config = TrainConfig.from_yaml("config/train_cpu_curriculum.yaml")
-    assert config.pair_origins == ["drive"] and config.validation.pair_origins == ["mined", "drive"]
+    assert config.pair_origins == config.validation.pair_origins == ["mined", "drive"]
     for bad in ([], ["revisits"]):
         with pytest.raises(ConfigError, match="pair_origins"):
             TrainConfig(pair_origins=bad)
