@@ -16,6 +16,7 @@ from __future__ import annotations
 import threading
 from collections import deque
 
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from predator_ros.mapping import LoopClosurePipeline, LoopEvent
@@ -44,16 +45,25 @@ class RegistrarPublishers:
         self._rejected = deque(maxlen=REJECTED_EDGES_SHOWN)
         self._lock = threading.Lock()  # events arrive from the worker and from service calls
 
+    def _publish(self, name: str, msg) -> None:
+        """Publish on `name`, unless a signal has shut the context down meanwhile (the stop races the callbacks:
+        a publish it catches raised in an executor task nobody awaits, printed after the node's last line)."""
+        try:
+            self._publishers[name].publish(msg)
+        except _rclpy.RCLError:
+            if self.node.context.ok():
+                raise
+
     def _now_ns(self) -> int:
         return self.node.get_clock().now().nanoseconds
 
     def event(self, event: LoopEvent, base_frame: str):
         """Publish one verified pair (loop closure, overlap cloud, markers); returns its LoopClosure."""
         msg = ROS_MESSAGES.loop_closure(event, self._now_ns(), self.node.parameters.settings.odom_frame)
-        self._publishers["loop_closures"].publish(msg)
+        self._publish("loop_closures", msg)
         cloud = ROS_MESSAGES.overlap_cloud(event, base_frame)
         if cloud is not None:
-            self._publishers["overlap_cloud"].publish(cloud)
+            self._publish("overlap_cloud", cloud)
         if not event.accepted:
             with self._lock:
                 self._rejected.append((event.source_id, event.target_id, event.edge_score))
@@ -65,26 +75,27 @@ class RegistrarPublishers:
         with self._lock:
             rejected = list(self._rejected)
         accepted = [(loop.source_id, loop.target_id, loop.edge_score) for loop in self.pipeline.loops]
-        self._publishers["loop_markers"].publish(
+        self._publish(
+            "loop_markers",
             ROS_MESSAGES.loop_markers(
                 accepted, rejected, self.pipeline.positions(), self._now_ns(), self.node.parameters.settings.map_frame
-            )
+            ),
         )
 
     def trajectory(self) -> None:
         """~/keyframes and ~/path from the current loop-corrected keyframe poses."""
         stamps, T_map_base = self.pipeline.path()
         now, frame = self._now_ns(), self.node.parameters.settings.map_frame
-        self._publishers["keyframes"].publish(ROS_MESSAGES.keyframe_poses(T_map_base, now, frame))
-        self._publishers["path"].publish(ROS_MESSAGES.path(stamps, T_map_base, now, frame))
+        self._publish("keyframes", ROS_MESSAGES.keyframe_poses(T_map_base, now, frame))
+        self._publish("path", ROS_MESSAGES.path(stamps, T_map_base, now, frame))
 
     def map_to_odom(self, scan_stamp: float) -> None:
         settings = self.node.parameters.settings
         if settings.publish_tf:
             stamp = output_nanoseconds(scan_stamp + settings.transform_tolerance)
-            self._publishers["tf"].publish(
-                ROS_MESSAGES.map_to_odom(self.node.T_map_odom(), stamp, settings.map_frame, settings.odom_frame)
+            self._publish(
+                "tf", ROS_MESSAGES.map_to_odom(self.node.T_map_odom(), stamp, settings.map_frame, settings.odom_frame)
             )
 
     def statistics(self, node_counts: dict) -> None:
-        self._publishers["stats"].publish(ROS_MESSAGES.stats({**self.pipeline.stats.as_dict(), "node": node_counts}))
+        self._publish("stats", ROS_MESSAGES.stats({**self.pipeline.stats.as_dict(), "node": node_counts}))
